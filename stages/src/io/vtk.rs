@@ -1,0 +1,325 @@
+//! VTK surfaces through `vtkio`: legacy `DATASET POLYDATA` and XML `.vtp`
+//! in, `.vtp` out.
+//!
+//! Polygons with more than three corners are split into fans; triangle
+//! strips into triangles. An integer cell array named `group` (as this tool
+//! writes) becomes the group labels.
+
+use super::{Place, ReadError};
+use crate::mesh::Surface;
+use nalgebra::Point3;
+use vtkio::model::{
+    Attribute, Attributes, ByteOrder, DataSet, IOBuffer, Piece, PolyDataPiece, Version,
+    VertexNumbers, Vtk,
+};
+
+pub fn read_legacy(bytes: &[u8]) -> Result<Surface, ReadError> {
+    let vtk = Vtk::parse_legacy_be(bytes).map_err(|e| ReadError::Format {
+        format: "legacy VTK",
+        msg: legacy_message(bytes, &e),
+    })?;
+    from_vtk(vtk, "legacy VTK")
+}
+
+/// vtkio's legacy parser does not say where it stopped; point at the first
+/// section header it could not have accepted, which is usually the culprit.
+fn legacy_message(bytes: &[u8], e: &vtkio::Error) -> String {
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 20)]);
+    let mut lines = text.lines();
+    let _ = lines.next();
+    let second = lines.next().map(|_| ());
+    let third = lines.next().unwrap_or("").trim().to_ascii_uppercase();
+    if second.is_none() || !(third == "ASCII" || third == "BINARY") {
+        return format!("line 3 must be `ASCII` or `BINARY`, found `{third}` ({e})");
+    }
+    let dataset = lines.next().unwrap_or("").trim().to_ascii_uppercase();
+    if !dataset.starts_with("DATASET") {
+        return format!("line 4 must be `DATASET POLYDATA`, found `{dataset}` ({e})");
+    }
+    if !dataset.contains("POLYDATA") {
+        return format!(
+            "line 4 declares `{dataset}`; only `DATASET POLYDATA` is a surface ({e})"
+        );
+    }
+    format!("{e} (check the POINTS/POLYGONS counts against the data that follows)")
+}
+
+pub fn read_xml(bytes: &[u8]) -> Result<Surface, ReadError> {
+    let vtk = Vtk::parse_xml(std::io::BufReader::new(bytes)).map_err(|e| ReadError::Format {
+        format: "VTK XML",
+        msg: e.to_string(),
+    })?;
+    from_vtk(vtk, "VTK XML")
+}
+
+fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
+    let pieces = match vtk.data {
+        DataSet::PolyData { pieces, .. } => pieces,
+        other => {
+            let kind = match other {
+                DataSet::UnstructuredGrid { .. } => "an unstructured grid (volume mesh)",
+                DataSet::ImageData { .. } => "image data (segment it and export a surface)",
+                DataSet::StructuredGrid { .. } => "a structured grid",
+                DataSet::RectilinearGrid { .. } => "a rectilinear grid",
+                _ => "not POLYDATA",
+            };
+            return Err(ReadError::NotSurface(format!(
+                "this {format} file holds {kind}, not a PolyData surface"
+            )));
+        }
+    };
+    let mut vertices: Vec<Point3<f64>> = Vec::new();
+    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    let mut groups_raw: Vec<i64> = Vec::new();
+    let mut have_groups = true;
+    let mut saw_other = Vec::new();
+    for piece in pieces {
+        let p: PolyDataPiece = match piece {
+            Piece::Inline(b) => *b,
+            _ => {
+                return Err(ReadError::Format {
+                    format,
+                    msg: "pieces stored in other files are not supported; merge them first".into(),
+                })
+            }
+        };
+        let base = vertices.len();
+        let coords: Vec<f64> = p.points.cast_into().ok_or_else(|| ReadError::Format {
+            format,
+            msg: "point coordinates are not numbers".into(),
+        })?;
+        if coords.len() % 3 != 0 {
+            return Err(ReadError::Format {
+                format,
+                msg: format!("{} point coordinates is not a multiple of 3", coords.len()),
+            });
+        }
+        for (i, c) in coords.chunks_exact(3).enumerate() {
+            if !c.iter().all(|v| v.is_finite()) {
+                return Err(ReadError::NonFinitePoint {
+                    place: Place::Point(i),
+                });
+            }
+            vertices.push(Point3::new(c[0], c[1], c[2]));
+        }
+        let np = coords.len() / 3;
+        let tri_before = triangles.len();
+        let mut cell = 0usize;
+        let mut cell_of_tri: Vec<usize> = Vec::new();
+        if p.verts.is_some() {
+            saw_other.push("vertices");
+        }
+        if p.lines.is_some() {
+            saw_other.push("lines");
+        }
+        if let Some(polys) = p.polys {
+            for_each_cell(polys, |ids| {
+                let c = cell;
+                cell += 1;
+                if ids.len() < 3 {
+                    return Ok(());
+                }
+                for &i in ids {
+                    if i as usize >= np {
+                        return Err(ReadError::IndexOutOfRange {
+                            cell: Place::Cell(c),
+                            index: i,
+                            points: np,
+                        });
+                    }
+                }
+                for k in 1..ids.len() - 1 {
+                    triangles.push([
+                        (base + ids[0] as usize) as u32,
+                        (base + ids[k] as usize) as u32,
+                        (base + ids[k + 1] as usize) as u32,
+                    ]);
+                    cell_of_tri.push(c);
+                }
+                Ok(())
+            })?;
+        }
+        if let Some(strips) = p.strips {
+            for_each_cell(strips, |ids| {
+                let c = cell;
+                cell += 1;
+                for &i in ids {
+                    if i as usize >= np {
+                        return Err(ReadError::IndexOutOfRange {
+                            cell: Place::Cell(c),
+                            index: i,
+                            points: np,
+                        });
+                    }
+                }
+                for k in 0..ids.len().saturating_sub(2) {
+                    let (a, b) = if k % 2 == 0 { (k, k + 1) } else { (k + 1, k) };
+                    triangles.push([
+                        (base + ids[a] as usize) as u32,
+                        (base + ids[b] as usize) as u32,
+                        (base + ids[k + 2] as usize) as u32,
+                    ]);
+                    cell_of_tri.push(c);
+                }
+                Ok(())
+            })?;
+        }
+        // group labels from a cell array named `group`
+        let group_arr = p.data.cell.iter().find_map(|a| match a {
+            Attribute::DataArray(d) if d.name == "group" => d.data.clone().cast_into::<i64>(),
+            _ => None,
+        });
+        match group_arr {
+            Some(g) if g.len() == cell => {
+                groups_raw.extend(cell_of_tri.iter().map(|&c| g[c]));
+            }
+            _ => {
+                have_groups = false;
+                groups_raw.extend(std::iter::repeat(0).take(triangles.len() - tri_before));
+            }
+        }
+    }
+    if triangles.is_empty() {
+        if !saw_other.is_empty() {
+            return Err(ReadError::NoPolygons {
+                format,
+                what: saw_other.join(" and "),
+            });
+        }
+        return Err(ReadError::ZeroTriangles);
+    }
+    let mut surface = Surface::new(vertices, triangles);
+    if have_groups {
+        let mut ids: Vec<i64> = groups_raw.clone();
+        ids.sort_unstable();
+        ids.dedup();
+        if ids.len() > 1 || ids.first().is_some_and(|&g| g != 0) {
+            surface.groups = ids.iter().map(|g| format!("group{g}")).collect();
+            surface.face_group = groups_raw
+                .iter()
+                .map(|g| ids.binary_search(g).map(|i| i as u32).unwrap_or(0))
+                .collect();
+        }
+    }
+    surface.remove_unused_vertices();
+    Ok(surface)
+}
+
+fn for_each_cell(
+    v: VertexNumbers,
+    mut f: impl FnMut(&[u64]) -> Result<(), ReadError>,
+) -> Result<(), ReadError> {
+    match v {
+        VertexNumbers::Legacy { vertices, .. } => {
+            let mut i = 0usize;
+            let mut ids = Vec::new();
+            while i < vertices.len() {
+                let n = vertices[i] as usize;
+                let end = i + 1 + n;
+                if end > vertices.len() {
+                    return Err(ReadError::Format {
+                        format: "legacy VTK",
+                        msg: "the polygon list ends inside a polygon".into(),
+                    });
+                }
+                ids.clear();
+                ids.extend(vertices[i + 1..end].iter().map(|&x| x as u64));
+                f(&ids)?;
+                i = end;
+            }
+        }
+        VertexNumbers::XML {
+            connectivity,
+            offsets,
+        } => {
+            let mut start = 0usize;
+            for &o in &offsets {
+                let o = o as usize;
+                if o < start || o > connectivity.len() {
+                    return Err(ReadError::Format {
+                        format: "VTK XML",
+                        msg: "polygon offsets are not increasing or run past the connectivity".into(),
+                    });
+                }
+                f(&connectivity[start..o])?;
+                start = o;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Build the vtkio model of a surface (points f64, triangles, `group` cell
+/// array, plus any extra cell arrays given).
+pub fn to_vtk(s: &Surface, title: &str) -> Vtk {
+    let points: Vec<f64> = s.vertices.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+    let connectivity: Vec<u64> = s
+        .triangles
+        .iter()
+        .flat_map(|t| t.iter().map(|&v| v as u64))
+        .collect();
+    let offsets: Vec<u64> = (1..=s.triangles.len() as u64).map(|i| 3 * i).collect();
+    let groups: Vec<i32> = s.face_group.iter().map(|&g| g as i32).collect();
+    Vtk {
+        version: Version::new((1, 0)),
+        title: title.to_string(),
+        byte_order: ByteOrder::LittleEndian,
+        file_path: None,
+        data: DataSet::inline(PolyDataPiece {
+            points: IOBuffer::F64(points),
+            polys: Some(VertexNumbers::XML {
+                connectivity,
+                offsets,
+            }),
+            data: Attributes {
+                point: vec![],
+                cell: vec![Attribute::scalars("group", 1).with_data(groups)],
+            },
+            ..Default::default()
+        }),
+    }
+}
+
+/// Write a `.vtp` (VTK XML PolyData) surface.
+pub fn write_vtp(s: &Surface, w: impl std::io::Write) -> Result<(), vtkio::Error> {
+    to_vtk(s, "surface written by pipeline (units: cm)").write_xml(w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vtp_round_trip_keeps_geometry_and_groups() {
+        let mut cube = crate::samples::test_cube();
+        cube.groups = vec!["a".into(), "b".into()];
+        cube.face_group[5] = 1;
+        let mut buf = Vec::new();
+        write_vtp(&cube, &mut buf).unwrap();
+        let back = read_xml(&buf).unwrap();
+        assert_eq!(back.vertices, cube.vertices);
+        assert_eq!(back.triangles, cube.triangles);
+        assert_eq!(back.group_face_counts(), vec![11, 1]);
+    }
+
+    #[test]
+    fn legacy_polygons_are_fanned() {
+        let text = b"# vtk DataFile Version 2.0\nquad\nASCII\nDATASET POLYDATA\nPOINTS 4 float\n0 0 0 1 0 0 1 1 0 0 1 0\nPOLYGONS 1 5\n4 0 1 2 3\n";
+        let s = read_legacy(text).unwrap();
+        assert_eq!(s.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+    }
+
+    #[test]
+    fn legacy_index_out_of_range_names_the_cell() {
+        let text = b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 1 1 0\nPOLYGONS 2 8\n3 0 1 2\n3 0 1 7\n";
+        let e = read_legacy(text).unwrap_err();
+        assert_eq!(
+            e,
+            ReadError::IndexOutOfRange {
+                cell: Place::Cell(1),
+                index: 7,
+                points: 3
+            }
+        );
+    }
+}

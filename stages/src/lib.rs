@@ -1,0 +1,17 @@
+//! The computations of the intestinal digital-twin pipeline.
+//!
+//! One module per stage, named as on the command line (`ingest`, `repair`,
+//! …), plus the shared mesh types, file formats and geometry helpers they
+//! exchange. Nothing here knows about the command line, the cache or where
+//! files live: every function takes data and parameters and returns data and
+//! a report, or a typed error carrying the evidence.
+
+pub mod ingest;
+pub mod io;
+pub mod measure;
+pub mod mesh;
+pub mod repair;
+pub mod samples;
+pub mod topology;
+
+pub use mesh::Surface;

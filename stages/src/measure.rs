@@ -1,0 +1,89 @@
+//! Size measurements that need no orientation or topology: the tube radius
+//! of a raw surface, used to infer units and to tell holes from tube ends.
+
+use crate::mesh::Surface;
+use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::shape::TriMesh;
+
+/// Estimate the radius of a tube-like surface.
+///
+/// From up to `samples` faces spread over the surface, rays are cast along
+/// both senses of the face normal (the surface need not be oriented yet); a
+/// ray along the inward normal crosses the lumen through the axis and hits
+/// the opposite wall after one diameter. The median of all hit distances,
+/// halved, is the estimate. Rays leaving the tube find nothing, and hits on
+/// neighbouring limbs are a minority, so the median is robust. Returns
+/// `None` when no ray hits anything (a flat sheet).
+pub fn estimate_tube_radius(s: &Surface, samples: usize) -> Option<f64> {
+    let n = s.triangles.len();
+    if n == 0 {
+        return None;
+    }
+    let verts: Vec<PPoint<f64>> = s
+        .vertices
+        .iter()
+        .map(|p| PPoint::new(p.x, p.y, p.z))
+        .collect();
+    let mesh = TriMesh::new(verts, s.triangles.clone()).ok()?;
+    let diag = s.bounding_box()?.diagonal();
+    let eps = 1e-7 * diag;
+    let step = (n / samples.max(1)).max(1);
+    let mut hits = Vec::with_capacity(2 * n.min(samples) + 2);
+    let mut f = step / 2;
+    while f < n {
+        let nrm = s.face_normal_scaled(f);
+        let len = nrm.norm();
+        if len > 0.0 && len.is_finite() {
+            let d = nrm / len;
+            let [a, b, c] = s.triangle_points(f);
+            let centre = (a.coords + b.coords + c.coords) / 3.0;
+            for sign in [1.0, -1.0] {
+                let dir = PVector::new(d.x * sign, d.y * sign, d.z * sign);
+                let origin = PPoint::new(centre.x, centre.y, centre.z) + dir * eps;
+                if let Some(t) = mesh.cast_local_ray(&Ray::new(origin, dir), 2.0 * diag, false) {
+                    let t = t + eps;
+                    if t > 100.0 * eps {
+                        hits.push(t);
+                    }
+                }
+            }
+        }
+        f += step;
+    }
+    if hits.is_empty() {
+        return None;
+    }
+    hits.sort_by(f64::total_cmp);
+    Some(0.5 * hits[hits.len() / 2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::{generate, Shape};
+
+    #[test]
+    fn radius_of_samples_within_ten_percent() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let s = generate(&p).unwrap();
+            let r = estimate_tube_radius(&s.surface, 1500).unwrap();
+            assert!((r / p.radius - 1.0).abs() < 0.1, "{shape:?}: {r} vs {}", p.radius);
+        }
+    }
+
+    #[test]
+    fn flat_sheet_has_no_radius() {
+        let s = Surface::new(
+            vec![
+                nalgebra::Point3::new(0.0, 0.0, 0.0),
+                nalgebra::Point3::new(1.0, 0.0, 0.0),
+                nalgebra::Point3::new(0.0, 1.0, 0.0),
+                nalgebra::Point3::new(1.0, 1.0, 0.0),
+            ],
+            vec![[0, 1, 2], [1, 3, 2]],
+        );
+        assert_eq!(estimate_tube_radius(&s, 100), None);
+    }
+}

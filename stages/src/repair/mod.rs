@@ -1,0 +1,512 @@
+//! repair: turn a raw segmentation surface into a clean, consistently and
+//! outward oriented surface that is watertight except for the tube's own
+//! openings.
+//!
+//! Steps, in order (each counted in [`RepairReport`]):
+//! 1. weld vertices closer than `weld_tolerance` × mean edge length;
+//! 2. drop faces with repeated corners, collapse zero-area slivers, drop
+//!    duplicate faces;
+//! 3. keep the largest edge-connected component (by area), report the rest;
+//! 4. orient consistently, report non-manifold edges and conflicts;
+//! 5. fill holes whose perimeter is small against the tube's circumference
+//!    (openings of the tube itself are left alone);
+//! 6. point the faces outward (signed volume with the openings closed);
+//! 7. Taubin λ|μ smoothing with the boundary held fixed.
+
+mod faces;
+mod holes;
+mod orient;
+mod smooth;
+mod weld;
+
+pub use holes::loop_perimeter;
+pub use orient::closed_signed_volume;
+pub use smooth::taubin;
+pub use weld::weld_map;
+
+use crate::measure::estimate_tube_radius;
+use crate::mesh::Surface;
+use crate::topology::{boundary_loops, face_components, EdgeMap};
+use serde::Serialize;
+use std::f64::consts::PI;
+
+/// Repair switches; see `templates/defaults.toml` for their documentation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RepairParams {
+    /// Weld tolerance relative to the mean edge length (0: exact only).
+    pub weld_tolerance: f64,
+    /// Keep only the largest component.
+    pub keep_largest: bool,
+    pub fill_holes: bool,
+    /// Loops with at most this many edges may be filled.
+    pub max_hole_edges: usize,
+    /// A loop whose perimeter reaches this fraction of the tube's
+    /// circumference is a tube opening, never filled.
+    pub opening_fraction: f64,
+    pub smooth_iterations: usize,
+    pub smooth_lambda: f64,
+    pub smooth_mu: f64,
+}
+
+impl Default for RepairParams {
+    fn default() -> Self {
+        RepairParams {
+            weld_tolerance: 1e-3,
+            keep_largest: true,
+            fill_holes: true,
+            max_hole_edges: 200,
+            opening_fraction: 0.5,
+            smooth_iterations: 10,
+            smooth_lambda: 0.5,
+            smooth_mu: -0.53,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum RepairError {
+    #[error("`{name}` = {value} is out of range: {why}")]
+    BadParameter {
+        name: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+    #[error("nothing is left of the surface after removing {removed} degenerate and duplicate faces")]
+    NothingLeft { removed: usize },
+}
+
+/// A component that was dropped.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct DroppedComponent {
+    pub faces: usize,
+    pub area_cm2: f64,
+}
+
+/// A boundary loop after repair.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct LoopInfo {
+    pub edges: usize,
+    pub perimeter_cm: f64,
+    /// "opening" (left for the open stage), "filled", or "left-open" (a hole
+    /// too large to fill by the parameters).
+    pub kind: &'static str,
+}
+
+/// Counts of everything repair changed, written as `repair_report.json`.
+#[derive(Debug, Clone, Serialize, PartialEq, Default)]
+pub struct RepairReport {
+    pub input_vertices: usize,
+    pub input_triangles: usize,
+    pub weld_tolerance_cm: f64,
+    pub welded_vertices: usize,
+    pub degenerate_faces_removed: usize,
+    pub slivers_collapsed: usize,
+    pub duplicate_faces_removed: usize,
+    pub components: usize,
+    pub dropped_components: Vec<DroppedComponent>,
+    pub non_manifold_edges: usize,
+    pub orientation_conflicts: usize,
+    pub orientation_patches: usize,
+    pub faces_flipped: usize,
+    pub flipped_to_outward: bool,
+    pub tube_radius_cm: Option<f64>,
+    pub holes_filled: usize,
+    pub hole_faces_added: usize,
+    pub loops: Vec<LoopInfo>,
+    pub unused_vertices_removed: usize,
+    pub smoothing_iterations: usize,
+    pub max_smoothing_displacement_cm: f64,
+    pub output_vertices: usize,
+    pub output_triangles: usize,
+    pub boundary_edges: usize,
+    pub watertight: bool,
+    pub signed_volume_cm3: f64,
+}
+
+fn check(p: &RepairParams) -> Result<(), RepairError> {
+    let bad = |name, value, why| Err(RepairError::BadParameter { name, value, why });
+    if !(p.weld_tolerance >= 0.0 && p.weld_tolerance < 0.5) {
+        return bad("repair.weld_tolerance", p.weld_tolerance, "must be in [0, 0.5)");
+    }
+    if !(p.opening_fraction > 0.0 && p.opening_fraction.is_finite()) {
+        return bad("repair.opening_fraction", p.opening_fraction, "must be positive");
+    }
+    if !(p.smooth_lambda > 0.0 && p.smooth_lambda < 1.0) {
+        return bad("repair.smooth_lambda", p.smooth_lambda, "must be in (0, 1)");
+    }
+    if !(p.smooth_mu < -p.smooth_lambda && p.smooth_mu > -1.0) {
+        return bad(
+            "repair.smooth_mu",
+            p.smooth_mu,
+            "must be in (-1, -smooth_lambda) so that smoothing does not shrink the tube",
+        );
+    }
+    Ok(())
+}
+
+/// Repair `s` in place.
+pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairError> {
+    check(p)?;
+    let mut r = RepairReport {
+        input_vertices: s.vertices.len(),
+        input_triangles: s.triangles.len(),
+        ..Default::default()
+    };
+
+    // 1. weld
+    let mean_edge = s.mean_edge_length();
+    let tol = p.weld_tolerance * mean_edge;
+    r.weld_tolerance_cm = tol;
+    let (map, merged) = weld_map(&s.vertices, tol);
+    r.welded_vertices = merged;
+    if merged > 0 {
+        for t in &mut s.triangles {
+            for v in t.iter_mut() {
+                *v = map[*v as usize];
+            }
+        }
+    }
+
+    // 2. degenerate faces, slivers, duplicates
+    let area_eps = 1e-12 * mean_edge * mean_edge;
+    for _ in 0..8 {
+        let rep = faces::repeated_vertex_faces(s);
+        let n_rep = rep.iter().filter(|&&d| d).count();
+        if n_rep > 0 {
+            let keep: Vec<bool> = rep.iter().map(|d| !d).collect();
+            s.retain_faces(&keep);
+            r.degenerate_faces_removed += n_rep;
+        }
+        let slivers = faces::zero_area_faces(s, area_eps);
+        if slivers.is_empty() {
+            break;
+        }
+        // collapse the shortest edge of each sliver onto its lower vertex
+        let mut map: Vec<u32> = (0..s.vertices.len() as u32).collect();
+        for (_, [a, b]) in &slivers {
+            let (ra, rb) = (resolve(&map, *a), resolve(&map, *b));
+            if ra != rb {
+                let (lo, hi) = if ra < rb { (ra, rb) } else { (rb, ra) };
+                map[hi as usize] = lo;
+                r.slivers_collapsed += 1;
+            }
+        }
+        for t in &mut s.triangles {
+            for v in t.iter_mut() {
+                *v = resolve(&map, *v);
+            }
+        }
+    }
+    let dup = faces::duplicate_faces(s);
+    let n_dup = dup.iter().filter(|&&d| d).count();
+    if n_dup > 0 {
+        let keep: Vec<bool> = dup.iter().map(|d| !d).collect();
+        s.retain_faces(&keep);
+        r.duplicate_faces_removed = n_dup;
+    }
+    if s.triangles.is_empty() {
+        return Err(RepairError::NothingLeft {
+            removed: r.degenerate_faces_removed + r.duplicate_faces_removed,
+        });
+    }
+
+    // 3. components
+    let em = EdgeMap::build(&s.triangles);
+    let (comp, n_comp) = face_components(&em, s.triangles.len());
+    r.components = n_comp;
+    if n_comp > 1 && p.keep_largest {
+        let mut area = vec![0.0; n_comp];
+        let mut count = vec![0usize; n_comp];
+        for f in 0..s.triangles.len() {
+            area[comp[f] as usize] += s.face_area(f);
+            count[comp[f] as usize] += 1;
+        }
+        let main = (0..n_comp)
+            .max_by(|&a, &b| area[a].total_cmp(&area[b]).then(b.cmp(&a)))
+            .unwrap_or(0);
+        let mut dropped: Vec<DroppedComponent> = (0..n_comp)
+            .filter(|&c| c != main)
+            .map(|c| DroppedComponent {
+                faces: count[c],
+                area_cm2: area[c],
+            })
+            .collect();
+        dropped.sort_by(|a, b| b.area_cm2.total_cmp(&a.area_cm2));
+        r.dropped_components = dropped;
+        let keep: Vec<bool> = comp.iter().map(|&c| c as usize == main).collect();
+        s.retain_faces(&keep);
+    }
+
+    // 4. orientation
+    let em = EdgeMap::build(&s.triangles);
+    r.non_manifold_edges = em.non_manifold_edge_count();
+    let o = orient::make_consistent(s);
+    r.orientation_conflicts = o.conflicts;
+    r.orientation_patches = o.patches;
+    r.faces_flipped = o.flipped;
+
+    // 5. holes
+    let radius = estimate_tube_radius(s, 2000);
+    r.tube_radius_cm = radius;
+    let loops = boundary_loops(&s.triangles);
+    let circumference = radius.map(|x| 2.0 * PI * x).unwrap_or(f64::INFINITY);
+    let mut open_loops = Vec::new();
+    let em = EdgeMap::build(&s.triangles);
+    for lp in &loops {
+        let per = loop_perimeter(s, lp);
+        let opening = per >= p.opening_fraction * circumference;
+        let kind = if opening {
+            "opening"
+        } else if p.fill_holes && lp.len() <= p.max_hole_edges {
+            "filled"
+        } else {
+            "left-open"
+        };
+        if kind == "filled" {
+            let group = group_next_to(s, &em, lp);
+            r.hole_faces_added += holes::fill(s, lp, group);
+            r.holes_filled += 1;
+        } else {
+            open_loops.push(lp.clone());
+        }
+        r.loops.push(LoopInfo {
+            edges: lp.len(),
+            perimeter_cm: per,
+            kind,
+        });
+    }
+
+    // 6. outward
+    if closed_signed_volume(s, &open_loops) < 0.0 {
+        orient::flip_all(s);
+        r.flipped_to_outward = true;
+        // loops follow face orientation: reverse them too
+        for lp in &mut open_loops {
+            lp.reverse();
+        }
+    }
+    r.unused_vertices_removed = s.remove_unused_vertices();
+
+    // 7. smoothing, boundary fixed
+    let mut fixed = vec![false; s.vertices.len()];
+    let em = EdgeMap::build(&s.triangles);
+    for e in 0..em.len() {
+        if em.valence(e) != 2 {
+            for &v in &em.edges[e] {
+                fixed[v as usize] = true;
+            }
+        }
+    }
+    let before = s.vertices.clone();
+    smooth::taubin(
+        &mut s.vertices,
+        &s.triangles,
+        &fixed,
+        p.smooth_iterations,
+        p.smooth_lambda,
+        p.smooth_mu,
+    );
+    r.smoothing_iterations = p.smooth_iterations;
+    r.max_smoothing_displacement_cm = before
+        .iter()
+        .zip(&s.vertices)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+
+    r.output_vertices = s.vertices.len();
+    r.output_triangles = s.triangles.len();
+    r.boundary_edges = em.boundary_edge_count();
+    r.watertight = r.boundary_edges == 0 && em.non_manifold_edge_count() == 0;
+    r.signed_volume_cm3 = closed_signed_volume(s, &boundary_loops(&s.triangles));
+    Ok(r)
+}
+
+fn resolve(map: &[u32], mut v: u32) -> u32 {
+    while map[v as usize] != v {
+        v = map[v as usize];
+    }
+    v
+}
+
+/// Group of the face on the first edge of a boundary loop.
+fn group_next_to(s: &Surface, em: &EdgeMap, lp: &[u32]) -> u32 {
+    let (a, b) = (lp[0], lp[1 % lp.len()]);
+    let key = if a < b { [a, b] } else { [b, a] };
+    em.edges
+        .binary_search(&key)
+        .ok()
+        .and_then(|e| em.half_edges(e).first().copied())
+        .map(|h| s.face_group[(h / 3) as usize])
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::{generate, SampleParams, Shape};
+    use nalgebra::Point3;
+
+    fn unweld(s: &Surface) -> Surface {
+        // STL-like soup: every corner its own vertex, jittered below tolerance
+        let mut v = Vec::new();
+        let mut t = Vec::new();
+        for (f, tri) in s.triangles.iter().enumerate() {
+            let mut nt = [0u32; 3];
+            for k in 0..3 {
+                let mut p = s.vertices[tri[k] as usize];
+                p.x += 1e-7 * ((f * 3 + k) % 5) as f64;
+                nt[k] = v.len() as u32;
+                v.push(p);
+            }
+            t.push(nt);
+        }
+        Surface::new(v, t)
+    }
+
+    #[test]
+    fn weld_orient_and_fill_give_expected_counts() {
+        let p = Shape::Colon.defaults();
+        let clean = generate(&SampleParams { length: 10.0, ..p }).unwrap().surface;
+        let nv = clean.vertices.len();
+        let nt = clean.triangles.len();
+        let mut s = unweld(&clean);
+        // flip 7 faces, remove a fan of 6 faces around one interior vertex
+        // (a hole of 6 edges), add a duplicate and a degenerate face
+        for f in [3usize, 100, 101, 500, 777, 1200, 2000] {
+            s.triangles[f].swap(0, 1);
+        }
+        let welded_soup = {
+            let (m, _) = weld_map(&s.vertices, 1e-5);
+            m
+        };
+        let target_vertex = welded_soup[s.triangles[3000][0] as usize];
+        let around: Vec<bool> = s
+            .triangles
+            .iter()
+            .map(|t| !t.iter().any(|&v| welded_soup[v as usize] == target_vertex))
+            .collect();
+        let removed = around.iter().filter(|&&k| !k).count();
+        assert_eq!(removed, 6);
+        s.retain_faces(&around);
+        let d = s.triangles[10];
+        s.triangles.push(d);
+        s.face_group.push(0);
+        s.triangles.push([d[0], d[0], d[1]]);
+        s.face_group.push(0);
+        // a small floating triangle: a second component
+        let base = s.vertices.len() as u32;
+        s.vertices.extend([
+            Point3::new(100.0, 0.0, 0.0),
+            Point3::new(101.0, 0.0, 0.0),
+            Point3::new(100.0, 1.0, 0.0),
+        ]);
+        s.triangles.push([base, base + 1, base + 2]);
+        s.face_group.push(0);
+
+        let rep = repair(
+            &mut s,
+            &RepairParams {
+                smooth_iterations: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(rep.welded_vertices, 3 * nt - nv);
+        assert_eq!(rep.duplicate_faces_removed, 1);
+        assert_eq!(rep.degenerate_faces_removed, 1);
+        assert_eq!(rep.components, 2);
+        assert_eq!(rep.dropped_components.len(), 1);
+        assert_eq!(rep.dropped_components[0].faces, 1);
+        assert_eq!(rep.holes_filled, 1);
+        assert_eq!(rep.hole_faces_added, 6);
+        assert_eq!(rep.orientation_conflicts, 0);
+        assert!(rep.watertight, "{rep:?}");
+        assert_eq!(rep.non_manifold_edges, 0);
+        let em = EdgeMap::build(&s.triangles);
+        assert!(em.is_consistently_oriented_with(&s.triangles));
+        assert!(rep.signed_volume_cm3 > 0.0);
+        // one vertex lost to the hole, one gained as the fan centre
+        assert_eq!(s.vertices.len(), nv);
+        assert_eq!(s.triangles.len(), nt);
+    }
+
+    #[test]
+    fn inward_surface_is_turned_outward_and_open_ends_stay_open() {
+        let p = SampleParams {
+            capped: false,
+            ..Shape::CLoop.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        orient::flip_all(&mut s);
+        let rep = repair(&mut s, &RepairParams::default()).unwrap();
+        assert!(rep.flipped_to_outward);
+        assert_eq!(rep.holes_filled, 0);
+        assert_eq!(rep.loops.iter().filter(|l| l.kind == "opening").count(), 2);
+        assert!(rep.signed_volume_cm3 > 0.0);
+    }
+
+    #[test]
+    fn smoothing_keeps_mean_radius_of_noisy_tube_within_one_percent() {
+        let p = SampleParams {
+            capped: false,
+            noise: 0.02,
+            seed: 7,
+            ..Shape::Colon.defaults()
+        };
+        let sample = generate(&p).unwrap();
+        let mut s = sample.surface.clone();
+        let radius_dev = |s: &Surface| {
+            let rs: Vec<f64> = s
+                .vertices
+                .iter()
+                .filter(|v| v.x > 2.0 && v.x < p.length - 2.0)
+                .map(|v| (v.y * v.y + v.z * v.z).sqrt())
+                .collect();
+            let mean = rs.iter().sum::<f64>() / rs.len() as f64;
+            let sd = (rs.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / rs.len() as f64).sqrt();
+            (mean, sd)
+        };
+        let (_, sd0) = radius_dev(&s);
+        let rep = repair(
+            &mut s,
+            &RepairParams {
+                smooth_iterations: 20,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let (mean, sd) = radius_dev(&s);
+        assert!((mean / p.radius - 1.0).abs() < 0.01, "mean radius {mean}");
+        assert!(sd < 0.5 * sd0, "noise not reduced: {sd0} -> {sd}");
+        assert_eq!(rep.smoothing_iterations, 20);
+    }
+
+    #[test]
+    fn repair_is_idempotent_on_its_own_output() {
+        let p = Shape::ULoop.defaults();
+        let mut s = generate(&p).unwrap().surface;
+        let params = RepairParams {
+            smooth_iterations: 0,
+            ..Default::default()
+        };
+        repair(&mut s, &params).unwrap();
+        let once = s.clone();
+        let rep = repair(&mut s, &params).unwrap();
+        assert_eq!(s, once);
+        assert_eq!(rep.welded_vertices + rep.faces_flipped + rep.holes_filled, 0);
+    }
+
+    #[test]
+    fn bad_parameters_are_refused() {
+        let mut s = crate::samples::test_cube();
+        let e = repair(
+            &mut s,
+            &RepairParams {
+                smooth_mu: -0.4,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, RepairError::BadParameter { name: "repair.smooth_mu", .. }));
+    }
+}

@@ -1,0 +1,622 @@
+//! Idealised lumen surfaces: the geometries of the reference experiments and
+//! of the tests, each with its analytic centreline.
+//!
+//! A surface is swept by placing circles along the centreline in a
+//! rotation-minimising frame (double reflection, Wang et al. 2008), so the
+//! triangulation does not twist on curved or non-planar tubes. Ends are
+//! either open or capped by flat discs, as segmentations cap them.
+
+use crate::mesh::Surface;
+use nalgebra::{Point3, Vector3};
+use std::f64::consts::PI;
+
+/// The shapes `pipeline sample` generates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Shape {
+    /// Straight tube along +x (the colon of the reference experiments).
+    Colon,
+    /// Planar arc (duodenum-like C).
+    CLoop,
+    /// Two parallel limbs joined by a half circle, a small gap apart.
+    ULoop,
+    /// Helical tube (non-planar, constant curvature and torsion).
+    Helix,
+}
+
+impl Shape {
+    pub const ALL: [Shape; 4] = [Shape::Colon, Shape::CLoop, Shape::ULoop, Shape::Helix];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Shape::Colon => "colon",
+            Shape::CLoop => "c-loop",
+            Shape::ULoop => "u-loop",
+            Shape::Helix => "helix",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Shape> {
+        Shape::ALL.into_iter().find(|k| k.name() == s)
+    }
+
+    pub fn describe(self) -> &'static str {
+        match self {
+            Shape::Colon => "straight tube along +x (default L 50 cm, Ø 5 cm)",
+            Shape::CLoop => "planar 270° arc, duodenum-like (default Ø 2.8 cm, bend radius 4 cm)",
+            Shape::ULoop => "two parallel limbs joined by a half circle, lumens 1 cm apart",
+            Shape::Helix => "helical tube, 1.5 turns (non-planar: curvature and torsion)",
+        }
+    }
+
+    /// Default parameters of each shape (cm).
+    pub fn defaults(self) -> SampleParams {
+        let base = SampleParams {
+            shape: self,
+            radius: 2.5,
+            length: 50.0,
+            bend_radius: 4.0,
+            angle_deg: 270.0,
+            gap: 1.0,
+            pitch: 6.0,
+            turns: 1.5,
+            capped: true,
+            edge: 0.25,
+            noise: 0.0,
+            seed: 1,
+        };
+        match self {
+            Shape::Colon => base,
+            Shape::CLoop => SampleParams {
+                radius: 1.4,
+                edge: 0.15,
+                ..base
+            },
+            Shape::ULoop => SampleParams {
+                radius: 1.5,
+                length: 10.0,
+                edge: 0.15,
+                ..base
+            },
+            Shape::Helix => SampleParams {
+                radius: 1.0,
+                bend_radius: 4.0,
+                edge: 0.12,
+                ..base
+            },
+        }
+    }
+}
+
+/// Parameters of a generated tube; lengths in cm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleParams {
+    pub shape: Shape,
+    /// Lumen radius.
+    pub radius: f64,
+    /// Colon: tube length. U-loop: length of each straight limb.
+    pub length: f64,
+    /// C-loop: radius of the arc. Helix: radius of the helix.
+    pub bend_radius: f64,
+    /// C-loop: angle swept by the arc, degrees.
+    pub angle_deg: f64,
+    /// U-loop: distance between the two limbs' lumen surfaces.
+    pub gap: f64,
+    /// Helix: rise per turn.
+    pub pitch: f64,
+    /// Helix: number of turns.
+    pub turns: f64,
+    /// Close both ends with flat discs.
+    pub capped: bool,
+    /// Target triangle edge length.
+    pub edge: f64,
+    /// Amplitude of the uniform random offset added to every coordinate.
+    pub noise: f64,
+    /// Seed of the noise.
+    pub seed: u64,
+}
+
+/// Why a set of sample parameters cannot make a tube.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SampleError {
+    #[error("`{name}` must be a positive finite number, got {value}")]
+    NotPositive { name: &'static str, value: f64 },
+    #[error("`edge` {edge} cm is too coarse for radius {radius} cm: use at most {max:.3} cm")]
+    TooCoarse { edge: f64, radius: f64, max: f64 },
+    #[error("`edge` {edge} cm would make {triangles} triangles; use a coarser edge (limit 20 million)")]
+    TooFine { edge: f64, triangles: f64 },
+    #[error("the bend radius {bend} cm must exceed the tube radius {radius} cm, or the tube folds through itself")]
+    BendTooTight { bend: f64, radius: f64 },
+    #[error("the helix pitch {pitch} cm must exceed the tube diameter {diameter} cm, or the turns overlap")]
+    PitchTooSmall { pitch: f64, diameter: f64 },
+}
+
+/// The analytic centreline of a sample, parametrised by arc length.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Centreline {
+    Straight {
+        length: f64,
+    },
+    Arc {
+        bend: f64,
+        angle: f64,
+    },
+    U {
+        limb: f64,
+        bend: f64,
+    },
+    Helix {
+        radius: f64,
+        pitch: f64,
+        turns: f64,
+    },
+}
+
+impl Centreline {
+    pub fn of(p: &SampleParams) -> Centreline {
+        match p.shape {
+            Shape::Colon => Centreline::Straight { length: p.length },
+            Shape::CLoop => Centreline::Arc {
+                bend: p.bend_radius,
+                angle: p.angle_deg.to_radians(),
+            },
+            Shape::ULoop => Centreline::U {
+                limb: p.length,
+                bend: p.radius + 0.5 * p.gap,
+            },
+            Shape::Helix => Centreline::Helix {
+                radius: p.bend_radius,
+                pitch: p.pitch,
+                turns: p.turns,
+            },
+        }
+    }
+
+    pub fn length(&self) -> f64 {
+        match *self {
+            Centreline::Straight { length } => length,
+            Centreline::Arc { bend, angle } => bend * angle,
+            Centreline::U { limb, bend } => 2.0 * limb + PI * bend,
+            Centreline::Helix {
+                radius,
+                pitch,
+                turns,
+            } => turns * (4.0 * PI * PI * radius * radius + pitch * pitch).sqrt(),
+        }
+    }
+
+    /// Point and unit tangent at arc length `s`.
+    pub fn eval(&self, s: f64) -> (Point3<f64>, Vector3<f64>) {
+        match *self {
+            Centreline::Straight { .. } => (Point3::new(s, 0.0, 0.0), Vector3::x()),
+            Centreline::Arc { bend, .. } => {
+                // starts at (0, -bend) heading +x, turning left about (0,0)
+                let a = s / bend - PI / 2.0;
+                (
+                    Point3::new(bend * a.cos(), bend * a.sin(), 0.0),
+                    Vector3::new(-a.sin(), a.cos(), 0.0),
+                )
+            }
+            Centreline::U { limb, bend } => {
+                if s <= limb {
+                    (Point3::new(s, 0.0, 0.0), Vector3::x())
+                } else if s <= limb + PI * bend {
+                    let a = (s - limb) / bend - PI / 2.0;
+                    (
+                        Point3::new(limb + bend * a.cos(), bend + bend * a.sin(), 0.0),
+                        Vector3::new(-a.sin(), a.cos(), 0.0),
+                    )
+                } else {
+                    let d = s - limb - PI * bend;
+                    (Point3::new(limb - d, 2.0 * bend, 0.0), -Vector3::x())
+                }
+            }
+            Centreline::Helix { radius, pitch, .. } => {
+                let c = pitch / (2.0 * PI);
+                let k = (radius * radius + c * c).sqrt();
+                let t = s / k;
+                (
+                    Point3::new(radius * t.cos(), radius * t.sin(), c * t),
+                    Vector3::new(-radius * t.sin(), radius * t.cos(), c) / k,
+                )
+            }
+        }
+    }
+
+    /// Curvature κ at arc length `s`.
+    pub fn curvature(&self, s: f64) -> f64 {
+        match *self {
+            Centreline::Straight { .. } => 0.0,
+            Centreline::Arc { bend, .. } => 1.0 / bend,
+            Centreline::U { limb, bend } => {
+                if s > limb && s < limb + PI * bend {
+                    1.0 / bend
+                } else {
+                    0.0
+                }
+            }
+            Centreline::Helix { radius, pitch, .. } => {
+                let c = pitch / (2.0 * PI);
+                radius / (radius * radius + c * c)
+            }
+        }
+    }
+
+    /// Distance from `p` to the centreline (dense sampling plus local
+    /// refinement; accurate to ~1e-9 of the length).
+    pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        let len = self.length();
+        let n = 2000;
+        let mut best = (f64::INFINITY, 0.0);
+        for i in 0..=n {
+            let s = len * i as f64 / n as f64;
+            let d = (self.eval(s).0 - p).norm();
+            if d < best.0 {
+                best = (d, s);
+            }
+        }
+        // golden-section refinement around the best sample
+        let (mut a, mut b) = ((best.1 - len / n as f64).max(0.0), (best.1 + len / n as f64).min(len));
+        let g = 0.5 * (5f64.sqrt() - 1.0);
+        for _ in 0..60 {
+            let c = b - g * (b - a);
+            let d = a + g * (b - a);
+            if (self.eval(c).0 - p).norm() < (self.eval(d).0 - p).norm() {
+                b = d;
+            } else {
+                a = c;
+            }
+        }
+        (self.eval(0.5 * (a + b)).0 - p).norm().min(best.0)
+    }
+}
+
+/// A generated tube and its analytic centreline.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    pub surface: Surface,
+    pub centreline: Centreline,
+    pub params: SampleParams,
+}
+
+fn check(p: &SampleParams) -> Result<(), SampleError> {
+    let pos = |name, value: f64| {
+        if value > 0.0 && value.is_finite() {
+            Ok(())
+        } else {
+            Err(SampleError::NotPositive { name, value })
+        }
+    };
+    pos("radius", p.radius)?;
+    pos("edge", p.edge)?;
+    match p.shape {
+        Shape::Colon => pos("length", p.length)?,
+        Shape::CLoop => {
+            pos("bend_radius", p.bend_radius)?;
+            pos("angle_deg", p.angle_deg)?;
+            if p.bend_radius <= p.radius {
+                return Err(SampleError::BendTooTight {
+                    bend: p.bend_radius,
+                    radius: p.radius,
+                });
+            }
+        }
+        Shape::ULoop => {
+            pos("length", p.length)?;
+            pos("gap", p.gap)?;
+        }
+        Shape::Helix => {
+            pos("bend_radius", p.bend_radius)?;
+            pos("pitch", p.pitch)?;
+            pos("turns", p.turns)?;
+            if p.bend_radius <= p.radius {
+                return Err(SampleError::BendTooTight {
+                    bend: p.bend_radius,
+                    radius: p.radius,
+                });
+            }
+            if p.pitch <= 2.0 * p.radius {
+                return Err(SampleError::PitchTooSmall {
+                    pitch: p.pitch,
+                    diameter: 2.0 * p.radius,
+                });
+            }
+        }
+    }
+    if !(p.noise >= 0.0 && p.noise.is_finite()) {
+        return Err(SampleError::NotPositive {
+            name: "noise",
+            value: p.noise,
+        });
+    }
+    let max = 2.0 * PI * p.radius / 8.0;
+    if p.edge > max {
+        return Err(SampleError::TooCoarse {
+            edge: p.edge,
+            radius: p.radius,
+            max,
+        });
+    }
+    let len = Centreline::of(p).length();
+    let tris = 2.0 * (2.0 * PI * p.radius / p.edge) * (len / p.edge);
+    if tris > 2.0e7 {
+        return Err(SampleError::TooFine {
+            edge: p.edge,
+            triangles: tris,
+        });
+    }
+    Ok(())
+}
+
+/// Generate the lumen surface of a sample.
+pub fn generate(p: &SampleParams) -> Result<Sample, SampleError> {
+    check(p)?;
+    let cl = Centreline::of(p);
+    let len = cl.length();
+    let segments = ((2.0 * PI * p.radius / p.edge).round() as usize).max(8);
+    // rings at a spacing matching the circumferential edge, so triangles are
+    // close to equilateral
+    let h = 2.0 * PI * p.radius / segments as f64 * 0.866;
+    let rings = ((len / h).round() as usize).max(1) + 1;
+
+    // rotation-minimising frame by double reflection
+    let mut centres = Vec::with_capacity(rings);
+    let mut tangents = Vec::with_capacity(rings);
+    for i in 0..rings {
+        let s = len * i as f64 / (rings - 1) as f64;
+        let (c, t) = cl.eval(s);
+        centres.push(c);
+        tangents.push(t);
+    }
+    let t0 = tangents[0];
+    let seed = if t0.z.abs() < 0.9 { Vector3::z() } else { Vector3::x() };
+    let mut r = (seed - t0 * t0.dot(&seed)).normalize();
+    let mut frames = Vec::with_capacity(rings);
+    frames.push(r);
+    for i in 0..rings - 1 {
+        let v1 = centres[i + 1] - centres[i];
+        let c1 = v1.dot(&v1);
+        let rl = r - v1 * (2.0 / c1) * v1.dot(&r);
+        let tl = tangents[i] - v1 * (2.0 / c1) * v1.dot(&tangents[i]);
+        let v2 = tangents[i + 1] - tl;
+        let c2 = v2.dot(&v2);
+        r = if c2 > 1e-300 {
+            rl - v2 * (2.0 / c2) * v2.dot(&rl)
+        } else {
+            rl
+        };
+        // keep exactly orthogonal and unit
+        let t = tangents[i + 1];
+        r = (r - t * t.dot(&r)).normalize();
+        frames.push(r);
+    }
+
+    let mut vertices = Vec::with_capacity(rings * segments + 64);
+    let mut triangles = Vec::with_capacity(2 * rings * segments);
+    for i in 0..rings {
+        let t = tangents[i];
+        let u = frames[i];
+        let v = t.cross(&u);
+        for j in 0..segments {
+            let phi = 2.0 * PI * j as f64 / segments as f64;
+            vertices.push(centres[i] + (u * phi.cos() + v * phi.sin()) * p.radius);
+        }
+    }
+    let id = |i: usize, j: usize| (i * segments + j % segments) as u32;
+    for i in 0..rings - 1 {
+        for j in 0..segments {
+            let (a, b, c, d) = (id(i, j), id(i, j + 1), id(i + 1, j), id(i + 1, j + 1));
+            triangles.push([a, b, c]);
+            triangles.push([b, d, c]);
+        }
+    }
+    if p.capped {
+        let first: Vec<u32> = (0..segments).map(|j| id(0, j)).collect();
+        let last: Vec<u32> = (0..segments).map(|j| id(rings - 1, j)).collect();
+        // outward normal at the start is -t, at the end +t
+        cap(
+            &mut vertices,
+            &mut triangles,
+            &first,
+            centres[0],
+            -tangents[0],
+            p.edge,
+        );
+        cap(
+            &mut vertices,
+            &mut triangles,
+            &last,
+            centres[rings - 1],
+            tangents[rings - 1],
+            p.edge,
+        );
+    }
+    if p.noise > 0.0 {
+        let mut rng = fastrand::Rng::with_seed(p.seed);
+        for q in &mut vertices {
+            for k in 0..3 {
+                q[k] += p.noise * (2.0 * rng.f64() - 1.0);
+            }
+        }
+    }
+    Ok(Sample {
+        surface: Surface::new(vertices, triangles),
+        centreline: cl,
+        params: *p,
+    })
+}
+
+/// Close a ring of vertices with a flat disc of concentric rings whose
+/// faces point along `outward`.
+fn cap(
+    vertices: &mut Vec<Point3<f64>>,
+    triangles: &mut Vec<[u32; 3]>,
+    ring: &[u32],
+    centre: Point3<f64>,
+    outward: Vector3<f64>,
+    edge: f64,
+) {
+    let radius = (vertices[ring[0] as usize] - centre).norm();
+    let u = (vertices[ring[0] as usize] - centre) / radius;
+    // orientation of the ring about `outward`
+    let p1 = vertices[ring[1] as usize] - centre;
+    let ccw = u.cross(&p1).dot(&outward) > 0.0;
+    let v = outward.cross(&u);
+    let levels = ((radius / (edge * 0.866)).round() as usize).max(1);
+    let mut outer: Vec<u32> = ring.to_vec();
+    let mut outer_angles: Vec<f64> = (0..ring.len())
+        .map(|j| 2.0 * PI * j as f64 / ring.len() as f64)
+        .collect();
+    for k in (1..levels).rev() {
+        let rk = radius * k as f64 / levels as f64;
+        let n = ((2.0 * PI * rk / edge).round() as usize).max(6);
+        let mut inner = Vec::with_capacity(n);
+        let mut inner_angles = Vec::with_capacity(n);
+        let offset = PI / n as f64 * (k % 2) as f64;
+        for j in 0..n {
+            let a = 2.0 * PI * j as f64 / n as f64 + offset;
+            let (s, c) = if ccw { a.sin_cos() } else { (-a).sin_cos() };
+            inner.push(vertices.len() as u32);
+            vertices.push(centre + (u * c + v * s) * rk);
+            inner_angles.push(a);
+        }
+        stitch(triangles, &outer, &outer_angles, &inner, &inner_angles, ccw);
+        outer = inner;
+        outer_angles = inner_angles;
+    }
+    let c = vertices.len() as u32;
+    vertices.push(centre);
+    for j in 0..outer.len() {
+        let a = outer[j];
+        let b = outer[(j + 1) % outer.len()];
+        triangles.push(if ccw { [a, b, c] } else { [b, a, c] });
+    }
+}
+
+/// Triangulate the band between two concentric closed rings given by their
+/// angles (increasing, starting near 0), advancing along whichever ring has
+/// the nearer next vertex.
+fn stitch(
+    triangles: &mut Vec<[u32; 3]>,
+    outer: &[u32],
+    oa: &[f64],
+    inner: &[u32],
+    ia: &[f64],
+    ccw: bool,
+) {
+    let (no, ni) = (outer.len(), inner.len());
+    let ang = |a: &[f64], i: usize, n: usize| a[i % n] + 2.0 * PI * (i / n) as f64;
+    let (mut i, mut j) = (0usize, 0usize);
+    while i < no || j < ni {
+        let next_o = ang(oa, i + 1, no);
+        let next_i = ang(ia, j + 1, ni);
+        let advance_outer = j >= ni || (i < no && next_o <= next_i);
+        let a = outer[i % no];
+        let b = inner[j % ni];
+        let tri = if advance_outer {
+            let c = outer[(i + 1) % no];
+            i += 1;
+            [a, c, b]
+        } else {
+            let c = inner[(j + 1) % ni];
+            j += 1;
+            [a, c, b]
+        };
+        // [outer_i, next, inner_j] is counter-clockwise for a ccw ring
+        triangles.push(if ccw { tri } else { [tri[0], tri[2], tri[1]] });
+    }
+}
+
+/// Unit cube [0,1]³ with outward faces; a fixture for tests.
+pub fn test_cube() -> Surface {
+    let v = (0..8)
+        .map(|i| Point3::new((i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64))
+        .collect();
+    let t = vec![
+        [0, 2, 1],
+        [1, 2, 3],
+        [4, 5, 6],
+        [5, 7, 6],
+        [0, 1, 4],
+        [1, 5, 4],
+        [2, 6, 3],
+        [3, 6, 7],
+        [0, 4, 2],
+        [2, 4, 6],
+        [1, 3, 5],
+        [3, 7, 5],
+    ];
+    Surface::new(v, t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topology::EdgeMap;
+
+    #[test]
+    fn capped_samples_are_closed_outward_and_close_to_analytic_volume() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let s = generate(&p).unwrap();
+            let edges = EdgeMap::build(&s.surface.triangles);
+            assert_eq!(edges.boundary_edge_count(), 0, "{shape:?} not closed");
+            assert_eq!(edges.non_manifold_edge_count(), 0, "{shape:?}");
+            assert!(edges.is_consistently_oriented_with(&s.surface.triangles), "{shape:?}");
+            let vol = s.surface.signed_volume();
+            let exact = PI * p.radius * p.radius * s.centreline.length();
+            // polygonal cross-section loses a little area
+            assert!(vol > 0.0 && (vol / exact - 1.0).abs() < 0.01, "{shape:?}: {vol} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn open_samples_have_two_boundary_loops_on_the_circle() {
+        for shape in Shape::ALL {
+            let p = SampleParams {
+                capped: false,
+                ..shape.defaults()
+            };
+            let s = generate(&p).unwrap();
+            let loops = crate::topology::boundary_loops(&s.surface.triangles);
+            assert_eq!(loops.len(), 2, "{shape:?}");
+            for v in &s.surface.vertices {
+                let d = s.centreline.distance(v);
+                assert!((d - p.radius).abs() < 1e-6 * p.radius.max(1.0), "{shape:?} {d}");
+            }
+        }
+    }
+
+    #[test]
+    fn analytic_lengths() {
+        let h = Centreline::Helix {
+            radius: 3.0,
+            pitch: 4.0,
+            turns: 2.0,
+        };
+        let exact = 2.0 * (4.0 * PI * PI * 9.0 + 16.0f64).sqrt();
+        assert!((h.length() - exact).abs() < 1e-12);
+        // numerical arc length of the parametrisation matches
+        let n = 20000;
+        let mut l = 0.0;
+        for i in 0..n {
+            let a = h.eval(h.length() * i as f64 / n as f64).0;
+            let b = h.eval(h.length() * (i + 1) as f64 / n as f64).0;
+            l += (b - a).norm();
+        }
+        assert!((l / exact - 1.0).abs() < 1e-6);
+        let u = Centreline::U { limb: 10.0, bend: 2.0 };
+        let (end, t) = u.eval(u.length());
+        assert!((end - Point3::new(0.0, 4.0, 0.0)).norm() < 1e-12);
+        assert!((t + Vector3::x()).norm() < 1e-12);
+    }
+
+    #[test]
+    fn bad_parameters_are_refused() {
+        let mut p = Shape::Colon.defaults();
+        p.radius = -1.0;
+        assert!(matches!(generate(&p), Err(SampleError::NotPositive { name: "radius", .. })));
+        let mut p = Shape::Helix.defaults();
+        p.pitch = 1.0;
+        assert!(matches!(generate(&p), Err(SampleError::PitchTooSmall { .. })));
+    }
+}
