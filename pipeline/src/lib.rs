@@ -1,1 +1,13 @@
-pub fn x(){}
+//! The `pipeline` framework: parameters, case directories, the stage graph,
+//! the on-disk cache and the runner. Geometry lives in the `stages` crate.
+
+pub mod cache;
+pub mod case;
+pub mod error;
+pub mod params;
+pub mod runner;
+pub mod stage;
+pub mod steps;
+pub mod ui;
+
+pub use error::{Error, Result};

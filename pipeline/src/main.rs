@@ -1,1 +1,467 @@
-fn main(){}
+//! `pipeline`: command line. Parses arguments, runs, prints errors for
+//! people, exits 2 for bad input and 1 for failures of ours.
+
+use clap::{Args, Parser, Subcommand};
+use pipeline::case::{self, Case, CaseConfig};
+use pipeline::error::{Error, Result};
+use pipeline::params::{self, Params, BUILTIN_TEMPLATES};
+use pipeline::runner::{self, StageRun};
+use pipeline::stage;
+use pipeline::ui::Ui;
+use serde_json::json;
+use stages::samples::{self, SampleParams, Shape};
+use std::path::{Path, PathBuf};
+
+const ABOUT: &str = "Turn a segmented intestine surface into a simulation-ready case.";
+
+const EXAMPLES: &str = "\
+Examples:
+  pipeline make patient.stl --out patient.case
+  pipeline make --template colon-healthy --out colon.case
+  pipeline status patient.case
+  pipeline run repair patient.case --set repair.smooth_iterations=20
+  pipeline sample c-loop --out c.stl
+  pipeline clean patient.case";
+
+#[derive(Parser)]
+#[command(name = "pipeline", version, about = ABOUT, after_help = EXAMPLES)]
+struct Cli {
+    /// No progress or notes on stderr (errors are still printed).
+    #[arg(short, long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run every stage on a surface file (or a template's built-in geometry).
+    #[command(after_help = "\
+Examples:
+  pipeline make patient.stl --out patient.case
+  pipeline make scan.vtk --units mm --set repair.smooth_iterations=20
+  pipeline make --template colon-healthy --out colon.case --json
+
+A second `make` with the same input and parameters recomputes nothing.
+Input formats: STL (binary or ASCII; several `solid` blocks become groups),
+legacy VTK POLYDATA, VTK XML .vtp, Wavefront OBJ.")]
+    Make(MakeArgs),
+    /// Rerun one stage and everything that depends on it.
+    #[command(after_help = "\
+Examples:
+  pipeline run repair patient.case --set repair.smooth_iterations=20
+  pipeline run ingest patient.case --set ingest.units=mm
+  pipeline run repair patient.case --force
+
+`--set` values are stored in the case, so `status` and later runs see them.")]
+    Run(RunArgs),
+    /// Show each stage: fresh, stale (and why) or missing.
+    Status(StatusArgs),
+    /// Delete a case's computed results.
+    Clean(CleanArgs),
+    /// Write an idealised lumen surface (colon, c-loop, u-loop, helix).
+    #[command(after_help = "\
+Examples:
+  pipeline sample colon --out colon.stl
+  pipeline sample u-loop --gap 0.6 --open --out u.stl
+  pipeline sample helix --noise 0.02 --seed 3 --out helix.vtp
+  pipeline sample colon --units mm --ascii --out colon_mm.stl")]
+    Sample(SampleArgs),
+    /// List the case templates, or print one resolved.
+    Templates {
+        #[command(subcommand)]
+        what: Option<TemplatesCmd>,
+    },
+}
+
+#[derive(Subcommand)]
+enum TemplatesCmd {
+    /// One line per template.
+    List,
+    /// The template's fully resolved parameters as TOML.
+    Show { name: String },
+}
+
+#[derive(Args)]
+struct CommonRun {
+    /// Override a parameter: `section.key=value` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Print one JSON document on stdout: {"case", "stages": [{name, key, cached, seconds, dir}]}.
+    #[arg(long)]
+    json: bool,
+    /// Fail at once if another run holds the case, instead of waiting.
+    #[arg(long)]
+    no_wait: bool,
+}
+
+#[derive(Args)]
+struct MakeArgs {
+    /// Surface file (STL, VTK, VTP, OBJ). Omit to use the template's geometry.
+    input: Option<PathBuf>,
+    /// Case directory to create or update [default: INPUT's name + .case].
+    #[arg(short, long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Case template: a built-in name (see `pipeline templates`) or a .toml file.
+    #[arg(short, long)]
+    template: Option<String>,
+    /// Units of the input file [default: the template's, else inferred from the tube radius].
+    #[arg(long, value_parser = ["mm", "cm", "m"])]
+    units: Option<String>,
+    #[command(flatten)]
+    common: CommonRun,
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Stage to rerun (with its dependants).
+    #[arg(value_parser = clap::builder::PossibleValuesParser::new(stage::names()))]
+    stage: String,
+    /// Case directory.
+    dir: PathBuf,
+    /// Recompute the stage even if a cached result exists.
+    #[arg(long)]
+    force: bool,
+    #[command(flatten)]
+    common: CommonRun,
+}
+
+#[derive(Args)]
+struct StatusArgs {
+    dir: PathBuf,
+    /// Print JSON on stdout.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct CleanArgs {
+    dir: PathBuf,
+    /// Also delete the case configuration, i.e. the whole case directory.
+    #[arg(long)]
+    all: bool,
+}
+
+#[derive(Args)]
+struct SampleArgs {
+    /// colon, c-loop, u-loop or helix.
+    #[arg(value_parser = ["colon", "c-loop", "u-loop", "helix"])]
+    shape: String,
+    /// Output file: .stl (binary unless --ascii) or .vtp.
+    #[arg(short, long)]
+    out: PathBuf,
+    /// Lumen radius, cm.
+    #[arg(long)]
+    radius: Option<f64>,
+    /// Colon: length; u-loop: length of each limb (cm).
+    #[arg(long)]
+    length: Option<f64>,
+    /// C-loop: radius of the arc; helix: radius of the helix (cm).
+    #[arg(long)]
+    bend_radius: Option<f64>,
+    /// C-loop: angle swept (degrees).
+    #[arg(long)]
+    angle: Option<f64>,
+    /// U-loop: distance between the limbs' lumen surfaces (cm).
+    #[arg(long)]
+    gap: Option<f64>,
+    /// Helix: rise per turn (cm).
+    #[arg(long)]
+    pitch: Option<f64>,
+    /// Helix: number of turns.
+    #[arg(long)]
+    turns: Option<f64>,
+    /// Leave the ends open instead of capping them.
+    #[arg(long)]
+    open: bool,
+    /// Target edge length (cm).
+    #[arg(long)]
+    edge: Option<f64>,
+    /// Amplitude of a uniform random offset on every coordinate (cm).
+    #[arg(long)]
+    noise: Option<f64>,
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Units to write the file in.
+    #[arg(long, default_value = "cm", value_parser = ["mm", "cm", "m"])]
+    units: String,
+    /// Write ASCII STL.
+    #[arg(long)]
+    ascii: bool,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let ui = Ui::new(cli.quiet);
+    let code = match run(cli, ui) {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            e.exit_code()
+        }
+    };
+    std::process::exit(code);
+}
+
+fn run(cli: Cli, ui: Ui) -> Result<()> {
+    match cli.cmd {
+        Cmd::Make(a) => make(a, ui),
+        Cmd::Run(a) => rerun(a, ui),
+        Cmd::Status(a) => status(a),
+        Cmd::Clean(a) => clean(a, ui),
+        Cmd::Sample(a) => sample(a, ui),
+        Cmd::Templates { what } => templates(what),
+    }
+}
+
+fn parse_sets(sets: &[String]) -> Result<Vec<(String, toml::Value)>> {
+    sets.iter().map(|s| params::parse_set(s)).collect()
+}
+
+fn print_runs(dir: &Path, runs: &[StageRun]) {
+    let doc = json!({
+        "case": dir.display().to_string(),
+        "stages": runs.iter().map(|r| json!({
+            "name": r.name,
+            "key": r.key,
+            "cached": r.cached,
+            "seconds": r.seconds,
+            "dir": r.dir.display().to_string(),
+        })).collect::<Vec<_>>(),
+    });
+    println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+}
+
+fn make(a: MakeArgs, ui: Ui) -> Result<()> {
+    let input = match &a.input {
+        Some(p) => {
+            let abs = std::fs::canonicalize(p)
+                .map_err(|e| Error::input(format!("cannot open input `{}`: {e}", p.display())))?;
+            if !abs.is_file() {
+                return Err(Error::input(format!(
+                    "input `{}` is not a file",
+                    p.display()
+                )));
+            }
+            Some(abs)
+        }
+        None => None,
+    };
+    if input.is_none() && a.template.is_none() {
+        return Err(Error::input(
+            "give a surface file or a template with built-in geometry, e.g. \
+             `pipeline make patient.stl` or `pipeline make --template colon-healthy`",
+        ));
+    }
+    let mut sets = parse_sets(&a.common.set)?;
+    if let Some(u) = &a.units {
+        sets.push(("ingest.units".into(), toml::Value::String(u.clone())));
+    }
+    let config = CaseConfig {
+        input,
+        template: a.template.clone(),
+        set: sets.into_iter().collect(),
+    };
+    // resolve before touching the disk: a bad parameter creates nothing
+    let tmp_case = Case {
+        dir: PathBuf::new(),
+        config: config.clone(),
+    };
+    let params = tmp_case.params()?;
+    let out = match (&a.out, &a.input, &a.template) {
+        (Some(o), _, _) => o.clone(),
+        (None, Some(i), _) => PathBuf::from(format!(
+            "{}.case",
+            i.file_stem()
+                .map(|s| s.to_string_lossy())
+                .unwrap_or_default()
+        )),
+        (None, None, Some(t)) => PathBuf::from(format!(
+            "{}.case",
+            Path::new(t)
+                .file_stem()
+                .map(|s| s.to_string_lossy())
+                .unwrap_or_default()
+        )),
+        (None, None, None) => PathBuf::from("case"),
+    };
+    let created_now = !out.exists();
+    let case = Case::create(&out, config)?;
+    let result = (|| {
+        let _lock = case::lock(&case.dir, !a.common.no_wait, |m| ui.note(m))?;
+        case.save_config()?;
+        let plan = runner::plan(&case, &params)?;
+        let all = stage::names();
+        runner::execute(&case, &params, &plan, &all, &[], ui)
+    })();
+    match result {
+        Ok(runs) => {
+            if a.common.json {
+                print_runs(&case.dir, &runs);
+            }
+            ui.note(&format!("case ready: {}", case.dir.display()));
+            Ok(())
+        }
+        Err(e) => {
+            if created_now && matches!(e, Error::Input(_)) {
+                // nothing useful was made: leave no half-made case behind
+                let _ = std::fs::remove_dir_all(&case.dir);
+            }
+            Err(e)
+        }
+    }
+}
+
+fn rerun(a: RunArgs, ui: Ui) -> Result<()> {
+    let mut case = Case::open(&a.dir)?;
+    let _lock = case::lock(&case.dir, !a.common.no_wait, |m| ui.note(m))?;
+    // re-read under the lock: another run may have changed it meanwhile
+    case = Case::open(&a.dir)?;
+    for (k, v) in parse_sets(&a.common.set)? {
+        case.config.set.insert(k, v);
+    }
+    let params = case.params()?;
+    case.save_config()?;
+    let plan = runner::plan(&case, &params)?;
+    let targets = stage::downstream_of(&a.stage);
+    let force: Vec<&str> = if a.force {
+        vec![a.stage.as_str()]
+    } else {
+        vec![]
+    };
+    let runs = runner::execute(&case, &params, &plan, &targets, &force, ui)?;
+    if a.common.json {
+        print_runs(&case.dir, &runs);
+    }
+    Ok(())
+}
+
+fn status(a: StatusArgs) -> Result<()> {
+    let case = Case::open(&a.dir)?;
+    let params: Params = case.params()?;
+    let plan = runner::plan(&case, &params)?;
+    let st = runner::status(&case, &plan);
+    if a.json {
+        let doc = json!({
+            "case": case.dir.display().to_string(),
+            "stages": st,
+        });
+        println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+        return Ok(());
+    }
+    println!("case {}", case.dir.display());
+    if let Some(i) = &case.config.input {
+        println!("input {}", i.display());
+    }
+    if let Some(t) = &case.config.template {
+        println!("template {t}");
+    }
+    for s in &st {
+        let secs = s
+            .seconds
+            .map(|x| format!("{x:.2} s"))
+            .unwrap_or_else(|| "-".into());
+        println!("{:<10} {:<8} {}  {}", s.name, s.state, &s.key[..12], secs);
+        for r in &s.reasons {
+            println!("           because {r}");
+        }
+    }
+    Ok(())
+}
+
+fn clean(a: CleanArgs, ui: Ui) -> Result<()> {
+    let case = Case::open(&a.dir)?;
+    let lock = case::lock(&case.dir, true, |m| ui.note(m))?;
+    for sub in [".cache", "stages"] {
+        let p = case.dir.join(sub);
+        if p.exists() {
+            std::fs::remove_dir_all(&p).map_err(|e| Error::io("cannot remove", &p, e))?;
+        }
+    }
+    drop(lock);
+    if a.all {
+        std::fs::remove_dir_all(&case.dir).map_err(|e| Error::io("cannot remove", &case.dir, e))?;
+        ui.note(&format!("removed {}", case.dir.display()));
+    } else {
+        ui.note(&format!(
+            "cleaned {} (configuration kept; `pipeline run ingest {}` rebuilds)",
+            case.dir.display(),
+            case.dir.display()
+        ));
+    }
+    Ok(())
+}
+
+fn sample(a: SampleArgs, ui: Ui) -> Result<()> {
+    let shape = Shape::from_name(&a.shape)
+        .ok_or_else(|| Error::input(format!("unknown shape `{}`", a.shape)))?;
+    let d = shape.defaults();
+    let p = SampleParams {
+        shape,
+        radius: a.radius.unwrap_or(d.radius),
+        length: a.length.unwrap_or(d.length),
+        bend_radius: a.bend_radius.unwrap_or(d.bend_radius),
+        angle_deg: a.angle.unwrap_or(d.angle_deg),
+        gap: a.gap.unwrap_or(d.gap),
+        pitch: a.pitch.unwrap_or(d.pitch),
+        turns: a.turns.unwrap_or(d.turns),
+        capped: !a.open,
+        edge: a.edge.unwrap_or(d.edge),
+        noise: a.noise.unwrap_or(d.noise),
+        seed: a.seed.unwrap_or(d.seed),
+    };
+    let mut s =
+        samples::generate(&p).map_err(|e| Error::input(format!("sample {}: {e}", a.shape)))?;
+    let units = stages::ingest::Units::parse(&a.units).unwrap_or(stages::ingest::Units::Cm);
+    s.surface.scale(1.0 / units.to_cm());
+    let ext = a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(|e| e.to_ascii_lowercase());
+    let mut buf = Vec::new();
+    match ext.as_deref() {
+        Some("vtp") => stages::io::vtk::write_vtp(&s.surface, &mut buf)
+            .map_err(|e| Error::internal(format!("cannot encode VTP: {e}")))?,
+        Some("stl") | None => {
+            let r = if a.ascii {
+                stages::io::stl::write_ascii(&s.surface, &mut buf)
+            } else {
+                stages::io::stl::write_binary(&s.surface, &mut buf)
+            };
+            r.map_err(|e| Error::internal(e.to_string()))?
+        }
+        Some(other) => {
+            return Err(Error::input(format!(
+                "cannot write `.{other}`: use a .stl or .vtp output file"
+            )))
+        }
+    }
+    std::fs::write(&a.out, &buf).map_err(|e| Error::io("cannot write", &a.out, e))?;
+    ui.note(&format!(
+        "wrote {} ({} triangles, {}, centreline {:.2} cm, units {})",
+        a.out.display(),
+        s.surface.triangles.len(),
+        if p.capped { "capped" } else { "open" },
+        s.centreline.length(),
+        a.units
+    ));
+    Ok(())
+}
+
+fn templates(what: Option<TemplatesCmd>) -> Result<()> {
+    match what.unwrap_or(TemplatesCmd::List) {
+        TemplatesCmd::List => {
+            for (name, _) in BUILTIN_TEMPLATES {
+                let t = params::load_template(name)?;
+                println!("{:<20} {}", t.name, t.description);
+            }
+        }
+        TemplatesCmd::Show { name } => {
+            let t = params::load_template(&name)?;
+            let p = Params::resolve(Some(&t), &[])?;
+            println!("# template {} ({})\n{}", t.name, t.origin, p.to_toml());
+        }
+    }
+    Ok(())
+}

@@ -9,12 +9,15 @@ use parry3d_f64::shape::TriMesh;
 /// Estimate the radius of a tube-like surface.
 ///
 /// From up to `samples` faces spread over the surface, rays are cast along
-/// both senses of the face normal (the surface need not be oriented yet); a
-/// ray along the inward normal crosses the lumen through the axis and hits
-/// the opposite wall after one diameter. The median of all hit distances,
-/// halved, is the estimate. Rays leaving the tube find nothing, and hits on
-/// neighbouring limbs are a minority, so the median is robust. Returns
-/// `None` when no ray hits anything (a flat sheet).
+/// both senses of the face normal (the surface need not be oriented yet) and
+/// followed through up to [`MAX_HITS`] crossings. The longest free interval
+/// along a ray is, for most rays, a crossing of the lumen through the axis
+/// (one diameter): a ray that starts on a single-walled lumen surface and
+/// points inward crosses it at once; a ray that starts on a double-walled
+/// surface first crosses the thin wall, then the lumen. Rays that leave the
+/// tube find nothing, and gaps to neighbouring limbs are a minority, so the
+/// median over rays of the longest interval, halved, is the estimate.
+/// Returns `None` when no ray hits anything (a flat sheet).
 pub fn estimate_tube_radius(s: &Surface, samples: usize) -> Option<f64> {
     let n = s.triangles.len();
     if n == 0 {
@@ -29,7 +32,7 @@ pub fn estimate_tube_radius(s: &Surface, samples: usize) -> Option<f64> {
     let diag = s.bounding_box()?.diagonal();
     let eps = 1e-7 * diag;
     let step = (n / samples.max(1)).max(1);
-    let mut hits = Vec::with_capacity(2 * n.min(samples) + 2);
+    let mut longest = Vec::with_capacity(2 * n.min(samples) + 2);
     let mut f = step / 2;
     while f < n {
         let nrm = s.face_normal_scaled(f);
@@ -40,23 +43,33 @@ pub fn estimate_tube_radius(s: &Surface, samples: usize) -> Option<f64> {
             let centre = (a.coords + b.coords + c.coords) / 3.0;
             for sign in [1.0, -1.0] {
                 let dir = PVector::new(d.x * sign, d.y * sign, d.z * sign);
-                let origin = PPoint::new(centre.x, centre.y, centre.z) + dir * eps;
-                if let Some(t) = mesh.cast_local_ray(&Ray::new(origin, dir), 2.0 * diag, false) {
-                    let t = t + eps;
-                    if t > 100.0 * eps {
-                        hits.push(t);
-                    }
+                let mut origin = PPoint::new(centre.x, centre.y, centre.z);
+                let mut best: f64 = 0.0;
+                for _ in 0..MAX_HITS {
+                    let start = origin + dir * eps;
+                    let Some(t) = mesh.cast_local_ray(&Ray::new(start, dir), 2.0 * diag, false)
+                    else {
+                        break;
+                    };
+                    best = best.max(t + eps);
+                    origin = start + dir * t;
+                }
+                if best > 100.0 * eps {
+                    longest.push(best);
                 }
             }
         }
         f += step;
     }
-    if hits.is_empty() {
+    if longest.is_empty() {
         return None;
     }
-    hits.sort_by(f64::total_cmp);
-    Some(0.5 * hits[hits.len() / 2])
+    longest.sort_by(f64::total_cmp);
+    Some(0.5 * longest[longest.len() / 2])
 }
+
+/// Crossings followed along one ray.
+pub const MAX_HITS: usize = 6;
 
 #[cfg(test)]
 mod tests {
@@ -69,8 +82,38 @@ mod tests {
             let p = shape.defaults();
             let s = generate(&p).unwrap();
             let r = estimate_tube_radius(&s.surface, 1500).unwrap();
-            assert!((r / p.radius - 1.0).abs() < 0.1, "{shape:?}: {r} vs {}", p.radius);
+            assert!(
+                (r / p.radius - 1.0).abs() < 0.1,
+                "{shape:?}: {r} vs {}",
+                p.radius
+            );
         }
+    }
+
+    #[test]
+    fn double_walled_tube_measures_the_lumen_not_the_wall() {
+        // an inner and an outer wall 0.1 apart, as in a segmentation of the
+        // wall's two faces
+        let p = Shape::Colon.defaults();
+        let inner = generate(&p).unwrap().surface;
+        let outer = generate(&crate::samples::SampleParams {
+            radius: p.radius + 0.1,
+            ..p
+        })
+        .unwrap()
+        .surface;
+        let mut both = inner.clone();
+        let base = both.vertices.len() as u32;
+        both.vertices.extend(outer.vertices.iter().copied());
+        both.triangles.extend(
+            outer
+                .triangles
+                .iter()
+                .map(|t| [t[0] + base, t[1] + base, t[2] + base]),
+        );
+        both.face_group = vec![0; both.triangles.len()];
+        let r = estimate_tube_radius(&both, 2000).unwrap();
+        assert!((r / p.radius - 1.0).abs() < 0.15, "{r}");
     }
 
     #[test]

@@ -236,17 +236,24 @@ impl Surface {
         impl<'a> R<'a> {
             fn take(&mut self, n: usize) -> Result<&'a [u8], SurfaceCodecError> {
                 let end = self.at.checked_add(n).ok_or(SurfaceCodecError::Truncated)?;
-                let s = self.b.get(self.at..end).ok_or(SurfaceCodecError::Truncated)?;
+                let s = self
+                    .b
+                    .get(self.at..end)
+                    .ok_or(SurfaceCodecError::Truncated)?;
                 self.at = end;
                 Ok(s)
             }
             fn u64(&mut self) -> Result<u64, SurfaceCodecError> {
                 let s = self.take(8)?;
-                Ok(u64::from_le_bytes(s.try_into().map_err(|_| SurfaceCodecError::Truncated)?))
+                Ok(u64::from_le_bytes(
+                    s.try_into().map_err(|_| SurfaceCodecError::Truncated)?,
+                ))
             }
             fn u32(&mut self) -> Result<u32, SurfaceCodecError> {
                 let s = self.take(4)?;
-                Ok(u32::from_le_bytes(s.try_into().map_err(|_| SurfaceCodecError::Truncated)?))
+                Ok(u32::from_le_bytes(
+                    s.try_into().map_err(|_| SurfaceCodecError::Truncated)?,
+                ))
             }
             fn f64(&mut self) -> Result<f64, SurfaceCodecError> {
                 Ok(f64::from_bits(self.u64()?))

@@ -122,7 +122,9 @@ pub enum SampleError {
     NotPositive { name: &'static str, value: f64 },
     #[error("`edge` {edge} cm is too coarse for radius {radius} cm: use at most {max:.3} cm")]
     TooCoarse { edge: f64, radius: f64, max: f64 },
-    #[error("`edge` {edge} cm would make {triangles} triangles; use a coarser edge (limit 20 million)")]
+    #[error(
+        "`edge` {edge} cm would make {triangles} triangles; use a coarser edge (limit 20 million)"
+    )]
     TooFine { edge: f64, triangles: f64 },
     #[error("the bend radius {bend} cm must exceed the tube radius {radius} cm, or the tube folds through itself")]
     BendTooTight { bend: f64, radius: f64 },
@@ -133,22 +135,10 @@ pub enum SampleError {
 /// The analytic centreline of a sample, parametrised by arc length.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Centreline {
-    Straight {
-        length: f64,
-    },
-    Arc {
-        bend: f64,
-        angle: f64,
-    },
-    U {
-        limb: f64,
-        bend: f64,
-    },
-    Helix {
-        radius: f64,
-        pitch: f64,
-        turns: f64,
-    },
+    Straight { length: f64 },
+    Arc { bend: f64, angle: f64 },
+    U { limb: f64, bend: f64 },
+    Helix { radius: f64, pitch: f64, turns: f64 },
 }
 
 impl Centreline {
@@ -255,7 +245,10 @@ impl Centreline {
             }
         }
         // golden-section refinement around the best sample
-        let (mut a, mut b) = ((best.1 - len / n as f64).max(0.0), (best.1 + len / n as f64).min(len));
+        let (mut a, mut b) = (
+            (best.1 - len / n as f64).max(0.0),
+            (best.1 + len / n as f64).min(len),
+        );
         let g = 0.5 * (5f64.sqrt() - 1.0);
         for _ in 0..60 {
             let c = b - g * (b - a);
@@ -368,7 +361,11 @@ pub fn generate(p: &SampleParams) -> Result<Sample, SampleError> {
         tangents.push(t);
     }
     let t0 = tangents[0];
-    let seed = if t0.z.abs() < 0.9 { Vector3::z() } else { Vector3::x() };
+    let seed = if t0.z.abs() < 0.9 {
+        Vector3::z()
+    } else {
+        Vector3::x()
+    };
     let mut r = (seed - t0 * t0.dot(&seed)).normalize();
     let mut frames = Vec::with_capacity(rings);
     frames.push(r);
@@ -561,11 +558,17 @@ mod tests {
             let edges = EdgeMap::build(&s.surface.triangles);
             assert_eq!(edges.boundary_edge_count(), 0, "{shape:?} not closed");
             assert_eq!(edges.non_manifold_edge_count(), 0, "{shape:?}");
-            assert!(edges.is_consistently_oriented_with(&s.surface.triangles), "{shape:?}");
+            assert!(
+                edges.is_consistently_oriented_with(&s.surface.triangles),
+                "{shape:?}"
+            );
             let vol = s.surface.signed_volume();
             let exact = PI * p.radius * p.radius * s.centreline.length();
             // polygonal cross-section loses a little area
-            assert!(vol > 0.0 && (vol / exact - 1.0).abs() < 0.01, "{shape:?}: {vol} vs {exact}");
+            assert!(
+                vol > 0.0 && (vol / exact - 1.0).abs() < 0.01,
+                "{shape:?}: {vol} vs {exact}"
+            );
         }
     }
 
@@ -581,7 +584,10 @@ mod tests {
             assert_eq!(loops.len(), 2, "{shape:?}");
             for v in &s.surface.vertices {
                 let d = s.centreline.distance(v);
-                assert!((d - p.radius).abs() < 1e-6 * p.radius.max(1.0), "{shape:?} {d}");
+                assert!(
+                    (d - p.radius).abs() < 1e-6 * p.radius.max(1.0),
+                    "{shape:?} {d}"
+                );
             }
         }
     }
@@ -604,7 +610,10 @@ mod tests {
             l += (b - a).norm();
         }
         assert!((l / exact - 1.0).abs() < 1e-6);
-        let u = Centreline::U { limb: 10.0, bend: 2.0 };
+        let u = Centreline::U {
+            limb: 10.0,
+            bend: 2.0,
+        };
         let (end, t) = u.eval(u.length());
         assert!((end - Point3::new(0.0, 4.0, 0.0)).norm() < 1e-12);
         assert!((t + Vector3::x()).norm() < 1e-12);
@@ -614,9 +623,15 @@ mod tests {
     fn bad_parameters_are_refused() {
         let mut p = Shape::Colon.defaults();
         p.radius = -1.0;
-        assert!(matches!(generate(&p), Err(SampleError::NotPositive { name: "radius", .. })));
+        assert!(matches!(
+            generate(&p),
+            Err(SampleError::NotPositive { name: "radius", .. })
+        ));
         let mut p = Shape::Helix.defaults();
         p.pitch = 1.0;
-        assert!(matches!(generate(&p), Err(SampleError::PitchTooSmall { .. })));
+        assert!(matches!(
+            generate(&p),
+            Err(SampleError::PitchTooSmall { .. })
+        ));
     }
 }

@@ -149,7 +149,11 @@ pub fn boundary_loops_with(em: &EdgeMap, triangles: &[[u32; 3]]) -> Vec<Vec<u32>
         }
         loops.push(lp);
     }
-    loops.sort_by(|a, b| b.len().cmp(&a.len()).then(a.iter().min().cmp(&b.iter().min())));
+    loops.sort_by(|a, b| {
+        b.len()
+            .cmp(&a.len())
+            .then(a.iter().min().cmp(&b.iter().min()))
+    });
     loops
 }
 

@@ -40,7 +40,9 @@ pub enum ReadError {
     Empty,
     #[error("not a surface file: {0}")]
     NotSurface(String),
-    #[error("too short for a binary STL: {len} bytes, but the header and triangle count alone take 84")]
+    #[error(
+        "too short for a binary STL: {len} bytes, but the header and triangle count alone take 84"
+    )]
     StlTooShort { len: u64 },
     #[error(
         "binary STL is truncated: the count at byte 80 announces {declared} triangles \
@@ -85,10 +87,7 @@ pub enum ReadError {
     #[error("unreadable {format} file: {msg}")]
     Format { format: &'static str, msg: String },
     #[error("{format} file holds no polygons (only {what}); a surface of triangles is needed")]
-    NoPolygons {
-        format: &'static str,
-        what: String,
-    },
+    NoPolygons { format: &'static str, what: String },
 }
 
 impl ReadError {
@@ -145,7 +144,10 @@ pub fn sniff_other_format(bytes: &[u8]) -> Option<&'static str> {
         (b"DICM", "a DICOM file"),
         (b"\x7fELF", "an executable"),
         (b"$MeshFormat", "a gmsh mesh, not a surface"),
-        (b"ply", "a PLY file (not supported yet: convert it to STL or VTP)"),
+        (
+            b"ply",
+            "a PLY file (not supported yet: convert it to STL or VTP)",
+        ),
         (b"\x93NUMPY", "a NumPy array"),
         (b"\x89HDF", "an HDF5 file"),
     ];
@@ -178,7 +180,10 @@ pub fn detect(bytes: &[u8], extension: Option<&str>) -> Result<Format, ReadError
         return Ok(Format::VtkLegacy);
     }
     let trimmed: &[u8] = {
-        let i = head.iter().position(|b| !b.is_ascii_whitespace()).unwrap_or(head.len());
+        let i = head
+            .iter()
+            .position(|b| !b.is_ascii_whitespace())
+            .unwrap_or(head.len());
         let h = &head[i..];
         h.strip_prefix(b"\xef\xbb\xbf".as_slice()).unwrap_or(h)
     };
@@ -224,7 +229,9 @@ pub fn validate(s: &Surface) -> Result<(), ReadError> {
     }
     for (i, p) in s.vertices.iter().enumerate() {
         if !(p.x.is_finite() && p.y.is_finite() && p.z.is_finite()) {
-            return Err(ReadError::NonFinitePoint { place: Place::Point(i) });
+            return Err(ReadError::NonFinitePoint {
+                place: Place::Point(i),
+            });
         }
     }
     for (f, t) in s.triangles.iter().enumerate() {

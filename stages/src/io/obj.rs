@@ -36,13 +36,13 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
         ..Default::default()
     };
     let mut reader = std::io::BufReader::new(bytes);
-    let (models, _) = tobj::load_obj_buf(&mut reader, &opts, |_| {
-        Err(tobj::LoadError::OpenFileFailed)
-    })
-    .map_err(|e| ReadError::Format {
-        format: "OBJ",
-        msg: e.to_string(),
-    })?;
+    let (models, _) =
+        tobj::load_obj_buf(&mut reader, &opts, |_| Err(tobj::LoadError::OpenFileFailed)).map_err(
+            |e| ReadError::Format {
+                format: "OBJ",
+                msg: e.to_string(),
+            },
+        )?;
     let mut indexer = VertexIndexer::with_capacity(1024);
     let mut triangles = Vec::new();
     let mut face_group = Vec::new();
@@ -94,7 +94,8 @@ mod tests {
 
     #[test]
     fn groups_become_labels() {
-        let text = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\ng lumen\nf 1 2 3\ng patch\nf 1 2 4\nf 2 3 4\n";
+        let text =
+            b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\ng lumen\nf 1 2 3\ng patch\nf 1 2 4\nf 2 3 4\n";
         assert!(looks_like_obj(text));
         let s = read(text).unwrap();
         assert_eq!(s.triangles.len(), 3);

@@ -53,7 +53,9 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
     }
     // Neither a consistent binary file nor ASCII: find the best explanation.
     if let Some(what) = super::sniff_other_format(bytes) {
-        return Err(ReadError::NotSurface(format!("this is {what}, not an STL surface")));
+        return Err(ReadError::NotSurface(format!(
+            "this is {what}, not an STL surface"
+        )));
     }
     if bytes.len() < HEADER + 4 {
         if looks_textual(bytes) {
@@ -61,7 +63,9 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
                 "text that does not start with `solid`, so not an ASCII STL".into(),
             ));
         }
-        return Err(ReadError::StlTooShort { len: bytes.len() as u64 });
+        return Err(ReadError::StlTooShort {
+            len: bytes.len() as u64,
+        });
     }
     if looks_textual(bytes) {
         return Err(ReadError::NotSurface(
@@ -144,7 +148,11 @@ pub fn read_binary(bytes: &[u8]) -> Result<Surface, ReadError> {
 /// Read ASCII STL; each `solid NAME … endsolid` block becomes a group.
 pub fn read_ascii(bytes: &[u8]) -> Result<Surface, ReadError> {
     let text = std::str::from_utf8(bytes).map_err(|e| {
-        let line = bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count() + 1;
+        let line = bytes[..e.valid_up_to()]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            + 1;
         ReadError::Syntax {
             place: Place::Line(line),
             msg: "the file is not valid UTF-8/ASCII text".into(),
@@ -463,7 +471,10 @@ mod tests {
         let mut text = Vec::new();
         write_ascii(&cube, &mut text).unwrap();
         let back = read(&text).unwrap();
-        assert_eq!(back.groups, vec!["lumen".to_string(), "inlet patch".to_string()]);
+        assert_eq!(
+            back.groups,
+            vec!["lumen".to_string(), "inlet patch".to_string()]
+        );
         assert_eq!(back.group_face_counts(), vec![6, 6]);
         assert!(back.vertices.iter().any(|p| p.x == 1.0 / 3.0));
         assert_eq!(back.triangles.len(), 12);
@@ -477,19 +488,31 @@ mod tests {
         assert!(matches!(read(&[]), Err(ReadError::Empty)));
         assert!(matches!(
             read(&bytes[..bytes.len() - 7]),
-            Err(ReadError::StlTruncated { declared: 12, complete: 11, .. })
+            Err(ReadError::StlTruncated {
+                declared: 12,
+                complete: 11,
+                ..
+            })
         ));
         let mut more = bytes.clone();
         more.extend_from_slice(&[0u8; 50]);
         assert!(matches!(
             read(&more),
-            Err(ReadError::StlCountMismatch { declared: 12, holds: 13, .. })
+            Err(ReadError::StlCountMismatch {
+                declared: 12,
+                holds: 13,
+                ..
+            })
         ));
         let mut nan = bytes.clone();
         nan[84 + 50 * 3 + 12 + 4..84 + 50 * 3 + 12 + 8].copy_from_slice(&f32::NAN.to_le_bytes());
         assert!(matches!(
             read(&nan),
-            Err(ReadError::NonFinite { triangle: 3, corner: 0, .. })
+            Err(ReadError::NonFinite {
+                triangle: 3,
+                corner: 0,
+                ..
+            })
         ));
         let mut zero = bytes[..84].to_vec();
         zero[80..84].copy_from_slice(&0u32.to_le_bytes());
@@ -500,14 +523,25 @@ mod tests {
         ));
         let bad = b"solid x\n facet normal 0 0 1\n outer loop\n vertex 0 0 zz\n";
         match read(bad) {
-            Err(ReadError::Syntax { place: Place::Line(4), msg }) => assert!(msg.contains("zz")),
+            Err(ReadError::Syntax {
+                place: Place::Line(4),
+                msg,
+            }) => assert!(msg.contains("zz")),
             other => panic!("{other:?}"),
         }
         let inf = b"solid x\n facet normal 0 0 1\n outer loop\n vertex 0 0 0\n vertex inf 0 0\n";
         assert!(matches!(
             read(inf),
-            Err(ReadError::NonFinite { triangle: 0, corner: 1, place: Place::Line(5), .. })
+            Err(ReadError::NonFinite {
+                triangle: 0,
+                corner: 1,
+                place: Place::Line(5),
+                ..
+            })
         ));
-        assert!(matches!(read(b"hello world, not a mesh"), Err(ReadError::NotSurface(_))));
+        assert!(matches!(
+            read(b"hello world, not a mesh"),
+            Err(ReadError::NotSurface(_))
+        ));
     }
 }

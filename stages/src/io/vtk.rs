@@ -37,9 +37,7 @@ fn legacy_message(bytes: &[u8], e: &vtkio::Error) -> String {
         return format!("line 4 must be `DATASET POLYDATA`, found `{dataset}` ({e})");
     }
     if !dataset.contains("POLYDATA") {
-        return format!(
-            "line 4 declares `{dataset}`; only `DATASET POLYDATA` is a surface ({e})"
-        );
+        return format!("line 4 declares `{dataset}`; only `DATASET POLYDATA` is a surface ({e})");
     }
     format!("{e} (check the POINTS/POLYGONS counts against the data that follows)")
 }
@@ -238,7 +236,8 @@ fn for_each_cell(
                 if o < start || o > connectivity.len() {
                     return Err(ReadError::Format {
                         format: "VTK XML",
-                        msg: "polygon offsets are not increasing or run past the connectivity".into(),
+                        msg: "polygon offsets are not increasing or run past the connectivity"
+                            .into(),
                     });
                 }
                 f(&connectivity[start..o])?;

@@ -71,7 +71,9 @@ pub enum RepairError {
         value: f64,
         why: &'static str,
     },
-    #[error("nothing is left of the surface after removing {removed} degenerate and duplicate faces")]
+    #[error(
+        "nothing is left of the surface after removing {removed} degenerate and duplicate faces"
+    )]
     NothingLeft { removed: usize },
 }
 
@@ -126,10 +128,18 @@ pub struct RepairReport {
 fn check(p: &RepairParams) -> Result<(), RepairError> {
     let bad = |name, value, why| Err(RepairError::BadParameter { name, value, why });
     if !(p.weld_tolerance >= 0.0 && p.weld_tolerance < 0.5) {
-        return bad("repair.weld_tolerance", p.weld_tolerance, "must be in [0, 0.5)");
+        return bad(
+            "repair.weld_tolerance",
+            p.weld_tolerance,
+            "must be in [0, 0.5)",
+        );
     }
     if !(p.opening_fraction > 0.0 && p.opening_fraction.is_finite()) {
-        return bad("repair.opening_fraction", p.opening_fraction, "must be positive");
+        return bad(
+            "repair.opening_fraction",
+            p.opening_fraction,
+            "must be positive",
+        );
     }
     if !(p.smooth_lambda > 0.0 && p.smooth_lambda < 1.0) {
         return bad("repair.smooth_lambda", p.smooth_lambda, "must be in (0, 1)");
@@ -366,7 +376,9 @@ mod tests {
     #[test]
     fn weld_orient_and_fill_give_expected_counts() {
         let p = Shape::Colon.defaults();
-        let clean = generate(&SampleParams { length: 10.0, ..p }).unwrap().surface;
+        let clean = generate(&SampleParams { length: 10.0, ..p })
+            .unwrap()
+            .surface;
         let nv = clean.vertices.len();
         let nt = clean.triangles.len();
         let mut s = unweld(&clean);
@@ -493,7 +505,10 @@ mod tests {
         let once = s.clone();
         let rep = repair(&mut s, &params).unwrap();
         assert_eq!(s, once);
-        assert_eq!(rep.welded_vertices + rep.faces_flipped + rep.holes_filled, 0);
+        assert_eq!(
+            rep.welded_vertices + rep.faces_flipped + rep.holes_filled,
+            0
+        );
     }
 
     #[test]
@@ -507,6 +522,12 @@ mod tests {
             },
         )
         .unwrap_err();
-        assert!(matches!(e, RepairError::BadParameter { name: "repair.smooth_mu", .. }));
+        assert!(matches!(
+            e,
+            RepairError::BadParameter {
+                name: "repair.smooth_mu",
+                ..
+            }
+        ));
     }
 }

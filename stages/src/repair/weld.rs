@@ -69,7 +69,9 @@ mod tests {
 
     #[test]
     fn many_coincident_points_do_not_break_the_tree() {
-        let v: Vec<_> = (0..500).map(|i| Point3::new((i % 2) as f64, 0.0, 0.0)).collect();
+        let v: Vec<_> = (0..500)
+            .map(|i| Point3::new((i % 2) as f64, 0.0, 0.0))
+            .collect();
         let (m, n) = weld_map(&v, 1e-6);
         assert_eq!(n, 498);
         assert!(m.iter().all(|&r| r < 2));

@@ -1,0 +1,286 @@
+//! Plans and runs stages: computes every key, reuses committed results,
+//! runs what is missing in order, and commits each result atomically.
+
+use crate::cache::{canonical_value, KeyParts, StageRecord, Store};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, STAGES};
+use crate::ui::Ui;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+pub struct Planned {
+    pub stage: &'static dyn Stage,
+    pub parts: KeyParts,
+    pub key: String,
+}
+
+/// Compute the key of every stage for the case as configured now.
+pub fn plan(case: &Case, params: &Params) -> Result<Vec<Planned>> {
+    let mut keys: BTreeMap<&str, String> = BTreeMap::new();
+    let mut out = Vec::new();
+    for &stage in STAGES {
+        let mut p = BTreeMap::new();
+        for section in stage.sections(case) {
+            for (k, v) in params.section(section) {
+                p.insert(k, canonical_value(&v));
+            }
+        }
+        let mut inputs = stage.extra_inputs(case)?;
+        for d in stage.deps() {
+            let k = keys.get(d).ok_or_else(|| {
+                Error::internal(format!(
+                    "stage `{}` listed before its input `{d}`",
+                    stage.name()
+                ))
+            })?;
+            inputs.insert(format!("stage:{d}"), k.clone());
+        }
+        let parts = KeyParts {
+            stage: stage.name().to_string(),
+            version: stage.version(),
+            params: p,
+            inputs,
+        };
+        let key = parts.key();
+        keys.insert(stage.name(), key.clone());
+        out.push(Planned { stage, parts, key });
+    }
+    Ok(out)
+}
+
+/// One line of the `--json` report.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageRun {
+    pub name: String,
+    pub key: String,
+    pub cached: bool,
+    pub seconds: f64,
+    /// Directory holding the stage's outputs.
+    pub dir: PathBuf,
+}
+
+/// Bring `targets` (and whatever they need) up to date. `force` stages are
+/// recomputed even when cached. The caller holds the case lock.
+pub fn execute(
+    case: &Case,
+    params: &Params,
+    plan: &[Planned],
+    targets: &[&str],
+    force: &[&str],
+    ui: Ui,
+) -> Result<Vec<StageRun>> {
+    let store = Store::new(&case.dir);
+    let removed = store.remove_leftovers();
+    if removed > 0 {
+        ui.note(&format!(
+            "removed {removed} unfinished stage result(s) left by an interrupted run"
+        ));
+    }
+    // targets plus their upstream closure
+    let mut needed: Vec<&str> = targets.to_vec();
+    for p in plan.iter().rev() {
+        if needed.contains(&p.stage.name()) {
+            for d in p.stage.deps() {
+                if !needed.contains(d) {
+                    needed.push(d);
+                }
+            }
+        }
+    }
+    let total = plan
+        .iter()
+        .filter(|p| needed.contains(&p.stage.name()))
+        .count();
+    let mut runs = Vec::new();
+    let mut dirs: BTreeMap<&'static str, PathBuf> = BTreeMap::new();
+    for p in plan {
+        let name = p.stage.name();
+        if !needed.contains(&name) {
+            continue;
+        }
+        let n = runs.len() + 1;
+        let dir = store.dir(name, &p.key);
+        let forced = force.contains(&name);
+        if !forced {
+            if let Some(rec) = store.lookup(name, &p.key) {
+                ui.note(&format!("[{n}/{total}] {name}: cached ({})", short(&p.key)));
+                dirs.insert(name, dir.clone());
+                link_current(case, name, &p.key);
+                runs.push(StageRun {
+                    name: name.into(),
+                    key: p.key.clone(),
+                    cached: true,
+                    seconds: rec.seconds,
+                    dir,
+                });
+                continue;
+            }
+        }
+        let tmp = store.begin(name, &p.key)?;
+        let pb = ui.spinner(format!("[{n}/{total}] {name}: {}", p.stage.describe()));
+        let t0 = Instant::now();
+        let inputs = p
+            .stage
+            .deps()
+            .iter()
+            .filter_map(|d| dirs.get(d).map(|dir| (*d, dir.clone())))
+            .collect();
+        let ctx = StageCtx {
+            case,
+            params,
+            inputs,
+            out: &tmp,
+        };
+        let result = p.stage.run(&ctx);
+        pb.finish_and_clear();
+        let out = match result {
+            Ok(o) => o,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&tmp);
+                return Err(e);
+            }
+        };
+        let seconds = t0.elapsed().as_secs_f64();
+        if forced && dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| Error::io("cannot replace", &dir, e))?;
+        }
+        let rec: StageRecord = store.commit(&tmp, p.parts.clone(), seconds, out.report)?;
+        ui.note(&format!(
+            "[{n}/{total}] {name}: done in {seconds:.2} s ({})",
+            short(&rec.key)
+        ));
+        for note in &out.notes {
+            ui.note(&format!("      {name}: {note}"));
+        }
+        dirs.insert(name, dir.clone());
+        link_current(case, name, &p.key);
+        runs.push(StageRun {
+            name: name.into(),
+            key: p.key.clone(),
+            cached: false,
+            seconds,
+            dir,
+        });
+    }
+    Ok(runs)
+}
+
+fn short(key: &str) -> &str {
+    &key[..key.len().min(12)]
+}
+
+/// `<case>/stages/<name>` → the current result, for people browsing the
+/// case (best effort; the cache does not rely on it).
+fn link_current(case: &Case, name: &str, key: &str) {
+    #[cfg(unix)]
+    {
+        let dir = case.dir.join("stages");
+        if std::fs::create_dir_all(&dir).is_err() {
+            return;
+        }
+        let link = dir.join(name);
+        let target = PathBuf::from("..").join(".cache").join(name).join(key);
+        if std::fs::read_link(&link).is_ok_and(|t| t == target) {
+            return;
+        }
+        let tmp = dir.join(format!(".{name}.link-{}", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        if std::os::unix::fs::symlink(&target, &tmp).is_ok() {
+            let _ = std::fs::rename(&tmp, &link);
+        }
+    }
+}
+
+/// State of one stage for `status`.
+#[derive(Debug, Clone, Serialize)]
+pub struct StageStatus {
+    pub name: String,
+    pub key: String,
+    /// `fresh`, `stale` or `missing`.
+    pub state: &'static str,
+    pub cached: bool,
+    /// Seconds the current (fresh) or latest (stale) result took.
+    pub seconds: Option<f64>,
+    /// Why a stale stage is stale.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub reasons: Vec<String>,
+    pub dir: PathBuf,
+}
+
+pub fn status(case: &Case, plan: &[Planned]) -> Vec<StageStatus> {
+    let store = Store::new(&case.dir);
+    plan.iter()
+        .map(|p| {
+            let name = p.stage.name();
+            let dir = store.dir(name, &p.key);
+            if let Some(rec) = store.lookup(name, &p.key) {
+                return StageStatus {
+                    name: name.into(),
+                    key: p.key.clone(),
+                    state: "fresh",
+                    cached: true,
+                    seconds: Some(rec.seconds),
+                    reasons: vec![],
+                    dir,
+                };
+            }
+            let records = store.records(name);
+            match records.first() {
+                Some(latest) => StageStatus {
+                    name: name.into(),
+                    key: p.key.clone(),
+                    state: "stale",
+                    cached: false,
+                    seconds: Some(latest.seconds),
+                    reasons: diff(&latest.parts, &p.parts),
+                    dir,
+                },
+                None => StageStatus {
+                    name: name.into(),
+                    key: p.key.clone(),
+                    state: "missing",
+                    cached: false,
+                    seconds: None,
+                    reasons: vec![],
+                    dir,
+                },
+            }
+        })
+        .collect()
+}
+
+/// Human-readable differences between an old and a new key.
+pub fn diff(old: &KeyParts, new: &KeyParts) -> Vec<String> {
+    let mut out = Vec::new();
+    if old.version != new.version {
+        out.push(format!("stage version {} → {}", old.version, new.version));
+    }
+    let keys: std::collections::BTreeSet<&String> =
+        old.params.keys().chain(new.params.keys()).collect();
+    for k in keys {
+        match (old.params.get(k), new.params.get(k)) {
+            (Some(a), Some(b)) if a != b => out.push(format!("param {k} {a} → {b}")),
+            (None, Some(b)) => out.push(format!("param {k} now {b}")),
+            (Some(a), None) => out.push(format!("param {k} ({a}) no longer read")),
+            _ => {}
+        }
+    }
+    let inputs: std::collections::BTreeSet<&String> =
+        old.inputs.keys().chain(new.inputs.keys()).collect();
+    for k in inputs {
+        if old.inputs.get(k) != new.inputs.get(k) {
+            if k == "input_sha256" {
+                out.push("input file content changed".into());
+            } else if let Some(stage) = k.strip_prefix("stage:") {
+                out.push(format!("upstream {stage} changed"));
+            } else {
+                out.push(format!("input {k} changed"));
+            }
+        }
+    }
+    out
+}

@@ -1,0 +1,133 @@
+//! ingest: the user's surface file (or the template's built-in geometry)
+//! → `surface.bin` in cm, plus `ingest_report.json`.
+
+use super::{write_json, write_surface};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use serde_json::json;
+use stages::ingest::{self, Units, GUT_RADIUS_CM};
+use stages::samples::{self, SampleParams, Shape};
+use std::collections::BTreeMap;
+
+pub struct Ingest;
+
+/// Built-in geometry from the `[geometry]` section.
+pub fn sample_params(p: &Params) -> Result<SampleParams> {
+    let name = p.str("geometry.sample")?;
+    let shape = Shape::from_name(name).ok_or_else(|| {
+        Error::input(format!(
+            "`geometry.sample` = `{name}` is not a known shape; use one of: {}",
+            Shape::ALL.map(|s| s.name()).join(", ")
+        ))
+    })?;
+    Ok(SampleParams {
+        shape,
+        radius: p.f64("geometry.radius")?,
+        length: p.f64("geometry.length")?,
+        bend_radius: p.f64("geometry.bend_radius")?,
+        angle_deg: p.f64("geometry.angle_deg")?,
+        gap: p.f64("geometry.gap")?,
+        pitch: p.f64("geometry.pitch")?,
+        turns: p.f64("geometry.turns")?,
+        capped: p.bool("geometry.capped")?,
+        edge: p.f64("geometry.edge")?,
+        noise: p.f64("geometry.noise")?,
+        seed: p.u64("geometry.seed")?,
+    })
+}
+
+pub fn units_param(p: &Params) -> Result<Option<Units>> {
+    let u = p.str("ingest.units")?;
+    if u == "auto" {
+        return Ok(None);
+    }
+    Units::parse(u)
+        .map(Some)
+        .ok_or_else(|| Error::input(format!("`ingest.units` = `{u}`: use mm, cm, m or auto")))
+}
+
+impl Stage for Ingest {
+    fn name(&self) -> &'static str {
+        "ingest"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "read the surface (STL, VTK, VTP, OBJ) or build the template's geometry; convert to cm"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &[]
+    }
+    fn sections(&self, case: &Case) -> Vec<&'static str> {
+        if case.config.input.is_some() {
+            vec!["ingest"]
+        } else {
+            vec!["geometry"]
+        }
+    }
+    fn extra_inputs(&self, case: &Case) -> Result<BTreeMap<String, String>> {
+        let mut m = BTreeMap::new();
+        if let Some(sha) = case.input_sha256()? {
+            m.insert("input_sha256".to_string(), sha);
+        }
+        Ok(m)
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let mut notes = Vec::new();
+        let Some(path) = &ctx.case.config.input else {
+            let sp = sample_params(ctx.params)?;
+            let sample = samples::generate(&sp)
+                .map_err(|e| Error::input(format!("[geometry] of the template: {e}")))?;
+            write_surface(ctx.out, &sample.surface)?;
+            let report = json!({
+                "source": "builtin",
+                "shape": sp.shape.name(),
+                "vertices": sample.surface.vertices.len(),
+                "triangles": sample.surface.triangles.len(),
+                "centreline_length_cm": sample.centreline.length(),
+            });
+            write_json(ctx.out, "ingest_report.json", &report)?;
+            return Ok(StageOutput { report, notes });
+        };
+        let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+        let ext = path.extension().and_then(|e| e.to_str());
+        let units = units_param(ctx.params)?;
+        let (surface, rep) = ingest::ingest(&bytes, ext, units)
+            .map_err(|e| Error::input(format!("`{}`: {e}", path.display())))?;
+        if rep.units_inferred {
+            let r = rep.radius_cm.unwrap_or(f64::NAN);
+            let (lo, hi) = GUT_RADIUS_CM;
+            let raw = r / rep.units.to_cm();
+            if (lo..=hi).contains(&r) {
+                notes.push(format!(
+                    "units inferred as {u}: the tube radius measures {raw:.3} {u} = {r:.2} cm \
+                     (pass --units to override)",
+                    u = rep.units.name()
+                ));
+            } else {
+                notes.push(format!(
+                    "warning: units guessed as {u}, but the tube radius ({raw:.3} {u} = {r:.2} cm) \
+                     is outside the gut range {lo}-{hi} cm; pass --units mm|cm|m if this is wrong",
+                    u = rep.units.name()
+                ));
+            }
+        }
+        write_surface(ctx.out, &surface)?;
+        let report = json!({
+            "source": path.display().to_string(),
+            "format": rep.format.name(),
+            "units": rep.units.name(),
+            "units_inferred": rep.units_inferred,
+            "radius_cm": rep.radius_cm,
+            "vertices": rep.vertices,
+            "triangles": rep.triangles,
+            "groups": rep.groups.iter().map(|(n, c)| json!({"name": n, "faces": c})).collect::<Vec<_>>(),
+        });
+        write_json(ctx.out, "ingest_report.json", &report)?;
+        Ok(StageOutput { report, notes })
+    }
+}

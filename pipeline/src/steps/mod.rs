@@ -1,0 +1,33 @@
+//! The stages' adapters: read upstream artifacts, call the computation in
+//! the `stages` crate, write outputs and a report. File layout policy lives
+//! here, algorithms do not.
+
+pub mod ingest;
+pub mod repair;
+
+use crate::error::{Error, Result};
+use stages::Surface;
+use std::path::Path;
+
+pub const SURFACE_FILE: &str = "surface.bin";
+
+pub fn write_surface(dir: &Path, s: &Surface) -> Result<()> {
+    let p = dir.join(SURFACE_FILE);
+    std::fs::write(&p, s.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))
+}
+
+pub fn read_surface(path: &Path) -> Result<Surface> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    Surface::from_bytes(&bytes).map_err(|e| {
+        Error::internal(format!(
+            "cache artifact `{}` is damaged ({e}); run `pipeline clean` on the case and retry",
+            path.display()
+        ))
+    })
+}
+
+pub fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<()> {
+    let p = dir.join(name);
+    let text = serde_json::to_vec_pretty(v).map_err(|e| Error::internal(e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))
+}

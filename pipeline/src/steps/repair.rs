@@ -1,0 +1,134 @@
+//! repair: `surface.bin` → cleaned `surface.bin`, `surface.stl`,
+//! `surface.vtp` and `repair_report.json`.
+
+use super::{read_surface, write_json, write_surface, SURFACE_FILE};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use stages::repair::{self, RepairError, RepairParams};
+
+pub struct Repair;
+
+pub fn repair_params(p: &Params) -> Result<RepairParams> {
+    Ok(RepairParams {
+        weld_tolerance: p.f64("repair.weld_tolerance")?,
+        keep_largest: p.bool("repair.keep_largest")?,
+        fill_holes: p.bool("repair.fill_holes")?,
+        max_hole_edges: p.usize("repair.max_hole_edges")?,
+        opening_fraction: p.f64("repair.opening_fraction")?,
+        smooth_iterations: p.usize("repair.smooth_iterations")?,
+        smooth_lambda: p.f64("repair.smooth_lambda")?,
+        smooth_mu: p.f64("repair.smooth_mu")?,
+    })
+}
+
+impl Stage for Repair {
+    fn name(&self) -> &'static str {
+        "repair"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["ingest"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["repair"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let params = repair_params(ctx.params)?;
+        let mut s = read_surface(&ctx.input("ingest", SURFACE_FILE)?)?;
+        let rep = repair::repair(&mut s, &params).map_err(|e| match e {
+            RepairError::BadParameter { .. } => Error::input(e.to_string()),
+            RepairError::NothingLeft { .. } => Error::input(format!(
+                "{}: {e}",
+                ctx.case
+                    .config
+                    .input
+                    .as_ref()
+                    .map(|p| format!("`{}`", p.display()))
+                    .unwrap_or_else(|| "built-in geometry".into())
+            )),
+        })?;
+        write_surface(ctx.out, &s)?;
+        let stl = ctx.out.join("surface.stl");
+        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
+        stages::io::stl::write_binary(&s, std::io::BufWriter::new(f))
+            .map_err(|e| Error::io("cannot write", &stl, e))?;
+        let vtp = ctx.out.join("surface.vtp");
+        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
+        stages::io::vtk::write_vtp(&s, std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        write_json(ctx.out, "repair_report.json", &report)?;
+        let mut notes = vec![summary(&rep)];
+        if rep.non_manifold_edges > 0 {
+            notes.push(format!(
+                "warning: {} non-manifold edges (more than two faces on one edge) remain; \
+                 orientation was propagated around them",
+                rep.non_manifold_edges
+            ));
+        }
+        if rep.orientation_conflicts > 0 {
+            notes.push(format!(
+                "warning: the surface is not orientable ({} edges disagree whichever way faces point)",
+                rep.orientation_conflicts
+            ));
+        }
+        for l in rep.loops.iter().filter(|l| l.kind == "left-open") {
+            notes.push(format!(
+                "warning: a hole of {} edges ({:.2} cm around) is larger than repair.max_hole_edges and was left open",
+                l.edges, l.perimeter_cm
+            ));
+        }
+        Ok(StageOutput { report, notes })
+    }
+}
+
+fn summary(r: &repair::RepairReport) -> String {
+    let mut parts = Vec::new();
+    if r.welded_vertices > 0 {
+        parts.push(format!("welded {} vertices", r.welded_vertices));
+    }
+    let dropped = r.degenerate_faces_removed + r.duplicate_faces_removed;
+    if dropped > 0 {
+        parts.push(format!("dropped {dropped} degenerate/duplicate faces"));
+    }
+    if !r.dropped_components.is_empty() {
+        let faces: usize = r.dropped_components.iter().map(|c| c.faces).sum();
+        parts.push(format!(
+            "kept the main component, dropped {} others ({faces} faces)",
+            r.dropped_components.len()
+        ));
+    }
+    if r.faces_flipped > 0 || r.flipped_to_outward {
+        parts.push(format!(
+            "re-oriented {} faces{}",
+            if r.flipped_to_outward {
+                r.output_triangles
+            } else {
+                r.faces_flipped
+            },
+            if r.flipped_to_outward {
+                " (turned outward)"
+            } else {
+                ""
+            }
+        ));
+    }
+    if r.holes_filled > 0 {
+        parts.push(format!("filled {} holes", r.holes_filled));
+    }
+    let openings = r.loops.iter().filter(|l| l.kind == "opening").count();
+    parts.push(if openings > 0 {
+        format!("{openings} tube openings left for the open stage")
+    } else {
+        "closed surface".to_string()
+    });
+    format!("{}; {} triangles", parts.join(", "), r.output_triangles)
+}
