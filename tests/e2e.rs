@@ -1,1 +1,554 @@
+//! End-to-end tests: run the built `pipeline` binary as a user would, in a
+//! temporary directory, and check exit codes, messages, JSON and files.
 
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+struct Run {
+    code: i32,
+    stdout: String,
+    stderr: String,
+}
+
+impl Run {
+    fn json(&self) -> Value {
+        serde_json::from_str(&self.stdout)
+            .unwrap_or_else(|e| panic!("stdout is not JSON ({e}):\n{}", self.stdout))
+    }
+    fn ok(self) -> Run {
+        assert_eq!(self.code, 0, "stderr:\n{}", self.stderr);
+        self
+    }
+}
+
+fn run_in(dir: &Path, args: &[&str], env: &[(&str, &str)]) -> Run {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pipeline"));
+    c.current_dir(dir).args(args);
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let out: Output = c.output().expect("run pipeline");
+    Run {
+        code: out.status.code().unwrap_or(-1),
+        stdout: String::from_utf8_lossy(&out.stdout).into_owned(),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+fn run(dir: &Path, args: &[&str]) -> Run {
+    run_in(dir, args, &[])
+}
+
+fn copy_sample(dir: &Path, name: &str) -> PathBuf {
+    let to = dir.join(name);
+    std::fs::copy(repo().join("samples").join(name), &to).expect("copy sample");
+    to
+}
+
+/// The real surfaces shipped beside the repository (read-only there).
+fn shared_data() -> PathBuf {
+    let d = repo().join("..").join("shared").join("data").join("gca");
+    assert!(
+        d.is_dir(),
+        "the real test surfaces are missing: expected {} (the shared/ folder beside the repository)",
+        d.display()
+    );
+    d
+}
+
+fn stage<'a>(doc: &'a Value, name: &str) -> &'a Value {
+    doc["stages"]
+        .as_array()
+        .and_then(|a| a.iter().find(|s| s["name"] == name))
+        .unwrap_or_else(|| panic!("no stage {name} in {doc}"))
+}
+
+fn read_report(case: &Path, stage: &str, file: &str) -> Value {
+    let p = case.join("stages").join(stage).join(file);
+    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap()
+}
+
+#[test]
+fn make_twice_recomputes_nothing_and_status_is_fresh() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let first = run(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "c.case", "--json"],
+    )
+    .ok();
+    let doc = first.json();
+    assert_eq!(doc["case"], "c.case");
+    let stages = doc["stages"].as_array().unwrap();
+    assert_eq!(stages.len(), 2);
+    for s in stages {
+        assert_eq!(s["cached"], false, "{s}");
+        assert!(s["seconds"].as_f64().unwrap() >= 0.0);
+        assert_eq!(s["key"].as_str().unwrap().len(), 24);
+    }
+    let second = run(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "c.case", "--json"],
+    )
+    .ok();
+    let doc2 = second.json();
+    for s in doc2["stages"].as_array().unwrap() {
+        assert_eq!(s["cached"], true, "{s}");
+    }
+    assert_eq!(stage(&doc, "repair")["key"], stage(&doc2, "repair")["key"]);
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    for s in st["stages"].as_array().unwrap() {
+        assert_eq!(s["state"], "fresh");
+    }
+    // human status names every stage
+    let human = run(t.path(), &["status", "c.case"]).ok().stdout;
+    assert!(human.contains("ingest") && human.contains("repair") && human.contains("fresh"));
+}
+
+#[test]
+fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let a = run(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "c.case", "--json"],
+    )
+    .ok()
+    .json();
+    let b = run(
+        t.path(),
+        &[
+            "run",
+            "repair",
+            "c.case",
+            "--set",
+            "repair.smooth_iterations=20",
+            "--json",
+        ],
+    )
+    .ok()
+    .json();
+    let names: Vec<&str> = b["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["ingest", "repair"]);
+    assert_eq!(stage(&b, "ingest")["cached"], true);
+    assert_eq!(stage(&b, "repair")["cached"], false);
+    assert_ne!(stage(&a, "repair")["key"], stage(&b, "repair")["key"]);
+    // the override is stored: a plain status is fresh
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "repair")["state"], "fresh");
+    let rep = read_report(&t.path().join("c.case"), "repair", "repair_report.json");
+    assert_eq!(rep["smoothing_iterations"], 20);
+
+    // make with the old parameters: repair is stale, and status says why
+    let cfg = t.path().join("c.case").join("pipeline.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    std::fs::write(&cfg, text.replace("= 20", "= 5")).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "ingest")["state"], "fresh");
+    assert_eq!(stage(&st, "repair")["state"], "stale");
+    let reasons = stage(&st, "repair")["reasons"].to_string();
+    assert!(
+        reasons.contains("repair.smooth_iterations 20 → 5"),
+        "{reasons}"
+    );
+
+    // an input-stage parameter reruns both
+    let c = run(
+        t.path(),
+        &[
+            "run",
+            "ingest",
+            "c.case",
+            "--set",
+            "ingest.units=mm",
+            "--json",
+        ],
+    )
+    .ok()
+    .json();
+    assert_eq!(stage(&c, "ingest")["cached"], false);
+    assert_eq!(stage(&c, "repair")["cached"], false);
+}
+
+#[test]
+fn unknown_parameter_lists_valid_keys_and_creates_nothing() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--set",
+            "repair.smoth_iterations=3",
+        ],
+    );
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr
+            .contains("unknown parameter `repair.smoth_iterations`"),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        r.stderr.contains("did you mean `repair.smooth_iterations`"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("valid keys in [repair]"), "{}", r.stderr);
+    assert!(!t.path().join("c.case").exists());
+    let r = run(
+        t.path(),
+        &["make", "--template", "colon-helthy", "--out", "x.case"],
+    );
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("did you mean `colon-healthy`"),
+        "{}",
+        r.stderr
+    );
+}
+
+/// Every file of the bad-input corpus: exit status 2, its own one-line
+/// message naming the file and the place, and the input left untouched.
+#[test]
+fn bad_inputs_exit_2_with_their_own_message() {
+    let cases: &[(&str, &[&str], &str)] = &[
+        ("empty.stl", &[], "the file is empty (0 bytes)"),
+        ("truncated.stl", &[], "binary STL is truncated: the count at byte 80 announces 4 triangles (284 bytes) but the file ends at byte 267, after 3 complete triangles"),
+        ("count_mismatch.stl", &[], "triangle count disagrees with the file size: the count at byte 80 says 3 but the 284 bytes hold 4 triangles"),
+        ("nan.stl", &[], "non-finite coordinate `NaN` in triangle 2, corner 0, at byte 200"),
+        ("zero_triangles.stl", &[], "zero triangles"),
+        ("zero_triangles_ascii.stl", &[], "zero triangles"),
+        ("image.stl", &[], "this is a PNG image"),
+        ("gzip.stl", &[], "gzip-compressed"),
+        ("text.stl", &[], "text that does not start with `solid`"),
+        ("short.stl", &[], "too short for a binary STL: 50 bytes"),
+        ("ascii_syntax.stl", &[], "syntax error at line 4: expected a number, found `1,5`"),
+        ("ascii_inf.stl", &[], "non-finite coordinate `inf` in triangle 0, corner 1, at line 5"),
+        ("ascii_quad.stl", &[], "line 7: a facet has more than 3 vertices"),
+        ("ascii_truncated.stl", &[], "line 6: file ends early"),
+        ("vtk_index.vtk", &[], "cell 1 refers to point 9, but the file has only 3 points"),
+        ("vtk_volume.vtk", &[], "unstructured grid (volume mesh), not a PolyData surface"),
+        ("flat_sheet.stl", &[], "cannot infer the units"),
+        ("degenerate_only.stl", &["--units", "cm"], "nothing is left of the surface"),
+    ];
+    let t = tempfile::tempdir().unwrap();
+    let corpus = repo().join("tests").join("data").join("bad");
+    let mut seen = std::collections::BTreeSet::new();
+    for (file, extra, want) in cases {
+        let input = t.path().join(file);
+        std::fs::copy(corpus.join(file), &input).unwrap();
+        let before = std::fs::read(&input).unwrap();
+        let mut args = vec!["make", file, "--out", "bad.case"];
+        args.extend_from_slice(extra);
+        let r = run(t.path(), &args);
+        assert_eq!(r.code, 2, "{file}: {}", r.stderr);
+        let lines: Vec<&str> = r
+            .stderr
+            .lines()
+            .filter(|l| l.starts_with("error:"))
+            .collect();
+        assert_eq!(lines.len(), 1, "{file}: {}", r.stderr);
+        assert!(
+            lines[0].contains(file),
+            "{file}: message does not name the file: {}",
+            lines[0]
+        );
+        assert!(
+            lines[0].contains(want),
+            "{file}: expected `{want}` in: {}",
+            lines[0]
+        );
+        assert!(!r.stderr.contains("panicked"), "{file}: {}", r.stderr);
+        assert_eq!(
+            std::fs::read(&input).unwrap(),
+            before,
+            "{file} was modified"
+        );
+        assert!(
+            !t.path().join("bad.case").exists(),
+            "{file}: a half-made case was left"
+        );
+        seen.insert(lines[0].split(": ").skip(1).collect::<Vec<_>>().join(": "));
+    }
+    // each kind has its own message
+    assert!(seen.len() >= cases.len() - 2, "{seen:#?}");
+    // every file of the corpus is covered
+    for e in std::fs::read_dir(&corpus).unwrap().flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if n.ends_with(".py") {
+            continue;
+        }
+        assert!(
+            cases.iter().any(|(f, _, _)| *f == n),
+            "corpus file {n} has no expectation"
+        );
+    }
+    let r = run(t.path(), &["make", "missing.stl"]);
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("cannot open input `missing.stl`"),
+        "{}",
+        r.stderr
+    );
+}
+
+#[test]
+fn a_run_killed_mid_stage_leaves_a_usable_cache_and_the_same_bytes() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let killed = run_in(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "k.case"],
+        &[("PIPELINE_FAILPOINT", "repair")],
+    );
+    assert_ne!(killed.code, 0, "the failpoint did not fire");
+    let k = t.path().join("k.case");
+    // ingest committed, repair left only a temporary directory
+    let st = run(t.path(), &["status", "k.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "ingest")["state"], "fresh");
+    assert_eq!(stage(&st, "repair")["state"], "missing");
+    let leftovers: Vec<_> = std::fs::read_dir(k.join(".cache").join("repair"))
+        .unwrap()
+        .flatten()
+        .collect();
+    assert_eq!(leftovers.len(), 1);
+    assert!(leftovers[0]
+        .file_name()
+        .to_string_lossy()
+        .starts_with(".tmp-"));
+
+    let again = run(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "k.case", "--json"],
+    )
+    .ok();
+    assert!(again.stderr.contains("interrupted run"), "{}", again.stderr);
+    let doc = again.json();
+    assert_eq!(stage(&doc, "ingest")["cached"], true);
+    assert_eq!(stage(&doc, "repair")["cached"], false);
+    let clean = run(
+        t.path(),
+        &["make", "colon_short.stl", "--out", "c.case", "--json"],
+    )
+    .ok()
+    .json();
+    for name in ["ingest", "repair"] {
+        assert_eq!(stage(&doc, name)["key"], stage(&clean, name)["key"]);
+        let dir_a = t.path().join(stage(&doc, name)["dir"].as_str().unwrap());
+        let dir_b = t.path().join(stage(&clean, name)["dir"].as_str().unwrap());
+        let mut files: Vec<_> = std::fs::read_dir(&dir_b)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .filter(|n| n != "stage.json")
+            .collect();
+        files.sort();
+        assert!(!files.is_empty());
+        for f in files {
+            assert_eq!(
+                std::fs::read(dir_a.join(&f)).unwrap(),
+                std::fs::read(dir_b.join(&f)).unwrap(),
+                "{name}/{f:?} differs after the interrupted run"
+            );
+        }
+    }
+}
+
+#[test]
+fn a_second_run_on_a_locked_case_refuses_clearly() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    run(t.path(), &["make", "colon_short.stl", "--out", "c.case"]).ok();
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(t.path().join("c.case").join(".lock"))
+        .unwrap();
+    lock.lock().unwrap();
+    let r = run(
+        t.path(),
+        &["run", "repair", "c.case", "--force", "--no-wait"],
+    );
+    assert_ne!(r.code, 0);
+    assert!(
+        r.stderr.contains("another `pipeline` run is working on"),
+        "{}",
+        r.stderr
+    );
+    drop(lock);
+    run(
+        t.path(),
+        &["run", "repair", "c.case", "--force", "--no-wait"],
+    )
+    .ok();
+}
+
+#[test]
+fn template_geometry_builds_without_an_input_file() {
+    let t = tempfile::tempdir().unwrap();
+    let doc = run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "colon.case",
+            "--json",
+            "--set",
+            "geometry.length=12",
+            "--set",
+            "geometry.edge=0.5",
+        ],
+    )
+    .ok()
+    .json();
+    assert_eq!(stage(&doc, "repair")["cached"], false);
+    let rep = read_report(&t.path().join("colon.case"), "repair", "repair_report.json");
+    assert_eq!(rep["watertight"], true);
+    // volume of the capped tube: pi r^2 L within 2 % (polygonal section)
+    let v = rep["signed_volume_cm3"].as_f64().unwrap();
+    let exact = std::f64::consts::PI * 2.5 * 2.5 * 12.0;
+    assert!((v / exact - 1.0).abs() < 0.02, "{v} vs {exact}");
+    let list = run(t.path(), &["templates"]).ok().stdout;
+    assert!(list.contains("colon-healthy"));
+    let show = run(t.path(), &["templates", "show", "colon-healthy"])
+        .ok()
+        .stdout;
+    assert!(show.contains("[repair]") && show.contains("smooth_iterations"));
+}
+
+#[test]
+fn samples_round_trip_and_units_are_inferred() {
+    let t = tempfile::tempdir().unwrap();
+    for shape in ["colon", "c-loop", "u-loop", "helix"] {
+        let out = format!("{shape}.stl");
+        run(
+            t.path(),
+            &["sample", shape, "--out", &out, "--open", "--edge", "0.5"],
+        )
+        .ok();
+        let bytes = std::fs::read(t.path().join(&out)).unwrap();
+        let mesh = stl_io::read_stl(&mut std::io::Cursor::new(&bytes)).unwrap();
+        assert!(mesh.faces.len() > 100, "{shape}");
+    }
+    // a millimetre ASCII file with groups: inferred mm, groups kept
+    run(
+        t.path(),
+        &[
+            "sample", "colon", "--length", "10", "--edge", "0.5", "--units", "mm", "--bands", "3",
+            "--ascii", "--out", "mm.stl",
+        ],
+    )
+    .ok();
+    let r = run(t.path(), &["make", "mm.stl", "--out", "mm.case"]).ok();
+    assert!(r.stderr.contains("units inferred as mm"), "{}", r.stderr);
+    let rep = read_report(&t.path().join("mm.case"), "ingest", "ingest_report.json");
+    assert_eq!(rep["units"], "mm");
+    assert_eq!(rep["groups"].as_array().unwrap().len(), 3);
+    let r = (rep["radius_cm"].as_f64().unwrap() - 2.5).abs();
+    assert!(r < 0.25, "{rep}");
+    // the repaired VTP carries the groups too
+    let vtp = std::fs::read_to_string(t.path().join("mm.case/stages/repair/surface.vtp")).unwrap();
+    assert!(vtp.contains("Name=\"group\""));
+    // explicit units win
+    let r = run(
+        t.path(),
+        &[
+            "make", "mm.stl", "--out", "cm.case", "--units", "cm", "--json",
+        ],
+    )
+    .ok();
+    assert!(!r.stderr.contains("inferred"));
+}
+
+#[test]
+fn clean_removes_results_and_keeps_the_configuration() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    run(t.path(), &["make", "colon_short.stl", "--out", "c.case"]).ok();
+    run(t.path(), &["clean", "c.case"]).ok();
+    assert!(!t.path().join("c.case/.cache").exists());
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "repair")["state"], "missing");
+    let doc = run(t.path(), &["run", "ingest", "c.case", "--json"])
+        .ok()
+        .json();
+    assert_eq!(stage(&doc, "repair")["cached"], false);
+    run(t.path(), &["clean", "c.case", "--all"]).ok();
+    assert!(!t.path().join("c.case").exists());
+    let r = run(t.path(), &["status", "nowhere.case"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("is not a case directory"));
+}
+
+/// The real segmented surfaces: ingest and repair must handle them as they
+/// come (mm, VTK legacy, open, capped, dirty).
+#[test]
+fn real_surfaces_ingest_and_repair_cleanly() {
+    let data = shared_data();
+    let t = tempfile::tempdir().unwrap();
+    for (file, openings, watertight, dropped) in [
+        ("colon_transverse_open_00020.vtk", 2, false, 0),
+        ("duodenum_closed_00090.vtk", 0, true, 0),
+        ("duodenum_dirty_vhm_00070.vtk", 2, false, 1),
+    ] {
+        std::fs::copy(data.join(file), t.path().join(file)).unwrap();
+        let out = format!("{file}.case");
+        let r = run(t.path(), &["make", file, "--out", &out]).ok();
+        assert!(
+            r.stderr.contains("units inferred as mm"),
+            "{file}: {}",
+            r.stderr
+        );
+        let case = t.path().join(&out);
+        let ing = read_report(&case, "ingest", "ingest_report.json");
+        assert_eq!(ing["format"], "legacy VTK");
+        let rad = ing["radius_cm"].as_f64().unwrap();
+        assert!((0.5..=3.5).contains(&rad), "{file}: radius {rad}");
+        let rep = read_report(&case, "repair", "repair_report.json");
+        let loops = rep["loops"].as_array().unwrap();
+        let n_open = loops.iter().filter(|l| l["kind"] == "opening").count();
+        assert_eq!(n_open, openings, "{file}: {rep}");
+        assert!(
+            loops.iter().all(|l| l["kind"] != "left-open"),
+            "{file}: {rep}"
+        );
+        assert_eq!(rep["watertight"], watertight, "{file}");
+        assert_eq!(
+            rep["dropped_components"].as_array().unwrap().len(),
+            dropped,
+            "{file}"
+        );
+        assert_eq!(rep["orientation_conflicts"], 0, "{file}");
+        assert!(
+            rep["signed_volume_cm3"].as_f64().unwrap() > 0.0,
+            "{file}: not outward"
+        );
+        // every boundary edge left belongs to a tube opening
+        let opening_edges: u64 = loops
+            .iter()
+            .filter(|l| l["kind"] == "opening")
+            .map(|l| l["edges"].as_u64().unwrap())
+            .sum();
+        assert_eq!(
+            rep["boundary_edges"].as_u64().unwrap(),
+            opening_edges,
+            "{file}"
+        );
+    }
+}

@@ -182,6 +182,10 @@ struct SampleArgs {
     noise: Option<f64>,
     #[arg(long)]
     seed: Option<u64>,
+    /// Paint N equal bands along the tube as groups band1..bandN (ASCII STL
+    /// writes one `solid` block per group).
+    #[arg(long, default_value_t = 0)]
+    bands: usize,
     /// Units to write the file in.
     #[arg(long, default_value = "cm", value_parser = ["mm", "cm", "m"])]
     units: String,
@@ -409,6 +413,7 @@ fn sample(a: SampleArgs, ui: Ui) -> Result<()> {
         edge: a.edge.unwrap_or(d.edge),
         noise: a.noise.unwrap_or(d.noise),
         seed: a.seed.unwrap_or(d.seed),
+        bands: a.bands,
     };
     let mut s =
         samples::generate(&p).map_err(|e| Error::input(format!("sample {}: {e}", a.shape)))?;

@@ -63,6 +63,7 @@ impl Shape {
             edge: 0.25,
             noise: 0.0,
             seed: 1,
+            bands: 0,
         };
         match self {
             Shape::Colon => base,
@@ -113,6 +114,9 @@ pub struct SampleParams {
     pub noise: f64,
     /// Seed of the noise.
     pub seed: u64,
+    /// Paint the surface in this many equal bands along the centreline,
+    /// groups `band1`, `band2`, … (0 or 1: a single group `surface`).
+    pub bands: usize,
 }
 
 /// Why a set of sample parameters cannot make a tube.
@@ -427,16 +431,37 @@ pub fn generate(p: &SampleParams) -> Result<Sample, SampleError> {
             p.edge,
         );
     }
+    let side_faces = triangles.len().min(2 * (rings - 1) * segments);
+    let mut surface = Surface::new(vertices, triangles);
+    if p.bands > 1 {
+        surface.groups = (1..=p.bands).map(|b| format!("band{b}")).collect();
+        for f in 0..surface.triangles.len() {
+            let band = if f < side_faces {
+                let ring = f / (2 * segments);
+                ring * p.bands / (rings - 1)
+            } else {
+                // caps: first cap after the side faces belongs to the first band
+                let first_cap = f < side_faces + (surface.triangles.len() - side_faces) / 2;
+                if first_cap {
+                    0
+                } else {
+                    p.bands - 1
+                }
+            };
+            surface.face_group[f] = band.min(p.bands - 1) as u32;
+        }
+    }
+    let vertices = &mut surface.vertices;
     if p.noise > 0.0 {
         let mut rng = fastrand::Rng::with_seed(p.seed);
-        for q in &mut vertices {
+        for q in vertices.iter_mut() {
             for k in 0..3 {
                 q[k] += p.noise * (2.0 * rng.f64() - 1.0);
             }
         }
     }
     Ok(Sample {
-        surface: Surface::new(vertices, triangles),
+        surface,
         centreline: cl,
         params: *p,
     })

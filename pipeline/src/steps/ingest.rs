@@ -35,6 +35,7 @@ pub fn sample_params(p: &Params) -> Result<SampleParams> {
         edge: p.f64("geometry.edge")?,
         noise: p.f64("geometry.noise")?,
         seed: p.u64("geometry.seed")?,
+        bands: 0,
     })
 }
 
