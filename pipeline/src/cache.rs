@@ -6,7 +6,7 @@
 //! ## What the key hashes
 //! SHA-256 of the canonical JSON of [`KeyParts`]:
 //! - the stage name and its version (bumped when the same inputs would give
-//!   different outputs);
+//!   different outputs), and the tool's version (as cargo hashes rustc's);
 //! - the parameters the stage reads (its own `[section]` of the resolved
 //!   table), in key order, floats in shortest round-trip form, `-0.0` as `0.0`;
 //! - the keys of the stages it reads from, so a change upstream changes
@@ -52,6 +52,9 @@ use std::path::{Path, PathBuf};
 pub struct KeyParts {
     pub stage: String,
     pub version: u32,
+    /// Version of the tool: a new release may compute differently even
+    /// where a stage's own version was not bumped.
+    pub tool: String,
     pub params: BTreeMap<String, serde_json::Value>,
     pub inputs: BTreeMap<String, String>,
 }
@@ -302,6 +305,7 @@ mod tests {
         KeyParts {
             stage: "repair".into(),
             version: 1,
+            tool: "0.1.0".into(),
             params,
             inputs: [("ingest".to_string(), "abc".to_string())].into(),
         }

@@ -42,6 +42,7 @@ pub fn plan(case: &Case, params: &Params) -> Result<Vec<Planned>> {
         let parts = KeyParts {
             stage: stage.name().to_string(),
             version: stage.version(),
+            tool: env!("CARGO_PKG_VERSION").to_string(),
             params: p,
             inputs,
         };
@@ -258,6 +259,9 @@ pub fn diff(old: &KeyParts, new: &KeyParts) -> Vec<String> {
     let mut out = Vec::new();
     if old.version != new.version {
         out.push(format!("stage version {} → {}", old.version, new.version));
+    }
+    if old.tool != new.tool {
+        out.push(format!("tool version {} → {}", old.tool, new.tool));
     }
     let keys: std::collections::BTreeSet<&String> =
         old.params.keys().chain(new.params.keys()).collect();

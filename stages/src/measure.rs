@@ -19,6 +19,56 @@ use parry3d_f64::shape::TriMesh;
 /// median over rays of the longest interval, halved, is the estimate.
 /// Returns `None` when no ray hits anything (a flat sheet).
 pub fn estimate_tube_radius(s: &Surface, samples: usize) -> Option<f64> {
+    if s.triangles.len() > COARSE_TRIANGLES {
+        // Building a ray-casting tree over millions of triangles costs more
+        // than the estimate is worth: cast against a clustered copy.
+        return estimate_tube_radius_exact(&coarse_copy(s, COARSE_TRIANGLES), samples);
+    }
+    estimate_tube_radius_exact(s, samples)
+}
+
+/// Above this many triangles the radius is measured on a coarser copy.
+pub const COARSE_TRIANGLES: usize = 200_000;
+
+/// Vertex clustering on a uniform grid sized so that roughly `target`
+/// triangles survive; the shape is kept to within one grid cell.
+pub fn coarse_copy(s: &Surface, target: usize) -> Surface {
+    use rustc_hash::FxHashMap;
+    let n = s.triangles.len().max(1);
+    let h = s.mean_edge_length() * (n as f64 / target.max(1) as f64).sqrt();
+    let Some(bb) = s.bounding_box() else {
+        return s.clone();
+    };
+    if !(h > 0.0 && h.is_finite()) {
+        return s.clone();
+    }
+    let mut cells: FxHashMap<[i64; 3], u32> = FxHashMap::default();
+    let mut vertices = Vec::new();
+    let ids: Vec<u32> = s
+        .vertices
+        .iter()
+        .map(|p| {
+            let c = [
+                ((p.x - bb.min.x) / h).floor() as i64,
+                ((p.y - bb.min.y) / h).floor() as i64,
+                ((p.z - bb.min.z) / h).floor() as i64,
+            ];
+            *cells.entry(c).or_insert_with(|| {
+                vertices.push(*p);
+                (vertices.len() - 1) as u32
+            })
+        })
+        .collect();
+    let triangles: Vec<[u32; 3]> = s
+        .triangles
+        .iter()
+        .map(|t| [ids[t[0] as usize], ids[t[1] as usize], ids[t[2] as usize]])
+        .filter(|t| t[0] != t[1] && t[1] != t[2] && t[0] != t[2])
+        .collect();
+    Surface::new(vertices, triangles)
+}
+
+fn estimate_tube_radius_exact(s: &Surface, samples: usize) -> Option<f64> {
     let n = s.triangles.len();
     if n == 0 {
         return None;
@@ -114,6 +164,24 @@ mod tests {
         both.face_group = vec![0; both.triangles.len()];
         let r = estimate_tube_radius(&both, 2000).unwrap();
         assert!((r / p.radius - 1.0).abs() < 0.15, "{r}");
+    }
+
+    #[test]
+    fn coarse_copy_keeps_the_radius() {
+        let p = crate::samples::SampleParams {
+            edge: 0.05,
+            ..Shape::Colon.defaults()
+        };
+        let s = generate(&p).unwrap().surface;
+        assert!(s.triangles.len() > 4 * 20_000);
+        let c = coarse_copy(&s, 20_000);
+        assert!(
+            c.triangles.len() < 40_000 && c.triangles.len() > 5_000,
+            "{}",
+            c.triangles.len()
+        );
+        let r = estimate_tube_radius_exact(&c, 2000).unwrap();
+        assert!((r / p.radius - 1.0).abs() < 0.1, "{r}");
     }
 
     #[test]

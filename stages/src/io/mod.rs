@@ -284,3 +284,68 @@ impl VertexIndexer {
         self.vertices
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic fuzz: random truncations, byte flips and
+    /// splices of valid files in every format never panic, and whatever
+    /// parses is a valid surface.
+    #[test]
+    fn mutated_files_never_panic() {
+        let cube = crate::samples::test_cube();
+        let mut seeds: Vec<Vec<u8>> = Vec::new();
+        let mut b = Vec::new();
+        stl::write_binary(&cube, &mut b).unwrap();
+        seeds.push(b);
+        let mut a = Vec::new();
+        stl::write_ascii(&cube, &mut a).unwrap();
+        seeds.push(a);
+        let mut v = Vec::new();
+        vtk::write_vtp(&cube, &mut v).unwrap();
+        seeds.push(v);
+        seeds.push(b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 2\n".to_vec());
+        seeds.push(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".to_vec());
+        let mut rng = fastrand::Rng::with_seed(42);
+        for round in 0..20000 {
+            let mut d = seeds[round % seeds.len()].clone();
+            match rng.u8(0..4) {
+                0 => d.truncate(rng.usize(0..=d.len())),
+                1 => {
+                    for _ in 0..rng.usize(1..8) {
+                        if !d.is_empty() {
+                            let i = rng.usize(0..d.len());
+                            d[i] = rng.u8(..);
+                        }
+                    }
+                }
+                2 => {
+                    // lie about the triangle count
+                    if d.len() >= 84 {
+                        d[80..84].copy_from_slice(&rng.u32(..).to_le_bytes());
+                    }
+                }
+                _ => {
+                    let other = &seeds[rng.usize(0..seeds.len())];
+                    let cut = rng.usize(0..=d.len());
+                    d.truncate(cut);
+                    d.extend_from_slice(&other[rng.usize(0..=other.len())..]);
+                }
+            }
+            let ext = [None, Some("stl"), Some("obj")][round % 3];
+            if let Ok((s, _)) = read_surface(&d, ext) {
+                assert!(!s.triangles.is_empty());
+                assert!(s
+                    .triangles
+                    .iter()
+                    .flatten()
+                    .all(|&v| (v as usize) < s.vertices.len()));
+                assert!(s
+                    .vertices
+                    .iter()
+                    .all(|p| p.coords.iter().all(|c| c.is_finite())));
+            }
+        }
+    }
+}

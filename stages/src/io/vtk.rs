@@ -14,6 +14,7 @@ use vtkio::model::{
 };
 
 pub fn read_legacy(bytes: &[u8]) -> Result<Surface, ReadError> {
+    precheck_legacy(bytes)?;
     let vtk = Vtk::parse_legacy_be(bytes).map_err(|e| ReadError::Format {
         format: "legacy VTK",
         msg: legacy_message(bytes, &e),
@@ -43,11 +44,185 @@ fn legacy_message(bytes: &[u8], e: &vtkio::Error) -> String {
 }
 
 pub fn read_xml(bytes: &[u8]) -> Result<Surface, ReadError> {
+    precheck_xml(bytes)?;
     let vtk = Vtk::parse_xml(std::io::BufReader::new(bytes)).map_err(|e| ReadError::Format {
         format: "VTK XML",
         msg: e.to_string(),
     })?;
     from_vtk(vtk, "VTK XML")
+}
+
+/// Check the counts a legacy file declares against what it holds before
+/// `vtkio` allocates from them (it trusts them), and give line numbers for
+/// the usual damage. ASCII files are checked exactly; binary ones against
+/// the bytes that remain.
+fn precheck_legacy(bytes: &[u8]) -> Result<(), ReadError> {
+    let head = &bytes[..bytes.len().min(512)];
+    let text = String::from_utf8_lossy(head);
+    let binary = text
+        .lines()
+        .nth(2)
+        .is_some_and(|l| l.trim().eq_ignore_ascii_case("BINARY"));
+    if binary {
+        // sections are interleaved with raw data: bound each declared size
+        // by the file length
+        let mut at = 0usize;
+        while let Some(pos) = find(&bytes[at..], b"POINTS ").map(|p| p + at) {
+            let line_end = bytes[pos..]
+                .iter()
+                .position(|&b| b == b'\n')
+                .map_or(bytes.len(), |e| pos + e);
+            let line = String::from_utf8_lossy(&bytes[pos..line_end]).into_owned();
+            let n: u64 = line
+                .split_whitespace()
+                .nth(1)
+                .and_then(|x| x.parse().ok())
+                .unwrap_or(0);
+            if n.saturating_mul(12) > bytes.len() as u64 {
+                return Err(ReadError::Format {
+                    format: "legacy VTK",
+                    msg: format!(
+                        "`{}` declares {n} points but the whole file is {} bytes",
+                        line.trim(),
+                        bytes.len()
+                    ),
+                });
+            }
+            at = line_end;
+        }
+        return Ok(());
+    }
+    let text = String::from_utf8_lossy(bytes);
+    const KEYWORDS: &[&str] = &[
+        "POINTS",
+        "VERTICES",
+        "LINES",
+        "POLYGONS",
+        "TRIANGLE_STRIPS",
+        "POINT_DATA",
+        "CELL_DATA",
+        "SCALARS",
+        "LOOKUP_TABLE",
+        "VECTORS",
+        "NORMALS",
+        "TEXTURE_COORDINATES",
+        "FIELD",
+        "METADATA",
+        "COLOR_SCALARS",
+        "TENSORS",
+        "INFORMATION",
+        "NAME",
+        "DATA",
+    ];
+    struct Section {
+        kw: String,
+        line: usize,
+        want: u64,
+        got: u64,
+        /// For cell sections: declared cells, cells seen, numbers left in
+        /// the current cell.
+        cells: Option<(u64, u64, u64)>,
+    }
+    let close = |s: &Option<Section>| -> Result<(), ReadError> {
+        let Some(s) = s else { return Ok(()) };
+        if s.got != s.want {
+            return Err(ReadError::Syntax {
+                place: Place::Line(s.line),
+                msg: format!(
+                    "`{}` declares {} numbers but {} follow{}",
+                    s.kw,
+                    s.want,
+                    s.got,
+                    if s.got < s.want {
+                        " (is the file truncated?)"
+                    } else {
+                        ""
+                    }
+                ),
+            });
+        }
+        if let Some((n, seen, left)) = s.cells {
+            if n != seen || left != 0 {
+                return Err(ReadError::Syntax {
+                    place: Place::Line(s.line),
+                    msg: format!("`{}` declares {n} cells but the list holds {seen}", s.kw),
+                });
+            }
+        }
+        Ok(())
+    };
+    let mut section: Option<Section> = None;
+    for (i, line) in text.lines().enumerate().skip(4) {
+        let mut toks = line.split_whitespace();
+        let Some(first) = toks.next() else { continue };
+        if first.as_bytes()[0].is_ascii_alphabetic() && KEYWORDS.contains(&first) {
+            close(&section)?;
+            let nums: Vec<u64> = toks.filter_map(|t| t.parse().ok()).collect();
+            section = match (first, nums.as_slice()) {
+                ("POINTS", [n, ..]) => Some(Section {
+                    kw: first.into(),
+                    line: i + 1,
+                    want: n.saturating_mul(3),
+                    got: 0,
+                    cells: None,
+                }),
+                ("VERTICES" | "LINES" | "POLYGONS" | "TRIANGLE_STRIPS", [n, size, ..]) => {
+                    Some(Section {
+                        kw: first.into(),
+                        line: i + 1,
+                        want: *size,
+                        got: 0,
+                        cells: Some((*n, 0, 0)),
+                    })
+                }
+                _ => None,
+            };
+        } else if let Some(s) = &mut section {
+            for t in line.split_whitespace() {
+                s.got += 1;
+                if let Some((_, seen, left)) = &mut s.cells {
+                    if *left == 0 {
+                        *left = t.parse::<u64>().unwrap_or(0);
+                        *seen += 1;
+                    } else {
+                        *left -= 1;
+                    }
+                }
+            }
+        }
+    }
+    close(&section)
+}
+
+fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
+    hay.windows(needle.len()).position(|w| w == needle)
+}
+
+/// Bound the sizes an XML file declares by its length before `vtkio`
+/// allocates from them (allowing for compressed data).
+fn precheck_xml(bytes: &[u8]) -> Result<(), ReadError> {
+    let text = String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)]);
+    for attr in ["NumberOfPoints=\"", "NumberOfPolys=\"", "NumberOfStrips=\""] {
+        let mut rest = text.as_ref();
+        while let Some(p) = rest.find(attr) {
+            rest = &rest[p + attr.len()..];
+            let n: u64 = rest
+                .split('"')
+                .next()
+                .and_then(|x| x.trim().parse().ok())
+                .unwrap_or(0);
+            if n > 64 * bytes.len() as u64 + 1024 {
+                return Err(ReadError::Format {
+                    format: "VTK XML",
+                    msg: format!(
+                        "`{attr}{n}\"` cannot be true of a {}-byte file",
+                        bytes.len()
+                    ),
+                });
+            }
+        }
+    }
+    Ok(())
 }
 
 fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
@@ -306,6 +481,46 @@ mod tests {
         let text = b"# vtk DataFile Version 2.0\nquad\nASCII\nDATASET POLYDATA\nPOINTS 4 float\n0 0 0 1 0 0 1 1 0 0 1 0\nPOLYGONS 1 5\n4 0 1 2 3\n";
         let s = read_legacy(text).unwrap();
         assert_eq!(s.triangles, vec![[0, 1, 2], [0, 2, 3]]);
+    }
+
+    #[test]
+    fn lying_counts_are_caught_before_allocation() {
+        let lie = b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 4000000000 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 2\n";
+        match read_legacy(lie) {
+            Err(ReadError::Syntax {
+                place: Place::Line(5),
+                msg,
+            }) => {
+                assert!(
+                    msg.contains("declares 12000000000 numbers but 9 follow"),
+                    "{msg}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        let short = b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 2 8\n3 0 1 2\n";
+        assert!(matches!(
+            read_legacy(short),
+            Err(ReadError::Syntax {
+                place: Place::Line(7),
+                ..
+            })
+        ));
+        let cells = b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 900000000 4\n3 0 1 2\n";
+        match read_legacy(cells) {
+            Err(ReadError::Syntax {
+                place: Place::Line(7),
+                msg,
+            }) => {
+                assert!(
+                    msg.contains("declares 900000000 cells but the list holds 1"),
+                    "{msg}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        let xml = br#"<?xml version="1.0"?><VTKFile type="PolyData"><PolyData><Piece NumberOfPoints="99999999999" NumberOfPolys="1"></Piece></PolyData></VTKFile>"#;
+        assert!(matches!(read_xml(xml), Err(ReadError::Format { .. })));
     }
 
     #[test]
