@@ -63,6 +63,21 @@ fn precheck_legacy(bytes: &[u8]) -> Result<(), ReadError> {
         .lines()
         .nth(2)
         .is_some_and(|l| l.trim().eq_ignore_ascii_case("BINARY"));
+    if let Some(ds) = text.lines().nth(3) {
+        let ds = ds.trim().to_ascii_uppercase();
+        if ds.starts_with("DATASET") && !ds.contains("POLYDATA") {
+            let kind = match ds.split_whitespace().nth(1).unwrap_or("") {
+                "UNSTRUCTURED_GRID" => "an unstructured grid (volume mesh)",
+                "STRUCTURED_POINTS" => "image data (segment it and export a surface)",
+                "STRUCTURED_GRID" => "a structured grid",
+                "RECTILINEAR_GRID" => "a rectilinear grid",
+                _ => "not POLYDATA",
+            };
+            return Err(ReadError::NotSurface(format!(
+                "this legacy VTK file holds {kind}, not a PolyData surface"
+            )));
+        }
+    }
     if binary {
         // sections are interleaved with raw data: bound each declared size
         // by the file length
