@@ -20,6 +20,8 @@ pub fn repair_params(p: &Params) -> Result<RepairParams> {
         smooth_iterations: p.usize("repair.smooth_iterations")?,
         smooth_lambda: p.f64("repair.smooth_lambda")?,
         smooth_mu: p.f64("repair.smooth_mu")?,
+        target_edge_length: p.f64("repair.target_edge_length")?,
+        remesh_iterations: p.usize("repair.remesh_iterations")?,
     })
 }
 
@@ -123,6 +125,17 @@ fn summary(r: &repair::RepairReport) -> String {
     }
     if r.holes_filled > 0 {
         parts.push(format!("filled {} holes", r.holes_filled));
+    }
+    if let Some(m) = &r.remesh {
+        parts.push(format!(
+            "remeshed to {:.3} cm edges (mean {:.3} → {:.3} cm, {} splits, {} collapses, {} flips)",
+            m.target_edge_cm,
+            m.mean_edge_before_cm,
+            m.mean_edge_after_cm,
+            m.splits,
+            m.collapses,
+            m.flips
+        ));
     }
     let openings = r.loops.iter().filter(|l| l.kind == "opening").count();
     parts.push(if openings > 0 {

@@ -16,11 +16,13 @@
 mod faces;
 mod holes;
 mod orient;
+mod remesh;
 mod smooth;
 mod weld;
 
 pub use holes::loop_perimeter;
 pub use orient::closed_signed_volume;
+pub use remesh::{remesh, RemeshReport};
 pub use smooth::taubin;
 pub use weld::weld_map;
 
@@ -46,6 +48,9 @@ pub struct RepairParams {
     pub smooth_iterations: usize,
     pub smooth_lambda: f64,
     pub smooth_mu: f64,
+    /// Remesh to this edge length, cm (0: keep the triangulation).
+    pub target_edge_length: f64,
+    pub remesh_iterations: usize,
 }
 
 impl Default for RepairParams {
@@ -59,6 +64,8 @@ impl Default for RepairParams {
             smooth_iterations: 10,
             smooth_lambda: 0.5,
             smooth_mu: -0.53,
+            target_edge_length: 0.0,
+            remesh_iterations: 5,
         }
     }
 }
@@ -118,6 +125,8 @@ pub struct RepairReport {
     pub unused_vertices_removed: usize,
     pub smoothing_iterations: usize,
     pub max_smoothing_displacement_cm: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub remesh: Option<RemeshReport>,
     pub output_vertices: usize,
     pub output_triangles: usize,
     pub boundary_edges: usize,
@@ -149,6 +158,13 @@ fn check(p: &RepairParams) -> Result<(), RepairError> {
             "repair.smooth_mu",
             p.smooth_mu,
             "must be in (-1, -smooth_lambda) so that smoothing does not shrink the tube",
+        );
+    }
+    if !(p.target_edge_length >= 0.0 && p.target_edge_length.is_finite()) {
+        return bad(
+            "repair.target_edge_length",
+            p.target_edge_length,
+            "must be 0 (keep the triangulation) or a positive length in cm",
         );
     }
     Ok(())
@@ -322,6 +338,11 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
         .zip(&s.vertices)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
+
+    if p.target_edge_length > 0.0 {
+        r.remesh = Some(remesh::remesh(s, p.target_edge_length, p.remesh_iterations));
+    }
+    let em = EdgeMap::build(&s.triangles);
 
     r.output_vertices = s.vertices.len();
     r.output_triangles = s.triangles.len();
