@@ -44,7 +44,7 @@ Examples:
 
 A second `make` with the same input and parameters recomputes nothing.
 Input formats: STL (binary or ASCII; several `solid` blocks become groups),
-legacy VTK POLYDATA, VTK XML .vtp, Wavefront OBJ.")]
+legacy VTK POLYDATA, VTK XML .vtp, Wavefront OBJ, PLY (ASCII or binary).")]
     Make(MakeArgs),
     /// Rerun one stage and everything that depends on it.
     #[command(after_help = "\
@@ -97,7 +97,7 @@ struct CommonRun {
 
 #[derive(Args)]
 struct MakeArgs {
-    /// Surface file (STL, VTK, VTP, OBJ). Omit to use the template's geometry.
+    /// Surface file (STL, VTK, VTP, OBJ, PLY). Omit to use the template's geometry.
     input: Option<PathBuf>,
     /// Case directory to create or update [default: INPUT's name + .case].
     #[arg(short, long, value_name = "DIR")]

@@ -57,7 +57,7 @@ impl Stage for Ingest {
         1
     }
     fn describe(&self) -> &'static str {
-        "read the surface (STL, VTK, VTP, OBJ) or build the template's geometry; convert to cm"
+        "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"
     }
     fn deps(&self) -> &'static [&'static str] {
         &[]

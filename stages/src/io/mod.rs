@@ -5,6 +5,7 @@
 //! caller adds the file name.
 
 pub mod obj;
+pub mod ply;
 pub mod stl;
 pub mod vtk;
 
@@ -118,6 +119,7 @@ pub enum Format {
     VtkLegacy,
     VtkXml,
     Obj,
+    Ply,
 }
 
 impl Format {
@@ -128,6 +130,7 @@ impl Format {
             Format::VtkLegacy => "legacy VTK",
             Format::VtkXml => "VTK XML PolyData",
             Format::Obj => "Wavefront OBJ",
+            Format::Ply => "PLY",
         }
     }
 }
@@ -193,6 +196,9 @@ pub fn detect(bytes: &[u8], extension: Option<&str>) -> Result<Format, ReadError
     if stl::starts_with_solid(bytes) {
         return Ok(Format::StlAscii);
     }
+    if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") {
+        return Ok(Format::Ply);
+    }
     if ext.as_deref() == Some("obj") || obj::looks_like_obj(head) {
         return Ok(Format::Obj);
     }
@@ -211,6 +217,7 @@ pub fn read_surface(bytes: &[u8], extension: Option<&str>) -> Result<(Surface, F
         Format::VtkLegacy => vtk::read_legacy(bytes)?,
         Format::VtkXml => vtk::read_xml(bytes)?,
         Format::Obj => obj::read(bytes)?,
+        Format::Ply => ply::read(bytes)?,
     };
     let format = match format {
         Format::StlBinary | Format::StlAscii if stl::looks_binary(bytes) => Format::StlBinary,
@@ -307,6 +314,7 @@ mod tests {
         seeds.push(v);
         seeds.push(b"# vtk DataFile Version 2.0\nt\nASCII\nDATASET POLYDATA\nPOINTS 3 float\n0 0 0 1 0 0 0 1 0\nPOLYGONS 1 4\n3 0 1 2\n".to_vec());
         seeds.push(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".to_vec());
+        seeds.push(b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n3 0 1 2\n".to_vec());
         let mut rng = fastrand::Rng::with_seed(42);
         for round in 0..20000 {
             let mut d = seeds[round % seeds.len()].clone();
