@@ -369,6 +369,82 @@ fn a_run_killed_mid_stage_leaves_a_usable_cache_and_the_same_bytes() {
     }
 }
 
+/// The same guarantee under a real `kill -9` while repair is busy.
+#[test]
+fn sigkill_during_a_stage_then_rerun_matches_a_clean_run() {
+    let t = tempfile::tempdir().unwrap();
+    run(
+        t.path(),
+        &[
+            "sample", "colon", "--length", "15", "--edge", "0.1", "--noise", "0.01", "--out",
+            "big.stl",
+        ],
+    )
+    .ok();
+    // remeshing makes repair take a few seconds: time to kill it
+    let args = [
+        "make",
+        "big.stl",
+        "--out",
+        "k.case",
+        "-q",
+        "--set",
+        "repair.target_edge_length=0.05",
+        "--set",
+        "repair.remesh_iterations=3",
+    ];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_pipeline"))
+        .current_dir(t.path())
+        .args(args)
+        .spawn()
+        .unwrap();
+    let repair_dir = t.path().join("k.case/.cache/repair");
+    let started = std::time::Instant::now();
+    let mut killed_mid_stage = false;
+    while started.elapsed().as_secs() < 60 {
+        let busy = std::fs::read_dir(&repair_dir)
+            .map(|d| {
+                d.flatten()
+                    .any(|e| e.file_name().to_string_lossy().starts_with(".tmp-"))
+            })
+            .unwrap_or(false);
+        if busy {
+            std::thread::sleep(std::time::Duration::from_millis(300));
+            killed_mid_stage = child.try_wait().unwrap().is_none();
+            child.kill().unwrap(); // SIGKILL
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    let _ = child.wait();
+    assert!(
+        killed_mid_stage,
+        "repair finished before it could be killed"
+    );
+    let st = run(t.path(), &["status", "k.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "repair")["state"], "missing");
+    let again = run(
+        t.path(),
+        &args.iter().copied().chain(["--json"]).collect::<Vec<_>>(),
+    )
+    .ok()
+    .json();
+    assert_eq!(stage(&again, "ingest")["cached"], true);
+    let mut clean_args: Vec<&str> = args.to_vec();
+    clean_args[3] = "c.case";
+    clean_args.push("--json");
+    let clean = run(t.path(), &clean_args).ok().json();
+    let a = t
+        .path()
+        .join(stage(&again, "repair")["dir"].as_str().unwrap())
+        .join("surface.bin");
+    let b = t
+        .path()
+        .join(stage(&clean, "repair")["dir"].as_str().unwrap())
+        .join("surface.bin");
+    assert_eq!(std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+}
+
 #[test]
 fn a_second_run_on_a_locked_case_refuses_clearly() {
     let t = tempfile::tempdir().unwrap();

@@ -55,7 +55,9 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
                 .ok_or_else(|| fmt_err(format!("vertex {i} has no numeric `{name}`")))?;
         }
         if !p.iter().all(|c| c.is_finite()) {
-            return Err(ReadError::NonFinitePoint { place: Place::Point(i) });
+            return Err(ReadError::NonFinitePoint {
+                place: Place::Point(i),
+            });
         }
         points.push(p);
     }
@@ -79,7 +81,11 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
             }
         }
         for k in 1..idx.len().saturating_sub(1) {
-            triangles.push([ids[idx[0] as usize], ids[idx[k] as usize], ids[idx[k + 1] as usize]]);
+            triangles.push([
+                ids[idx[0] as usize],
+                ids[idx[k] as usize],
+                ids[idx[k + 1] as usize],
+            ]);
         }
     }
     if triangles.is_empty() {
@@ -100,6 +106,9 @@ mod tests {
         let s = read(text).unwrap();
         assert_eq!(s.triangles, vec![[0, 1, 2], [0, 2, 3]]);
         let bad = b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n3 0 1 5\n";
-        assert!(matches!(read(bad), Err(ReadError::IndexOutOfRange { index: 5, .. })));
+        assert!(matches!(
+            read(bad),
+            Err(ReadError::IndexOutOfRange { index: 5, .. })
+        ));
     }
 }
