@@ -122,7 +122,7 @@ pub fn execute(
             }
         }
         let tmp = store.begin(name, &p.key)?;
-        let pb = ui.spinner(format!("[{n}/{total}] {name}: {}", p.stage.describe()));
+        let pb = ui.stage_progress(format!("[{n}/{total}] {name}"));
         let t0 = Instant::now();
         let inputs = p
             .stage
@@ -135,9 +135,10 @@ pub fn execute(
             params,
             inputs,
             out: &tmp,
+            progress: &pb,
         };
         let result = p.stage.run(&ctx);
-        pb.finish_and_clear();
+        pb.finish();
         let out = match result {
             Ok(o) => o,
             Err(e) => {

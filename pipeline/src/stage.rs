@@ -16,6 +16,8 @@ pub struct StageCtx<'a> {
     pub inputs: BTreeMap<&'static str, PathBuf>,
     /// Empty temporary directory to write outputs into.
     pub out: &'a Path,
+    /// Where long computations report how far they are.
+    pub progress: &'a dyn stages::progress::Progress,
 }
 
 impl StageCtx<'_> {

@@ -1,5 +1,5 @@
-//! Human-facing output on stderr: progress while a stage runs (only on a
-//! terminal, never with `-q`) and one-line notes (unless `-q`).
+//! Human-facing output on stderr: a progress bar while a stage runs (only on
+//! a terminal, never with `-q`) and one-line notes (unless `-q`).
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -26,18 +26,60 @@ impl Ui {
         }
     }
 
-    /// A spinner with elapsed time for work of unknown length.
-    pub fn spinner(&self, msg: String) -> ProgressBar {
-        if self.quiet || !self.tty {
-            return ProgressBar::hidden();
+    /// Progress of one stage: a spinner with elapsed time until the stage
+    /// reports a step, then a bar with the step's name and ETA.
+    pub fn stage_progress(&self, prefix: String) -> StageProgress {
+        let bar = if self.quiet || !self.tty {
+            ProgressBar::hidden()
+        } else {
+            let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
+            pb.set_style(spinner_style());
+            pb.set_message(prefix.clone());
+            pb.enable_steady_tick(Duration::from_millis(100));
+            pb
+        };
+        StageProgress { bar, prefix }
+    }
+}
+
+fn spinner_style() -> ProgressStyle {
+    ProgressStyle::with_template("{spinner} {msg} [{elapsed_precise}]")
+        .unwrap_or_else(|_| ProgressStyle::default_spinner())
+}
+
+fn bar_style() -> ProgressStyle {
+    ProgressStyle::with_template(
+        "{spinner} {msg} {bar:30} {pos}/{len} [{elapsed_precise}, ETA {eta}]",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+}
+
+pub struct StageProgress {
+    bar: ProgressBar,
+    prefix: String,
+}
+
+impl StageProgress {
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl stages::progress::Progress for StageProgress {
+    fn step(&self, what: &str, done: u64, total: u64) {
+        if self.bar.is_hidden() {
+            return;
         }
-        let pb = ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr());
-        pb.set_style(
-            ProgressStyle::with_template("{spinner} {msg} [{elapsed_precise}]")
-                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
-        );
-        pb.set_message(msg);
-        pb.enable_steady_tick(Duration::from_millis(100));
-        pb
+        if total > 1 {
+            if self.bar.length() != Some(total) {
+                self.bar.set_style(bar_style());
+                self.bar.set_length(total);
+            }
+            self.bar.set_position(done);
+        } else if self.bar.length().is_some() {
+            self.bar.set_style(spinner_style());
+            self.bar.unset_length();
+        }
+        self.bar.set_message(format!("{}: {what}", self.prefix));
     }
 }

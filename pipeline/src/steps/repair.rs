@@ -45,18 +45,19 @@ impl Stage for Repair {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let params = repair_params(ctx.params)?;
         let mut s = read_surface(&ctx.input("ingest", SURFACE_FILE)?)?;
-        let rep = repair::repair(&mut s, &params).map_err(|e| match e {
-            RepairError::BadParameter { .. } => Error::input(e.to_string()),
-            RepairError::NothingLeft { .. } => Error::input(format!(
-                "{}: {e}",
-                ctx.case
-                    .config
-                    .input
-                    .as_ref()
-                    .map(|p| format!("`{}`", p.display()))
-                    .unwrap_or_else(|| "built-in geometry".into())
-            )),
-        })?;
+        let rep =
+            repair::repair_with_progress(&mut s, &params, ctx.progress).map_err(|e| match e {
+                RepairError::BadParameter { .. } => Error::input(e.to_string()),
+                RepairError::NothingLeft { .. } => Error::input(format!(
+                    "{}: {e}",
+                    ctx.case
+                        .config
+                        .input
+                        .as_ref()
+                        .map(|p| format!("`{}`", p.display()))
+                        .unwrap_or_else(|| "built-in geometry".into())
+                )),
+            })?;
         write_surface(ctx.out, &s)?;
         let stl = ctx.out.join("surface.stl");
         let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;

@@ -22,7 +22,7 @@ mod weld;
 
 pub use holes::loop_perimeter;
 pub use orient::closed_signed_volume;
-pub use remesh::{remesh, RemeshReport};
+pub use remesh::{remesh, remesh_with_progress, RemeshReport};
 pub use smooth::taubin;
 pub use weld::weld_map;
 
@@ -172,7 +172,17 @@ fn check(p: &RepairParams) -> Result<(), RepairError> {
 
 /// Repair `s` in place.
 pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairError> {
+    repair_with_progress(s, p, &crate::progress::NoProgress)
+}
+
+/// [`repair`], reporting progress.
+pub fn repair_with_progress(
+    s: &mut Surface,
+    p: &RepairParams,
+    progress: &dyn crate::progress::Progress,
+) -> Result<RepairReport, RepairError> {
     check(p)?;
+    progress.step("welding", 0, 1);
     let mut r = RepairReport {
         input_vertices: s.vertices.len(),
         input_triangles: s.triangles.len(),
@@ -194,6 +204,7 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
     }
 
     // 2. degenerate faces, slivers, duplicates
+    progress.step("degenerate faces", 0, 1);
     let area_eps = 1e-12 * mean_edge * mean_edge;
     for _ in 0..8 {
         let rep = faces::repeated_vertex_faces(s);
@@ -237,6 +248,7 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
     }
 
     // 3. components
+    progress.step("components and orientation", 0, 1);
     let em = EdgeMap::build(&s.triangles);
     let (comp, n_comp) = face_components(&em, s.triangles.len());
     r.components = n_comp;
@@ -272,6 +284,7 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
     r.faces_flipped = o.flipped;
 
     // 5. holes
+    progress.step("holes", 0, 1);
     let radius = estimate_tube_radius(s, 2000);
     r.tube_radius_cm = radius;
     let loops = boundary_loops(&s.triangles);
@@ -331,6 +344,7 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
         p.smooth_iterations,
         p.smooth_lambda,
         p.smooth_mu,
+        progress,
     );
     r.smoothing_iterations = p.smooth_iterations;
     r.max_smoothing_displacement_cm = before
@@ -340,7 +354,12 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
         .fold(0.0, f64::max);
 
     if p.target_edge_length > 0.0 {
-        r.remesh = Some(remesh::remesh(s, p.target_edge_length, p.remesh_iterations));
+        r.remesh = Some(remesh::remesh_with_progress(
+            s,
+            p.target_edge_length,
+            p.remesh_iterations,
+            progress,
+        ));
     }
     let em = EdgeMap::build(&s.triangles);
 

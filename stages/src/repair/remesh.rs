@@ -32,6 +32,16 @@ pub struct RemeshReport {
 }
 
 pub fn remesh(s: &mut Surface, target: f64, iterations: usize) -> RemeshReport {
+    remesh_with_progress(s, target, iterations, &crate::progress::NoProgress)
+}
+
+/// [`remesh`], reporting one step per iteration.
+pub fn remesh_with_progress(
+    s: &mut Surface,
+    target: f64,
+    iterations: usize,
+    progress: &dyn crate::progress::Progress,
+) -> RemeshReport {
     let mut r = RemeshReport {
         target_edge_cm: target,
         iterations,
@@ -52,7 +62,8 @@ pub fn remesh(s: &mut Surface, target: f64, iterations: usize) -> RemeshReport {
     };
     let hi = 4.0 / 3.0 * target;
     let lo = 4.0 / 5.0 * target;
-    for _ in 0..iterations {
+    for it in 0..iterations {
+        progress.step("remeshing", it as u64, iterations as u64);
         for _ in 0..12 {
             let n = split_pass(s, hi);
             r.splits += n;

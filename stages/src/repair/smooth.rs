@@ -14,13 +14,15 @@ pub fn taubin(
     iterations: usize,
     lambda: f64,
     mu: f64,
+    progress: &dyn crate::progress::Progress,
 ) {
     if iterations == 0 {
         return;
     }
     let nb = VertexNeighbours::build(vertices.len(), triangles);
     let mut next = vertices.to_vec();
-    for _ in 0..iterations {
+    for it in 0..iterations {
+        progress.step("smoothing", it as u64, iterations as u64);
         for factor in [lambda, mu] {
             next.par_iter_mut().enumerate().for_each(|(v, out)| {
                 let p = vertices[v];
