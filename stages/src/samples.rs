@@ -132,6 +132,8 @@ pub enum SampleError {
     TooFine { edge: f64, triangles: f64 },
     #[error("the bend radius {bend} cm must exceed the tube radius {radius} cm, or the tube folds through itself")]
     BendTooTight { bend: f64, radius: f64 },
+    #[error("a {angle}° arc closes on itself; use at most 340°")]
+    ArcTooLong { angle: f64 },
     #[error("the helix pitch {pitch} cm must exceed the tube diameter {diameter} cm, or the turns overlap")]
     PitchTooSmall { pitch: f64, diameter: f64 },
 }
@@ -290,6 +292,9 @@ fn check(p: &SampleParams) -> Result<(), SampleError> {
         Shape::CLoop => {
             pos("bend_radius", p.bend_radius)?;
             pos("angle_deg", p.angle_deg)?;
+            if p.angle_deg > 340.0 {
+                return Err(SampleError::ArcTooLong { angle: p.angle_deg });
+            }
             if p.bend_radius <= p.radius {
                 return Err(SampleError::BendTooTight {
                     bend: p.bend_radius,

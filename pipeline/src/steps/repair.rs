@@ -47,7 +47,9 @@ impl Stage for Repair {
         let mut s = read_surface(&ctx.input("ingest", SURFACE_FILE)?)?;
         let rep =
             repair::repair_with_progress(&mut s, &params, ctx.progress).map_err(|e| match e {
-                RepairError::BadParameter { .. } => Error::input(e.to_string()),
+                RepairError::BadParameter { .. } | RepairError::RemeshTooFine { .. } => {
+                    Error::input(e.to_string())
+                }
                 RepairError::NothingLeft { .. } => Error::input(format!(
                     "{}: {e}",
                     ctx.case

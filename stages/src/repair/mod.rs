@@ -82,6 +82,11 @@ pub enum RepairError {
         "nothing is left of the surface after removing {removed} degenerate and duplicate faces"
     )]
     NothingLeft { removed: usize },
+    #[error(
+        "`repair.target_edge_length` = {target} cm would make about {triangles:.0} triangles \
+         (limit 20 million); use a longer edge"
+    )]
+    RemeshTooFine { target: f64, triangles: f64 },
 }
 
 /// A component that was dropped.
@@ -354,6 +359,13 @@ pub fn repair_with_progress(
         .fold(0.0, f64::max);
 
     if p.target_edge_length > 0.0 {
+        let estimate = 4.0 * s.area() / (3f64.sqrt() * p.target_edge_length.powi(2));
+        if estimate > 2.0e7 {
+            return Err(RepairError::RemeshTooFine {
+                target: p.target_edge_length,
+                triangles: estimate,
+            });
+        }
         r.remesh = Some(remesh::remesh_with_progress(
             s,
             p.target_edge_length,
