@@ -1,0 +1,732 @@
+//! open: find the two ends of the tube and open them.
+//!
+//! - Boundary loops comparable to the tube's circumference are tube
+//!   openings; smaller ones were holes (repair fills them).
+//! - Two openings: the tube is already open; each end is that loop.
+//! - A capped end is found as a geodesic extreme of the surface (farthest
+//!   vertex, by Dijkstra over the edges, from the other end). Far enough
+//!   from the tip the geodesic level sets are cross-section rings; a plane
+//!   fitted to the ring at three radii from the tip gives the local axis.
+//!   The end is cut with the plane normal to that axis, `open.cut_depth`
+//!   radii inside the outermost point of the cap, which removes the cap
+//!   and its rounding and leaves a planar ring. The cut only splits faces
+//!   near the axis, so another limb of the tube that the infinite plane
+//!   would cross is untouched.
+//! - A surface with no openings and no elongation (a sphere), or an open
+//!   sheet, has no tube-like ends: an error.
+
+use crate::measure::estimate_tube_radius;
+use crate::mesh::Surface;
+use crate::topology::{boundary_loops, EdgeMap, VertexNeighbours};
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::shape::TriMesh;
+use serde::Serialize;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+use std::f64::consts::PI;
+
+/// Which end is proximal (the inlet).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Proximal {
+    /// The end with the smaller coordinate along `axis` (0 = x).
+    Min(usize),
+    /// The end with the larger coordinate along `axis`.
+    Max(usize),
+    /// The end nearest this point.
+    Near([f64; 3]),
+}
+
+impl Proximal {
+    /// `auto` (= `min-x`), `min-x`, `max-y`, …
+    pub fn parse(s: &str) -> Option<Proximal> {
+        let axis = |c: &str| match c {
+            "x" => Some(0),
+            "y" => Some(1),
+            "z" => Some(2),
+            _ => None,
+        };
+        match s {
+            "auto" => Some(Proximal::Min(0)),
+            _ => {
+                let (side, a) = s.split_once('-')?;
+                let a = axis(a)?;
+                match side {
+                    "min" => Some(Proximal::Min(a)),
+                    "max" => Some(Proximal::Max(a)),
+                    _ => None,
+                }
+            }
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct OpenParams {
+    pub proximal: Proximal,
+    /// How far inside the cap's outermost point a capped end is cut, in
+    /// local radii.
+    pub cut_depth: f64,
+    /// A loop with perimeter ≥ this × the tube circumference is an opening.
+    pub opening_fraction: f64,
+}
+
+impl Default for OpenParams {
+    fn default() -> Self {
+        OpenParams {
+            proximal: Proximal::Min(0),
+            cut_depth: 1.0,
+            opening_fraction: 0.5,
+        }
+    }
+}
+
+/// One end of the opened tube.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TubeEnd {
+    /// Centre of the end ring.
+    pub centre: [f64; 3],
+    /// Unit normal of the ring's plane, pointing out of the tube.
+    pub normal: [f64; 3],
+    /// Mean distance of the ring's vertices from its centre.
+    pub radius: f64,
+    /// Largest distance of a ring vertex from the ring's plane.
+    pub planarity: f64,
+    /// "opening" (was open) or "cap" (cut open here).
+    pub kind: &'static str,
+    /// Ring vertices in order (following the faces' orientation).
+    pub ring: Vec<u32>,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct OpenReport {
+    pub inlet: TubeEnd,
+    pub outlet: TubeEnd,
+    pub tube_radius_cm: f64,
+    pub faces_removed: usize,
+    pub faces_added: usize,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum OpenError {
+    #[error(
+        "the surface has no tube-like ends: {why}; a tube segment (open, or capped at both ends) is needed"
+    )]
+    NoTubeEnds { why: String },
+    #[error(
+        "the surface has {n} tube-sized openings (perimeters {perimeters}); expected at most 2 — \
+         cut the segment to one tube, or give explicit cut planes"
+    )]
+    TooManyOpenings { n: usize, perimeters: String },
+    #[error("cutting the {end} end failed: {why}")]
+    CutFailed { end: &'static str, why: String },
+}
+
+/// Open the tube; returns the opened surface's report (the surface is
+/// changed in place). `inlet` is the proximal end.
+pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
+    let radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+        why: "no cross-section could be measured (a flat sheet?)".into(),
+    })?;
+    let circumference = 2.0 * PI * radius;
+    let loops = boundary_loops(&s.triangles);
+    let mut openings: Vec<Vec<u32>> = Vec::new();
+    let mut small = 0;
+    for lp in loops {
+        let per = crate::repair::loop_perimeter(s, &lp);
+        if per >= p.opening_fraction * circumference {
+            openings.push(lp);
+        } else {
+            small += 1;
+        }
+    }
+    if openings.len() > 2 {
+        let perimeters = openings
+            .iter()
+            .map(|l| format!("{:.2} cm", crate::repair::loop_perimeter(s, l)))
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(OpenError::TooManyOpenings {
+            n: openings.len(),
+            perimeters,
+        });
+    }
+    if small > 0 && openings.is_empty() {
+        return Err(OpenError::NoTubeEnds {
+            why: format!("{small} boundary loops, none as large as the tube's circumference"),
+        });
+    }
+    let n_before = s.triangles.len();
+    let mut added = 0;
+    let mut ends: Vec<TubeEnd> = openings
+        .iter()
+        .map(|lp| ring_end(s, lp, "opening"))
+        .collect();
+    while ends.len() < 2 {
+        // a capped end: the geodesic extreme away from the known end (or,
+        // with no known end, the two mutual extremes)
+        let seeds: Vec<u32> = match ends.first() {
+            Some(e) => e.ring.clone(),
+            None => vec![farthest(s, &[0]).0],
+        };
+        let (tip, length) = farthest(s, &seeds);
+        // room for a cap and `cut_depth` radii at each end, plus some tube
+        if ends.is_empty() && length < (2.0 * p.cut_depth + 3.0) * radius {
+            return Err(OpenError::NoTubeEnds {
+                why: format!(
+                    "the surface is only {length:.2} cm long for a radius of {radius:.2} cm"
+                ),
+            });
+        }
+        let name = if ends.is_empty() { "first" } else { "second" };
+        let (ring, faces_added) = cut_cap(s, tip, radius, p.cut_depth, name)?;
+        added += faces_added;
+        // vertex ids of earlier rings are unchanged: cut_cap keeps indices
+        ends.push(ring_end(s, &ring, "cap"));
+    }
+    // renumber vertices after removing the caps, keeping the rings valid
+    let remap = compact(s);
+    for e in &mut ends {
+        for v in &mut e.ring {
+            *v = remap[*v as usize];
+        }
+    }
+    let mut ends: [TubeEnd; 2] = [ends.remove(0), ends.remove(0)];
+    let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
+    if gap < radius {
+        return Err(OpenError::NoTubeEnds {
+            why: format!(
+                "after opening, the two end rings are only {gap:.2} cm apart for a radius of {radius:.2} cm"
+            ),
+        });
+    }
+    if is_second_proximal(&ends, &p.proximal) {
+        ends.swap(0, 1);
+    }
+    let [inlet, outlet] = ends;
+    Ok(OpenReport {
+        inlet,
+        outlet,
+        tube_radius_cm: radius,
+        faces_removed: n_before + added - s.triangles.len(),
+        faces_added: added,
+    })
+}
+
+fn is_second_proximal(ends: &[TubeEnd; 2], p: &Proximal) -> bool {
+    let (a, b) = (ends[0].centre, ends[1].centre);
+    match p {
+        Proximal::Min(k) => b[*k] < a[*k],
+        Proximal::Max(k) => b[*k] > a[*k],
+        Proximal::Near(q) => {
+            let d = |c: [f64; 3]| (0..3).map(|i| (c[i] - q[i]).powi(2)).sum::<f64>();
+            d(b) < d(a)
+        }
+    }
+}
+
+/// Fit a plane: centroid and the normal (smallest principal direction).
+fn plane_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+    let n = points.len().max(1) as f64;
+    let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let mut m = Matrix3::zeros();
+    for p in points {
+        let d = p.coords - c;
+        m += d * d.transpose();
+    }
+    let eig = SymmetricEigen::new(m);
+    let mut k = 0;
+    for i in 1..3 {
+        if eig.eigenvalues[i] < eig.eigenvalues[k] {
+            k = i;
+        }
+    }
+    (Point3::from(c), eig.eigenvectors.column(k).into_owned())
+}
+
+/// Describe an end ring; the normal points away from the tube's body.
+fn ring_end(s: &Surface, ring: &[u32], kind: &'static str) -> TubeEnd {
+    let pts: Vec<Point3<f64>> = ring.iter().map(|&v| s.vertices[v as usize]).collect();
+    let (c, mut n) = plane_fit(&pts);
+    // the tube's body lies on the other side: compare with the centroid
+    if (s.centroid() - c).dot(&n) > 0.0 {
+        n = -n;
+    }
+    let radius = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len().max(1) as f64;
+    let planarity = pts
+        .iter()
+        .map(|p| (p - c).dot(&n).abs())
+        .fold(0.0, f64::max);
+    TubeEnd {
+        centre: [c.x, c.y, c.z],
+        normal: [n.x, n.y, n.z],
+        radius,
+        planarity,
+        kind,
+        ring: ring.to_vec(),
+    }
+}
+
+/// Geodesic (edge-path) distances from `seeds`.
+fn dijkstra(s: &Surface, nb: &VertexNeighbours, seeds: &[u32]) -> Vec<f64> {
+    let mut dist = vec![f64::INFINITY; s.vertices.len()];
+    let mut heap = BinaryHeap::new();
+    for &v in seeds {
+        dist[v as usize] = 0.0;
+        heap.push(Reverse((0u64, v)));
+    }
+    while let Some(Reverse((dbits, v))) = heap.pop() {
+        let d = f64::from_bits(dbits);
+        if d > dist[v as usize] {
+            continue;
+        }
+        for &u in nb.of(v as usize) {
+            let nd = d + (s.vertices[u as usize] - s.vertices[v as usize]).norm();
+            if nd < dist[u as usize] {
+                dist[u as usize] = nd;
+                heap.push(Reverse((nd.to_bits(), u)));
+            }
+        }
+    }
+    dist
+}
+
+/// The vertex farthest (geodesically) from `seeds`, and its distance.
+fn farthest(s: &Surface, seeds: &[u32]) -> (u32, f64) {
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let d = dijkstra(s, &nb, seeds);
+    let mut best = (seeds.first().copied().unwrap_or(0), 0.0);
+    for (v, &x) in d.iter().enumerate() {
+        if x.is_finite() && x > best.1 && !nb.of(v).is_empty() {
+            best = (v as u32, x);
+        }
+    }
+    best
+}
+
+/// Cut off the cap around `tip`; returns the new ring and faces added.
+///
+/// The axis near the end comes from medial points: each wall vertex near
+/// the end casts a ray along its inward normal; where the ray meets the
+/// opposite wall squarely after about one diameter, the chord's midpoint
+/// lies on the centreline. Cap faces' rays run along the tube and are
+/// rejected. A line fitted to the medial points of the last two radii of
+/// wall gives the axis; the outermost medial point marks where the wall
+/// ends, and the cut is `depth` radii inside it.
+fn cut_cap(
+    s: &mut Surface,
+    tip: u32,
+    radius: f64,
+    depth: f64,
+    end: &'static str,
+) -> Result<(Vec<u32>, usize), OpenError> {
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let dist = dijkstra(s, &nb, &[tip]);
+    let no_ring = || OpenError::CutFailed {
+        end,
+        why: "no stretch of tube wall found next to the end".into(),
+    };
+    let mut normals = vec![Vector3::zeros(); s.vertices.len()];
+    for f in 0..s.triangles.len() {
+        let n = s.face_normal_scaled(f);
+        for &v in &s.triangles[f] {
+            normals[v as usize] += n;
+        }
+    }
+    let verts: Vec<PPoint<f64>> = s
+        .vertices
+        .iter()
+        .map(|p| PPoint::new(p.x, p.y, p.z))
+        .collect();
+    let mesh = TriMesh::new(verts, s.triangles.clone()).map_err(|_| no_ring())?;
+    let eps = 1e-6 * radius;
+    let mut medial: Vec<Point3<f64>> = Vec::new();
+    for v in 0..s.vertices.len() {
+        if !(dist[v] < 5.0 * radius) || normals[v].norm() == 0.0 {
+            continue;
+        }
+        let n = normals[v].normalize();
+        let p = s.vertices[v];
+        let dir = PVector::new(-n.x, -n.y, -n.z);
+        let origin = PPoint::new(p.x, p.y, p.z) + dir * eps;
+        if let Some(hit) =
+            mesh.cast_local_ray_and_get_normal(&Ray::new(origin, dir), 4.0 * radius, false)
+        {
+            let t = hit.time_of_impact;
+            let facing = hit.normal.dot(&dir).abs();
+            if t > 1.2 * radius && t < 3.0 * radius && facing > 0.8 {
+                medial.push(p - n * (0.5 * t));
+            }
+        }
+    }
+    if medial.len() < 10 {
+        return Err(no_ring());
+    }
+    // fit, then refit on the last two radii of wall
+    let tipp = s.vertices[tip as usize];
+    let mut pts = medial.clone();
+    let mut c = Point3::origin();
+    let mut u = Vector3::x();
+    let mut s_max = 0.0;
+    for _ in 0..3 {
+        let (cc, uu) = line_fit(&pts);
+        c = cc;
+        u = if (tipp - c).dot(&uu) < 0.0 { -uu } else { uu };
+        s_max = medial
+            .iter()
+            .map(|m| (m - c).dot(&u))
+            .fold(f64::NEG_INFINITY, f64::max);
+        let near: Vec<Point3<f64>> = medial
+            .iter()
+            .copied()
+            .filter(|m| (m - c).dot(&u) > s_max - 2.0 * radius)
+            .collect();
+        if near.len() < 10 {
+            break;
+        }
+        pts = near;
+    }
+    let plane_point = c + u * (s_max - depth * radius);
+    let n = u;
+
+    plane_cut(s, plane_point, n, 2.0 * radius, tip, end)
+}
+
+/// Fit a line: centroid and the principal direction.
+fn line_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+    let n = points.len().max(1) as f64;
+    let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let mut m = Matrix3::zeros();
+    for p in points {
+        let d = p.coords - c;
+        m += d * d.transpose();
+    }
+    let eig = SymmetricEigen::new(m);
+    let mut k = 0;
+    for i in 1..3 {
+        if eig.eigenvalues[i] > eig.eigenvalues[k] {
+            k = i;
+        }
+    }
+    (Point3::from(c), eig.eigenvectors.column(k).into_owned())
+}
+
+/// Split the faces near the axis that cross the plane (point `o`, normal
+/// `n`), then remove the part on the tip's side. Vertex indices of the
+/// remaining surface are kept (removed vertices become unused).
+fn plane_cut(
+    s: &mut Surface,
+    o: Point3<f64>,
+    n: Vector3<f64>,
+    region: f64,
+    tip: u32,
+    end: &'static str,
+) -> Result<(Vec<u32>, usize), OpenError> {
+    let eps = 1e-3 * s.mean_edge_length();
+    let in_region = |p: &Point3<f64>| {
+        let d = p - o;
+        (d - n * d.dot(&n)).norm() < region
+    };
+    // snap vertices very close to the plane onto it
+    let mut d: Vec<f64> = s.vertices.iter().map(|p| (p - o).dot(&n)).collect();
+    for (v, dv) in d.iter_mut().enumerate() {
+        if dv.abs() < eps && in_region(&s.vertices[v]) {
+            s.vertices[v] -= n * *dv;
+            *dv = 0.0;
+        }
+    }
+    let mut cut_vertex: rustc_hash::FxHashMap<(u32, u32), u32> = Default::default();
+    let mut on_plane = vec![false; s.vertices.len()];
+    for (v, &dv) in d.iter().enumerate() {
+        on_plane[v] = dv == 0.0 && in_region(&s.vertices[v]);
+    }
+    let n_faces = s.triangles.len();
+    // The strip of faces to split: crossing faces near the axis, grown
+    // through the edges that cross the plane. Every crossing edge of the
+    // strip then has both its faces in the strip, so the split is
+    // conforming; another part of the surface that the plane crosses
+    // (a neighbouring limb) is a separate strip and is left alone.
+    let crossing = |t: &[u32; 3], d: &[f64]| {
+        t.iter().any(|&v| d[v as usize] > 0.0) && t.iter().any(|&v| d[v as usize] < 0.0)
+    };
+    let em0 = EdgeMap::build(&s.triangles);
+    let mut in_strip = vec![false; n_faces];
+    let mut stack: Vec<usize> = (0..n_faces)
+        .filter(|&f| {
+            let t = s.triangles[f];
+            crossing(&t, &d) && t.iter().all(|&v| in_region(&s.vertices[v as usize]))
+        })
+        .collect();
+    for &f in &stack {
+        in_strip[f] = true;
+    }
+    while let Some(f) = stack.pop() {
+        for k in 0..3 {
+            let e = em0.edge_of[3 * f + k] as usize;
+            let [a, b] = em0.edges[e];
+            if d[a as usize] * d[b as usize] >= 0.0 {
+                continue;
+            }
+            for &h in em0.half_edges(e) {
+                let g = (h / 3) as usize;
+                if !in_strip[g] {
+                    in_strip[g] = true;
+                    stack.push(g);
+                }
+            }
+        }
+    }
+    let mut added = 0;
+    for f in 0..n_faces {
+        let t = s.triangles[f];
+        let ds = [d[t[0] as usize], d[t[1] as usize], d[t[2] as usize]];
+        if !in_strip[f] {
+            continue;
+        }
+        let mut split = |a: u32, b: u32, s: &mut Surface, d: &mut Vec<f64>, on: &mut Vec<bool>| {
+            let key = if a < b { (a, b) } else { (b, a) };
+            *cut_vertex.entry(key).or_insert_with(|| {
+                let (da, db) = (d[a as usize], d[b as usize]);
+                let tpar = da / (da - db);
+                let p = s.vertices[a as usize]
+                    + (s.vertices[b as usize] - s.vertices[a as usize]) * tpar;
+                s.vertices.push(p);
+                d.push(0.0);
+                on.push(true);
+                (s.vertices.len() - 1) as u32
+            })
+        };
+        let g = s.face_group[f];
+        // rotate so that corner 0 is the one alone on its side (or on the plane)
+        let k = (0..3)
+            .find(|&k| {
+                let (x, y, z) = (ds[k], ds[(k + 1) % 3], ds[(k + 2) % 3]);
+                (x == 0.0 && y * z < 0.0) || (x * y < 0.0 && x * z < 0.0)
+            })
+            .unwrap_or(0);
+        let (a, b, c) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
+        if ds[k] == 0.0 {
+            // the plane passes through a and crosses bc
+            let m = split(b, c, s, &mut d, &mut on_plane);
+            s.triangles[f] = [a, b, m];
+            s.triangles.push([a, m, c]);
+            s.face_group.push(g);
+            added += 1;
+        } else {
+            let m1 = split(a, b, s, &mut d, &mut on_plane);
+            let m2 = split(a, c, s, &mut d, &mut on_plane);
+            s.triangles[f] = [a, m1, m2];
+            s.triangles.push([m1, b, c]);
+            s.triangles.push([m1, c, m2]);
+            s.face_group.push(g);
+            s.face_group.push(g);
+            added += 2;
+        }
+    }
+    // flood from the tip's faces without crossing edges on the plane
+    let em = EdgeMap::build(&s.triangles);
+    let mut remove = vec![false; s.triangles.len()];
+    let mut stack: Vec<usize> = (0..s.triangles.len())
+        .filter(|&f| s.triangles[f].contains(&tip))
+        .collect();
+    if stack.is_empty() || d[tip as usize] <= 0.0 {
+        return Err(OpenError::CutFailed {
+            end,
+            why: "the tip is not beyond the cut plane".into(),
+        });
+    }
+    for &f in &stack {
+        remove[f] = true;
+    }
+    // faces on the tip's side of the plane (all faces crossing it near the
+    // axis were split above, so the ring is a barrier)
+    let beyond = |f: usize, d: &[f64]| {
+        let t = s.triangles[f];
+        d[t[0] as usize] + d[t[1] as usize] + d[t[2] as usize] > 0.0
+    };
+    while let Some(f) = stack.pop() {
+        for k in 0..3 {
+            let e = em.edge_of[3 * f + k] as usize;
+            for &h in em.half_edges(e) {
+                let g = (h / 3) as usize;
+                if !remove[g] && beyond(g, &d) {
+                    remove[g] = true;
+                    stack.push(g);
+                }
+            }
+        }
+    }
+    let removed = remove.iter().filter(|&&r| r).count();
+    if removed * 2 > s.triangles.len() {
+        return Err(OpenError::CutFailed {
+            end,
+            why: format!(
+                "the cut did not separate the cap ({removed} of {} faces would go)",
+                s.triangles.len()
+            ),
+        });
+    }
+    let keep: Vec<bool> = remove.iter().map(|r| !r).collect();
+    s.retain_faces(&keep);
+    // the new ring: the boundary loop made of on-plane vertices
+    let ring = boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|l| l.iter().all(|&v| on_plane[v as usize]))
+        .max_by_key(|l| l.len())
+        .ok_or_else(|| OpenError::CutFailed {
+            end,
+            why: "the cut left no closed ring".into(),
+        })?;
+    Ok((ring, added))
+}
+
+/// Remove unused vertices; returns old → new index map.
+fn compact(s: &mut Surface) -> Vec<u32> {
+    let mut used = vec![false; s.vertices.len()];
+    for t in &s.triangles {
+        for &v in t {
+            used[v as usize] = true;
+        }
+    }
+    let mut map = vec![u32::MAX; s.vertices.len()];
+    let mut verts = Vec::new();
+    for (v, p) in s.vertices.iter().enumerate() {
+        if used[v] {
+            map[v] = verts.len() as u32;
+            verts.push(*p);
+        }
+    }
+    for t in &mut s.triangles {
+        for v in t.iter_mut() {
+            *v = map[*v as usize];
+        }
+    }
+    s.vertices = verts;
+    map
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::{generate, SampleParams, Shape};
+
+    fn check_open(s: &Surface, r: &OpenReport) {
+        let loops = boundary_loops(&s.triangles);
+        assert_eq!(loops.len(), 2);
+        let em = EdgeMap::build(&s.triangles);
+        assert_eq!(em.non_manifold_edge_count(), 0);
+        assert!(em.is_consistently_oriented_with(&s.triangles));
+        for e in [&r.inlet, &r.outlet] {
+            assert!(e.planarity < 1e-6 * e.radius.max(1.0), "{e:?}");
+        }
+    }
+
+    #[test]
+    fn capped_samples_are_cut_to_planar_rings_normal_to_the_axis() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let sample = generate(&p).unwrap();
+            let mut s = sample.surface.clone();
+            let r = open(&mut s, &OpenParams::default()).unwrap();
+            check_open(&s, &r);
+            for e in [&r.inlet, &r.outlet] {
+                assert_eq!(e.kind, "cap");
+                assert!((e.radius / p.radius - 1.0).abs() < 0.03, "{shape:?} {e:?}");
+                // the ring centre is on the centreline, the normal along it
+                let c = Point3::from(e.centre);
+                assert!(
+                    sample.centreline.distance(&c) < 0.05 * p.radius,
+                    "{shape:?}"
+                );
+            }
+            // removed about cap + one radius at each end
+            let len_kept = sample.centreline.length() - 2.0 * p.radius;
+            let inlet = Point3::from(r.inlet.centre);
+            let outlet = Point3::from(r.outlet.centre);
+            if shape == Shape::Colon {
+                let kept = (outlet - inlet).norm();
+                assert!(
+                    (kept - len_kept).abs() < 0.2 * p.radius,
+                    "kept {kept} expected {len_kept}"
+                );
+                assert!(inlet.x < outlet.x, "auto proximal is min-x");
+                assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 1e-3);
+            }
+        }
+    }
+
+    #[test]
+    fn open_samples_pass_through() {
+        let p = SampleParams {
+            capped: false,
+            ..Shape::ULoop.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let n = s.triangles.len();
+        let r = open(&mut s, &OpenParams::default()).unwrap();
+        assert_eq!(s.triangles.len(), n);
+        assert_eq!(r.inlet.kind, "opening");
+        check_open(&s, &r);
+    }
+
+    /// Unit sphere: an octahedron subdivided `levels` times, projected.
+    fn sphere(levels: usize) -> Surface {
+        let mut v = vec![
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(-1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, -1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+            Point3::new(0.0, 0.0, -1.0),
+        ];
+        let mut t: Vec<[u32; 3]> = vec![
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
+        for _ in 0..levels {
+            let mut mid = std::collections::HashMap::new();
+            let mut next = Vec::new();
+            let mut m = |a: u32, b: u32, v: &mut Vec<Point3<f64>>| {
+                *mid.entry((a.min(b), a.max(b))).or_insert_with(|| {
+                    v.push(Point3::from(
+                        (v[a as usize].coords + v[b as usize].coords).normalize(),
+                    ));
+                    (v.len() - 1) as u32
+                })
+            };
+            for [a, b, c] in t {
+                let (ab, bc, ca) = (m(a, b, &mut v), m(b, c, &mut v), m(c, a, &mut v));
+                next.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
+            }
+            t = next;
+        }
+        Surface::new(v, t)
+    }
+
+    #[test]
+    fn a_sphere_has_no_tube_ends() {
+        let mut s = sphere(4);
+        assert!(s.signed_volume() > 0.0);
+        let r = open(&mut s, &OpenParams::default());
+        assert!(matches!(r, Err(OpenError::NoTubeEnds { .. })), "{r:?}");
+        // a flat sheet neither
+        let mut sheet = Surface::new(
+            vec![
+                Point3::new(0.0, 0.0, 0.0),
+                Point3::new(1.0, 0.0, 0.0),
+                Point3::new(0.0, 1.0, 0.0),
+                Point3::new(1.0, 1.0, 0.0),
+            ],
+            vec![[0, 1, 2], [1, 3, 2]],
+        );
+        let r = open(&mut sheet, &OpenParams::default());
+        assert!(matches!(r, Err(OpenError::NoTubeEnds { .. })), "{r:?}");
+    }
+}
