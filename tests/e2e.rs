@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 2);
+    assert_eq!(stages.len(), 3);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -109,6 +109,17 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     // human status names every stage
     let human = run(t.path(), &["status", "c.case"]).ok().stdout;
     assert!(human.contains("ingest") && human.contains("repair") && human.contains("fresh"));
+    // the flat caps of the sample were removed: two planar end rings
+    let ends = read_report(&t.path().join("c.case"), "open", "ends.json");
+    for e in ["inlet", "outlet"] {
+        assert_eq!(ends[e]["kind"], "cap");
+        assert!(ends[e]["planarity"].as_f64().unwrap() < 1e-6);
+        assert!((ends[e]["radius"].as_f64().unwrap() - 2.5).abs() < 0.05);
+    }
+    assert!(
+        ends["inlet"]["centre"][0].as_f64().unwrap()
+            < ends["outlet"]["centre"][0].as_f64().unwrap()
+    );
 }
 
 #[test]
@@ -140,9 +151,10 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
         .iter()
         .map(|s| s["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["ingest", "repair"]);
+    assert_eq!(names, ["ingest", "repair", "open"]);
     assert_eq!(stage(&b, "ingest")["cached"], true);
     assert_eq!(stage(&b, "repair")["cached"], false);
+    assert_eq!(stage(&b, "open")["cached"], false);
     assert_ne!(stage(&a, "repair")["key"], stage(&b, "repair")["key"]);
     // the override is stored: a plain status is fresh
     let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
@@ -279,10 +291,17 @@ fn bad_inputs_exit_2_with_their_own_message() {
             before,
             "{file} was modified"
         );
-        assert!(
-            !t.path().join("bad.case").exists(),
-            "{file}: a half-made case was left"
-        );
+        if *file == "degenerate_only.stl" {
+            // ingest succeeded: its committed result is kept for the next run
+            let st = run(t.path(), &["status", "bad.case", "--json"]).ok().json();
+            assert_eq!(stage(&st, "ingest")["state"], "fresh");
+            std::fs::remove_dir_all(t.path().join("bad.case")).unwrap();
+        } else {
+            assert!(
+                !t.path().join("bad.case").exists(),
+                "{file}: a half-made case was left"
+            );
+        }
         seen.insert(lines[0].split(": ").skip(1).collect::<Vec<_>>().join(": "));
     }
     // each kind has its own message
@@ -585,7 +604,11 @@ fn real_surfaces_ingest_and_repair_cleanly() {
     ] {
         std::fs::copy(data.join(file), t.path().join(file)).unwrap();
         let out = format!("{file}.case");
-        let r = run(t.path(), &["make", file, "--out", &out]).ok();
+        let r = run(
+            t.path(),
+            &["make", file, "--out", &out, "--until", "repair"],
+        )
+        .ok();
         assert!(
             r.stderr.contains("units inferred as mm"),
             "{file}: {}",
@@ -627,4 +650,76 @@ fn real_surfaces_ingest_and_repair_cleanly() {
             "{file}"
         );
     }
+}
+
+/// The open stage on the real surfaces: an open colon passes through, the
+/// capped duodenum loses exactly its two flat caps, and the double-walled
+/// one is refused with its own message (not supported yet).
+#[test]
+fn real_surfaces_are_opened() {
+    let data = shared_data();
+    let t = tempfile::tempdir().unwrap();
+    for f in [
+        "colon_transverse_open_00020.vtk",
+        "duodenum_closed_00090.vtk",
+        "duodenum_dirty_vhm_00070.vtk",
+    ] {
+        std::fs::copy(data.join(f), t.path().join(f)).unwrap();
+    }
+    run(
+        t.path(),
+        &[
+            "make",
+            "colon_transverse_open_00020.vtk",
+            "--out",
+            "colon.case",
+        ],
+    )
+    .ok();
+    let e = read_report(&t.path().join("colon.case"), "open", "ends.json");
+    assert_eq!(e["inlet"]["kind"], "opening");
+    assert_eq!(e["outlet"]["kind"], "opening");
+    assert_eq!(e["faces_removed"], 0);
+
+    run(
+        t.path(),
+        &["make", "duodenum_closed_00090.vtk", "--out", "duo.case"],
+    )
+    .ok();
+    let e = read_report(&t.path().join("duo.case"), "open", "ends.json");
+    // the two flat caps of the segmentation (found by looking: 9.1 and
+    // 1.7 cm², centroids below, in cm)
+    let caps = [[21.70, 19.41, 30.58], [24.96, 22.96, 29.13]];
+    for end in ["inlet", "outlet"] {
+        assert_eq!(e[end]["kind"], "cap");
+        assert!(e[end]["planarity"].as_f64().unwrap() < 0.02, "{e}");
+        let c: Vec<f64> = e[end]["centre"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let d = caps
+            .iter()
+            .map(|k| ((c[0] - k[0]).powi(2) + (c[1] - k[1]).powi(2) + (c[2] - k[2]).powi(2)).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d < 0.15, "{end} ring {c:?} is {d} cm from the nearest cap");
+    }
+
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "duodenum_dirty_vhm_00070.vtk",
+            "--out",
+            "dirty.case",
+        ],
+    );
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("double-walled"), "{}", r.stderr);
+    // what was computed before the failure is kept
+    let st = run(t.path(), &["status", "dirty.case", "--json"])
+        .ok()
+        .json();
+    assert_eq!(stage(&st, "repair")["state"], "fresh");
 }

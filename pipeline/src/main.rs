@@ -40,6 +40,7 @@ enum Cmd {
 Examples:
   pipeline make patient.stl --out patient.case
   pipeline make scan.vtk --units mm --set repair.smooth_iterations=20
+  pipeline make scan.vtk --until repair          # stop after repair
   pipeline make --template colon-healthy --out colon.case --json
 
 A second `make` with the same input and parameters recomputes nothing.
@@ -108,6 +109,9 @@ struct MakeArgs {
     /// Units of the input file [default: the template's, else inferred from the tube radius].
     #[arg(long, value_parser = ["mm", "cm", "m"])]
     units: Option<String>,
+    /// Stop after this stage (and what it needs).
+    #[arg(long, value_name = "STAGE", value_parser = clap::builder::PossibleValuesParser::new(stage::names()))]
+    until: Option<String>,
     #[command(flatten)]
     common: CommonRun,
 }
@@ -295,8 +299,11 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
         let _lock = case::lock(&case.dir, !a.common.no_wait, |m| ui.note(m))?;
         case.save_config()?;
         let plan = runner::plan(&case, &params)?;
-        let all = stage::names();
-        runner::execute(&case, &params, &plan, &all, &[], ui)
+        let targets = match &a.until {
+            Some(s) => vec![s.as_str()],
+            None => stage::names(),
+        };
+        runner::execute(&case, &params, &plan, &targets, &[], ui)
     })();
     match result {
         Ok(runs) => {
@@ -307,7 +314,10 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
             Ok(())
         }
         Err(e) => {
-            if created_now && matches!(e, Error::Input(_)) {
+            let committed = stage::names()
+                .iter()
+                .any(|n| !pipeline::cache::Store::new(&case.dir).records(n).is_empty());
+            if created_now && matches!(e, Error::Input(_)) && !committed {
                 // nothing useful was made: leave no half-made case behind
                 let _ = std::fs::remove_dir_all(&case.dir);
             }

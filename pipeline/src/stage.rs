@@ -54,7 +54,11 @@ pub trait Stage: Sync {
 }
 
 /// Every stage, in an order where dependencies come first.
-pub static STAGES: &[&dyn Stage] = &[&crate::steps::ingest::Ingest, &crate::steps::repair::Repair];
+pub static STAGES: &[&dyn Stage] = &[
+    &crate::steps::ingest::Ingest,
+    &crate::steps::repair::Repair,
+    &crate::steps::open::Open,
+];
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {
     STAGES.iter().copied().find(|s| s.name() == name)

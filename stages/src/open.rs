@@ -119,6 +119,12 @@ pub enum OpenError {
          cut the segment to one tube, or give explicit cut planes"
     )]
     TooManyOpenings { n: usize, perimeters: String },
+    #[error(
+        "the two openings (at {a:?} and {b:?} cm, {gap:.2} cm apart) are the inner and outer rims of \
+         one end: the surface is double-walled (it already has a wall thickness), which is not \
+         supported yet; export the lumen surface only"
+    )]
+    DoubleWalled { a: [f64; 3], b: [f64; 3], gap: f64 },
     #[error("cutting the {end} end failed: {why}")]
     CutFailed { end: &'static str, why: String },
 }
@@ -163,6 +169,45 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         .iter()
         .map(|lp| ring_end(s, lp, "opening"))
         .collect();
+    if ends.len() == 2 {
+        let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
+        if gap < ends[0].radius.min(ends[1].radius) {
+            return Err(OpenError::DoubleWalled {
+                a: ends[0].centre.map(|x| (x * 100.0).round() / 100.0),
+                b: ends[1].centre.map(|x| (x * 100.0).round() / 100.0),
+                gap,
+            });
+        }
+    }
+    // Flat caps, as segmentation tools make them: planar patches whose whole
+    // outline is a sharp crease. Removing one leaves a planar ring.
+    if ends.len() < 2 {
+        let caps = flat_caps(s, radius);
+        let mut remove = vec![false; s.triangles.len()];
+        let mut taken = 0;
+        for cap in caps.iter().take(2 - ends.len()) {
+            for &f in cap {
+                remove[f] = true;
+            }
+            taken += 1;
+        }
+        if taken > 0 {
+            let keep: Vec<bool> = remove.iter().map(|r| !r).collect();
+            s.retain_faces(&keep);
+            let known: Vec<Vec<u32>> = ends.iter().map(|e| e.ring.clone()).collect();
+            let mut new_rings: Vec<Vec<u32>> = boundary_loops(&s.triangles)
+                .into_iter()
+                .filter(|l| !known.iter().any(|k| k.contains(&l[0])))
+                .filter(|l| {
+                    crate::repair::loop_perimeter(s, l) >= p.opening_fraction * circumference * 0.25
+                })
+                .collect();
+            new_rings.truncate(taken);
+            for r in new_rings {
+                ends.push(ring_end(s, &r, "cap"));
+            }
+        }
+    }
     while ends.len() < 2 {
         // a capped end: the geodesic extreme away from the known end (or,
         // with no known end, the two mutual extremes)
@@ -341,7 +386,8 @@ fn cut_cap(
         .collect();
     let mesh = TriMesh::new(verts, s.triangles.clone()).map_err(|_| no_ring())?;
     let eps = 1e-6 * radius;
-    let mut medial: Vec<Point3<f64>> = Vec::new();
+    // (medial point, half chord = local radius)
+    let mut medial: Vec<(Point3<f64>, f64)> = Vec::new();
     for v in 0..s.vertices.len() {
         if !(dist[v] < 5.0 * radius) || normals[v].norm() == 0.0 {
             continue;
@@ -355,8 +401,10 @@ fn cut_cap(
         {
             let t = hit.time_of_impact;
             let facing = hit.normal.dot(&dir).abs();
-            if t > 1.2 * radius && t < 3.0 * radius && facing > 0.8 {
-                medial.push(p - n * (0.5 * t));
+            // the tube may taper: accept chords from well below to well
+            // above the mean diameter
+            if t > 0.5 * radius && t < 4.0 * radius && facing > 0.8 {
+                medial.push((p - n * (0.5 * t), 0.5 * t));
             }
         }
     }
@@ -365,32 +413,120 @@ fn cut_cap(
     }
     // fit, then refit on the last two radii of wall
     let tipp = s.vertices[tip as usize];
-    let mut pts = medial.clone();
+    let mut pts: Vec<Point3<f64>> = medial.iter().map(|m| m.0).collect();
     let mut c = Point3::origin();
     let mut u = Vector3::x();
     let mut s_max = 0.0;
-    for _ in 0..3 {
+    let mut local = radius;
+    for _ in 0..4 {
         let (cc, uu) = line_fit(&pts);
         c = cc;
         u = if (tipp - c).dot(&uu) < 0.0 { -uu } else { uu };
         s_max = medial
             .iter()
-            .map(|m| (m - c).dot(&u))
+            .map(|m| (m.0 - c).dot(&u))
             .fold(f64::NEG_INFINITY, f64::max);
-        let near: Vec<Point3<f64>> = medial
+        let near: Vec<&(Point3<f64>, f64)> = medial
             .iter()
-            .copied()
-            .filter(|m| (m - c).dot(&u) > s_max - 2.0 * radius)
+            .filter(|m| (m.0 - c).dot(&u) > s_max - 2.0 * local)
             .collect();
         if near.len() < 10 {
             break;
         }
-        pts = near;
+        let mut half: Vec<f64> = near.iter().map(|m| m.1).collect();
+        half.sort_by(f64::total_cmp);
+        local = half[half.len() / 2];
+        pts = near.iter().map(|m| m.0).collect();
     }
-    let plane_point = c + u * (s_max - depth * radius);
+    let plane_point = c + u * (s_max - depth * local);
     let n = u;
-
+    let radius = local;
     plane_cut(s, plane_point, n, 2.0 * radius, tip, end)
+}
+
+/// Dihedral angle above which an edge is a crease (a cap's rim).
+const CREASE_DEG: f64 = 40.0;
+/// Faces within this angle of their neighbour belong to the same flat patch.
+const FLAT_DEG: f64 = 3.0;
+
+/// Flat patches bounded all round by creases, large enough to close a tube
+/// (area ≥ π(r/3)²), largest first.
+fn flat_caps(s: &Surface, radius: f64) -> Vec<Vec<usize>> {
+    let em = EdgeMap::build(&s.triangles);
+    let nf = s.triangles.len();
+    let normals: Vec<Vector3<f64>> = (0..nf)
+        .map(|f| {
+            let n = s.face_normal_scaled(f);
+            if n.norm() > 0.0 {
+                n.normalize()
+            } else {
+                n
+            }
+        })
+        .collect();
+    let flat = FLAT_DEG.to_radians().cos();
+    let crease = CREASE_DEG.to_radians().cos();
+    let mut patch = vec![u32::MAX; nf];
+    let mut patches: Vec<Vec<usize>> = Vec::new();
+    for f0 in 0..nf {
+        if patch[f0] != u32::MAX {
+            continue;
+        }
+        let id = patches.len() as u32;
+        let mut faces = vec![f0];
+        patch[f0] = id;
+        let mut i = 0;
+        while i < faces.len() {
+            let f = faces[i];
+            i += 1;
+            for k in 0..3 {
+                let e = em.edge_of[3 * f + k] as usize;
+                let hs = em.half_edges(e);
+                if hs.len() != 2 {
+                    continue;
+                }
+                for &h in hs {
+                    let g = (h / 3) as usize;
+                    if patch[g] == u32::MAX && normals[f].dot(&normals[g]) > flat {
+                        patch[g] = id;
+                        faces.push(g);
+                    }
+                }
+            }
+        }
+        patches.push(faces);
+    }
+    let min_area = PI * (radius / 3.0).powi(2);
+    let mut caps: Vec<(f64, Vec<usize>)> = patches
+        .into_iter()
+        .filter(|faces| faces.len() >= 3)
+        .filter_map(|faces| {
+            let area: f64 = faces.iter().map(|&f| s.face_area(f)).sum();
+            if area < min_area {
+                return None;
+            }
+            // every edge leaving the patch must be a crease
+            let id = patch[faces[0]];
+            for &f in &faces {
+                for k in 0..3 {
+                    let e = em.edge_of[3 * f + k] as usize;
+                    let hs = em.half_edges(e);
+                    if hs.len() != 2 {
+                        return None; // touches a boundary: not a cap
+                    }
+                    for &h in hs {
+                        let g = (h / 3) as usize;
+                        if patch[g] != id && normals[f].dot(&normals[g]) > crease {
+                            return None;
+                        }
+                    }
+                }
+            }
+            Some((area, faces))
+        })
+        .collect();
+    caps.sort_by(|a, b| b.0.total_cmp(&a.0));
+    caps.into_iter().map(|(_, f)| f).collect()
 }
 
 /// Fit a line: centroid and the principal direction.
@@ -622,8 +758,29 @@ mod tests {
         }
     }
 
+    /// Bulge the flat end discs of a capped sample into domes of height
+    /// `h`·r, so that the ends are rounded and no flat cap exists.
+    fn domed(sample: &crate::samples::Sample, h: f64) -> Surface {
+        let mut s = sample.surface.clone();
+        let r = sample.params.radius;
+        let len = sample.centreline.length();
+        for (at, sign) in [(0.0, -1.0), (len, 1.0)] {
+            let (c, t) = sample.centreline.eval(at);
+            for p in s.vertices.iter_mut() {
+                let q = *p - c;
+                if q.dot(&t).abs() < 1e-9 {
+                    let rho = q.norm() / r;
+                    if rho < 1.0 - 1e-9 {
+                        *p += t * (sign * h * r * (1.0 - rho * rho));
+                    }
+                }
+            }
+        }
+        s
+    }
+
     #[test]
-    fn capped_samples_are_cut_to_planar_rings_normal_to_the_axis() {
+    fn flat_caps_are_removed_leaving_the_rim() {
         for shape in Shape::ALL {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
@@ -632,23 +789,43 @@ mod tests {
             check_open(&s, &r);
             for e in [&r.inlet, &r.outlet] {
                 assert_eq!(e.kind, "cap");
+                assert!((e.radius / p.radius - 1.0).abs() < 0.01, "{shape:?} {e:?}");
+                let c = Point3::from(e.centre);
+                assert!(sample.centreline.distance(&c) < 1e-6, "{shape:?}");
+            }
+            // exactly the two discs went: an open grid tube is left
+            let side = 2 * s.vertices.len() - r.inlet.ring.len() - r.outlet.ring.len();
+            assert_eq!(s.triangles.len(), side, "{shape:?}");
+        }
+    }
+
+    #[test]
+    fn rounded_ends_are_cut_square_one_radius_inside() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let sample = generate(&p).unwrap();
+            let mut s = domed(&sample, 0.6);
+            let r = open(&mut s, &OpenParams::default()).unwrap();
+            check_open(&s, &r);
+            for e in [&r.inlet, &r.outlet] {
+                assert_eq!(e.kind, "cap");
                 assert!((e.radius / p.radius - 1.0).abs() < 0.03, "{shape:?} {e:?}");
-                // the ring centre is on the centreline, the normal along it
+                // the ring centre is on the centreline
                 let c = Point3::from(e.centre);
                 assert!(
                     sample.centreline.distance(&c) < 0.05 * p.radius,
                     "{shape:?}"
                 );
             }
-            // removed about cap + one radius at each end
-            let len_kept = sample.centreline.length() - 2.0 * p.radius;
-            let inlet = Point3::from(r.inlet.centre);
-            let outlet = Point3::from(r.outlet.centre);
             if shape == Shape::Colon {
+                // cap (0.6 r) plus one radius removed at each end
+                let inlet = Point3::from(r.inlet.centre);
+                let outlet = Point3::from(r.outlet.centre);
                 let kept = (outlet - inlet).norm();
+                let want = p.length - 2.0 * p.radius;
                 assert!(
-                    (kept - len_kept).abs() < 0.2 * p.radius,
-                    "kept {kept} expected {len_kept}"
+                    (kept - want).abs() < 0.2 * p.radius,
+                    "kept {kept} expected {want}"
                 );
                 assert!(inlet.x < outlet.x, "auto proximal is min-x");
                 assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 1e-3);

@@ -3,6 +3,7 @@
 //! here, algorithms do not.
 
 pub mod ingest;
+pub mod open;
 pub mod repair;
 
 use crate::error::{Error, Result};

@@ -22,6 +22,7 @@ pub fn repair_params(p: &Params) -> Result<RepairParams> {
         smooth_mu: p.f64("repair.smooth_mu")?,
         target_edge_length: p.f64("repair.target_edge_length")?,
         remesh_iterations: p.usize("repair.remesh_iterations")?,
+        feature_angle_deg: p.f64("repair.feature_angle")?,
     })
 }
 
@@ -30,7 +31,7 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"

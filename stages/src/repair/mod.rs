@@ -51,6 +51,9 @@ pub struct RepairParams {
     /// Remesh to this edge length, cm (0: keep the triangulation).
     pub target_edge_length: f64,
     pub remesh_iterations: usize,
+    /// Edges whose faces meet at more than this angle are features that
+    /// smoothing keeps (180: none).
+    pub feature_angle_deg: f64,
 }
 
 impl Default for RepairParams {
@@ -66,6 +69,7 @@ impl Default for RepairParams {
             smooth_mu: -0.53,
             target_edge_length: 0.0,
             remesh_iterations: 5,
+            feature_angle_deg: 40.0,
         }
     }
 }
@@ -129,6 +133,8 @@ pub struct RepairReport {
     pub loops: Vec<LoopInfo>,
     pub unused_vertices_removed: usize,
     pub smoothing_iterations: usize,
+    /// Sharp edges held fixed while smoothing.
+    pub feature_edges: usize,
     pub max_smoothing_displacement_cm: f64,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remesh: Option<RemeshReport>,
@@ -331,11 +337,22 @@ pub fn repair_with_progress(
     }
     r.unused_vertices_removed = s.remove_unused_vertices();
 
-    // 7. smoothing, boundary fixed
+    // 7. smoothing; the boundary and sharp creases (the rims of flat caps)
+    // are held fixed so that smoothing does not round them off
     let mut fixed = vec![false; s.vertices.len()];
     let em = EdgeMap::build(&s.triangles);
+    let crease_cos = p.feature_angle_deg.to_radians().cos();
     for e in 0..em.len() {
-        if em.valence(e) != 2 {
+        let hs = em.half_edges(e);
+        let sharp = hs.len() != 2 || {
+            let (a, b) = (
+                s.face_normal_scaled((hs[0] / 3) as usize),
+                s.face_normal_scaled((hs[1] / 3) as usize),
+            );
+            a.norm() > 0.0 && b.norm() > 0.0 && a.normalize().dot(&b.normalize()) < crease_cos
+        };
+        if sharp {
+            r.feature_edges += (hs.len() == 2) as usize;
             for &v in &em.edges[e] {
                 fixed[v as usize] = true;
             }

@@ -1,0 +1,101 @@
+//! open: repaired surface → open tube `surface.bin` with `ends.json`
+//! (inlet = proximal, outlet = distal), `surface.vtp`, `open_report.json`.
+
+use super::{read_surface, write_json, write_surface, SURFACE_FILE};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use stages::open::{self, OpenError, OpenParams, Proximal};
+
+pub struct Open;
+
+pub fn open_params(p: &Params) -> Result<OpenParams> {
+    let proximal = match p.values.get("open.proximal") {
+        Some(toml::Value::Array(a)) => {
+            let xyz: Vec<f64> = a
+                .iter()
+                .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+                .collect();
+            if xyz.len() != 3 || a.len() != 3 {
+                return Err(Error::input(format!(
+                    "`open.proximal` = {}: a point must be [x, y, z] in cm",
+                    toml::Value::Array(a.clone())
+                )));
+            }
+            Proximal::Near([xyz[0], xyz[1], xyz[2]])
+        }
+        _ => {
+            let s = p.str("open.proximal")?;
+            Proximal::parse(s).ok_or_else(|| {
+                Error::input(format!(
+                    "`open.proximal` = `{s}`: use auto, min-x, max-x, min-y, max-y, min-z, max-z or [x, y, z]"
+                ))
+            })?
+        }
+    };
+    Ok(OpenParams {
+        proximal,
+        cut_depth: p.f64("open.cut_depth")?,
+        opening_fraction: p.f64("open.opening_fraction")?,
+    })
+}
+
+impl Stage for Open {
+    fn name(&self) -> &'static str {
+        "open"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "find the tube's two ends and cut capped ends open, square to the axis"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["repair"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["open"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let params = open_params(ctx.params)?;
+        let mut s = read_surface(&ctx.input("repair", SURFACE_FILE)?)?;
+        let source = ctx
+            .case
+            .config
+            .input
+            .as_ref()
+            .map(|p| format!("`{}`", p.display()))
+            .unwrap_or_else(|| "the built-in geometry".into());
+        let rep = open::open(&mut s, &params).map_err(|e| match e {
+            OpenError::NoTubeEnds { .. }
+            | OpenError::TooManyOpenings { .. }
+            | OpenError::DoubleWalled { .. } => {
+                Error::input(format!("{source}: {e}"))
+            }
+            OpenError::CutFailed { .. } => Error::input(format!(
+                "{source}: {e}; try `--set open.cut_depth=` with a larger value, or check the surface near that end"
+            )),
+        })?;
+        write_surface(ctx.out, &s)?;
+        let vtp = ctx.out.join("surface.vtp");
+        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
+        stages::io::vtk::write_vtp(&s, std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        write_json(ctx.out, "ends.json", &report)?;
+        let describe = |name: &str, e: &open::TubeEnd| {
+            format!(
+                "{name} ({}) at ({:.2}, {:.2}, {:.2}) cm, radius {:.2} cm, normal ({:.2}, {:.2}, {:.2})",
+                if e.kind == "cap" { "cut open" } else { "open" },
+                e.centre[0], e.centre[1], e.centre[2], e.radius, e.normal[0], e.normal[1], e.normal[2]
+            )
+        };
+        let notes = vec![
+            describe("inlet", &rep.inlet),
+            describe("outlet", &rep.outlet),
+        ];
+        Ok(StageOutput { report, notes })
+    }
+}
