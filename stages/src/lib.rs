@@ -14,6 +14,7 @@ pub mod open;
 pub mod progress;
 pub mod repair;
 pub mod samples;
+pub mod thicken;
 pub mod topology;
 
 pub use mesh::Surface;

@@ -1,0 +1,684 @@
+//! thicken: turn the open tube surface into a closed wall solid.
+//!
+//! The input is the lumen (mucosal) surface for `outward`, the serosal
+//! surface for `inward`, or the mid-wall for `centred`. Vertices are offset
+//! along smoothed vertex normals; on the end rings the normals are kept in
+//! the ring's plane so that the ends stay planar annuli. The offset is
+//! limited locally: a ray cast along the offset direction finds the nearest
+//! other part of the surface (the other limb of a U-loop, the opposite wall
+//! for inward offsets), and the offset stays below `gap_fraction` of that
+//! distance. Limited vertices are reported; if the wall would have to be
+//! thinner than `min_fraction` of the target somewhere, that is an error.
+//!
+//! The result is one closed, outward-oriented surface whose faces carry the
+//! groups `lumen`, `serosa`, `inlet`, `outlet`, and, for every group the
+//! user painted, `lumen/<name>` and `serosa/<name>` in place of the plain
+//! lumen and serosa faces under it. It is verified: every edge shared by two
+//! faces, consistent orientation, positive volume, no two triangles that do
+//! not share a vertex intersecting (parry's BVH and GJK).
+
+use crate::mesh::Surface;
+use crate::open::TubeEnd;
+use crate::topology::{EdgeMap, VertexNeighbours};
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::shape::{Shape, TriMesh, Triangle};
+use serde::Serialize;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    Outward,
+    Inward,
+    Centred,
+}
+
+impl Direction {
+    pub fn parse(s: &str) -> Option<Direction> {
+        match s {
+            "outward" => Some(Direction::Outward),
+            "inward" => Some(Direction::Inward),
+            "centred" | "centered" => Some(Direction::Centred),
+            _ => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThickenParams {
+    pub thickness: f64,
+    pub direction: Direction,
+    pub normal_smoothing: usize,
+    /// The offset stays below this fraction of the free distance ahead.
+    pub gap_fraction: f64,
+    /// Thinner than this fraction of the target anywhere is an error.
+    pub min_fraction: f64,
+}
+
+impl Default for ThickenParams {
+    fn default() -> Self {
+        ThickenParams {
+            thickness: 0.5,
+            direction: Direction::Outward,
+            normal_smoothing: 5,
+            gap_fraction: 0.45,
+            min_fraction: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ThickenReport {
+    pub target_thickness_cm: f64,
+    pub min_thickness_cm: f64,
+    pub max_thickness_cm: f64,
+    pub mean_thickness_cm: f64,
+    /// Vertices whose offset was limited below the target.
+    pub limited_vertices: usize,
+    pub volume_cm3: f64,
+    pub triangles: usize,
+    pub groups: Vec<(String, usize)>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ThickenError {
+    #[error("`thicken.thickness` must be a positive length in cm, got {0}")]
+    BadThickness(f64),
+    #[error(
+        "the wall would have to be {min:.3} cm thin near ({x:.2}, {y:.2}, {z:.2}) cm, under \
+         {fraction} of the {target} cm asked for: {why}; use a thinner wall (`--set thicken.thickness=`)"
+    )]
+    TooThin {
+        min: f64,
+        target: f64,
+        fraction: f64,
+        x: f64,
+        y: f64,
+        z: f64,
+        why: &'static str,
+    },
+    #[error(
+        "a {thickness} cm wall does not fit inside the tube near ({x:.2}, {y:.2}, {z:.2}) cm, \
+         where its radius is {radius:.2} cm; use a thinner wall (`--set thicken.thickness=`)"
+    )]
+    ThickerThanRadius {
+        thickness: f64,
+        radius: f64,
+        x: f64,
+        y: f64,
+        z: f64,
+    },
+    #[error("the thickened wall is not a valid solid: {0}")]
+    Invalid(String),
+}
+
+pub fn thicken(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    p: &ThickenParams,
+) -> Result<(Surface, ThickenReport), ThickenError> {
+    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
+        return Err(ThickenError::BadThickness(p.thickness));
+    }
+    let nv = s.vertices.len();
+    // smoothed vertex normals (outward, area-weighted)
+    let mut normals = vec![Vector3::zeros(); nv];
+    for f in 0..s.triangles.len() {
+        let n = s.face_normal_scaled(f);
+        for &v in &s.triangles[f] {
+            normals[v as usize] += n;
+        }
+    }
+    for n in normals.iter_mut() {
+        if n.norm() > 0.0 {
+            *n = n.normalize();
+        }
+    }
+    let nb = VertexNeighbours::build(nv, &s.triangles);
+    let mut ring_plane: Vec<Option<Vector3<f64>>> = vec![None; nv];
+    for e in [inlet, outlet] {
+        let axis = Vector3::from(e.normal);
+        for &v in &e.ring {
+            ring_plane[v as usize] = Some(axis);
+        }
+    }
+    let keep_in_plane = |n: &mut Vector3<f64>, v: usize| {
+        if let Some(axis) = ring_plane[v] {
+            *n -= axis * n.dot(&axis);
+            if n.norm() > 0.0 {
+                *n = n.normalize();
+            }
+        }
+    };
+    for (v, n) in normals.iter_mut().enumerate() {
+        keep_in_plane(n, v);
+    }
+    for _ in 0..p.normal_smoothing {
+        let prev = normals.clone();
+        for v in 0..nv {
+            let mut acc = prev[v];
+            for &u in nb.of(v) {
+                acc += prev[u as usize];
+            }
+            if acc.norm() > 0.0 {
+                normals[v] = acc.normalize();
+            }
+            keep_in_plane(&mut normals[v], v);
+        }
+    }
+    // directions and amounts for lumen-side and serosa-side offsets
+    let (out_amount, in_amount) = match p.direction {
+        Direction::Outward => (p.thickness, 0.0),
+        Direction::Inward => (0.0, p.thickness),
+        Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
+    };
+    // free distance ahead along ±normal, by ray casting against the surface
+    let verts: Vec<PPoint<f64>> = s
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let mesh = TriMesh::new(verts, s.triangles.clone())
+        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e:?}")))?;
+    let eps = 1e-6 * p.thickness;
+    let free_at = |v: usize, sign: f64| -> f64 {
+        let n = normals[v] * sign;
+        let dir = PVector::new(n.x, n.y, n.z);
+        let q = s.vertices[v];
+        let origin = PPoint::new(q.x, q.y, q.z) + dir * eps;
+        mesh.cast_local_ray(
+            &Ray::new(origin, dir),
+            4.0 * p.thickness / p.gap_fraction,
+            false,
+        )
+        .map(|t| t + eps)
+        .unwrap_or(f64::INFINITY)
+    };
+    // a ray from an end ring can slip past the open end of a neighbouring
+    // limb: rings also take the free distance of their inner neighbours
+    let free = |v: usize, sign: f64| -> f64 {
+        let mut h = free_at(v, sign);
+        if ring_plane[v].is_some() {
+            for &u in nb.of(v) {
+                if ring_plane[u as usize].is_none() {
+                    h = h.min(free_at(u as usize, sign));
+                }
+            }
+        }
+        h
+    };
+    // Where the surface is concave in the offset direction, neighbouring
+    // normals converge at the focal distance |e|²/(−e·Δn); an offset beyond
+    // it folds the surface over.
+    // (largest converging curvature at each vertex, then averaged over the
+    // neighbours so that noise does not masquerade as a tight bend)
+    let convergence = |sign: f64| -> Vec<f64> {
+        let mut k: Vec<f64> = (0..nv)
+            .map(|v| {
+                nb.of(v)
+                    .iter()
+                    .map(|&u| {
+                        let e = s.vertices[u as usize] - s.vertices[v];
+                        let dn = (normals[u as usize] - normals[v]) * sign;
+                        (-e.dot(&dn) / e.norm_squared()).max(0.0)
+                    })
+                    .fold(0.0, f64::max)
+            })
+            .collect();
+        for _ in 0..2 {
+            let prev = k.clone();
+            for v in 0..nv {
+                let ns = nb.of(v);
+                if !ns.is_empty() {
+                    k[v] = 0.5 * prev[v]
+                        + 0.5 * ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
+                }
+            }
+        }
+        k
+    };
+    let k_out = convergence(1.0);
+    let k_in = convergence(-1.0);
+    let focal = |v: usize, sign: f64| -> f64 {
+        let k = if sign > 0.0 { k_out[v] } else { k_in[v] };
+        if k > 0.0 {
+            1.0 / k
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut t_out = vec![out_amount; nv];
+    let mut t_in = vec![in_amount; nv];
+    let mut limited = 0;
+    let mut worst: Option<(f64, usize, &'static str)> = None;
+    for v in 0..nv {
+        let mut lim = false;
+        if in_amount > 0.0 {
+            // the wall cannot be thicker than the tube is wide
+            let h = free(v, -1.0);
+            if in_amount >= 0.5 * h {
+                let q = s.vertices[v];
+                return Err(ThickenError::ThickerThanRadius {
+                    thickness: in_amount,
+                    radius: 0.5 * h,
+                    x: q.x,
+                    y: q.y,
+                    z: q.z,
+                });
+            }
+        }
+        if out_amount > 0.0 {
+            let fc = p.gap_fraction * focal(v, 1.0);
+            if fc < out_amount {
+                t_out[v] = fc;
+                lim = true;
+                if worst.is_none_or(|w| fc / out_amount < w.0) {
+                    worst = Some((fc / out_amount, v, "the surface curves too tightly there"));
+                }
+            }
+        }
+        if in_amount > 0.0 {
+            let fc = p.gap_fraction * focal(v, -1.0);
+            if fc < t_in[v] {
+                t_in[v] = fc;
+                lim = true;
+                if worst.is_none_or(|w| fc / in_amount < w.0) {
+                    worst = Some((fc / in_amount, v, "the surface curves too tightly there"));
+                }
+            }
+        }
+        if out_amount > 0.0 {
+            let h = free(v, 1.0);
+            // both sides of a narrow gap grow towards each other
+            let cap = p.gap_fraction * h;
+            if cap < t_out[v] {
+                t_out[v] = cap;
+                lim = true;
+                if worst.is_none_or(|w| cap / out_amount < w.0) {
+                    worst = Some((
+                        cap / out_amount,
+                        v,
+                        "another part of the tube is that close",
+                    ));
+                }
+            }
+        }
+        if in_amount > 0.0 {
+            let h = free(v, -1.0);
+            // inward, the opposite wall grows towards this one as well
+            let cap = p.gap_fraction * h;
+            if cap < t_in[v] {
+                t_in[v] = cap;
+                lim = true;
+                if worst.is_none_or(|w| cap / in_amount < w.0) {
+                    worst = Some((
+                        cap / in_amount,
+                        v,
+                        "the wall is thicker than the local radius",
+                    ));
+                }
+            }
+        }
+        limited += lim as usize;
+    }
+    // smooth the limits so the offset surface has no steps (never raising them)
+    for _ in 0..3 {
+        for t in [&mut t_out, &mut t_in] {
+            let prev = t.clone();
+            for v in 0..nv {
+                let ns = nb.of(v);
+                if ns.is_empty() {
+                    continue;
+                }
+                let mean = ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
+                t[v] = prev[v].min(0.5 * (prev[v] + mean));
+            }
+        }
+    }
+    if let Some((frac, v, why)) = worst {
+        if frac < p.min_fraction {
+            let q = s.vertices[v];
+            return Err(ThickenError::TooThin {
+                min: frac * p.thickness,
+                target: p.thickness,
+                fraction: p.min_fraction,
+                x: q.x,
+                y: q.y,
+                z: q.z,
+                why,
+            });
+        }
+    }
+    // build the solid: inner copy (lumen) then outer copy (serosa)
+    let mut vertices = Vec::with_capacity(2 * nv);
+    for v in 0..nv {
+        vertices.push(s.vertices[v] - normals[v] * t_in[v]);
+    }
+    for v in 0..nv {
+        vertices.push(s.vertices[v] + normals[v] * t_out[v]);
+    }
+    let painted = s.groups.len() > 1;
+    let mut groups: Vec<String> = vec![
+        "lumen".into(),
+        "serosa".into(),
+        "inlet".into(),
+        "outlet".into(),
+    ];
+    let mut group_id = |name: String, groups: &mut Vec<String>| -> u32 {
+        match groups.iter().position(|g| *g == name) {
+            Some(i) => i as u32,
+            None => {
+                groups.push(name);
+                (groups.len() - 1) as u32
+            }
+        }
+    };
+    let mut triangles =
+        Vec::with_capacity(2 * s.triangles.len() + 2 * (inlet.ring.len() + outlet.ring.len()));
+    let mut face_group = Vec::with_capacity(triangles.capacity());
+    let off = nv as u32;
+    for (f, t) in s.triangles.iter().enumerate() {
+        let (gl, gs) = if painted {
+            let name = &s.groups[s.face_group[f] as usize];
+            (
+                group_id(format!("lumen/{name}"), &mut groups),
+                group_id(format!("serosa/{name}"), &mut groups),
+            )
+        } else {
+            (0, 1)
+        };
+        // the lumen faces point into the lumen, out of the wall
+        triangles.push([t[0], t[2], t[1]]);
+        face_group.push(gl);
+        triangles.push([t[0] + off, t[1] + off, t[2] + off]);
+        face_group.push(gs);
+    }
+    for (e, g) in [(inlet, 2u32), (outlet, 3u32)] {
+        let k = e.ring.len();
+        let axis = Vector3::from(e.normal);
+        let mut quads = Vec::with_capacity(2 * k);
+        for i in 0..k {
+            let (a, b) = (e.ring[i], e.ring[(i + 1) % k]);
+            quads.push([a, b, b + off]);
+            quads.push([a, b + off, a + off]);
+        }
+        // orient the annulus to face out of the tube along its axis
+        let n0 = {
+            let [a, b, c] = quads[0];
+            let (pa, pb, pc) = (
+                vertices[a as usize],
+                vertices[b as usize],
+                vertices[c as usize],
+            );
+            (pb - pa).cross(&(pc - pa))
+        };
+        let flip = n0.dot(&axis) < 0.0;
+        for q in quads {
+            triangles.push(if flip { [q[0], q[2], q[1]] } else { q });
+            face_group.push(g);
+        }
+    }
+    let mut wall = Surface {
+        vertices,
+        triangles,
+        face_group,
+        groups,
+    };
+    wall.remove_unused_vertices();
+    verify(&wall)?;
+    let thick: Vec<f64> = (0..nv).map(|v| t_in[v] + t_out[v]).collect();
+    let report = ThickenReport {
+        target_thickness_cm: p.thickness,
+        min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
+        max_thickness_cm: thick.iter().copied().fold(0.0, f64::max),
+        mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
+        limited_vertices: limited,
+        volume_cm3: wall.signed_volume(),
+        triangles: wall.triangles.len(),
+        groups: wall
+            .groups
+            .iter()
+            .cloned()
+            .zip(wall.group_face_counts())
+            .collect(),
+    };
+    Ok((wall, report))
+}
+
+/// Closed, consistently and outward oriented, free of self-intersections.
+pub fn verify(w: &Surface) -> Result<(), ThickenError> {
+    let em = EdgeMap::build(&w.triangles);
+    let open = em.boundary_edge_count();
+    let nm = em.non_manifold_edge_count();
+    if open > 0 || nm > 0 {
+        return Err(ThickenError::Invalid(format!(
+            "{open} open and {nm} non-manifold edges"
+        )));
+    }
+    if !em.is_consistently_oriented_with(&w.triangles) {
+        return Err(ThickenError::Invalid("inconsistent orientation".into()));
+    }
+    if w.signed_volume() <= 0.0 {
+        return Err(ThickenError::Invalid("non-positive volume".into()));
+    }
+    if let Some((a, b)) = first_self_intersection(w) {
+        let c = w.triangle_points(a)[0];
+        return Err(ThickenError::Invalid(format!(
+            "triangles {a} and {b} intersect near ({:.2}, {:.2}, {:.2}) cm",
+            c.x, c.y, c.z
+        )));
+    }
+    Ok(())
+}
+
+/// Two triangles that share no vertex and intersect, if any.
+pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
+    let verts: Vec<PPoint<f64>> = w
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let mesh = TriMesh::new(verts, w.triangles.clone()).ok()?;
+    let id = Isometry3::identity();
+    let tri = |f: usize| {
+        let [a, b, c] = w.triangle_points(f);
+        Triangle::new(
+            PPoint::new(a.x, a.y, a.z),
+            PPoint::new(b.x, b.y, b.z),
+            PPoint::new(c.x, c.y, c.z),
+        )
+    };
+    for f in 0..w.triangles.len() {
+        let tf = tri(f);
+        let aabb = tf.compute_local_aabb();
+        let vf = w.triangles[f];
+        for g in mesh.bvh().intersect_aabb(&aabb) {
+            let g = g as usize;
+            if g <= f || w.triangles[g].iter().any(|v| vf.contains(v)) {
+                continue;
+            }
+            if parry3d_f64::query::intersection_test(&id, &tf, &id, &tri(g)).unwrap_or(false) {
+                return Some((f, g));
+            }
+        }
+    }
+    None
+}
+
+/// Thickness of the wall measured from lumen vertex positions: distance of
+/// each lumen vertex to the serosa, by projection (for tests and reports).
+pub fn measured_thickness(w: &Surface) -> Vec<(Point3<f64>, f64)> {
+    let serosa: Vec<usize> = (0..w.triangles.len())
+        .filter(|&f| w.groups[w.face_group[f] as usize].starts_with("serosa"))
+        .collect();
+    let verts: Vec<PPoint<f64>> = w
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let tris: Vec<[u32; 3]> = serosa.iter().map(|&f| w.triangles[f]).collect();
+    let Ok(mesh) = TriMesh::new(verts, tris) else {
+        return vec![];
+    };
+    let mut lumen_vertices: Vec<u32> = (0..w.triangles.len())
+        .filter(|&f| w.groups[w.face_group[f] as usize].starts_with("lumen"))
+        .flat_map(|f| w.triangles[f])
+        .collect();
+    lumen_vertices.sort_unstable();
+    lumen_vertices.dedup();
+    use parry3d_f64::query::PointQuery;
+    lumen_vertices
+        .iter()
+        .map(|&v| {
+            let q = w.vertices[v as usize];
+            let pr = mesh.project_local_point(&PPoint::new(q.x, q.y, q.z), false);
+            (q, (pr.point - PPoint::new(q.x, q.y, q.z)).norm())
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::open::{open, OpenParams};
+    use crate::samples::{generate, SampleParams, Shape};
+
+    fn wall_of(
+        p: &SampleParams,
+        t: &ThickenParams,
+    ) -> Result<(Surface, ThickenReport, crate::samples::Sample), ThickenError> {
+        let sample = generate(p).unwrap();
+        let mut s = sample.surface.clone();
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let (w, r) = thicken(&s, &ends.inlet, &ends.outlet, t)?;
+        Ok((w, r, sample))
+    }
+
+    #[test]
+    fn straight_colon_wall_matches_the_annulus() {
+        let p = SampleParams {
+            length: 12.0,
+            edge: 0.3,
+            ..Shape::Colon.defaults()
+        };
+        let (w, r, _) = wall_of(&p, &ThickenParams::default()).unwrap();
+        // polygonal annulus volume: pi (ro^2 - ri^2) L, within 2 %
+        let exact = std::f64::consts::PI * (3.0f64.powi(2) - 2.5f64.powi(2)) * 12.0;
+        assert!(
+            (r.volume_cm3 / exact - 1.0).abs() < 0.02,
+            "{} vs {exact}",
+            r.volume_cm3
+        );
+        assert_eq!(r.limited_vertices, 0);
+        for (q, t) in measured_thickness(&w) {
+            if q.x > 1.0 && q.x < 11.0 {
+                assert!((t / 0.5 - 1.0).abs() < 0.05, "thickness {t} at {q:?}");
+            }
+        }
+        let counts = w.group_face_counts();
+        assert_eq!(&w.groups[..4], ["lumen", "serosa", "inlet", "outlet"]);
+        assert!(counts.iter().all(|&c| c > 0));
+    }
+
+    #[test]
+    fn every_sample_gives_a_valid_wall_capped_and_open_with_noise() {
+        for shape in Shape::ALL {
+            for capped in [true, false] {
+                let p = SampleParams {
+                    capped,
+                    noise: if capped { 0.0 } else { 0.01 },
+                    ..shape.defaults()
+                };
+                let t = ThickenParams {
+                    thickness: 0.3,
+                    ..Default::default()
+                };
+                let (w, r, _) =
+                    wall_of(&p, &t).unwrap_or_else(|e| panic!("{shape:?} capped {capped}: {e}"));
+                verify(&w).unwrap();
+                assert!(r.min_thickness_cm > 0.0);
+            }
+        }
+    }
+
+    #[test]
+    fn close_u_loop_limbs_shrink_the_wall_locally_or_fail_clearly() {
+        // lumens 0.8 cm apart: a 0.5 cm wall on each limb cannot fit, and
+        // the inside of the bend has a radius of only 0.4 cm
+        let p = SampleParams {
+            gap: 0.8,
+            ..Shape::ULoop.defaults()
+        };
+        let (w, r, _) = wall_of(
+            &p,
+            &ThickenParams {
+                thickness: 0.5,
+                min_fraction: 0.3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        verify(&w).unwrap();
+        assert!(r.limited_vertices > 0);
+        assert!(
+            r.min_thickness_cm < 0.5 * 0.8 && r.min_thickness_cm > 0.15,
+            "{r:?}"
+        );
+        assert!((r.max_thickness_cm - 0.5).abs() < 1e-9);
+        let e = wall_of(
+            &p,
+            &ThickenParams {
+                thickness: 0.5,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, ThickenError::TooThin { .. }), "{e}");
+    }
+
+    #[test]
+    fn inward_wall_thicker_than_the_radius_is_an_error() {
+        let p = SampleParams {
+            length: 10.0,
+            edge: 0.4,
+            ..Shape::Colon.defaults()
+        };
+        let e = wall_of(
+            &p,
+            &ThickenParams {
+                thickness: 3.0,
+                direction: Direction::Inward,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, ThickenError::ThickerThanRadius { .. }), "{e}");
+    }
+
+    #[test]
+    fn painted_groups_survive_on_lumen_and_serosa() {
+        let p = SampleParams {
+            length: 10.0,
+            edge: 0.4,
+            bands: 2,
+            ..Shape::Colon.defaults()
+        };
+        let (w, _, _) = wall_of(&p, &ThickenParams::default()).unwrap();
+        for g in [
+            "lumen/band1",
+            "lumen/band2",
+            "serosa/band1",
+            "serosa/band2",
+            "inlet",
+            "outlet",
+        ] {
+            let i = w
+                .groups
+                .iter()
+                .position(|x| x == g)
+                .unwrap_or_else(|| panic!("{g} missing: {:?}", w.groups));
+            assert!(w.group_face_counts()[i] > 0, "{g} empty");
+        }
+    }
+}
