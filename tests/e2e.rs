@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 3);
+    assert_eq!(stages.len(), 5);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -151,7 +151,7 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
         .iter()
         .map(|s| s["name"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["ingest", "repair", "open"]);
+    assert_eq!(names, ["ingest", "repair", "open", "thicken", "volume"]);
     assert_eq!(stage(&b, "ingest")["cached"], true);
     assert_eq!(stage(&b, "repair")["cached"], false);
     assert_eq!(stage(&b, "open")["cached"], false);
@@ -411,6 +411,8 @@ fn sigkill_during_a_stage_then_rerun_matches_a_clean_run() {
         "repair.target_edge_length=0.05",
         "--set",
         "repair.remesh_iterations=3",
+        "--until",
+        "repair",
     ];
     let mut child = Command::new(env!("CARGO_BIN_EXE_pipeline"))
         .current_dir(t.path())
@@ -673,6 +675,8 @@ fn real_surfaces_are_opened() {
             "colon_transverse_open_00020.vtk",
             "--out",
             "colon.case",
+            "--until",
+            "open",
         ],
     )
     .ok();
@@ -683,7 +687,14 @@ fn real_surfaces_are_opened() {
 
     run(
         t.path(),
-        &["make", "duodenum_closed_00090.vtk", "--out", "duo.case"],
+        &[
+            "make",
+            "duodenum_closed_00090.vtk",
+            "--out",
+            "duo.case",
+            "--until",
+            "open",
+        ],
     )
     .ok();
     let e = read_report(&t.path().join("duo.case"), "open", "ends.json");
@@ -722,4 +733,172 @@ fn real_surfaces_are_opened() {
         .ok()
         .json();
     assert_eq!(stage(&st, "repair")["state"], "fresh");
+}
+
+/// gmsh is Debian's package: tests that need it skip when it is absent,
+/// unless REQUIRE_GMSH=1 (as in CI), where its absence is a failure.
+fn gmsh_available() -> bool {
+    let ok = Command::new("gmsh")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("REQUIRE_GMSH").is_err(),
+            "REQUIRE_GMSH is set but `gmsh` cannot be run"
+        );
+        eprintln!("skipping: gmsh is not installed (apt-get install gmsh)");
+    }
+    ok
+}
+
+fn msh_of(path: &Path) -> stages::msh::TetMesh {
+    stages::msh::parse(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Every idealised shape, capped, becomes a valid tagged wall mesh that
+/// gmsh itself reads back with the same groups.
+#[test]
+fn wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    for shape in ["colon", "c-loop", "u-loop", "helix"] {
+        let stl = format!("{shape}.stl");
+        let mut args = vec!["sample", shape, "--edge", "0.4", "--out", &stl];
+        if shape == "colon" {
+            args.extend(["--length", "12"]);
+        }
+        run(t.path(), &args).ok();
+        let case = format!("{shape}.case");
+        run(
+            t.path(),
+            &[
+                "make",
+                &stl,
+                "--out",
+                &case,
+                "--set",
+                "thicken.thickness=0.3",
+            ],
+        )
+        .ok();
+        let dir = t.path().join(&case);
+        let rep = read_report(&dir, "volume", "volume_report.json");
+        let q = &rep["quality"];
+        assert_eq!(q["inverted"], 0, "{shape}");
+        assert!(q["tets"].as_u64().unwrap() > 1000, "{shape}");
+        // HXT with the boundary kept leaves a few slivers against it
+        assert!(
+            q["min_radius_ratio"].as_f64().unwrap() > 0.005,
+            "{shape}: {q}"
+        );
+        assert!(
+            q["slivers"].as_u64().unwrap() * 1000 < q["tets"].as_u64().unwrap(),
+            "{shape}: {q}"
+        );
+        assert!(
+            q["mean_radius_ratio"].as_f64().unwrap() > 0.5,
+            "{shape}: {q}"
+        );
+        assert!(
+            rep["volume_error"].as_f64().unwrap() < 1e-6,
+            "{shape}: {rep}"
+        );
+        let names: Vec<&str> = rep["physical_surfaces"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|g| g["name"].as_str().unwrap())
+            .collect();
+        assert_eq!(names, ["lumen", "serosa", "inlet", "outlet"], "{shape}");
+        if shape == "colon" {
+            // the thickened colon wall against the analytic annulus
+            let exact = std::f64::consts::PI * (2.8f64.powi(2) - 2.5f64.powi(2)) * 12.0;
+            let v = q["volume_cm3"].as_f64().unwrap();
+            assert!((v / exact - 1.0).abs() < 0.02, "{v} vs {exact}");
+        }
+        // gmsh re-reads the mesh with its groups, and the boundary is closed
+        let msh = dir.join("stages/volume/wall.msh");
+        let out = Command::new("gmsh")
+            .arg(&msh)
+            .args(["-0", "-o"])
+            .arg(t.path().join("rt.msh"))
+            .args(["-format", "msh41"])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let a = msh_of(&msh);
+        let b = msh_of(&t.path().join("rt.msh"));
+        assert_eq!(a.physical, b.physical, "{shape}");
+        assert_eq!(a.tets.len(), b.tets.len(), "{shape}");
+        assert_eq!(a.faces.len(), b.faces.len(), "{shape}");
+        let mut count: std::collections::HashMap<[u32; 3], usize> = Default::default();
+        for f in &a.faces {
+            let mut k = *f;
+            k.sort_unstable();
+            *count.entry(k).or_default() += 1;
+        }
+        assert!(
+            count.values().all(|&c| c == 1),
+            "{shape}: a boundary face is in two groups"
+        );
+        // each boundary face is a face of exactly one tet
+        let mut tet_faces: std::collections::HashMap<[u32; 3], usize> = Default::default();
+        for t4 in &a.tets {
+            for skip in 0..4 {
+                let mut k: Vec<u32> = (0..4).filter(|&i| i != skip).map(|i| t4[i]).collect();
+                k.sort_unstable();
+                *tet_faces.entry([k[0], k[1], k[2]]).or_default() += 1;
+            }
+        }
+        let outer = tet_faces.values().filter(|&&c| c == 1).count();
+        assert_eq!(
+            outer,
+            a.faces.len(),
+            "{shape}: the tagged boundary is not the mesh's boundary"
+        );
+    }
+}
+
+#[test]
+fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--gmsh",
+            "/nonexistent/gmsh",
+        ],
+    );
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("`/nonexistent/gmsh`, which is not a file"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("apt-get install gmsh"), "{}", r.stderr);
+    let r = run_in(t.path(), &["run", "volume", "c.case"], &[("PATH", "")]);
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("gmsh is needed to mesh the wall volume but was not found on PATH"),
+        "{}",
+        r.stderr
+    );
+    // the stages before it are kept
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "thicken")["state"], "fresh");
+    assert_eq!(stage(&st, "volume")["state"], "missing");
 }

@@ -4,6 +4,7 @@
 pub mod cache;
 pub mod case;
 pub mod error;
+pub mod gmsh;
 pub mod params;
 pub mod runner;
 pub mod stage;

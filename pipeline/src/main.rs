@@ -94,6 +94,9 @@ struct CommonRun {
     /// Fail at once if another run holds the case, instead of waiting.
     #[arg(long)]
     no_wait: bool,
+    /// The gmsh program to mesh with [default: $PIPELINE_GMSH, else `gmsh` on PATH].
+    #[arg(long, value_name = "PATH")]
+    gmsh: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -240,7 +243,15 @@ fn print_runs(dir: &Path, runs: &[StageRun]) {
     println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
 }
 
+fn use_gmsh(p: &Option<PathBuf>) {
+    if let Some(p) = p {
+        // read by `pipeline::gmsh::locate`; set before any thread starts
+        std::env::set_var(pipeline::gmsh::ENV, p);
+    }
+}
+
 fn make(a: MakeArgs, ui: Ui) -> Result<()> {
+    use_gmsh(&a.common.gmsh);
     let input = match &a.input {
         Some(p) => {
             let abs = std::fs::canonicalize(p)
@@ -327,6 +338,7 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
 }
 
 fn rerun(a: RunArgs, ui: Ui) -> Result<()> {
+    use_gmsh(&a.common.gmsh);
     let mut case = Case::open(&a.dir)?;
     let _lock = case::lock(&case.dir, !a.common.no_wait, |m| ui.note(m))?;
     // re-read under the lock: another run may have changed it meanwhile

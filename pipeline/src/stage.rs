@@ -58,6 +58,8 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::ingest::Ingest,
     &crate::steps::repair::Repair,
     &crate::steps::open::Open,
+    &crate::steps::thicken::Thicken,
+    &crate::steps::volume::Volume,
 ];
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {

@@ -10,6 +10,7 @@ pub mod ingest;
 pub mod io;
 pub mod measure;
 pub mod mesh;
+pub mod msh;
 pub mod open;
 pub mod progress;
 pub mod repair;

@@ -22,7 +22,7 @@ use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::f64::consts::PI;
@@ -83,7 +83,7 @@ impl Default for OpenParams {
 }
 
 /// One end of the opened tube.
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct TubeEnd {
     /// Centre of the end ring.
     pub centre: [f64; 3],
@@ -94,12 +94,12 @@ pub struct TubeEnd {
     /// Largest distance of a ring vertex from the ring's plane.
     pub planarity: f64,
     /// "opening" (was open) or "cap" (cut open here).
-    pub kind: &'static str,
+    pub kind: String,
     /// Ring vertices in order (following the faces' orientation).
     pub ring: Vec<u32>,
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct OpenReport {
     pub inlet: TubeEnd,
     pub outlet: TubeEnd,
@@ -291,7 +291,7 @@ fn plane_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
 }
 
 /// Describe an end ring; the normal points away from the tube's body.
-fn ring_end(s: &Surface, ring: &[u32], kind: &'static str) -> TubeEnd {
+fn ring_end(s: &Surface, ring: &[u32], kind: &str) -> TubeEnd {
     let pts: Vec<Point3<f64>> = ring.iter().map(|&v| s.vertices[v as usize]).collect();
     let (c, mut n) = plane_fit(&pts);
     // the tube's body lies on the other side: compare with the centroid
@@ -308,7 +308,7 @@ fn ring_end(s: &Surface, ring: &[u32], kind: &'static str) -> TubeEnd {
         normal: [n.x, n.y, n.z],
         radius,
         planarity,
-        kind,
+        kind: kind.to_string(),
         ring: ring.to_vec(),
     }
 }

@@ -5,6 +5,8 @@
 pub mod ingest;
 pub mod open;
 pub mod repair;
+pub mod thicken;
+pub mod volume;
 
 use crate::error::{Error, Result};
 use stages::Surface;

@@ -1,0 +1,99 @@
+//! thicken: open tube + ends → closed wall solid `wall.bin` (groups lumen,
+//! serosa, inlet, outlet, and `lumen/<g>`, `serosa/<g>` for painted
+//! groups), `wall.stl` (one `solid` per group, the form gmsh reads),
+//! `wall.vtp`, `thicken_report.json`.
+
+use super::{read_surface, write_json, SURFACE_FILE};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use stages::open::OpenReport;
+use stages::thicken::{self, Direction, ThickenError, ThickenParams};
+
+pub struct Thicken;
+
+pub const WALL_FILE: &str = "wall.bin";
+
+pub fn thicken_params(p: &Params) -> Result<ThickenParams> {
+    let d = p.str("thicken.direction")?;
+    let direction = Direction::parse(d).ok_or_else(|| {
+        Error::input(format!(
+            "`thicken.direction` = `{d}`: use outward (the input is the lumen), inward (the input is the serosa) or centred"
+        ))
+    })?;
+    Ok(ThickenParams {
+        thickness: p.f64("thicken.thickness")?,
+        direction,
+        normal_smoothing: p.usize("thicken.normal_smoothing")?,
+        gap_fraction: p.f64("thicken.gap_fraction")?,
+        min_fraction: p.f64("thicken.min_fraction")?,
+    })
+}
+
+impl Stage for Thicken {
+    fn name(&self) -> &'static str {
+        "thicken"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "offset the tube by the wall thickness into a closed wall solid"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["open"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["thicken"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let params = thicken_params(ctx.params)?;
+        let s = read_surface(&ctx.input("open", SURFACE_FILE)?)?;
+        let ends_path = ctx.input("open", "ends.json")?;
+        let ends: OpenReport = serde_json::from_slice(
+            &std::fs::read(&ends_path).map_err(|e| Error::io("cannot read", &ends_path, e))?,
+        )
+        .map_err(|e| {
+            Error::internal(format!(
+                "cache artifact `{}` is damaged: {e}",
+                ends_path.display()
+            ))
+        })?;
+        let (wall, rep) =
+            thicken::thicken(&s, &ends.inlet, &ends.outlet, &params).map_err(|e| match e {
+                ThickenError::Invalid(_) => Error::internal(format!(
+                    "thicken: {e} (please report this with the input surface)"
+                )),
+                _ => Error::input(e.to_string()),
+            })?;
+        let p = ctx.out.join(WALL_FILE);
+        std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
+        let stl = ctx.out.join("wall.stl");
+        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
+        stages::io::stl::write_ascii(&wall, std::io::BufWriter::new(f))
+            .map_err(|e| Error::io("cannot write", &stl, e))?;
+        let vtp = ctx.out.join("wall.vtp");
+        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
+        stages::io::vtk::write_vtp(&wall, std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        write_json(ctx.out, "thicken_report.json", &report)?;
+        let mut notes = vec![format!(
+            "wall {:.3}-{:.3} cm thick (target {:.3}), volume {:.2} cm³, {} triangles",
+            rep.min_thickness_cm,
+            rep.max_thickness_cm,
+            rep.target_thickness_cm,
+            rep.volume_cm3,
+            rep.triangles
+        )];
+        if rep.limited_vertices > 0 {
+            notes.push(format!(
+                "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm)",
+                rep.limited_vertices, rep.min_thickness_cm
+            ));
+        }
+        Ok(StageOutput { report, notes })
+    }
+}

@@ -1,0 +1,183 @@
+//! volume: wall solid → tetrahedral mesh by gmsh, with physical groups
+//! `wall` (volume), `lumen`, `serosa`, `inlet`, `outlet` and `group_<name>`
+//! for painted groups. Keeps the input triangulation as the boundary
+//! (discrete surfaces, one per `solid` block). Outputs `wall.msh` (4.1),
+//! `wall.geo`, `wall.stl`, `gmsh.log`, `volume_report.json`.
+
+use super::thicken::WALL_FILE;
+use super::write_json;
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::gmsh;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use serde_json::json;
+use stages::msh;
+use stages::Surface;
+use std::collections::BTreeMap;
+
+pub struct Volume;
+
+/// Entity ids (1-based, file order of the non-empty `solid` blocks) and the
+/// physical surface groups made of them.
+pub fn physical_surfaces(wall: &Surface) -> Vec<(String, Vec<usize>)> {
+    let counts = wall.group_face_counts();
+    let mut entity = 0;
+    let mut groups: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    let mut order: Vec<String> = Vec::new();
+    for (g, name) in wall.groups.iter().enumerate() {
+        if counts[g] == 0 {
+            continue;
+        }
+        entity += 1;
+        let (part, painted) = match name.split_once('/') {
+            Some((part, p)) => (part.to_string(), Some(format!("group_{p}"))),
+            None => (name.clone(), None),
+        };
+        for key in std::iter::once(part).chain(painted) {
+            if !groups.contains_key(&key) {
+                order.push(key.clone());
+            }
+            groups.entry(key).or_default().push(entity);
+        }
+    }
+    let base = ["lumen", "serosa", "inlet", "outlet"];
+    order.sort_by_key(|k| base.iter().position(|b| b == k).unwrap_or(base.len()));
+    order
+        .into_iter()
+        .map(|k| {
+            let v = groups.remove(&k).unwrap_or_default();
+            (k, v)
+        })
+        .collect()
+}
+
+impl Stage for Volume {
+    fn name(&self) -> &'static str {
+        "volume"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "tetrahedralise the wall with gmsh and tag its boundary"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["thicken"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["volume"]
+    }
+    fn extra_inputs(&self, _case: &Case) -> Result<BTreeMap<String, String>> {
+        // the mesher's version changes the mesh, as cargo hashes rustc's
+        let v = gmsh::locate()
+            .and_then(|exe| gmsh::version(&exe))
+            .unwrap_or_else(|_| "missing".into());
+        Ok([("gmsh_version".to_string(), v)].into())
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let algorithm = match ctx.params.str("volume.algorithm")? {
+            "hxt" => 10,
+            "delaunay" => 1,
+            "frontal" => 4,
+            other => {
+                return Err(Error::input(format!(
+                    "`volume.algorithm` = `{other}`: use hxt, delaunay or frontal"
+                )))
+            }
+        };
+        let threads = ctx.params.usize("volume.threads")?.max(1);
+        let exe = gmsh::locate()?;
+        let wall_path = ctx.input("thicken", WALL_FILE)?;
+        let wall = super::read_surface(&wall_path)?;
+        let stl = ctx.out.join("wall.stl");
+        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
+        stages::io::stl::write_ascii(&wall, std::io::BufWriter::new(f))
+            .map_err(|e| Error::io("cannot write", &stl, e))?;
+        let phys = physical_surfaces(&wall);
+        let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
+        let mut geo = String::from(
+            "// written by pipeline: the wall's discrete surfaces, meshed as one volume\n",
+        );
+        geo.push_str("Merge \"wall.stl\";\n");
+        let all: Vec<String> = (1..=n_entities).map(|i| i.to_string()).collect();
+        geo.push_str(&format!(
+            "Surface Loop(1) = {{{}}};\nVolume(1) = {{1}};\n",
+            all.join(", ")
+        ));
+        geo.push_str("Physical Volume(\"wall\", 1) = {1};\n");
+        for (i, (name, ents)) in phys.iter().enumerate() {
+            let list: Vec<String> = ents.iter().map(|e| e.to_string()).collect();
+            geo.push_str(&format!(
+                "Physical Surface(\"{name}\", {}) = {{{}}};\n",
+                i + 2,
+                list.join(", ")
+            ));
+        }
+        geo.push_str(&format!(
+            "Mesh.Algorithm3D = {algorithm};\nGeneral.NumThreads = {threads};\n"
+        ));
+        let geo_path = ctx.out.join("wall.geo");
+        std::fs::write(&geo_path, &geo).map_err(|e| Error::io("cannot write", &geo_path, e))?;
+        let msh_path = ctx.out.join("wall.msh");
+        let nt = threads.to_string();
+        let t0 = std::time::Instant::now();
+        gmsh::run(
+            &exe,
+            ctx.out,
+            &[
+                "-3", "wall.geo", "-o", "wall.msh", "-format", "msh41", "-nt", &nt,
+            ],
+            &msh_path,
+        )?;
+        let gmsh_seconds = t0.elapsed().as_secs_f64();
+        let text = std::fs::read_to_string(&msh_path)
+            .map_err(|e| Error::io("cannot read", &msh_path, e))?;
+        let mesh = msh::parse(&text).map_err(|e| {
+            Error::internal(format!(
+                "gmsh wrote an unreadable `{}`: {e}",
+                msh_path.display()
+            ))
+        })?;
+        let q = msh::quality(&mesh);
+        if q.tets == 0 {
+            return Err(Error::internal(
+                "gmsh produced no tetrahedra (see gmsh.log)",
+            ));
+        }
+        if q.inverted > 0 {
+            return Err(Error::internal(format!(
+                "gmsh produced {} inverted tetrahedra (see gmsh.log)",
+                q.inverted
+            )));
+        }
+        let mut group_faces = Vec::new();
+        for (i, (name, _)) in phys.iter().enumerate() {
+            let tag = (i + 2) as u32;
+            let n = mesh.face_tags.iter().filter(|t| t.contains(&tag)).count();
+            if n == 0 {
+                return Err(Error::internal(format!(
+                    "physical surface `{name}` came back empty from gmsh"
+                )));
+            }
+            group_faces.push(json!({"name": name, "tag": tag, "faces": n}));
+        }
+        let expected = wall.signed_volume();
+        let report = json!({
+            "gmsh": gmsh::version(&exe).unwrap_or_default(),
+            "gmsh_seconds": gmsh_seconds,
+            "algorithm": ctx.params.str("volume.algorithm")?,
+            "quality": q,
+            "wall_volume_cm3": expected,
+            "volume_error": (q.volume_cm3 - expected).abs() / expected.abs().max(1e-300),
+            "physical_volumes": [{"name": "wall", "tag": 1, "tets": q.tets}],
+            "physical_surfaces": group_faces,
+        });
+        write_json(ctx.out, "volume_report.json", &report)?;
+        let notes = vec![format!(
+            "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; gmsh {:.2} s",
+            q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers, gmsh_seconds
+        )];
+        Ok(StageOutput { report, notes })
+    }
+}

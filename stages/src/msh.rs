@@ -1,0 +1,322 @@
+//! gmsh `.msh` 4.1 (ASCII) reading into a tetrahedral mesh with tagged
+//! boundary faces, and the quality measures a volume mesh is judged by.
+
+use nalgebra::Point3;
+use rustc_hash::FxHashMap;
+use serde::Serialize;
+
+/// A tetrahedral mesh with physical groups.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct TetMesh {
+    pub vertices: Vec<Point3<f64>>,
+    pub tets: Vec<[u32; 4]>,
+    /// Physical volume tag of each tet (0 when none).
+    pub tet_tag: Vec<u32>,
+    /// Boundary triangles and the physical surface tags of their entity.
+    pub faces: Vec<[u32; 3]>,
+    pub face_tags: Vec<Vec<u32>>,
+    /// Physical groups: (dimension, tag, name).
+    pub physical: Vec<(u32, u32, String)>,
+}
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum MshError {
+    #[error("line {line}: {msg}")]
+    Syntax { line: usize, msg: String },
+    #[error("missing section ${0}")]
+    Missing(&'static str),
+    #[error("unsupported mesh format {0} (need 4.1 ASCII)")]
+    Version(String),
+}
+
+struct Lines<'a> {
+    it: std::iter::Enumerate<std::str::Lines<'a>>,
+    line: usize,
+}
+
+impl<'a> Lines<'a> {
+    fn next(&mut self) -> Option<&'a str> {
+        let (i, l) = self.it.next()?;
+        self.line = i + 1;
+        Some(l)
+    }
+    fn err(&self, msg: impl Into<String>) -> MshError {
+        MshError::Syntax {
+            line: self.line,
+            msg: msg.into(),
+        }
+    }
+    fn nums<T: std::str::FromStr>(&mut self, what: &str) -> Result<Vec<T>, MshError> {
+        let l = self
+            .next()
+            .ok_or_else(|| self.err(format!("file ends inside {what}")))?;
+        l.split_whitespace()
+            .map(|t| {
+                t.parse::<T>()
+                    .map_err(|_| self.err(format!("bad number `{t}` in {what}")))
+            })
+            .collect()
+    }
+}
+
+fn get<T: Copy>(v: &[T], i: usize, l: &Lines, what: &str) -> Result<T, MshError> {
+    v.get(i)
+        .copied()
+        .ok_or_else(|| l.err(format!("short line in {what}")))
+}
+
+pub fn parse(text: &str) -> Result<TetMesh, MshError> {
+    let mut l = Lines {
+        it: text.lines().enumerate(),
+        line: 0,
+    };
+    let mut m = TetMesh::default();
+    // entity (dim, tag) → physical tags
+    let mut entity_phys: FxHashMap<(u32, u32), Vec<u32>> = FxHashMap::default();
+    let mut node_index: FxHashMap<u64, u32> = FxHashMap::default();
+    let mut seen_format = false;
+    let mut seen_elements = false;
+    while let Some(line) = l.next() {
+        match line.trim() {
+            "$MeshFormat" => {
+                let v: Vec<String> = l.nums("$MeshFormat")?;
+                if v.first().map(|s| s.as_str()) != Some("4.1")
+                    || v.get(1).map(|s| s.as_str()) != Some("0")
+                {
+                    return Err(MshError::Version(v.join(" ")));
+                }
+                seen_format = true;
+            }
+            "$PhysicalNames" => {
+                let n: Vec<usize> = l.nums("$PhysicalNames")?;
+                for _ in 0..get(&n, 0, &l, "$PhysicalNames")? {
+                    let row = l
+                        .next()
+                        .ok_or_else(|| l.err("file ends in $PhysicalNames"))?;
+                    let mut parts = row.splitn(3, ' ');
+                    let dim: u32 = parts
+                        .next()
+                        .and_then(|x| x.parse().ok())
+                        .ok_or_else(|| l.err("bad dimension"))?;
+                    let tag: u32 = parts
+                        .next()
+                        .and_then(|x| x.parse().ok())
+                        .ok_or_else(|| l.err("bad tag"))?;
+                    let name = parts
+                        .next()
+                        .unwrap_or("")
+                        .trim()
+                        .trim_matches('"')
+                        .to_string();
+                    m.physical.push((dim, tag, name));
+                }
+            }
+            "$Entities" => {
+                let c: Vec<usize> = l.nums("$Entities")?;
+                let counts = [
+                    get(&c, 0, &l, "$Entities")?,
+                    get(&c, 1, &l, "$Entities")?,
+                    get(&c, 2, &l, "$Entities")?,
+                    get(&c, 3, &l, "$Entities")?,
+                ];
+                for (dim, &count) in counts.iter().enumerate() {
+                    for _ in 0..count {
+                        let v: Vec<f64> = l.nums("$Entities")?;
+                        let tag = get(&v, 0, &l, "$Entities")? as u32;
+                        // points: tag x y z nphys phys…; others: tag 6×bbox nphys phys…
+                        let at = if dim == 0 { 4 } else { 7 };
+                        let np = get(&v, at, &l, "$Entities")? as usize;
+                        let phys: Vec<u32> = (0..np)
+                            .map(|k| get(&v, at + 1 + k, &l, "$Entities").map(|x| x as u32))
+                            .collect::<Result<_, _>>()?;
+                        entity_phys.insert((dim as u32, tag), phys);
+                    }
+                }
+            }
+            "$Nodes" => {
+                let h: Vec<u64> = l.nums("$Nodes")?;
+                let blocks = get(&h, 0, &l, "$Nodes")?;
+                let total = get(&h, 1, &l, "$Nodes")? as usize;
+                m.vertices.reserve(total.min(1 << 26));
+                for _ in 0..blocks {
+                    let b: Vec<u64> = l.nums("$Nodes block")?;
+                    let parametric = get(&b, 2, &l, "$Nodes block")?;
+                    let n = get(&b, 3, &l, "$Nodes block")? as usize;
+                    let mut tags = Vec::with_capacity(n.min(1 << 24));
+                    for _ in 0..n {
+                        let t: Vec<u64> = l.nums("node tags")?;
+                        tags.push(get(&t, 0, &l, "node tags")?);
+                    }
+                    for tag in tags {
+                        let x: Vec<f64> = l.nums("node coordinates")?;
+                        if parametric != 0 && x.len() < 3 {
+                            return Err(l.err("short node line"));
+                        }
+                        let p = Point3::new(
+                            get(&x, 0, &l, "node")?,
+                            get(&x, 1, &l, "node")?,
+                            get(&x, 2, &l, "node")?,
+                        );
+                        node_index.insert(tag, m.vertices.len() as u32);
+                        m.vertices.push(p);
+                    }
+                }
+            }
+            "$Elements" => {
+                let h: Vec<u64> = l.nums("$Elements")?;
+                let blocks = get(&h, 0, &l, "$Elements")?;
+                for _ in 0..blocks {
+                    let b: Vec<u64> = l.nums("$Elements block")?;
+                    let dim = get(&b, 0, &l, "$Elements block")? as u32;
+                    let tag = get(&b, 1, &l, "$Elements block")? as u32;
+                    let etype = get(&b, 2, &l, "$Elements block")?;
+                    let n = get(&b, 3, &l, "$Elements block")?;
+                    let phys = entity_phys.get(&(dim, tag)).cloned().unwrap_or_default();
+                    for _ in 0..n {
+                        let e: Vec<u64> = l.nums("element")?;
+                        let node = |k: usize| -> Result<u32, MshError> {
+                            let t = get(&e, k, &l, "element")?;
+                            node_index
+                                .get(&t)
+                                .copied()
+                                .ok_or_else(|| l.err(format!("element refers to unknown node {t}")))
+                        };
+                        match etype {
+                            4 => {
+                                m.tets.push([node(1)?, node(2)?, node(3)?, node(4)?]);
+                                m.tet_tag.push(phys.first().copied().unwrap_or(0));
+                            }
+                            2 => {
+                                m.faces.push([node(1)?, node(2)?, node(3)?]);
+                                m.face_tags.push(phys.clone());
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                seen_elements = true;
+            }
+            _ => {}
+        }
+    }
+    if !seen_format {
+        return Err(MshError::Missing("MeshFormat"));
+    }
+    if !seen_elements {
+        return Err(MshError::Missing("Elements"));
+    }
+    Ok(m)
+}
+
+/// Quality of a tetrahedral mesh.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Quality {
+    pub nodes: usize,
+    pub tets: usize,
+    pub volume_cm3: f64,
+    /// Radius ratio 3·r_in/r_circ (1 for a regular tet).
+    pub min_radius_ratio: f64,
+    pub mean_radius_ratio: f64,
+    /// Tets with non-positive signed volume.
+    pub inverted: usize,
+    /// Tets with radius ratio below 0.1 (slivers).
+    pub slivers: usize,
+}
+
+pub fn signed_volume(p: &[Point3<f64>; 4]) -> f64 {
+    (p[1] - p[0]).dot(&(p[2] - p[0]).cross(&(p[3] - p[0]))) / 6.0
+}
+
+/// 3·r_in / r_circ of a tetrahedron.
+pub fn radius_ratio(p: &[Point3<f64>; 4]) -> f64 {
+    let v = signed_volume(p).abs();
+    let area = |a: usize, b: usize, c: usize| 0.5 * (p[b] - p[a]).cross(&(p[c] - p[a])).norm();
+    let s = area(0, 1, 2) + area(0, 1, 3) + area(0, 2, 3) + area(1, 2, 3);
+    if s == 0.0 || v == 0.0 {
+        return 0.0;
+    }
+    let r_in = 3.0 * v / s;
+    // circumradius: |a|² (b×c) + |b|² (c×a) + |c|² (a×b) over 12 V, edges from p0
+    let (a, b, c) = (p[1] - p[0], p[2] - p[0], p[3] - p[0]);
+    let num = b.cross(&c) * a.norm_squared()
+        + c.cross(&a) * b.norm_squared()
+        + a.cross(&b) * c.norm_squared();
+    let r_circ = num.norm() / (12.0 * v);
+    3.0 * r_in / r_circ
+}
+
+pub fn quality(m: &TetMesh) -> Quality {
+    let mut vol = 0.0;
+    let mut min_q = f64::INFINITY;
+    let mut sum_q = 0.0;
+    let mut inverted = 0;
+    let mut slivers = 0;
+    for t in &m.tets {
+        let p = [
+            m.vertices[t[0] as usize],
+            m.vertices[t[1] as usize],
+            m.vertices[t[2] as usize],
+            m.vertices[t[3] as usize],
+        ];
+        let v = signed_volume(&p);
+        if v <= 0.0 {
+            inverted += 1;
+        }
+        vol += v;
+        let q = radius_ratio(&p);
+        slivers += (q < 0.1) as usize;
+        min_q = min_q.min(q);
+        sum_q += q;
+    }
+    Quality {
+        nodes: m.vertices.len(),
+        tets: m.tets.len(),
+        volume_cm3: vol,
+        min_radius_ratio: if m.tets.is_empty() { 0.0 } else { min_q },
+        mean_radius_ratio: sum_q / m.tets.len().max(1) as f64,
+        inverted,
+        slivers,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn regular_tet_has_ratio_one() {
+        let p = [
+            Point3::new(1.0, 1.0, 1.0),
+            Point3::new(1.0, -1.0, -1.0),
+            Point3::new(-1.0, 1.0, -1.0),
+            Point3::new(-1.0, -1.0, 1.0),
+        ];
+        assert!((radius_ratio(&p) - 1.0).abs() < 1e-12);
+        let flat = [
+            p[0],
+            p[1],
+            p[2],
+            Point3::from((p[0].coords + p[1].coords) * 0.5),
+        ];
+        assert_eq!(radius_ratio(&flat), 0.0);
+    }
+
+    #[test]
+    fn parses_a_minimal_file() {
+        let text = "$MeshFormat\n4.1 0 8\n$EndMeshFormat\n$PhysicalNames\n2\n2 2 \"lumen\"\n3 1 \"wall\"\n$EndPhysicalNames\n$Entities\n0 0 1 1\n1 0 0 0 1 1 1 1 2 0\n1 0 0 0 1 1 1 1 1 1 1\n$EndEntities\n$Nodes\n1 4 1 4\n3 1 0 4\n1\n2\n3\n4\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n$EndNodes\n$Elements\n2 2 1 2\n2 1 2 1\n1 1 3 2\n3 1 4 1\n2 1 2 3 4\n$EndElements\n";
+        let m = parse(text).unwrap();
+        assert_eq!(m.vertices.len(), 4);
+        assert_eq!(m.tets, vec![[0, 1, 2, 3]]);
+        assert_eq!(m.tet_tag, vec![1]);
+        assert_eq!(m.faces, vec![[0, 2, 1]]);
+        assert_eq!(m.face_tags, vec![vec![2]]);
+        assert_eq!(m.physical.len(), 2);
+        let q = quality(&m);
+        assert_eq!(q.inverted, 0);
+        assert!((q.volume_cm3 - 1.0 / 6.0).abs() < 1e-12);
+        assert!(matches!(
+            parse("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n"),
+            Err(MshError::Version(_))
+        ));
+    }
+}
