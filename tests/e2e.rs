@@ -717,6 +717,38 @@ fn real_surfaces_are_opened() {
         assert!(d < 0.15, "{end} ring {c:?} is {d} cm from the nearest cap");
     }
 
+    // the capped duodenum goes all the way to a valid tagged wall mesh,
+    // thinned locally where it folds (with a warning)
+    if gmsh_available() {
+        let r = run(
+            t.path(),
+            &["make", "duodenum_closed_00090.vtk", "--out", "duo.case"],
+        )
+        .ok();
+        assert!(r.stderr.contains("was made thinner"), "{}", r.stderr);
+        let v = read_report(&t.path().join("duo.case"), "volume", "volume_report.json");
+        assert_eq!(v["quality"]["inverted"], 0);
+        assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
+        let th = read_report(&t.path().join("duo.case"), "thicken", "thicken_report.json");
+        assert!((th["max_thickness_cm"].as_f64().unwrap() - 0.5).abs() < 1e-9);
+    }
+    // the transverse colon's wall touches itself (three handles): refused
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "colon_transverse_open_00020.vtk",
+            "--out",
+            "colon.case",
+        ],
+    );
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("another part of the tube is that close"),
+        "{}",
+        r.stderr
+    );
+
     let r = run(
         t.path(),
         &[

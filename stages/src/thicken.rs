@@ -62,7 +62,7 @@ impl Default for ThickenParams {
             direction: Direction::Outward,
             normal_smoothing: 5,
             gap_fraction: 0.45,
-            min_fraction: 0.5,
+            min_fraction: 0.25,
         }
     }
 }
@@ -251,6 +251,7 @@ pub fn thicken(
     let mut t_out = vec![out_amount; nv];
     let mut t_in = vec![in_amount; nv];
     let mut limited = 0;
+    let mut limited_flag = vec![false; nv];
     let mut worst: Option<(f64, usize, &'static str)> = None;
     for v in 0..nv {
         let mut lim = false;
@@ -269,7 +270,7 @@ pub fn thicken(
             }
         }
         if out_amount > 0.0 {
-            let fc = p.gap_fraction * focal(v, 1.0);
+            let fc = FOCAL_FRACTION * focal(v, 1.0);
             if fc < out_amount {
                 t_out[v] = fc;
                 lim = true;
@@ -279,7 +280,7 @@ pub fn thicken(
             }
         }
         if in_amount > 0.0 {
-            let fc = p.gap_fraction * focal(v, -1.0);
+            let fc = FOCAL_FRACTION * focal(v, -1.0);
             if fc < t_in[v] {
                 t_in[v] = fc;
                 lim = true;
@@ -321,6 +322,7 @@ pub fn thicken(
             }
         }
         limited += lim as usize;
+        limited_flag[v] = lim;
     }
     // smooth the limits so the offset surface has no steps (never raising them)
     for _ in 0..3 {
@@ -350,6 +352,116 @@ pub fn thicken(
             });
         }
     }
+    // Build, then look for folds the local limits did not foresee (a
+    // concave crease, a pinch): shrink the offset around each intersecting
+    // pair of triangles and rebuild, a few times.
+    let mut wall = build(s, &normals, &t_in, &t_out, inlet, outlet);
+    let mut shrink_rounds = 0;
+    loop {
+        let bad = self_intersections(&wall, 4096);
+        if bad.is_empty() {
+            break;
+        }
+        if shrink_rounds == MAX_SHRINK_ROUNDS {
+            // the shape defeats local thinning: a clear error, not a bad solid
+            let (f, _) = bad[0];
+            let v = wall.triangles[f][0] as usize % nv;
+            let q = s.vertices[v];
+            return Err(ThickenError::TooThin {
+                min: t_in[v] + t_out[v],
+                target: p.thickness,
+                fraction: p.min_fraction,
+                x: q.x,
+                y: q.y,
+                z: q.z,
+                why: "the offset surface still folds over itself there after local thinning",
+            });
+        }
+        shrink_rounds += 1;
+        let mut hit = vec![false; nv];
+        for (f, g) in bad {
+            for t in [f, g] {
+                for &w in &wall.triangles[t] {
+                    let v = w as usize % nv;
+                    hit[v] = true;
+                    for &u in nb.of(v) {
+                        hit[u as usize] = true;
+                    }
+                }
+            }
+        }
+        for v in 0..nv {
+            if hit[v] {
+                t_out[v] *= 0.6;
+                t_in[v] *= 0.6;
+            }
+        }
+        wall = build(s, &normals, &t_in, &t_out, inlet, outlet);
+    }
+    verify(&wall)?;
+    for v in 0..nv {
+        let want = out_amount + in_amount;
+        if t_in[v] + t_out[v] < want - 1e-12 && !limited_flag[v] {
+            limited_flag[v] = true;
+            limited += 1;
+        }
+    }
+    let worst_now = (0..nv)
+        .map(|v| ((t_in[v] + t_out[v]) / (out_amount + in_amount), v))
+        .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+    if worst_now.0 < p.min_fraction {
+        let q = s.vertices[worst_now.1];
+        return Err(ThickenError::TooThin {
+            min: worst_now.0 * p.thickness,
+            target: p.thickness,
+            fraction: p.min_fraction,
+            x: q.x,
+            y: q.y,
+            z: q.z,
+            why: if shrink_rounds > 0 && worst.is_none_or(|w| w.0 > worst_now.0) {
+                "the offset surface folds over itself there"
+            } else {
+                worst
+                    .map(|w| w.2)
+                    .unwrap_or("the offset surface folds over itself there")
+            },
+        });
+    }
+    let thick: Vec<f64> = (0..nv).map(|v| t_in[v] + t_out[v]).collect();
+    let report = ThickenReport {
+        target_thickness_cm: p.thickness,
+        min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
+        max_thickness_cm: thick.iter().copied().fold(0.0, f64::max),
+        mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
+        limited_vertices: limited,
+        volume_cm3: wall.signed_volume(),
+        triangles: wall.triangles.len(),
+        groups: wall
+            .groups
+            .iter()
+            .cloned()
+            .zip(wall.group_face_counts())
+            .collect(),
+    };
+    Ok((wall, report))
+}
+
+/// Offsets stay below this fraction of the focal distance.
+const FOCAL_FRACTION: f64 = 0.9;
+
+/// Most thinning rounds before giving up.
+const MAX_SHRINK_ROUNDS: usize = 8;
+
+/// The wall solid for given offsets (lumen copy, serosa copy, end annuli).
+fn build(
+    s: &Surface,
+    normals: &[Vector3<f64>],
+    t_in: &[f64],
+    t_out: &[f64],
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+) -> Surface {
+    let nv = s.vertices.len();
     // build the solid: inner copy (lumen) then outer copy (serosa)
     let mut vertices = Vec::with_capacity(2 * nv);
     for v in 0..nv {
@@ -365,7 +477,7 @@ pub fn thicken(
         "inlet".into(),
         "outlet".into(),
     ];
-    let mut group_id = |name: String, groups: &mut Vec<String>| -> u32 {
+    let group_id = |name: String, groups: &mut Vec<String>| -> u32 {
         match groups.iter().position(|g| *g == name) {
             Some(i) => i as u32,
             None => {
@@ -426,24 +538,7 @@ pub fn thicken(
         groups,
     };
     wall.remove_unused_vertices();
-    verify(&wall)?;
-    let thick: Vec<f64> = (0..nv).map(|v| t_in[v] + t_out[v]).collect();
-    let report = ThickenReport {
-        target_thickness_cm: p.thickness,
-        min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
-        max_thickness_cm: thick.iter().copied().fold(0.0, f64::max),
-        mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
-        limited_vertices: limited,
-        volume_cm3: wall.signed_volume(),
-        triangles: wall.triangles.len(),
-        groups: wall
-            .groups
-            .iter()
-            .cloned()
-            .zip(wall.group_face_counts())
-            .collect(),
-    };
-    Ok((wall, report))
+    wall
 }
 
 /// Closed, consistently and outward oriented, free of self-intersections.
@@ -474,12 +569,20 @@ pub fn verify(w: &Surface) -> Result<(), ThickenError> {
 
 /// Two triangles that share no vertex and intersect, if any.
 pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
+    self_intersections(w, 1).first().copied()
+}
+
+/// Up to `limit` pairs of triangles that share no vertex and intersect.
+pub fn self_intersections(w: &Surface, limit: usize) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
     let verts: Vec<PPoint<f64>> = w
         .vertices
         .iter()
         .map(|q| PPoint::new(q.x, q.y, q.z))
         .collect();
-    let mesh = TriMesh::new(verts, w.triangles.clone()).ok()?;
+    let Ok(mesh) = TriMesh::new(verts, w.triangles.clone()) else {
+        return out;
+    };
     let id = Isometry3::identity();
     let tri = |f: usize| {
         let [a, b, c] = w.triangle_points(f);
@@ -499,11 +602,14 @@ pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
                 continue;
             }
             if parry3d_f64::query::intersection_test(&id, &tf, &id, &tri(g)).unwrap_or(false) {
-                return Some((f, g));
+                out.push((f, g));
+                if out.len() >= limit {
+                    return out;
+                }
             }
         }
     }
-    None
+    out
 }
 
 /// Thickness of the wall measured from lumen vertex positions: distance of
@@ -626,10 +732,12 @@ mod tests {
             "{r:?}"
         );
         assert!((r.max_thickness_cm - 0.5).abs() < 1e-9);
+        // asked not to go below 90 % of the target, it refuses clearly
         let e = wall_of(
             &p,
             &ThickenParams {
                 thickness: 0.5,
+                min_fraction: 0.9,
                 ..Default::default()
             },
         )
