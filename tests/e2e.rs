@@ -681,9 +681,13 @@ fn real_surfaces_are_opened() {
     )
     .ok();
     let e = read_report(&t.path().join("colon.case"), "open", "ends.json");
-    assert_eq!(e["inlet"]["kind"], "opening");
+    // one cut end is ragged (0.78 cm off its plane): squared off; the other
+    // is planar and kept
+    assert_eq!(e["inlet"]["kind"], "squared");
     assert_eq!(e["outlet"]["kind"], "opening");
-    assert_eq!(e["faces_removed"], 0);
+    for end in ["inlet", "outlet"] {
+        assert!(e[end]["planarity"].as_f64().unwrap() < 0.01, "{e}");
+    }
 
     run(
         t.path(),

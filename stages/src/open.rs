@@ -93,7 +93,8 @@ pub struct TubeEnd {
     pub radius: f64,
     /// Largest distance of a ring vertex from the ring's plane.
     pub planarity: f64,
-    /// "opening" (was open) or "cap" (cut open here).
+    /// "opening" (was open and planar), "squared" (was open and ragged,
+    /// cut square here) or "cap" (was closed, cut open here).
     pub kind: String,
     /// Ring vertices in order (following the faces' orientation).
     pub ring: Vec<u32>,
@@ -165,6 +166,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
     }
     let n_before = s.triangles.len();
     let mut added = 0;
+
     let mut ends: Vec<TubeEnd> = openings
         .iter()
         .map(|lp| ring_end(s, lp, "opening"))
@@ -178,6 +180,43 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 gap,
             });
         }
+    }
+    // Ragged openings are squared off: cut with the ring's fitted plane,
+    // moved inside the tube past the ring's innermost point.
+    for i in 0..ends.len() {
+        let e = &ends[i];
+        if e.planarity <= RAGGED * e.radius {
+            continue;
+        }
+        let c = Point3::from(e.centre);
+        let n = Vector3::from(e.normal);
+        let (deepest, tip) = e
+            .ring
+            .iter()
+            .map(|&v| ((s.vertices[v as usize] - c).dot(&n), v))
+            .fold((f64::INFINITY, 0u32), |a, b| {
+                if b.0 < a.0 {
+                    (b.0, a.1)
+                } else {
+                    a
+                }
+            });
+        let tip_v = e
+            .ring
+            .iter()
+            .copied()
+            .max_by(|&a, &b| {
+                (s.vertices[a as usize] - c)
+                    .dot(&n)
+                    .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
+            })
+            .unwrap_or(tip);
+        let plane_point = c + n * (deepest - 0.05 * e.radius);
+        let name = if i == 0 { "first" } else { "second" };
+        let (ring, faces_added) = plane_cut(s, plane_point, n, 2.0 * e.radius, tip_v, name)?;
+        added += faces_added;
+        ends[i] = ring_end(s, &ring, "opening");
+        ends[i].kind = "squared".into();
     }
     // Flat caps, as segmentation tools make them: planar patches whose whole
     // outline is a sharp crease. Removing one leaves a planar ring.
@@ -443,6 +482,10 @@ fn cut_cap(
     let radius = local;
     plane_cut(s, plane_point, n, 2.0 * radius, tip, end)
 }
+
+/// An opening whose ring strays more than this × its radius from a plane is
+/// squared off.
+const RAGGED: f64 = 0.05;
 
 /// Dihedral angle above which an edge is a crease (a cap's rim).
 const CREASE_DEG: f64 = 40.0;
@@ -831,6 +874,38 @@ mod tests {
                 assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 1e-3);
             }
         }
+    }
+
+    #[test]
+    fn ragged_openings_are_squared_off() {
+        let p = SampleParams {
+            capped: false,
+            length: 12.0,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        // a ragged first end: its ring vertices jitter along the axis
+        let mut rng = fastrand::Rng::with_seed(3);
+        for v in s.vertices.iter_mut() {
+            if v.x == 0.0 {
+                v.x += 0.4 * rng.f64();
+            }
+        }
+        let r = open(&mut s, &OpenParams::default()).unwrap();
+        check_open(&s, &r);
+        assert_eq!(r.inlet.kind, "squared");
+        assert_eq!(r.outlet.kind, "opening");
+        assert!(
+            (r.inlet.radius / p.radius - 1.0).abs() < 0.01,
+            "{:?}",
+            r.inlet
+        );
+        assert!(
+            r.inlet.centre[0] > 0.4 && r.inlet.centre[0] < 0.6,
+            "{:?}",
+            r.inlet.centre
+        );
+        assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 0.05);
     }
 
     #[test]

@@ -46,7 +46,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -88,7 +88,11 @@ impl Stage for Open {
         let describe = |name: &str, e: &open::TubeEnd| {
             format!(
                 "{name} ({}) at ({:.2}, {:.2}, {:.2}) cm, radius {:.2} cm, normal ({:.2}, {:.2}, {:.2})",
-                if e.kind == "cap" { "cut open" } else { "open" },
+                match e.kind.as_str() {
+                    "cap" => "cut open",
+                    "squared" => "ragged, squared off",
+                    _ => "open",
+                },
                 e.centre[0], e.centre[1], e.centre[2], e.radius, e.normal[0], e.normal[1], e.normal[2]
             )
         };
