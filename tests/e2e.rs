@@ -933,6 +933,43 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
         "{}",
         r.stderr
     );
+    // a gmsh that fails: exit 1, the command to reproduce, the log's tail
+    let fake = t.path().join("fake-gmsh");
+    std::fs::write(
+        &fake,
+        "#!/bin/sh\nif [ \"$1\" = --version ]; then echo 9.9.9 >&2; exit 0; fi\necho 'Info    : Meshing 3D...'\necho 'Error   : No elements in volume 1' >&2\nexit 1\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let r = run(
+        t.path(),
+        &["run", "volume", "c.case", "--gmsh", fake.to_str().unwrap()],
+    );
+    assert_eq!(r.code, 1, "{}", r.stderr);
+    assert!(r.stderr.contains("gmsh failed"), "{}", r.stderr);
+    assert!(r.stderr.contains("to reproduce: cd "), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("-3 wall.geo -o wall.msh -format msh41"),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        r.stderr.contains("Error   : No elements in volume 1"),
+        "{}",
+        r.stderr
+    );
+    // the failed attempt's log is kept where the message says
+    assert!(
+        r.stderr
+            .contains("(full log: c.case/.cache/volume/failed/gmsh.log)"),
+        "{}",
+        r.stderr
+    );
+    let log = t.path().join("c.case/.cache/volume/failed/gmsh.log");
+    assert!(std::fs::read_to_string(&log)
+        .unwrap()
+        .contains("No elements"));
     // the stages before it are kept
     let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
     assert_eq!(stage(&st, "thicken")["state"], "fresh");

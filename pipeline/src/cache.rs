@@ -31,7 +31,9 @@
 //! `stage.json` there, then renames the directory to `<key>`. A directory
 //! named after a key is therefore always complete; a crash or `kill -9`
 //! leaves at most a `.tmp-*` directory, which no lookup mistakes for a
-//! result and the next run removes. Runs on one case are serialised by a
+//! result and the next run removes. A stage that fails leaves what it wrote
+//! (gmsh's log, say) in `.cache/<stage>/failed/`, replaced by the next
+//! failure; no key is ever named `failed`. Runs on one case are serialised by a
 //! lock on `<case>/.lock` (see [`crate::case`]).
 //!
 //! ## Testing hook

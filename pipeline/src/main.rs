@@ -245,8 +245,10 @@ fn print_runs(dir: &Path, runs: &[StageRun]) {
 
 fn use_gmsh(p: &Option<PathBuf>) {
     if let Some(p) = p {
+        // gmsh runs inside the stage directory: make the path absolute
+        let abs = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
         // read by `pipeline::gmsh::locate`; set before any thread starts
-        std::env::set_var(pipeline::gmsh::ENV, p);
+        std::env::set_var(pipeline::gmsh::ENV, abs);
     }
 }
 

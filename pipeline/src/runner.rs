@@ -142,8 +142,21 @@ pub fn execute(
         let out = match result {
             Ok(o) => o,
             Err(e) => {
-                let _ = std::fs::remove_dir_all(&tmp);
-                return Err(e);
+                // keep what the failed attempt wrote (logs) for inspection,
+                // under a name no lookup takes for a result
+                let failed = store.root().join(name).join("failed");
+                let _ = std::fs::remove_dir_all(&failed);
+                if std::fs::rename(&tmp, &failed).is_err() {
+                    let _ = std::fs::remove_dir_all(&tmp);
+                    return Err(e);
+                }
+                let from = tmp.display().to_string();
+                let to = failed.display().to_string();
+                return Err(match e {
+                    Error::Internal(m) => Error::Internal(m.replace(&from, &to)),
+                    Error::Input(m) => Error::Input(m.replace(&from, &to)),
+                    other => other,
+                });
             }
         };
         let seconds = t0.elapsed().as_secs_f64();
