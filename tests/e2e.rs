@@ -800,12 +800,28 @@ fn wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh() {
         return;
     }
     let t = tempfile::tempdir().unwrap();
-    for shape in ["colon", "c-loop", "u-loop", "helix"] {
-        let stl = format!("{shape}.stl");
-        let mut args = vec!["sample", shape, "--edge", "0.4", "--out", &stl];
-        if shape == "colon" {
-            args.extend(["--length", "12"]);
-        }
+    // capped shapes, plus open and noisy variants
+    let variants: [(&str, &str, &[&str]); 6] = [
+        ("colon", "colon", &["--length", "12"]),
+        ("c-loop", "c-loop", &[]),
+        ("u-loop", "u-loop", &[]),
+        ("helix", "helix", &[]),
+        (
+            "colon-open-noisy",
+            "colon",
+            &["--length", "12", "--open", "--noise", "0.01"],
+        ),
+        (
+            "u-loop-open-noisy",
+            "u-loop",
+            &["--open", "--noise", "0.01"],
+        ),
+    ];
+    for (name, kind, extra) in variants {
+        let shape = name;
+        let stl = format!("{name}.stl");
+        let mut args = vec!["sample", kind, "--edge", "0.4", "--out", &stl];
+        args.extend_from_slice(extra);
         run(t.path(), &args).ok();
         let case = format!("{shape}.case");
         run(

@@ -111,3 +111,31 @@ pub fn run(exe: &Path, dir: &Path, args: &[&str], expect: &Path) -> Result<Strin
     }
     Ok(log)
 }
+
+/// [`version`], remembered in `cache_file` while the executable's path,
+/// size and modification time are unchanged (a cached rerun then does not
+/// start gmsh at all).
+pub fn version_cached(exe: &Path, cache_file: &Path) -> Result<String> {
+    let meta = std::fs::metadata(exe).map_err(|e| Error::io("cannot stat", exe, e))?;
+    let mtime = meta
+        .modified()
+        .ok()
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    let stamp = format!("{}|{}|{}", exe.display(), meta.len(), mtime);
+    if let Ok(text) = std::fs::read_to_string(cache_file) {
+        if let Some((s, v)) = text.split_once('\n') {
+            if s == stamp && !v.trim().is_empty() {
+                return Ok(v.trim().to_string());
+            }
+        }
+    }
+    let v = version(exe)?;
+    if let Some(dir) = cache_file.parent() {
+        if std::fs::create_dir_all(dir).is_ok() {
+            let _ = std::fs::write(cache_file, format!("{stamp}\n{v}\n"));
+        }
+    }
+    Ok(v)
+}

@@ -67,10 +67,11 @@ impl Stage for Volume {
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
         vec!["volume"]
     }
-    fn extra_inputs(&self, _case: &Case) -> Result<BTreeMap<String, String>> {
+    fn extra_inputs(&self, case: &Case) -> Result<BTreeMap<String, String>> {
         // the mesher's version changes the mesh, as cargo hashes rustc's
+        let cache = case.dir.join(".cache").join("gmsh-version");
         let v = gmsh::locate()
-            .and_then(|exe| gmsh::version(&exe))
+            .and_then(|exe| gmsh::version_cached(&exe, &cache))
             .unwrap_or_else(|_| "missing".into());
         Ok([("gmsh_version".to_string(), v)].into())
     }
