@@ -70,6 +70,9 @@ pub struct OpenParams {
     pub cut_depth: f64,
     /// A loop with perimeter ≥ this × the tube circumference is an opening.
     pub opening_fraction: f64,
+    /// Explicit cuts, applied first: (point, normal); the side the normal
+    /// points to is removed.
+    pub cut_planes: Vec<([f64; 3], [f64; 3])>,
 }
 
 impl Default for OpenParams {
@@ -78,6 +81,7 @@ impl Default for OpenParams {
             proximal: Proximal::Min(0),
             cut_depth: 1.0,
             opening_fraction: 0.5,
+            cut_planes: Vec::new(),
         }
     }
 }
@@ -133,6 +137,45 @@ pub enum OpenError {
 /// Open the tube; returns the opened surface's report (the surface is
 /// changed in place). `inlet` is the proximal end.
 pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
+    let mut cut_faces_added = 0;
+    let faces_at_start = s.triangles.len();
+    for (k, (o, nrm)) in p.cut_planes.iter().enumerate() {
+        let o = Point3::from(*o);
+        let n = Vector3::from(*nrm);
+        if !(n.norm() > 0.0) {
+            return Err(OpenError::CutFailed {
+                end: "explicit",
+                why: format!("cut plane {} has a zero normal", k + 1),
+            });
+        }
+        let n = n.normalize();
+        let mut used = vec![false; s.vertices.len()];
+        for t in &s.triangles {
+            for &v in t {
+                used[v as usize] = true;
+            }
+        }
+        let Some((tip, d)) = (0..s.vertices.len())
+            .filter(|&v| used[v])
+            .map(|v| (v as u32, (s.vertices[v] - o).dot(&n)))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+        else {
+            break;
+        };
+        if d <= 0.0 {
+            return Err(OpenError::CutFailed {
+                end: "explicit",
+                why: format!(
+                    "cut plane {} removes nothing: the whole surface is behind it",
+                    k + 1
+                ),
+            });
+        }
+        let diag = s.bounding_box().map(|b| b.diagonal()).unwrap_or(1.0);
+        let (_, added) = plane_cut(s, o, n, 2.0 * diag, tip, "explicit")?;
+        cut_faces_added += added;
+        compact(s);
+    }
     let radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
         why: "no cross-section could be measured (a flat sheet?)".into(),
     })?;
@@ -164,8 +207,8 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             why: format!("{small} boundary loops, none as large as the tube's circumference"),
         });
     }
-    let n_before = s.triangles.len();
-    let mut added = 0;
+    let n_before = faces_at_start;
+    let mut added = cut_faces_added;
 
     let mut ends: Vec<TubeEnd> = openings
         .iter()
@@ -906,6 +949,27 @@ mod tests {
             r.inlet.centre
         );
         assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 0.05);
+    }
+
+    #[test]
+    fn explicit_cut_planes_come_first() {
+        let p = SampleParams {
+            length: 20.0,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let params = OpenParams {
+            cut_planes: vec![
+                ([3.0, 0.0, 0.0], [-1.0, 0.0, 0.0]),
+                ([15.0, 0.0, 0.0], [1.0, 0.0, 0.0]),
+            ],
+            ..Default::default()
+        };
+        let r = open(&mut s, &params).unwrap();
+        check_open(&s, &r);
+        assert_eq!(r.inlet.kind, "opening");
+        assert!((r.inlet.centre[0] - 3.0).abs() < 1e-9 && (r.outlet.centre[0] - 15.0).abs() < 1e-9);
+        assert!((r.inlet.radius / p.radius - 1.0).abs() < 0.01);
     }
 
     #[test]

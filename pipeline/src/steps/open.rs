@@ -34,10 +34,31 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
             })?
         }
     };
+    let mut cut_planes = Vec::new();
+    if let Some(toml::Value::Array(planes)) = p.values.get("open.cut_planes") {
+        for (i, pl) in planes.iter().enumerate() {
+            let nums: Vec<f64> = pl
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+                        .collect()
+                })
+                .unwrap_or_default();
+            if nums.len() != 6 || !nums.iter().all(|x| x.is_finite()) {
+                return Err(Error::input(format!(
+                    "`open.cut_planes` entry {}: expected [x, y, z, nx, ny, nz] (a point in cm and a normal pointing at the part to remove), got {pl}",
+                    i + 1
+                )));
+            }
+            cut_planes.push(([nums[0], nums[1], nums[2]], [nums[3], nums[4], nums[5]]));
+        }
+    }
     Ok(OpenParams {
         proximal,
         cut_depth: p.f64("open.cut_depth")?,
         opening_fraction: p.f64("open.opening_fraction")?,
+        cut_planes,
     })
 }
 
