@@ -353,8 +353,8 @@ fn is_second_proximal(ends: &[TubeEnd; 2], p: &Proximal) -> bool {
     }
 }
 
-/// Fit a plane: centroid and the normal (smallest principal direction).
-fn plane_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+/// Centroid and principal directions of a point set, by increasing spread.
+fn principal_axes(points: &[Point3<f64>]) -> (Point3<f64>, [Vector3<f64>; 3]) {
     let n = points.len().max(1) as f64;
     let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
     let mut m = Matrix3::zeros();
@@ -363,13 +363,22 @@ fn plane_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
         m += d * d.transpose();
     }
     let eig = SymmetricEigen::new(m);
-    let mut k = 0;
-    for i in 1..3 {
-        if eig.eigenvalues[i] < eig.eigenvalues[k] {
-            k = i;
-        }
-    }
-    (Point3::from(c), eig.eigenvectors.column(k).into_owned())
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+    let axis = |k: usize| eig.eigenvectors.column(order[k]).into_owned();
+    (Point3::from(c), [axis(0), axis(1), axis(2)])
+}
+
+/// Fit a plane: centroid and the normal (least spread direction).
+fn plane_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+    let (c, axes) = principal_axes(points);
+    (c, axes[0])
+}
+
+/// Fit a line: centroid and the direction of most spread.
+fn line_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
+    let (c, axes) = principal_axes(points);
+    (c, axes[2])
 }
 
 /// Describe an end ring; the normal points away from the tube's body.
@@ -613,25 +622,6 @@ fn flat_caps(s: &Surface, radius: f64) -> Vec<Vec<usize>> {
         .collect();
     caps.sort_by(|a, b| b.0.total_cmp(&a.0));
     caps.into_iter().map(|(_, f)| f).collect()
-}
-
-/// Fit a line: centroid and the principal direction.
-fn line_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
-    let n = points.len().max(1) as f64;
-    let c = points.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
-    let mut m = Matrix3::zeros();
-    for p in points {
-        let d = p.coords - c;
-        m += d * d.transpose();
-    }
-    let eig = SymmetricEigen::new(m);
-    let mut k = 0;
-    for i in 1..3 {
-        if eig.eigenvalues[i] > eig.eigenvalues[k] {
-            k = i;
-        }
-    }
-    (Point3::from(c), eig.eigenvectors.column(k).into_owned())
 }
 
 /// Split the faces near the axis that cross the plane (point `o`, normal

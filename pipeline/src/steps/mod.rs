@@ -34,3 +34,25 @@ pub fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<()> {
     let text = serde_json::to_vec_pretty(v).map_err(|e| Error::internal(e.to_string()))?;
     std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))
 }
+
+/// Write `s` as `.vtp` into `dir/name`.
+pub fn write_vtp(dir: &Path, name: &str, s: &Surface) -> Result<()> {
+    let p = dir.join(name);
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    stages::io::vtk::write_vtp(s, std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+}
+
+/// Write `s` as STL into `dir/name`: ASCII with one `solid` per group, or
+/// binary.
+pub fn write_stl(dir: &Path, name: &str, s: &Surface, ascii: bool) -> Result<()> {
+    let p = dir.join(name);
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    let w = std::io::BufWriter::new(f);
+    let r = if ascii {
+        stages::io::stl::write_ascii(s, w)
+    } else {
+        stages::io::stl::write_binary(s, w)
+    };
+    r.map_err(|e| Error::io("cannot write", &p, e))
+}

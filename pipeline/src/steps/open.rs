@@ -1,7 +1,7 @@
 //! open: repaired surface → open tube `surface.bin` with `ends.json`
 //! (inlet = proximal, outlet = distal), `surface.vtp`, `open_report.json`.
 
-use super::{read_surface, write_json, write_surface, SURFACE_FILE};
+use super::{read_surface, write_json, write_surface, write_vtp, SURFACE_FILE};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -100,10 +100,7 @@ impl Stage for Open {
             )),
         })?;
         write_surface(ctx.out, &s)?;
-        let vtp = ctx.out.join("surface.vtp");
-        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
-        stages::io::vtk::write_vtp(&s, std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        write_vtp(ctx.out, "surface.vtp", &s)?;
         let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         write_json(ctx.out, "ends.json", &report)?;
         let describe = |name: &str, e: &open::TubeEnd| {

@@ -1,7 +1,7 @@
 //! repair: `surface.bin` → cleaned `surface.bin`, `surface.stl`,
 //! `surface.vtp` and `repair_report.json`.
 
-use super::{read_surface, write_json, write_surface, SURFACE_FILE};
+use super::{read_surface, write_json, write_stl, write_surface, write_vtp, SURFACE_FILE};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -62,14 +62,8 @@ impl Stage for Repair {
                 )),
             })?;
         write_surface(ctx.out, &s)?;
-        let stl = ctx.out.join("surface.stl");
-        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
-        stages::io::stl::write_binary(&s, std::io::BufWriter::new(f))
-            .map_err(|e| Error::io("cannot write", &stl, e))?;
-        let vtp = ctx.out.join("surface.vtp");
-        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
-        stages::io::vtk::write_vtp(&s, std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        write_stl(ctx.out, "surface.stl", &s, false)?;
+        write_vtp(ctx.out, "surface.vtp", &s)?;
         let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         write_json(ctx.out, "repair_report.json", &report)?;
         let mut notes = vec![summary(&rep)];

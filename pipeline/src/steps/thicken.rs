@@ -3,7 +3,7 @@
 //! groups), `wall.stl` (one `solid` per group, the form gmsh reads),
 //! `wall.vtp`, `thicken_report.json`.
 
-use super::{read_surface, write_json, SURFACE_FILE};
+use super::{read_surface, write_json, write_stl, write_vtp, SURFACE_FILE};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -70,14 +70,8 @@ impl Stage for Thicken {
             })?;
         let p = ctx.out.join(WALL_FILE);
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
-        let stl = ctx.out.join("wall.stl");
-        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
-        stages::io::stl::write_ascii(&wall, std::io::BufWriter::new(f))
-            .map_err(|e| Error::io("cannot write", &stl, e))?;
-        let vtp = ctx.out.join("wall.vtp");
-        let f = std::fs::File::create(&vtp).map_err(|e| Error::io("cannot create", &vtp, e))?;
-        stages::io::vtk::write_vtp(&wall, std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", vtp.display())))?;
+        write_stl(ctx.out, "wall.stl", &wall, true)?;
+        write_vtp(ctx.out, "wall.vtp", &wall)?;
         let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         write_json(ctx.out, "thicken_report.json", &report)?;
         let mut notes = vec![format!(

@@ -91,10 +91,7 @@ impl Stage for Volume {
         let exe = gmsh::locate()?;
         let wall_path = ctx.input("thicken", WALL_FILE)?;
         let wall = super::read_surface(&wall_path)?;
-        let stl = ctx.out.join("wall.stl");
-        let f = std::fs::File::create(&stl).map_err(|e| Error::io("cannot create", &stl, e))?;
-        stages::io::stl::write_ascii(&wall, std::io::BufWriter::new(f))
-            .map_err(|e| Error::io("cannot write", &stl, e))?;
+        super::write_stl(ctx.out, "wall.stl", &wall, true)?;
         let phys = physical_surfaces(&wall);
         let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
         let mut geo = String::from(
