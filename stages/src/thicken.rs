@@ -182,18 +182,53 @@ pub fn thicken(
     let mesh = TriMesh::new(verts, s.triangles.clone())
         .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e:?}")))?;
     let eps = 1e-6 * p.thickness;
+    // Hits on faces of the vertex's own neighbourhood (a few rings) are local
+    // folds, which the thinning below deals with; they are passed through.
+    let nt = s.triangles.len() as u32;
     let free_at = |v: usize, sign: f64| -> f64 {
         let n = normals[v] * sign;
         let dir = PVector::new(n.x, n.y, n.z);
         let q = s.vertices[v];
-        let origin = PPoint::new(q.x, q.y, q.z) + dir * eps;
-        mesh.cast_local_ray(
-            &Ray::new(origin, dir),
-            4.0 * p.thickness / p.gap_fraction,
-            false,
-        )
-        .map(|t| t + eps)
-        .unwrap_or(f64::INFINITY)
+        let mut near: Vec<u32> = vec![v as u32];
+        let mut frontier = vec![v as u32];
+        for _ in 0..LOCAL_RINGS {
+            let mut next = Vec::new();
+            for &x in &frontier {
+                for &y in nb.of(x as usize) {
+                    if !near.contains(&y) {
+                        near.push(y);
+                        next.push(y);
+                    }
+                }
+            }
+            frontier = next;
+        }
+        let reach = 4.0 * p.thickness / p.gap_fraction;
+        let mut travelled = 0.0;
+        let mut origin = PPoint::new(q.x, q.y, q.z) + dir * eps;
+        for _ in 0..8 {
+            let Some(hit) =
+                mesh.cast_local_ray_and_get_normal(&Ray::new(origin, dir), reach, false)
+            else {
+                return f64::INFINITY;
+            };
+            let t = hit.time_of_impact;
+            let face = match hit.feature {
+                parry3d_f64::shape::FeatureId::Face(f) => Some(if f >= nt { f - nt } else { f }),
+                _ => None,
+            };
+            let local =
+                face.is_some_and(|f| s.triangles[f as usize].iter().any(|x| near.contains(x)));
+            travelled += t + eps;
+            if !local {
+                return travelled;
+            }
+            origin = origin + dir * (t + eps);
+            if travelled > reach {
+                break;
+            }
+        }
+        f64::INFINITY
     };
     // a ray from an end ring can slip past the open end of a neighbouring
     // limb: rings also take the free distance of their inner neighbours
@@ -445,6 +480,9 @@ pub fn thicken(
     };
     Ok((wall, report))
 }
+
+/// Rings around a vertex whose faces do not count as "another part".
+const LOCAL_RINGS: usize = 2;
 
 /// Offsets stay below this fraction of the focal distance.
 const FOCAL_FRACTION: f64 = 0.9;
