@@ -36,7 +36,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "offset the tube by the wall thickness into a closed wall solid"
