@@ -586,6 +586,19 @@ fn clean_removes_results_and_keeps_the_configuration() {
         .ok()
         .json();
     assert_eq!(stage(&doc, "repair")["cached"], false);
+    // a moved input: status still reports, and says why ingest is stale
+    std::fs::rename(t.path().join("colon_short.stl"), t.path().join("moved.stl")).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "ingest")["state"], "stale");
+    let why = stage(&st, "ingest")["reasons"].to_string();
+    assert!(why.contains("does not exist (moved or deleted?)"), "{why}");
+    let r = run(t.path(), &["run", "ingest", "c.case"]);
+    assert_eq!(r.code, 2);
+    assert!(
+        r.stderr.contains("does not exist (moved or deleted?)"),
+        "{}",
+        r.stderr
+    );
     run(t.path(), &["clean", "c.case", "--all"]).ok();
     assert!(!t.path().join("c.case").exists());
     let r = run(t.path(), &["status", "nowhere.case"]);

@@ -367,7 +367,7 @@ fn rerun(a: RunArgs, ui: Ui) -> Result<()> {
 fn status(a: StatusArgs) -> Result<()> {
     let case = Case::open(&a.dir)?;
     let params: Params = case.params()?;
-    let plan = runner::plan(&case, &params)?;
+    let plan = runner::plan_for_status(&case, &params)?;
     let st = runner::status(&case, &plan);
     if a.json {
         let doc = json!({

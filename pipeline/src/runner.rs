@@ -20,6 +20,17 @@ pub struct Planned {
 
 /// Compute the key of every stage for the case as configured now.
 pub fn plan(case: &Case, params: &Params) -> Result<Vec<Planned>> {
+    plan_with(case, params, false)
+}
+
+/// [`plan`] for reporting: an input that cannot be read (a moved input
+/// file) does not stop the plan; it becomes part of the key, so the stage
+/// shows as stale with the reason.
+pub fn plan_for_status(case: &Case, params: &Params) -> Result<Vec<Planned>> {
+    plan_with(case, params, true)
+}
+
+fn plan_with(case: &Case, params: &Params, lenient: bool) -> Result<Vec<Planned>> {
     let mut keys: BTreeMap<&str, String> = BTreeMap::new();
     let mut out = Vec::new();
     for &stage in STAGES {
@@ -29,7 +40,11 @@ pub fn plan(case: &Case, params: &Params) -> Result<Vec<Planned>> {
                 p.insert(k, canonical_value(&v));
             }
         }
-        let mut inputs = stage.extra_inputs(case)?;
+        let mut inputs = match stage.extra_inputs(case) {
+            Ok(i) => i,
+            Err(e) if lenient => [("unavailable".to_string(), e.to_string())].into(),
+            Err(e) => return Err(e),
+        };
         for d in stage.deps() {
             let k = keys.get(d).ok_or_else(|| {
                 Error::internal(format!(
@@ -291,8 +306,14 @@ pub fn diff(old: &KeyParts, new: &KeyParts) -> Vec<String> {
         old.inputs.keys().chain(new.inputs.keys()).collect();
     for k in inputs {
         if old.inputs.get(k) != new.inputs.get(k) {
-            if k == "input_sha256" {
-                out.push("input file content changed".into());
+            if k == "unavailable" {
+                if let Some(why) = new.inputs.get(k) {
+                    out.push(why.clone());
+                }
+            } else if k == "input_sha256" {
+                if new.inputs.contains_key(k) {
+                    out.push("input file content changed".into());
+                }
             } else if let Some(stage) = k.strip_prefix("stage:") {
                 out.push(format!("upstream {stage} changed"));
             } else {
