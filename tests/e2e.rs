@@ -612,10 +612,11 @@ fn clean_removes_results_and_keeps_the_configuration() {
 fn real_surfaces_ingest_and_repair_cleanly() {
     let data = shared_data();
     let t = tempfile::tempdir().unwrap();
-    for (file, openings, watertight, dropped) in [
-        ("colon_transverse_open_00020.vtk", 2, false, 0),
-        ("duodenum_closed_00090.vtk", 0, true, 0),
-        ("duodenum_dirty_vhm_00070.vtk", 2, false, 1),
+    // (file, tube openings, watertight, dropped components, passes through itself)
+    for (file, openings, watertight, dropped, crossing) in [
+        ("colon_transverse_open_00020.vtk", 2, false, 0, true),
+        ("duodenum_closed_00090.vtk", 0, true, 0, false),
+        ("duodenum_dirty_vhm_00070.vtk", 2, false, 1, true),
     ] {
         std::fs::copy(data.join(file), t.path().join(file)).unwrap();
         let out = format!("{file}.case");
@@ -649,6 +650,10 @@ fn real_surfaces_ingest_and_repair_cleanly() {
             "{file}"
         );
         assert_eq!(rep["orientation_conflicts"], 0, "{file}");
+        // found by the repair report, checked by hand for the colon: two
+        // triangle pairs cross near (33.3, 14.2, 56.7) cm
+        let n_cross = rep["self_intersections"].as_u64().unwrap();
+        assert_eq!(n_cross > 0, crossing, "{file}: {n_cross} crossings");
         assert!(
             rep["signed_volume_cm3"].as_f64().unwrap() > 0.0,
             "{file}: not outward"

@@ -7,6 +7,7 @@
 //! a report, or a typed error carrying the evidence.
 
 pub mod ingest;
+pub mod intersect;
 pub mod io;
 pub mod measure;
 pub mod mesh;

@@ -17,13 +17,14 @@
 //! faces, consistent orientation, positive volume, no two triangles that do
 //! not share a vertex intersecting (parry's BVH and GJK).
 
+use crate::intersect::{first_self_intersection, self_intersections};
 use crate::mesh::Surface;
 use crate::open::TubeEnd;
 use crate::topology::{EdgeMap, VertexNeighbours};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
-use parry3d_f64::shape::{Shape, TriMesh, Triangle};
+use parry3d_f64::shape::TriMesh;
 use serde::Serialize;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -603,51 +604,6 @@ pub fn verify(w: &Surface) -> Result<(), ThickenError> {
         )));
     }
     Ok(())
-}
-
-/// Two triangles that share no vertex and intersect, if any.
-pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
-    self_intersections(w, 1).first().copied()
-}
-
-/// Up to `limit` pairs of triangles that share no vertex and intersect.
-pub fn self_intersections(w: &Surface, limit: usize) -> Vec<(usize, usize)> {
-    let mut out = Vec::new();
-    let verts: Vec<PPoint<f64>> = w
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
-    let Ok(mesh) = TriMesh::new(verts, w.triangles.clone()) else {
-        return out;
-    };
-    let id = Isometry3::identity();
-    let tri = |f: usize| {
-        let [a, b, c] = w.triangle_points(f);
-        Triangle::new(
-            PPoint::new(a.x, a.y, a.z),
-            PPoint::new(b.x, b.y, b.z),
-            PPoint::new(c.x, c.y, c.z),
-        )
-    };
-    for f in 0..w.triangles.len() {
-        let tf = tri(f);
-        let aabb = tf.compute_local_aabb();
-        let vf = w.triangles[f];
-        for g in mesh.bvh().intersect_aabb(&aabb) {
-            let g = g as usize;
-            if g <= f || w.triangles[g].iter().any(|v| vf.contains(v)) {
-                continue;
-            }
-            if parry3d_f64::query::intersection_test(&id, &tf, &id, &tri(g)).unwrap_or(false) {
-                out.push((f, g));
-                if out.len() >= limit {
-                    return out;
-                }
-            }
-        }
-    }
-    out
 }
 
 /// Thickness of the wall measured from lumen vertex positions: distance of

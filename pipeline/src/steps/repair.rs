@@ -31,7 +31,7 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"
@@ -78,6 +78,14 @@ impl Stage for Repair {
             notes.push(format!(
                 "warning: the surface is not orientable ({} edges disagree whichever way faces point)",
                 rep.orientation_conflicts
+            ));
+        }
+        if let Some(at) = rep.self_intersection_at {
+            notes.push(format!(
+                "warning: the surface passes through itself: {}{} pairs of crossing triangles, the first near ({:.2}, {:.2}, {:.2}) cm; a wall cannot be built there",
+                rep.self_intersections,
+                if rep.self_intersections >= 1000 { "+" } else { "" },
+                at[0], at[1], at[2]
             ));
         }
         for l in rep.loops.iter().filter(|l| l.kind == "left-open") {

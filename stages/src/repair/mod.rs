@@ -142,6 +142,11 @@ pub struct RepairReport {
     pub output_triangles: usize,
     pub boundary_edges: usize,
     pub watertight: bool,
+    /// Pairs of triangles that cross each other (counted up to 1000): the
+    /// surface passes through itself there, and no wall can be built on it.
+    pub self_intersections: usize,
+    /// Where the first one is, cm.
+    pub self_intersection_at: Option<[f64; 3]>,
     pub signed_volume_cm3: f64,
 }
 
@@ -397,6 +402,13 @@ pub fn repair_with_progress(
     r.boundary_edges = em.boundary_edge_count();
     r.watertight = r.boundary_edges == 0 && em.non_manifold_edge_count() == 0;
     r.signed_volume_cm3 = closed_signed_volume(s, &boundary_loops(&s.triangles));
+    progress.step("self-intersections", 0, 1);
+    let crossings = crate::intersect::self_intersections(s, 1000);
+    r.self_intersections = crossings.len();
+    r.self_intersection_at = crossings.first().map(|&(f, _)| {
+        let p = s.triangle_points(f)[0];
+        [p.x, p.y, p.z]
+    });
     Ok(r)
 }
 
@@ -578,6 +590,37 @@ mod tests {
             rep.welded_vertices + rep.faces_flipped + rep.holes_filled,
             0
         );
+    }
+
+    #[test]
+    fn a_surface_passing_through_itself_is_reported() {
+        let p = SampleParams {
+            capped: false,
+            length: 8.0,
+            edge: 0.5,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let mut clean = s.clone();
+        let rep = repair(&mut clean, &RepairParams::default()).unwrap();
+        assert_eq!(rep.self_intersections, 0);
+        // push one wall vertex through the opposite wall
+        let v = s
+            .vertices
+            .iter()
+            .position(|q| (q.x - 4.0).abs() < 0.3 && q.z > 2.4)
+            .unwrap();
+        s.vertices[v].z = -3.5;
+        let rep = repair(
+            &mut s,
+            &RepairParams {
+                smooth_iterations: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(rep.self_intersections > 0, "{rep:?}");
+        assert!(rep.self_intersection_at.is_some());
     }
 
     #[test]
