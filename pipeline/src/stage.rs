@@ -21,6 +21,17 @@ pub struct StageCtx<'a> {
 }
 
 impl StageCtx<'_> {
+    /// What the case was made from, for messages: the input file, quoted,
+    /// or the built-in geometry.
+    pub fn source(&self) -> String {
+        self.case
+            .config
+            .input
+            .as_ref()
+            .map(|p| format!("`{}`", p.display()))
+            .unwrap_or_else(|| "the built-in geometry".into())
+    }
+
     pub fn input(&self, stage: &str, file: &str) -> Result<PathBuf> {
         self.inputs.get(stage).map(|d| d.join(file)).ok_or_else(|| {
             crate::error::Error::internal(format!("stage input `{stage}` not wired"))

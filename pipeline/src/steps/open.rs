@@ -82,13 +82,7 @@ impl Stage for Open {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let params = open_params(ctx.params)?;
         let mut s = read_surface(&ctx.input("repair", SURFACE_FILE)?)?;
-        let source = ctx
-            .case
-            .config
-            .input
-            .as_ref()
-            .map(|p| format!("`{}`", p.display()))
-            .unwrap_or_else(|| "the built-in geometry".into());
+        let source = ctx.source();
         let rep = open::open(&mut s, &params).map_err(|e| match e {
             OpenError::NoTubeEnds { .. }
             | OpenError::TooManyOpenings { .. }

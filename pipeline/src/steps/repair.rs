@@ -51,15 +51,7 @@ impl Stage for Repair {
                 RepairError::BadParameter { .. } | RepairError::RemeshTooFine { .. } => {
                     Error::input(e.to_string())
                 }
-                RepairError::NothingLeft { .. } => Error::input(format!(
-                    "{}: {e}",
-                    ctx.case
-                        .config
-                        .input
-                        .as_ref()
-                        .map(|p| format!("`{}`", p.display()))
-                        .unwrap_or_else(|| "built-in geometry".into())
-                )),
+                RepairError::NothingLeft { .. } => Error::input(format!("{}: {e}", ctx.source())),
             })?;
         write_surface(ctx.out, &s)?;
         write_stl(ctx.out, "surface.stl", &s, false)?;
