@@ -674,7 +674,7 @@ fn real_surfaces_ingest_and_repair_cleanly() {
 
 /// The open stage on the real surfaces: an open colon passes through, the
 /// capped duodenum loses exactly its two flat caps, and the double-walled
-/// one is refused with its own message (not supported yet).
+/// one keeps its inner wall (or is refused, when asked).
 #[test]
 fn real_surfaces_are_opened() {
     let data = shared_data();
@@ -771,6 +771,7 @@ fn real_surfaces_are_opened() {
         r.stderr
     );
 
+    // the dirty duodenum is double-walled: refused when asked to…
     let r = run(
         t.path(),
         &[
@@ -778,6 +779,8 @@ fn real_surfaces_are_opened() {
             "duodenum_dirty_vhm_00070.vtk",
             "--out",
             "dirty.case",
+            "--set",
+            "open.double_wall=refuse",
         ],
     );
     assert_eq!(r.code, 2);
@@ -787,6 +790,60 @@ fn real_surfaces_are_opened() {
         .ok()
         .json();
     assert_eq!(stage(&st, "repair")["state"], "fresh");
+    // …and by default its inner wall is kept: the rim is one end, the cut
+    // across the fold the other, both planar and far apart
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "duodenum_dirty_vhm_00070.vtk",
+            "--out",
+            "dirty.case",
+            "--until",
+            "open",
+        ],
+    )
+    .ok();
+    assert!(r.stderr.contains("double-walled"), "{}", r.stderr);
+    let e = read_report(&t.path().join("dirty.case"), "open", "ends.json");
+    assert_eq!(e["double_wall"]["kept"], "inner");
+    // the segmentation's wall: about 3 mm between the two sheets
+    let gap = e["double_wall"]["wall_gap_cm"].as_f64().unwrap();
+    assert!(gap > 0.1 && gap < 0.5, "{e}");
+    let kinds: Vec<&str> = ["inlet", "outlet"]
+        .iter()
+        .map(|k| e[*k]["kind"].as_str().unwrap())
+        .collect();
+    assert!(kinds.contains(&"fold"), "{kinds:?}");
+    let c = |k: &str| -> Vec<f64> {
+        e[k]["centre"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (a, b) = (c("inlet"), c("outlet"));
+    let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+    assert!(d > 2.0, "ends {d} cm apart");
+    for end in ["inlet", "outlet"] {
+        assert!(e[end]["planarity"].as_f64().unwrap() < 0.01, "{e}");
+    }
+    if gmsh_available() {
+        run(
+            t.path(),
+            &[
+                "make",
+                "duodenum_dirty_vhm_00070.vtk",
+                "--out",
+                "dirty.case",
+            ],
+        )
+        .ok();
+        let v = read_report(&t.path().join("dirty.case"), "volume", "volume_report.json");
+        assert_eq!(v["quality"]["inverted"], 0);
+        assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
+    }
 }
 
 /// gmsh is Debian's package: tests that need it skip when it is absent,

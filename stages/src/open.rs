@@ -17,7 +17,7 @@
 
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
-use crate::topology::{boundary_loops, EdgeMap, VertexNeighbours};
+use crate::topology::{boundary_loops, face_components, EdgeMap, VertexNeighbours};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
@@ -73,6 +73,44 @@ pub struct OpenParams {
     /// Explicit cuts, applied first: (point, normal); the side the normal
     /// points to is removed.
     pub cut_planes: Vec<([f64; 3], [f64; 3])>,
+    /// What to do with a double-walled surface.
+    pub double_wall: DoubleWallPolicy,
+}
+
+/// A double-walled surface (inner and outer wall, one sheet folded at the
+/// far end, two rims side by side at the open end): which wall is kept.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DoubleWallPolicy {
+    /// Keep the inner wall (the lumen surface; thicken outward).
+    Inner,
+    /// Keep the outer wall (the serosal surface; thicken inward).
+    Outer,
+    /// Refuse such surfaces.
+    Refuse,
+}
+
+impl DoubleWallPolicy {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "inner" => Some(Self::Inner),
+            "outer" => Some(Self::Outer),
+            "refuse" => Some(Self::Refuse),
+            _ => None,
+        }
+    }
+}
+
+/// What was done with a double-walled surface.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct DoubleWall {
+    /// "inner" or "outer".
+    pub kept: String,
+    /// Distance between the two rims' centres.
+    pub rim_gap_cm: f64,
+    /// Median distance from the kept wall's vertices to the dropped wall:
+    /// the wall thickness the segmentation had.
+    pub wall_gap_cm: f64,
+    pub faces_dropped: usize,
 }
 
 impl Default for OpenParams {
@@ -82,6 +120,7 @@ impl Default for OpenParams {
             cut_depth: 1.0,
             opening_fraction: 0.5,
             cut_planes: Vec::new(),
+            double_wall: DoubleWallPolicy::Inner,
         }
     }
 }
@@ -98,7 +137,8 @@ pub struct TubeEnd {
     /// Largest distance of a ring vertex from the ring's plane.
     pub planarity: f64,
     /// "opening" (was open and planar), "squared" (was open and ragged,
-    /// cut square here) or "cap" (was closed, cut open here).
+    /// cut square here), "cap" (was closed, cut open here) or "fold" (the
+    /// cut across the fold of a double-walled surface).
     pub kind: String,
     /// Ring vertices in order (following the faces' orientation).
     pub ring: Vec<u32>,
@@ -111,6 +151,9 @@ pub struct OpenReport {
     pub tube_radius_cm: f64,
     pub faces_removed: usize,
     pub faces_added: usize,
+    /// Set when the input was double-walled and one wall was dropped.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub double_wall: Option<DoubleWall>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -127,7 +170,7 @@ pub enum OpenError {
     #[error(
         "the two openings (at {a:?} and {b:?} cm, {gap:.2} cm apart) are the inner and outer rims of \
          one end: the surface is double-walled (it already has a wall thickness), which is not \
-         supported yet; export the lumen surface only"
+         accepted with `open.double_wall = \"refuse\"`; use \"inner\" (keep the lumen) or \"outer\""
     )]
     DoubleWalled { a: [f64; 3], b: [f64; 3], gap: f64 },
     #[error("cutting the {end} end failed: {why}")]
@@ -176,9 +219,48 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         cut_faces_added += added;
         compact(s);
     }
-    let radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+    let mut radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
         why: "no cross-section could be measured (a flat sheet?)".into(),
     })?;
+    let mut double_wall = None;
+    let mut kept_rim: Option<Vec<u32>> = None;
+    let openings = tube_openings(s, radius, p)?;
+    if openings.len() == 2 {
+        let (a, b) = (
+            ring_end(s, &openings[0], "opening"),
+            ring_end(s, &openings[1], "opening"),
+        );
+        let gap = (Point3::from(a.centre) - Point3::from(b.centre)).norm();
+        if gap < a.radius.min(b.radius) {
+            if p.double_wall == DoubleWallPolicy::Refuse {
+                return Err(OpenError::DoubleWalled {
+                    a: a.centre.map(|x| (x * 100.0).round() / 100.0),
+                    b: b.centre.map(|x| (x * 100.0).round() / 100.0),
+                    gap,
+                });
+            }
+            let inner_first = a.radius <= b.radius;
+            let keep_first = inner_first == (p.double_wall == DoubleWallPolicy::Inner);
+            let (keep, drop) = if keep_first {
+                (&openings[0], &openings[1])
+            } else {
+                (&openings[1], &openings[0])
+            };
+            kept_rim = Some(keep.clone());
+            let mut dw = split_double_wall(s, keep, drop)?;
+            dw.kept = if p.double_wall == DoubleWallPolicy::Inner {
+                "inner"
+            } else {
+                "outer"
+            }
+            .into();
+            dw.rim_gap_cm = gap;
+            double_wall = Some(dw);
+            radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+                why: "no cross-section of the kept wall could be measured".into(),
+            })?;
+        }
+    }
     let circumference = 2.0 * PI * radius;
     let loops = boundary_loops(&s.triangles);
     let mut openings: Vec<Vec<u32>> = Vec::new();
@@ -214,14 +296,12 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         .iter()
         .map(|lp| ring_end(s, lp, "opening"))
         .collect();
-    if ends.len() == 2 {
-        let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
-        if gap < ends[0].radius.min(ends[1].radius) {
-            return Err(OpenError::DoubleWalled {
-                a: ends[0].centre.map(|x| (x * 100.0).round() / 100.0),
-                b: ends[1].centre.map(|x| (x * 100.0).round() / 100.0),
-                gap,
-            });
+    if let Some(rim) = &kept_rim {
+        // the other opening is the cut across the fold
+        for e in ends.iter_mut() {
+            if !e.ring.iter().any(|v| rim.contains(v)) {
+                e.kind = "fold".into();
+            }
         }
     }
     // Ragged openings are squared off: cut with the ring's fitted plane,
@@ -254,7 +334,10 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                     .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
             })
             .unwrap_or(tip);
-        let plane_point = c + n * (deepest - 0.05 * e.radius);
+        // clear of the ring by a good part of an edge, so that the cut
+        // leaves no slivers between the old ring and the new one
+        let clearance = (0.05 * e.radius).max(0.5 * s.mean_edge_length());
+        let plane_point = c + n * (deepest - clearance);
         let name = if i == 0 { "first" } else { "second" };
         let (ring, faces_added) = plane_cut(s, plane_point, n, 2.0 * e.radius, tip_v, name)?;
         added += faces_added;
@@ -338,6 +421,123 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         tube_radius_cm: radius,
         faces_removed: n_before + added - s.triangles.len(),
         faces_added: added,
+        double_wall,
+    })
+}
+
+/// Boundary loops large enough to be tube ends.
+fn tube_openings(s: &Surface, radius: f64, p: &OpenParams) -> Result<Vec<Vec<u32>>, OpenError> {
+    let circumference = 2.0 * PI * radius;
+    Ok(boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|lp| crate::repair::loop_perimeter(s, lp) >= p.opening_fraction * circumference)
+        .collect())
+}
+
+/// Split a double-walled sheet into its two walls and keep the one whose
+/// rim is `keep`. The sheet runs from one rim along one wall to the far
+/// end, folds, and comes back along the other wall to the other rim. The
+/// fold is where the geodesic distances from the two rims are equal; a
+/// plane fitted to it, moved back inside the tube past its deepest point,
+/// cuts across both walls, which removes the fold and leaves two nested
+/// tubes; the one holding `keep` stays, with a planar ring at the far end.
+fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<DoubleWall, OpenError> {
+    let fail = |why: &str| OpenError::CutFailed {
+        end: "far (double-walled)",
+        why: why.to_string(),
+    };
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let dk = dijkstra(s, &nb, keep);
+    let dd = dijkstra(s, &nb, drop);
+    let side = |v: usize| dk[v] < dd[v];
+    let mut fold: Vec<u32> = Vec::new();
+    for v in 0..s.vertices.len() {
+        if dk[v].is_finite() && nb.of(v).iter().any(|&u| side(u as usize) != side(v)) {
+            fold.push(v as u32);
+        }
+    }
+    if fold.len() < 3 {
+        return Err(fail("the two walls do not meet: no fold was found"));
+    }
+    // the segmentation's wall thickness: median distance from the kept
+    // wall's vertices to the other wall's
+    let other: Vec<[f64; 3]> = (0..s.vertices.len())
+        .filter(|&v| dd[v].is_finite() && !side(v))
+        .map(|v| [s.vertices[v].x, s.vertices[v].y, s.vertices[v].z])
+        .collect();
+    let mut gaps: Vec<f64> = Vec::new();
+    if !other.is_empty() {
+        let tree: kiddo::ImmutableKdTree<f64, 3> = kiddo::ImmutableKdTree::new_from_slice(&other);
+        gaps = (0..s.vertices.len())
+            .filter(|&v| dk[v].is_finite() && side(v))
+            .map(|v| {
+                let p = s.vertices[v];
+                tree.nearest_one::<kiddo::SquaredEuclidean>(&[p.x, p.y, p.z])
+                    .distance
+                    .sqrt()
+            })
+            .collect();
+        gaps.sort_by(f64::total_cmp);
+    }
+    let wall_gap_cm = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
+    let pts: Vec<Point3<f64>> = fold.iter().map(|&v| s.vertices[v as usize]).collect();
+    let (c, mut n) = plane_fit(&pts);
+    if (s.centroid() - c).dot(&n) > 0.0 {
+        n = -n;
+    }
+    let (deepest, tip) = fold
+        .iter()
+        .map(|&v| ((s.vertices[v as usize] - c).dot(&n), v))
+        .fold(
+            (f64::INFINITY, fold[0]),
+            |a, b| if b.0 < a.0 { b } else { a },
+        );
+    let tip = fold
+        .iter()
+        .copied()
+        .max_by(|&a, &b| {
+            (s.vertices[a as usize] - c)
+                .dot(&n)
+                .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
+        })
+        .unwrap_or(tip);
+    let spread = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+    let clearance = (0.5 * s.mean_edge_length()).max(wall_gap_cm);
+    let faces_before = s.triangles.len();
+    plane_cut(
+        s,
+        c + n * (deepest - clearance),
+        n,
+        1.5 * spread,
+        tip,
+        "far (double-walled)",
+    )?;
+    // two nested tubes now: keep the one holding the kept rim
+    let em = EdgeMap::build(&s.triangles);
+    let (comp, _) = face_components(&em, s.triangles.len());
+    let rim: std::collections::HashSet<u32> = keep.iter().copied().collect();
+    let label = (0..s.triangles.len())
+        .find(|&f| s.triangles[f].iter().any(|v| rim.contains(v)))
+        .map(|f| comp[f])
+        .ok_or_else(|| fail("the cut across the fold removed the kept rim"))?;
+    let keep_face: Vec<bool> = comp.iter().map(|&c| c == label).collect();
+    let kept = keep_face.iter().filter(|&&k| k).count();
+    if drop.iter().any(|v| {
+        s.triangles
+            .iter()
+            .zip(&keep_face)
+            .any(|(t, &k)| k && t.contains(v))
+    }) {
+        return Err(fail(
+            "the cut across the fold did not separate the two walls (they are joined elsewhere too)",
+        ));
+    }
+    s.retain_faces(&keep_face);
+    Ok(DoubleWall {
+        kept: String::new(),
+        rim_gap_cm: 0.0,
+        wall_gap_cm,
+        faces_dropped: faces_before - kept,
     })
 }
 
@@ -627,6 +827,10 @@ fn flat_caps(s: &Surface, radius: f64) -> Vec<Vec<usize>> {
 /// Split the faces near the axis that cross the plane (point `o`, normal
 /// `n`), then remove the part on the tip's side. Vertex indices of the
 /// remaining surface are kept (removed vertices become unused).
+/// A plane cut closer than this fraction of an edge's length to one of its
+/// ends moves that end onto the plane instead.
+const SNAP: f64 = 0.15;
+
 fn plane_cut(
     s: &mut Surface,
     o: Point3<f64>,
@@ -640,10 +844,36 @@ fn plane_cut(
         let d = p - o;
         (d - n * d.dot(&n)).norm() < region
     };
-    // snap vertices very close to the plane onto it
+    // Snap vertices close to the plane onto it: very close ones, and those
+    // where the plane would cut an edge within SNAP of its length from
+    // them (that cut would leave a sliver of a triangle beside the ring).
     let mut d: Vec<f64> = s.vertices.iter().map(|p| (p - o).dot(&n)).collect();
+    let mut snap: Vec<bool> = d.iter().map(|dv| dv.abs() < eps).collect();
+    for t in &s.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+            let (da, db) = (d[a], d[b]);
+            if da * db < 0.0 {
+                let tpar = da / (da - db);
+                if tpar < SNAP {
+                    snap[a] = true;
+                } else if tpar > 1.0 - SNAP {
+                    snap[b] = true;
+                }
+            }
+        }
+    }
+    // boundary vertices stay: one moved onto the plane would pinch the
+    // new ring to an old boundary
+    for lp in boundary_loops(&s.triangles) {
+        for v in lp {
+            if d[v as usize].abs() >= eps {
+                snap[v as usize] = false;
+            }
+        }
+    }
     for (v, dv) in d.iter_mut().enumerate() {
-        if dv.abs() < eps && in_region(&s.vertices[v]) {
+        if snap[v] && in_region(&s.vertices[v]) {
             s.vertices[v] -= n * *dv;
             *dv = 0.0;
         }
@@ -790,8 +1020,112 @@ fn plane_cut(
             end,
             why: "the cut left no closed ring".into(),
         })?;
+    let ring = merge_short_ring_edges(s, ring);
     Ok((ring, added))
 }
+
+/// Merge the ends of ring edges much shorter than the ring's median edge
+/// (a cut through a cluster of short edges leaves them): the pair becomes
+/// one vertex at their midpoint, still on the plane, and the one face on
+/// that edge goes. An edge is kept when merging would pinch the surface
+/// (its ends share another neighbour) or flip a face.
+fn merge_short_ring_edges(s: &mut Surface, mut ring: Vec<u32>) -> Vec<u32> {
+    let len =
+        |s: &Surface, a: u32, b: u32| (s.vertices[a as usize] - s.vertices[b as usize]).norm();
+    let mut lens: Vec<f64> = (0..ring.len())
+        .map(|i| len(s, ring[i], ring[(i + 1) % ring.len()]))
+        .collect();
+    lens.sort_by(f64::total_cmp);
+    let Some(&median) = lens.get(lens.len() / 2) else {
+        return ring;
+    };
+    let min_len = SHORT_RING_EDGE * median;
+    let mut faces_of: Vec<Vec<usize>> = vec![Vec::new(); s.vertices.len()];
+    for (f, t) in s.triangles.iter().enumerate() {
+        for &v in t {
+            faces_of[v as usize].push(f);
+        }
+    }
+    let mut dead = vec![false; s.triangles.len()];
+    let mut i = 0;
+    while i < ring.len() && ring.len() > 3 {
+        let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
+        if len(s, a, b) >= min_len {
+            i += 1;
+            continue;
+        }
+        let live = |v: u32, dead: &[bool]| -> Vec<usize> {
+            faces_of[v as usize]
+                .iter()
+                .copied()
+                .filter(|&f| !dead[f])
+                .collect()
+        };
+        let (fa, fb) = (live(a, &dead), live(b, &dead));
+        let shared: Vec<usize> = fa.iter().copied().filter(|f| fb.contains(f)).collect();
+        let nbrs = |fs: &[usize], v: u32| -> Vec<u32> {
+            let mut n: Vec<u32> = fs
+                .iter()
+                .flat_map(|&f| s.triangles[f])
+                .filter(|&u| u != v)
+                .collect();
+            n.sort_unstable();
+            n.dedup();
+            n
+        };
+        let (na, nbv) = (nbrs(&fa, a), nbrs(&fb, b));
+        let common = na.iter().filter(|u| **u != b && nbv.contains(u)).count();
+        let mid = nalgebra::center(&s.vertices[a as usize], &s.vertices[b as usize]);
+        let flips = fa
+            .iter()
+            .chain(&fb)
+            .filter(|f| !shared.contains(f))
+            .any(|&f| {
+                let t = s.triangles[f];
+                let before = s.face_normal_scaled(f);
+                let p: Vec<Point3<f64>> = t
+                    .iter()
+                    .map(|&v| {
+                        if v == a || v == b {
+                            mid
+                        } else {
+                            s.vertices[v as usize]
+                        }
+                    })
+                    .collect();
+                let after = (p[1] - p[0]).cross(&(p[2] - p[0]));
+                after.dot(&before) <= 0.0
+            });
+        if shared.len() != 1 || common != 1 || flips {
+            i += 1;
+            continue;
+        }
+        s.vertices[a as usize] = mid;
+        dead[shared[0]] = true;
+        for &f in &fb {
+            if !dead[f] {
+                for v in s.triangles[f].iter_mut() {
+                    if *v == b {
+                        *v = a;
+                    }
+                }
+                faces_of[a as usize].push(f);
+            }
+        }
+        ring.remove((i + 1) % ring.len());
+        if (i + 1) > ring.len() {
+            i = ring.len().saturating_sub(1);
+        }
+    }
+    if dead.iter().any(|&d| d) {
+        let keep: Vec<bool> = dead.iter().map(|d| !d).collect();
+        s.retain_faces(&keep);
+    }
+    ring
+}
+
+/// Ring edges shorter than this fraction of the ring's median are merged.
+const SHORT_RING_EDGE: f64 = 0.25;
 
 /// Remove unused vertices; returns old → new index map.
 fn compact(s: &mut Surface) -> Vec<u32> {
@@ -1034,5 +1368,95 @@ mod tests {
         );
         let r = open(&mut sheet, &OpenParams::default());
         assert!(matches!(r, Err(OpenError::NoTubeEnds { .. })), "{r:?}");
+    }
+
+    /// A double-walled tube as a surface of revolution about z: an inner
+    /// wall of radius `r1` from z = 0 to `len`, a half-torus fold at the far
+    /// end, and an outer wall of radius `r2` back to z = 0. Both rims lie
+    /// at z = 0; the normals point out of the wall material.
+    fn folded_tube(r1: f64, r2: f64, len: f64) -> Surface {
+        let mut profile: Vec<(f64, f64)> = Vec::new();
+        let h = 0.1;
+        let n_len = (len / h).round() as usize;
+        for i in 0..n_len {
+            profile.push((r1, len * i as f64 / n_len as f64));
+        }
+        let (rc, a) = (0.5 * (r1 + r2), 0.5 * (r2 - r1));
+        let n_fold = 8;
+        for i in 0..=n_fold {
+            let phi = PI * i as f64 / n_fold as f64;
+            profile.push((rc - a * phi.cos(), len + a * phi.sin()));
+        }
+        for i in (0..n_len).rev() {
+            profile.push((r2, len * i as f64 / n_len as f64));
+        }
+        let m = 48;
+        let mut vertices = Vec::new();
+        for &(r, z) in &profile {
+            for j in 0..m {
+                let t = 2.0 * PI * j as f64 / m as f64;
+                vertices.push(Point3::new(r * t.cos(), r * t.sin(), z));
+            }
+        }
+        let mut triangles = Vec::new();
+        for i in 0..profile.len() - 1 {
+            for j in 0..m {
+                let a = (i * m + j) as u32;
+                let b = (i * m + (j + 1) % m) as u32;
+                let c = a + m as u32;
+                let d = b + m as u32;
+                // inner wall faces the axis, outer wall faces away: the
+                // material lies between them
+                triangles.push([a, c, b]);
+                triangles.push([b, c, d]);
+            }
+        }
+        Surface::new(vertices, triangles)
+    }
+
+    #[test]
+    fn double_walled_tube_keeps_the_chosen_wall_cut_square_across_the_fold() {
+        let (r1, r2, len) = (1.0, 1.2, 10.0);
+        for (policy, radius) in [(DoubleWallPolicy::Inner, r1), (DoubleWallPolicy::Outer, r2)] {
+            let mut s = folded_tube(r1, r2, len);
+            let p = OpenParams {
+                double_wall: policy,
+                proximal: Proximal::Min(2),
+                ..Default::default()
+            };
+            let r = open(&mut s, &p).unwrap();
+            check_open(&s, &r);
+            let dw = r.double_wall.as_ref().unwrap();
+            assert!((dw.wall_gap_cm - (r2 - r1)).abs() < 0.02, "{dw:?}");
+            assert!(dw.rim_gap_cm < 1e-9, "{dw:?}");
+            // every vertex left is on the kept wall
+            for q in &s.vertices {
+                let rho = (q.x * q.x + q.y * q.y).sqrt();
+                assert!(
+                    (rho - radius).abs() < 1e-6 * radius + 2e-3,
+                    "{policy:?} {q:?}"
+                );
+            }
+            // inlet = the rim at z = 0, outlet = the cut across the fold
+            assert!(r.inlet.centre[2].abs() < 1e-9);
+            assert_eq!(r.inlet.kind, "opening");
+            assert_eq!(r.outlet.kind, "fold");
+            assert!(r.inlet.normal[2] < -0.999);
+            assert!(r.outlet.normal[2] > 0.999, "{:?}", r.outlet);
+            let z = r.outlet.centre[2];
+            assert!(z < len && z > len - 2.0 * radius, "outlet at z = {z}");
+            for e in [&r.inlet, &r.outlet] {
+                assert!((e.radius - radius).abs() < 0.01 * radius, "{e:?}");
+            }
+        }
+        let mut s = folded_tube(r1, r2, len);
+        let p = OpenParams {
+            double_wall: DoubleWallPolicy::Refuse,
+            ..Default::default()
+        };
+        assert!(matches!(
+            open(&mut s, &p),
+            Err(OpenError::DoubleWalled { .. })
+        ));
     }
 }

@@ -72,6 +72,9 @@ impl Default for ThickenParams {
 pub struct ThickenReport {
     pub target_thickness_cm: f64,
     pub min_thickness_cm: f64,
+    /// Where the wall is thinnest (a lumen vertex).
+    #[serde(default)]
+    pub thinnest_at: [f64; 3],
     pub max_thickness_cm: f64,
     pub mean_thickness_cm: f64,
     /// Vertices whose offset was limited below the target.
@@ -249,6 +252,10 @@ pub fn thicken(
     // it folds the surface over.
     // (largest converging curvature at each vertex, then averaged over the
     // neighbours so that noise does not masquerade as a tight bend)
+    // (edges much shorter than the mesh's own, as a cut leaves beside a
+    // ring, count as if of a quarter of the mean length: curvature is
+    // measured at the mesh's scale, not a sliver's)
+    let h2 = (0.25 * s.mean_edge_length()).powi(2);
     let convergence = |sign: f64| -> Vec<f64> {
         let mut k: Vec<f64> = (0..nv)
             .map(|v| {
@@ -257,7 +264,7 @@ pub fn thicken(
                     .map(|&u| {
                         let e = s.vertices[u as usize] - s.vertices[v];
                         let dn = (normals[u as usize] - normals[v]) * sign;
-                        (-e.dot(&dn) / e.norm_squared()).max(0.0)
+                        (-e.dot(&dn) / e.norm_squared().max(h2)).max(0.0)
                     })
                     .fold(0.0, f64::max)
             })
@@ -467,6 +474,13 @@ pub fn thicken(
     let report = ThickenReport {
         target_thickness_cm: p.thickness,
         min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
+        thinnest_at: {
+            let v = (0..nv)
+                .min_by(|&a, &b| thick[a].total_cmp(&thick[b]))
+                .unwrap_or(0);
+            let q = s.vertices.get(v).copied().unwrap_or_else(Point3::origin);
+            [q.x, q.y, q.z]
+        },
         max_thickness_cm: thick.iter().copied().fold(0.0, f64::max),
         mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
         limited_vertices: limited,

@@ -6,7 +6,7 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
-use stages::open::{self, OpenError, OpenParams, Proximal};
+use stages::open::{self, DoubleWallPolicy, OpenError, OpenParams, Proximal};
 
 pub struct Open;
 
@@ -54,7 +54,14 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
             cut_planes.push(([nums[0], nums[1], nums[2]], [nums[3], nums[4], nums[5]]));
         }
     }
+    let dw = p.str("open.double_wall")?;
+    let double_wall = DoubleWallPolicy::parse(dw).ok_or_else(|| {
+        Error::input(format!(
+            "`open.double_wall` = `{dw}`: use inner (keep the lumen wall), outer (keep the serosal wall) or refuse"
+        ))
+    })?;
     Ok(OpenParams {
+        double_wall,
         proximal,
         cut_depth: p.f64("open.cut_depth")?,
         opening_fraction: p.f64("open.opening_fraction")?,
@@ -67,7 +74,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -103,15 +110,21 @@ impl Stage for Open {
                 match e.kind.as_str() {
                     "cap" => "cut open",
                     "squared" => "ragged, squared off",
+                    "fold" => "cut across the fold of the double wall",
                     _ => "open",
                 },
                 e.centre[0], e.centre[1], e.centre[2], e.radius, e.normal[0], e.normal[1], e.normal[2]
             )
         };
-        let notes = vec![
-            describe("inlet", &rep.inlet),
-            describe("outlet", &rep.outlet),
-        ];
+        let mut notes = Vec::new();
+        if let Some(dw) = &rep.double_wall {
+            notes.push(format!(
+                "warning: the surface is double-walled (two rims {:.2} cm apart, walls {:.2} cm apart, joined at the far end); kept the {} wall and dropped {} faces of the other — the wall is rebuilt by thicken at thicken.thickness (set it to {:.2} to match the segmentation)",
+                dw.rim_gap_cm, dw.wall_gap_cm, dw.kept, dw.faces_dropped, dw.wall_gap_cm
+            ));
+        }
+        notes.push(describe("inlet", &rep.inlet));
+        notes.push(describe("outlet", &rep.outlet));
         Ok(StageOutput { report, notes })
     }
 }

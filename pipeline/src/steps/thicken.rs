@@ -36,7 +36,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "offset the tube by the wall thickness into a closed wall solid"
@@ -84,8 +84,8 @@ impl Stage for Thicken {
         )];
         if rep.limited_vertices > 0 {
             notes.push(format!(
-                "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm)",
-                rep.limited_vertices, rep.min_thickness_cm
+                "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm near ({:.2}, {:.2}, {:.2}) cm)",
+                rep.limited_vertices, rep.min_thickness_cm, rep.thinnest_at[0], rep.thinnest_at[1], rep.thinnest_at[2]
             ));
         }
         Ok(StageOutput { report, notes })
