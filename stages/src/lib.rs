@@ -6,6 +6,7 @@
 //! files live: every function takes data and parameters and returns data and
 //! a report, or a typed error carrying the evidence.
 
+pub mod fem;
 pub mod ingest;
 pub mod intersect;
 pub mod io;

@@ -19,6 +19,42 @@ pub struct TetMesh {
     pub physical: Vec<(u32, u32, String)>,
 }
 
+impl TetMesh {
+    /// Every node on a boundary face, sorted.
+    pub fn boundary_nodes(&self) -> Vec<u32> {
+        let mut v: Vec<u32> = self.faces.iter().flatten().copied().collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+
+    /// The tag of the physical surface called `name`.
+    pub fn surface_tag(&self, name: &str) -> Option<u32> {
+        self.physical
+            .iter()
+            .find(|(d, _, n)| *d == 2 && n == name)
+            .map(|&(_, t, _)| t)
+    }
+
+    /// Nodes of the faces in physical surface `name`, sorted (empty when
+    /// there is no such group).
+    pub fn group_nodes(&self, name: &str) -> Vec<u32> {
+        let Some(tag) = self.surface_tag(name) else {
+            return Vec::new();
+        };
+        let mut v: Vec<u32> = self
+            .faces
+            .iter()
+            .zip(&self.face_tags)
+            .filter(|(_, t)| t.contains(&tag))
+            .flat_map(|(f, _)| f.iter().copied())
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    }
+}
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MshError {
     #[error("line {line}: {msg}")]

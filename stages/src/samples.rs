@@ -665,3 +665,137 @@ mod tests {
         ));
     }
 }
+
+/// A structured tetrahedral mesh of a straight thick-walled cylinder
+/// about the z axis: inner radius `ri`, outer `ro`, length `len`, with
+/// `nr` × `nt` × `nz` cells in (r, θ, z), each hexahedron split into six
+/// tetrahedra (Kuhn), so the mesh is conforming, also across θ = 0. Tagged
+/// like the volume stage's output: volume `wall` (1), surfaces `lumen`
+/// (2, r = ri), `serosa` (3, r = ro), `inlet` (4, z = 0), `outlet` (5,
+/// z = len). For analytic tests and benchmarks that need no gmsh.
+pub fn annulus_tets(
+    ri: f64,
+    ro: f64,
+    len: f64,
+    nr: usize,
+    nt: usize,
+    nz: usize,
+) -> crate::msh::TetMesh {
+    let (nr, nt, nz) = (nr.max(1), nt.max(3), nz.max(1));
+    let id = |i: usize, j: usize, k: usize| ((k * nt + j % nt) * (nr + 1) + i) as u32;
+    let mut vertices = Vec::with_capacity((nr + 1) * nt * (nz + 1));
+    for k in 0..=nz {
+        for j in 0..nt {
+            for i in 0..=nr {
+                let r = ri + (ro - ri) * i as f64 / nr as f64;
+                let t = 2.0 * PI * j as f64 / nt as f64;
+                vertices.push(Point3::new(
+                    r * t.cos(),
+                    r * t.sin(),
+                    len * k as f64 / nz as f64,
+                ));
+            }
+        }
+    }
+    let vol = |p: &[u32; 4]| {
+        let q = p.map(|v| vertices[v as usize]);
+        (q[1] - q[0]).cross(&(q[2] - q[0])).dot(&(q[3] - q[0]))
+    };
+    let mut tets = Vec::with_capacity(6 * nr * nt * nz);
+    const PATHS: [[usize; 3]; 6] = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
+    for k in 0..nz {
+        for j in 0..nt {
+            for i in 0..nr {
+                let corner = |b: [usize; 3]| id(i + b[0], j + b[1], k + b[2]);
+                for path in PATHS {
+                    let mut b = [0usize; 3];
+                    let mut t = [corner(b), 0, 0, 0];
+                    for (s, &axis) in path.iter().enumerate() {
+                        b[axis] = 1;
+                        t[s + 1] = corner(b);
+                    }
+                    if vol(&t) < 0.0 {
+                        t.swap(2, 3);
+                    }
+                    tets.push(t);
+                }
+            }
+        }
+    }
+    let mut faces = Vec::new();
+    let mut face_tags = Vec::new();
+    let mut quad = |a: u32, b: u32, c: u32, d: u32, outward: Vector3<f64>, tag: u32| {
+        // split along a–c (the diagonal the Kuhn tets use)
+        for mut f in [[a, b, c], [a, c, d]] {
+            let q = f.map(|v| vertices[v as usize]);
+            if (q[1] - q[0]).cross(&(q[2] - q[0])).dot(&outward) < 0.0 {
+                f.swap(1, 2);
+            }
+            faces.push(f);
+            face_tags.push(vec![tag]);
+        }
+    };
+    for k in 0..nz {
+        for j in 0..nt {
+            let t = 2.0 * PI * (j as f64 + 0.5) / nt as f64;
+            let er = Vector3::new(t.cos(), t.sin(), 0.0);
+            quad(
+                id(0, j, k),
+                id(0, j + 1, k),
+                id(0, j + 1, k + 1),
+                id(0, j, k + 1),
+                -er,
+                2,
+            );
+            quad(
+                id(nr, j, k),
+                id(nr, j + 1, k),
+                id(nr, j + 1, k + 1),
+                id(nr, j, k + 1),
+                er,
+                3,
+            );
+        }
+    }
+    for j in 0..nt {
+        for i in 0..nr {
+            quad(
+                id(i, j, 0),
+                id(i + 1, j, 0),
+                id(i + 1, j + 1, 0),
+                id(i, j + 1, 0),
+                -Vector3::z(),
+                4,
+            );
+            quad(
+                id(i, j, nz),
+                id(i + 1, j, nz),
+                id(i + 1, j + 1, nz),
+                id(i, j + 1, nz),
+                Vector3::z(),
+                5,
+            );
+        }
+    }
+    crate::msh::TetMesh {
+        tet_tag: vec![1; tets.len()],
+        vertices,
+        tets,
+        faces,
+        face_tags,
+        physical: vec![
+            (3, 1, "wall".into()),
+            (2, 2, "lumen".into()),
+            (2, 3, "serosa".into()),
+            (2, 4, "inlet".into()),
+            (2, 5, "outlet".into()),
+        ],
+    }
+}

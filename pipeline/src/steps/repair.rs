@@ -31,7 +31,7 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        3
+        4
     }
     fn describe(&self) -> &'static str {
         "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"
@@ -78,6 +78,18 @@ impl Stage for Repair {
                 rep.self_intersections,
                 if rep.self_intersections >= 1000 { "+" } else { "" },
                 at[0], at[1], at[2]
+            ));
+        }
+        if rep.local_folds_untangled > 0 {
+            notes.push(format!(
+                "smoothed out {} crossings of the surface with itself that were local folds",
+                rep.local_folds_untangled
+            ));
+        }
+        if let Some(at) = rep.fin_at {
+            notes.push(format!(
+                "warning: at {} edges the surface turns back on itself by more than 125° (fins or crumples), the first near ({:.2}, {:.2}, {:.2}) cm; a wall offset from there may fold",
+                rep.fin_edges, at[0], at[1], at[2]
             ));
         }
         for l in rep.loops.iter().filter(|l| l.kind == "left-open") {

@@ -28,7 +28,9 @@ pub use weld::weld_map;
 
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
+use crate::topology::VertexNeighbours;
 use crate::topology::{boundary_loops, face_components, EdgeMap};
+use nalgebra::{Point3, Vector3};
 use serde::Serialize;
 use std::f64::consts::PI;
 
@@ -145,6 +147,16 @@ pub struct RepairReport {
     /// Pairs of triangles that cross each other (counted up to 1000): the
     /// surface passes through itself there, and no wall can be built on it.
     pub self_intersections: usize,
+    /// Crossing pairs that were local folds (the two triangles a few edges
+    /// apart) and were smoothed out.
+    pub local_folds_untangled: usize,
+    /// Edges where the surface turns back on itself (> 125°: faces almost
+    /// back to back, a fin or a crumple); offsetting a wall from them folds
+    /// it. Smoothing them away moved crumples into crossings on the real
+    /// colon, so they are only counted.
+    pub fin_edges: usize,
+    /// Where the first fin edge is, cm.
+    pub fin_at: Option<[f64; 3]>,
     /// Where the first one is, cm.
     pub self_intersection_at: Option<[f64; 3]>,
     pub signed_volume_cm3: f64,
@@ -403,7 +415,13 @@ pub fn repair_with_progress(
     r.watertight = r.boundary_edges == 0 && em.non_manifold_edge_count() == 0;
     r.signed_volume_cm3 = closed_signed_volume(s, &boundary_loops(&s.triangles));
     progress.step("self-intersections", 0, 1);
-    let crossings = crate::intersect::self_intersections(s, 1000);
+    let (crossings, untangled, fins) = untangle(s);
+    r.local_folds_untangled = untangled;
+    r.fin_edges = fins.len();
+    r.fin_at = fins.first().map(|e| {
+        let p = s.vertices[e[0] as usize];
+        [p.x, p.y, p.z]
+    });
     r.self_intersections = crossings.len();
     r.self_intersection_at = crossings.first().map(|&(f, _)| {
         let p = s.triangle_points(f)[0];
@@ -411,6 +429,130 @@ pub fn repair_with_progress(
     });
     Ok(r)
 }
+
+/// Smooth out local folds: a pair of crossing triangles within
+/// FOLD_HOPS edges of each other is a crumple of the surface, not two
+/// parts passing through each other; the vertices around it are moved to
+/// their neighbours' average until it is gone (a few rounds at most; the
+/// boundary stays). Returns the crossings left, the number of crossings
+/// untangled and the number of fin edges (faces almost back to back) left.
+fn untangle(s: &mut Surface) -> (Vec<(usize, usize)>, usize, Vec<[u32; 2]>) {
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let mut fixed = vec![false; s.vertices.len()];
+    for lp in boundary_loops(&s.triangles) {
+        for v in lp {
+            fixed[v as usize] = true;
+        }
+    }
+    let first = crate::intersect::self_intersections(s, 1000);
+    let mut crossings = first.clone();
+    for round in 0..UNTANGLE_ROUNDS {
+        let local: Vec<(usize, usize)> = crossings
+            .iter()
+            .copied()
+            .filter(|&(f, g)| hops_within(&nb, &s.triangles[f], &s.triangles[g], FOLD_HOPS))
+            .collect();
+        if local.is_empty() {
+            break;
+        }
+        // the region: two rings around each pair, growing each round
+        let mut region: Vec<u32> = local
+            .iter()
+            .flat_map(|&(f, g)| s.triangles[f].into_iter().chain(s.triangles[g]))
+            .collect();
+        let mut inside = vec![false; s.vertices.len()];
+        for &v in &region {
+            inside[v as usize] = true;
+        }
+        for _ in 0..2 + round {
+            let mut next = Vec::new();
+            for &v in &region {
+                for &u in nb.of(v as usize) {
+                    if !inside[u as usize] {
+                        inside[u as usize] = true;
+                        next.push(u);
+                    }
+                }
+            }
+            region.extend(next);
+        }
+        // Taubin steps (λ, μ) over the region only: irons the fold out
+        // without shrinking the tube there
+        for _ in 0..20 {
+            for step in [0.6, -0.63] {
+                let moved: Vec<(u32, Point3<f64>)> = region
+                    .iter()
+                    .filter(|&&v| !fixed[v as usize] && !nb.of(v as usize).is_empty())
+                    .map(|&v| {
+                        let ns = nb.of(v as usize);
+                        let mean = ns
+                            .iter()
+                            .fold(Vector3::zeros(), |a, &u| a + s.vertices[u as usize].coords)
+                            / ns.len() as f64;
+                        let p = s.vertices[v as usize];
+                        (v, p + (mean - p.coords) * step)
+                    })
+                    .collect();
+                for (v, p) in moved {
+                    s.vertices[v as usize] = p;
+                }
+            }
+        }
+        crossings = crate::intersect::self_intersections(s, 1000);
+    }
+    let untangled = first.len().saturating_sub(crossings.len());
+    let fins = fin_edges(s);
+    (crossings, untangled, fins)
+}
+
+/// Edges where the surface turns back on itself by more than FIN_DEG
+/// (the two faces almost back to back): a fin or a crumple that no wall
+/// can be offset from. The rims of flat caps turn by 90–115°.
+fn fin_edges(s: &Surface) -> Vec<[u32; 2]> {
+    let em = EdgeMap::build(&s.triangles);
+    let cos_fin = FIN_DEG.to_radians().cos();
+    (0..em.len())
+        .filter(|&e| {
+            let h = em.half_edges(e);
+            h.len() == 2 && {
+                let a = s.face_normal_scaled((h[0] / 3) as usize);
+                let b = s.face_normal_scaled((h[1] / 3) as usize);
+                a.norm() > 0.0 && b.norm() > 0.0 && a.normalize().dot(&b.normalize()) < cos_fin
+            }
+        })
+        .map(|e| em.edges[e])
+        .collect()
+}
+
+/// Turning angle between neighbouring faces above which an edge is a fin.
+const FIN_DEG: f64 = 125.0;
+
+/// Whether some vertex of `b` is within `max` edges of a vertex of `a`.
+fn hops_within(nb: &VertexNeighbours, a: &[u32; 3], b: &[u32; 3], max: usize) -> bool {
+    let mut seen: Vec<u32> = a.to_vec();
+    let mut frontier = seen.clone();
+    for _ in 0..=max {
+        if frontier.iter().any(|v| b.contains(v)) {
+            return true;
+        }
+        let mut next = Vec::new();
+        for &v in &frontier {
+            for &u in nb.of(v as usize) {
+                if !seen.contains(&u) {
+                    seen.push(u);
+                    next.push(u);
+                }
+            }
+        }
+        frontier = next;
+    }
+    false
+}
+
+/// Crossing triangles at most this many edges apart are a local fold.
+const FOLD_HOPS: usize = 4;
+/// Smoothing rounds against local folds.
+const UNTANGLE_ROUNDS: usize = 4;
 
 fn resolve(map: &[u32], mut v: u32) -> u32 {
     while map[v as usize] != v {
@@ -621,6 +763,51 @@ mod tests {
         .unwrap();
         assert!(rep.self_intersections > 0, "{rep:?}");
         assert!(rep.self_intersection_at.is_some());
+        assert_eq!(rep.local_folds_untangled, 0, "{rep:?}");
+    }
+
+    #[test]
+    fn a_local_fold_is_smoothed_out() {
+        let p = SampleParams {
+            capped: false,
+            length: 8.0,
+            edge: 0.5,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        // drag one wall vertex past its neighbour along the tube and a little
+        // outwards: its faces fold over the neighbour's
+        let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+        let v = s
+            .vertices
+            .iter()
+            .position(|q| (q.x - 4.0).abs() < 0.3 && q.z > 2.4)
+            .unwrap();
+        let u = *nb
+            .of(v)
+            .iter()
+            .max_by(|&&a, &&b| {
+                (s.vertices[a as usize].x - s.vertices[v].x)
+                    .total_cmp(&(s.vertices[b as usize].x - s.vertices[v].x))
+            })
+            .unwrap();
+        let (pv, pu) = (s.vertices[v], s.vertices[u as usize]);
+        s.vertices[v] = pu + (pu - pv) * 1.5 + Vector3::new(0.0, 0.0, 0.05);
+        assert!(!crate::intersect::self_intersections(&s, 100).is_empty());
+        let rep = repair(
+            &mut s,
+            &RepairParams {
+                smooth_iterations: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(rep.local_folds_untangled > 0, "{rep:?}");
+        assert_eq!(rep.self_intersections, 0, "{rep:?}");
+        assert!(crate::intersect::self_intersections(&s, 100).is_empty());
+        // the fold is gone, the tube is not: the vertex is back on the wall
+        let r = (s.vertices[v].y.powi(2) + s.vertices[v].z.powi(2)).sqrt();
+        assert!((r - p.radius).abs() < 0.03 * p.radius, "r = {r}");
     }
 
     #[test]
