@@ -2,6 +2,7 @@
 //! of a raw surface, used to infer units and to tell holes from tube ends.
 
 use crate::mesh::Surface;
+use nalgebra::Vector3;
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
 use parry3d_f64::shape::TriMesh;
@@ -197,4 +198,39 @@ mod tests {
         );
         assert_eq!(estimate_tube_radius(&s, 100), None);
     }
+}
+
+/// A direction that sees every one of the unit normals `faces` with a
+/// cosine of at least `min_cos`, found by turning `start` towards the
+/// face it sees worst (kept normal to `keep_normal_to` when given), and
+/// the worst cosine reached. A vertex whose faces are almost back to back
+/// (a fin) has none: the cosine stays low.
+pub fn visible_direction(
+    start: Vector3<f64>,
+    faces: &[Vector3<f64>],
+    min_cos: f64,
+    keep_normal_to: Option<Vector3<f64>>,
+) -> (Vector3<f64>, f64) {
+    let worst = |n: &Vector3<f64>| -> (f64, Vector3<f64>) {
+        faces
+            .iter()
+            .map(|f| (f.dot(n), *f))
+            .fold((2.0, *n), |a, b| if b.0 < a.0 { b } else { a })
+    };
+    let mut n = start;
+    for _ in 0..100 {
+        let (m, f) = worst(&n);
+        if m >= min_cos {
+            break;
+        }
+        let mut next = n + (f - n * m) * 0.3;
+        if let Some(axis) = keep_normal_to {
+            next -= axis * next.dot(&axis);
+        }
+        if next.norm() == 0.0 {
+            break;
+        }
+        n = next.normalize();
+    }
+    (n, worst(&n).0)
 }

@@ -395,6 +395,35 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         // vertex ids of earlier rings are unchanged: cut_cap keeps indices
         ends.push(ring_end(s, &ring, "cap"));
     }
+    // An end ring whose neighbouring wall faces lie almost in its plane (a
+    // flange: the cut ran along the wall) cannot take an end face there;
+    // cut again a little further in, past those faces.
+    for (i, e) in ends.iter_mut().enumerate() {
+        for _ in 0..3 {
+            let c = Point3::from(e.centre);
+            let n = Vector3::from(e.normal);
+            let Some(depth) = flange_depth(s, &e.ring, c, n) else {
+                break;
+            };
+            let clearance = 0.5 * s.mean_edge_length();
+            let tip = e
+                .ring
+                .iter()
+                .copied()
+                .max_by(|&a, &b| {
+                    (s.vertices[a as usize] - c)
+                        .dot(&n)
+                        .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
+                })
+                .unwrap_or(e.ring[0]);
+            let name = if i == 0 { "first" } else { "second" };
+            let (ring, faces_added) =
+                plane_cut(s, c + n * (depth - clearance), n, 2.0 * e.radius, tip, name)?;
+            added += faces_added;
+            let kind = e.kind.clone();
+            *e = ring_end(s, &ring, &kind);
+        }
+    }
     // renumber vertices after removing the caps, keeping the rings valid
     let remap = compact(s);
     for e in &mut ends {
@@ -585,8 +614,23 @@ fn line_fit(points: &[Point3<f64>]) -> (Point3<f64>, Vector3<f64>) {
 fn ring_end(s: &Surface, ring: &[u32], kind: &str) -> TubeEnd {
     let pts: Vec<Point3<f64>> = ring.iter().map(|&v| s.vertices[v as usize]).collect();
     let (c, mut n) = plane_fit(&pts);
-    // the tube's body lies on the other side: compare with the centroid
-    if (s.centroid() - c).dot(&n) > 0.0 {
+    // the tube's body lies on the other side: the wall next to the ring
+    // tells which (the surface's centroid need not, on a bent tube)
+    let on_ring: std::collections::HashSet<u32> = ring.iter().copied().collect();
+    let mut side = 0.0;
+    for t in &s.triangles {
+        if t.iter().any(|v| on_ring.contains(v)) {
+            for &v in t {
+                if !on_ring.contains(&v) {
+                    side += (s.vertices[v as usize] - c).dot(&n);
+                }
+            }
+        }
+    }
+    if side == 0.0 {
+        side = (s.centroid() - c).dot(&n);
+    }
+    if side > 0.0 {
         n = -n;
     }
     let radius = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len().max(1) as f64;
@@ -827,6 +871,34 @@ fn flat_caps(s: &Surface, radius: f64) -> Vec<Vec<usize>> {
 /// Split the faces near the axis that cross the plane (point `o`, normal
 /// `n`), then remove the part on the tip's side. Vertex indices of the
 /// remaining surface are kept (removed vertices become unused).
+/// How deep (along `n` from `c`, negative = inside) the deepest vertex of
+/// a flange face reaches: a face on the ring whose normal is within
+/// FLANGE_DEG of the ring's axis. None when the ring has no flange.
+fn flange_depth(s: &Surface, ring: &[u32], c: Point3<f64>, n: Vector3<f64>) -> Option<f64> {
+    let on_ring: std::collections::HashSet<u32> = ring.iter().copied().collect();
+    let cos = FLANGE_DEG.to_radians().cos();
+    s.triangles
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| t.iter().any(|v| on_ring.contains(v)))
+        .filter(|(f, _)| {
+            let fn_ = s.face_normal_scaled(*f);
+            fn_.norm() > 0.0 && fn_.normalize().dot(&n).abs() > cos
+        })
+        .map(|(_, t)| {
+            t.iter()
+                .map(|&v| (s.vertices[v as usize] - c).dot(&n))
+                .fold(f64::INFINITY, f64::min)
+        })
+        // (a face lying in the plane itself is no flange to cut past)
+        .filter(|&d| d < -1e-9 * (1.0 + c.coords.norm()))
+        .reduce(f64::min)
+}
+
+/// Wall faces on an end ring tilted less than this from the ring's plane
+/// make a flange.
+const FLANGE_DEG: f64 = 35.0;
+
 /// A plane cut closer than this fraction of an edge's length to one of its
 /// ends moves that end onto the plane instead.
 const SNAP: f64 = 0.15;
@@ -859,6 +931,20 @@ fn plane_cut(
                     snap[a] = true;
                 } else if tpar > 1.0 - SNAP {
                     snap[b] = true;
+                }
+            }
+        }
+    }
+    // no face may end up lying in the plane: of three snapped corners, the
+    // farthest stays
+    for t in &s.triangles {
+        if t.iter().all(|&v| snap[v as usize]) {
+            if let Some(&far) = t
+                .iter()
+                .max_by(|&&a, &&b| d[a as usize].abs().total_cmp(&d[b as usize].abs()))
+            {
+                if d[far as usize].abs() >= eps {
+                    snap[far as usize] = false;
                 }
             }
         }
@@ -1020,6 +1106,24 @@ fn plane_cut(
             end,
             why: "the cut left no closed ring".into(),
         })?;
+    // Where the surface crosses the plane more than once near the axis (a
+    // fold reaching past it), the cut leaves small islands: close them flat.
+    // (small ones only: a cut across two nested walls leaves two rings)
+    let ring_length = crate::repair::loop_perimeter(s, &ring);
+    let islands: Vec<Vec<u32>> = boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|l| {
+            l.iter().all(|&v| on_plane[v as usize])
+                && !l.contains(&ring[0])
+                && crate::repair::loop_perimeter(s, l) < 0.5 * ring_length
+        })
+        .collect();
+    for lp in &islands {
+        let group = (0..s.triangles.len())
+            .find(|&f| s.triangles[f].contains(&lp[0]))
+            .map_or(0, |f| s.face_group[f]);
+        added += crate::repair::holes::fill_membrane(s, lp, group, true);
+    }
     let ring = merge_short_ring_edges(s, ring);
     Ok((ring, added))
 }

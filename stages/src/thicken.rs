@@ -18,6 +18,7 @@
 //! not share a vertex intersecting (parry's BVH and GJK).
 
 use crate::intersect::{first_self_intersection, self_intersections};
+use crate::measure::visible_direction;
 use crate::mesh::Surface;
 use crate::open::TubeEnd;
 use crate::topology::{EdgeMap, VertexNeighbours};
@@ -171,6 +172,11 @@ pub fn thicken(
             keep_in_plane(&mut normals[v], v);
         }
     }
+    // Each offset direction must see all its vertex's faces (positive dot
+    // with each face normal), or the faces' offsets turn over whatever
+    // the thickness: smoothing can leave a normal behind a face at a
+    // saddle or crease. Turn such normals towards the face they miss most.
+    let _invisible = make_visible(s, &mut normals, &ring_plane);
     // directions and amounts for lumen-side and serosa-side offsets
     let (out_amount, in_amount) = match p.direction {
         Direction::Outward => (p.thickness, 0.0),
@@ -221,8 +227,15 @@ pub fn thicken(
                 parry3d_f64::shape::FeatureId::Face(f) => Some(if f >= nt { f - nt } else { f }),
                 _ => None,
             };
-            let local =
-                face.is_some_and(|f| s.triangles[f as usize].iter().any(|x| near.contains(x)));
+            // a local face met head-on is the other side of a fin: it counts
+            // (parry turns the hit normal against the ray: use the face's own)
+            let facing = face.is_some_and(|f| {
+                let n = s.face_normal_scaled(f as usize);
+                n.norm() > 0.0
+                    && n.normalize().dot(&Vector3::new(dir.x, dir.y, dir.z)) < -FIN_FACING
+            });
+            let local = !facing
+                && face.is_some_and(|f| s.triangles[f as usize].iter().any(|x| near.contains(x)));
             travelled += t + eps;
             if !local {
                 return travelled;
@@ -498,6 +511,48 @@ pub fn thicken(
 
 /// Rings around a vertex whose faces do not count as "another part".
 const LOCAL_RINGS: usize = 2;
+
+/// Turn normals that are (nearly) behind one of their faces towards it
+/// until every face of the vertex is seen at VISIBLE or better; ring
+/// vertices stay in their plane. Returns the vertices where no direction
+/// was found (fins: faces almost back to back).
+fn make_visible(
+    s: &Surface,
+    normals: &mut [Vector3<f64>],
+    ring_plane: &[Option<Vector3<f64>>],
+) -> Vec<usize> {
+    let nv = normals.len();
+    let mut faces_of: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); nv];
+    for f in 0..s.triangles.len() {
+        let n = s.face_normal_scaled(f);
+        if n.norm() > 0.0 {
+            for &v in &s.triangles[f] {
+                faces_of[v as usize].push(n.normalize());
+            }
+        }
+    }
+    let mut invisible = Vec::new();
+    for v in 0..nv {
+        let fs = &faces_of[v];
+        if fs.is_empty() {
+            continue;
+        }
+        let (n, seen) = visible_direction(normals[v], fs, VISIBLE, ring_plane[v]);
+        if seen < 0.05 {
+            invisible.push(v);
+        }
+        normals[v] = n;
+    }
+    invisible
+}
+
+/// Offset directions see every face of their vertex at least this well
+/// (cosine).
+const VISIBLE: f64 = 0.2;
+
+/// A neighbouring face hit with −cos(angle to the ray) above this is the
+/// far side of a fin, not a local wrinkle.
+const FIN_FACING: f64 = 0.5;
 
 /// Offsets stay below this fraction of the focal distance.
 const FOCAL_FRACTION: f64 = 0.9;

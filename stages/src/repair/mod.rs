@@ -14,7 +14,7 @@
 //! 7. Taubin λ|μ smoothing with the boundary held fixed.
 
 mod faces;
-mod holes;
+pub mod holes;
 mod orient;
 mod remesh;
 mod smooth;
@@ -152,8 +152,10 @@ pub struct RepairReport {
     pub local_folds_untangled: usize,
     /// Edges where the surface turns back on itself (> 125°: faces almost
     /// back to back, a fin or a crumple); offsetting a wall from them folds
-    /// it. Smoothing them away moved crumples into crossings on the real
-    /// colon, so they are only counted.
+    /// it. (Cutting crumples out and filling them, or moving fin tips to
+    /// their neighbours' average, was tried: on the real colon the fills
+    /// crossed neighbouring folds, and on the dirty duodenum both flattened
+    /// the fold that joins its two walls.)
     pub fin_edges: usize,
     /// Where the first fin edge is, cm.
     pub fin_at: Option<[f64; 3]>,
@@ -407,6 +409,9 @@ pub fn repair_with_progress(
             progress,
         ));
     }
+    progress.step("self-intersections", 0, 1);
+    let (crossings, untangled, fins) = untangle(s);
+    r.local_folds_untangled = untangled;
     let em = EdgeMap::build(&s.triangles);
 
     r.output_vertices = s.vertices.len();
@@ -414,9 +419,6 @@ pub fn repair_with_progress(
     r.boundary_edges = em.boundary_edge_count();
     r.watertight = r.boundary_edges == 0 && em.non_manifold_edge_count() == 0;
     r.signed_volume_cm3 = closed_signed_volume(s, &boundary_loops(&s.triangles));
-    progress.step("self-intersections", 0, 1);
-    let (crossings, untangled, fins) = untangle(s);
-    r.local_folds_untangled = untangled;
     r.fin_edges = fins.len();
     r.fin_at = fins.first().map(|e| {
         let p = s.vertices[e[0] as usize];
