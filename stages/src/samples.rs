@@ -370,31 +370,11 @@ pub fn generate(p: &SampleParams) -> Result<Sample, SampleError> {
         tangents.push(t);
     }
     let t0 = tangents[0];
-    let seed = if t0.z.abs() < 0.9 {
-        Vector3::z()
-    } else {
-        Vector3::x()
-    };
-    let mut r = (seed - t0 * t0.dot(&seed)).normalize();
-    let mut frames = Vec::with_capacity(rings);
-    frames.push(r);
-    for i in 0..rings - 1 {
-        let v1 = centres[i + 1] - centres[i];
-        let c1 = v1.dot(&v1);
-        let rl = r - v1 * (2.0 / c1) * v1.dot(&r);
-        let tl = tangents[i] - v1 * (2.0 / c1) * v1.dot(&tangents[i]);
-        let v2 = tangents[i + 1] - tl;
-        let c2 = v2.dot(&v2);
-        r = if c2 > 1e-300 {
-            rl - v2 * (2.0 / c2) * v2.dot(&rl)
-        } else {
-            rl
-        };
-        // keep exactly orthogonal and unit
-        let t = tangents[i + 1];
-        r = (r - t * t.dot(&r)).normalize();
-        frames.push(r);
-    }
+    let frames = crate::curve::rotation_minimising_frames(
+        &centres,
+        &tangents,
+        crate::curve::any_normal(&t0),
+    );
 
     let mut vertices = Vec::with_capacity(rings * segments + 64);
     let mut triangles = Vec::with_capacity(2 * rings * segments);
@@ -798,4 +778,38 @@ pub fn annulus_tets(
             (2, 5, "outlet".into()),
         ],
     }
+}
+
+/// The structured wall mesh of [`annulus_tets`] swept along a sample's
+/// analytic centreline (rotation-minimising frame): a curved tube wall
+/// with known centreline, for tests without gmsh. `nz` cells along it.
+pub fn swept_annulus_tets(
+    cl: &Centreline,
+    ri: f64,
+    ro: f64,
+    nr: usize,
+    nt: usize,
+    nz: usize,
+) -> crate::msh::TetMesh {
+    let len = cl.length();
+    let mut m = annulus_tets(ri, ro, len, nr, nt, nz);
+    let nz = nz.max(1);
+    let (mut centres, mut tangents) = (Vec::new(), Vec::new());
+    for k in 0..=nz {
+        let (c, t) = cl.eval(len * k as f64 / nz as f64);
+        centres.push(c);
+        tangents.push(t);
+    }
+    let normals = crate::curve::rotation_minimising_frames(
+        &centres,
+        &tangents,
+        crate::curve::any_normal(&tangents[0]),
+    );
+    for p in m.vertices.iter_mut() {
+        let k = ((p.z / len) * nz as f64).round() as usize;
+        let (c, t, n) = (centres[k], tangents[k], normals[k]);
+        let b = t.cross(&n);
+        *p = c + n * p.x + b * p.y;
+    }
+    m
 }

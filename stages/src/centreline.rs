@@ -1,0 +1,671 @@
+//! centreline, coordinates and probes.
+//!
+//! - **centreline**: the longitudinal harmonic field ζ_z (0 on the inlet, 1
+//!   on the outlet, no flux elsewhere) is solved on the wall; its level
+//!   sets cut the lumen in cross-sections. Each section's centroid, moved
+//!   within the section's plane to the centre of the largest inscribed
+//!   sphere (gradient ascent of the distance to the lumen), is a
+//!   centreline point; the end rings' centres close it. The points are
+//!   smoothed (Taubin, ends fixed), resampled at uniform arc length, and
+//!   differentiated by local cubic fits for tangent, curvature and torsion;
+//!   a rotation-minimising frame (double reflection) is carried along from
+//!   a reference direction at the inlet.
+//! - **coordinates**: a node's s is the arc length of its own level set
+//!   (ζ_z → s through the sections), never a nearest-point projection, so
+//!   the limbs of a U-loop cannot swap; r and θ are measured in the plane
+//!   normal to the centreline at s, θ from the frame's normal. ζ_r (0 on
+//!   the lumen, 1 on the serosa) is solved alongside.
+//! - **probes**: manometry sensors on the lumen at given s and θ, where a
+//!   ray from the centreline in that direction meets the lumen.
+
+use crate::curve;
+use crate::fem::{solve_dirichlet, FemError, SolveStats, Solver, P1};
+use crate::msh::TetMesh;
+use nalgebra::{Point3, Vector3};
+use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::shape::TriMesh;
+use serde::Serialize;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum CentrelineError {
+    #[error("the mesh has no `{0}` boundary group")]
+    MissingGroup(&'static str),
+    #[error("solving for ζ failed: {0}")]
+    Solve(#[from] FemError),
+    #[error(
+        "the cross-section at ζ = {zeta:.3} has no lumen: the tube is not one passage from inlet to outlet"
+    )]
+    NoSection { zeta: f64 },
+    #[error("bad parameter `{name}`: {why}")]
+    BadParameter { name: &'static str, why: String },
+    #[error("probe {id} at s = {s:.2} cm is beyond the centreline's {length:.2} cm; use fewer probes, a smaller spacing or start")]
+    ProbeBeyondEnd { id: usize, s: f64, length: f64 },
+    #[error("probe {id} at s = {s:.2} cm: no lumen wall in direction θ = {theta:.2} rad")]
+    ProbeMissesWall { id: usize, s: f64, theta: f64 },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct CentrelineParams {
+    /// Spacing of the output points, cm.
+    pub spacing: f64,
+    /// Taubin passes over the section centres.
+    pub smoothing: usize,
+    /// Reference direction for θ = 0 at the inlet (projected normal to the
+    /// tangent there), carried along by the rotation-minimising frame.
+    pub theta_zero: [f64; 3],
+    pub solver: Solver,
+}
+
+impl Default for CentrelineParams {
+    fn default() -> Self {
+        CentrelineParams {
+            spacing: 0.1,
+            smoothing: 10,
+            theta_zero: [0.0, 0.0, 1.0],
+            solver: default_solver(),
+        }
+    }
+}
+
+/// Jacobi CG to a tight tolerance: faster than Cholesky from 200 k tets on
+/// (see `cargo bench --bench fem`).
+pub fn default_solver() -> Solver {
+    Solver::Cg {
+        tolerance: 1e-10,
+        max_iterations: 50_000,
+    }
+}
+
+/// The centreline, sampled at uniform arc length.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Curve {
+    pub points: Vec<Point3<f64>>,
+    pub s: Vec<f64>,
+    /// Inscribed-sphere radius.
+    pub radius: Vec<f64>,
+    pub curvature: Vec<f64>,
+    pub torsion: Vec<f64>,
+    pub tangent: Vec<Vector3<f64>>,
+    /// Rotation-minimising frame normal (θ = 0); binormal = tangent × normal.
+    pub normal: Vec<Vector3<f64>>,
+    /// (ζ, s) of the sections, increasing in both: ζ_z → arc length.
+    pub zeta: Vec<f64>,
+    pub zeta_s: Vec<f64>,
+}
+
+impl Curve {
+    pub fn length(&self) -> f64 {
+        self.s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Arc length of the section at longitudinal coordinate ζ.
+    pub fn s_of_zeta(&self, z: f64) -> f64 {
+        curve::interp(&self.zeta, &self.zeta_s, z)
+    }
+
+    /// Point, tangent, normal and binormal at arc length s (interpolated
+    /// between samples, the frame re-orthonormalised).
+    pub fn frame_at(&self, s: f64) -> (Point3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let n = self.s.len();
+        if n == 0 {
+            return (Point3::origin(), Vector3::x(), Vector3::y(), Vector3::z());
+        }
+        let i = self
+            .s
+            .partition_point(|&a| a <= s)
+            .clamp(1, n.max(2) - 1)
+            .min(n - 1);
+        let (a, b) = (i.saturating_sub(1), i);
+        let w = if self.s[b] > self.s[a] {
+            ((s - self.s[a]) / (self.s[b] - self.s[a])).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let p = self.points[a] + (self.points[b] - self.points[a]) * w;
+        let t = (self.tangent[a] * (1.0 - w) + self.tangent[b] * w).normalize();
+        let mut nn = self.normal[a] * (1.0 - w) + self.normal[b] * w;
+        nn -= t * t.dot(&nn);
+        let nn = if nn.norm() > 1e-12 {
+            nn.normalize()
+        } else {
+            curve::any_normal(&t)
+        };
+        (p, t, nn, t.cross(&nn))
+    }
+
+    pub fn radius_at(&self, s: f64) -> f64 {
+        curve::interp(&self.s, &self.radius, s)
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CentrelineReport {
+    pub length_cm: f64,
+    pub points: usize,
+    pub sections: usize,
+    pub mean_radius_cm: f64,
+    pub min_radius_cm: f64,
+    pub max_radius_cm: f64,
+    pub max_curvature_per_cm: f64,
+    /// Largest move from a section's centroid to its inscribed-sphere
+    /// centre (haustra pull centroids off the axis).
+    pub max_centroid_shift_cm: f64,
+    pub zeta_solve: SolveStats,
+}
+
+/// Faces of a named boundary group.
+fn group_faces(m: &TetMesh, name: &'static str) -> Result<Vec<[u32; 3]>, CentrelineError> {
+    let tag = m
+        .surface_tag(name)
+        .ok_or(CentrelineError::MissingGroup(name))?;
+    let f: Vec<[u32; 3]> = m
+        .faces
+        .iter()
+        .zip(&m.face_tags)
+        .filter(|(_, t)| t.contains(&tag))
+        .map(|(f, _)| *f)
+        .collect();
+    if f.is_empty() {
+        return Err(CentrelineError::MissingGroup(name));
+    }
+    Ok(f)
+}
+
+/// Solve the Laplace problem with value 0 on group `zero` and 1 on `one`.
+pub fn harmonic(
+    m: &TetMesh,
+    p1: &P1,
+    zero: &'static str,
+    one: &'static str,
+    solver: Solver,
+) -> Result<(Vec<f64>, SolveStats), CentrelineError> {
+    group_faces(m, zero)?;
+    group_faces(m, one)?;
+    let mut bc: Vec<(u32, f64)> = m.group_nodes(zero).into_iter().map(|v| (v, 0.0)).collect();
+    bc.extend(m.group_nodes(one).into_iter().map(|v| (v, 1.0)));
+    let k = p1.stiffness(None);
+    match solve_dirichlet(&k, None, &bc, solver) {
+        Ok(r) => Ok(r),
+        // CG that stalls on a badly shaped mesh: fall back to the direct solve
+        Err(FemError::NoConvergence { .. }) => {
+            Ok(solve_dirichlet(&k, None, &bc, Solver::Cholesky)?)
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// The centreline from ζ_z on the wall mesh `m`.
+pub fn centreline(
+    m: &TetMesh,
+    zeta: &[f64],
+    p: &CentrelineParams,
+    zeta_solve: SolveStats,
+) -> Result<(Curve, CentrelineReport), CentrelineError> {
+    if !(p.spacing > 0.0 && p.spacing.is_finite()) {
+        return Err(CentrelineError::BadParameter {
+            name: "centreline.spacing",
+            why: format!("must be a positive length in cm, got {}", p.spacing),
+        });
+    }
+    let lumen = group_faces(m, "lumen")?;
+    let ring_centre = |end: &'static str| -> Result<(Point3<f64>, usize), CentrelineError> {
+        let ends = m.group_nodes(end);
+        if ends.is_empty() {
+            return Err(CentrelineError::MissingGroup(end));
+        }
+        let lum = m.group_nodes("lumen");
+        let ring: Vec<u32> = ends
+            .into_iter()
+            .filter(|v| lum.binary_search(v).is_ok())
+            .collect();
+        if ring.is_empty() {
+            return Err(CentrelineError::MissingGroup(end));
+        }
+        let c = ring
+            .iter()
+            .fold(Vector3::zeros(), |a, &v| a + m.vertices[v as usize].coords)
+            / ring.len() as f64;
+        Ok((Point3::from(c), ring.len()))
+    };
+    let (inlet, ring_n) = ring_centre("inlet")?;
+    let (outlet, _) = ring_centre("outlet")?;
+    let n_lumen_nodes = {
+        let mut v: Vec<u32> = lumen.iter().flatten().copied().collect();
+        v.sort_unstable();
+        v.dedup();
+        v.len()
+    };
+    // about two sections per ring of lumen vertices
+    let k_levels = (2 * n_lumen_nodes / ring_n.max(1)).clamp(40, 4000);
+    // segments of each level set on the lumen
+    let mut buckets: Vec<Vec<(Point3<f64>, Point3<f64>)>> = vec![Vec::new(); k_levels];
+    for f in &lumen {
+        let z = f.map(|v| zeta[v as usize]);
+        let (lo, hi) = (z[0].min(z[1]).min(z[2]), z[0].max(z[1]).max(z[2]));
+        let k0 = ((lo * k_levels as f64).floor() as i64 + 1).max(1);
+        let k1 = ((hi * k_levels as f64).ceil() as i64 - 1).min(k_levels as i64 - 1);
+        for k in k0..=k1 {
+            let c = k as f64 / k_levels as f64;
+            let mut pts = Vec::with_capacity(2);
+            for e in 0..3 {
+                let (a, b) = (e, (e + 1) % 3);
+                if (z[a] < c) != (z[b] < c) {
+                    let w = (c - z[a]) / (z[b] - z[a]);
+                    let pa = m.vertices[f[a] as usize];
+                    let pb = m.vertices[f[b] as usize];
+                    pts.push(pa + (pb - pa) * w);
+                }
+            }
+            if pts.len() == 2 {
+                buckets[k as usize].push((pts[0], pts[1]));
+            }
+        }
+    }
+    let mut zs = vec![0.0];
+    let mut centroids = vec![inlet];
+    for (k, segs) in buckets.iter().enumerate().skip(1) {
+        let (mut acc, mut w) = (Vector3::zeros(), 0.0);
+        for (a, b) in segs {
+            let l = (b - a).norm();
+            acc += (a.coords + b.coords) * (0.5 * l);
+            w += l;
+        }
+        if w <= 0.0 {
+            return Err(CentrelineError::NoSection {
+                zeta: k as f64 / k_levels as f64,
+            });
+        }
+        zs.push(k as f64 / k_levels as f64);
+        centroids.push(Point3::from(acc / w));
+    }
+    zs.push(1.0);
+    centroids.push(outlet);
+    // inscribed-sphere centres within each section's plane
+    let verts: Vec<PPoint<f64>> = m
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let lumen_mesh =
+        TriMesh::new(verts, lumen.clone()).map_err(|e| CentrelineError::BadParameter {
+            name: "mesh",
+            why: format!("the lumen surface cannot be indexed: {e:?}"),
+        })?;
+    let dist = |x: &Point3<f64>| -> (f64, Vector3<f64>) {
+        let pr = lumen_mesh.project_local_point(&PPoint::new(x.x, x.y, x.z), false);
+        let d = Vector3::new(x.x - pr.point.x, x.y - pr.point.y, x.z - pr.point.z);
+        (d.norm(), d)
+    };
+    let n = centroids.len();
+    let mut points = centroids.clone();
+    let mut radius = vec![0.0; n];
+    let mut max_shift: f64 = 0.0;
+    for i in 0..n {
+        let t = (centroids[(i + 1).min(n - 1)] - centroids[i.saturating_sub(1)]).normalize();
+        let mut x = centroids[i];
+        let (mut d, mut g) = dist(&x);
+        if 0 < i && i < n - 1 {
+            let mut step = 0.25;
+            for _ in 0..60 {
+                let mut dir = g - t * t.dot(&g);
+                if dir.norm() < 1e-12 || d <= 0.0 {
+                    break;
+                }
+                dir = dir.normalize();
+                let y = x + dir * (step * d);
+                let (dy, gy) = dist(&y);
+                if dy > d {
+                    x = y;
+                    d = dy;
+                    g = gy;
+                } else {
+                    step *= 0.5;
+                    if step < 1e-3 {
+                        break;
+                    }
+                }
+            }
+            max_shift = max_shift.max((x - centroids[i]).norm());
+        }
+        points[i] = x;
+        radius[i] = d;
+    }
+    // the end rings' radius: distance from the centre to the ring
+    curve::smooth(&mut points, p.smoothing);
+    let zeta_s = curve::arc_lengths(&points);
+    let length = zeta_s.last().copied().unwrap_or(0.0);
+    let count = ((length / p.spacing).ceil() as usize).max(2) + 1;
+    let samples = curve::resample(&points, count);
+    let s_out = curve::arc_lengths(&samples);
+    let h = length / (count - 1) as f64;
+    let mean_r = radius.iter().sum::<f64>() / n as f64;
+    // derivatives over about a radius either side
+    let half = ((mean_r / h).round() as usize).clamp(3, 100);
+    let d = curve::derivatives(&samples, h, half);
+    let tangent: Vec<Vector3<f64>> = d
+        .iter()
+        .map(|x| {
+            if x[0].norm() > 0.0 {
+                x[0].normalize()
+            } else {
+                Vector3::x()
+            }
+        })
+        .collect();
+    let (curvature, torsion): (Vec<f64>, Vec<f64>) = d.iter().map(curve::curvature_torsion).unzip();
+    let normal = curve::rotation_minimising_frames(&samples, &tangent, Vector3::from(p.theta_zero));
+    // section radii at the output points (the end sections' radii are
+    // their rings', not a sphere's touching the ring)
+    let inner_r: Vec<f64> = radius[1..n - 1].to_vec();
+    let inner_s: Vec<f64> = zeta_s[1..n - 1].to_vec();
+    let radius_out: Vec<f64> = s_out
+        .iter()
+        .map(|&s| curve::interp(&inner_s, &inner_r, s))
+        .collect();
+    let report = CentrelineReport {
+        length_cm: length,
+        points: samples.len(),
+        sections: n,
+        mean_radius_cm: inner_r.iter().sum::<f64>() / inner_r.len().max(1) as f64,
+        min_radius_cm: inner_r.iter().copied().fold(f64::INFINITY, f64::min),
+        max_radius_cm: inner_r.iter().copied().fold(0.0, f64::max),
+        max_curvature_per_cm: curvature.iter().copied().fold(0.0, f64::max),
+        max_centroid_shift_cm: max_shift,
+        zeta_solve,
+    };
+    Ok((
+        Curve {
+            points: samples,
+            s: s_out,
+            radius: radius_out,
+            curvature,
+            torsion,
+            tangent,
+            normal,
+            zeta: zs,
+            zeta_s,
+        },
+        report,
+    ))
+}
+
+/// Centreline coordinates of every node.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Coordinates {
+    pub s: Vec<f64>,
+    pub r: Vec<f64>,
+    pub theta: Vec<f64>,
+    pub zeta_z: Vec<f64>,
+    pub zeta_r: Vec<f64>,
+}
+
+/// s, r, θ from ζ_z and the centreline; ζ_r given (solved by the caller).
+pub fn coordinates(m: &TetMesh, c: &Curve, zeta_z: &[f64], zeta_r: &[f64]) -> Coordinates {
+    use rayon::prelude::*;
+    let rows: Vec<(f64, f64, f64)> = m
+        .vertices
+        .par_iter()
+        .zip(zeta_z)
+        .map(|(x, &z)| {
+            let s = c.s_of_zeta(z);
+            let (p, t, n, b) = c.frame_at(s);
+            let d = x - p;
+            let dp = d - t * t.dot(&d);
+            (s, dp.norm(), dp.dot(&b).atan2(dp.dot(&n)))
+        })
+        .collect();
+    Coordinates {
+        s: rows.iter().map(|r| r.0).collect(),
+        r: rows.iter().map(|r| r.1).collect(),
+        theta: rows.iter().map(|r| r.2).collect(),
+        zeta_z: zeta_z.to_vec(),
+        zeta_r: zeta_r.to_vec(),
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ProbeParams {
+    pub n: usize,
+    pub ds: f64,
+    pub s0: f64,
+    pub theta: f64,
+}
+
+impl Default for ProbeParams {
+    fn default() -> Self {
+        ProbeParams {
+            n: 36,
+            ds: 1.0,
+            s0: 1.0,
+            theta: 0.0,
+        }
+    }
+}
+
+/// A manometry sensor on the lumen.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Probe {
+    pub id: usize,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub s: f64,
+}
+
+/// Sensors at s0 + k·ds, k < n, on the lumen in direction θ.
+pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<Vec<Probe>, CentrelineError> {
+    if !(p.ds > 0.0 && p.ds.is_finite()) || !(p.s0 >= 0.0) || !p.theta.is_finite() {
+        return Err(CentrelineError::BadParameter {
+            name: "probes",
+            why: format!(
+                "ds must be > 0, s0 ≥ 0 and theta finite (got ds {}, s0 {}, theta {})",
+                p.ds, p.s0, p.theta
+            ),
+        });
+    }
+    let lumen = group_faces(m, "lumen")?;
+    let verts: Vec<PPoint<f64>> = m
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let mesh = TriMesh::new(verts, lumen).map_err(|e| CentrelineError::BadParameter {
+        name: "mesh",
+        why: format!("the lumen surface cannot be indexed: {e:?}"),
+    })?;
+    let length = c.length();
+    (0..p.n)
+        .map(|id| {
+            let s = p.s0 + p.ds * id as f64;
+            if s > length + 1e-9 {
+                return Err(CentrelineError::ProbeBeyondEnd { id, s, length });
+            }
+            let (o, _, n, b) = c.frame_at(s);
+            let u = n * p.theta.cos() + b * p.theta.sin();
+            let ray = Ray::new(PPoint::new(o.x, o.y, o.z), PVector::new(u.x, u.y, u.z));
+            let hit = mesh
+                .cast_local_ray(&ray, 10.0 * c.radius_at(s).max(1.0), false)
+                .ok_or(CentrelineError::ProbeMissesWall {
+                    id,
+                    s,
+                    theta: p.theta,
+                })?;
+            let q = o + u * hit;
+            Ok(Probe {
+                id,
+                x: q.x,
+                y: q.y,
+                z: q.z,
+                s,
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::{swept_annulus_tets, Centreline as Analytic};
+
+    fn run(m: &TetMesh) -> (Curve, CentrelineReport, Vec<f64>, P1) {
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let (z, st) = harmonic(m, &p1, "inlet", "outlet", default_solver()).unwrap();
+        let (c, r) = centreline(m, &z, &CentrelineParams::default(), st).unwrap();
+        (c, r, z, p1)
+    }
+
+    fn shapes() -> Vec<(&'static str, Analytic, f64)> {
+        vec![
+            ("straight", Analytic::Straight { length: 12.0 }, 1.0),
+            (
+                "c-loop",
+                Analytic::Arc {
+                    bend: 4.0,
+                    angle: 270f64.to_radians(),
+                },
+                1.0,
+            ),
+            (
+                "u-loop",
+                Analytic::U {
+                    limb: 6.0,
+                    bend: 1.9,
+                },
+                1.0,
+            ),
+            (
+                "helix",
+                Analytic::Helix {
+                    radius: 4.0,
+                    pitch: 6.0,
+                    turns: 1.0,
+                },
+                1.0,
+            ),
+        ]
+    }
+
+    fn mesh_of(a: &Analytic, ri: f64) -> TetMesh {
+        let len = a.length();
+        let nz = (len / 0.15).round() as usize;
+        swept_annulus_tets(a, ri, ri + 0.3, 2, 40, nz)
+    }
+
+    /// Move every lumen node by up to `amp` in a random direction.
+    fn noisy(mut m: TetMesh, amp: f64, seed: u64) -> TetMesh {
+        let mut rng = fastrand::Rng::with_seed(seed);
+        for v in m.group_nodes("lumen") {
+            let d = Vector3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5) * (2.0 * amp);
+            m.vertices[v as usize] += d;
+        }
+        m
+    }
+
+    #[test]
+    fn centrelines_of_analytic_tubes() {
+        for ((name, a, ri), noise) in shapes().into_iter().flat_map(|x| [(x, 0.0), (x, 0.02)]) {
+            let m = noisy(mesh_of(&a, ri), noise, 7);
+            let (c, rep, _, _) = run(&m);
+            let len = a.length();
+            assert!(
+                (c.length() / len - 1.0).abs() < 0.01,
+                "{name} {noise}: length {} vs {len}",
+                c.length()
+            );
+            // (measured: at most 0.002 cm without noise, 0.009 with; length
+            // within 0.04 %, radius within 2 %)
+            let worst = c.points.iter().map(|q| a.distance(q)).fold(0.0, f64::max);
+            assert!(
+                worst < 0.1,
+                "{name} {noise}: {worst} cm from the analytic centreline"
+            );
+            // a 40-gon inscribes a circle of radius ri·cos(π/40)
+            let inscribed = ri * (std::f64::consts::PI / 40.0).cos();
+            assert!(
+                (rep.mean_radius_cm / inscribed - 1.0).abs() < 0.05,
+                "{name}: radius {}",
+                rep.mean_radius_cm
+            );
+            // curvature where the analytic one is known
+            let mid = c.points.len() / 2;
+            let k = a.curvature(c.s[mid]);
+            let tol = if noise > 0.0 { 0.05 } else { 0.05 * k.max(0.2) };
+            assert!(
+                (c.curvature[mid] - k).abs() < tol,
+                "{name} {noise}: κ {} vs {k}",
+                c.curvature[mid]
+            );
+            // frames: unit, normal to the tangent, no flips
+            for i in 0..c.points.len() {
+                assert!(
+                    (c.normal[i].norm() - 1.0).abs() < 1e-9
+                        && c.normal[i].dot(&c.tangent[i]).abs() < 1e-9
+                );
+                if i > 0 {
+                    assert!(
+                        c.normal[i].dot(&c.normal[i - 1]) > 5f64.to_radians().cos(),
+                        "{name}: frame jumps at {i}"
+                    );
+                }
+            }
+            // s is monotone in ζ
+            assert!(c.zeta_s.windows(2).all(|w| w[1] >= w[0]));
+        }
+    }
+
+    #[test]
+    fn u_loop_limbs_keep_their_own_s() {
+        let a = Analytic::U {
+            limb: 6.0,
+            bend: 1.9,
+        };
+        let m = mesh_of(&a, 1.0);
+        let (c, _, z, _) = run(&m);
+        let co = coordinates(&m, &c, &z, &vec![0.0; z.len()]);
+        let len = a.length();
+        for (q, &s) in m.vertices.iter().zip(&co.s) {
+            // nodes of the first limb (y < bend) have s < limb + a bit; of
+            // the second, s > length − limb − a bit
+            if q.x < 5.0 && q.y < 0.5 {
+                assert!(s < 6.0, "first-limb node {q:?} got s = {s}");
+            }
+            if q.x < 5.0 && q.y > 3.3 {
+                assert!(s > len - 6.0, "second-limb node {q:?} got s = {s}");
+            }
+        }
+        // and r is the distance from the centreline in the section
+        let worst = m
+            .vertices
+            .iter()
+            .zip(&co.r)
+            .map(|(q, &r)| (a.distance(q) - r).abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 0.05, "r off by {worst}");
+    }
+
+    #[test]
+    fn probes_lie_on_the_lumen_at_their_s() {
+        let a = Analytic::Straight { length: 12.0 };
+        let m = mesh_of(&a, 1.0);
+        let (c, _, _, _) = run(&m);
+        let p = ProbeParams {
+            n: 10,
+            ds: 1.0,
+            s0: 1.0,
+            theta: 0.7,
+        };
+        let pr = probes(&m, &c, &p).unwrap();
+        assert_eq!(pr.len(), 10);
+        for q in &pr {
+            let x = Point3::new(q.x, q.y, q.z);
+            assert!((a.distance(&x) - 1.0).abs() < 0.01, "{q:?}");
+            assert!((q.x - q.s).abs() < 0.02, "{q:?}");
+        }
+        let too_many = ProbeParams { n: 20, ..p };
+        assert!(matches!(
+            probes(&m, &c, &too_many),
+            Err(CentrelineError::ProbeBeyondEnd { id: 12, .. })
+        ));
+    }
+}
