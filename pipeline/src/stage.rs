@@ -71,6 +71,9 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::open::Open,
     &crate::steps::thicken::Thicken,
     &crate::steps::volume::Volume,
+    &crate::steps::centreline::Centreline,
+    &crate::steps::centreline::Coordinates,
+    &crate::steps::centreline::Probes,
 ];
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {

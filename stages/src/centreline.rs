@@ -78,7 +78,7 @@ pub fn default_solver() -> Solver {
 }
 
 /// The centreline, sampled at uniform arc length.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct Curve {
     pub points: Vec<Point3<f64>>,
     pub s: Vec<f64>,
@@ -338,6 +338,11 @@ pub fn centreline(
     let count = ((length / p.spacing).ceil() as usize).max(2) + 1;
     let samples = curve::resample(&points, count);
     let s_out = curve::arc_lengths(&samples);
+    // the sections' s on the resampled curve's scale (resampling cuts
+    // corners by a fraction of a per cent)
+    let scale = s_out.last().copied().unwrap_or(0.0) / length.max(f64::MIN_POSITIVE);
+    let zeta_s: Vec<f64> = zeta_s.iter().map(|s| s * scale).collect();
+    let length = length * scale;
     let h = length / (count - 1) as f64;
     let mean_r = radius.iter().sum::<f64>() / n as f64;
     // derivatives over about a radius either side

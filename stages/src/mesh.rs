@@ -3,7 +3,7 @@
 //! Stages exchange only these types. Geometry libraries (parry, kiddo) are
 //! used at the call site and never stored here.
 
-use nalgebra::{Point3, Vector3};
+pub use nalgebra::{Point3, Vector3};
 
 /// A triangulated surface with per-face group labels.
 ///

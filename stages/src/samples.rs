@@ -240,6 +240,11 @@ impl Centreline {
     /// Distance from `p` to the centreline (dense sampling plus local
     /// refinement; accurate to ~1e-9 of the length).
     pub fn distance(&self, p: &Point3<f64>) -> f64 {
+        self.project(p).1
+    }
+
+    /// Arc length of the centreline point nearest `p`, and the distance.
+    pub fn project(&self, p: &Point3<f64>) -> (f64, f64) {
         let len = self.length();
         let n = 2000;
         let mut best = (f64::INFINITY, 0.0);
@@ -265,7 +270,13 @@ impl Centreline {
                 a = c;
             }
         }
-        (self.eval(0.5 * (a + b)).0 - p).norm().min(best.0)
+        let s = 0.5 * (a + b);
+        let d = (self.eval(s).0 - p).norm();
+        if d <= best.0 {
+            (s, d)
+        } else {
+            (best.1, best.0)
+        }
     }
 }
 

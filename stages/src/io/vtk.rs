@@ -474,6 +474,81 @@ pub fn write_vtp(s: &Surface, w: impl std::io::Write) -> Result<(), vtkio::Error
     to_vtk(s, "surface written by pipeline (units: cm)").write_xml(w)
 }
 
+/// Write a centreline as a `.vtp` polyline with point data `s`, `radius`,
+/// `curvature`, `torsion`, `tangent`, `normal`.
+pub fn write_centreline_vtp(
+    c: &crate::centreline::Curve,
+    w: impl std::io::Write,
+) -> Result<(), vtkio::Error> {
+    let n = c.points.len() as u64;
+    let points: Vec<f64> = c.points.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+    let vec3 = |name: &str, v: &[nalgebra::Vector3<f64>]| {
+        Attribute::DataArray(vtkio::model::DataArray {
+            name: name.into(),
+            elem: vtkio::model::ElementType::Vectors,
+            data: IOBuffer::F64(v.iter().flat_map(|x| [x.x, x.y, x.z]).collect()),
+        })
+    };
+    let vtk = Vtk {
+        version: Version::new((1, 0)),
+        title: "centreline written by pipeline (units: cm)".into(),
+        byte_order: ByteOrder::LittleEndian,
+        file_path: None,
+        data: DataSet::inline(PolyDataPiece {
+            points: IOBuffer::F64(points),
+            lines: Some(VertexNumbers::XML {
+                connectivity: (0..n).collect(),
+                offsets: vec![n],
+            }),
+            data: Attributes {
+                point: vec![
+                    Attribute::scalars("s", 1).with_data(c.s.clone()),
+                    Attribute::scalars("radius", 1).with_data(c.radius.clone()),
+                    Attribute::scalars("curvature", 1).with_data(c.curvature.clone()),
+                    Attribute::scalars("torsion", 1).with_data(c.torsion.clone()),
+                    vec3("tangent", &c.tangent),
+                    vec3("normal", &c.normal),
+                ],
+                cell: vec![],
+            },
+            ..Default::default()
+        }),
+    };
+    vtk.write_xml(w)
+}
+
+/// Write a centreline as CSV: `x,y,z,s,radius,curvature,torsion,t_x,t_y,t_z,n_x,n_y,n_z`.
+pub fn write_centreline_csv(
+    c: &crate::centreline::Curve,
+    mut w: impl std::io::Write,
+) -> std::io::Result<()> {
+    writeln!(
+        w,
+        "x,y,z,s,radius,curvature,torsion,t_x,t_y,t_z,n_x,n_y,n_z"
+    )?;
+    for i in 0..c.points.len() {
+        let (p, t, n) = (c.points[i], c.tangent[i], c.normal[i]);
+        writeln!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            p.x,
+            p.y,
+            p.z,
+            c.s[i],
+            c.radius[i],
+            c.curvature[i],
+            c.torsion[i],
+            t.x,
+            t.y,
+            t.z,
+            n.x,
+            n.y,
+            n.z
+        )?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

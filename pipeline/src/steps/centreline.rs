@@ -1,0 +1,308 @@
+//! centreline, coordinates, probes: the wall mesh → the centreline
+//! (`centreline.csv`, `centreline.vtp`, `centreline.json`, ζ_z per node in
+//! `zeta_z.f64`), every node's centreline coordinates
+//! (`coordinates.f64` + `coordinates.json`), and the manometry sensor
+//! positions (`probes.csv`).
+//!
+//! `*.f64` files are raw little-endian f64 arrays, one value per mesh node
+//! in `wall.msh` node order (several fields: field after field, as listed
+//! in the `.json` beside them) — `numpy.fromfile(path, "<f8")` reads them.
+
+use super::write_json;
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::stage::{Stage, StageCtx, StageOutput};
+use serde_json::json;
+use stages::centreline::{self as cl, CentrelineError, CentrelineParams, Curve, ProbeParams};
+use stages::fem::P1;
+use stages::msh::{self, TetMesh};
+use std::path::Path;
+
+pub struct Centreline;
+
+/// Probes keep this far (cm) from the centreline's ends.
+const END_MARGIN: f64 = 0.05;
+pub struct Coordinates;
+pub struct Probes;
+
+pub fn read_mesh(ctx: &StageCtx) -> Result<TetMesh> {
+    let path = ctx.input("volume", "wall.msh")?;
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+    msh::parse(&text).map_err(|e| {
+        Error::internal(format!(
+            "cache artifact `{}` is damaged ({e}); run `pipeline run volume` on the case with --force",
+            path.display()
+        ))
+    })
+}
+
+fn p1_of(m: &TetMesh) -> Result<P1> {
+    P1::new(&m.vertices, &m.tets)
+        .map_err(|e| Error::internal(format!("the wall mesh cannot be used: {e}")))
+}
+
+pub fn write_f64(dir: &Path, name: &str, fields: &[&[f64]]) -> Result<()> {
+    let p = dir.join(name);
+    let mut bytes = Vec::with_capacity(8 * fields.iter().map(|f| f.len()).sum::<usize>());
+    for f in fields {
+        for x in *f {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    std::fs::write(&p, bytes).map_err(|e| Error::io("cannot write", &p, e))
+}
+
+pub fn read_f64(path: &Path, n: usize, fields: usize) -> Result<Vec<Vec<f64>>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    if bytes.len() != 8 * n * fields {
+        return Err(Error::internal(format!(
+            "cache artifact `{}` has {} bytes, expected {} ({fields} fields × {n} nodes); run `pipeline clean` on the case and retry",
+            path.display(),
+            bytes.len(),
+            8 * n * fields
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(8 * n)
+        .map(|c| {
+            c.chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+                .collect()
+        })
+        .collect())
+}
+
+pub fn read_curve(ctx: &StageCtx) -> Result<Curve> {
+    let path = ctx.input("centreline", "centreline.json")?;
+    let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+    serde_json::from_slice(&bytes).map_err(|e| {
+        Error::internal(format!(
+            "cache artifact `{}` is damaged ({e}); run `pipeline clean` on the case and retry",
+            path.display()
+        ))
+    })
+}
+
+fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
+    match e {
+        CentrelineError::BadParameter { .. } | CentrelineError::ProbeBeyondEnd { .. } => {
+            Error::input(e.to_string())
+        }
+        CentrelineError::NoSection { .. } => Error::input(format!("{}: {e}", ctx.source())),
+        _ => Error::internal(e.to_string()),
+    }
+}
+
+fn xyz(p: &Params, key: &str) -> Result<[f64; 3]> {
+    let v = p.values.get(key).and_then(|v| v.as_array()).and_then(|a| {
+        let xs: Vec<f64> = a
+            .iter()
+            .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .collect();
+        (xs.len() == 3
+            && a.len() == 3
+            && xs.iter().all(|x| x.is_finite())
+            && xs.iter().any(|&x| x != 0.0))
+        .then(|| [xs[0], xs[1], xs[2]])
+    });
+    v.ok_or_else(|| Error::input(format!("`{key}` must be a non-zero direction [x, y, z]")))
+}
+
+impl Stage for Centreline {
+    fn name(&self) -> &'static str {
+        "centreline"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "the centreline from the longitudinal harmonic field: arc length, radius, curvature, torsion, frames"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["volume"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        // θ = 0 (the frame's start) is `coordinates.theta_zero`
+        vec!["centreline", "coordinates"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let m = read_mesh(ctx)?;
+        let p1 = p1_of(&m)?;
+        let params = CentrelineParams {
+            spacing: ctx.params.f64("centreline.spacing")?,
+            smoothing: ctx.params.usize("centreline.smoothing")?,
+            theta_zero: xyz(ctx.params, "coordinates.theta_zero")?,
+            solver: cl::default_solver(),
+        };
+        ctx.progress.step("ζ_z", 0, 2);
+        let t0 = std::time::Instant::now();
+        let (zeta, stats) = cl::harmonic(&m, &p1, "inlet", "outlet", params.solver)
+            .map_err(|e| centreline_error(ctx, e))?;
+        let solve_seconds = t0.elapsed().as_secs_f64();
+        ctx.progress.step("sections", 1, 2);
+        let (curve, rep) =
+            cl::centreline(&m, &zeta, &params, stats).map_err(|e| centreline_error(ctx, e))?;
+        write_f64(ctx.out, "zeta_z.f64", &[&zeta])?;
+        let p = ctx.out.join("centreline.json");
+        let text = serde_json::to_vec(&curve).map_err(|e| Error::internal(e.to_string()))?;
+        std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
+        let p = ctx.out.join("centreline.csv");
+        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+        stages::io::vtk::write_centreline_csv(&curve, std::io::BufWriter::new(f))
+            .map_err(|e| Error::io("cannot write", &p, e))?;
+        let p = ctx.out.join("centreline.vtp");
+        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+        stages::io::vtk::write_centreline_vtp(&curve, std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+        let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        report["zeta_solve_seconds"] = json!(solve_seconds);
+        write_json(ctx.out, "centreline_report.json", &report)?;
+        let notes = vec![format!(
+            "{:.2} cm long, radius {:.2}–{:.2} cm (mean {:.2}), {} sections; ζ_z: {} unknowns, {} CG iterations, {:.2} s",
+            rep.length_cm,
+            rep.min_radius_cm,
+            rep.max_radius_cm,
+            rep.mean_radius_cm,
+            rep.sections,
+            rep.zeta_solve.unknowns,
+            rep.zeta_solve.iterations,
+            solve_seconds
+        )];
+        Ok(StageOutput { report, notes })
+    }
+}
+
+impl Stage for Coordinates {
+    fn name(&self) -> &'static str {
+        "coordinates"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "every node's s (from ζ_z), r, θ, ζ_z and ζ_r"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["volume", "centreline"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["coordinates"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let m = read_mesh(ctx)?;
+        let curve = read_curve(ctx)?;
+        let n = m.vertices.len();
+        let zeta_z = read_f64(&ctx.input("centreline", "zeta_z.f64")?, n, 1)?.remove(0);
+        let p1 = p1_of(&m)?;
+        ctx.progress.step("ζ_r", 0, 2);
+        let t0 = std::time::Instant::now();
+        let (zeta_r, stats) = cl::harmonic(&m, &p1, "lumen", "serosa", cl::default_solver())
+            .map_err(|e| centreline_error(ctx, e))?;
+        let solve_seconds = t0.elapsed().as_secs_f64();
+        ctx.progress.step("s, r, θ", 1, 2);
+        let c = cl::coordinates(&m, &curve, &zeta_z, &zeta_r);
+        let names = ["s", "r", "theta", "zeta_z", "zeta_r"];
+        write_f64(
+            ctx.out,
+            "coordinates.f64",
+            &[&c.s, &c.r, &c.theta, &c.zeta_z, &c.zeta_r],
+        )?;
+        let range = |v: &[f64]| {
+            (
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            )
+        };
+        let report = json!({
+            "nodes": n,
+            "fields": names,
+            "units": {"s": "cm", "r": "cm", "theta": "rad", "zeta_z": "1", "zeta_r": "1"},
+            "s_range": range(&c.s),
+            "r_range": range(&c.r),
+            "zeta_r_solve": stats,
+            "zeta_r_solve_seconds": solve_seconds,
+        });
+        write_json(ctx.out, "coordinates.json", &report)?;
+        let (s0, s1) = range(&c.s);
+        let notes = vec![format!(
+            "{n} nodes: s {s0:.2}–{s1:.2} cm; ζ_r: {} CG iterations, {:.2} s",
+            stats.iterations, solve_seconds
+        )];
+        Ok(StageOutput { report, notes })
+    }
+}
+
+impl Stage for Probes {
+    fn name(&self) -> &'static str {
+        "probes"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "manometry sensor positions on the lumen, evenly spaced along s"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["volume", "centreline"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["probes"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let m = read_mesh(ctx)?;
+        let curve = read_curve(ctx)?;
+        let want = ctx.params.usize("probes.n")?;
+        let p = ProbeParams {
+            n: want,
+            ds: ctx.params.f64("probes.ds")?,
+            s0: ctx.params.f64("probes.s0")?,
+            theta: ctx.params.f64("probes.theta")?,
+        };
+        let mut notes = Vec::new();
+        // as many as fit on the centreline, with a warning for the rest
+        // (not on the end rings themselves: a ray there grazes the rim)
+        let usable = curve.length() - END_MARGIN;
+        let fit = if p.ds > 0.0 && usable >= p.s0 {
+            (((usable - p.s0) / p.ds + 1e-9).floor() as usize + 1).min(want)
+        } else {
+            0
+        };
+        if fit < want {
+            notes.push(format!(
+                "warning: only {fit} of {want} probes fit on the {:.2} cm centreline from s0 = {} cm at ds = {} cm; placed {fit} (set `probes.n`, `probes.ds` or `probes.s0`)",
+                curve.length(),
+                p.s0,
+                p.ds
+            ));
+        }
+        let probes = cl::probes(
+            &m,
+            &curve,
+            &ProbeParams {
+                n: fit,
+                ..p.clone()
+            },
+        )
+        .map_err(|e| centreline_error(ctx, e))?;
+        let path = ctx.out.join("probes.csv");
+        let mut text = String::from("id,x,y,z,s\n");
+        for q in &probes {
+            text.push_str(&format!("{},{},{},{},{}\n", q.id, q.x, q.y, q.z, q.s));
+        }
+        std::fs::write(&path, text).map_err(|e| Error::io("cannot write", &path, e))?;
+        let report = json!({"requested": want, "placed": probes.len(), "ds_cm": p.ds, "s0_cm": p.s0, "theta_rad": p.theta});
+        write_json(ctx.out, "probes_report.json", &report)?;
+        notes.push(format!(
+            "{} probes from s = {} cm, {} cm apart, at θ = {} rad",
+            probes.len(),
+            p.s0,
+            p.ds,
+            p.theta
+        ));
+        Ok(StageOutput { report, notes })
+    }
+}
