@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 8);
+    assert_eq!(stages.len(), 9);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -161,7 +161,8 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "volume",
             "centreline",
             "coordinates",
-            "probes"
+            "probes",
+            "fibres"
         ]
     );
     assert_eq!(stage(&b, "ingest")["cached"], true);
@@ -1187,6 +1188,28 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
             continue;
         }
         worst = worst.max((si - (sa - a).abs()).abs());
+    }
+    // fibres: five unit fields per node, (l, c, r) orthonormal and
+    // right-handed, no NaN
+    let f = std::fs::read(dir.join("stages/fibres/fibres_nodes.f64")).unwrap();
+    assert_eq!(f.len(), 8 * 15 * n, "{name}");
+    let x: Vec<f64> = f
+        .chunks_exact(8)
+        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+        .collect();
+    let v = |field: usize, i: usize| {
+        let o = 3 * (field * n + i);
+        stages::mesh::Vector3::new(x[o], x[o + 1], x[o + 2])
+    };
+    for i in 0..n {
+        let (l, c, r) = (v(0, i), v(1, i), v(2, i));
+        for k in 0..5 {
+            assert!(
+                (v(k, i).norm() - 1.0).abs() < 1e-9,
+                "{name}: fibre {k} at node {i}"
+            );
+        }
+        assert!((l.cross(&c) - r).norm() < 1e-9, "{name}: frame at node {i}");
     }
     // (through the wall the level sets of ζ_z lean a little at the bends)
     assert!(

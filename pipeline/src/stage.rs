@@ -74,6 +74,7 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::centreline::Centreline,
     &crate::steps::centreline::Coordinates,
     &crate::steps::centreline::Probes,
+    &crate::steps::centreline::Fibres,
 ];
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {

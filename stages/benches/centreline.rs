@@ -1,6 +1,8 @@
-//! Centreline + coordinates timings against the ζ_z solve alone, on a
-//! structured 50 cm colon wall (r 2.5–3.0 cm) at about 100 k and 1 M
-//! tetrahedra, and on a c-loop. Run: cargo bench -p gut-stages --bench centreline
+//! Centreline + coordinates timings against the ζ_z solve alone, and the
+//! fibres (ζ_z and ζ_r solves + frames at nodes and cells), on a structured
+//! 50 cm colon wall (r 2.5–3.0 cm) at about 100 k, 200 k and 1 M
+//! tetrahedra, and on a c-loop; peak memory (VmHWM) after each.
+//! Run: cargo bench -p gut-stages --bench centreline
 
 use stages::centreline::{centreline, coordinates, default_solver, harmonic, CentrelineParams};
 use stages::fem::P1;
@@ -17,11 +19,11 @@ fn main() {
             90usize,
         ),
         (
-            "colon 50 cm, ~1 M tets",
+            "colon 50 cm, ~200 k tets",
             Centreline::Straight { length: 50.0 },
-            4,
-            120,
-            350,
+            3,
+            80,
+            140,
         ),
         (
             "c-loop 270°, ~300 k tets",
@@ -32,6 +34,13 @@ fn main() {
             3,
             80,
             210,
+        ),
+        (
+            "colon 50 cm, ~1 M tets",
+            Centreline::Straight { length: 50.0 },
+            4,
+            120,
+            350,
         ),
     ];
     for (name, cl, nr, nt, nz) in cases {
@@ -51,7 +60,24 @@ fn main() {
         let t0 = Instant::now();
         let co = coordinates(&m, &c, &z, &zr);
         let t_co = t0.elapsed().as_secs_f64();
+        let t0 = Instant::now();
+        let (_, _, frep) = stages::fibres::fibres(&p1, &z, &zr, 39.5f64.to_radians());
+        let t_f = t0.elapsed().as_secs_f64();
         let worst = c.points.iter().map(|q| cl.distance(q)).fold(0.0, f64::max);
+        let hwm = std::fs::read_to_string("/proc/self/status")
+            .ok()
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("VmHWM"))
+                    .map(|l| l.to_string())
+            })
+            .unwrap_or_default();
+        println!(
+            "{name} fibres: frames {t_f:.2} s; fibre stage (P1 + ζ_z + ζ_r + frames) {:.2} s; degenerate {}/{}; peak {hwm}",
+            t_geo + t_z + t_r + t_f,
+            frep.degenerate_nodes,
+            frep.degenerate_cells
+        );
         println!(
             "{name}: {} tets, {} nodes; P1 geometry {t_geo:.2} s; ζ_z {t_z:.2} s ({} CG its); sections+curve {t_c:.2} s; ζ_r {t_r:.2} s ({} its); s,r,θ {t_co:.2} s; total {:.2} s; length {:.3} (exact {:.3}), max off-axis {worst:.4} cm, {} nodes",
             m.tets.len(),

@@ -1,8 +1,9 @@
-//! centreline, coordinates, probes: the wall mesh → the centreline
+//! centreline, coordinates, probes, fibres: the wall mesh → the centreline
 //! (`centreline.csv`, `centreline.vtp`, `centreline.json`, ζ_z per node in
 //! `zeta_z.f64`), every node's centreline coordinates
 //! (`coordinates.f64` + `coordinates.json`), and the manometry sensor
-//! positions (`probes.csv`).
+//! positions (`probes.csv`), and the fibre directions at nodes and cells
+//! (`fibres_nodes.f64`, `fibres_cells.f64`, described by `fibres.json`).
 //!
 //! `*.f64` files are raw little-endian f64 arrays, one value per mesh node
 //! in `wall.msh` node order (several fields: field after field, as listed
@@ -303,6 +304,75 @@ impl Stage for Probes {
             p.ds,
             p.theta
         ));
+        Ok(StageOutput { report, notes })
+    }
+}
+
+pub struct Fibres;
+
+/// Vectors as interleaved xyz, one field after another.
+fn flatten(fields: &[&Vec<stages::mesh::Vector3<f64>>]) -> Vec<f64> {
+    fields
+        .iter()
+        .flat_map(|f| f.iter().flat_map(|v| [v.x, v.y, v.z]))
+        .collect()
+}
+
+impl Stage for Fibres {
+    fn name(&self) -> &'static str {
+        "fibres"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "Laplace–Dirichlet fibre directions at nodes and cells: longitudinal, circumferential, radial, two diagonal families"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["volume", "coordinates"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["fibres"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let m = read_mesh(ctx)?;
+        let n = m.vertices.len();
+        let angle = ctx.params.f64("fibres.angle")?;
+        if !(angle.is_finite() && (0.0..=90.0).contains(&angle)) {
+            return Err(Error::input(format!(
+                "`fibres.angle` = {angle}: the diagonal families' angle from the circumferential direction must be in [0, 90] degrees"
+            )));
+        }
+        // ζ_z and ζ_r as solved for the coordinates (one solve each, not two)
+        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
+        let p1 = p1_of(&m)?;
+        let (nodes, cells, rep) = stages::fibres::fibres(&p1, &co[3], &co[4], angle.to_radians());
+        let names = ["fibre_l", "fibre_c", "fibre_r", "fibre_d1", "fibre_d2"];
+        let data = flatten(&[&nodes.l, &nodes.c, &nodes.r, &nodes.d1, &nodes.d2]);
+        write_f64(ctx.out, "fibres_nodes.f64", &[&data])?;
+        let data = flatten(&[&cells.l, &cells.c, &cells.r, &cells.d1, &cells.d2]);
+        write_f64(ctx.out, "fibres_cells.f64", &[&data])?;
+        let report = json!({
+            "fields": names,
+            "layout": "each field 3 × count little-endian f64, xyz interleaved, fields in this order",
+            "nodes": n,
+            "cells": m.tets.len(),
+            "angle_deg": rep.angle_deg,
+            "degenerate_nodes": rep.degenerate_nodes,
+            "degenerate_cells": rep.degenerate_cells,
+        });
+        write_json(ctx.out, "fibres.json", &report)?;
+        let mut notes = vec![format!(
+            "fibres at {n} nodes and {} cells, diagonal families at ±{angle}°",
+            m.tets.len()
+        )];
+        if rep.degenerate_nodes + rep.degenerate_cells > 0 {
+            notes.push(format!(
+                "warning: {} nodes and {} cells had no longitudinal or radial gradient (a fallback frame was used there)",
+                rep.degenerate_nodes, rep.degenerate_cells
+            ));
+        }
         Ok(StageOutput { report, notes })
     }
 }
