@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 9);
+    assert_eq!(stages.len(), 10);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -162,7 +162,8 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "centreline",
             "coordinates",
             "probes",
-            "fibres"
+            "fibres",
+            "fields"
         ]
     );
     assert_eq!(stage(&b, "ingest")["cached"], true);
@@ -1210,6 +1211,33 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
             );
         }
         assert!((l.cross(&c) - r).norm() < 1e-9, "{name}: frame at node {i}");
+    }
+    // ε_i on the straight colon at nodes of known z (distance from the
+    // inlet plane): 0.032 + 0.05·exp(−z/68)
+    if name == "colon" {
+        let ends = read_report(dir, "open", "ends.json");
+        let x0 = ends["inlet"]["centre"][0].as_f64().unwrap();
+        assert!(ends["inlet"]["normal"][0].as_f64().unwrap() < -0.999999);
+        let f = std::fs::read(dir.join("stages/fields/fields.f64")).unwrap();
+        assert_eq!(f.len(), 8 * 2 * n);
+        let eps: Vec<f64> = f[..8 * n]
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect();
+        for (i, q) in m.vertices.iter().enumerate() {
+            let z = (q.x - x0).abs();
+            assert!(
+                (s[i] - z).abs() < 0.02,
+                "{name}: node at z = {z} has s = {}",
+                s[i]
+            );
+            let want = 0.032 + 0.05 * (-z / 68.0).exp();
+            assert!(
+                (eps[i] - want).abs() < 2e-5,
+                "{name}: ε_i {} at z = {z}, want {want}",
+                eps[i]
+            );
+        }
     }
     // (through the wall the level sets of ζ_z lean a little at the bends)
     assert!(

@@ -75,6 +75,7 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::centreline::Coordinates,
     &crate::steps::centreline::Probes,
     &crate::steps::centreline::Fibres,
+    &crate::steps::centreline::Fields,
 ];
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {

@@ -10,6 +10,7 @@ pub mod centreline;
 pub mod curve;
 pub mod fem;
 pub mod fibres;
+pub mod fields;
 pub mod ingest;
 pub mod intersect;
 pub mod io;

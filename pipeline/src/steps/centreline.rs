@@ -376,3 +376,74 @@ impl Stage for Fibres {
         Ok(StageOutput { report, notes })
     }
 }
+
+pub struct Fields;
+
+impl Stage for Fields {
+    fn name(&self) -> &'static str {
+        "fields"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η on the serosa"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &["volume", "coordinates"]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        vec!["excitability", "mesentery"]
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        use stages::fields::{Excitability, Mesentery};
+        let m = read_mesh(ctx)?;
+        let n = m.vertices.len();
+        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
+        let p = ctx.params;
+        let ex = Excitability {
+            base: p.f64("excitability.base")?,
+            amplitude: p.f64("excitability.amplitude")?,
+            length: p.f64("excitability.length")?,
+        };
+        if !(ex.length > 0.0 && ex.length.is_finite()) {
+            return Err(Error::input(format!(
+                "`excitability.length` = {}: the decay length must be a positive number of cm",
+                ex.length
+            )));
+        }
+        let me = Mesentery {
+            eta_max: p.f64("mesentery.eta_max")?,
+            eta_min: p.f64("mesentery.eta_min")?,
+            sigma: p.f64("mesentery.sigma")?,
+            beta: p.f64("mesentery.beta")?,
+            gamma: p.f64("mesentery.gamma")?,
+            theta0: p.f64("mesentery.theta0")?,
+        };
+        if !(me.sigma > 0.0) {
+            return Err(Error::input(format!(
+                "`mesentery.sigma` = {}: must be > 0 (rad)",
+                me.sigma
+            )));
+        }
+        let serosa = m.group_nodes("serosa");
+        let (eps, eta, rep) = stages::fields::fields(&co[0], &co[1], &co[2], &serosa, &ex, &me);
+        write_f64(ctx.out, "fields.f64", &[&eps, &eta])?;
+        let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        report["fields"] = json!(["epsilon_i", "eta"]);
+        report["nodes"] = json!(n);
+        report["units"] = json!({"epsilon_i": "1", "eta": "kPa/cm"});
+        write_json(ctx.out, "fields.json", &report)?;
+        let notes = vec![format!(
+            "ε_i {:.4}–{:.4}; η {:.3}–{:.3} kPa/cm on {} serosa nodes (mean serosa radius {:.2} cm)",
+            rep.epsilon_i_range.0,
+            rep.epsilon_i_range.1,
+            rep.eta_range.0,
+            rep.eta_range.1,
+            rep.serosa_nodes,
+            rep.mean_serosa_radius_cm
+        )];
+        Ok(StageOutput { report, notes })
+    }
+}
