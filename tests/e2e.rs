@@ -1239,6 +1239,22 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
             );
         }
     }
+    // self-contact: the u-loop's limbs face each other 0.4 cm apart (within
+    // the default 0.5 cm), the straight colon has none
+    let c = read_report(dir, "fields", "contact.json");
+    let sides = [
+        c["contact_1"].as_array().unwrap().len(),
+        c["contact_2"].as_array().unwrap().len(),
+    ];
+    if kind == "u-loop" {
+        assert!(
+            sides[0] > 0 && sides[1] > 0,
+            "{name}: contact faces {sides:?}"
+        );
+    }
+    if kind == "colon" {
+        assert_eq!(sides, [0, 0], "{name}");
+    }
     // (through the wall the level sets of ζ_z lean a little at the bends)
     assert!(
         worst < 0.5,

@@ -122,6 +122,55 @@ pub fn fields(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::samples::{swept_annulus_tets, Centreline};
+
+    /// s of each node: the analytic arc length of its nearest point.
+    fn s_of(m: &crate::msh::TetMesh, a: &Centreline) -> Vec<f64> {
+        m.vertices.iter().map(|q| a.project(q).0).collect()
+    }
+
+    #[test]
+    fn contact_pairs_on_the_facing_strips_of_a_u_loop_only() {
+        // limbs 3.8 cm apart centre to centre, serosa radius 1.3: 1.2 cm gap
+        let a = Centreline::U {
+            limb: 6.0,
+            bend: 1.9,
+        };
+        let m = swept_annulus_tets(&a, 1.0, 1.3, 1, 40, 120);
+        let s = s_of(&m, &a);
+        let none = contact_pairs(&m, &s, 1.0);
+        assert!(none.contact_1.is_empty() && none.contact_2.is_empty());
+        let c = contact_pairs(&m, &s, 1.5);
+        assert!(
+            c.contact_1.len() > 20 && c.contact_2.len() > 20,
+            "{} / {}",
+            c.contact_1.len(),
+            c.contact_2.len()
+        );
+        let centre = |f: usize| {
+            let t = m.faces[f];
+            (m.vertices[t[0] as usize].coords
+                + m.vertices[t[1] as usize].coords
+                + m.vertices[t[2] as usize].coords)
+                / 3.0
+        };
+        // contact_1 on the first limb (y ≈ 0) facing +y, contact_2 on the
+        // second (y ≈ 3.8) facing −y; none on the far sides or round the
+        // bend beyond where the limbs part
+        for &f in &c.contact_1 {
+            let q = centre(f);
+            assert!(q.y > 0.5 && q.y < 1.6 && q.x < 7.5, "{q:?}");
+        }
+        for &f in &c.contact_2 {
+            let q = centre(f);
+            assert!(q.y > 2.2 && q.y < 3.3 && q.x < 7.5, "{q:?}");
+        }
+        // the straight colon has none
+        let straight = Centreline::Straight { length: 10.0 };
+        let m = swept_annulus_tets(&straight, 1.0, 1.3, 1, 40, 60);
+        let c = contact_pairs(&m, &s_of(&m, &straight), 1.5);
+        assert!(c.contact_1.is_empty() && c.contact_2.is_empty());
+    }
 
     fn table4() -> Mesentery {
         Mesentery {
@@ -164,4 +213,94 @@ mod tests {
         let m2 = Mesentery { theta0: 3.0, ..m };
         assert!(m2.g(-3.0) > 0.9);
     }
+}
+
+/// Self-contact surfaces: serosa faces that face another part of the
+/// serosa within `max_gap` (a ray from the face centre along its outward
+/// normal meets a serosa face turned back towards it). Each such face goes
+/// to `contact_1` when its s is below its partner's, else to `contact_2`.
+/// Faces are indices into `m.faces`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Contact {
+    pub contact_1: Vec<usize>,
+    pub contact_2: Vec<usize>,
+}
+
+pub fn contact_pairs(m: &crate::msh::TetMesh, s: &[f64], max_gap: f64) -> Contact {
+    use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+    use parry3d_f64::query::{Ray, RayCast};
+    use parry3d_f64::shape::TriMesh;
+    let Some(tag) = m.surface_tag("serosa") else {
+        return Contact::default();
+    };
+    let faces: Vec<usize> = (0..m.faces.len())
+        .filter(|&f| m.face_tags[f].contains(&tag))
+        .collect();
+    if faces.is_empty() || !(max_gap > 0.0) {
+        return Contact::default();
+    }
+    // outward normals: away from the tetrahedron each face belongs to
+    let mut opposite: rustc_hash::FxHashMap<[u32; 3], u32> = Default::default();
+    for t in &m.tets {
+        for k in 0..4 {
+            let mut f = [t[(k + 1) % 4], t[(k + 2) % 4], t[(k + 3) % 4]];
+            f.sort_unstable();
+            opposite.insert(f, t[k]);
+        }
+    }
+    let p = |v: u32| m.vertices[v as usize];
+    let normals: Vec<nalgebra::Vector3<f64>> = faces
+        .iter()
+        .map(|&f| {
+            let t = m.faces[f];
+            let mut n = (p(t[1]) - p(t[0])).cross(&(p(t[2]) - p(t[0])));
+            let mut key = t;
+            key.sort_unstable();
+            if let Some(&o) = opposite.get(&key) {
+                if n.dot(&(p(o) - p(t[0]))) > 0.0 {
+                    n = -n;
+                }
+            }
+            if n.norm() > 0.0 {
+                n.normalize()
+            } else {
+                n
+            }
+        })
+        .collect();
+    let verts: Vec<PPoint<f64>> = m
+        .vertices
+        .iter()
+        .map(|q| PPoint::new(q.x, q.y, q.z))
+        .collect();
+    let tris: Vec<[u32; 3]> = faces.iter().map(|&f| m.faces[f]).collect();
+    let Ok(mesh) = TriMesh::new(verts, tris.clone()) else {
+        return Contact::default();
+    };
+    let nt = tris.len() as u32;
+    let face_s = |k: usize| tris[k].iter().map(|&v| s[v as usize]).sum::<f64>() / 3.0;
+    let mut out = Contact::default();
+    for (k, &f) in faces.iter().enumerate() {
+        let t = tris[k];
+        let c = nalgebra::Point3::from((p(t[0]).coords + p(t[1]).coords + p(t[2]).coords) / 3.0);
+        let n = normals[k];
+        let o = PPoint::new(c.x, c.y, c.z) + PVector::new(n.x, n.y, n.z) * (1e-6 * max_gap);
+        let ray = Ray::new(o, PVector::new(n.x, n.y, n.z));
+        let Some(hit) = mesh.cast_local_ray_and_get_normal(&ray, max_gap, false) else {
+            continue;
+        };
+        let parry3d_f64::shape::FeatureId::Face(g) = hit.feature else {
+            continue;
+        };
+        let g = (if g >= nt { g - nt } else { g }) as usize;
+        if g == k || normals[g].dot(&n) > -0.5 {
+            continue;
+        }
+        if face_s(k) < face_s(g) {
+            out.contact_1.push(f);
+        } else {
+            out.contact_2.push(f);
+        }
+    }
+    out
 }

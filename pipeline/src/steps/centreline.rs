@@ -387,13 +387,13 @@ impl Stage for Fields {
         1
     }
     fn describe(&self) -> &'static str {
-        "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η on the serosa"
+        "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η, self-contact surfaces"
     }
     fn deps(&self) -> &'static [&'static str] {
         &["volume", "coordinates"]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
-        vec!["excitability", "mesentery"]
+        vec!["excitability", "mesentery", "contact"]
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
@@ -430,12 +430,30 @@ impl Stage for Fields {
         let serosa = m.group_nodes("serosa");
         let (eps, eta, rep) = stages::fields::fields(&co[0], &co[1], &co[2], &serosa, &ex, &me);
         write_f64(ctx.out, "fields.f64", &[&eps, &eta])?;
+        let max_gap = p.f64("contact.max_gap")?;
+        if !(max_gap >= 0.0 && max_gap.is_finite()) {
+            return Err(Error::input(format!(
+                "`contact.max_gap` = {max_gap}: must be a length ≥ 0 in cm (0: no contact pairs)"
+            )));
+        }
+        let contact = stages::fields::contact_pairs(&m, &co[0], max_gap);
+        write_json(
+            ctx.out,
+            "contact.json",
+            &json!({
+                "max_gap_cm": max_gap,
+                "faces": "indices into the boundary triangles of wall.msh, in file order",
+                "contact_1": contact.contact_1,
+                "contact_2": contact.contact_2,
+            }),
+        )?;
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["fields"] = json!(["epsilon_i", "eta"]);
         report["nodes"] = json!(n);
         report["units"] = json!({"epsilon_i": "1", "eta": "kPa/cm"});
         write_json(ctx.out, "fields.json", &report)?;
-        let notes = vec![format!(
+        report["contact_faces"] = json!([contact.contact_1.len(), contact.contact_2.len()]);
+        let mut notes = vec![format!(
             "ε_i {:.4}–{:.4}; η {:.3}–{:.3} kPa/cm on {} serosa nodes (mean serosa radius {:.2} cm)",
             rep.epsilon_i_range.0,
             rep.epsilon_i_range.1,
@@ -444,6 +462,13 @@ impl Stage for Fields {
             rep.serosa_nodes,
             rep.mean_serosa_radius_cm
         )];
+        if !contact.contact_1.is_empty() || !contact.contact_2.is_empty() {
+            notes.push(format!(
+                "self-contact: {} + {} serosa faces face each other within {max_gap} cm (contact_1, contact_2)",
+                contact.contact_1.len(),
+                contact.contact_2.len()
+            ));
+        }
         Ok(StageOutput { report, notes })
     }
 }
