@@ -324,16 +324,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                     a
                 }
             });
-        let tip_v = e
-            .ring
-            .iter()
-            .copied()
-            .max_by(|&a, &b| {
-                (s.vertices[a as usize] - c)
-                    .dot(&n)
-                    .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
-            })
-            .unwrap_or(tip);
+        let tip_v = farthest_along(s, &e.ring, c, n).unwrap_or(tip);
         // clear of the ring by a good part of an edge, so that the cut
         // leaves no slivers between the old ring and the new one
         let clearance = (0.05 * e.radius).max(0.5 * s.mean_edge_length());
@@ -406,16 +397,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 break;
             };
             let clearance = 0.5 * s.mean_edge_length();
-            let tip = e
-                .ring
-                .iter()
-                .copied()
-                .max_by(|&a, &b| {
-                    (s.vertices[a as usize] - c)
-                        .dot(&n)
-                        .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
-                })
-                .unwrap_or(e.ring[0]);
+            let tip = farthest_along(s, &e.ring, c, n).unwrap_or(e.ring[0]);
             let name = if i == 0 { "first" } else { "second" };
             let (ring, faces_added) =
                 plane_cut(s, c + n * (depth - clearance), n, 2.0 * e.radius, tip, name)?;
@@ -521,15 +503,7 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
             (f64::INFINITY, fold[0]),
             |a, b| if b.0 < a.0 { b } else { a },
         );
-    let tip = fold
-        .iter()
-        .copied()
-        .max_by(|&a, &b| {
-            (s.vertices[a as usize] - c)
-                .dot(&n)
-                .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
-        })
-        .unwrap_or(tip);
+    let tip = farthest_along(s, &fold, c, n).unwrap_or(tip);
     let spread = pts.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
     let clearance = (0.5 * s.mean_edge_length()).max(wall_gap_cm);
     let faces_before = s.triangles.len();
@@ -871,6 +845,15 @@ fn flat_caps(s: &Surface, radius: f64) -> Vec<Vec<usize>> {
 /// Split the faces near the axis that cross the plane (point `o`, normal
 /// `n`), then remove the part on the tip's side. Vertex indices of the
 /// remaining surface are kept (removed vertices become unused).
+/// The vertex of `verts` farthest along `n` from `c` (a cut's tip).
+fn farthest_along(s: &Surface, verts: &[u32], c: Point3<f64>, n: Vector3<f64>) -> Option<u32> {
+    verts.iter().copied().max_by(|&a, &b| {
+        (s.vertices[a as usize] - c)
+            .dot(&n)
+            .total_cmp(&(s.vertices[b as usize] - c).dot(&n))
+    })
+}
+
 /// How deep (along `n` from `c`, negative = inside) the deepest vertex of
 /// a flange face reaches: a face on the ring whose normal is within
 /// FLANGE_DEG of the ring's axis. None when the ring has no flange.
