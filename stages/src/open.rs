@@ -873,8 +873,6 @@ fn flange_depth(s: &Surface, ring: &[u32], c: Point3<f64>, n: Vector3<f64>) -> O
                 .map(|&v| (s.vertices[v as usize] - c).dot(&n))
                 .fold(f64::INFINITY, f64::min)
         })
-        // (a face lying in the plane itself is no flange to cut past)
-        .filter(|&d| d < -1e-9 * (1.0 + c.coords.norm()))
         .reduce(f64::min)
 }
 
@@ -1360,6 +1358,56 @@ mod tests {
             r.inlet.centre
         );
         assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 0.05);
+    }
+
+    #[test]
+    fn a_flange_in_the_end_plane_is_cut_away() {
+        let p = SampleParams {
+            capped: false,
+            length: 12.0,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        // an annular lip in the plane x = 12 around the outlet ring, as a
+        // cut along the wall leaves: the ring's wall faces lie in its plane
+        let ring = boundary_loops(&s.triangles)
+            .into_iter()
+            .find(|l| s.vertices[l[0] as usize].x > 6.0)
+            .unwrap();
+        let first = s.vertices.len() as u32;
+        for &v in &ring {
+            let q = s.vertices[v as usize];
+            let rad = Vector3::new(0.0, q.y, q.z).normalize();
+            s.vertices.push(q + rad * 0.4);
+        }
+        let n = ring.len();
+        for i in 0..n {
+            let (a, b) = (ring[i], ring[(i + 1) % n]);
+            let (c, d) = (first + i as u32, first + ((i + 1) % n) as u32);
+            // the ring runs with its faces; the lip's faces continue them
+            s.triangles.push([b, a, c]);
+            s.triangles.push([b, c, d]);
+            s.face_group.push(0);
+            s.face_group.push(0);
+        }
+        assert!(EdgeMap::build(&s.triangles).is_consistently_oriented_with(&s.triangles));
+        let r = open(&mut s, &OpenParams::default()).unwrap();
+        check_open(&s, &r);
+        // the outlet ring is back on the tube, a little inside x = 12
+        assert!(
+            (r.outlet.radius / p.radius - 1.0).abs() < 0.01,
+            "{:?}",
+            r.outlet
+        );
+        assert!(
+            r.outlet.centre[0] < 12.0 && r.outlet.centre[0] > 11.0,
+            "{:?}",
+            r.outlet.centre
+        );
+        assert!(s
+            .vertices
+            .iter()
+            .all(|q| (q.y * q.y + q.z * q.z).sqrt() < p.radius + 1e-6));
     }
 
     #[test]
