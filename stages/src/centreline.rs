@@ -667,10 +667,17 @@ mod tests {
             assert!((a.distance(&x) - 1.0).abs() < 0.01, "{q:?}");
             assert!((q.x - q.s).abs() < 0.02, "{q:?}");
         }
-        let too_many = ProbeParams { n: 20, ..p };
-        assert!(matches!(
-            probes(&m, &c, &too_many),
-            Err(CentrelineError::ProbeBeyondEnd { id: 12, .. })
-        ));
+        // from s0 = 0.5 on the 12 cm centreline, probe 12 is at 12.5 cm
+        // (not one exactly on the end ring, where a ray grazes the rim)
+        let too_many = ProbeParams {
+            n: 20,
+            s0: 0.5,
+            ..p
+        };
+        let r = probes(&m, &c, &too_many);
+        assert!(
+            matches!(r, Err(CentrelineError::ProbeBeyondEnd { id: 12, .. })),
+            "{r:?}"
+        );
     }
 }

@@ -40,7 +40,7 @@ pub struct P1 {
     /// ∇φ_k on each cell (constant), k = 0..4.
     pub grads: Vec<[Vector3<f64>; 4]>,
     pub volumes: Vec<f64>,
-    node_cells_start: Vec<usize>,
+    node_cells_start: Vec<u32>,
     node_cells: Vec<u32>,
 }
 
@@ -92,35 +92,20 @@ impl P1 {
             grads.push(g);
             volumes.push(v);
         }
-        let mut count = vec![0usize; n + 1];
-        for t in tets {
-            for &v in t {
-                count[v as usize + 1] += 1;
-            }
-        }
-        for i in 0..n {
-            count[i + 1] += count[i];
-        }
-        let mut fill = count.clone();
-        let mut node_cells = vec![0u32; count[n]];
-        for (c, t) in tets.iter().enumerate() {
-            for &v in t {
-                node_cells[fill[v as usize]] = c as u32;
-                fill[v as usize] += 1;
-            }
-        }
+        let (node_cells_start, node_cells) = crate::topology::vertex_elements(n, tets);
         Ok(P1 {
             n_nodes: n,
             tets: tets.to_vec(),
             grads,
             volumes,
-            node_cells_start: count,
+            node_cells_start,
             node_cells,
         })
     }
 
     pub fn cells_of(&self, node: usize) -> &[u32] {
-        &self.node_cells[self.node_cells_start[node]..self.node_cells_start[node + 1]]
+        &self.node_cells
+            [self.node_cells_start[node] as usize..self.node_cells_start[node + 1] as usize]
     }
 
     pub fn total_volume(&self) -> f64 {
@@ -360,6 +345,19 @@ pub struct SolveStats {
     pub residual: f64,
 }
 
+/// u·v summed in fixed chunks, in parallel, then in order: the same bits
+/// on every run (a work-stealing reduction's order, and so its rounding,
+/// changes from run to run, and results must not).
+pub fn deterministic_dot(u: &[f64], v: &[f64]) -> f64 {
+    const CHUNK: usize = 4096;
+    let parts: Vec<f64> = u
+        .par_chunks(CHUNK)
+        .zip(v.par_chunks(CHUNK))
+        .map(|(a, b)| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>())
+        .collect();
+    parts.iter().sum()
+}
+
 /// Jacobi-preconditioned CG on `a x = b`, from the initial `x`.
 pub fn cg(
     a: &Csc,
@@ -374,7 +372,7 @@ pub fn cg(
         .iter()
         .map(|&d| if d > 0.0 { 1.0 / d } else { 1.0 })
         .collect();
-    let dot = |u: &[f64], v: &[f64]| -> f64 { u.par_iter().zip(v).map(|(a, b)| a * b).sum() };
+    let dot = |u: &[f64], v: &[f64]| -> f64 { deterministic_dot(u, v) };
     let mut r = vec![0.0; n];
     a.mul_vec(x, &mut r);
     r.par_iter_mut().zip(b).for_each(|(ri, bi)| *ri = bi - *ri);
@@ -645,6 +643,27 @@ mod tests {
             "L2 errors {errors:?}"
         );
         assert!(orders[1] > 1.9, "L2 errors {errors:?}");
+    }
+
+    #[test]
+    fn solves_give_the_same_bits_every_time() {
+        let m = annulus_tets(1.0, 1.5, 4.0, 3, 48, 30);
+        let p = P1::new(&m.vertices, &m.tets).unwrap();
+        let k = p.stiffness(None);
+        let mut bc: Vec<(u32, f64)> = m
+            .group_nodes("inlet")
+            .into_iter()
+            .map(|v| (v, 0.0))
+            .collect();
+        bc.extend(m.group_nodes("outlet").into_iter().map(|v| (v, 1.0)));
+        let solver = Solver::Cg {
+            tolerance: 1e-10,
+            max_iterations: 10_000,
+        };
+        let first = solve_dirichlet(&k, None, &bc, solver).unwrap().0;
+        for _ in 0..5 {
+            assert_eq!(solve_dirichlet(&k, None, &bc, solver).unwrap().0, first);
+        }
     }
 
     #[test]

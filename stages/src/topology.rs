@@ -187,6 +187,29 @@ pub fn face_components(em: &EdgeMap, n_faces: usize) -> (Vec<u32>, usize) {
     (comp, n as usize)
 }
 
+/// Vertex → the elements (triangles, tetrahedra, …) using it, in CSR
+/// layout: element ids of vertex v are `list[start[v]..start[v + 1]]`.
+pub fn vertex_elements<const K: usize>(nv: usize, elems: &[[u32; K]]) -> (Vec<u32>, Vec<u32>) {
+    let mut start = vec![0u32; nv + 1];
+    for t in elems {
+        for &v in t {
+            start[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..nv {
+        start[i + 1] += start[i];
+    }
+    let mut fill = start.clone();
+    let mut list = vec![0u32; start[nv] as usize];
+    for (f, t) in elems.iter().enumerate() {
+        for &v in t {
+            list[fill[v as usize] as usize] = f as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (start, list)
+}
+
 /// Vertex → neighbouring vertices (sorted, unique), CSR layout.
 pub struct VertexNeighbours {
     pub starts: Vec<u32>,

@@ -170,33 +170,11 @@ fn face_normal(p: &[Point3<f64>], t: [u32; 3]) -> Vector3<f64> {
     (b - a).cross(&(c - a))
 }
 
-/// Vertex → incident faces (CSR).
-fn vertex_faces(nv: usize, tris: &[[u32; 3]]) -> (Vec<u32>, Vec<u32>) {
-    let mut start = vec![0u32; nv + 1];
-    for t in tris {
-        for &v in t {
-            start[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..nv {
-        start[i + 1] += start[i];
-    }
-    let mut fill = start.clone();
-    let mut list = vec![0u32; start[nv] as usize];
-    for (f, t) in tris.iter().enumerate() {
-        for &v in t {
-            list[fill[v as usize] as usize] = f as u32;
-            fill[v as usize] += 1;
-        }
-    }
-    (start, list)
-}
-
 fn collapse_pass(s: &mut Surface, lo: f64, hi: f64) -> usize {
     let em = EdgeMap::build(&s.triangles);
     let fixed = fixed_vertices(s, &em);
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
-    let (vf_start, vf) = vertex_faces(s.vertices.len(), &s.triangles);
+    let (vf_start, vf) = crate::topology::vertex_elements(s.vertices.len(), &s.triangles);
     let mut short: Vec<(f64, usize)> = (0..em.len())
         .filter(|&e| em.valence(e) == 2)
         .filter(|&e| {
