@@ -22,12 +22,7 @@ fn main() {
         let k = p.stiffness(None);
         let t_asm = t0.elapsed().as_secs_f64();
         // ζ_z: inlet 0, outlet 1
-        let mut bc: Vec<(u32, f64)> = m
-            .group_nodes("inlet")
-            .into_iter()
-            .map(|v| (v, 0.0))
-            .collect();
-        bc.extend(m.group_nodes("outlet").into_iter().map(|v| (v, 1.0)));
+        let bc = m.dirichlet_0_1("inlet", "outlet");
         println!(
             "{} tets, {} nodes, {} nonzeros: geometry {:.2} s, stiffness {:.2} s",
             m.tets.len(),

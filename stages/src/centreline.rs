@@ -182,8 +182,7 @@ pub fn harmonic(
 ) -> Result<(Vec<f64>, SolveStats), CentrelineError> {
     group_faces(m, zero)?;
     group_faces(m, one)?;
-    let mut bc: Vec<(u32, f64)> = m.group_nodes(zero).into_iter().map(|v| (v, 0.0)).collect();
-    bc.extend(m.group_nodes(one).into_iter().map(|v| (v, 1.0)));
+    let bc = m.dirichlet_0_1(zero, one);
     let k = p1.stiffness(None);
     match solve_dirichlet(&k, None, &bc, solver) {
         Ok(r) => Ok(r),

@@ -650,12 +650,7 @@ mod tests {
         let m = annulus_tets(1.0, 1.5, 4.0, 3, 48, 30);
         let p = P1::new(&m.vertices, &m.tets).unwrap();
         let k = p.stiffness(None);
-        let mut bc: Vec<(u32, f64)> = m
-            .group_nodes("inlet")
-            .into_iter()
-            .map(|v| (v, 0.0))
-            .collect();
-        bc.extend(m.group_nodes("outlet").into_iter().map(|v| (v, 1.0)));
+        let bc = m.dirichlet_0_1("inlet", "outlet");
         let solver = Solver::Cg {
             tolerance: 1e-10,
             max_iterations: 10_000,

@@ -36,6 +36,18 @@ impl TetMesh {
             .map(|&(_, t, _)| t)
     }
 
+    /// Dirichlet data for a 0-to-1 harmonic field: every node of group
+    /// `zero` at 0, every node of group `one` at 1 (a node in both takes 1).
+    pub fn dirichlet_0_1(&self, zero: &str, one: &str) -> Vec<(u32, f64)> {
+        let mut bc: Vec<(u32, f64)> = self
+            .group_nodes(zero)
+            .into_iter()
+            .map(|v| (v, 0.0))
+            .collect();
+        bc.extend(self.group_nodes(one).into_iter().map(|v| (v, 1.0)));
+        bc
+    }
+
     /// Nodes of the faces in physical surface `name`, sorted (empty when
     /// there is no such group).
     pub fn group_nodes(&self, name: &str) -> Vec<u32> {
