@@ -274,6 +274,16 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
              `pipeline make patient.stl` or `pipeline make --template colon-healthy`",
         ));
     }
+    if let (None, Some(t)) = (&input, &a.template) {
+        let tpl = params::load_template(t)?;
+        if tpl.needs_input {
+            return Err(Error::input(format!(
+                "template `{}` is for a patient's surface and has no built-in geometry; \
+                 give the surface file: `pipeline make patient.stl --template {}`",
+                tpl.name, tpl.name
+            )));
+        }
+    }
     let mut sets = parse_sets(&a.common.set)?;
     if let Some(u) = &a.units {
         sets.push(("ingest.units".into(), toml::Value::String(u.clone())));

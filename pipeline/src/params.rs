@@ -14,10 +14,30 @@ use toml::Value;
 pub const DEFAULTS_TOML: &str = include_str!("../../templates/defaults.toml");
 
 /// Templates shipped inside the binary: (name, TOML text).
-pub const BUILTIN_TEMPLATES: &[(&str, &str)] = &[(
-    "colon-healthy",
-    include_str!("../../templates/colon-healthy.toml"),
-)];
+pub const BUILTIN_TEMPLATES: &[(&str, &str)] = &[
+    (
+        "colon-healthy",
+        include_str!("../../templates/colon-healthy.toml"),
+    ),
+    (
+        "colon-patch",
+        include_str!("../../templates/colon-patch.toml"),
+    ),
+    ("duodenum", include_str!("../../templates/duodenum.toml")),
+    (
+        "u-loop-contact",
+        include_str!("../../templates/u-loop-contact.toml"),
+    ),
+    (
+        "hernia-moderate",
+        include_str!("../../templates/hernia-moderate.toml"),
+    ),
+    (
+        "hernia-severe",
+        include_str!("../../templates/hernia-severe.toml"),
+    ),
+    ("adhesion", include_str!("../../templates/adhesion.toml")),
+];
 
 /// A case template: a partial parameter table plus a name and description.
 #[derive(Debug, Clone)]
@@ -26,6 +46,9 @@ pub struct Template {
     pub description: String,
     /// Where it came from: `builtin` or a file path.
     pub origin: String,
+    /// The template describes a patient case: it has no built-in geometry
+    /// and needs a surface file (`input = "required"` in `[template]`).
+    pub needs_input: bool,
     pub values: BTreeMap<String, Value>,
 }
 
@@ -85,6 +108,8 @@ fn parse_template(origin: &str, text: &str) -> Result<Template, Error> {
         .and_then(|v| v.as_str())
         .unwrap_or("")
         .to_string();
+    let needs_input =
+        meta.and_then(|m| m.get("input")).and_then(|v| v.as_str()) == Some("required");
     let values = flatten(&format!("template `{origin}`"), &table, &["template"])?;
     let defaults = defaults();
     for (k, v) in &values {
@@ -95,6 +120,7 @@ fn parse_template(origin: &str, text: &str) -> Result<Template, Error> {
         name,
         description,
         origin: origin.to_string(),
+        needs_input,
         values,
     })
 }

@@ -240,24 +240,20 @@ pub fn contact_pairs(m: &crate::msh::TetMesh, s: &[f64], max_gap: f64) -> Contac
         return Contact::default();
     }
     // outward normals: away from the tetrahedron each face belongs to
-    let mut opposite: rustc_hash::FxHashMap<[u32; 3], u32> = Default::default();
-    for t in &m.tets {
-        for k in 0..4 {
-            let mut f = [t[(k + 1) % 4], t[(k + 2) % 4], t[(k + 3) % 4]];
-            f.sort_unstable();
-            opposite.insert(f, t[k]);
-        }
-    }
+    let cells = m.boundary_face_cells();
     let p = |v: u32| m.vertices[v as usize];
     let normals: Vec<nalgebra::Vector3<f64>> = faces
         .iter()
         .map(|&f| {
             let t = m.faces[f];
             let mut n = (p(t[1]) - p(t[0])).cross(&(p(t[2]) - p(t[0])));
-            let mut key = t;
-            key.sort_unstable();
-            if let Some(&o) = opposite.get(&key) {
-                if n.dot(&(p(o) - p(t[0]))) > 0.0 {
+            if let Some(c) = cells[f] {
+                let inside = m.tets[c as usize]
+                    .iter()
+                    .map(|&v| p(v).coords)
+                    .sum::<nalgebra::Vector3<f64>>()
+                    / 4.0;
+                if n.dot(&(inside - p(t[0]).coords)) > 0.0 {
                     n = -n;
                 }
             }

@@ -19,6 +19,7 @@ pub mod mesh;
 pub mod msh;
 pub mod open;
 pub mod progress;
+pub mod regions;
 pub mod repair;
 pub mod samples;
 pub mod thicken;

@@ -48,6 +48,34 @@ impl TetMesh {
         bc
     }
 
+    /// The tetrahedron each boundary face belongs to (None for a face that
+    /// is not a face of any tetrahedron).
+    pub fn boundary_face_cells(&self) -> Vec<Option<u32>> {
+        let mut of: FxHashMap<[u32; 3], u32> = FxHashMap::default();
+        for f in &self.faces {
+            let mut k = *f;
+            k.sort_unstable();
+            of.insert(k, u32::MAX);
+        }
+        for (c, t) in self.tets.iter().enumerate() {
+            for k in 0..4 {
+                let mut f = [t[(k + 1) % 4], t[(k + 2) % 4], t[(k + 3) % 4]];
+                f.sort_unstable();
+                if let Some(slot) = of.get_mut(&f) {
+                    *slot = c as u32;
+                }
+            }
+        }
+        self.faces
+            .iter()
+            .map(|f| {
+                let mut k = *f;
+                k.sort_unstable();
+                of.get(&k).copied().filter(|&c| c != u32::MAX)
+            })
+            .collect()
+    }
+
     /// Nodes of the faces in physical surface `name`, sorted (empty when
     /// there is no such group).
     pub fn group_nodes(&self, name: &str) -> Vec<u32> {

@@ -384,16 +384,26 @@ impl Stage for Fields {
         "fields"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
-        "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η, self-contact surfaces"
+        "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η, regions and per-cell material, self-contact surfaces"
     }
     fn deps(&self) -> &'static [&'static str] {
         &["volume", "coordinates"]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
-        vec!["excitability", "mesentery", "contact"]
+        vec![
+            "excitability",
+            "mesentery",
+            "contact",
+            "material",
+            "patch",
+            "pre_strangulation",
+            "strangulation",
+            "adhesion",
+            "thicken",
+        ]
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
@@ -429,7 +439,47 @@ impl Stage for Fields {
         }
         let serosa = m.group_nodes("serosa");
         let (eps, eta, rep) = stages::fields::fields(&co[0], &co[1], &co[2], &serosa, &ex, &me);
-        write_f64(ctx.out, "fields.f64", &[&eps, &eta])?;
+        let spec = region_spec(p)?;
+        let coords = stages::regions::NodeCoords {
+            s: &co[0],
+            r: &co[1],
+            theta: &co[2],
+            zeta_r: &co[4],
+        };
+        let g = stages::regions::regions(&m, &coords, &spec);
+        write_f64(ctx.out, "fields.f64", &[&eps, &eta, &g.eta_a])?;
+        let region: Vec<f64> = g.region.iter().map(|&r| r as f64).collect();
+        let mut cell_fields: Vec<Vec<f64>> = vec![region];
+        for k in 0..stages::regions::Material::FIELDS.len() {
+            cell_fields.push(g.material.iter().map(|mt| mt.values()[k]).collect());
+        }
+        let refs: Vec<&[f64]> = cell_fields.iter().map(|v| v.as_slice()).collect();
+        write_f64(ctx.out, "regions.f64", &refs)?;
+        let mut cell_names = vec!["region"];
+        cell_names.extend(stages::regions::Material::FIELDS);
+        let present: Vec<serde_json::Value> = (0..stages::regions::NAMES.len())
+            .filter(|&id| g.report.cells[id] > 0)
+            .map(|id| {
+                let mt = g
+                    .region
+                    .iter()
+                    .position(|&r| r as usize == id)
+                    .map(|c| g.material[c]);
+                json!({"id": id, "name": stages::regions::NAMES[id], "cells": g.report.cells[id],
+                       "volume_cm3": g.report.volume_cm3[id], "material": mt})
+            })
+            .collect();
+        write_json(
+            ctx.out,
+            "regions.json",
+            &json!({
+                "fields": cell_names,
+                "layout": "one little-endian f64 per cell (wall.msh tetrahedra in file order), fields in this order",
+                "cells": m.tets.len(),
+                "regions": present,
+                "report": g.report,
+            }),
+        )?;
         let max_gap = p.f64("contact.max_gap")?;
         if !(max_gap >= 0.0 && max_gap.is_finite()) {
             return Err(Error::input(format!(
@@ -448,11 +498,13 @@ impl Stage for Fields {
             }),
         )?;
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
-        report["fields"] = json!(["epsilon_i", "eta"]);
+        report["fields"] = json!(["epsilon_i", "eta", "eta_a"]);
         report["nodes"] = json!(n);
-        report["units"] = json!({"epsilon_i": "1", "eta": "kPa/cm"});
+        report["units"] = json!({"epsilon_i": "1", "eta": "kPa/cm", "eta_a": "kPa/cm"});
         write_json(ctx.out, "fields.json", &report)?;
         report["contact_faces"] = json!([contact.contact_1.len(), contact.contact_2.len()]);
+        report["regions"] =
+            serde_json::to_value(&g.report).map_err(|e| Error::internal(e.to_string()))?;
         let mut notes = vec![format!(
             "ε_i {:.4}–{:.4}; η {:.3}–{:.3} kPa/cm on {} serosa nodes (mean serosa radius {:.2} cm)",
             rep.epsilon_i_range.0,
@@ -462,6 +514,34 @@ impl Stage for Fields {
             rep.serosa_nodes,
             rep.mean_serosa_radius_cm
         )];
+        for id in 1..stages::regions::NAMES.len() {
+            if g.report.cells[id] > 0 {
+                notes.push(format!(
+                    "region {}: {} cells, {:.2} cm³",
+                    stages::regions::NAMES[id],
+                    g.report.cells[id],
+                    g.report.volume_cm3[id]
+                ));
+            }
+        }
+        if spec.patch.r_max > 0.0 {
+            notes.push(format!(
+                "patch: {:.2} cm² of lumen (ellipse π·r_max·r_min = {:.2} cm²)",
+                g.report.patch_lumen_area_cm2, g.report.patch_ellipse_area_cm2
+            ));
+            if g.report.cells[stages::regions::PATCH as usize] == 0 {
+                notes.push(format!(
+                    "warning: the patch at s = {} cm, θ = {} covers no cell; check `patch.s` against the tube's length",
+                    spec.patch.s, spec.patch.theta
+                ));
+            }
+        }
+        if g.report.adhesion_nodes > 0 {
+            notes.push(format!(
+                "adhesion springs η_a = {} kPa/cm on {} serosa nodes",
+                spec.eta_a, g.report.adhesion_nodes
+            ));
+        }
         if !contact.contact_1.is_empty() || !contact.contact_2.is_empty() {
             notes.push(format!(
                 "self-contact: {} + {} serosa faces face each other within {max_gap} cm (contact_1, contact_2)",
@@ -471,4 +551,128 @@ impl Stage for Fields {
         }
         Ok(StageOutput { report, notes })
     }
+}
+
+fn material(p: &Params, section: &str) -> Result<stages::regions::Material> {
+    let f = |k: &str| p.f64(&format!("{section}.{k}"));
+    let mt = stages::regions::Material {
+        mu: f("mu")?,
+        k1_l: f("k1_l")?,
+        k2_l: f("k2_l")?,
+        k1_c: f("k1_c")?,
+        k2_c: f("k2_c")?,
+        k1_d: f("k1_d")?,
+        k2_d: f("k2_d")?,
+        d_scale: f("d_scale")?,
+        reaction_scale: f("reaction_scale")?,
+        contractility_scale: f("contractility_scale")?,
+    };
+    for (name, v) in stages::regions::Material::FIELDS.iter().zip(mt.values()) {
+        if !(v >= 0.0) {
+            return Err(Error::input(format!(
+                "`{section}.{name}` = {v}: material constants and multipliers must be ≥ 0"
+            )));
+        }
+    }
+    Ok(mt)
+}
+
+/// `[from, to]` or a list of them (cm along s).
+fn ranges(p: &Params, key: &str) -> Result<Vec<(f64, f64)>> {
+    let bad = |v: &toml::Value| {
+        Error::input(format!(
+            "`{key}` = {v}: expected [from, to] or a list of [from, to] ranges of s in cm, e.g. [[10, 14], [20, 22]]"
+        ))
+    };
+    let num = |v: &toml::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+    let pair = |v: &toml::Value| -> Option<(f64, f64)> {
+        let a = v.as_array()?;
+        match a.as_slice() {
+            [x, y] => Some((num(x)?, num(y)?)),
+            _ => None,
+        }
+    };
+    let Some(v) = p.values.get(key) else {
+        return Err(Error::internal(format!(
+            "parameter `{key}` is read but not defined"
+        )));
+    };
+    let toml::Value::Array(items) = v else {
+        return Err(bad(v));
+    };
+    if items.is_empty() {
+        return Ok(vec![]);
+    }
+    if let Some(r) = pair(v).filter(|_| items.iter().all(|x| num(x).is_some())) {
+        return Ok(vec![r]);
+    }
+    items
+        .iter()
+        .map(|x| pair(x).ok_or_else(|| bad(v)))
+        .collect()
+}
+
+fn zone(p: &Params, section: &str, theta: f64, half_width: f64) -> Result<stages::regions::Zone> {
+    Ok(stages::regions::Zone {
+        ranges: ranges(p, &format!("{section}.s"))?,
+        theta,
+        half_width,
+        material: material(p, section)?,
+    })
+}
+
+fn region_spec(p: &Params) -> Result<stages::regions::RegionSpec> {
+    let pi = std::f64::consts::PI;
+    let patch = stages::regions::Patch {
+        s: p.f64("patch.s")?,
+        theta: p.f64("patch.theta")?,
+        r_max: p.f64("patch.r_max")?,
+        r_min: p.f64("patch.r_min")?,
+        depth: p.f64("patch.depth")?,
+        mu_scale: p.f64("patch.mu_scale")?,
+        d_scale: p.f64("patch.d_scale")?,
+        reaction_scale: p.f64("patch.reaction_scale")?,
+        contractility_scale: p.f64("patch.contractility_scale")?,
+    };
+    for (k, v) in [
+        ("r_max", patch.r_max),
+        ("r_min", patch.r_min),
+        ("depth", patch.depth),
+        ("mu_scale", patch.mu_scale),
+        ("d_scale", patch.d_scale),
+        ("reaction_scale", patch.reaction_scale),
+        ("contractility_scale", patch.contractility_scale),
+    ] {
+        if !(v >= 0.0) {
+            return Err(Error::input(format!("`patch.{k}` = {v}: must be ≥ 0")));
+        }
+    }
+    let thickness = p.f64("thicken.thickness")?;
+    if patch.r_max > 0.0 && patch.depth > thickness {
+        return Err(Error::input(format!(
+            "`patch.depth` = {} cm is deeper than the wall (`thicken.thickness` = {thickness} cm)",
+            patch.depth
+        )));
+    }
+    let half_width = p.f64("adhesion.half_width")?;
+    if !(half_width > 0.0) {
+        return Err(Error::input(format!(
+            "`adhesion.half_width` = {half_width}: half the band's angular width, rad, must be > 0 (π: all round)"
+        )));
+    }
+    let eta_a = p.f64("adhesion.eta_a")?;
+    if !(eta_a >= 0.0) {
+        return Err(Error::input(format!(
+            "`adhesion.eta_a` = {eta_a}: must be ≥ 0 kPa/cm"
+        )));
+    }
+    Ok(stages::regions::RegionSpec {
+        healthy: material(p, "material")?,
+        pre_strangulation: zone(p, "pre_strangulation", 0.0, pi)?,
+        strangulation: zone(p, "strangulation", 0.0, pi)?,
+        adhesion: zone(p, "adhesion", p.f64("adhesion.theta")?, half_width)?,
+        eta_a,
+        patch,
+        thickness,
+    })
 }
