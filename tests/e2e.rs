@@ -1340,3 +1340,351 @@ fn midline_distance(case: &Path, reference: &Path) -> f64 {
         .sum();
     sum / ours.len() as f64
 }
+
+/// A Python that can import `module` for a consumer test: `$var` if set,
+/// else `fallback`. When `REQUIRE_CONSUMERS` is set (CI) a missing one is a
+/// failure; otherwise the test says it skips.
+fn consumer_python(var: &str, fallback: &str, module: &str) -> Option<String> {
+    let py = std::env::var(var).unwrap_or_else(|_| fallback.to_string());
+    let ok = Command::new(&py)
+        .args(["-c", &format!("import {module}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("REQUIRE_CONSUMERS").is_err(),
+            "REQUIRE_CONSUMERS is set but `{py}` cannot import {module} (set {var})"
+        );
+        eprintln!("skipping the {module} checks: `{py}` cannot import {module} (set {var})");
+        return None;
+    }
+    Some(py)
+}
+
+fn consumer(py: &str, script: &str, bundle: &Path) -> Value {
+    let out = Command::new(py)
+        .arg(repo().join("tests").join("consumers").join(script))
+        .arg(bundle)
+        .output()
+        .expect("run python");
+    assert!(
+        out.status.success(),
+        "{script} on {}:\n{}",
+        bundle.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // the last line: FEniCS prints its JIT notes on stdout before it
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last = text.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("{script}: {e}:\n{text}"))
+}
+
+fn raw_f64(path: &Path) -> Vec<f64> {
+    std::fs::read(path)
+        .unwrap()
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
+        .collect()
+}
+
+fn close(a: f64, b: f64, what: &str) {
+    assert!(
+        (a - b).abs() <= 1e-9 * (1.0 + a.abs().max(b.abs())),
+        "{what}: {a} vs {b}"
+    );
+}
+
+/// Every template builds a bundle (coarse meshes) that `pipeline check`
+/// passes, and the tools of the field read it with the counts, groups and
+/// values the tool wrote: meshio (mesh.msh, mesh.vtu, mesh.xdmf), gmsh
+/// (re-reads and re-writes mesh.msh with its groups), legacy FEniCS
+/// (mesh.xml and its mesh value collections).
+#[test]
+fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
+    if !gmsh_available() {
+        return;
+    }
+    let meshio = consumer_python("PIPELINE_MESHIO_PYTHON", "python3", "meshio");
+    let dolfin = consumer_python("PIPELINE_DOLFIN_PYTHON", "/usr/bin/python3", "dolfin");
+    let t = tempfile::tempdir().unwrap();
+    let duo = shared_data().join("duodenum_closed_00090.vtk");
+    std::fs::copy(&duo, t.path().join("duo.vtk")).unwrap();
+    let templates = run(t.path(), &["templates"]).ok().stdout;
+    let names: Vec<&str> = templates
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert!(names.len() >= 7, "{templates}");
+    for name in names {
+        let case = format!("{name}.case");
+        let mut args = vec!["make", "--template", name, "--out", &case];
+        if name == "duodenum" {
+            args.insert(1, "duo.vtk");
+        } else if name.starts_with("colon") {
+            // coarse: a 16 cm colon, 0.6 cm edges, the patch at its middle
+            args.extend([
+                "--set",
+                "geometry.length=16",
+                "--set",
+                "geometry.edge=0.6",
+                "--set",
+                "patch.s=8",
+                "--set",
+                "probes.n=12",
+            ]);
+        } else {
+            args.extend(["--set", "geometry.edge=0.35"]);
+        }
+        run(t.path(), &args).ok();
+        let dir = t.path().join(&case);
+        let bundle = dir.join("bundle");
+        let r = run(t.path(), &["check", &case, "--json"]).ok();
+        assert_eq!(r.json()["valid"], true, "{name}: {}", r.stdout);
+        let man: Value =
+            serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
+        let (n, nt) = (
+            man["counts"]["nodes"].as_u64().unwrap(),
+            man["counts"]["cells"].as_u64().unwrap(),
+        );
+        let groups = man["groups"].as_array().unwrap();
+        let group = |g: &str| groups.iter().find(|x| x["name"] == g);
+        // what each template is about is in its bundle
+        let present = |g: &str| group(g).is_some();
+        match name {
+            "colon-patch" => assert!(present("patch"), "{name}"),
+            "u-loop-contact" => assert!(present("contact_1") && present("contact_2"), "{name}"),
+            "hernia-moderate" | "hernia-severe" => {
+                assert!(
+                    present("strangulation") && present("pre_strangulation"),
+                    "{name}"
+                )
+            }
+            "adhesion" => assert!(present("adhesion"), "{name}"),
+            "colon-healthy" => assert!(!present("contact_1") && !present("patch"), "{name}"),
+            _ => {}
+        }
+        // values the tool wrote, from the stage artifacts
+        let co = raw_f64(&dir.join("stages/coordinates/coordinates.f64"));
+        let s_sum: f64 = co[..n as usize].iter().sum();
+        let reg = raw_f64(&dir.join("stages/fields/regions.f64"));
+        let mu_sum: f64 = reg[nt as usize..2 * nt as usize].iter().sum();
+        if let Some(py) = &meshio {
+            let got = consumer(py, "read_meshio.py", &bundle);
+            let msh = &got["msh"];
+            assert_eq!(msh["points"], n, "{name}");
+            assert_eq!(msh["cells"]["tetra"], nt, "{name}");
+            for g in groups {
+                let gname = g["name"].as_str().unwrap();
+                assert_eq!(msh["groups"][gname][0], g["id"], "{name}: {gname}");
+                assert_eq!(msh["groups"][gname][1], g["dim"], "{name}: {gname}");
+                assert_eq!(
+                    msh["group_elements"][gname], g["elements"],
+                    "{name}: meshio's cell set {gname}"
+                );
+            }
+            for file in ["vtu", "xdmf"] {
+                let m = &got[file];
+                assert_eq!(m["points"], n, "{name} {file}");
+                assert_eq!(m["tetra"], nt, "{name} {file}");
+                for f in man["fields"].as_array().unwrap() {
+                    let key = if f["location"] == "point" {
+                        "point_data"
+                    } else {
+                        "cell_data"
+                    };
+                    assert!(
+                        m[key].get(f["name"].as_str().unwrap()).is_some(),
+                        "{name} {file}: no {key} {}",
+                        f["name"]
+                    );
+                }
+                close(
+                    m["point_data"]["s"][1].as_f64().unwrap(),
+                    s_sum,
+                    &format!("{name} {file} Σs"),
+                );
+                close(
+                    m["cell_data"]["mu"][1].as_f64().unwrap(),
+                    mu_sum,
+                    &format!("{name} {file} Σμ"),
+                );
+                assert_eq!(m["point_data"]["fibre_l"][0][1], 3, "{name} {file}");
+            }
+            // the facet file: every boundary triangle, tagged like mesh.msh
+            let f = &got["facets"];
+            assert_eq!(f["triangles"], man["counts"]["boundary_faces"], "{name}");
+            for g in ["lumen", "serosa", "inlet", "outlet"] {
+                let id = group(g).unwrap()["id"].to_string();
+                assert_eq!(
+                    f["tags"]["boundary"][&id],
+                    group(g).unwrap()["elements"],
+                    "{name} {g}"
+                );
+            }
+        }
+        // gmsh reads mesh.msh and writes it back with the same groups
+        let again = bundle.join("..").join("reread.msh");
+        let out = Command::new("gmsh")
+            .arg(bundle.join("mesh.msh"))
+            .args(["-0", "-format", "msh41", "-o"])
+            .arg(&again)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let g = msh_of(&again);
+        assert_eq!(g.vertices.len() as u64, n, "{name}: gmsh's nodes");
+        assert_eq!(g.tets.len() as u64, nt, "{name}: gmsh's tetrahedra");
+        for grp in groups {
+            let (dim, id) = (
+                grp["dim"].as_u64().unwrap() as u32,
+                grp["id"].as_u64().unwrap() as u32,
+            );
+            assert!(
+                g.physical
+                    .contains(&(dim, id, grp["name"].as_str().unwrap().to_string())),
+                "{name}: gmsh lost {grp}"
+            );
+            if dim == 2 {
+                let k = g.face_tags.iter().filter(|t| t.contains(&id)).count();
+                assert_eq!(k as u64, grp["elements"].as_u64().unwrap(), "{name}: {grp}");
+            }
+        }
+        if let Some(py) = &dolfin {
+            let d = consumer(py, "read_dolfin.py", &bundle);
+            assert_eq!(d["vertices"], n, "{name}");
+            assert_eq!(d["cells"], nt, "{name}");
+            assert_eq!(d["tagged_facets_exterior"], true, "{name}");
+            for g in ["lumen", "serosa", "inlet", "outlet"] {
+                let gr = group(g).unwrap();
+                assert_eq!(
+                    d["boundaries"][gr["id"].to_string()],
+                    gr["elements"],
+                    "{name}: dolfin {g}"
+                );
+            }
+            for r in man["regions"].as_array().unwrap() {
+                assert_eq!(
+                    d["regions"][r["id"].to_string()],
+                    r["cells"],
+                    "{name}: dolfin region {r}"
+                );
+            }
+            let v = read_report(&dir, "volume", "volume_report.json")["quality"]["volume_cm3"]
+                .as_f64()
+                .unwrap();
+            let dv = d["volume"].as_f64().unwrap();
+            assert!(
+                (dv - v).abs() < 1e-6 * v,
+                "{name}: dolfin's volume {dv} vs {v}"
+            );
+        }
+    }
+}
+
+/// `pipeline check` catches each kind of damage with its own message.
+#[test]
+fn check_catches_corrupted_bundles() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "u-loop-contact",
+            "--out",
+            "u.case",
+            "--set",
+            "geometry.edge=0.4",
+        ],
+    )
+    .ok();
+    let good = t.path().join("u.case").join("bundle");
+    let copy = |name: &str| -> PathBuf {
+        let to = t.path().join(name);
+        std::fs::create_dir_all(&to).unwrap();
+        for e in std::fs::read_dir(&good).unwrap() {
+            let e = e.unwrap();
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+        to
+    };
+    let expect = |dir: &Path, what: &str| {
+        let r = run(t.path(), &["check", dir.to_str().unwrap()]);
+        assert_eq!(r.code, 2, "{what}: {}", r.stderr);
+        assert!(r.stderr.contains(what), "wanted `{what}` in:\n{}", r.stderr);
+        r
+    };
+    // a valid bundle passes (from the case directory or the bundle itself)
+    run(t.path(), &["check", "u.case"]).ok();
+    run(t.path(), &["check", good.to_str().unwrap()]).ok();
+    // missing file
+    let d = copy("missing");
+    std::fs::remove_file(d.join("mesh.xml")).unwrap();
+    expect(&d, "mesh.xml: missing");
+    // wrong hash: one byte of probes.csv changed, same length
+    let d = copy("hash");
+    let mut p = std::fs::read(d.join("probes.csv")).unwrap();
+    let at = p.iter().rposition(|b| b.is_ascii_digit()).unwrap();
+    p[at] = if p[at] == b'1' { b'2' } else { b'1' };
+    std::fs::write(d.join("probes.csv"), p).unwrap();
+    let r = expect(&d, "probes.csv: SHA-256");
+    assert!(
+        !r.stderr.contains("bytes, the manifest says"),
+        "{}",
+        r.stderr
+    );
+    // a NaN fibre in mesh.vtu
+    let d = copy("nan");
+    let mut vtk = vtkio::Vtk::import(d.join("mesh.vtu")).unwrap();
+    if let vtkio::model::DataSet::UnstructuredGrid { pieces, .. } = &mut vtk.data {
+        if let vtkio::model::Piece::Inline(p) = &mut pieces[0] {
+            for a in &mut p.data.point {
+                if let vtkio::model::Attribute::DataArray(d) = a {
+                    if d.name == "fibre_c" {
+                        if let vtkio::model::IOBuffer::F64(v) = &mut d.data {
+                            v[30] = f64::NAN;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    vtk.export(d.join("mesh.vtu")).unwrap();
+    expect(&d, "point field `fibre_c` is NaN or infinite at point 10");
+    // an empty group: contact_1's entities lose their physical tag
+    let d = copy("empty");
+    let man: Value = serde_json::from_slice(&std::fs::read(d.join("case.json")).unwrap()).unwrap();
+    let id = man["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|g| g["name"] == "contact_1")
+        .unwrap()["id"]
+        .as_u64()
+        .unwrap();
+    let text = std::fs::read_to_string(d.join("mesh.msh")).unwrap();
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let at = lines.iter().position(|l| l == "$Entities").unwrap() + 1;
+    let n_surfaces: usize = lines[at].split(' ').nth(2).unwrap().parse().unwrap();
+    let id = id.to_string();
+    for l in &mut lines[at + 1..at + 1 + n_surfaces] {
+        // a surface entity: tag, 6 × bbox, nphys, phys…, 0 bounding curves
+        let v: Vec<&str> = l.split(' ').collect();
+        let phys: Vec<&str> = v[8..v.len() - 1].to_vec();
+        if phys.contains(&id.as_str()) {
+            let rest: Vec<&str> = phys.into_iter().filter(|x| *x != id).collect();
+            *l = format!("{} {} {} 0", v[..7].join(" "), rest.len(), rest.join(" "));
+        }
+    }
+    std::fs::write(d.join("mesh.msh"), lines.join("\n") + "\n").unwrap();
+    expect(&d, "physical group `contact_1` is empty");
+    // not a bundle at all
+    expect(t.path(), "cannot read the manifest");
+}

@@ -3,6 +3,7 @@
 
 pub mod cache;
 pub mod case;
+pub mod check;
 pub mod error;
 pub mod gmsh;
 pub mod params;

@@ -68,6 +68,15 @@ Examples:
   pipeline sample helix --noise 0.02 --seed 3 --out helix.vtp
   pipeline sample colon --units mm --ascii --out colon_mm.stl")]
     Sample(SampleArgs),
+    /// Validate a case bundle: manifest, file hashes, counts, groups, fibres.
+    #[command(after_help = "\
+Examples:
+  pipeline check colon.case            # the bundle of a case (colon.case/bundle)
+  pipeline check colon.case/bundle
+  pipeline check shared/bundle --json  # machine-readable report
+
+Exit status 0 when the bundle is valid, 2 (with every problem listed) when not.")]
+    Check(CheckArgs),
     /// List the case templates, or print one resolved.
     Templates {
         #[command(subcommand)]
@@ -131,6 +140,15 @@ struct RunArgs {
     force: bool,
     #[command(flatten)]
     common: CommonRun,
+}
+
+#[derive(Args)]
+struct CheckArgs {
+    /// A bundle directory, or a case directory (its `bundle/` is checked).
+    dir: PathBuf,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -222,6 +240,7 @@ fn run(cli: Cli, ui: Ui) -> Result<()> {
         Cmd::Clean(a) => clean(a, ui),
         Cmd::Sample(a) => sample(a, ui),
         Cmd::Templates { what } => templates(what),
+        Cmd::Check(a) => check(a),
     }
 }
 
@@ -503,4 +522,42 @@ fn templates(what: Option<TemplatesCmd>) -> Result<()> {
         }
     }
     Ok(())
+}
+
+fn check(a: CheckArgs) -> Result<()> {
+    let r = pipeline::check::check(&a.dir);
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).map_err(|e| Error::internal(e.to_string()))?
+        );
+    } else {
+        println!("bundle {}", r.bundle.display());
+        for (k, v) in &r.summary {
+            match v {
+                serde_json::Value::Array(a) => println!(
+                    "  {k}: {}",
+                    a.iter()
+                        .filter_map(|x| x.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+                v => println!("  {k}: {v}"),
+            }
+        }
+        if r.valid {
+            println!("valid");
+        }
+    }
+    if r.valid {
+        Ok(())
+    } else {
+        Err(Error::input(format!(
+            "the bundle `{}` is not valid ({} problem{}):\n  {}",
+            r.bundle.display(),
+            r.problems.len(),
+            if r.problems.len() == 1 { "" } else { "s" },
+            r.problems.join("\n  ")
+        )))
+    }
 }

@@ -9,7 +9,7 @@ use crate::stage::{Stage, StageCtx, STAGES};
 use crate::ui::Ui;
 use serde::Serialize;
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 pub struct Planned {
@@ -126,6 +126,7 @@ pub fn execute(
                 ui.note(&format!("[{n}/{total}] {name}: cached ({})", short(&p.key)));
                 dirs.insert(name, dir.clone());
                 link_current(case, name, &p.key);
+                publish(case, name, &dir, ui)?;
                 runs.push(StageRun {
                     name: name.into(),
                     key: p.key.clone(),
@@ -188,6 +189,7 @@ pub fn execute(
         }
         dirs.insert(name, dir.clone());
         link_current(case, name, &p.key);
+        publish(case, name, &dir, ui)?;
         runs.push(StageRun {
             name: name.into(),
             key: p.key.clone(),
@@ -197,6 +199,28 @@ pub fn execute(
         });
     }
     Ok(runs)
+}
+
+/// The bundle stage's result is also published as `<case>/bundle/`
+/// (unless it is already the one there).
+fn publish(case: &Case, name: &str, entry: &Path, ui: Ui) -> Result<()> {
+    if name != "bundle" {
+        return Ok(());
+    }
+    let manifest = crate::steps::bundle::MANIFEST;
+    let published = case.dir.join(crate::steps::bundle::DIR).join(manifest);
+    let same = match (
+        std::fs::read(&published),
+        std::fs::read(entry.join(manifest)),
+    ) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    if !same {
+        let dir = crate::steps::bundle::publish(&case.dir, entry)?;
+        ui.note(&format!("      bundle: published {}", dir.display()));
+    }
+    Ok(())
 }
 
 fn short(key: &str) -> &str {

@@ -1,0 +1,558 @@
+//! `pipeline check DIR`: validate a case bundle. Every problem is
+//! collected (not just the first), each naming the file and what is wrong.
+//!
+//! Checks: `case.json` against the schema's structure; every listed file
+//! present with its size and SHA-256; `mesh.msh` parses, with the node and
+//! cell counts of the manifest and every physical group present and
+//! non-empty; `mesh.vtu` has every field of the manifest with the right
+//! length, no NaN or infinity, fibres of unit length and the (l, c, r)
+//! frames orthogonal; the counts declared in `mesh.xdmf`, `mesh.xml` and
+//! `probes.csv` agree with the manifest.
+
+use crate::cache;
+use crate::steps::bundle::{MANIFEST, SCHEMA_VERSION};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Fibre unit length and frame orthogonality tolerance.
+pub const FIBRE_TOL: f64 = 1e-6;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // fields are read to validate their presence and type
+struct Manifest {
+    schema_version: u32,
+    tool: Tool,
+    units: Units,
+    input: Input,
+    counts: Counts,
+    ordering: String,
+    groups: Vec<GroupEntry>,
+    regions: Vec<serde_json::Value>,
+    fields: Vec<FieldEntry>,
+    files: Vec<FileEntry>,
+    stages: Vec<StageEntry>,
+}
+
+#[derive(Debug, Deserialize)]
+#[allow(dead_code)]
+struct Tool {
+    name: String,
+    version: String,
+}
+
+#[derive(Debug, Deserialize)]
+struct Units {
+    length: String,
+    time: String,
+    stress: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[allow(dead_code)]
+struct Input {
+    file: Option<String>,
+    sha256: Option<String>,
+    template: Option<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct Counts {
+    nodes: usize,
+    cells: usize,
+    boundary_faces: usize,
+    probes: usize,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GroupEntry {
+    name: String,
+    dim: u32,
+    id: u32,
+    elements: usize,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct FieldEntry {
+    name: String,
+    location: String,
+    components: usize,
+    meaning: String,
+    units: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct FileEntry {
+    path: String,
+    bytes: u64,
+    sha256: String,
+    format: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)]
+struct StageEntry {
+    name: String,
+    version: u32,
+    key: String,
+    seconds: f64,
+    parameters: serde_json::Value,
+}
+
+/// What `check` found.
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub bundle: PathBuf,
+    pub valid: bool,
+    pub problems: Vec<String>,
+    /// Short facts about a bundle that parsed: counts, groups, fields.
+    pub summary: BTreeMap<String, serde_json::Value>,
+}
+
+/// `dir` itself when it holds `case.json`, else `dir/bundle` when that
+/// does (a case directory).
+pub fn locate(dir: &Path) -> PathBuf {
+    if dir.join(MANIFEST).is_file() {
+        return dir.to_path_buf();
+    }
+    let b = dir.join(crate::steps::bundle::DIR);
+    if b.join(MANIFEST).is_file() {
+        return b;
+    }
+    dir.to_path_buf()
+}
+
+fn is_hex64(s: &str) -> bool {
+    s.len() == 64
+        && s.bytes()
+            .all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b))
+}
+
+pub fn check(dir: &Path) -> Report {
+    let bundle = locate(dir);
+    let mut problems = Vec::new();
+    let mut summary = BTreeMap::new();
+    let mp = bundle.join(MANIFEST);
+    let done = |problems: Vec<String>, summary| Report {
+        bundle: bundle.clone(),
+        valid: problems.is_empty(),
+        problems,
+        summary,
+    };
+    let bytes = match std::fs::read(&mp) {
+        Ok(b) => b,
+        Err(e) => {
+            problems.push(format!(
+                "{}: cannot read the manifest ({e}); is this a case bundle (or a case directory with bundle/)?",
+                mp.display()
+            ));
+            return done(problems, summary);
+        }
+    };
+    let man: Manifest = match serde_json::from_slice(&bytes) {
+        Ok(m) => m,
+        Err(e) => {
+            problems.push(format!("{MANIFEST}: does not follow case.schema.json: {e}"));
+            return done(problems, summary);
+        }
+    };
+    if man.schema_version != SCHEMA_VERSION {
+        problems.push(format!(
+            "{MANIFEST}: schema_version {} (this tool reads {SCHEMA_VERSION})",
+            man.schema_version
+        ));
+    }
+    if (
+        man.units.length.as_str(),
+        man.units.time.as_str(),
+        man.units.stress.as_str(),
+    ) != ("cm", "s", "kPa")
+    {
+        problems.push(format!(
+            "{MANIFEST}: units {:?} are not cm, s, kPa",
+            man.units
+        ));
+    }
+    if let Some(h) = &man.input.sha256 {
+        if !is_hex64(h) {
+            problems.push(format!("{MANIFEST}: input.sha256 `{h}` is not a SHA-256"));
+        }
+    }
+    // files: present, size, hash
+    for f in &man.files {
+        let p = bundle.join(&f.path);
+        if f.path.contains('/') || f.path.contains("..") {
+            problems.push(format!(
+                "{MANIFEST}: file path `{}` leaves the bundle",
+                f.path
+            ));
+            continue;
+        }
+        match std::fs::metadata(&p) {
+            Err(_) => problems.push(format!("{}: missing (listed in {MANIFEST})", f.path)),
+            Ok(md) => {
+                if md.len() != f.bytes {
+                    problems.push(format!(
+                        "{}: {} bytes, the manifest says {}",
+                        f.path,
+                        md.len(),
+                        f.bytes
+                    ));
+                }
+                match cache::sha256_file(&p) {
+                    Ok(h) if h != f.sha256 => problems.push(format!(
+                        "{}: SHA-256 {h} does not match the manifest's {} (changed after it was written)",
+                        f.path, f.sha256
+                    )),
+                    Err(e) => problems.push(format!("{}: cannot hash: {e}", f.path)),
+                    _ => {}
+                }
+            }
+        }
+    }
+    let listed = |name: &str| man.files.iter().any(|f| f.path == name);
+    for required in [
+        "mesh.msh",
+        "mesh.vtu",
+        "mesh.xdmf",
+        "mesh.xml",
+        "probes.csv",
+        "centreline.csv",
+    ] {
+        if !listed(required) {
+            problems.push(format!("{MANIFEST}: does not list {required}"));
+        }
+    }
+    for g in &man.groups {
+        if g.elements == 0 {
+            problems.push(format!("{MANIFEST}: physical group `{}` is empty", g.name));
+        }
+    }
+    for want in ["wall", "lumen", "serosa", "inlet", "outlet"] {
+        if !man.groups.iter().any(|g| g.name == want) {
+            problems.push(format!("{MANIFEST}: no physical group `{want}`"));
+        }
+    }
+    check_msh(&bundle, &man, &mut problems);
+    check_vtu(&bundle, &man, &mut problems);
+    check_declared_counts(&bundle, &man, &mut problems);
+    summary.insert("nodes".into(), man.counts.nodes.into());
+    summary.insert("cells".into(), man.counts.cells.into());
+    summary.insert("boundary_faces".into(), man.counts.boundary_faces.into());
+    summary.insert("probes".into(), man.counts.probes.into());
+    summary.insert(
+        "groups".into(),
+        man.groups
+            .iter()
+            .map(|g| format!("{} ({})", g.name, g.elements))
+            .collect::<Vec<_>>()
+            .into(),
+    );
+    summary.insert("fields".into(), man.fields.len().into());
+    summary.insert("files".into(), (man.files.len() + 1).into());
+    done(problems, summary)
+}
+
+fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
+    let Ok(text) = std::fs::read_to_string(bundle.join("mesh.msh")) else {
+        return; // reported as missing above
+    };
+    let m = match stages::msh::parse(&text) {
+        Ok(m) => m,
+        Err(e) => {
+            problems.push(format!("mesh.msh: {e}"));
+            return;
+        }
+    };
+    if m.vertices.len() != man.counts.nodes {
+        problems.push(format!(
+            "mesh.msh: {} nodes, the manifest says {}",
+            m.vertices.len(),
+            man.counts.nodes
+        ));
+    }
+    if m.tets.len() != man.counts.cells {
+        problems.push(format!(
+            "mesh.msh: {} tetrahedra, the manifest says {}",
+            m.tets.len(),
+            man.counts.cells
+        ));
+    }
+    if m.faces.len() != man.counts.boundary_faces {
+        problems.push(format!(
+            "mesh.msh: {} boundary triangles, the manifest says {}",
+            m.faces.len(),
+            man.counts.boundary_faces
+        ));
+    }
+    if m.vertices
+        .iter()
+        .any(|p| !p.coords.iter().all(|x| x.is_finite()))
+    {
+        problems.push("mesh.msh: a node coordinate is NaN or infinite".into());
+    }
+    let q = stages::msh::quality(&m);
+    if q.inverted > 0 {
+        problems.push(format!("mesh.msh: {} inverted tetrahedra", q.inverted));
+    }
+    for g in &man.groups {
+        if !m.physical.contains(&(g.dim, g.id, g.name.clone())) {
+            problems.push(format!(
+                "mesh.msh: physical group `{}` (dim {}, id {}) of the manifest is not defined",
+                g.name, g.dim, g.id
+            ));
+            continue;
+        }
+        let n = if g.dim == 2 {
+            m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
+        } else if g.name == "wall" {
+            m.tets.len()
+        } else {
+            // region volumes: the tet's entity holds wall and its region;
+            // the reader keeps the first tag, so count through the entity
+            // order instead: regions are contiguous runs in the file
+            count_volume_group(&text, g.id)
+        };
+        if n == 0 {
+            problems.push(format!("mesh.msh: physical group `{}` is empty", g.name));
+        } else if n != g.elements {
+            problems.push(format!(
+                "mesh.msh: physical group `{}` has {n} elements, the manifest says {}",
+                g.name, g.elements
+            ));
+        }
+    }
+    for (dim, id, name) in &m.physical {
+        if !man.groups.iter().any(|g| g.dim == *dim && g.id == *id) {
+            problems.push(format!(
+                "mesh.msh: physical group `{name}` (dim {dim}, id {id}) is not in the manifest"
+            ));
+        }
+    }
+}
+
+/// Tetrahedra in volume entities whose physical tags include `id`.
+fn count_volume_group(text: &str, id: u32) -> usize {
+    let mut entities: Vec<u32> = Vec::new();
+    let mut lines = text.lines();
+    while let Some(l) = lines.next() {
+        if l.trim() == "$Entities" {
+            let c: Vec<usize> = lines
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            let skip = c.iter().take(3).sum::<usize>();
+            for _ in 0..skip {
+                lines.next();
+            }
+            for _ in 0..c.get(3).copied().unwrap_or(0) {
+                let v: Vec<f64> = lines
+                    .next()
+                    .unwrap_or("")
+                    .split_whitespace()
+                    .filter_map(|x| x.parse().ok())
+                    .collect();
+                let np = v.get(7).copied().unwrap_or(0.0) as usize;
+                if v.iter().skip(8).take(np).any(|&t| t as u32 == id) {
+                    entities.push(v[0] as u32);
+                }
+            }
+        }
+        if l.trim() == "$Elements" {
+            let mut n = 0;
+            let head: Vec<usize> = lines
+                .next()
+                .unwrap_or("")
+                .split_whitespace()
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            for _ in 0..head.first().copied().unwrap_or(0) {
+                let b: Vec<u32> = lines
+                    .next()
+                    .unwrap_or("")
+                    .split_whitespace()
+                    .filter_map(|x| x.parse().ok())
+                    .collect();
+                let count = b.get(3).copied().unwrap_or(0) as usize;
+                if b.first() == Some(&3) && b.get(1).is_some_and(|t| entities.contains(t)) {
+                    n += count;
+                }
+                for _ in 0..count {
+                    lines.next();
+                }
+            }
+            return n;
+        }
+    }
+    0
+}
+
+fn check_vtu(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
+    use vtkio::model::{Attribute, DataSet, IOBuffer, Piece};
+    let p = bundle.join("mesh.vtu");
+    if !p.is_file() {
+        return;
+    }
+    let vtk = match vtkio::Vtk::import(&p) {
+        Ok(v) => v,
+        Err(e) => {
+            problems.push(format!("mesh.vtu: cannot be read: {e}"));
+            return;
+        }
+    };
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        problems.push("mesh.vtu: not an unstructured grid".into());
+        return;
+    };
+    let Some(Piece::Inline(piece)) = pieces.into_iter().next() else {
+        problems.push("mesh.vtu: no inline piece".into());
+        return;
+    };
+    let np = piece.num_points();
+    if np != man.counts.nodes {
+        problems.push(format!(
+            "mesh.vtu: {np} points, the manifest says {}",
+            man.counts.nodes
+        ));
+    }
+    let nc = piece.cells.types.len();
+    if nc != man.counts.cells {
+        problems.push(format!(
+            "mesh.vtu: {nc} cells, the manifest says {}",
+            man.counts.cells
+        ));
+    }
+    let data = |a: &Attribute| -> Option<(String, usize, Vec<f64>)> {
+        match a {
+            Attribute::DataArray(d) => {
+                let v: Vec<f64> = match &d.data {
+                    IOBuffer::F64(v) => v.clone(),
+                    IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
+                    _ => return None,
+                };
+                Some((d.name.clone(), d.elem.num_comp() as usize, v))
+            }
+            Attribute::Field { .. } => None,
+        }
+    };
+    let point: Vec<_> = piece.data.point.iter().filter_map(data).collect();
+    let cell: Vec<_> = piece.data.cell.iter().filter_map(data).collect();
+    let mut frames: BTreeMap<(&str, String), Vec<f64>> = BTreeMap::new();
+    for f in &man.fields {
+        let (arrays, count, loc) = if f.location == "point" {
+            (&point, np, "point")
+        } else {
+            (&cell, nc, "cell")
+        };
+        let Some((_, k, v)) = arrays.iter().find(|(n, _, _)| *n == f.name) else {
+            problems.push(format!("mesh.vtu: {loc} field `{}` is missing", f.name));
+            continue;
+        };
+        if *k != f.components || v.len() != count * f.components {
+            problems.push(format!(
+                "mesh.vtu: {loc} field `{}` has {} values of {k} components, expected {count} × {}",
+                f.name,
+                v.len() / (*k).max(1),
+                f.components
+            ));
+            continue;
+        }
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            problems.push(format!(
+                "mesh.vtu: {loc} field `{}` is NaN or infinite at {loc} {}",
+                f.name,
+                i / f.components
+            ));
+            continue;
+        }
+        if f.name.starts_with("fibre_") {
+            frames.insert((loc, f.name.clone()), v.clone());
+        }
+    }
+    for loc in ["point", "cell"] {
+        let get = |n: &str| frames.get(&(loc, n.to_string()));
+        for name in ["fibre_l", "fibre_c", "fibre_r", "fibre_d1", "fibre_d2"] {
+            if let Some(v) = get(name) {
+                if let Some(i) = v.chunks_exact(3).position(|a| {
+                    ((a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt() - 1.0).abs() > FIBRE_TOL
+                }) {
+                    problems.push(format!(
+                        "mesh.vtu: {loc} field `{name}` is not unit length at {loc} {i}"
+                    ));
+                }
+            }
+        }
+        if let (Some(l), Some(c), Some(r)) = (get("fibre_l"), get("fibre_c"), get("fibre_r")) {
+            let dot = |a: &[f64], b: &[f64]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+            let bad = l
+                .chunks_exact(3)
+                .zip(c.chunks_exact(3))
+                .zip(r.chunks_exact(3))
+                .position(|((l, c), r)| {
+                    dot(l, c).abs() > FIBRE_TOL
+                        || dot(l, r).abs() > FIBRE_TOL
+                        || dot(c, r).abs() > FIBRE_TOL
+                });
+            if let Some(i) = bad {
+                problems.push(format!(
+                    "mesh.vtu: the {loc} fibre frame (fibre_l, fibre_c, fibre_r) is not orthogonal at {loc} {i}"
+                ));
+            }
+        }
+    }
+}
+
+/// The first `attr="N"` after `after` in `text`.
+fn declared(text: &str, after: &str, attr: &str) -> Option<usize> {
+    let at = text.find(after)?;
+    let rest = &text[at..];
+    let key = format!("{attr}=\"");
+    let s = rest.find(&key)? + key.len();
+    rest[s..].split(['"', ' ']).next()?.parse().ok()
+}
+
+fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
+    let (n, nt) = (man.counts.nodes, man.counts.cells);
+    if let Ok(t) = std::fs::read_to_string(bundle.join("mesh.xdmf")) {
+        if declared(&t, "<Topology", "NumberOfElements") != Some(nt) {
+            problems.push(format!(
+                "mesh.xdmf: the topology does not declare {nt} tetrahedra"
+            ));
+        }
+        let bad = t
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('<'))
+            .flat_map(|l| l.split_whitespace())
+            .any(|x| x.parse::<f64>().is_ok_and(|v| !v.is_finite()));
+        if bad {
+            problems.push("mesh.xdmf: holds NaN or infinite values".into());
+        }
+    }
+    if let Ok(t) = std::fs::read_to_string(bundle.join("mesh.xml")) {
+        if declared(&t, "<vertices", "size") != Some(n)
+            || declared(&t, "<cells", "size") != Some(nt)
+        {
+            problems.push(format!(
+                "mesh.xml: does not declare {n} vertices and {nt} cells"
+            ));
+        }
+    }
+    if let Ok(t) = std::fs::read_to_string(bundle.join("probes.csv")) {
+        let rows = t.lines().skip(1).filter(|l| !l.trim().is_empty()).count();
+        if rows != man.counts.probes {
+            problems.push(format!(
+                "probes.csv: {rows} probes, the manifest says {}",
+                man.counts.probes
+            ));
+        }
+    }
+}

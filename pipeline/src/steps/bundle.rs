@@ -1,0 +1,628 @@
+//! bundle: the case bundle of SPEC §3, the directory other tools read.
+//! Built in the stage's cache entry (complete or absent, as every stage
+//! result), then published as `<case>/bundle/` by [`publish`]. The format
+//! is documented in `docs/bundle.md`; `case.json` follows
+//! `docs/case.schema.json`, which is copied into every bundle.
+
+use super::centreline::{read_f64, read_mesh};
+use crate::cache::{self, StageRecord};
+use crate::case::Case;
+use crate::error::{Error, Result};
+use crate::stage::{Stage, StageCtx, StageOutput};
+use serde_json::json;
+use stages::bundle::{CaseMesh, Field, Location};
+use std::path::{Path, PathBuf};
+
+pub struct Bundle;
+
+pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA: &str = include_str!("../../../docs/case.schema.json");
+pub const MANIFEST: &str = "case.json";
+/// Where a case publishes its bundle.
+pub const DIR: &str = "bundle";
+
+/// Every field of the bundle: name, location, components, meaning, units.
+pub const FIELDS: &[(&str, Location, usize, &str, &str)] = &[
+    (
+        "zeta_z",
+        Location::Point,
+        1,
+        "longitudinal harmonic coordinate: 0 on the inlet, 1 on the outlet",
+        "1",
+    ),
+    (
+        "zeta_r",
+        Location::Point,
+        1,
+        "transmural harmonic coordinate: 0 on the lumen, 1 on the serosa",
+        "1",
+    ),
+    (
+        "s",
+        Location::Point,
+        1,
+        "arc length along the centreline from the proximal end",
+        "cm",
+    ),
+    (
+        "r",
+        Location::Point,
+        1,
+        "distance from the centreline point of the node's cross-section",
+        "cm",
+    ),
+    (
+        "theta",
+        Location::Point,
+        1,
+        "azimuth in the centreline's rotation-minimising frame, from coordinates.theta_zero",
+        "rad",
+    ),
+    (
+        "fibre_l",
+        Location::Point,
+        3,
+        "longitudinal fibre direction n_l (unit)",
+        "1",
+    ),
+    (
+        "fibre_c",
+        Location::Point,
+        3,
+        "circumferential fibre direction n_c (unit)",
+        "1",
+    ),
+    (
+        "fibre_r",
+        Location::Point,
+        3,
+        "radial (transmural) direction n_r (unit)",
+        "1",
+    ),
+    (
+        "fibre_d1",
+        Location::Point,
+        3,
+        "diagonal collagen family n_d1 = cos θ n_c + sin θ n_l (unit)",
+        "1",
+    ),
+    (
+        "fibre_d2",
+        Location::Point,
+        3,
+        "diagonal collagen family n_d2 = cos θ n_c − sin θ n_l (unit)",
+        "1",
+    ),
+    (
+        "epsilon_i",
+        Location::Point,
+        1,
+        "ICC excitability ε_i(s)",
+        "1",
+    ),
+    (
+        "eta",
+        Location::Point,
+        1,
+        "mesentery Robin spring stiffness on the serosa (0 elsewhere)",
+        "kPa/cm",
+    ),
+    (
+        "eta_a",
+        Location::Point,
+        1,
+        "adhesion springs towards u_ref = 0 on the adhesion band's serosa (0 elsewhere)",
+        "kPa/cm",
+    ),
+    (
+        "fibre_l",
+        Location::Cell,
+        3,
+        "longitudinal fibre direction per cell",
+        "1",
+    ),
+    (
+        "fibre_c",
+        Location::Cell,
+        3,
+        "circumferential fibre direction per cell",
+        "1",
+    ),
+    (
+        "fibre_r",
+        Location::Cell,
+        3,
+        "radial direction per cell",
+        "1",
+    ),
+    (
+        "fibre_d1",
+        Location::Cell,
+        3,
+        "diagonal family 1 per cell",
+        "1",
+    ),
+    (
+        "fibre_d2",
+        Location::Cell,
+        3,
+        "diagonal family 2 per cell",
+        "1",
+    ),
+    (
+        "region",
+        Location::Cell,
+        1,
+        "region id: 0 healthy, 1 patch, 2 pre_strangulation, 3 strangulation, 4 adhesion",
+        "1",
+    ),
+    (
+        "mu",
+        Location::Cell,
+        1,
+        "neo-Hookean shear modulus μ",
+        "kPa",
+    ),
+    (
+        "k1_l",
+        Location::Cell,
+        1,
+        "longitudinal fibre stiffness k₁ˡ",
+        "kPa",
+    ),
+    (
+        "k2_l",
+        Location::Cell,
+        1,
+        "longitudinal fibre exponent k₂ˡ",
+        "1",
+    ),
+    (
+        "k1_c",
+        Location::Cell,
+        1,
+        "circumferential fibre stiffness k₁ᶜ",
+        "kPa",
+    ),
+    (
+        "k2_c",
+        Location::Cell,
+        1,
+        "circumferential fibre exponent k₂ᶜ",
+        "1",
+    ),
+    (
+        "k1_d",
+        Location::Cell,
+        1,
+        "diagonal fibre stiffness k₁ᵈ",
+        "kPa",
+    ),
+    (
+        "k2_d",
+        Location::Cell,
+        1,
+        "diagonal fibre exponent k₂ᵈ",
+        "1",
+    ),
+    (
+        "d_scale",
+        Location::Cell,
+        1,
+        "multiplier of the diffusion coefficients D_s, D_i",
+        "1",
+    ),
+    (
+        "reaction_scale",
+        Location::Cell,
+        1,
+        "multiplier of the reaction terms",
+        "1",
+    ),
+    (
+        "contractility_scale",
+        Location::Cell,
+        1,
+        "multiplier of the active strain",
+        "1",
+    ),
+];
+
+/// Files of a bundle besides `case.json`, with their format.
+pub const FILES: &[(&str, &str)] = &[
+    (
+        "mesh.msh",
+        "gmsh 4.1 ASCII: tetrahedra, boundary triangles, physical groups",
+    ),
+    ("mesh.vtu", "VTK XML unstructured grid with every field"),
+    (
+        "mesh.xdmf",
+        "XDMF 3, inline XML data: tetrahedra with every field",
+    ),
+    (
+        "mesh_facets.xdmf",
+        "XDMF 3, inline XML data: boundary triangles with their group tags",
+    ),
+    ("mesh.xml", "legacy DOLFIN XML mesh"),
+    (
+        "mesh_regions.xml",
+        "DOLFIN mesh value collection (dim 3): region id per cell",
+    ),
+    (
+        "mesh_boundaries.xml",
+        "DOLFIN mesh value collection (dim 2): lumen/serosa/inlet/outlet tag per boundary facet",
+    ),
+    (
+        "centreline.vtp",
+        "VTK XML polydata: the centreline with s, radius, curvature, torsion, frames",
+    ),
+    (
+        "centreline.csv",
+        "x,y,z,s,radius,curvature,torsion,t_x,t_y,t_z,n_x,n_y,n_z",
+    ),
+    (
+        "probes.csv",
+        "id,x,y,z,s: manometry sensor positions on the lumen",
+    ),
+    (
+        "parameters.toml",
+        "the fully resolved parameters, and the material of each region",
+    ),
+    ("case.schema.json", "JSON Schema of case.json"),
+];
+
+fn all_sections() -> Vec<&'static str> {
+    use std::sync::OnceLock;
+    static S: OnceLock<Vec<&'static str>> = OnceLock::new();
+    S.get_or_init(|| {
+        let mut v: Vec<&'static str> = crate::params::defaults()
+            .keys()
+            .filter_map(|k| k.split('.').next())
+            .map(|s| &*Box::leak(s.to_string().into_boxed_str()))
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    })
+    .clone()
+}
+
+fn read_record(dir: &Path) -> Result<StageRecord> {
+    let p = dir.join(cache::RECORD_FILE);
+    let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| Error::internal(format!("`{}` is damaged: {e}", p.display())))
+}
+
+fn read_json(path: &Path) -> Result<serde_json::Value> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| Error::internal(format!("`{}` is damaged: {e}", path.display())))
+}
+
+fn create(dir: &Path, name: &str) -> Result<std::io::BufWriter<std::fs::File>> {
+    let p = dir.join(name);
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    Ok(std::io::BufWriter::new(f))
+}
+
+fn written(dir: &Path, name: &str, r: std::io::Result<()>) -> Result<()> {
+    r.map_err(|e| Error::io("cannot write", &dir.join(name), e))
+}
+
+impl Stage for Bundle {
+    fn name(&self) -> &'static str {
+        "bundle"
+    }
+    fn version(&self) -> u32 {
+        1
+    }
+    fn describe(&self) -> &'static str {
+        "the case bundle: mesh.msh, mesh.vtu, mesh.xdmf, mesh.xml, centreline, probes, parameters, case.json"
+    }
+    fn deps(&self) -> &'static [&'static str] {
+        &[
+            "ingest",
+            "repair",
+            "open",
+            "thicken",
+            "volume",
+            "centreline",
+            "coordinates",
+            "probes",
+            "fibres",
+            "fields",
+        ]
+    }
+    fn sections(&self, _case: &Case) -> Vec<&'static str> {
+        // parameters.toml holds every resolved parameter
+        all_sections()
+    }
+
+    fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
+        let m = read_mesh(ctx)?;
+        let (n, nt) = (m.vertices.len(), m.tets.len());
+        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
+        let fib_n = read_f64(&ctx.input("fibres", "fibres_nodes.f64")?, 3 * n, 5)?;
+        let fib_c = read_f64(&ctx.input("fibres", "fibres_cells.f64")?, 3 * nt, 5)?;
+        let fl = read_f64(&ctx.input("fields", "fields.f64")?, n, 3)?;
+        let reg = read_f64(&ctx.input("fields", "regions.f64")?, nt, 11)?;
+        let contact = read_json(&ctx.input("fields", "contact.json")?)?;
+        let faces_of = |k: &str| -> Vec<usize> {
+            contact[k]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|x| x.as_u64())
+                        .map(|x| x as usize)
+                        .collect()
+                })
+                .unwrap_or_default()
+        };
+        let (c1, c2) = (faces_of("contact_1"), faces_of("contact_2"));
+        // field data in FIELDS order
+        let mut data: Vec<Vec<f64>> = vec![
+            co[3].clone(),
+            co[4].clone(),
+            co[0].clone(),
+            co[1].clone(),
+            co[2].clone(),
+        ];
+        data.extend(fib_n);
+        data.extend(fl);
+        data.extend(fib_c);
+        data.extend(reg.iter().cloned());
+        // regions.f64 holds region, then the material in Material::FIELDS
+        // order; FIELDS lists region, then the same names
+        let region: Vec<u32> = reg[0].iter().map(|&x| x as u32).collect();
+        let fields: Vec<Field> = FIELDS
+            .iter()
+            .zip(data)
+            .map(|(&(name, location, components, _, _), data)| Field {
+                name: name.into(),
+                location,
+                components,
+                data,
+            })
+            .collect();
+        let cm = CaseMesh::assemble(
+            &m,
+            &region,
+            &stages::regions::NAMES,
+            &[("contact_1", &c1), ("contact_2", &c2)],
+            fields,
+        );
+        let out = ctx.out;
+        ctx.progress.step("mesh.msh", 0, 5);
+        written(out, "mesh.msh", cm.write_msh(create(out, "mesh.msh")?))?;
+        ctx.progress.step("mesh.vtu", 1, 5);
+        cm.write_vtu(create(out, "mesh.vtu")?).map_err(|e| {
+            Error::internal(format!(
+                "cannot write `{}`: {e}",
+                out.join("mesh.vtu").display()
+            ))
+        })?;
+        ctx.progress.step("mesh.xdmf", 2, 5);
+        written(out, "mesh.xdmf", cm.write_xdmf(create(out, "mesh.xdmf")?))?;
+        written(
+            out,
+            "mesh_facets.xdmf",
+            cm.write_xdmf_facets(create(out, "mesh_facets.xdmf")?),
+        )?;
+        ctx.progress.step("mesh.xml", 3, 5);
+        written(
+            out,
+            "mesh.xml",
+            cm.write_dolfin_mesh(create(out, "mesh.xml")?),
+        )?;
+        let region_field = cm
+            .field("region")
+            .map(|f| f.data.clone())
+            .unwrap_or_default();
+        let cells: Vec<(usize, usize, u32)> = region_field
+            .iter()
+            .enumerate()
+            .map(|(c, &r)| (c, 0, r as u32))
+            .collect();
+        written(
+            out,
+            "mesh_regions.xml",
+            cm.write_dolfin_mvc("regions", 3, &cells, create(out, "mesh_regions.xml")?),
+        )?;
+        let fc = cm.face_cells_dolfin();
+        let tags = cm.boundary_tags();
+        let facets = |pick: &dyn Fn(usize) -> u32| -> Vec<(usize, usize, u32)> {
+            fc.iter()
+                .enumerate()
+                .filter_map(|(f, x)| x.map(|(c, l)| (c, l, pick(f))))
+                .filter(|x| x.2 != 0)
+                .collect()
+        };
+        written(
+            out,
+            "mesh_boundaries.xml",
+            cm.write_dolfin_mvc(
+                "boundaries",
+                2,
+                &facets(&|f| tags[f]),
+                create(out, "mesh_boundaries.xml")?,
+            ),
+        )?;
+        let mut files: Vec<(String, String)> = FILES
+            .iter()
+            .map(|(f, d)| (f.to_string(), d.to_string()))
+            .collect();
+        for g in cm.extra_surface_groups() {
+            let name = format!("mesh_{}.xml", g.name);
+            let id = g.id;
+            written(
+                out,
+                &name,
+                cm.write_dolfin_mvc(
+                    &g.name,
+                    2,
+                    &facets(&|f| {
+                        if cm.face_groups[f].contains(&id) {
+                            id
+                        } else {
+                            0
+                        }
+                    }),
+                    create(out, &name)?,
+                ),
+            )?;
+            files.push((
+                name,
+                format!(
+                    "DOLFIN mesh value collection (dim 2): facets of `{}`",
+                    g.name
+                ),
+            ));
+        }
+        for (stage, file) in [
+            ("centreline", "centreline.vtp"),
+            ("centreline", "centreline.csv"),
+            ("probes", "probes.csv"),
+        ] {
+            let from = ctx.input(stage, file)?;
+            std::fs::copy(&from, out.join(file)).map_err(|e| Error::io("cannot copy", &from, e))?;
+        }
+        let fields_rep = read_json(&ctx.input("fields", "regions.json")?)?;
+        let mut toml_text = format!(
+            "# Fully resolved parameters of this case (units: cm, s, kPa).\n# Written by pipeline {}; `pipeline templates show` explains each key.\n\n{}",
+            env!("CARGO_PKG_VERSION"),
+            ctx.params.to_toml()
+        );
+        toml_text.push_str(
+            "\n# The material of each region present, as written per cell in mesh.vtu.\n",
+        );
+        for r in fields_rep["regions"].as_array().into_iter().flatten() {
+            toml_text.push_str(&format!(
+                "\n[regions.{}]\nid = {}\ncells = {}\n",
+                r["name"].as_str().unwrap_or("unknown"),
+                r["id"],
+                r["cells"]
+            ));
+            if let Some(mt) = r["material"].as_object() {
+                for (k, v) in mt {
+                    toml_text.push_str(&format!("{k} = {v}\n"));
+                }
+            }
+        }
+        std::fs::write(out.join("parameters.toml"), toml_text)
+            .map_err(|e| Error::io("cannot write", &out.join("parameters.toml"), e))?;
+        std::fs::write(out.join("case.schema.json"), SCHEMA)
+            .map_err(|e| Error::io("cannot write", &out.join("case.schema.json"), e))?;
+        // the manifest, last: it hashes every other file
+        ctx.progress.step("case.json", 4, 5);
+        let mut stages_json = Vec::new();
+        let mut input_sha = serde_json::Value::Null;
+        for s in self.deps() {
+            let dir = ctx
+                .inputs
+                .get(s)
+                .ok_or_else(|| Error::internal(format!("stage input `{s}` not wired")))?;
+            let rec = read_record(dir)?;
+            if *s == "ingest" {
+                if let Some(h) = rec.parts.inputs.get("input_sha256") {
+                    input_sha = json!(h);
+                }
+            }
+            stages_json.push(json!({
+                "name": s,
+                "version": rec.parts.version,
+                "key": rec.key,
+                "seconds": rec.seconds,
+                "parameters": rec.parts.params,
+            }));
+        }
+        let mut files_json = Vec::new();
+        for (f, format) in &files {
+            let p = out.join(f);
+            let bytes = std::fs::metadata(&p)
+                .map_err(|e| Error::io("cannot read", &p, e))?
+                .len();
+            files_json.push(json!({
+                "path": f,
+                "bytes": bytes,
+                "sha256": cache::sha256_file(&p)?,
+                "format": format,
+            }));
+        }
+        let fields_json: Vec<serde_json::Value> = FIELDS
+            .iter()
+            .map(|&(name, location, components, meaning, units)| {
+                json!({"name": name, "location": location, "components": components,
+                       "meaning": meaning, "units": units})
+            })
+            .collect();
+        let probes = std::fs::read_to_string(out.join("probes.csv"))
+            .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
+            .unwrap_or(0);
+        let manifest = json!({
+            "schema_version": SCHEMA_VERSION,
+            "tool": {"name": "pipeline", "version": env!("CARGO_PKG_VERSION")},
+            "units": {"length": "cm", "time": "s", "stress": "kPa"},
+            "input": {
+                "file": ctx.case.config.input.as_ref().and_then(|p| p.file_name()).map(|f| f.to_string_lossy().to_string()),
+                "sha256": input_sha,
+                "template": ctx.case.config.template,
+            },
+            "counts": {"nodes": n, "cells": nt, "boundary_faces": cm.faces.len(), "probes": probes},
+            "ordering": "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra",
+            "groups": cm.groups,
+            "regions": fields_rep["regions"],
+            "fields": fields_json,
+            "files": files_json,
+            "stages": stages_json,
+        });
+        super::write_json(out, MANIFEST, &manifest)?;
+        let report = json!({
+            "nodes": n,
+            "cells": nt,
+            "groups": cm.groups.iter().map(|g| &g.name).collect::<Vec<_>>(),
+            "files": files.len() + 1,
+        });
+        let notes = vec![format!(
+            "{} files; groups: {}",
+            files.len() + 1,
+            cm.groups
+                .iter()
+                .map(|g| format!("{} ({})", g.name, g.elements))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )];
+        Ok(StageOutput { report, notes })
+    }
+}
+
+/// Publish a committed bundle (the stage's cache entry) as `<case>/bundle/`:
+/// hard links (copies where links fail) into a temporary sibling, then
+/// renamed into place. Readers see the old bundle, then none for an
+/// instant, then the new one — never a mixture.
+pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
+    let target = case_dir.join(DIR);
+    let pid = std::process::id();
+    let tmp = case_dir.join(format!(".bundle.tmp-{pid}"));
+    let old = case_dir.join(format!(".bundle.old-{pid}"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io("cannot create", &tmp, e))?;
+    let list = std::fs::read_dir(entry).map_err(|e| Error::io("cannot read", entry, e))?;
+    for e in list {
+        let e = e.map_err(|e| Error::io("cannot read", entry, e))?;
+        let name = e.file_name();
+        if name == cache::RECORD_FILE || !e.path().is_file() {
+            continue;
+        }
+        let to = tmp.join(&name);
+        if std::fs::hard_link(e.path(), &to).is_err() {
+            std::fs::copy(e.path(), &to).map_err(|err| Error::io("cannot copy", &e.path(), err))?;
+        }
+    }
+    if target.exists() {
+        std::fs::rename(&target, &old).map_err(|e| Error::io("cannot replace", &target, e))?;
+    }
+    std::fs::rename(&tmp, &target).map_err(|e| Error::io("cannot publish", &target, e))?;
+    let _ = std::fs::remove_dir_all(&old);
+    Ok(target)
+}

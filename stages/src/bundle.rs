@@ -1,0 +1,696 @@
+//! bundle: the case mesh as other tools read it (SPEC §3) — gmsh 4.1
+//! `.msh` with physical groups, VTK XML `.vtu` with every field, XDMF with
+//! inline XML data for dolfinx and meshio, and legacy DOLFIN XML with mesh
+//! value collections for the boundary and region tags.
+//!
+//! One cell order and one node order hold in every file: nodes as in the
+//! wall mesh, cells grouped by region (stable within a region), boundary
+//! faces grouped by their set of surface groups. `mesh.msh` numbers nodes
+//! 1..n, tetrahedra 1..t and boundary triangles t+1..t+f in that order.
+
+use crate::msh::TetMesh;
+use nalgebra::Point3;
+use std::io::{self, Write};
+
+/// Where a field lives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Location {
+    Point,
+    Cell,
+}
+
+/// A named field: `count × components` values, components interleaved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Field {
+    pub name: String,
+    pub location: Location,
+    pub components: usize,
+    pub data: Vec<f64>,
+}
+
+/// A physical group of the case mesh.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Group {
+    pub name: String,
+    pub dim: u32,
+    pub id: u32,
+    /// Elements in it (tetrahedra or boundary triangles).
+    pub elements: usize,
+}
+
+/// The mesh of a case with its groups and fields, in bundle order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseMesh {
+    pub vertices: Vec<Point3<f64>>,
+    pub tets: Vec<[u32; 4]>,
+    pub tet_groups: Vec<Vec<u32>>,
+    pub faces: Vec<[u32; 3]>,
+    pub face_groups: Vec<Vec<u32>>,
+    pub groups: Vec<Group>,
+    pub fields: Vec<Field>,
+}
+
+/// Physical volume ids: `wall` is 1, the regions 100 + region id.
+pub const WALL_ID: u32 = 1;
+pub const REGION_ID0: u32 = 100;
+
+impl CaseMesh {
+    /// Assemble from the wall mesh (its volume group becomes `wall`), each
+    /// cell's region id with the region names, extra surface groups given
+    /// as face-index lists into `m.faces`, and fields in `m`'s order.
+    /// Empty groups are left out.
+    pub fn assemble(
+        m: &TetMesh,
+        region: &[u32],
+        region_names: &[&str],
+        extra_surfaces: &[(&str, &[usize])],
+        fields: Vec<Field>,
+    ) -> CaseMesh {
+        let nt = m.tets.len();
+        // cells grouped by region, stable
+        let mut cell_order: Vec<usize> = (0..nt).collect();
+        cell_order.sort_by_key(|&c| region.get(c).copied().unwrap_or(0));
+        let mut groups = vec![Group {
+            name: "wall".into(),
+            dim: 3,
+            id: WALL_ID,
+            elements: nt,
+        }];
+        for (id, name) in region_names.iter().enumerate() {
+            let n = region.iter().filter(|&&r| r as usize == id).count();
+            if n > 0 {
+                groups.push(Group {
+                    name: (*name).into(),
+                    dim: 3,
+                    id: REGION_ID0 + id as u32,
+                    elements: n,
+                });
+            }
+        }
+        let tet_groups = cell_order
+            .iter()
+            .map(|&c| vec![WALL_ID, REGION_ID0 + region.get(c).copied().unwrap_or(0)])
+            .collect();
+        // surfaces: the wall mesh's, then the extra ones
+        let mut face_sets: Vec<Vec<u32>> = m.face_tags.clone();
+        face_sets.resize(m.faces.len(), vec![]);
+        let mut next = m.physical.iter().map(|p| p.1).max().unwrap_or(0).max(10) + 1;
+        let mut surf: Vec<(String, u32)> = m
+            .physical
+            .iter()
+            .filter(|p| p.0 == 2)
+            .map(|p| (p.2.clone(), p.1))
+            .collect();
+        for (name, faces) in extra_surfaces {
+            if faces.is_empty() {
+                continue;
+            }
+            for &f in *faces {
+                if let Some(s) = face_sets.get_mut(f) {
+                    s.push(next);
+                }
+            }
+            surf.push(((*name).into(), next));
+            next += 1;
+        }
+        for s in &mut face_sets {
+            s.sort_unstable();
+            s.dedup();
+        }
+        for (name, id) in surf {
+            let n = face_sets.iter().filter(|s| s.contains(&id)).count();
+            if n > 0 {
+                groups.push(Group {
+                    name,
+                    dim: 2,
+                    id,
+                    elements: n,
+                });
+            }
+        }
+        let mut face_order: Vec<usize> = (0..m.faces.len()).collect();
+        face_order.sort_by(|&a, &b| face_sets[a].cmp(&face_sets[b]));
+        let fields = fields
+            .into_iter()
+            .map(|mut f| {
+                if f.location == Location::Cell {
+                    let k = f.components;
+                    f.data = cell_order
+                        .iter()
+                        .flat_map(|&c| f.data[k * c..k * c + k].iter().copied())
+                        .collect();
+                }
+                f
+            })
+            .collect();
+        CaseMesh {
+            vertices: m.vertices.clone(),
+            tets: cell_order.iter().map(|&c| m.tets[c]).collect(),
+            tet_groups,
+            faces: face_order.iter().map(|&f| m.faces[f]).collect(),
+            face_groups: face_order.iter().map(|&f| face_sets[f].clone()).collect(),
+            groups,
+            fields,
+        }
+    }
+
+    pub fn group(&self, name: &str) -> Option<&Group> {
+        self.groups.iter().find(|g| g.name == name)
+    }
+
+    pub fn field(&self, name: &str) -> Option<&Field> {
+        self.fields.iter().find(|f| f.name == name)
+    }
+
+    /// Runs of identical group sets: (first element, end, set).
+    fn runs(sets: &[Vec<u32>]) -> Vec<(usize, usize, &Vec<u32>)> {
+        let mut out: Vec<(usize, usize, &Vec<u32>)> = Vec::new();
+        for (i, s) in sets.iter().enumerate() {
+            match out.last_mut() {
+                Some(r) if r.2 == s => r.1 = i + 1,
+                _ => out.push((i, i + 1, s)),
+            }
+        }
+        out
+    }
+
+    fn bbox(&self, nodes: impl Iterator<Item = u32>) -> [f64; 6] {
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for v in nodes {
+            let p = self.vertices[v as usize];
+            for k in 0..3 {
+                b[k] = b[k].min(p[k]);
+                b[k + 3] = b[k + 3].max(p[k]);
+            }
+        }
+        b
+    }
+
+    /// gmsh 4.1 ASCII: one discrete entity per run of elements with the
+    /// same physical groups; all nodes in one block on the first volume.
+    pub fn write_msh(&self, mut w: impl Write) -> io::Result<()> {
+        writeln!(w, "$MeshFormat\n4.1 0 8\n$EndMeshFormat")?;
+        writeln!(w, "$PhysicalNames\n{}", self.groups.len())?;
+        for g in &self.groups {
+            writeln!(w, "{} {} \"{}\"", g.dim, g.id, g.name)?;
+        }
+        writeln!(w, "$EndPhysicalNames")?;
+        let vol = Self::runs(&self.tet_groups);
+        let sur = Self::runs(&self.face_groups);
+        writeln!(w, "$Entities\n0 0 {} {}", sur.len(), vol.len())?;
+        let fmt_set = |s: &Vec<u32>| {
+            let mut t = format!("{}", s.len());
+            for x in s {
+                t.push_str(&format!(" {x}"));
+            }
+            t
+        };
+        for (k, (a, b, set)) in sur.iter().enumerate() {
+            let bb = self.bbox(self.faces[*a..*b].iter().flatten().copied());
+            writeln!(
+                w,
+                "{} {} {} {} {} {} {} {} 0",
+                k + 1,
+                bb[0],
+                bb[1],
+                bb[2],
+                bb[3],
+                bb[4],
+                bb[5],
+                fmt_set(set)
+            )?;
+        }
+        for (k, (a, b, set)) in vol.iter().enumerate() {
+            let bb = self.bbox(self.tets[*a..*b].iter().flatten().copied());
+            write!(
+                w,
+                "{} {} {} {} {} {} {} {} {}",
+                k + 1,
+                bb[0],
+                bb[1],
+                bb[2],
+                bb[3],
+                bb[4],
+                bb[5],
+                fmt_set(set),
+                sur.len()
+            )?;
+            for s in 0..sur.len() {
+                write!(w, " {}", s + 1)?;
+            }
+            writeln!(w)?;
+        }
+        writeln!(w, "$EndEntities")?;
+        let n = self.vertices.len();
+        writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
+        for i in 1..=n {
+            writeln!(w, "{i}")?;
+        }
+        for p in &self.vertices {
+            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+        }
+        writeln!(w, "$EndNodes")?;
+        let (nt, nf) = (self.tets.len(), self.faces.len());
+        writeln!(
+            w,
+            "$Elements\n{} {} 1 {}",
+            vol.len() + sur.len(),
+            nt + nf,
+            nt + nf
+        )?;
+        for (k, (a, b, _)) in vol.iter().enumerate() {
+            writeln!(w, "3 {} 4 {}", k + 1, b - a)?;
+            for (i, t) in self.tets[*a..*b].iter().enumerate() {
+                writeln!(
+                    w,
+                    "{} {} {} {} {}",
+                    a + i + 1,
+                    t[0] + 1,
+                    t[1] + 1,
+                    t[2] + 1,
+                    t[3] + 1
+                )?;
+            }
+        }
+        for (k, (a, b, _)) in sur.iter().enumerate() {
+            writeln!(w, "2 {} 2 {}", k + 1, b - a)?;
+            for (i, f) in self.faces[*a..*b].iter().enumerate() {
+                writeln!(
+                    w,
+                    "{} {} {} {}",
+                    nt + a + i + 1,
+                    f[0] + 1,
+                    f[1] + 1,
+                    f[2] + 1
+                )?;
+            }
+        }
+        writeln!(w, "$EndElements")
+    }
+
+    /// VTK XML unstructured grid, every field as point or cell data.
+    pub fn write_vtu(&self, w: impl Write) -> Result<(), vtkio::Error> {
+        use vtkio::model::*;
+        let nt = self.tets.len() as u64;
+        let attr = |f: &Field| {
+            if f.components == 1 {
+                Attribute::scalars(f.name.as_str(), 1).with_data(f.data.clone())
+            } else {
+                Attribute::DataArray(DataArray {
+                    name: f.name.clone(),
+                    elem: if f.components == 3 {
+                        ElementType::Vectors
+                    } else {
+                        ElementType::Generic(f.components as u32)
+                    },
+                    data: IOBuffer::F64(f.data.clone()),
+                })
+            }
+        };
+        let vtk = Vtk {
+            version: Version::new((1, 0)),
+            title: "case mesh written by pipeline (units: cm, s, kPa)".into(),
+            byte_order: ByteOrder::LittleEndian,
+            file_path: None,
+            data: DataSet::inline(UnstructuredGridPiece {
+                points: IOBuffer::F64(self.vertices.iter().flat_map(|p| [p.x, p.y, p.z]).collect()),
+                cells: Cells {
+                    cell_verts: VertexNumbers::XML {
+                        connectivity: self.tets.iter().flatten().map(|&v| v as u64).collect(),
+                        offsets: (1..=nt).map(|k| 4 * k).collect(),
+                    },
+                    types: vec![CellType::Tetra; self.tets.len()],
+                },
+                data: Attributes {
+                    point: self
+                        .fields
+                        .iter()
+                        .filter(|f| f.location == Location::Point)
+                        .map(attr)
+                        .collect(),
+                    cell: self
+                        .fields
+                        .iter()
+                        .filter(|f| f.location == Location::Cell)
+                        .map(attr)
+                        .collect(),
+                },
+            }),
+        };
+        vtk.write_xml(w)
+    }
+
+    /// XDMF 3 with inline XML data: one grid `mesh` with the tetrahedra and
+    /// every field (meshio and dolfinx read it; `region` is the first cell
+    /// attribute, so dolfinx's `read_meshtags(mesh, "mesh")` gives it).
+    pub fn write_xdmf(&self, mut w: impl Write) -> io::Result<()> {
+        let (n, nt) = (self.vertices.len(), self.tets.len());
+        writeln!(
+            w,
+            "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\" xmlns:xi=\"http://www.w3.org/2001/XInclude\">\n<Domain>\n<Grid Name=\"mesh\" GridType=\"Uniform\">"
+        )?;
+        writeln!(w, "<Topology TopologyType=\"Tetrahedron\" NumberOfElements=\"{nt}\" NodesPerElement=\"4\">")?;
+        writeln!(
+            w,
+            "<DataItem Dimensions=\"{nt} 4\" NumberType=\"Int\" Format=\"XML\">"
+        )?;
+        for t in &self.tets {
+            writeln!(w, "{} {} {} {}", t[0], t[1], t[2], t[3])?;
+        }
+        writeln!(
+            w,
+            "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
+        )?;
+        writeln!(
+            w,
+            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
+        )?;
+        for p in &self.vertices {
+            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+        }
+        writeln!(w, "</DataItem>\n</Geometry>")?;
+        let mut order: Vec<&Field> = self.fields.iter().collect();
+        order.sort_by_key(|f| (f.location == Location::Point, f.name != "region"));
+        for f in order {
+            let count = f.data.len() / f.components.max(1);
+            let (kind, dims) = match f.components {
+                1 => ("Scalar", format!("{count}")),
+                3 => ("Vector", format!("{count} 3")),
+                k => ("Matrix", format!("{count} {k}")),
+            };
+            let center = if f.location == Location::Point {
+                "Node"
+            } else {
+                "Cell"
+            };
+            writeln!(
+                w,
+                "<Attribute Name=\"{}\" AttributeType=\"{kind}\" Center=\"{center}\">",
+                f.name
+            )?;
+            writeln!(
+                w,
+                "<DataItem Dimensions=\"{dims}\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
+            )?;
+            for row in f.data.chunks(f.components.max(1)) {
+                let line: Vec<String> = row.iter().map(|x| x.to_string()).collect();
+                writeln!(w, "{}", line.join(" "))?;
+            }
+            writeln!(w, "</DataItem>\n</Attribute>")?;
+        }
+        writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
+    }
+
+    /// XDMF of the boundary triangles with their tags, one attribute per
+    /// surface group family: `boundary` (the first of the wall's own
+    /// groups: lumen, serosa, inlet, outlet), then one 0/id attribute per
+    /// further group (contact_1, group_*, …), named after it.
+    pub fn write_xdmf_facets(&self, mut w: impl Write) -> io::Result<()> {
+        let (n, nf) = (self.vertices.len(), self.faces.len());
+        writeln!(
+            w,
+            "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\">\n<Domain>\n<Grid Name=\"facets\" GridType=\"Uniform\">"
+        )?;
+        writeln!(
+            w,
+            "<Topology TopologyType=\"Triangle\" NumberOfElements=\"{nf}\" NodesPerElement=\"3\">"
+        )?;
+        writeln!(
+            w,
+            "<DataItem Dimensions=\"{nf} 3\" NumberType=\"Int\" Format=\"XML\">"
+        )?;
+        for f in &self.faces {
+            writeln!(w, "{} {} {}", f[0], f[1], f[2])?;
+        }
+        writeln!(
+            w,
+            "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
+        )?;
+        writeln!(
+            w,
+            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
+        )?;
+        for p in &self.vertices {
+            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+        }
+        writeln!(w, "</DataItem>\n</Geometry>")?;
+        let mut attr = |name: &str, values: Vec<u32>| -> io::Result<()> {
+            writeln!(
+                w,
+                "<Attribute Name=\"{name}\" AttributeType=\"Scalar\" Center=\"Cell\">"
+            )?;
+            writeln!(
+                w,
+                "<DataItem Dimensions=\"{nf}\" NumberType=\"Int\" Format=\"XML\">"
+            )?;
+            for v in values {
+                writeln!(w, "{v}")?;
+            }
+            writeln!(w, "</DataItem>\n</Attribute>")
+        };
+        attr("boundary", self.boundary_tags())?;
+        for g in self.extra_surface_groups() {
+            attr(
+                &g.name,
+                self.face_groups
+                    .iter()
+                    .map(|s| if s.contains(&g.id) { g.id } else { 0 })
+                    .collect(),
+            )?;
+        }
+        writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
+    }
+
+    const WALL_SURFACES: [&'static str; 4] = ["lumen", "serosa", "inlet", "outlet"];
+
+    /// Each face's tag among lumen, serosa, inlet, outlet (0 if none).
+    pub fn boundary_tags(&self) -> Vec<u32> {
+        let ids: Vec<u32> = self
+            .groups
+            .iter()
+            .filter(|g| g.dim == 2 && Self::WALL_SURFACES.contains(&g.name.as_str()))
+            .map(|g| g.id)
+            .collect();
+        self.face_groups
+            .iter()
+            .map(|s| s.iter().copied().find(|t| ids.contains(t)).unwrap_or(0))
+            .collect()
+    }
+
+    /// Surface groups other than the four wall surfaces.
+    pub fn extra_surface_groups(&self) -> Vec<&Group> {
+        self.groups
+            .iter()
+            .filter(|g| g.dim == 2 && !Self::WALL_SURFACES.contains(&g.name.as_str()))
+            .collect()
+    }
+
+    /// Legacy DOLFIN XML mesh. Each tetrahedron is written with its
+    /// vertices in ascending order, as DOLFIN orders them anyway, so that a
+    /// facet's local index (the vertex opposite it) means the same to us
+    /// and to DOLFIN.
+    pub fn write_dolfin_mesh(&self, mut w: impl Write) -> io::Result<()> {
+        writeln!(
+            w,
+            "<?xml version=\"1.0\"?>\n<dolfin xmlns:dolfin=\"http://fenicsproject.org\">\n  <mesh celltype=\"tetrahedron\" dim=\"3\">"
+        )?;
+        writeln!(w, "    <vertices size=\"{}\">", self.vertices.len())?;
+        for (i, p) in self.vertices.iter().enumerate() {
+            writeln!(
+                w,
+                "      <vertex index=\"{i}\" x=\"{}\" y=\"{}\" z=\"{}\" />",
+                p.x, p.y, p.z
+            )?;
+        }
+        writeln!(
+            w,
+            "    </vertices>\n    <cells size=\"{}\">",
+            self.tets.len()
+        )?;
+        for (i, t) in self.tets.iter().enumerate() {
+            let mut s = *t;
+            s.sort_unstable();
+            writeln!(
+                w,
+                "      <tetrahedron index=\"{i}\" v0=\"{}\" v1=\"{}\" v2=\"{}\" v3=\"{}\" />",
+                s[0], s[1], s[2], s[3]
+            )?;
+        }
+        writeln!(w, "    </cells>\n  </mesh>\n</dolfin>")
+    }
+
+    /// A DOLFIN mesh value collection of dimension 3 (each cell's `value`)
+    /// or 2 (boundary faces: `(cell, local facet, value)`).
+    pub fn write_dolfin_mvc(
+        &self,
+        name: &str,
+        dim: u32,
+        values: &[(usize, usize, u32)],
+        mut w: impl Write,
+    ) -> io::Result<()> {
+        writeln!(
+            w,
+            "<?xml version=\"1.0\"?>\n<dolfin xmlns:dolfin=\"http://fenicsproject.org\">"
+        )?;
+        writeln!(
+            w,
+            "  <mesh_value_collection name=\"{name}\" type=\"uint\" dim=\"{dim}\" size=\"{}\">",
+            values.len()
+        )?;
+        for (c, e, v) in values {
+            writeln!(
+                w,
+                "    <value cell_index=\"{c}\" local_entity=\"{e}\" value=\"{v}\" />"
+            )?;
+        }
+        writeln!(w, "  </mesh_value_collection>\n</dolfin>")
+    }
+
+    /// (cell, local facet in DOLFIN's sorted order) of every boundary face.
+    pub fn face_cells_dolfin(&self) -> Vec<Option<(usize, usize)>> {
+        let tm = TetMesh {
+            vertices: vec![],
+            tets: self.tets.clone(),
+            tet_tag: vec![],
+            faces: self.faces.clone(),
+            face_tags: vec![],
+            physical: vec![],
+        };
+        tm.boundary_face_cells()
+            .iter()
+            .zip(&self.faces)
+            .map(|(c, f)| {
+                let c = (*c)? as usize;
+                let mut s = self.tets[c];
+                s.sort_unstable();
+                let local = s.iter().position(|v| !f.contains(v))?;
+                Some((c, local))
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::{swept_annulus_tets, Centreline};
+
+    fn case() -> CaseMesh {
+        let m = swept_annulus_tets(&Centreline::Straight { length: 4.0 }, 1.0, 1.3, 1, 12, 8);
+        // region 2 on the second half
+        let region: Vec<u32> = m
+            .tets
+            .iter()
+            .map(|t| u32::from(t.iter().map(|&v| m.vertices[v as usize].x).sum::<f64>() > 8.0))
+            .map(|b| 2 * b)
+            .collect();
+        let cell_id: Vec<f64> = (0..m.tets.len()).map(|c| c as f64).collect();
+        let x: Vec<f64> = m.vertices.iter().map(|p| p.x).collect();
+        let serosa = m.surface_tag("serosa").unwrap();
+        let contact: Vec<usize> = (0..m.faces.len())
+            .filter(|&f| m.face_tags[f].contains(&serosa))
+            .take(5)
+            .collect();
+        CaseMesh::assemble(
+            &m,
+            &region,
+            &["healthy", "patch", "strangulation"],
+            &[("contact_1", &contact), ("contact_2", &[])],
+            vec![
+                Field {
+                    name: "x".into(),
+                    location: Location::Point,
+                    components: 1,
+                    data: x,
+                },
+                Field {
+                    name: "cell_id".into(),
+                    location: Location::Cell,
+                    components: 1,
+                    data: cell_id,
+                },
+            ],
+        )
+    }
+
+    #[test]
+    fn msh_round_trip_keeps_cells_faces_and_every_group() {
+        let c = case();
+        let names: Vec<&str> = c.groups.iter().map(|g| g.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [
+                "wall",
+                "healthy",
+                "strangulation",
+                "lumen",
+                "serosa",
+                "inlet",
+                "outlet",
+                "contact_1"
+            ]
+        );
+        assert_eq!(c.group("contact_1").unwrap().elements, 5);
+        let mut buf = Vec::new();
+        c.write_msh(&mut buf).unwrap();
+        let back = crate::msh::parse(std::str::from_utf8(&buf).unwrap()).unwrap();
+        assert_eq!(back.vertices, c.vertices);
+        assert_eq!(back.tets, c.tets);
+        assert_eq!(back.faces, c.faces);
+        for g in &c.groups {
+            assert!(back.physical.contains(&(g.dim, g.id, g.name.clone())));
+            if g.dim == 2 {
+                let n = back.face_tags.iter().filter(|t| t.contains(&g.id)).count();
+                assert_eq!(n, g.elements, "{}", g.name);
+            }
+        }
+        // contact faces are serosa faces too
+        let (s, c1) = (
+            c.group("serosa").unwrap().id,
+            c.group("contact_1").unwrap().id,
+        );
+        assert!(back
+            .face_tags
+            .iter()
+            .filter(|t| t.contains(&c1))
+            .all(|t| t.contains(&s)));
+        // cells grouped by region, cell fields permuted with them
+        let cell_id = &c.field("cell_id").unwrap().data;
+        let mut seen = cell_id.clone();
+        seen.sort_by(f64::total_cmp);
+        assert!(seen.iter().enumerate().all(|(i, &x)| x == i as f64));
+        let first_strang = c
+            .tet_groups
+            .iter()
+            .position(|g| g[1] == REGION_ID0 + 2)
+            .unwrap();
+        assert!(c.tet_groups[first_strang..]
+            .iter()
+            .all(|g| g[1] == REGION_ID0 + 2));
+    }
+
+    #[test]
+    fn dolfin_local_facets_are_opposite_the_missing_vertex() {
+        let c = case();
+        let fc = c.face_cells_dolfin();
+        assert!(fc.iter().all(|x| x.is_some()));
+        for (f, x) in c.faces.iter().zip(&fc) {
+            let (cell, local) = x.unwrap();
+            let mut s = c.tets[cell];
+            s.sort_unstable();
+            let mut rest: Vec<u32> = (0..4).filter(|&k| k != local).map(|k| s[k]).collect();
+            let mut ff = f.to_vec();
+            rest.sort_unstable();
+            ff.sort_unstable();
+            assert_eq!(rest, ff);
+        }
+    }
+}
