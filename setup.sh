@@ -9,3 +9,4 @@ if ! command -v gmsh > /dev/null; then
 fi
 cargo build --release
 ./target/release/pipeline make samples/colon_short.stl --out colon_short.case "$@"
+./target/release/pipeline check colon_short.case

@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 10);
+    assert_eq!(stages.len(), 11);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -163,7 +163,8 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "coordinates",
             "probes",
             "fibres",
-            "fields"
+            "fields",
+            "bundle"
         ]
     );
     assert_eq!(stage(&b, "ingest")["cached"], true);
@@ -1219,7 +1220,7 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
         let x0 = ends["inlet"]["centre"][0].as_f64().unwrap();
         assert!(ends["inlet"]["normal"][0].as_f64().unwrap() < -0.999999);
         let f = std::fs::read(dir.join("stages/fields/fields.f64")).unwrap();
-        assert_eq!(f.len(), 8 * 2 * n);
+        assert_eq!(f.len(), 8 * 3 * n);
         let eps: Vec<f64> = f[..8 * n]
             .chunks_exact(8)
             .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
@@ -1375,8 +1376,32 @@ fn consumer(py: &str, script: &str, bundle: &Path) -> Value {
     );
     // the last line: FEniCS prints its JIT notes on stdout before it
     let text = String::from_utf8_lossy(&out.stdout);
-    let last = text.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let last = text
+        .lines()
+        .rev()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("");
     serde_json::from_str(last).unwrap_or_else(|e| panic!("{script}: {e}:\n{text}"))
+}
+
+/// Distinct colours and the fraction of non-white pixels of a PNG.
+fn png_coverage(path: &Path) -> (usize, f64) {
+    let f = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut dec = png::Decoder::new(std::io::BufReader::new(f))
+        .read_info()
+        .unwrap();
+    let mut buf = vec![0; dec.output_buffer_size()];
+    let info = dec.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb);
+    let px: Vec<[u8; 3]> = buf[..info.buffer_size()]
+        .chunks_exact(3)
+        .map(|c| [c[0], c[1], c[2]])
+        .collect();
+    let ink = px.iter().filter(|&&p| p != [255, 255, 255]).count() as f64 / px.len() as f64;
+    let mut seen = px;
+    seen.sort_unstable();
+    seen.dedup();
+    (seen.len(), ink)
 }
 
 fn raw_f64(path: &Path) -> Vec<f64> {
@@ -1404,8 +1429,13 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
     if !gmsh_available() {
         return;
     }
-    let meshio = consumer_python("PIPELINE_MESHIO_PYTHON", "python3", "meshio");
+    let meshio = consumer_python("PIPELINE_MESHIO_PYTHON", "python3", "meshio, h5py, jsonschema");
     let dolfin = consumer_python("PIPELINE_DOLFIN_PYTHON", "/usr/bin/python3", "dolfin");
+    let dolfinx = consumer_python(
+        "PIPELINE_DOLFINX_PYTHON",
+        "/usr/bin/python3",
+        "dolfinx.io.gmshio, gmsh",
+    );
     let t = tempfile::tempdir().unwrap();
     let duo = shared_data().join("duodenum_closed_00090.vtk");
     std::fs::copy(&duo, t.path().join("duo.vtk")).unwrap();
@@ -1442,6 +1472,22 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         assert_eq!(r.json()["valid"], true, "{name}: {}", r.stdout);
         let man: Value =
             serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
+        // previews: every picture, not blank
+        for pic in [
+            "groups",
+            "centreline",
+            "fibres",
+            "s",
+            "epsilon_i",
+            "regions",
+        ] {
+            let p = bundle.join("preview").join(format!("{pic}.png"));
+            let (colours, ink) = png_coverage(&p);
+            assert!(
+                colours > 20 && ink > 0.15,
+                "{name}: {pic}.png has {colours} colours, {ink:.2} of it drawn"
+            );
+        }
         let (n, nt) = (
             man["counts"]["nodes"].as_u64().unwrap(),
             man["counts"]["cells"].as_u64().unwrap(),
@@ -1461,8 +1507,35 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
             }
             "adhesion" => assert!(present("adhesion"), "{name}"),
             "colon-healthy" => assert!(!present("contact_1") && !present("patch"), "{name}"),
+            "duodenum" => assert!(present("wall") && present("lumen"), "{name}"),
             _ => {}
         }
+        // the groups partition the mesh; a wall surface's faces are its own
+        // group's plus those of the groups taken out of it
+        let total = |d: u64| -> u64 {
+            groups
+                .iter()
+                .filter(|g| g["dim"] == d)
+                .map(|g| g["elements"].as_u64().unwrap())
+                .sum()
+        };
+        assert_eq!(total(3), nt, "{name}");
+        assert_eq!(
+            total(2),
+            man["counts"]["boundary_faces"].as_u64().unwrap(),
+            "{name}"
+        );
+        let wall_surface_faces: Vec<(&str, u64)> = ["lumen", "serosa", "inlet", "outlet"]
+            .iter()
+            .map(|w| {
+                let n = groups
+                    .iter()
+                    .filter(|g| g["dim"] == 2 && g["covers"] == serde_json::json!([w]))
+                    .map(|g| g["elements"].as_u64().unwrap())
+                    .sum();
+                (*w, n)
+            })
+            .collect();
         // values the tool wrote, from the stage artifacts
         let co = raw_f64(&dir.join("stages/coordinates/coordinates.f64"));
         let s_sum: f64 = co[..n as usize].iter().sum();
@@ -1470,6 +1543,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         let mu_sum: f64 = reg[nt as usize..2 * nt as usize].iter().sum();
         if let Some(py) = &meshio {
             let got = consumer(py, "read_meshio.py", &bundle);
+            assert_eq!(got["schema_valid"], true, "{name}");
             let msh = &got["msh"];
             assert_eq!(msh["points"], n, "{name}");
             assert_eq!(msh["cells"]["tetra"], nt, "{name}");
@@ -1510,16 +1584,20 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                 );
                 assert_eq!(m["point_data"]["fibre_l"][0][1], 3, "{name} {file}");
             }
-            // the facet file: every boundary triangle, tagged like mesh.msh
+            // the facet file: every boundary triangle, with its wall
+            // surface and its own group
             let f = &got["facets"];
             assert_eq!(f["triangles"], man["counts"]["boundary_faces"], "{name}");
-            for g in ["lumen", "serosa", "inlet", "outlet"] {
-                let id = group(g).unwrap()["id"].to_string();
+            for g in groups.iter().filter(|g| g["dim"] == 2) {
                 assert_eq!(
-                    f["tags"]["boundary"][&id],
-                    group(g).unwrap()["elements"],
+                    f["tags"]["groups"][g["id"].to_string()],
+                    g["elements"],
                     "{name} {g}"
                 );
+            }
+            for (w, n) in &wall_surface_faces {
+                let id = group(w).unwrap()["id"].to_string();
+                assert_eq!(f["tags"]["boundary"][&id].as_u64(), Some(*n), "{name} {w}");
             }
         }
         // gmsh reads mesh.msh and writes it back with the same groups
@@ -1553,16 +1631,57 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                 assert_eq!(k as u64, grp["elements"].as_u64().unwrap(), "{name}: {grp}");
             }
         }
+        if let Some(py) = &dolfinx {
+            let d = consumer(py, "read_dolfinx.py", &bundle);
+            for route in ["msh", "xdmf"] {
+                assert_eq!(d[route]["cells"], nt, "{name}: dolfinx {route}");
+                assert_eq!(d[route]["nodes"], n, "{name}: dolfinx {route}");
+            }
+            for g in groups {
+                let key = if g["dim"] == 3 {
+                    "cell_tags"
+                } else {
+                    "facet_tags"
+                };
+                assert_eq!(
+                    d["msh"][key][g["id"].to_string()],
+                    g["elements"],
+                    "{name}: dolfinx gmshio {g}"
+                );
+            }
+            for r in man["regions"].as_array().unwrap() {
+                assert_eq!(
+                    d["xdmf"]["regions"][r["id"].to_string()],
+                    r["cells"],
+                    "{name}: dolfinx {r}"
+                );
+            }
+            for (w, n) in &wall_surface_faces {
+                let id = group(w).unwrap()["id"].to_string();
+                assert_eq!(
+                    d["xdmf"]["boundary"][&id].as_u64(),
+                    Some(*n),
+                    "{name}: dolfinx {w}"
+                );
+            }
+        }
         if let Some(py) = &dolfin {
             let d = consumer(py, "read_dolfin.py", &bundle);
             assert_eq!(d["vertices"], n, "{name}");
             assert_eq!(d["cells"], nt, "{name}");
             assert_eq!(d["tagged_facets_exterior"], true, "{name}");
-            for g in ["lumen", "serosa", "inlet", "outlet"] {
-                let gr = group(g).unwrap();
+            for (w, n) in &wall_surface_faces {
+                let id = group(w).unwrap()["id"].to_string();
                 assert_eq!(
-                    d["boundaries"][gr["id"].to_string()],
-                    gr["elements"],
+                    d["boundaries"][&id].as_u64(),
+                    Some(*n),
+                    "{name}: dolfin {w}"
+                );
+            }
+            for g in groups.iter().filter(|g| g["dim"] == 2) {
+                assert_eq!(
+                    d["groups"][g["id"].to_string()],
+                    g["elements"],
                     "{name}: dolfin {g}"
                 );
             }
@@ -1606,13 +1725,20 @@ fn check_catches_corrupted_bundles() {
     )
     .ok();
     let good = t.path().join("u.case").join("bundle");
+    fn copy_dir(from: &Path, to: &Path) {
+        std::fs::create_dir_all(to).unwrap();
+        for e in std::fs::read_dir(from).unwrap() {
+            let e = e.unwrap();
+            if e.path().is_dir() {
+                copy_dir(&e.path(), &to.join(e.file_name()));
+            } else {
+                std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+            }
+        }
+    }
     let copy = |name: &str| -> PathBuf {
         let to = t.path().join(name);
-        std::fs::create_dir_all(&to).unwrap();
-        for e in std::fs::read_dir(&good).unwrap() {
-            let e = e.unwrap();
-            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
-        }
+        copy_dir(&good, &to);
         to
     };
     let expect = |dir: &Path, what: &str| {
@@ -1623,6 +1749,18 @@ fn check_catches_corrupted_bundles() {
     };
     // a valid bundle passes (from the case directory or the bundle itself)
     run(t.path(), &["check", "u.case"]).ok();
+    // previews drawn again from the bundle are the same bytes
+    run(t.path(), &["preview", "u.case"]).ok();
+    run(t.path(), &["check", "u.case"]).ok();
+    let r = run(t.path(), &["preview", "u.case", "--width", "600"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    run(
+        t.path(),
+        &["preview", "u.case", "--width", "600", "--out", "pv"],
+    )
+    .ok();
+    let (colours, ink) = png_coverage(&t.path().join("pv").join("groups.png"));
+    assert!(colours > 20 && ink > 0.15);
     run(t.path(), &["check", good.to_str().unwrap()]).ok();
     // missing file
     let d = copy("missing");

@@ -72,6 +72,7 @@ struct GroupEntry {
     dim: u32,
     id: u32,
     elements: usize,
+    covers: Vec<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -188,7 +189,7 @@ pub fn check(dir: &Path) -> Report {
     // files: present, size, hash
     for f in &man.files {
         let p = bundle.join(&f.path);
-        if f.path.contains('/') || f.path.contains("..") {
+        if f.path.starts_with('/') || f.path.split('/').any(|c| c == ".." || c.is_empty()) {
             problems.push(format!(
                 "{MANIFEST}: file path `{}` leaves the bundle",
                 f.path
@@ -235,9 +236,32 @@ pub fn check(dir: &Path) -> Report {
             problems.push(format!("{MANIFEST}: physical group `{}` is empty", g.name));
         }
     }
-    for want in ["wall", "lumen", "serosa", "inlet", "outlet"] {
-        if !man.groups.iter().any(|g| g.name == want) {
-            problems.push(format!("{MANIFEST}: no physical group `{want}`"));
+    for want in ["lumen", "serosa", "inlet", "outlet"] {
+        if !man
+            .groups
+            .iter()
+            .any(|g| g.dim == 2 && g.covers.iter().any(|c| c == want))
+        {
+            problems.push(format!("{MANIFEST}: no physical group covers the {want}"));
+        }
+    }
+    if !man.groups.iter().any(|g| g.dim == 3) {
+        problems.push(format!("{MANIFEST}: no volume group"));
+    }
+    for (dim, total, what) in [
+        (3, man.counts.cells, "cells"),
+        (2, man.counts.boundary_faces, "boundary faces"),
+    ] {
+        let sum: usize = man
+            .groups
+            .iter()
+            .filter(|g| g.dim == dim)
+            .map(|g| g.elements)
+            .sum();
+        if sum != total {
+            problems.push(format!(
+                "{MANIFEST}: the dimension-{dim} groups hold {sum} elements, not the {total} {what} (they must partition the mesh)"
+            ));
         }
     }
     check_msh(&bundle, &man, &mut problems);
@@ -312,13 +336,8 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
         }
         let n = if g.dim == 2 {
             m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
-        } else if g.name == "wall" {
-            m.tets.len()
         } else {
-            // region volumes: the tet's entity holds wall and its region;
-            // the reader keeps the first tag, so count through the entity
-            // order instead: regions are contiguous runs in the file
-            count_volume_group(&text, g.id)
+            m.tet_tag.iter().filter(|&&t| t == g.id).count()
         };
         if n == 0 {
             problems.push(format!("mesh.msh: physical group `{}` is empty", g.name));
@@ -329,6 +348,18 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
             ));
         }
     }
+    let untagged = m.face_tags.iter().filter(|t| t.len() != 1).count();
+    if untagged > 0 {
+        problems.push(format!(
+            "mesh.msh: {untagged} boundary triangles are not in exactly one physical surface group"
+        ));
+    }
+    let untagged = m.tet_tag.iter().filter(|&&t| t == 0).count();
+    if untagged > 0 {
+        problems.push(format!(
+            "mesh.msh: {untagged} tetrahedra are in no physical volume group"
+        ));
+    }
     for (dim, id, name) in &m.physical {
         if !man.groups.iter().any(|g| g.dim == *dim && g.id == *id) {
             problems.push(format!(
@@ -338,66 +369,8 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     }
 }
 
-/// Tetrahedra in volume entities whose physical tags include `id`.
-fn count_volume_group(text: &str, id: u32) -> usize {
-    let mut entities: Vec<u32> = Vec::new();
-    let mut lines = text.lines();
-    while let Some(l) = lines.next() {
-        if l.trim() == "$Entities" {
-            let c: Vec<usize> = lines
-                .next()
-                .unwrap_or("")
-                .split_whitespace()
-                .filter_map(|x| x.parse().ok())
-                .collect();
-            let skip = c.iter().take(3).sum::<usize>();
-            for _ in 0..skip {
-                lines.next();
-            }
-            for _ in 0..c.get(3).copied().unwrap_or(0) {
-                let v: Vec<f64> = lines
-                    .next()
-                    .unwrap_or("")
-                    .split_whitespace()
-                    .filter_map(|x| x.parse().ok())
-                    .collect();
-                let np = v.get(7).copied().unwrap_or(0.0) as usize;
-                if v.iter().skip(8).take(np).any(|&t| t as u32 == id) {
-                    entities.push(v[0] as u32);
-                }
-            }
-        }
-        if l.trim() == "$Elements" {
-            let mut n = 0;
-            let head: Vec<usize> = lines
-                .next()
-                .unwrap_or("")
-                .split_whitespace()
-                .filter_map(|x| x.parse().ok())
-                .collect();
-            for _ in 0..head.first().copied().unwrap_or(0) {
-                let b: Vec<u32> = lines
-                    .next()
-                    .unwrap_or("")
-                    .split_whitespace()
-                    .filter_map(|x| x.parse().ok())
-                    .collect();
-                let count = b.get(3).copied().unwrap_or(0) as usize;
-                if b.first() == Some(&3) && b.get(1).is_some_and(|t| entities.contains(t)) {
-                    n += count;
-                }
-                for _ in 0..count {
-                    lines.next();
-                }
-            }
-            return n;
-        }
-    }
-    0
-}
-
 fn check_vtu(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
-    use vtkio::model::{Attribute, DataSet, IOBuffer, Piece};
+    use vtkio::model::{DataSet, Piece};
     let p = bundle.join("mesh.vtu");
     if !p.is_file() {
         return;
@@ -431,21 +404,8 @@ fn check_vtu(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
             man.counts.cells
         ));
     }
-    let data = |a: &Attribute| -> Option<(String, usize, Vec<f64>)> {
-        match a {
-            Attribute::DataArray(d) => {
-                let v: Vec<f64> = match &d.data {
-                    IOBuffer::F64(v) => v.clone(),
-                    IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
-                    _ => return None,
-                };
-                Some((d.name.clone(), d.elem.num_comp() as usize, v))
-            }
-            Attribute::Field { .. } => None,
-        }
-    };
-    let point: Vec<_> = piece.data.point.iter().filter_map(data).collect();
-    let cell: Vec<_> = piece.data.cell.iter().filter_map(data).collect();
+    let point: Vec<_> = piece.data.point.iter().filter_map(vtu_array).collect();
+    let cell: Vec<_> = piece.data.cell.iter().filter_map(vtu_array).collect();
     let mut frames: BTreeMap<(&str, String), Vec<f64>> = BTreeMap::new();
     for f in &man.fields {
         let (arrays, count, loc) = if f.location == "point" {
@@ -555,4 +515,141 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
             ));
         }
     }
+}
+
+/// A VTK data array as (name, components, values as f64).
+pub fn vtu_array(a: &vtkio::model::Attribute) -> Option<(String, usize, Vec<f64>)> {
+    use vtkio::model::{Attribute, IOBuffer};
+    match a {
+        Attribute::DataArray(d) => {
+            let v: Vec<f64> = match &d.data {
+                IOBuffer::F64(v) => v.clone(),
+                IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
+                _ => return None,
+            };
+            Some((d.name.clone(), d.elem.num_comp() as usize, v))
+        }
+        Attribute::Field { .. } => None,
+    }
+}
+
+/// The case mesh of a bundle, as the previews draw it: `mesh.msh` (nodes,
+/// cells, boundary faces and their groups), the fields of `mesh.vtu`, the
+/// group table of `case.json`.
+pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::CaseMesh> {
+    use crate::error::Error;
+    use stages::bundle::{CaseMesh, Field, Group, Location};
+    use vtkio::model::{DataSet, Piece};
+    let p = bundle.join("mesh.msh");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let m =
+        stages::msh::parse(&text).map_err(|e| Error::input(format!("`{}`: {e}", p.display())))?;
+    let p = bundle.join(MANIFEST);
+    let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let man: Manifest = serde_json::from_slice(&bytes).map_err(|e| {
+        Error::input(format!(
+            "`{}` does not follow case.schema.json: {e}",
+            p.display()
+        ))
+    })?;
+    let p = bundle.join("mesh.vtu");
+    let vtk = vtkio::Vtk::import(&p)
+        .map_err(|e| Error::input(format!("`{}` cannot be read: {e}", p.display())))?;
+    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        return Err(Error::input(format!(
+            "`{}` is not an unstructured grid",
+            p.display()
+        )));
+    };
+    let Some(Piece::Inline(piece)) = pieces.into_iter().next() else {
+        return Err(Error::input(format!(
+            "`{}` has no inline piece",
+            p.display()
+        )));
+    };
+    let p = bundle.join("mesh_facets.xdmf");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let face_base = xdmf_ints(&text, "boundary")
+        .filter(|v| v.len() == m.faces.len())
+        .ok_or_else(|| {
+            Error::input(format!(
+                "`{}`: no `boundary` attribute with one tag per boundary triangle of mesh.msh",
+                p.display()
+            ))
+        })?;
+    let mut fields = Vec::new();
+    for (arrays, location) in [
+        (&piece.data.point, Location::Point),
+        (&piece.data.cell, Location::Cell),
+    ] {
+        for (name, components, data) in arrays.iter().filter_map(vtu_array) {
+            fields.push(Field {
+                name,
+                location,
+                components,
+                data,
+            });
+        }
+    }
+    Ok(CaseMesh {
+        vertices: m.vertices,
+        tet_groups: vec![vec![]; m.tets.len()],
+        tets: m.tets,
+        faces: m.faces,
+        face_groups: m.face_tags,
+        groups: man
+            .groups
+            .iter()
+            .map(|g| Group {
+                name: g.name.clone(),
+                dim: g.dim,
+                id: g.id,
+                elements: g.elements,
+                covers: g.covers.clone(),
+            })
+            .collect(),
+        face_base,
+        fields,
+    })
+}
+
+/// The integers of the `<Attribute Name="name">` data item of an XDMF file.
+fn xdmf_ints(text: &str, name: &str) -> Option<Vec<u32>> {
+    let at = text.find(&format!("<Attribute Name=\"{name}\""))?;
+    let rest = &text[at..];
+    let start = rest.find("<DataItem")?;
+    let body = &rest[start..];
+    let open = body.find('>')? + 1;
+    let close = body.find("</DataItem>")?;
+    body[open..close]
+        .split_whitespace()
+        .map(|x| x.parse().ok())
+        .collect()
+}
+
+/// Centreline points from a bundle's `centreline.csv`.
+pub fn read_centreline_csv(bundle: &Path) -> crate::error::Result<Vec<stages::mesh::Point3<f64>>> {
+    use crate::error::Error;
+    let p = bundle.join("centreline.csv");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    text.lines()
+        .enumerate()
+        .skip(1)
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let v: Vec<f64> = l
+                .split(',')
+                .take(3)
+                .filter_map(|x| x.trim().parse().ok())
+                .collect();
+            match v.as_slice() {
+                [x, y, z] => Ok(stages::mesh::Point3::new(*x, *y, *z)),
+                _ => Err(Error::input(format!(
+                    "`{}` line {}: expected x,y,z,… numbers",
+                    p.display(),
+                    i + 1
+                ))),
+            }
+        })
+        .collect()
 }

@@ -77,6 +77,16 @@ Examples:
 
 Exit status 0 when the bundle is valid, 2 (with every problem listed) when not.")]
     Check(CheckArgs),
+    /// Draw a bundle's preview pictures (PNG) again, or at another size.
+    #[command(after_help = "\
+Examples:
+  pipeline preview colon.case                       # colon.case/bundle/preview/*.png
+  pipeline preview colon.case --width 2400 --out big/
+
+Pictures: groups (outside, cut away, small groups seen through the wall),
+centreline, fibres, s, epsilon_i, regions. Without --out they are drawn
+into the bundle's own preview/ at the bundle's size, as case.json lists them.")]
+    Preview(PreviewArgs),
     /// List the case templates, or print one resolved.
     Templates {
         #[command(subcommand)]
@@ -140,6 +150,18 @@ struct RunArgs {
     force: bool,
     #[command(flatten)]
     common: CommonRun,
+}
+
+#[derive(Args)]
+struct PreviewArgs {
+    /// A bundle directory, or a case directory (its `bundle/`).
+    dir: PathBuf,
+    /// Where to write the PNG files [default: the bundle's preview/].
+    #[arg(short, long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Image width in pixels (needs --out unless it is the bundle's own, 1200).
+    #[arg(long, default_value_t = pipeline::steps::bundle::PREVIEW_WIDTH)]
+    width: usize,
 }
 
 #[derive(Args)]
@@ -241,6 +263,7 @@ fn run(cli: Cli, ui: Ui) -> Result<()> {
         Cmd::Sample(a) => sample(a, ui),
         Cmd::Templates { what } => templates(what),
         Cmd::Check(a) => check(a),
+        Cmd::Preview(a) => preview(a, ui),
     }
 }
 
@@ -560,4 +583,32 @@ fn check(a: CheckArgs) -> Result<()> {
             r.problems.join("\n  ")
         )))
     }
+}
+
+fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
+    use pipeline::steps::bundle::{render_previews, PREVIEW_DIR, PREVIEW_WIDTH};
+    let bundle = pipeline::check::locate(&a.dir);
+    if !(64..=8192).contains(&a.width) {
+        return Err(Error::input(format!(
+            "--width {}: give 64 to 8192 pixels",
+            a.width
+        )));
+    }
+    let out = match a.out {
+        Some(o) => o,
+        None if a.width != PREVIEW_WIDTH => {
+            return Err(Error::input(format!(
+                "--width {} needs --out DIR: the bundle's own previews are {PREVIEW_WIDTH} pixels wide, as case.json lists them",
+                a.width
+            )))
+        }
+        None => bundle.join(PREVIEW_DIR),
+    };
+    let cm = pipeline::check::read_case_mesh(&bundle)?;
+    let line = pipeline::check::read_centreline_csv(&bundle)?;
+    let files = render_previews(&cm, &line, a.width, &out)?;
+    for (f, what) in &files {
+        ui.note(&format!("{}: {what}", out.join(f).display()));
+    }
+    Ok(())
 }

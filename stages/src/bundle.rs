@@ -30,16 +30,26 @@ pub struct Field {
 }
 
 /// A physical group of the case mesh.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Group {
     pub name: String,
     pub dim: u32,
     pub id: u32,
     /// Elements in it (tetrahedra or boundary triangles).
     pub elements: usize,
+    /// The wall surfaces (lumen, serosa, inlet, outlet) its faces lie on;
+    /// for volumes, `wall`.
+    pub covers: Vec<String>,
 }
 
 /// The mesh of a case with its groups and fields, in bundle order.
+///
+/// The physical groups partition the mesh: every tetrahedron is in exactly
+/// one volume group and every boundary triangle in exactly one surface
+/// group (readers such as dolfinx's gmshio and meshio's `gmsh:physical`
+/// take one group per element). A face goes to the most specific group
+/// that holds it: `contact_1`/`contact_2`, then a painted `group_<name>`,
+/// then its wall surface; `face_base` keeps each face's wall surface.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CaseMesh {
     pub vertices: Vec<Point3<f64>>,
@@ -47,19 +57,25 @@ pub struct CaseMesh {
     pub tet_groups: Vec<Vec<u32>>,
     pub faces: Vec<[u32; 3]>,
     pub face_groups: Vec<Vec<u32>>,
+    /// Each face's wall surface id (lumen, serosa, inlet or outlet; 0: none).
+    pub face_base: Vec<u32>,
     pub groups: Vec<Group>,
     pub fields: Vec<Field>,
 }
 
-/// Physical volume ids: `wall` is 1, the regions 100 + region id.
+/// Physical volume ids: the healthy `wall` is 1, the other regions
+/// 100 + region id.
 pub const WALL_ID: u32 = 1;
 pub const REGION_ID0: u32 = 100;
+/// The wall's own surfaces, in this order.
+pub const WALL_SURFACES: [&str; 4] = ["lumen", "serosa", "inlet", "outlet"];
 
 impl CaseMesh {
-    /// Assemble from the wall mesh (its volume group becomes `wall`), each
-    /// cell's region id with the region names, extra surface groups given
-    /// as face-index lists into `m.faces`, and fields in `m`'s order.
-    /// Empty groups are left out.
+    /// Assemble from the wall mesh, each cell's region id with the region
+    /// names (id 0, healthy, is the group `wall`), extra surface groups
+    /// given as face-index lists into `m.faces` (they take their faces from
+    /// the groups below them), and fields in `m`'s order. Empty groups are
+    /// left out.
     pub fn assemble(
         m: &TetMesh,
         region: &[u32],
@@ -68,69 +84,101 @@ impl CaseMesh {
         fields: Vec<Field>,
     ) -> CaseMesh {
         let nt = m.tets.len();
+        let region_of = |c: usize| region.get(c).copied().unwrap_or(0);
+        let volume_id = |r: u32| if r == 0 { WALL_ID } else { REGION_ID0 + r };
         // cells grouped by region, stable
         let mut cell_order: Vec<usize> = (0..nt).collect();
-        cell_order.sort_by_key(|&c| region.get(c).copied().unwrap_or(0));
-        let mut groups = vec![Group {
-            name: "wall".into(),
-            dim: 3,
-            id: WALL_ID,
-            elements: nt,
-        }];
+        cell_order.sort_by_key(|&c| region_of(c));
+        let mut groups = Vec::new();
         for (id, name) in region_names.iter().enumerate() {
             let n = region.iter().filter(|&&r| r as usize == id).count();
             if n > 0 {
                 groups.push(Group {
-                    name: (*name).into(),
+                    name: if id == 0 {
+                        "wall".into()
+                    } else {
+                        (*name).into()
+                    },
                     dim: 3,
-                    id: REGION_ID0 + id as u32,
+                    id: volume_id(id as u32),
                     elements: n,
+                    covers: vec!["wall".into()],
                 });
             }
         }
         let tet_groups = cell_order
             .iter()
-            .map(|&c| vec![WALL_ID, REGION_ID0 + region.get(c).copied().unwrap_or(0)])
+            .map(|&c| vec![volume_id(region_of(c))])
             .collect();
-        // surfaces: the wall mesh's, then the extra ones
-        let mut face_sets: Vec<Vec<u32>> = m.face_tags.clone();
-        face_sets.resize(m.faces.len(), vec![]);
-        let mut next = m.physical.iter().map(|p| p.1).max().unwrap_or(0).max(10) + 1;
-        let mut surf: Vec<(String, u32)> = m
+        // surfaces: wall surfaces < painted groups < extra groups
+        let surf: Vec<(String, u32)> = m
             .physical
             .iter()
             .filter(|p| p.0 == 2)
             .map(|p| (p.2.clone(), p.1))
             .collect();
+        let base_ids: Vec<u32> = WALL_SURFACES
+            .iter()
+            .filter_map(|w| surf.iter().find(|(n, _)| n == w).map(|x| x.1))
+            .collect();
+        let nf = m.faces.len();
+        let tags = |f: usize| m.face_tags.get(f).map(|t| t.as_slice()).unwrap_or(&[]);
+        let face_base: Vec<u32> = (0..nf)
+            .map(|f| {
+                tags(f)
+                    .iter()
+                    .copied()
+                    .find(|t| base_ids.contains(t))
+                    .unwrap_or(0)
+            })
+            .collect();
+        let mut face_id: Vec<u32> = (0..nf)
+            .map(|f| {
+                tags(f)
+                    .iter()
+                    .copied()
+                    .find(|t| !base_ids.contains(t))
+                    .unwrap_or(face_base[f])
+            })
+            .collect();
+        let mut names = surf.clone();
+        let mut next = surf.iter().map(|p| p.1).max().unwrap_or(0).max(10) + 1;
         for (name, faces) in extra_surfaces {
             if faces.is_empty() {
                 continue;
             }
             for &f in *faces {
-                if let Some(s) = face_sets.get_mut(f) {
-                    s.push(next);
+                if let Some(x) = face_id.get_mut(f) {
+                    *x = next;
                 }
             }
-            surf.push(((*name).into(), next));
+            names.push(((*name).into(), next));
             next += 1;
         }
-        for s in &mut face_sets {
-            s.sort_unstable();
-            s.dedup();
-        }
-        for (name, id) in surf {
-            let n = face_sets.iter().filter(|s| s.contains(&id)).count();
-            if n > 0 {
-                groups.push(Group {
-                    name,
-                    dim: 2,
-                    id,
-                    elements: n,
-                });
+        let id_name = |id: u32| names.iter().find(|x| x.1 == id).map(|x| x.0.clone());
+        for (name, id) in &names {
+            let members: Vec<usize> = (0..nf).filter(|&f| face_id[f] == *id).collect();
+            if members.is_empty() {
+                continue;
             }
+            let mut covers: Vec<String> = members
+                .iter()
+                .filter_map(|&f| id_name(face_base[f]))
+                .collect();
+            covers.sort_by_key(|c| WALL_SURFACES.iter().position(|w| w == c));
+            covers.dedup();
+            groups.push(Group {
+                name: name.clone(),
+                dim: 2,
+                id: *id,
+                elements: members.len(),
+                covers,
+            });
         }
-        let mut face_order: Vec<usize> = (0..m.faces.len()).collect();
-        face_order.sort_by(|&a, &b| face_sets[a].cmp(&face_sets[b]));
+        // group order in the file: wall surfaces first, as `names`
+        let mut face_order: Vec<usize> = (0..nf).collect();
+        let rank = |id: u32| names.iter().position(|x| x.1 == id).unwrap_or(usize::MAX);
+        face_order.sort_by_key(|&f| rank(face_id[f]));
         let fields = fields
             .into_iter()
             .map(|mut f| {
@@ -149,7 +197,8 @@ impl CaseMesh {
             tets: cell_order.iter().map(|&c| m.tets[c]).collect(),
             tet_groups,
             faces: face_order.iter().map(|&f| m.faces[f]).collect(),
-            face_groups: face_order.iter().map(|&f| face_sets[f].clone()).collect(),
+            face_groups: face_order.iter().map(|&f| vec![face_id[f]]).collect(),
+            face_base: face_order.iter().map(|&f| face_base[f]).collect(),
             groups,
             fields,
         }
@@ -409,10 +458,9 @@ impl CaseMesh {
         writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
     }
 
-    /// XDMF of the boundary triangles with their tags, one attribute per
-    /// surface group family: `boundary` (the first of the wall's own
-    /// groups: lumen, serosa, inlet, outlet), then one 0/id attribute per
-    /// further group (contact_1, group_*, …), named after it.
+    /// XDMF of the boundary triangles with two tag attributes: `boundary`
+    /// (each face's wall surface: lumen, serosa, inlet, outlet) and `groups`
+    /// (each face's own physical group, as in `mesh.msh`).
     pub fn write_xdmf_facets(&self, mut w: impl Write) -> io::Result<()> {
         let (n, nf) = (self.vertices.len(), self.faces.len());
         writeln!(
@@ -457,31 +505,30 @@ impl CaseMesh {
             writeln!(w, "</DataItem>\n</Attribute>")
         };
         attr("boundary", self.boundary_tags())?;
-        for g in self.extra_surface_groups() {
-            attr(
-                &g.name,
-                self.face_groups
-                    .iter()
-                    .map(|s| if s.contains(&g.id) { g.id } else { 0 })
-                    .collect(),
-            )?;
-        }
+        attr("groups", self.group_tags())?;
         writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
     }
 
-    const WALL_SURFACES: [&'static str; 4] = ["lumen", "serosa", "inlet", "outlet"];
-
-    /// Each face's tag among lumen, serosa, inlet, outlet (0 if none).
+    /// Each face's wall surface tag (lumen, serosa, inlet or outlet; 0 if none).
     pub fn boundary_tags(&self) -> Vec<u32> {
-        let ids: Vec<u32> = self
-            .groups
-            .iter()
-            .filter(|g| g.dim == 2 && Self::WALL_SURFACES.contains(&g.name.as_str()))
-            .map(|g| g.id)
-            .collect();
+        self.face_base.clone()
+    }
+
+    /// Each face's own (most specific) group id.
+    pub fn group_tags(&self) -> Vec<u32> {
         self.face_groups
             .iter()
-            .map(|s| s.iter().copied().find(|t| ids.contains(t)).unwrap_or(0))
+            .map(|g| g.first().copied().unwrap_or(0))
+            .collect()
+    }
+
+    /// Faces on wall surface `name` (whatever group they are in).
+    pub fn faces_on(&self, name: &str) -> Vec<usize> {
+        let Some(id) = self.group(name).map(|g| g.id) else {
+            return vec![];
+        };
+        (0..self.faces.len())
+            .filter(|&f| self.face_base[f] == id)
             .collect()
     }
 
@@ -489,7 +536,7 @@ impl CaseMesh {
     pub fn extra_surface_groups(&self) -> Vec<&Group> {
         self.groups
             .iter()
-            .filter(|g| g.dim == 2 && !Self::WALL_SURFACES.contains(&g.name.as_str()))
+            .filter(|g| g.dim == 2 && !WALL_SURFACES.contains(&g.name.as_str()))
             .collect()
     }
 
@@ -629,7 +676,6 @@ mod tests {
             names,
             [
                 "wall",
-                "healthy",
                 "strangulation",
                 "lumen",
                 "serosa",
@@ -637,6 +683,21 @@ mod tests {
                 "outlet",
                 "contact_1"
             ]
+        );
+        // a partition: every element in exactly one group of its dimension
+        let total = |d: u32| {
+            c.groups
+                .iter()
+                .filter(|g| g.dim == d)
+                .map(|g| g.elements)
+                .sum::<usize>()
+        };
+        assert_eq!(total(3), c.tets.len());
+        assert_eq!(total(2), c.faces.len());
+        assert_eq!(c.group("contact_1").unwrap().covers, ["serosa"]);
+        assert_eq!(
+            c.faces_on("serosa").len(),
+            c.group("serosa").unwrap().elements + 5
         );
         assert_eq!(c.group("contact_1").unwrap().elements, 5);
         let mut buf = Vec::new();
@@ -652,16 +713,12 @@ mod tests {
                 assert_eq!(n, g.elements, "{}", g.name);
             }
         }
-        // contact faces are serosa faces too
-        let (s, c1) = (
-            c.group("serosa").unwrap().id,
-            c.group("contact_1").unwrap().id,
-        );
+        // one group per element
+        assert!(back.face_tags.iter().all(|t| t.len() == 1));
         assert!(back
-            .face_tags
+            .tet_tag
             .iter()
-            .filter(|t| t.contains(&c1))
-            .all(|t| t.contains(&s)));
+            .all(|&t| t == WALL_ID || t == REGION_ID0 + 2));
         // cells grouped by region, cell fields permuted with them
         let cell_id = &c.field("cell_id").unwrap().data;
         let mut seen = cell_id.clone();
@@ -670,11 +727,11 @@ mod tests {
         let first_strang = c
             .tet_groups
             .iter()
-            .position(|g| g[1] == REGION_ID0 + 2)
+            .position(|g| g[0] == REGION_ID0 + 2)
             .unwrap();
         assert!(c.tet_groups[first_strang..]
             .iter()
-            .all(|g| g[1] == REGION_ID0 + 2));
+            .all(|g| g[0] == REGION_ID0 + 2));
     }
 
     #[test]

@@ -19,6 +19,7 @@ pub mod measure;
 pub mod mesh;
 pub mod msh;
 pub mod open;
+pub mod preview;
 pub mod progress;
 pub mod regions;
 pub mod repair;

@@ -26,6 +26,7 @@ def tags(path, dim):
 mf, out["boundaries"] = tags(f"{b}/mesh_boundaries.xml", 2)
 # every tagged facet is on the boundary
 out["tagged_facets_exterior"] = all(f.exterior() for f in df.facets(mesh) if mf[f] != np.iinfo(mf.array().dtype).max)
+_, out["groups"] = tags(f"{b}/mesh_groups.xml", 2)
 _, out["regions"] = tags(f"{b}/mesh_regions.xml", 3)
 out["volume"] = float(df.assemble(df.Constant(1.0) * df.dx(domain=mesh)))
 print(json.dumps(out))

@@ -5,11 +5,17 @@ usage: python read_meshio.py BUNDLE_DIR
 import json
 import sys
 
+import jsonschema
 import meshio
 import numpy as np
 
 b = sys.argv[1]
 out = {}
+
+# the manifest follows the schema the bundle carries
+with open(f"{b}/case.json") as f, open(f"{b}/case.schema.json") as g:
+    jsonschema.validate(json.load(f), json.load(g))
+out["schema_valid"] = True
 
 m = meshio.read(f"{b}/mesh.msh")
 sets = {}

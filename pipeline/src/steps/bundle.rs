@@ -15,6 +15,52 @@ use std::path::{Path, PathBuf};
 
 pub struct Bundle;
 
+/// Previews: where in the bundle, and how wide (pixels).
+pub const PREVIEW_DIR: &str = "preview";
+pub const PREVIEW_WIDTH: usize = 1200;
+
+/// What each preview shows.
+pub fn preview_meaning(file: &str) -> &'static str {
+    match file {
+        "groups.png" => "boundary faces by physical group, outside and cut away",
+        "centreline.png" => "the centreline over a translucent lumen, inlet and outlet ends marked",
+        "fibres.png" => {
+            "fibre directions as short strokes on the serosa: n_l and n_c, then n_d1 and n_d2"
+        }
+        "s.png" => "arc length s as a colour map, outside and cut away",
+        "epsilon_i.png" => "ICC excitability ε_i as a colour map",
+        "regions.png" => "boundary faces by the region of their cell, outside and cut away",
+        _ => "preview",
+    }
+}
+
+/// Render every preview of `cm` into `dir` (created); returns (file, meaning).
+pub fn render_previews(
+    cm: &CaseMesh,
+    centreline: &[stages::mesh::Point3<f64>],
+    width: usize,
+    dir: &Path,
+) -> Result<Vec<(String, String)>> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+    let scene = stages::preview::Scene {
+        mesh: cm,
+        centreline,
+        width,
+    };
+    let mut out = Vec::new();
+    for (name, img) in scene.all() {
+        // written beside and renamed: a published bundle's files are hard
+        // links into the cache, which must not change under it
+        let p = dir.join(name);
+        let tmp = format!(".{name}.tmp-{}", std::process::id());
+        img.write_png(create(dir, &tmp)?)
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+        std::fs::rename(dir.join(&tmp), &p).map_err(|e| Error::io("cannot write", &p, e))?;
+        out.push((name.to_string(), preview_meaning(name).to_string()));
+    }
+    Ok(out)
+}
+
 pub const SCHEMA_VERSION: u32 = 1;
 pub const SCHEMA: &str = include_str!("../../../docs/case.schema.json");
 pub const MANIFEST: &str = "case.json";
@@ -241,7 +287,7 @@ pub const FILES: &[(&str, &str)] = &[
     ),
     (
         "mesh_facets.xdmf",
-        "XDMF 3, inline XML data: boundary triangles with their group tags",
+        "XDMF 3, inline XML data: boundary triangles with their wall surface (`boundary`) and physical group (`groups`)",
     ),
     ("mesh.xml", "legacy DOLFIN XML mesh"),
     (
@@ -251,6 +297,10 @@ pub const FILES: &[(&str, &str)] = &[
     (
         "mesh_boundaries.xml",
         "DOLFIN mesh value collection (dim 2): lumen/serosa/inlet/outlet tag per boundary facet",
+    ),
+    (
+        "mesh_groups.xml",
+        "DOLFIN mesh value collection (dim 2): each boundary facet's physical group, as in mesh.msh",
     ),
     (
         "centreline.vtp",
@@ -315,7 +365,7 @@ impl Stage for Bundle {
         "bundle"
     }
     fn version(&self) -> u32 {
-        1
+        3
     }
     fn describe(&self) -> &'static str {
         "the case bundle: mesh.msh, mesh.vtu, mesh.xdmf, mesh.xml, centreline, probes, parameters, case.json"
@@ -393,23 +443,23 @@ impl Stage for Bundle {
             fields,
         );
         let out = ctx.out;
-        ctx.progress.step("mesh.msh", 0, 5);
+        ctx.progress.step("mesh.msh", 0, 6);
         written(out, "mesh.msh", cm.write_msh(create(out, "mesh.msh")?))?;
-        ctx.progress.step("mesh.vtu", 1, 5);
+        ctx.progress.step("mesh.vtu", 1, 6);
         cm.write_vtu(create(out, "mesh.vtu")?).map_err(|e| {
             Error::internal(format!(
                 "cannot write `{}`: {e}",
                 out.join("mesh.vtu").display()
             ))
         })?;
-        ctx.progress.step("mesh.xdmf", 2, 5);
+        ctx.progress.step("mesh.xdmf", 2, 6);
         written(out, "mesh.xdmf", cm.write_xdmf(create(out, "mesh.xdmf")?))?;
         written(
             out,
             "mesh_facets.xdmf",
             cm.write_xdmf_facets(create(out, "mesh_facets.xdmf")?),
         )?;
-        ctx.progress.step("mesh.xml", 3, 5);
+        ctx.progress.step("mesh.xml", 3, 6);
         written(
             out,
             "mesh.xml",
@@ -448,36 +498,27 @@ impl Stage for Bundle {
                 create(out, "mesh_boundaries.xml")?,
             ),
         )?;
+        let groups = cm.group_tags();
+        written(
+            out,
+            "mesh_groups.xml",
+            cm.write_dolfin_mvc(
+                "groups",
+                2,
+                &facets(&|f| groups[f]),
+                create(out, "mesh_groups.xml")?,
+            ),
+        )?;
         let mut files: Vec<(String, String)> = FILES
             .iter()
             .map(|(f, d)| (f.to_string(), d.to_string()))
             .collect();
-        for g in cm.extra_surface_groups() {
-            let name = format!("mesh_{}.xml", g.name);
-            let id = g.id;
-            written(
-                out,
-                &name,
-                cm.write_dolfin_mvc(
-                    &g.name,
-                    2,
-                    &facets(&|f| {
-                        if cm.face_groups[f].contains(&id) {
-                            id
-                        } else {
-                            0
-                        }
-                    }),
-                    create(out, &name)?,
-                ),
-            )?;
-            files.push((
-                name,
-                format!(
-                    "DOLFIN mesh value collection (dim 2): facets of `{}`",
-                    g.name
-                ),
-            ));
+        // previews
+        ctx.progress.step("previews", 4, 6);
+        let curve = super::centreline::read_curve(ctx)?;
+        let previews = render_previews(&cm, &curve.points, PREVIEW_WIDTH, &out.join(PREVIEW_DIR))?;
+        for (f, what) in previews {
+            files.push((format!("{PREVIEW_DIR}/{f}"), format!("PNG preview: {what}")));
         }
         for (stage, file) in [
             ("centreline", "centreline.vtp"),
@@ -514,7 +555,7 @@ impl Stage for Bundle {
         std::fs::write(out.join("case.schema.json"), SCHEMA)
             .map_err(|e| Error::io("cannot write", &out.join("case.schema.json"), e))?;
         // the manifest, last: it hashes every other file
-        ctx.progress.step("case.json", 4, 5);
+        ctx.progress.step("case.json", 5, 6);
         let mut stages_json = Vec::new();
         let mut input_sha = serde_json::Value::Null;
         for s in self.deps() {
@@ -611,13 +652,10 @@ pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
     for e in list {
         let e = e.map_err(|e| Error::io("cannot read", entry, e))?;
         let name = e.file_name();
-        if name == cache::RECORD_FILE || !e.path().is_file() {
+        if name == cache::RECORD_FILE {
             continue;
         }
-        let to = tmp.join(&name);
-        if std::fs::hard_link(e.path(), &to).is_err() {
-            std::fs::copy(e.path(), &to).map_err(|err| Error::io("cannot copy", &e.path(), err))?;
-        }
+        link_tree(&e.path(), &tmp.join(&name))?;
     }
     if target.exists() {
         std::fs::rename(&target, &old).map_err(|e| Error::io("cannot replace", &target, e))?;
@@ -625,4 +663,20 @@ pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
     std::fs::rename(&tmp, &target).map_err(|e| Error::io("cannot publish", &target, e))?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(target)
+}
+
+/// Hard-link (or copy) a file, or a directory's files recursively.
+fn link_tree(from: &Path, to: &Path) -> Result<()> {
+    if from.is_dir() {
+        std::fs::create_dir_all(to).map_err(|e| Error::io("cannot create", to, e))?;
+        for e in std::fs::read_dir(from).map_err(|e| Error::io("cannot read", from, e))? {
+            let e = e.map_err(|e| Error::io("cannot read", from, e))?;
+            link_tree(&e.path(), &to.join(e.file_name()))?;
+        }
+        return Ok(());
+    }
+    if std::fs::hard_link(from, to).is_err() {
+        std::fs::copy(from, to).map_err(|e| Error::io("cannot copy", from, e))?;
+    }
+    Ok(())
 }
