@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 11);
+    assert_eq!(stages.len(), 12);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -164,6 +164,7 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "probes",
             "fibres",
             "fields",
+            "balloon",
             "bundle"
         ]
     );
@@ -1429,7 +1430,11 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
     if !gmsh_available() {
         return;
     }
-    let meshio = consumer_python("PIPELINE_MESHIO_PYTHON", "python3", "meshio, h5py, jsonschema");
+    let meshio = consumer_python(
+        "PIPELINE_MESHIO_PYTHON",
+        "python3",
+        "meshio, h5py, jsonschema",
+    );
     let dolfin = consumer_python("PIPELINE_DOLFIN_PYTHON", "/usr/bin/python3", "dolfin");
     let dolfinx = consumer_python(
         "PIPELINE_DOLFINX_PYTHON",
@@ -1508,6 +1513,57 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
             "adhesion" => assert!(present("adhesion"), "{name}"),
             "colon-healthy" => assert!(!present("contact_1") && !present("patch"), "{name}"),
             "duodenum" => assert!(present("wall") && present("lumen"), "{name}"),
+            "balloon-distension" => {
+                let b = &man["bodies"][0];
+                assert_eq!(b["name"], "balloon", "{name}");
+                let names: Vec<&str> = b["groups"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|g| g["name"].as_str().unwrap())
+                    .collect();
+                assert_eq!(
+                    names,
+                    ["balloon", "balloon_outer", "balloon_ends", "balloon_inner"],
+                    "{name}"
+                );
+                // gmsh reads the second body back with its groups
+                let again = dir.join("balloon-reread.msh");
+                let out = Command::new("gmsh")
+                    .arg(bundle.join("balloon.msh"))
+                    .args(["-0", "-format", "msh41", "-o"])
+                    .arg(&again)
+                    .output()
+                    .unwrap();
+                assert!(
+                    out.status.success(),
+                    "{}",
+                    String::from_utf8_lossy(&out.stderr)
+                );
+                let g = msh_of(&again);
+                assert_eq!(g.tets.len() as u64, b["counts"]["cells"].as_u64().unwrap());
+                for grp in b["groups"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .filter(|g| g["dim"] == 2)
+                {
+                    let id = grp["id"].as_u64().unwrap() as u32;
+                    let k = g.face_tags.iter().filter(|t| t.contains(&id)).count() as u64;
+                    assert_eq!(k, grp["elements"].as_u64().unwrap(), "{name}: {grp}");
+                }
+                // the balloon sits inside the lumen: every node nearer the axis than the lumen
+                let rep = read_report(&dir, "balloon", "balloon.json");
+                assert!(
+                    rep["geometry"]["radius_cm"].as_f64().unwrap()
+                        < rep["geometry"]["lumen_radius_cm"].as_f64().unwrap()
+                );
+                let q = msh_of(&bundle.join("balloon.msh"));
+                assert!(
+                    q.vertices.iter().all(|p| p.y.hypot(p.z) < 1.4 * 0.95),
+                    "{name}: a balloon node outside the lumen"
+                );
+            }
             _ => {}
         }
         // the groups partition the mesh; a wall surface's faces are its own
@@ -1536,6 +1592,9 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                 (*w, n)
             })
             .collect();
+        if name != "balloon-distension" {
+            assert!(man["bodies"].as_array().unwrap().is_empty(), "{name}");
+        }
         // values the tool wrote, from the stage artifacts
         let co = raw_f64(&dir.join("stages/coordinates/coordinates.f64"));
         let s_sum: f64 = co[..n as usize].iter().sum();
@@ -1544,6 +1603,18 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         if let Some(py) = &meshio {
             let got = consumer(py, "read_meshio.py", &bundle);
             assert_eq!(got["schema_valid"], true, "{name}");
+            for b in man["bodies"].as_array().unwrap() {
+                let mb = &got["bodies"][b["name"].as_str().unwrap()];
+                assert_eq!(mb["tetra"], b["counts"]["cells"], "{name}");
+                assert_eq!(mb["vtu_tetra"], b["counts"]["cells"], "{name}");
+                for g in b["groups"].as_array().unwrap() {
+                    assert_eq!(
+                        mb["group_elements"][g["name"].as_str().unwrap()],
+                        g["elements"],
+                        "{name}: {g}"
+                    );
+                }
+            }
             let msh = &got["msh"];
             assert_eq!(msh["points"], n, "{name}");
             assert_eq!(msh["cells"]["tetra"], nt, "{name}");

@@ -29,6 +29,8 @@ struct Manifest {
     counts: Counts,
     ordering: String,
     groups: Vec<GroupEntry>,
+    #[serde(default)]
+    bodies: Vec<BodyEntry>,
     regions: Vec<serde_json::Value>,
     fields: Vec<FieldEntry>,
     files: Vec<FileEntry>,
@@ -73,6 +75,22 @@ struct GroupEntry {
     id: u32,
     elements: usize,
     covers: Vec<String>,
+}
+
+#[derive(Debug, Deserialize)]
+#[allow(dead_code)]
+struct BodyEntry {
+    name: String,
+    counts: BodyCounts,
+    groups: Vec<GroupEntry>,
+    files: Vec<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct BodyCounts {
+    nodes: usize,
+    cells: usize,
+    boundary_faces: usize,
 }
 
 #[derive(Debug, Deserialize)]
@@ -265,6 +283,9 @@ pub fn check(dir: &Path) -> Report {
         }
     }
     check_msh(&bundle, &man, &mut problems);
+    for b in &man.bodies {
+        check_body(&bundle, b, &mut problems);
+    }
     check_vtu(&bundle, &man, &mut problems);
     check_declared_counts(&bundle, &man, &mut problems);
     summary.insert("nodes".into(), man.counts.nodes.into());
@@ -364,6 +385,52 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
         if !man.groups.iter().any(|g| g.dim == *dim && g.id == *id) {
             problems.push(format!(
                 "mesh.msh: physical group `{name}` (dim {dim}, id {id}) is not in the manifest"
+            ));
+        }
+    }
+}
+
+/// A second body: its mesh parses with the manifest's counts and groups.
+fn check_body(bundle: &Path, b: &BodyEntry, problems: &mut Vec<String>) {
+    let file = format!("{}.msh", b.name);
+    let Ok(text) = std::fs::read_to_string(bundle.join(&file)) else {
+        problems.push(format!(
+            "{file}: missing (the manifest lists the body `{}`)",
+            b.name
+        ));
+        return;
+    };
+    let m = match stages::msh::parse(&text) {
+        Ok(m) => m,
+        Err(e) => {
+            problems.push(format!("{file}: {e}"));
+            return;
+        }
+    };
+    for (what, got, want) in [
+        ("nodes", m.vertices.len(), b.counts.nodes),
+        ("tetrahedra", m.tets.len(), b.counts.cells),
+        ("boundary triangles", m.faces.len(), b.counts.boundary_faces),
+    ] {
+        if got != want {
+            problems.push(format!("{file}: {got} {what}, the manifest says {want}"));
+        }
+    }
+    if stages::msh::quality(&m).inverted > 0 {
+        problems.push(format!("{file}: inverted tetrahedra"));
+    }
+    for g in &b.groups {
+        let n = if g.dim == 2 {
+            m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
+        } else {
+            m.tet_tag.iter().filter(|&&t| t == g.id).count()
+        };
+        if n == 0 {
+            problems.push(format!("{file}: physical group `{}` is empty", g.name));
+        } else if n != g.elements {
+            problems.push(format!(
+                "{file}: physical group `{}` has {n} elements, the manifest says {}",
+                g.name, g.elements
             ));
         }
     }
@@ -650,6 +717,29 @@ pub fn read_centreline_csv(bundle: &Path) -> crate::error::Result<Vec<stages::me
                     i + 1
                 ))),
             }
+        })
+        .collect()
+}
+
+/// The second bodies of a bundle (`bodies` in case.json), from their `.msh`.
+pub fn read_bodies(bundle: &Path) -> crate::error::Result<Vec<stages::bundle::CaseMesh>> {
+    use crate::error::Error;
+    let p = bundle.join(MANIFEST);
+    let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let man: Manifest = serde_json::from_slice(&bytes).map_err(|e| {
+        Error::input(format!(
+            "`{}` does not follow case.schema.json: {e}",
+            p.display()
+        ))
+    })?;
+    man.bodies
+        .iter()
+        .map(|b| {
+            let p = bundle.join(format!("{}.msh", b.name));
+            let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+            let m = stages::msh::parse(&text)
+                .map_err(|e| Error::input(format!("`{}`: {e}", p.display())))?;
+            Ok(crate::steps::bundle::body_mesh(&m, &b.name))
         })
         .collect()
 }

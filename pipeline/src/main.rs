@@ -605,8 +605,10 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
         None => bundle.join(PREVIEW_DIR),
     };
     let cm = pipeline::check::read_case_mesh(&bundle)?;
+    let bodies = pipeline::check::read_bodies(&bundle)?;
+    let refs: Vec<&stages::bundle::CaseMesh> = bodies.iter().collect();
     let line = pipeline::check::read_centreline_csv(&bundle)?;
-    let files = render_previews(&cm, &line, a.width, &out)?;
+    let files = render_previews(&cm, &refs, &line, a.width, &out)?;
     for (f, what) in &files {
         ui.note(&format!("{}: {what}", out.join(f).display()));
     }

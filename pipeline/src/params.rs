@@ -37,6 +37,10 @@ pub const BUILTIN_TEMPLATES: &[(&str, &str)] = &[
         include_str!("../../templates/hernia-severe.toml"),
     ),
     ("adhesion", include_str!("../../templates/adhesion.toml")),
+    (
+        "balloon-distension",
+        include_str!("../../templates/balloon-distension.toml"),
+    ),
 ];
 
 /// A case template: a partial parameter table plus a name and description.

@@ -76,6 +76,7 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::centreline::Probes,
     &crate::steps::centreline::Fibres,
     &crate::steps::centreline::Fields,
+    &crate::steps::balloon::Balloon,
     &crate::steps::bundle::Bundle,
 ];
 

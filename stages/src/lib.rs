@@ -6,6 +6,7 @@
 //! files live: every function takes data and parameters and returns data and
 //! a report, or a typed error carrying the evidence.
 
+pub mod balloon;
 pub mod bundle;
 pub mod centreline;
 pub mod curve;

@@ -391,6 +391,8 @@ fn rgb(c: [f64; 3]) -> Rgb {
 /// Everything the previews draw.
 pub struct Scene<'a> {
     pub mesh: &'a CaseMesh,
+    /// Second bodies (a balloon), drawn in the groups picture.
+    pub bodies: &'a [&'a CaseMesh],
     /// Centreline points, in order.
     pub centreline: &'a [Point3<f64>],
     pub width: usize,
@@ -514,6 +516,30 @@ impl Scene<'_> {
             }
             panels.push(r.finish("ENDS, CONTACT AND PAINTED GROUPS - SEEN THROUGH THE WALL"));
         }
+        // second bodies, inside the wall
+        let mut body_legend = Vec::new();
+        if !self.bodies.is_empty() {
+            let mut r = Raster::new(cam);
+            for f in 0..self.mesh.faces.len() {
+                r.triangle(self.tri(f), [235.0, 235.0, 240.0]);
+            }
+            r.depth.iter_mut().for_each(|d| *d = f64::NEG_INFINITY);
+            let mut k = names.len();
+            for b in self.bodies {
+                for g in b.groups.iter().filter(|g| g.dim == 2) {
+                    let c = PALETTE[k % PALETTE.len()];
+                    for (f, t) in b.faces.iter().enumerate() {
+                        if b.face_groups[f].contains(&g.id) {
+                            let p = t.map(|v| b.vertices[v as usize]);
+                            r.triangle(p, c);
+                        }
+                    }
+                    body_legend.push((g.name.clone(), c));
+                    k += 1;
+                }
+            }
+            panels.push(r.finish("SECOND BODIES - SEEN THROUGH THE WALL"));
+        }
         let mut img = Image::stack(panels);
         let mut legend = Image::new(img.width, 34);
         Self::legend(
@@ -522,6 +548,7 @@ impl Scene<'_> {
                 .iter()
                 .enumerate()
                 .map(|(k, (_, n))| (n.clone(), PALETTE[k % PALETTE.len()]))
+                .chain(body_legend)
                 .collect::<Vec<_>>(),
         );
         img = Image::stack(vec![img, legend]);
@@ -764,6 +791,7 @@ mod tests {
             .collect();
         let sc = Scene {
             mesh: &cm,
+            bodies: &[],
             centreline: &line,
             width: 600,
         };

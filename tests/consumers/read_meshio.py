@@ -51,4 +51,16 @@ out["facets"] = {
         for k, v in f.cell_data.items()
     },
 }
+# second bodies (a balloon)
+with open(f"{b}/case.json") as g:
+    bodies = json.load(g).get("bodies", [])
+out["bodies"] = {}
+for body in bodies:
+    m = meshio.read(f"{b}/{body['name']}.msh")
+    v = meshio.read(f"{b}/{body['name']}.vtu")
+    out["bodies"][body["name"]] = {
+        "tetra": int(sum(len(c.data) for c in m.cells if c.type == "tetra")),
+        "vtu_tetra": int(sum(len(c.data) for c in v.cells if c.type == "tetra")),
+        "group_elements": {k: int(sum(len(x) for x in blocks if x is not None)) for k, blocks in m.cell_sets.items()},
+    }
 print(json.dumps(out))

@@ -37,6 +37,7 @@ pub fn preview_meaning(file: &str) -> &'static str {
 /// Render every preview of `cm` into `dir` (created); returns (file, meaning).
 pub fn render_previews(
     cm: &CaseMesh,
+    bodies: &[&CaseMesh],
     centreline: &[stages::mesh::Point3<f64>],
     width: usize,
     dir: &Path,
@@ -44,6 +45,7 @@ pub fn render_previews(
     std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
     let scene = stages::preview::Scene {
         mesh: cm,
+        bodies,
         centreline,
         width,
     };
@@ -365,7 +367,7 @@ impl Stage for Bundle {
         "bundle"
     }
     fn version(&self) -> u32 {
-        3
+        4
     }
     fn describe(&self) -> &'static str {
         "the case bundle: mesh.msh, mesh.vtu, mesh.xdmf, mesh.xml, centreline, probes, parameters, case.json"
@@ -382,6 +384,7 @@ impl Stage for Bundle {
             "probes",
             "fibres",
             "fields",
+            "balloon",
         ]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
@@ -513,10 +516,44 @@ impl Stage for Bundle {
             .iter()
             .map(|(f, d)| (f.to_string(), d.to_string()))
             .collect();
+        // second bodies
+        let mut bodies_json = Vec::new();
+        let mut bodies = Vec::new();
+        let balloon_rep = read_json(&ctx.input("balloon", super::balloon::REPORT)?)?;
+        if balloon_rep["enabled"] == true {
+            let p = ctx.input("balloon", super::balloon::MESH)?;
+            let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+            let bm = stages::msh::parse(&text).map_err(|e| {
+                Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
+            })?;
+            let body = body_mesh(&bm, "balloon");
+            let mut body_files = Vec::new();
+            for (file, what) in write_body(out, "balloon", &body)? {
+                body_files.push(file.clone());
+                files.push((file, what));
+            }
+            bodies_json.push(json!({
+                "name": "balloon",
+                "counts": {"nodes": body.vertices.len(), "cells": body.tets.len(), "boundary_faces": body.faces.len()},
+                "groups": body.groups,
+                "files": body_files,
+                "geometry": balloon_rep["geometry"],
+                "pressure_kpa": balloon_rep["pressure_kpa"],
+                "ramp_s": balloon_rep["ramp_s"],
+            }));
+            bodies.push(body);
+        }
         // previews
         ctx.progress.step("previews", 4, 6);
         let curve = super::centreline::read_curve(ctx)?;
-        let previews = render_previews(&cm, &curve.points, PREVIEW_WIDTH, &out.join(PREVIEW_DIR))?;
+        let body_refs: Vec<&CaseMesh> = bodies.iter().collect();
+        let previews = render_previews(
+            &cm,
+            &body_refs,
+            &curve.points,
+            PREVIEW_WIDTH,
+            &out.join(PREVIEW_DIR),
+        )?;
         for (f, what) in previews {
             files.push((format!("{PREVIEW_DIR}/{f}"), format!("PNG preview: {what}")));
         }
@@ -612,6 +649,7 @@ impl Stage for Bundle {
             "counts": {"nodes": n, "cells": nt, "boundary_faces": cm.faces.len(), "probes": probes},
             "ordering": "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra",
             "groups": cm.groups,
+            "bodies": bodies_json,
             "regions": fields_rep["regions"],
             "fields": fields_json,
             "files": files_json,
@@ -679,4 +717,37 @@ fn link_tree(from: &Path, to: &Path) -> Result<()> {
         std::fs::copy(from, to).map_err(|e| Error::io("cannot copy", from, e))?;
     }
     Ok(())
+}
+
+/// A second body's mesh in bundle form: one volume group named `name`,
+/// its surfaces as gmsh tagged them.
+pub fn body_mesh(m: &stages::msh::TetMesh, name: &str) -> CaseMesh {
+    let mut b = CaseMesh::assemble(m, &vec![0; m.tets.len()], &["healthy"], &[], vec![]);
+    for g in &mut b.groups {
+        if g.dim == 3 {
+            g.name = name.to_string();
+            g.covers = vec![];
+        }
+    }
+    b
+}
+
+/// `<name>.msh`, `<name>.vtu`, `<name>.xdmf`, `<name>_facets.xdmf`; returns (file, format).
+pub fn write_body(out: &Path, name: &str, b: &CaseMesh) -> Result<Vec<(String, String)>> {
+    let msh = format!("{name}.msh");
+    written(out, &msh, b.write_msh(create(out, &msh)?))?;
+    let vtu = format!("{name}.vtu");
+    b.write_vtu(create(out, &vtu)?).map_err(|e| {
+        Error::internal(format!("cannot write `{}`: {e}", out.join(&vtu).display()))
+    })?;
+    let xdmf = format!("{name}.xdmf");
+    written(out, &xdmf, b.write_xdmf(create(out, &xdmf)?))?;
+    let facets = format!("{name}_facets.xdmf");
+    written(out, &facets, b.write_xdmf_facets(create(out, &facets)?))?;
+    Ok(vec![
+        (msh, format!("gmsh 4.1 ASCII: the {name} (second body) with its physical groups")),
+        (vtu, format!("VTK XML unstructured grid: the {name}")),
+        (xdmf, format!("XDMF 3, inline XML data: the {name}'s tetrahedra")),
+        (facets, format!("XDMF 3, inline XML data: the {name}'s boundary triangles with their physical group (`groups`)")),
+    ])
 }

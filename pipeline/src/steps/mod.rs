@@ -2,6 +2,7 @@
 //! the `stages` crate, write outputs and a report. File layout policy lives
 //! here, algorithms do not.
 
+pub mod balloon;
 pub mod bundle;
 pub mod centreline;
 pub mod ingest;

@@ -77,78 +77,18 @@ impl Stage for Volume {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let algorithm = match ctx.params.str("volume.algorithm")? {
-            "hxt" => 10,
-            "delaunay" => 1,
-            "frontal" => 4,
-            other => {
-                return Err(Error::input(format!(
-                    "`volume.algorithm` = `{other}`: use hxt, delaunay or frontal"
-                )))
-            }
-        };
-        let threads = ctx.params.usize("volume.threads")?.max(1);
-        let exe = gmsh::locate()?;
         let wall_path = ctx.input("thicken", WALL_FILE)?;
         let wall = super::read_surface(&wall_path)?;
-        super::write_stl(ctx.out, "wall.stl", &wall, true)?;
         let phys = physical_surfaces(&wall);
         let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-        let mut geo = String::from(
-            "// written by pipeline: the wall's discrete surfaces, meshed as one volume\n",
-        );
-        geo.push_str("Merge \"wall.stl\";\n");
-        let all: Vec<String> = (1..=n_entities).map(|i| i.to_string()).collect();
-        geo.push_str(&format!(
-            "Surface Loop(1) = {{{}}};\nVolume(1) = {{1}};\n",
-            all.join(", ")
-        ));
-        geo.push_str("Physical Volume(\"wall\", 1) = {1};\n");
-        for (i, (name, ents)) in phys.iter().enumerate() {
-            let list: Vec<String> = ents.iter().map(|e| e.to_string()).collect();
-            geo.push_str(&format!(
-                "Physical Surface(\"{name}\", {}) = {{{}}};\n",
-                i + 2,
-                list.join(", ")
-            ));
-        }
-        geo.push_str(&format!(
-            "Mesh.Algorithm3D = {algorithm};\nGeneral.NumThreads = {threads};\n"
-        ));
-        let geo_path = ctx.out.join("wall.geo");
-        std::fs::write(&geo_path, &geo).map_err(|e| Error::io("cannot write", &geo_path, e))?;
-        let msh_path = ctx.out.join("wall.msh");
-        let nt = threads.to_string();
-        let t0 = std::time::Instant::now();
-        gmsh::run(
-            &exe,
-            ctx.out,
-            &[
-                "-3", "wall.geo", "-o", "wall.msh", "-format", "msh41", "-nt", &nt,
-            ],
-            &msh_path,
+        let (exe, mesh, q, gmsh_seconds) = mesh_discrete(
+            ctx,
+            "wall",
+            &wall,
+            &[(1..=n_entities).collect()],
+            "the wall's discrete surfaces, meshed as one volume",
+            &phys,
         )?;
-        let gmsh_seconds = t0.elapsed().as_secs_f64();
-        let text = std::fs::read_to_string(&msh_path)
-            .map_err(|e| Error::io("cannot read", &msh_path, e))?;
-        let mesh = msh::parse(&text).map_err(|e| {
-            Error::internal(format!(
-                "gmsh wrote an unreadable `{}`: {e}",
-                msh_path.display()
-            ))
-        })?;
-        let q = msh::quality(&mesh);
-        if q.tets == 0 {
-            return Err(Error::internal(
-                "gmsh produced no tetrahedra (see gmsh.log)",
-            ));
-        }
-        if q.inverted > 0 {
-            return Err(Error::internal(format!(
-                "gmsh produced {} inverted tetrahedra (see gmsh.log)",
-                q.inverted
-            )));
-        }
         let mut group_faces = Vec::new();
         for (i, (name, _)) in phys.iter().enumerate() {
             let tag = (i + 2) as u32;
@@ -178,4 +118,97 @@ impl Stage for Volume {
         )];
         Ok(StageOutput { report, notes })
     }
+}
+
+/// Mesh the volume bounded by a surface's discrete `solid` blocks with gmsh:
+/// writes `<stem>.stl`, `<stem>.geo`, runs gmsh into `<stem>.msh`, reads it
+/// back and checks it. `loops` are the surface loops (entity ids, 1-based,
+/// in `solid` order; the first is the outer boundary, the others holes);
+/// the physical volume is `<stem>` with tag 1 and the physical surfaces
+/// take tags 2, 3, … in `phys` order. Returns gmsh, the mesh, its quality
+/// and gmsh's seconds.
+pub fn mesh_discrete(
+    ctx: &StageCtx,
+    stem: &str,
+    surface: &Surface,
+    loops: &[Vec<usize>],
+    what: &str,
+    phys: &[(String, Vec<usize>)],
+) -> Result<(std::path::PathBuf, msh::TetMesh, msh::Quality, f64)> {
+    let algorithm = match ctx.params.str("volume.algorithm")? {
+        "hxt" => 10,
+        "delaunay" => 1,
+        "frontal" => 4,
+        other => {
+            return Err(Error::input(format!(
+                "`volume.algorithm` = `{other}`: use hxt, delaunay or frontal"
+            )))
+        }
+    };
+    let threads = ctx.params.usize("volume.threads")?.max(1);
+    let exe = gmsh::locate()?;
+    let stl = format!("{stem}.stl");
+    super::write_stl(ctx.out, &stl, surface, true)?;
+    let mut geo = format!("// written by pipeline: {what}\nMerge \"{stl}\";\n");
+    for (i, l) in loops.iter().enumerate() {
+        let list: Vec<String> = l.iter().map(|e| e.to_string()).collect();
+        geo.push_str(&format!(
+            "Surface Loop({}) = {{{}}};\n",
+            i + 1,
+            list.join(", ")
+        ));
+    }
+    let all: Vec<String> = (1..=loops.len()).map(|i| i.to_string()).collect();
+    geo.push_str(&format!(
+        "Volume(1) = {{{}}};\nPhysical Volume(\"{stem}\", 1) = {{1}};\n",
+        all.join(", ")
+    ));
+    for (i, (name, ents)) in phys.iter().enumerate() {
+        let list: Vec<String> = ents.iter().map(|e| e.to_string()).collect();
+        geo.push_str(&format!(
+            "Physical Surface(\"{name}\", {}) = {{{}}};\n",
+            i + 2,
+            list.join(", ")
+        ));
+    }
+    geo.push_str(&format!(
+        "Mesh.Algorithm3D = {algorithm};\nGeneral.NumThreads = {threads};\n"
+    ));
+    let geo_name = format!("{stem}.geo");
+    let geo_path = ctx.out.join(&geo_name);
+    std::fs::write(&geo_path, &geo).map_err(|e| Error::io("cannot write", &geo_path, e))?;
+    let msh_name = format!("{stem}.msh");
+    let msh_path = ctx.out.join(&msh_name);
+    let nt = threads.to_string();
+    let t0 = std::time::Instant::now();
+    gmsh::run(
+        &exe,
+        ctx.out,
+        &[
+            "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
+        ],
+        &msh_path,
+    )?;
+    let gmsh_seconds = t0.elapsed().as_secs_f64();
+    let text =
+        std::fs::read_to_string(&msh_path).map_err(|e| Error::io("cannot read", &msh_path, e))?;
+    let mesh = msh::parse(&text).map_err(|e| {
+        Error::internal(format!(
+            "gmsh wrote an unreadable `{}`: {e}",
+            msh_path.display()
+        ))
+    })?;
+    let q = msh::quality(&mesh);
+    if q.tets == 0 {
+        return Err(Error::internal(
+            "gmsh produced no tetrahedra (see gmsh.log)",
+        ));
+    }
+    if q.inverted > 0 {
+        return Err(Error::internal(format!(
+            "gmsh produced {} inverted tetrahedra (see gmsh.log)",
+            q.inverted
+        )));
+    }
+    Ok((exe, mesh, q, gmsh_seconds))
 }
