@@ -263,6 +263,22 @@ impl Csc {
         }
     }
 
+    /// s · self + diag(d), on self's pattern (which holds the diagonal).
+    pub fn scaled_plus_diagonal(&self, s: f64, d: &[f64]) -> Csc {
+        let mut values: Vec<f64> = self.values.iter().map(|v| s * v).collect();
+        for j in 0..self.n {
+            for k in self.col_ptr[j]..self.col_ptr[j + 1] {
+                if self.row_idx[k] == j {
+                    values[k] += d[j];
+                }
+            }
+        }
+        Csc {
+            values,
+            ..self.clone()
+        }
+    }
+
     /// y = A x (A symmetric: column j of A is row j).
     pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
         y.par_iter_mut().enumerate().for_each(|(j, yj)| {

@@ -1,0 +1,431 @@
+//! ep: the two-layer Aliev electrophysiology of SPEC §4.1 (eqs. 2.3–2.4,
+//! Table 1), SMC layer (s) and ICC layer (i) on the same nodes:
+//!
+//! ```text
+//! ∂u_s/∂t = k_s u_s(u_s−a_s)(1−u_s)·ρ + D_s ∇²u_s − v_s + F_s
+//! ∂v_s/∂t = ε_s [λ_s(u_s−β_s) − v_s]
+//! ∂u_i/∂t = k_i u_i(u_i−a_i)(1−u_i)·ρ + D_i ∇²u_i − v_i + F_i
+//! ∂v_i/∂t = ε_i(z) [λ_i(u_i−β_i) − v_i]
+//! F_s = α_s D_si (u_s − u_i),   F_i = α_i D_is (u_s − u_i)
+//! ```
+//!
+//! ρ is the region's reaction multiplier, and D_s, D_i are scaled per
+//! cell by `d_scale`. Time stepping is eq. 2.6: implicit Euler for the
+//! diffusion, explicit reaction and coupling. The matrices M + Δt·D·K are
+//! constant, so each is factored once and each step only solves.
+//!
+//! Two discretisations of the same equations: a 1-D cable by finite
+//! differences (the reference), and P1 on the wall's tetrahedra.
+
+use crate::fem::{Csc, Factor, FemError, P1};
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Table 1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Aliev {
+    pub k_s: f64,
+    pub a_s: f64,
+    pub beta_s: f64,
+    pub lambda_s: f64,
+    pub epsilon_s: f64,
+    pub alpha_s: f64,
+    pub d_si: f64,
+    pub d_s: f64,
+    pub k_i: f64,
+    pub a_i: f64,
+    pub beta_i: f64,
+    pub lambda_i: f64,
+    pub alpha_i: f64,
+    pub d_is: f64,
+    pub d_i: f64,
+}
+
+impl Aliev {
+    pub fn table1() -> Aliev {
+        Aliev {
+            k_s: 10.0,
+            a_s: 0.06,
+            beta_s: 0.0,
+            lambda_s: 8.0,
+            epsilon_s: 0.15,
+            alpha_s: 1.0,
+            d_si: 0.3,
+            d_s: 0.4,
+            k_i: 7.0,
+            a_i: 0.5,
+            beta_i: 0.5,
+            lambda_i: 8.0,
+            alpha_i: -1.0,
+            d_is: 0.3,
+            d_i: 0.04,
+        }
+    }
+}
+
+/// The four fields at every node.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct State {
+    pub u_s: Vec<f64>,
+    pub v_s: Vec<f64>,
+    pub u_i: Vec<f64>,
+    pub v_i: Vec<f64>,
+}
+
+impl State {
+    pub fn rest(n: usize) -> State {
+        State {
+            u_s: vec![0.0; n],
+            v_s: vec![0.0; n],
+            u_i: vec![0.0; n],
+            v_i: vec![0.0; n],
+        }
+    }
+}
+
+/// One explicit reaction and coupling update of node values: returns the
+/// right-hand sides u + Δt·(reaction − v + F) for the two u's and the new
+/// v's (each v from the old u and v).
+#[inline]
+fn react(m: &Aliev, dt: f64, eps_i: f64, rho: f64, us: f64, vs: f64, ui: f64, vi: f64) -> [f64; 4] {
+    let fs = m.alpha_s * m.d_si * (us - ui);
+    let fi = m.alpha_i * m.d_is * (us - ui);
+    let rs = rho * m.k_s * us * (us - m.a_s) * (1.0 - us);
+    let ri = rho * m.k_i * ui * (ui - m.a_i) * (1.0 - ui);
+    [
+        us + dt * (rs - vs + fs),
+        vs + dt * m.epsilon_s * (m.lambda_s * (us - m.beta_s) - vs),
+        ui + dt * (ri - vi + fi),
+        vi + dt * eps_i * (m.lambda_i * (ui - m.beta_i) - vi),
+    ]
+}
+
+/// The reaction step on every node in parallel: u's become the
+/// right-hand sides of the diffusion solves (before the mass matrix), v's
+/// their new values.
+pub fn react_all(m: &Aliev, dt: f64, eps_i: &[f64], rho: &[f64], s: &mut State) {
+    let State { u_s, v_s, u_i, v_i } = s;
+    u_s.par_iter_mut()
+        .zip(v_s.par_iter_mut())
+        .zip(u_i.par_iter_mut().zip(v_i.par_iter_mut()))
+        .zip(eps_i.par_iter().zip(rho.par_iter()))
+        .with_min_len(1024)
+        .for_each(|(((us, vs), (ui, vi)), (&e, &r))| {
+            let [a, b, c, d] = react(m, dt, e, r, *us, *vs, *ui, *vi);
+            *us = a;
+            *vs = b;
+            *ui = c;
+            *vi = d;
+        });
+}
+
+/// The point model (no diffusion) at excitability `eps_i`: its period,
+/// from upward crossings of `threshold` by u_i after `settle` time units.
+pub fn point_period(m: &Aliev, eps_i: f64, dt: f64, settle: f64, threshold: f64) -> Option<f64> {
+    let mut s = [0.0f64; 4];
+    let mut t = 0.0;
+    let mut crossings = Vec::new();
+    let steps = ((settle + 400.0) / dt) as usize;
+    for _ in 0..steps {
+        let prev = s[2];
+        s = react(m, dt, eps_i, 1.0, s[0], s[1], s[2], s[3]);
+        t += dt;
+        if t > settle && prev < threshold && s[2] >= threshold {
+            crossings.push(t - dt * (s[2] - threshold) / (s[2] - prev));
+        }
+    }
+    if crossings.len() < 3 {
+        return None;
+    }
+    let k = crossings.len() - 1;
+    Some((crossings[k] - crossings[1]) / (k - 1) as f64)
+}
+
+/// Upward threshold crossings of a sampled signal, interpolated.
+pub fn crossings(t: &[f64], u: &[f64], threshold: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    for k in 1..u.len().min(t.len()) {
+        if u[k - 1] < threshold && u[k] >= threshold {
+            let f = (threshold - u[k - 1]) / (u[k] - u[k - 1]);
+            out.push(t[k - 1] + f * (t[k] - t[k - 1]));
+        }
+    }
+    out
+}
+
+/// Frequency (cycles/min) at time `at` over the window [at − window, at]:
+/// complete cycles between the first and last crossing inside it.
+pub fn frequency_at(cross: &[f64], at: f64, window: f64) -> Option<f64> {
+    let inside: Vec<f64> = cross
+        .iter()
+        .copied()
+        .filter(|&c| c <= at && c >= at - window)
+        .collect();
+    if inside.len() < 2 {
+        return None;
+    }
+    let span = inside[inside.len() - 1] - inside[0];
+    (span > 0.0).then(|| 60.0 * (inside.len() - 1) as f64 / span)
+}
+
+/// Entrainment: the first sample time after which the relative spread of
+/// the probes' frequencies, (max − min)/mean, stays below `tol` to the end.
+/// `freq[p][k]` is probe p's frequency at `times[k]` (None: not yet known).
+pub fn entrained_at(times: &[f64], freq: &[Vec<Option<f64>>], tol: f64) -> Option<f64> {
+    let spread = |k: usize| -> Option<f64> {
+        let v: Option<Vec<f64>> = freq.iter().map(|f| f[k]).collect();
+        let v = v?;
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        Some((hi - lo) / mean)
+    };
+    let mut since = None;
+    for k in 0..times.len() {
+        match spread(k) {
+            Some(s) if s < tol => {
+                if since.is_none() {
+                    since = Some(times[k]);
+                }
+            }
+            _ => since = None,
+        }
+    }
+    since
+}
+
+/// 1-D cable of `n` nodes spaced `dx` (no-flux ends), finite differences,
+/// implicit diffusion by the Thomas algorithm.
+pub struct Cable {
+    pub n: usize,
+    pub dx: f64,
+    pub eps_i: Vec<f64>,
+    pub state: State,
+    diag_s: Vec<f64>,
+    diag_i: Vec<f64>,
+    off_s: f64,
+    off_i: f64,
+    dt: f64,
+    model: Aliev,
+}
+
+impl Cable {
+    pub fn new(model: Aliev, length: f64, n: usize, dt: f64, eps_i: impl Fn(f64) -> f64) -> Cable {
+        let dx = length / (n - 1) as f64;
+        let rs = model.d_s * dt / (dx * dx);
+        let ri = model.d_i * dt / (dx * dx);
+        // (I − Δt D Δ) with mirrored ghost nodes at the ends
+        let diag = |r: f64| (0..n).map(|_| 1.0 + 2.0 * r).collect::<Vec<f64>>();
+        Cable {
+            n,
+            dx,
+            eps_i: (0..n).map(|k| eps_i(k as f64 * dx)).collect(),
+            state: State::rest(n),
+            diag_s: diag(rs),
+            diag_i: diag(ri),
+            off_s: -rs,
+            off_i: -ri,
+            dt,
+            model,
+        }
+    }
+
+    fn thomas(diag: &[f64], off: f64, b: &mut [f64]) {
+        let n = b.len();
+        // super-diagonal c_k = off (2·off at the first row: mirrored end),
+        // sub-diagonal a_k = off (2·off at the last row)
+        let mut c = vec![0.0; n];
+        let sup = |k: usize| if k == 0 { 2.0 * off } else { off };
+        let sub = |k: usize| if k == n - 1 { 2.0 * off } else { off };
+        c[0] = sup(0) / diag[0];
+        b[0] /= diag[0];
+        for k in 1..n {
+            let m = diag[k] - sub(k) * c[k - 1];
+            if k < n - 1 {
+                c[k] = sup(k) / m;
+            }
+            b[k] = (b[k] - sub(k) * b[k - 1]) / m;
+        }
+        for k in (0..n - 1).rev() {
+            b[k] -= c[k] * b[k + 1];
+        }
+    }
+
+    pub fn step(&mut self) {
+        let ones = vec![1.0; self.n];
+        react_all(&self.model, self.dt, &self.eps_i, &ones, &mut self.state);
+        Self::thomas(&self.diag_s, self.off_s, &mut self.state.u_s);
+        Self::thomas(&self.diag_i, self.off_i, &mut self.state.u_i);
+    }
+}
+
+/// Which mass matrix multiplies the time derivative.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mass {
+    Lumped,
+    Consistent,
+}
+
+/// P1 on tetrahedra: (M + Δt D K) u^{n+1} = M r^n for each layer.
+pub struct Tissue {
+    pub state: State,
+    pub eps_i: Vec<f64>,
+    /// Reaction multiplier per node.
+    pub rho: Vec<f64>,
+    mass: Mass,
+    lumped: Vec<f64>,
+    consistent: Option<Csc>,
+    fac_s: Factor,
+    fac_i: Factor,
+    dt: f64,
+    model: Aliev,
+    /// Seconds spent in the solves and in the reaction updates.
+    pub solve_seconds: f64,
+    pub reaction_seconds: f64,
+}
+
+impl Tissue {
+    /// `d_scale` per cell; `reaction_scale` per cell (averaged to nodes by
+    /// volume); `eps_i` per node.
+    pub fn new(
+        p1: &P1,
+        model: Aliev,
+        dt: f64,
+        mass: Mass,
+        eps_i: Vec<f64>,
+        d_scale: &[f64],
+        reaction_scale: &[f64],
+    ) -> Result<Tissue, FemError> {
+        let k = p1.stiffness(Some(d_scale));
+        let lumped = p1.lumped_mass();
+        let (fac_s, fac_i, consistent) = match mass {
+            Mass::Consistent => {
+                let m = p1.mass();
+                (
+                    Factor::new(&m.add_scaled(dt * model.d_s, &k))?,
+                    Factor::new(&m.add_scaled(dt * model.d_i, &k))?,
+                    Some(m),
+                )
+            }
+            Mass::Lumped => (
+                Factor::new(&k.scaled_plus_diagonal(dt * model.d_s, &lumped))?,
+                Factor::new(&k.scaled_plus_diagonal(dt * model.d_i, &lumped))?,
+                None,
+            ),
+        };
+        let n = p1.n_nodes;
+        let mut rho = vec![0.0; n];
+        let mut w = vec![0.0; n];
+        for (c, t) in p1.tets.iter().enumerate() {
+            for &v in t {
+                rho[v as usize] += p1.volumes[c] * reaction_scale[c];
+                w[v as usize] += p1.volumes[c];
+            }
+        }
+        for (r, w) in rho.iter_mut().zip(&w) {
+            *r = if *w > 0.0 { *r / w } else { 1.0 };
+        }
+        Ok(Tissue {
+            state: State::rest(n),
+            eps_i,
+            rho,
+            mass,
+            lumped,
+            consistent,
+            fac_s,
+            fac_i,
+            dt,
+            model,
+            solve_seconds: 0.0,
+            reaction_seconds: 0.0,
+        })
+    }
+
+    fn apply_mass(&self, u: &mut Vec<f64>) {
+        match (&self.mass, &self.consistent) {
+            (Mass::Consistent, Some(m)) => {
+                let mut y = vec![0.0; u.len()];
+                m.mul_vec(u, &mut y);
+                *u = y;
+            }
+            _ => u
+                .par_iter_mut()
+                .zip(self.lumped.par_iter())
+                .for_each(|(x, m)| *x *= m),
+        }
+    }
+
+    pub fn step(&mut self) {
+        let t0 = std::time::Instant::now();
+        react_all(
+            &self.model,
+            self.dt,
+            &self.eps_i,
+            &self.rho,
+            &mut self.state,
+        );
+        let t1 = std::time::Instant::now();
+        let mut us = std::mem::take(&mut self.state.u_s);
+        let mut ui = std::mem::take(&mut self.state.u_i);
+        self.apply_mass(&mut us);
+        self.apply_mass(&mut ui);
+        let (fs, fi) = (&self.fac_s, &self.fac_i);
+        rayon::join(|| fs.solve_in_place(&mut us), || fi.solve_in_place(&mut ui));
+        self.state.u_s = us;
+        self.state.u_i = ui;
+        let t2 = std::time::Instant::now();
+        self.reaction_seconds += (t1 - t0).as_secs_f64();
+        self.solve_seconds += (t2 - t1).as_secs_f64();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn eps(z: f64) -> f64 {
+        0.032 + 0.05 * (-z / 68.0).exp()
+    }
+
+    #[test]
+    fn the_point_model_oscillates_faster_where_excitability_is_higher() {
+        let m = Aliev::table1();
+        let p0 = point_period(&m, eps(0.0), 0.01, 200.0, 0.5).unwrap();
+        let p50 = point_period(&m, eps(50.0), 0.01, 200.0, 0.5).unwrap();
+        assert!(p0 < p50, "{p0} vs {p50}");
+        // a few cycles per minute, as the slow waves of the colon
+        let f0 = 60.0 / p0;
+        assert!(f0 > 3.0 && f0 < 12.0, "{f0} cpm");
+    }
+
+    #[test]
+    fn frequency_analysis_of_a_known_signal() {
+        let t: Vec<f64> = (0..6000).map(|k| k as f64 * 0.1).collect();
+        // 6 cycles/min for 300 s, then 5
+        let u: Vec<f64> = t
+            .iter()
+            .map(|&x| {
+                if x < 300.0 {
+                    (2.0 * std::f64::consts::PI * x / 10.0).sin()
+                } else {
+                    (2.0 * std::f64::consts::PI * (x - 300.0) / 12.0).sin()
+                }
+            })
+            .collect();
+        let c = crossings(&t, &u, 0.5);
+        let f = frequency_at(&c, 250.0, 60.0).unwrap();
+        assert!((f - 6.0).abs() < 1e-6, "{f}");
+        let f = frequency_at(&c, 550.0, 60.0).unwrap();
+        assert!((f - 5.0).abs() < 1e-6, "{f}");
+        // two probes agreeing from t = 40 on
+        let times: Vec<f64> = (0..100).map(|k| k as f64).collect();
+        let a: Vec<Option<f64>> = times.iter().map(|_| Some(6.0)).collect();
+        let b: Vec<Option<f64>> = times
+            .iter()
+            .map(|&x| Some(if x < 40.0 { 5.0 } else { 6.01 }))
+            .collect();
+        assert_eq!(entrained_at(&times, &[a, b], 0.01), Some(40.0));
+    }
+}
