@@ -1897,3 +1897,222 @@ fn check_catches_corrupted_bundles() {
     // not a bundle at all
     expect(t.path(), "cannot read the manifest");
 }
+
+fn solve_summary(dir: &Path) -> Value {
+    let p = dir.join("summary.json");
+    serde_json::from_slice(&std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap()
+}
+
+/// The 3-D electrophysiology on a coarse colon-healthy entrains like the
+/// 1-D cable reference: one common frequency, that of the proximal end
+/// within 2 %; a second run is cached; frames make a ParaView series;
+/// Ctrl-C stops and keeps what was computed.
+#[test]
+fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "c.case",
+            "--set",
+            "geometry.edge=0.6",
+            "-q",
+        ],
+    )
+    .ok();
+    let args = [
+        "solve",
+        "c.case",
+        "--physics",
+        "ep",
+        "--t-end",
+        "700",
+        "--dt",
+        "0.1",
+        "--no-frames",
+    ];
+    run(t.path(), &args).ok();
+    let res = t.path().join("c.case/results/ep");
+    let s = solve_summary(&res);
+    assert_eq!(s["complete"], true);
+    let f = s["frequency_cpm"].as_f64().unwrap();
+    let intrinsic = s["proximal_intrinsic_cpm"].as_f64().unwrap();
+    assert!(
+        (f - intrinsic).abs() < 0.02 * intrinsic,
+        "{f} vs {intrinsic} cpm"
+    );
+    assert!(s["frequency_spread_at_end"].as_f64().unwrap() < 0.01, "{s}");
+    let at = s["entrained_at_s"]
+        .as_f64()
+        .expect("entrained within 700 s");
+    assert!(at > 200.0 && at < 650.0, "entrained at {at} s");
+    // the 1-D cable of the same model (50 cm, dx 0.1 cm), probes 1–36 cm
+    let m = stages::ep::Aliev::table1();
+    let eps = |z: f64| 0.032 + 0.05 * (-z / 68.0).exp();
+    let mut cable = stages::ep::Cable::new(m, 50.0, 501, 0.1, eps);
+    let mut cross = Vec::new();
+    let mut prev = 0.0;
+    for k in 1..=7000 {
+        cable.step();
+        let u = cable.state.u_s[200];
+        if prev < 0.5 && u >= 0.5 {
+            cross.push(k as f64 * 0.1 - 0.1 * (u - 0.5) / (u - prev));
+        }
+        prev = u;
+    }
+    let f1 = stages::ep::frequency_at(&cross, 700.0, 60.0).unwrap();
+    assert!((f - f1).abs() < 0.005 * f1, "3-D {f} vs cable {f1} cpm");
+    // the outputs
+    let probes = std::fs::read_to_string(res.join("probes.csv")).unwrap();
+    assert_eq!(probes.lines().count(), 701);
+    assert_eq!(
+        probes.lines().next().unwrap().split(',').count(),
+        1 + 2 * 36
+    );
+    let (colours, ink) = png_coverage(&res.join("us_map.png"));
+    assert!(colours > 50 && ink > 0.3, "{colours} {ink}");
+    let freq = std::fs::read_to_string(res.join("frequency.csv")).unwrap();
+    assert!(freq.lines().count() > 600);
+    // the same again: cached
+    let r = run(t.path(), &args).ok();
+    assert!(r.stderr.contains("cached"), "{}", r.stderr);
+    // frames: a ParaView series of u_s, v_s, u_i, v_i
+    run(
+        t.path(),
+        &["solve", "c.case", "--t-end", "3", "--results", "short"],
+    )
+    .ok();
+    let pvd = std::fs::read_to_string(t.path().join("short/ep.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), 4, "{pvd}");
+    let vtk = vtkio::Vtk::import(t.path().join("short/frames/ep_000003.vtu")).unwrap();
+    let vtkio::model::DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+        panic!()
+    };
+    let vtkio::model::Piece::Inline(p) = &pieces[0] else {
+        panic!()
+    };
+    let names: Vec<String> = p
+        .data
+        .point
+        .iter()
+        .map(|a| match a {
+            vtkio::model::Attribute::DataArray(d) => d.name.clone(),
+            _ => String::new(),
+        })
+        .collect();
+    assert_eq!(names, ["u_s", "v_s", "u_i", "v_i"]);
+    assert_eq!(p.num_points() as u64, s["nodes"].as_u64().unwrap());
+    // Ctrl-C: stops, keeps what was computed, exit status 130
+    let child = Command::new(env!("CARGO_BIN_EXE_pipeline"))
+        .current_dir(t.path())
+        .args([
+            "solve",
+            "c.case",
+            "--t-end",
+            "100000",
+            "--no-frames",
+            "--results",
+            "long",
+        ])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = solve_summary(&t.path().join("long"));
+    assert_eq!(s["complete"], false);
+    let reached = s["t_reached_s"].as_f64().unwrap();
+    assert!(reached > 1.0 && reached < 100000.0, "{reached}");
+    let rows = std::fs::read_to_string(t.path().join("long/probes.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(
+        rows as f64 >= reached.floor(),
+        "{rows} rows for {reached} s"
+    );
+}
+
+/// A patch where D is a hundredth slows the wave across it: the arrival
+/// delay over the patch's 6 cm exceeds that over 6 cm of healthy wall.
+#[test]
+fn a_patch_of_slow_diffusion_delays_the_wave_across_it() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "colon-patch",
+            "--out",
+            "p.case",
+            "--set",
+            "geometry.edge=0.6",
+            "--set",
+            "patch.d_scale=0.01",
+            "--set",
+            "patch.mu_scale=1",
+            "-q",
+        ],
+    )
+    .ok();
+    run(
+        t.path(),
+        &["solve", "p.case", "--t-end", "500", "--no-frames"],
+    )
+    .ok();
+    let s = solve_summary(&t.path().join("p.case/results/ep"));
+    let ps: Vec<f64> = s["probe_s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let cross: Vec<Vec<f64>> = s["crossings_s"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| {
+            c.as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect()
+        })
+        .collect();
+    let probe = |at: f64| ps.iter().position(|&x| (x - at).abs() < 0.5).unwrap();
+    // the last wave's arrival at b after its arrival at a
+    let delay = |a: usize, b: usize| {
+        let tb = *cross[b].last().unwrap();
+        let ta = cross[a].iter().rev().find(|&&x| x < tb).unwrap();
+        tb - ta
+    };
+    // the patch spans s 22–28 (r_max 3 about s = 25)
+    let across = delay(probe(21.0), probe(29.0));
+    let healthy = delay(probe(6.0), probe(14.0));
+    assert!(
+        across > healthy,
+        "delay across the patch {across} s, over healthy wall {healthy} s"
+    );
+}

@@ -87,6 +87,18 @@ Pictures: groups (outside, cut away, small groups seen through the wall),
 centreline, fibres, s, epsilon_i, regions. Without --out they are drawn
 into the bundle's own preview/ at the bundle's size, as case.json lists them.")]
     Preview(PreviewArgs),
+    /// Run a physics on a case's bundle (electrophysiology: --physics ep).
+    #[command(after_help = "\
+Examples:
+  pipeline solve colon.case --physics ep --t-end 1000 --dt 0.1 --output-every 1
+  pipeline solve colon.case --t-end 200 --no-frames           # probes, maps, summary only
+  pipeline solve colon.case --set ep.d_i=0.08 --results d_i_x2/
+
+Results in colon.case/results/ep/ (or --results): ep.pvd + frames/*.vtu (u_s,
+v_s, u_i, v_i), probes.csv, frequency.csv, summary.json, us_map.png. The same
+bundle with the same parameters and options reuses the results. Ctrl-C stops
+and keeps what was computed (summary.json says complete: false).")]
+    Solve(SolveArgs),
     /// List the case templates, or print one resolved.
     Templates {
         #[command(subcommand)]
@@ -150,6 +162,39 @@ struct RunArgs {
     force: bool,
     #[command(flatten)]
     common: CommonRun,
+}
+
+#[derive(Args)]
+struct SolveArgs {
+    /// A case directory (its bundle/) or a bundle directory.
+    dir: PathBuf,
+    /// The physics to run.
+    #[arg(long, default_value = "ep", value_parser = ["ep"])]
+    physics: String,
+    /// Simulated time, s.
+    #[arg(long, default_value_t = 1000.0)]
+    t_end: f64,
+    /// Time step, s.
+    #[arg(long, default_value_t = 0.1)]
+    dt: f64,
+    /// Interval of the probe samples and frames, s.
+    #[arg(long, default_value_t = 1.0)]
+    output_every: f64,
+    /// Mass matrix of the time derivative.
+    #[arg(long, default_value = "lumped", value_parser = ["lumped", "consistent"])]
+    mass: String,
+    /// Do not write VTU frames (a 1000 s run writes 1000 of them).
+    #[arg(long)]
+    no_frames: bool,
+    /// Results directory [default: <case>/results/<physics>].
+    #[arg(long, value_name = "DIR")]
+    results: Option<PathBuf>,
+    /// Override a model parameter of the bundle: `ep.key=value` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Print the summary as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -264,6 +309,7 @@ fn run(cli: Cli, ui: Ui) -> Result<()> {
         Cmd::Templates { what } => templates(what),
         Cmd::Check(a) => check(a),
         Cmd::Preview(a) => preview(a, ui),
+        Cmd::Solve(a) => solve(a, ui),
     }
 }
 
@@ -611,6 +657,51 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
     let files = render_previews(&cm, &refs, &line, a.width, &out)?;
     for (f, what) in &files {
         ui.note(&format!("{}: {what}", out.join(f).display()));
+    }
+    Ok(())
+}
+
+fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
+    let o = pipeline::solve::Options {
+        t_end: a.t_end,
+        dt: a.dt,
+        output_every: a.output_every,
+        mass: if a.mass == "consistent" {
+            stages::ep::Mass::Consistent
+        } else {
+            stages::ep::Mass::Lumped
+        },
+        frames: !a.no_frames,
+        results: a.results,
+        sets: parse_sets(&a.set)?,
+    };
+    let r = pipeline::solve::solve_ep(&a.dir, &o, ui)?;
+    let s = &r.summary;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
+        );
+    }
+    let num = |k: &str, d: usize| {
+        s[k].as_f64()
+            .map(|x| format!("{x:.d$}"))
+            .unwrap_or_else(|| "—".into())
+    };
+    ui.note(&format!(
+        "ep: t = {} s, {} nodes; frequency {} cpm (proximal intrinsic {}), entrained at {} s, CV {} cm/s; {} steps/s",
+        num("t_reached_s", 1),
+        s["nodes"],
+        num("frequency_cpm", 3),
+        num("proximal_intrinsic_cpm", 3),
+        num("entrained_at_s", 0),
+        num("cv_cm_per_s", 2),
+        num("steps_per_second", 1),
+    ));
+    ui.note(&format!("results: {}", r.dir.display()));
+    if s["complete"] != true {
+        // interrupted (Ctrl-C): what was computed is kept; 128 + SIGINT
+        std::process::exit(130);
     }
     Ok(())
 }

@@ -400,6 +400,49 @@ mod tests {
         assert!(f0 > 3.0 && f0 < 12.0, "{f0} cpm");
     }
 
+    /// The 1-D reference (SPEC §4.1): a 50 cm cable of Table 1 entrains
+    /// every point of the probes' span (1–36 cm) to one frequency, that of
+    /// the proximal end within 2 %.
+    #[test]
+    fn a_50_cm_cable_entrains_to_the_proximal_frequency() {
+        let m = Aliev::table1();
+        let dt = 0.1;
+        let mut c = Cable::new(m, 50.0, 501, dt, eps);
+        let probes: Vec<usize> = (1..=36).map(|k| k * 10).collect();
+        let mut cross: Vec<Vec<f64>> = vec![vec![]; probes.len()];
+        let mut prev = vec![0.0; probes.len()];
+        let steps = 7000;
+        for k in 1..=steps {
+            c.step();
+            let t = k as f64 * dt;
+            for (j, &p) in probes.iter().enumerate() {
+                let u = c.state.u_s[p];
+                if prev[j] < 0.5 && u >= 0.5 {
+                    cross[j].push(t - dt * (u - 0.5) / (u - prev[j]));
+                }
+                prev[j] = u;
+            }
+        }
+        let times: Vec<f64> = (60..=700).map(|x| x as f64).collect();
+        let freq: Vec<Vec<Option<f64>>> = cross
+            .iter()
+            .map(|c| times.iter().map(|&t| frequency_at(c, t, 60.0)).collect())
+            .collect();
+        let at = entrained_at(&times, &freq, 0.01).expect("entrains within 700 s");
+        // (measured: 404 s; the reference experiment saw about 550 s)
+        assert!(at > 200.0 && at < 600.0, "entrained at {at} s");
+        let f_end: Vec<f64> = freq.iter().map(|f| f.last().unwrap().unwrap()).collect();
+        let f = f_end.iter().sum::<f64>() / f_end.len() as f64;
+        let proximal = 60.0 / point_period(&m, eps(0.0), dt, 200.0, 0.5).unwrap();
+        assert!(
+            (f - proximal).abs() < 0.02 * proximal,
+            "{f} vs {proximal} cpm"
+        );
+        // distal points oscillate slower on their own: entrainment is real
+        let distal = 60.0 / point_period(&m, eps(36.0), dt, 200.0, 0.5).unwrap();
+        assert!(distal < 0.95 * f, "{distal} vs {f}");
+    }
+
     #[test]
     fn frequency_analysis_of_a_known_signal() {
         let t: Vec<f64> = (0..6000).map(|k| k as f64 * 0.1).collect();

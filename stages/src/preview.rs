@@ -756,6 +756,61 @@ impl Scene<'_> {
     }
 }
 
+/// A space–time map (the view manometry gives): one row per probe (top:
+/// the most proximal), one column per time sample, coloured by value
+/// between `lo` and `hi`; labelled with the probes' s and the time span.
+pub fn space_time_map(
+    title: &str,
+    values: &[Vec<f64>],
+    times: &[f64],
+    probe_s: &[f64],
+    lo: f64,
+    hi: f64,
+) -> Image {
+    let np = values.len().max(1);
+    let nt = times.len().max(1);
+    let cw = (1000 / nt).max(1);
+    let rh = (360 / np).clamp(4, 24);
+    let (left, top) = (120usize, 40usize);
+    let w = left + nt * cw + 30;
+    let h = top + np * rh + 80;
+    let mut img = Image::new(w, h);
+    img.text(MARGIN as i64, 8, title, 3, INK);
+    let span = if hi > lo { hi - lo } else { 1.0 };
+    for (p, row) in values.iter().enumerate() {
+        for (k, &v) in row.iter().enumerate().take(nt) {
+            let c = rgb(colour_map((v - lo) / span));
+            img.rect(
+                (left + k * cw) as i64,
+                (top + p * rh) as i64,
+                cw as i64,
+                rh as i64,
+                c,
+            );
+        }
+    }
+    let label = |v: f64| format!("{v:.1}");
+    if let (Some(a), Some(b)) = (probe_s.first(), probe_s.last()) {
+        img.text(8, top as i64, &format!("S {}", label(*a)), 2, INK);
+        img.text(
+            8,
+            (top + np * rh) as i64 - 10,
+            &format!("S {}", label(*b)),
+            2,
+            INK,
+        );
+    }
+    let y = (top + np * rh + 8) as i64;
+    if let (Some(a), Some(b)) = (times.first(), times.last()) {
+        img.text(left as i64, y, &format!("T {}", label(*a)), 2, INK);
+        let txt = format!("T {} S", label(*b));
+        img.text((w - 30) as i64 - 8 * txt.len() as i64, y, &txt, 2, INK);
+    }
+    let mut bar = Image::new(w, 34);
+    Scene::colour_bar(&mut bar, lo, hi, "");
+    Image::stack(vec![img, bar])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

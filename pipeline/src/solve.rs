@@ -1,0 +1,504 @@
+//! `pipeline solve`: the shared solver stage, run on a case bundle. Physics
+//! so far: `ep`, the two-layer slow-wave electrophysiology (SPEC §4.1).
+//!
+//! Results go to `<case>/results/<physics>/` (or `--results DIR`), built in
+//! a temporary sibling and renamed into place at the end, also when the
+//! run is interrupted (Ctrl-C): then `summary.json` says `complete: false`
+//! and how far it got. A results directory whose `summary.json` carries the
+//! same key (the bundle's manifest, the model parameters and the solver
+//! options) and `complete: true` is reused, not recomputed.
+
+use crate::cache;
+use crate::error::{Error, Result};
+use crate::ui::Ui;
+use serde_json::json;
+use stages::bundle::{CaseMesh, Field, Location};
+use stages::ep::{self, Aliev, Mass, Tissue};
+use stages::fem::P1;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Threshold of the upstroke that times a slow wave.
+pub const THRESHOLD: f64 = 0.5;
+/// Sliding window of the frequency estimate, s.
+pub const WINDOW: f64 = 60.0;
+/// Entrainment: the probes' frequencies within this relative spread.
+pub const SPREAD: f64 = 0.01;
+
+#[derive(Debug, Clone)]
+pub struct Options {
+    pub t_end: f64,
+    pub dt: f64,
+    pub output_every: f64,
+    pub mass: Mass,
+    /// Write a VTU frame at every output time (else only probes etc.).
+    pub frames: bool,
+    pub results: Option<PathBuf>,
+    /// `ep.key=value` overrides of the bundle's parameters.
+    pub sets: Vec<(String, toml::Value)>,
+}
+
+/// The model parameters: the bundle's `[ep]`, then the overrides.
+fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_json::Value)> {
+    let p = bundle.join("parameters.toml");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        Error::input(format!("`{}`: {}", p.display(), e.message()))
+    })?;
+    let mut ep = table
+        .get("ep")
+        .and_then(|v| v.as_table())
+        .cloned()
+        .ok_or_else(|| Error::input(format!("`{}` has no [ep] section", p.display())))?;
+    for (k, v) in sets {
+        let Some(key) = k.strip_prefix("ep.") else {
+            return Err(Error::input(format!(
+                "--set {k}: the solver reads only the [ep] parameters (e.g. --set ep.d_s=0.2); the others were fixed when the bundle was made"
+            )));
+        };
+        if !ep.contains_key(key) {
+            let known: Vec<&str> = ep.keys().map(|s| s.as_str()).collect();
+            return Err(Error::input(format!(
+                "--set {k}: no such parameter; [ep] has {}",
+                known.join(", ")
+            )));
+        }
+        let x = v
+            .as_float()
+            .or_else(|| v.as_integer().map(|i| i as f64))
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| Error::input(format!("--set {k}: expects a number, got {v}")))?;
+        ep.insert(key.to_string(), toml::Value::Float(x));
+    }
+    let f = |k: &str| -> Result<f64> {
+        ep.get(k)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .ok_or_else(|| {
+                Error::input(format!(
+                    "`{}`: [ep] {k} is missing or not a number",
+                    p.display()
+                ))
+            })
+    };
+    let m = Aliev {
+        k_s: f("k_s")?,
+        a_s: f("a_s")?,
+        beta_s: f("beta_s")?,
+        lambda_s: f("lambda_s")?,
+        epsilon_s: f("epsilon_s")?,
+        alpha_s: f("alpha_s")?,
+        d_si: f("d_si")?,
+        d_s: f("d_s")?,
+        k_i: f("k_i")?,
+        a_i: f("a_i")?,
+        beta_i: f("beta_i")?,
+        lambda_i: f("lambda_i")?,
+        alpha_i: f("alpha_i")?,
+        d_is: f("d_is")?,
+        d_i: f("d_i")?,
+    };
+    if !(m.d_s > 0.0 && m.d_i > 0.0) {
+        return Err(Error::input("[ep] d_s and d_i must be > 0 (cm²/s)"));
+    }
+    let j = serde_json::to_value(m).map_err(|e| Error::internal(e.to_string()))?;
+    Ok((m, j))
+}
+
+fn field<'a>(cm: &'a CaseMesh, name: &str, loc: Location) -> Result<&'a [f64]> {
+    cm.fields
+        .iter()
+        .find(|f| f.name == name && f.location == loc && f.components == 1)
+        .map(|f| f.data.as_slice())
+        .ok_or_else(|| {
+            Error::input(format!(
+                "the bundle's mesh.vtu has no {loc:?} field `{name}`"
+            ))
+        })
+}
+
+/// Probe positions and s from `probes.csv`.
+fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
+    let p = bundle.join("probes.csv");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let mut out = Vec::new();
+    for (i, l) in text.lines().enumerate().skip(1) {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let v: Vec<f64> = l
+            .split(',')
+            .skip(1)
+            .filter_map(|x| x.trim().parse().ok())
+            .collect();
+        match v.as_slice() {
+            [x, y, z, s] => out.push(([*x, *y, *z], *s)),
+            _ => {
+                return Err(Error::input(format!(
+                    "`{}` line {}: expected id,x,y,z,s",
+                    p.display(),
+                    i + 1
+                )))
+            }
+        }
+    }
+    if out.is_empty() {
+        return Err(Error::input(format!("`{}` lists no probes", p.display())));
+    }
+    Ok(out)
+}
+
+/// Where results go: `--results`, else `<case>/results/<physics>` when the
+/// bundle sits in a case directory, else `<bundle>/results/<physics>`.
+fn results_dir(bundle: &Path, physics: &str, given: &Option<PathBuf>) -> PathBuf {
+    if let Some(d) = given {
+        return d.clone();
+    }
+    let parent = bundle
+        .parent()
+        .filter(|p| p.join("pipeline.toml").is_file());
+    match parent {
+        Some(case) => case.join("results").join(physics),
+        None => bundle.join("results").join(physics),
+    }
+}
+
+/// What `solve` did.
+pub struct Outcome {
+    pub dir: PathBuf,
+    pub cached: bool,
+    pub summary: serde_json::Value,
+}
+
+pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
+    let bundle = crate::check::locate(dir);
+    let manifest = bundle.join(crate::steps::bundle::MANIFEST);
+    let man_bytes = std::fs::read(&manifest).map_err(|_| {
+        Error::input(format!(
+            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
+            dir.display()
+        ))
+    })?;
+    for (name, v, lo) in [
+        ("--dt", o.dt, 0.0),
+        ("--t-end", o.t_end, 0.0),
+        ("--output-every", o.output_every, 0.0),
+    ] {
+        if !(v > lo && v.is_finite()) {
+            return Err(Error::input(format!(
+                "{name} {v}: must be a positive number of seconds"
+            )));
+        }
+    }
+    if o.output_every < o.dt {
+        return Err(Error::input(format!(
+            "--output-every {} is shorter than --dt {}",
+            o.output_every, o.dt
+        )));
+    }
+    let (model, model_json) = model(&bundle, &o.sets)?;
+    let options_json = json!({
+        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
+        "mass": o.mass, "frames": o.frames,
+    });
+    let key = cache::sha256_bytes(
+        serde_json::to_string(&json!({
+            "manifest": cache::sha256_bytes(&man_bytes),
+            "model": model_json,
+            "options": options_json,
+            "tool": env!("CARGO_PKG_VERSION"),
+        }))
+        .unwrap_or_default()
+        .as_bytes(),
+    );
+    let out = results_dir(&bundle, "ep", &o.results);
+    if let Ok(b) = std::fs::read(out.join("summary.json")) {
+        if let Ok(s) = serde_json::from_slice::<serde_json::Value>(&b) {
+            if s["key"] == key.as_str() && s["complete"] == true {
+                ui.note(&format!("solve ep: cached ({})", out.display()));
+                return Ok(Outcome {
+                    dir: out,
+                    cached: true,
+                    summary: s,
+                });
+            }
+        }
+    }
+    // the case
+    let cm = crate::check::read_case_mesh(&bundle)?;
+    let eps_i = field(&cm, "epsilon_i", Location::Point)?.to_vec();
+    let d_scale = field(&cm, "d_scale", Location::Cell)?;
+    let rho = field(&cm, "reaction_scale", Location::Cell)?;
+    let probes = probes(&bundle)?;
+    let probe_node: Vec<usize> = probes
+        .iter()
+        .map(|(x, _)| {
+            (0..cm.vertices.len())
+                .min_by(|&a, &b| {
+                    let d = |v: usize| {
+                        let p = cm.vertices[v];
+                        (p.x - x[0]).powi(2) + (p.y - x[1]).powi(2) + (p.z - x[2]).powi(2)
+                    };
+                    d(a).total_cmp(&d(b))
+                })
+                .unwrap_or(0)
+        })
+        .collect();
+    let p1 = P1::new(&cm.vertices, &cm.tets)
+        .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
+    let t_setup = std::time::Instant::now();
+    let mut tissue = Tissue::new(&p1, model, o.dt, o.mass, eps_i.clone(), d_scale, rho)
+        .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
+    let setup_seconds = t_setup.elapsed().as_secs_f64();
+    // output directory, built beside and renamed into place
+    let parent = out.parent().unwrap_or(Path::new(".")).to_path_buf();
+    std::fs::create_dir_all(&parent).map_err(|e| Error::io("cannot create", &parent, e))?;
+    let tmp = parent.join(format!(
+        ".{}.tmp-{}",
+        out.file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(tmp.join("frames")).map_err(|e| Error::io("cannot create", &tmp, e))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // a second handler cannot be installed in one process: ignore that
+        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    }
+    let steps = (o.t_end / o.dt).round() as u64;
+    let every = ((o.output_every / o.dt).round() as u64).max(1);
+    let np = probes.len();
+    let pcsv = tmp.join("probes.csv");
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
+    );
+    let header: Vec<String> = (0..np)
+        .map(|p| format!("us_{p}"))
+        .chain((0..np).map(|p| format!("ui_{p}")))
+        .collect();
+    writeln!(pw, "t,{}", header.join(",")).map_err(|e| Error::io("cannot write", &pcsv, e))?;
+    let mut frame_mesh = CaseMesh {
+        fields: vec![],
+        ..cm.clone()
+    };
+    let mut frames: Vec<(f64, String)> = Vec::new();
+    let mut times: Vec<f64> = Vec::new();
+    let mut us_trace: Vec<Vec<f64>> = vec![Vec::new(); np];
+    let mut cross_s: Vec<Vec<f64>> = vec![Vec::new(); np];
+    let mut cross_i: Vec<Vec<f64>> = vec![Vec::new(); np];
+    let mut prev_s: Vec<f64> = vec![0.0; np];
+    let mut prev_i: Vec<f64> = vec![0.0; np];
+    let pb = ui.stage_progress("solve ep".into());
+    let t0 = std::time::Instant::now();
+    let mut done = 0u64;
+    let mut write_frame = |t: f64, st: &ep::State, frames: &mut Vec<(f64, String)>| -> Result<()> {
+        let name = format!("frames/ep_{:06}.vtu", frames.len());
+        frame_mesh.fields = [
+            ("u_s", &st.u_s),
+            ("v_s", &st.v_s),
+            ("u_i", &st.u_i),
+            ("v_i", &st.v_i),
+        ]
+        .iter()
+        .map(|(n, d)| Field {
+            name: n.to_string(),
+            location: Location::Point,
+            components: 1,
+            data: (*d).clone(),
+        })
+        .collect();
+        let p = tmp.join(&name);
+        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+        frame_mesh
+            .write_vtu(std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+        frames.push((t, name));
+        Ok(())
+    };
+    if o.frames {
+        write_frame(0.0, &tissue.state, &mut frames)?;
+    }
+    for step in 1..=steps {
+        tissue.step();
+        let t = step as f64 * o.dt;
+        for (p, &v) in probe_node.iter().enumerate() {
+            let (us, ui_) = (tissue.state.u_s[v], tissue.state.u_i[v]);
+            for (prev, now, list) in [
+                (&mut prev_s[p], us, &mut cross_s[p]),
+                (&mut prev_i[p], ui_, &mut cross_i[p]),
+            ] {
+                if *prev < THRESHOLD && now >= THRESHOLD {
+                    list.push(t - o.dt * (now - THRESHOLD) / (now - *prev));
+                }
+                *prev = now;
+            }
+        }
+        if !(tissue.state.u_s.iter().take(64).all(|x| x.is_finite())) {
+            return Err(Error::input(format!(
+                "the solution blew up at t = {t:.2} s (NaN); take a smaller --dt than {}",
+                o.dt
+            )));
+        }
+        if step % every == 0 {
+            let row: Vec<String> = probe_node
+                .iter()
+                .map(|&v| format!("{}", tissue.state.u_s[v]))
+                .chain(
+                    probe_node
+                        .iter()
+                        .map(|&v| format!("{}", tissue.state.u_i[v])),
+                )
+                .collect();
+            writeln!(pw, "{t},{}", row.join(","))
+                .map_err(|e| Error::io("cannot write", &pcsv, e))?;
+            times.push(t);
+            for (p, &v) in probe_node.iter().enumerate() {
+                us_trace[p].push(tissue.state.u_s[v]);
+            }
+            if o.frames {
+                write_frame(t, &tissue.state, &mut frames)?;
+            }
+            stages::progress::Progress::step(&pb, &format!("t = {t:.1} s"), step, steps);
+        }
+        done = step;
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+    }
+    pb.finish();
+    pw.flush()
+        .map_err(|e| Error::io("cannot write", &pcsv, e))?;
+    let wall = t0.elapsed().as_secs_f64();
+    let t_reached = done as f64 * o.dt;
+    let complete = done == steps;
+    // ParaView time series
+    let mut pvd = String::from(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n",
+    );
+    for (t, f) in &frames {
+        pvd.push_str(&format!(
+            "<DataSet timestep=\"{t}\" part=\"0\" file=\"{f}\"/>\n"
+        ));
+    }
+    pvd.push_str("</Collection>\n</VTKFile>\n");
+    std::fs::write(tmp.join("ep.pvd"), pvd)
+        .map_err(|e| Error::io("cannot write", &tmp.join("ep.pvd"), e))?;
+    // frequency per probe over a sliding window, and entrainment
+    let ftimes: Vec<f64> = times.iter().copied().filter(|&t| t >= WINDOW).collect();
+    let freq: Vec<Vec<Option<f64>>> = cross_s
+        .iter()
+        .map(|c| {
+            ftimes
+                .iter()
+                .map(|&t| ep::frequency_at(c, t, WINDOW))
+                .collect()
+        })
+        .collect();
+    let mut fcsv = format!(
+        "t,{}\n",
+        (0..np)
+            .map(|p| format!("f_{p}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    for (k, t) in ftimes.iter().enumerate() {
+        let row: Vec<String> = freq
+            .iter()
+            .map(|f| f[k].map(|x| format!("{x:.5}")).unwrap_or_default())
+            .collect();
+        fcsv.push_str(&format!("{t},{}\n", row.join(",")));
+    }
+    std::fs::write(tmp.join("frequency.csv"), fcsv)
+        .map_err(|e| Error::io("cannot write", &tmp.join("frequency.csv"), e))?;
+    let entrained = ep::entrained_at(&ftimes, &freq, SPREAD);
+    let last: Vec<f64> = freq
+        .iter()
+        .filter_map(|f| f.last().copied().flatten())
+        .collect();
+    let frequency = (last.len() == np && np > 0).then(|| last.iter().sum::<f64>() / np as f64);
+    let spread_end = (last.len() == np && np > 0).then(|| {
+        let (lo, hi) = last
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        (hi - lo) / (last.iter().sum::<f64>() / np as f64)
+    });
+    let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
+    let intrinsic = ep::point_period(&model, eps0, o.dt, 200.0, THRESHOLD).map(|p| 60.0 / p);
+    // conduction velocity between two interior probes, from the last wave
+    let (pa, pb_) = (np / 3, (2 * np) / 3);
+    let cv = if pb_ > pa {
+        let d = probes[pb_].1 - probes[pa].1;
+        cross_s[pb_].last().and_then(|&t2| {
+            cross_s[pa]
+                .iter()
+                .rev()
+                .find(|&&t1| t1 < t2)
+                .map(|&t1| d / (t2 - t1))
+        })
+    } else {
+        None
+    };
+    // space–time map of u_s along the probes
+    let probe_s: Vec<f64> = probes.iter().map(|p| p.1).collect();
+    let img = stages::preview::space_time_map(
+        "U_S ALONG THE PROBES",
+        &us_trace,
+        &times,
+        &probe_s,
+        -0.4,
+        1.0,
+    );
+    let png = tmp.join("us_map.png");
+    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+    img.write_png(std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
+    let summary = json!({
+        "key": key,
+        "complete": complete,
+        "t_reached_s": t_reached,
+        "steps": done,
+        "nodes": cm.vertices.len(),
+        "cells": cm.tets.len(),
+        "probes": np,
+        "options": options_json,
+        "model": model_json,
+        "threshold": THRESHOLD,
+        "frequency_window_s": WINDOW,
+        "entrainment_spread": SPREAD,
+        "entrained_at_s": entrained,
+        "frequency_cpm": frequency,
+        "frequency_spread_at_end": spread_end,
+        "proximal_intrinsic_cpm": intrinsic,
+        "probe_frequency_cpm_at_end": last,
+        "cv_cm_per_s": cv,
+        "cv_probes": [pa, pb_],
+        "wall_seconds": wall,
+        "setup_seconds": setup_seconds,
+        "steps_per_second": done as f64 / wall.max(1e-9),
+        "solve_seconds": tissue.solve_seconds,
+        "reaction_seconds": tissue.reaction_seconds,
+        "probe_s": probe_s,
+        "crossings_s": cross_s,
+        "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
+    });
+    crate::steps::write_json(&tmp, "summary.json", &summary)?;
+    if out.exists() {
+        std::fs::remove_dir_all(&out).map_err(|e| Error::io("cannot replace", &out, e))?;
+    }
+    std::fs::rename(&tmp, &out).map_err(|e| Error::io("cannot write", &out, e))?;
+    if !complete {
+        ui.note(&format!(
+            "solve ep: interrupted at t = {t_reached:.1} s; what was computed is in {}",
+            out.display()
+        ));
+    }
+    Ok(Outcome {
+        dir: out,
+        cached: false,
+        summary,
+    })
+}
