@@ -1268,6 +1268,11 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
 /// midline (mm; CSV `x,y,z` or JSON `{"points": [...]}`), clipped to the arc
 /// between the midline points nearest the centreline's two ends.
 fn midline_distance(case: &Path, reference: &Path) -> f64 {
+    midline_distance_of(case, "centreline", reference)
+}
+
+/// As [`midline_distance`], for the centreline written by `stage`.
+fn midline_distance_of(case: &Path, stage: &str, reference: &Path) -> f64 {
     let text = std::fs::read_to_string(reference).unwrap();
     let mm: Vec<[f64; 3]> = if reference.extension().is_some_and(|e| e == "csv") {
         text.lines()
@@ -1298,7 +1303,7 @@ fn midline_distance(case: &Path, reference: &Path) -> f64 {
         .map(|p| [p[0] / 10.0, p[1] / 10.0, p[2] / 10.0])
         .collect();
     let ours: Vec<[f64; 3]> =
-        std::fs::read_to_string(case.join("stages/centreline/centreline.csv"))
+        std::fs::read_to_string(case.join("stages").join(stage).join("centreline.csv"))
             .unwrap()
             .lines()
             .skip(1)
@@ -2115,4 +2120,50 @@ fn a_patch_of_slow_diffusion_delays_the_wave_across_it() {
         across > healthy,
         "delay across the patch {across} s, over healthy wall {healthy} s"
     );
+}
+
+/// The lumen-only centreline (the midline stage) of the real surfaces,
+/// including the transverse colon that cannot be thickened yet, against
+/// the data authors' midlines: at most 1.25 × VMTK's mean distance (VMTK
+/// 1.5.2 seeded by hand: 0.32 cm on the colon, 0.37 cm on the closed
+/// duodenum; on the dirty duodenum it returns nothing).
+#[test]
+fn midlines_of_the_real_surfaces_follow_the_reference_paths() {
+    let t = tempfile::tempdir().unwrap();
+    let data = shared_data();
+    let cases = [
+        (
+            "colon_transverse_open_00020.vtk",
+            "colon_00020_path.jsn",
+            1.25 * 0.32,
+        ),
+        (
+            "duodenum_closed_00090.vtk",
+            "duodenum_00090_path.csv",
+            1.25 * 0.37,
+        ),
+        // (the target there, a quarter of the median radius, is 0.15 cm;
+        // the wall-based centreline reaches 0.17 cm)
+        (
+            "duodenum_dirty_vhm_00070.vtk",
+            "small_intestine_vhm_00070_path.jsn",
+            0.2,
+        ),
+    ];
+    for (file, path, bound) in cases {
+        std::fs::copy(data.join(file), t.path().join(file)).unwrap();
+        let case = format!("{file}.case");
+        run(
+            t.path(),
+            &["make", file, "--out", &case, "--until", "midline", "-q"],
+        )
+        .ok();
+        let dir = t.path().join(&case);
+        let d = midline_distance_of(&dir, "midline", &data.join(path));
+        eprintln!("{file}: midline mean {d:.3} cm from the reference (bound {bound:.3})");
+        assert!(
+            d < bound,
+            "{file}: mean {d} cm from the reference midline (bound {bound})"
+        );
+    }
 }

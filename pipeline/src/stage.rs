@@ -69,6 +69,7 @@ pub static STAGES: &[&dyn Stage] = &[
     &crate::steps::ingest::Ingest,
     &crate::steps::repair::Repair,
     &crate::steps::open::Open,
+    &crate::steps::midline::Midline,
     &crate::steps::thicken::Thicken,
     &crate::steps::volume::Volume,
     &crate::steps::centreline::Centreline,

@@ -195,8 +195,53 @@ pub fn harmonic(
 }
 
 /// The centreline from ζ_z on the wall mesh `m`.
+/// What the centreline is extracted from: the lumen triangles, the nodes of
+/// the two end rings, and ζ_z at every node (of the wall mesh or of the
+/// lumen surface alone).
+pub struct LumenView<'a> {
+    pub vertices: &'a [Point3<f64>],
+    pub lumen: Vec<[u32; 3]>,
+    pub inlet_ring: Vec<u32>,
+    pub outlet_ring: Vec<u32>,
+}
+
+impl<'a> LumenView<'a> {
+    /// From a wall mesh's `lumen`, `inlet` and `outlet` groups (the rings:
+    /// end nodes on the lumen).
+    pub fn of_wall(m: &'a TetMesh) -> Result<LumenView<'a>, CentrelineError> {
+        let lumen = group_faces(m, "lumen")?;
+        let lum = m.group_nodes("lumen");
+        let ring = |end: &'static str| -> Result<Vec<u32>, CentrelineError> {
+            let r: Vec<u32> = m
+                .group_nodes(end)
+                .into_iter()
+                .filter(|v| lum.binary_search(v).is_ok())
+                .collect();
+            if r.is_empty() {
+                return Err(CentrelineError::MissingGroup(end));
+            }
+            Ok(r)
+        };
+        Ok(LumenView {
+            vertices: &m.vertices,
+            lumen,
+            inlet_ring: ring("inlet")?,
+            outlet_ring: ring("outlet")?,
+        })
+    }
+}
+
 pub fn centreline(
     m: &TetMesh,
+    zeta: &[f64],
+    p: &CentrelineParams,
+    zeta_solve: SolveStats,
+) -> Result<(Curve, CentrelineReport), CentrelineError> {
+    centreline_of(&LumenView::of_wall(m)?, zeta, p, zeta_solve)
+}
+
+pub fn centreline_of(
+    m: &LumenView,
     zeta: &[f64],
     p: &CentrelineParams,
     zeta_solve: SolveStats,
@@ -207,17 +252,13 @@ pub fn centreline(
             why: format!("must be a positive length in cm, got {}", p.spacing),
         });
     }
-    let lumen = group_faces(m, "lumen")?;
+    let lumen = m.lumen.clone();
     let ring_centre = |end: &'static str| -> Result<(Point3<f64>, usize), CentrelineError> {
-        let ends = m.group_nodes(end);
-        if ends.is_empty() {
-            return Err(CentrelineError::MissingGroup(end));
-        }
-        let lum = m.group_nodes("lumen");
-        let ring: Vec<u32> = ends
-            .into_iter()
-            .filter(|v| lum.binary_search(v).is_ok())
-            .collect();
+        let ring = if end == "inlet" {
+            &m.inlet_ring
+        } else {
+            &m.outlet_ring
+        };
         if ring.is_empty() {
             return Err(CentrelineError::MissingGroup(end));
         }

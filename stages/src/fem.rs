@@ -223,6 +223,36 @@ pub struct Csc {
     pub values: Vec<f64>,
 }
 
+/// The P1 (cotangent) Laplace–Beltrami stiffness of a triangulated
+/// surface: K_ij = −(cot α_ij + cot β_ij)/2 for an edge ij, rows summing to
+/// zero. Degenerate triangles add nothing.
+pub fn surface_stiffness(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> Csc {
+    let n = vertices.len();
+    let mut cols: Vec<std::collections::BTreeMap<u32, f64>> = vec![Default::default(); n];
+    for t in triangles {
+        let p = t.map(|v| vertices[v as usize]);
+        let area2 = (p[1] - p[0]).cross(&(p[2] - p[0])).norm();
+        if !(area2 > 0.0) {
+            continue;
+        }
+        for k in 0..3 {
+            // the angle at vertex k faces the edge (i, j)
+            let (i, j) = ((k + 1) % 3, (k + 2) % 3);
+            let (a, b) = (p[i] - p[k], p[j] - p[k]);
+            let w = 0.5 * a.dot(&b) / area2; // ½ cot of the angle at k
+            let (vi, vj) = (t[i], t[j]);
+            *cols[vi as usize].entry(vj).or_default() -= w;
+            *cols[vj as usize].entry(vi).or_default() -= w;
+            *cols[vi as usize].entry(vi).or_default() += w;
+            *cols[vj as usize].entry(vj).or_default() += w;
+        }
+    }
+    Csc::from_columns(
+        n,
+        cols.into_iter().map(|c| c.into_iter().collect()).collect(),
+    )
+}
+
 impl Csc {
     fn from_columns(n: usize, columns: Vec<Vec<(u32, f64)>>) -> Csc {
         let nnz: usize = columns.iter().map(|c| c.len()).sum();
@@ -674,6 +704,36 @@ mod tests {
         let first = solve_dirichlet(&k, None, &bc, solver).unwrap().0;
         for _ in 0..5 {
             assert_eq!(solve_dirichlet(&k, None, &bc, solver).unwrap().0, first);
+        }
+    }
+
+    #[test]
+    fn laplace_beltrami_on_a_cylinder_is_linear_along_it() {
+        // a cylinder of radius 1, length 4, 0 at one rim and 1 at the other
+        let (nt, nz) = (24usize, 20usize);
+        let mut v = Vec::new();
+        for k in 0..=nz {
+            for j in 0..nt {
+                let a = 2.0 * std::f64::consts::PI * j as f64 / nt as f64;
+                v.push(Point3::new(a.cos(), a.sin(), 4.0 * k as f64 / nz as f64));
+            }
+        }
+        let id = |k: usize, j: usize| (k * nt + j % nt) as u32;
+        let mut t = Vec::new();
+        for k in 0..nz {
+            for j in 0..nt {
+                t.push([id(k, j), id(k, j + 1), id(k + 1, j + 1)]);
+                t.push([id(k, j), id(k + 1, j + 1), id(k + 1, j)]);
+            }
+        }
+        let a = surface_stiffness(&v, &t);
+        let bc: Vec<(u32, f64)> = (0..nt)
+            .map(|j| (id(0, j), 0.0))
+            .chain((0..nt).map(|j| (id(nz, j), 1.0)))
+            .collect();
+        let (u, _) = solve_dirichlet(&a, None, &bc, Solver::Cholesky).unwrap();
+        for (p, x) in v.iter().zip(&u) {
+            assert!((x - p.z / 4.0).abs() < 1e-9, "{x} at z = {}", p.z);
         }
     }
 

@@ -85,7 +85,22 @@ pub fn read_curve(ctx: &StageCtx) -> Result<Curve> {
     })
 }
 
-fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
+/// `centreline.json`, `centreline.csv` and `centreline.vtp` of a curve.
+pub fn write_curve(out: &Path, curve: &Curve) -> Result<()> {
+    let p = out.join("centreline.json");
+    let text = serde_json::to_vec(curve).map_err(|e| Error::internal(e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
+    let p = out.join("centreline.csv");
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    stages::io::vtk::write_centreline_csv(curve, std::io::BufWriter::new(f))
+        .map_err(|e| Error::io("cannot write", &p, e))?;
+    let p = out.join("centreline.vtp");
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    stages::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+}
+
+pub fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
     match e {
         CentrelineError::BadParameter { .. } | CentrelineError::ProbeBeyondEnd { .. } => {
             Error::input(e.to_string())
@@ -95,7 +110,7 @@ fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
     }
 }
 
-fn xyz(p: &Params, key: &str) -> Result<[f64; 3]> {
+pub fn xyz(p: &Params, key: &str) -> Result<[f64; 3]> {
     let v = p.values.get(key).and_then(|v| v.as_array()).and_then(|a| {
         let xs: Vec<f64> = a
             .iter()
@@ -146,17 +161,7 @@ impl Stage for Centreline {
         let (curve, rep) =
             cl::centreline(&m, &zeta, &params, stats).map_err(|e| centreline_error(ctx, e))?;
         write_f64(ctx.out, "zeta_z.f64", &[&zeta])?;
-        let p = ctx.out.join("centreline.json");
-        let text = serde_json::to_vec(&curve).map_err(|e| Error::internal(e.to_string()))?;
-        std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
-        let p = ctx.out.join("centreline.csv");
-        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-        stages::io::vtk::write_centreline_csv(&curve, std::io::BufWriter::new(f))
-            .map_err(|e| Error::io("cannot write", &p, e))?;
-        let p = ctx.out.join("centreline.vtp");
-        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-        stages::io::vtk::write_centreline_vtp(&curve, std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+        write_curve(ctx.out, &curve)?;
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["zeta_solve_seconds"] = json!(solve_seconds);
         write_json(ctx.out, "centreline_report.json", &report)?;

@@ -6,6 +6,7 @@ pub mod balloon;
 pub mod bundle;
 pub mod centreline;
 pub mod ingest;
+pub mod midline;
 pub mod open;
 pub mod repair;
 pub mod thicken;
