@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Electrophysiology benchmark and convergence study (not a test):
 # - conduction velocity (threshold crossings of u_s at two interior probes)
-#   on colon-healthy at three mesh refinements, 600 s each;
+#   on colon-healthy at three mesh refinements, 600 s each, with the
+#   consistent and the lumped mass matrix;
 # - the full 1000 s run at Δt = 0.1 on colon-healthy's default mesh:
 #   steps/s, wall time, the split between solves and reaction updates.
 # Usage: pipeline/benches/ep.sh   (builds the release binary first)
@@ -24,10 +25,12 @@ print(f"  {s['nodes']} nodes, {s['cells']} tets: CV {s['cv_cm_per_s']:.3f} cm/s 
 PY
 }
 for edge in 0.8 0.5 0.3; do
-  echo "colon-healthy, edge $edge cm, 600 s:"
   "$P" -q make --template colon-healthy --out "c$edge.case" --set "geometry.edge=$edge"
-  "$P" -q solve "c$edge.case" --t-end 600 --no-frames
-  report "c$edge.case/results/ep"
+  for mass in consistent lumped; do
+    echo "colon-healthy, edge $edge cm, 600 s, $mass mass:"
+    "$P" -q solve "c$edge.case" --t-end 600 --no-frames --mass $mass --results "c$edge.$mass"
+    report "c$edge.$mass"
+  done
 done
 echo "colon-healthy, default mesh, 1000 s at dt 0.1 (no frames):"
 "$P" -q make --template colon-healthy --out colon.case

@@ -180,8 +180,10 @@ struct SolveArgs {
     /// Interval of the probe samples and frames, s.
     #[arg(long, default_value_t = 1.0)]
     output_every: f64,
-    /// Mass matrix of the time derivative.
-    #[arg(long, default_value = "lumped", value_parser = ["lumped", "consistent"])]
+    /// Mass matrix of the time derivative. Consistent by default: on the
+    /// colon its conduction velocity moves 2 % from a 0.8 cm to a 0.3 cm
+    /// mesh, the lumped one's 10 % (pipeline/benches/ep.sh).
+    #[arg(long, default_value = "consistent", value_parser = ["lumped", "consistent"])]
     mass: String,
     /// Do not write VTU frames (a 1000 s run writes 1000 of them).
     #[arg(long)]
