@@ -355,19 +355,7 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
             ));
             continue;
         }
-        let n = if g.dim == 2 {
-            m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
-        } else {
-            m.tet_tag.iter().filter(|&&t| t == g.id).count()
-        };
-        if n == 0 {
-            problems.push(format!("mesh.msh: physical group `{}` is empty", g.name));
-        } else if n != g.elements {
-            problems.push(format!(
-                "mesh.msh: physical group `{}` has {n} elements, the manifest says {}",
-                g.name, g.elements
-            ));
-        }
+        group_count(&m, g, "mesh.msh", problems);
     }
     let untagged = m.face_tags.iter().filter(|t| t.len() != 1).count();
     if untagged > 0 {
@@ -387,6 +375,24 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
                 "mesh.msh: physical group `{name}` (dim {dim}, id {id}) is not in the manifest"
             ));
         }
+    }
+}
+
+/// A physical group of `file` holds as many elements as the manifest says
+/// (and some).
+fn group_count(m: &stages::msh::TetMesh, g: &GroupEntry, file: &str, problems: &mut Vec<String>) {
+    let n = if g.dim == 2 {
+        m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
+    } else {
+        m.tet_tag.iter().filter(|&&t| t == g.id).count()
+    };
+    if n == 0 {
+        problems.push(format!("{file}: physical group `{}` is empty", g.name));
+    } else if n != g.elements {
+        problems.push(format!(
+            "{file}: physical group `{}` has {n} elements, the manifest says {}",
+            g.name, g.elements
+        ));
     }
 }
 
@@ -420,19 +426,7 @@ fn check_body(bundle: &Path, b: &BodyEntry, problems: &mut Vec<String>) {
         problems.push(format!("{file}: inverted tetrahedra"));
     }
     for g in &b.groups {
-        let n = if g.dim == 2 {
-            m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
-        } else {
-            m.tet_tag.iter().filter(|&&t| t == g.id).count()
-        };
-        if n == 0 {
-            problems.push(format!("{file}: physical group `{}` is empty", g.name));
-        } else if n != g.elements {
-            problems.push(format!(
-                "{file}: physical group `{}` has {n} elements, the manifest says {}",
-                g.name, g.elements
-            ));
-        }
+        group_count(&m, g, &file, problems);
     }
 }
 

@@ -262,40 +262,23 @@ impl CaseMesh {
             }
             t
         };
+        let fmt_box =
+            |b: [f64; 6]| format!("{} {} {} {} {} {}", b[0], b[1], b[2], b[3], b[4], b[5]);
         for (k, (a, b, set)) in sur.iter().enumerate() {
             let bb = self.bbox(self.faces[*a..*b].iter().flatten().copied());
-            writeln!(
-                w,
-                "{} {} {} {} {} {} {} {} 0",
-                k + 1,
-                bb[0],
-                bb[1],
-                bb[2],
-                bb[3],
-                bb[4],
-                bb[5],
-                fmt_set(set)
-            )?;
+            writeln!(w, "{} {} {} 0", k + 1, fmt_box(bb), fmt_set(set))?;
         }
+        let bounding: String = (1..=sur.len()).map(|s| format!(" {s}")).collect();
         for (k, (a, b, set)) in vol.iter().enumerate() {
             let bb = self.bbox(self.tets[*a..*b].iter().flatten().copied());
-            write!(
+            writeln!(
                 w,
-                "{} {} {} {} {} {} {} {} {}",
+                "{} {} {} {}{bounding}",
                 k + 1,
-                bb[0],
-                bb[1],
-                bb[2],
-                bb[3],
-                bb[4],
-                bb[5],
+                fmt_box(bb),
                 fmt_set(set),
                 sur.len()
             )?;
-            for s in 0..sur.len() {
-                write!(w, " {}", s + 1)?;
-            }
-            writeln!(w)?;
         }
         writeln!(w, "$EndEntities")?;
         let n = self.vertices.len();
