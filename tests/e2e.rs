@@ -86,7 +86,7 @@ fn make_twice_recomputes_nothing_and_status_is_fresh() {
     let doc = first.json();
     assert_eq!(doc["case"], "c.case");
     let stages = doc["stages"].as_array().unwrap();
-    assert_eq!(stages.len(), 12);
+    assert_eq!(stages.len(), 13);
     for s in stages {
         assert_eq!(s["cached"], false, "{s}");
         assert!(s["seconds"].as_f64().unwrap() >= 0.0);
@@ -157,6 +157,7 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "ingest",
             "repair",
             "open",
+            "midline",
             "thicken",
             "volume",
             "centreline",
