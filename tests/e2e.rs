@@ -1993,7 +1993,16 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
     // frames: a ParaView series of u_s, v_s, u_i, v_i
     run(
         t.path(),
-        &["solve", "c.case", "--t-end", "3", "--results", "short"],
+        &[
+            "solve",
+            "c.case",
+            "--t-end",
+            "3",
+            "--frames-every",
+            "1",
+            "--results",
+            "short",
+        ],
     )
     .ok();
     let pvd = std::fs::read_to_string(t.path().join("short/ep.pvd")).unwrap();

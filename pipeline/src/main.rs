@@ -92,10 +92,12 @@ into the bundle's own preview/ at the bundle's size, as case.json lists them.")]
 Examples:
   pipeline solve colon.case --physics ep --t-end 1000 --dt 0.1 --output-every 1
   pipeline solve colon.case --t-end 200 --no-frames           # probes, maps, summary only
+  pipeline solve colon.case --frames-every 1                  # a frame every second
   pipeline solve colon.case --set ep.d_i=0.08 --results d_i_x2/
 
 Results in colon.case/results/ep/ (or --results): ep.pvd + frames/*.vtu (u_s,
-v_s, u_i, v_i), probes.csv, frequency.csv, summary.json, us_map.png. The same
+v_s, u_i, v_i; every 10 s unless --frames-every), probes.csv (every
+--output-every), frequency.csv, summary.json, us_map.png. The same
 bundle with the same parameters and options reuses the results. Ctrl-C stops
 and keeps what was computed (summary.json says complete: false).")]
     Solve(SolveArgs),
@@ -185,7 +187,11 @@ struct SolveArgs {
     /// mesh, the lumped one's 10 % (pipeline/benches/ep.sh).
     #[arg(long, default_value = "consistent", value_parser = ["lumped", "consistent"])]
     mass: String,
-    /// Do not write VTU frames (a 1000 s run writes 1000 of them).
+    /// Interval of the VTU frames, s (each frame of colon-healthy's default
+    /// mesh is about 8 MB).
+    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    frames_every: f64,
+    /// Do not write VTU frames.
     #[arg(long)]
     no_frames: bool,
     /// Results directory [default: <case>/results/<physics>].
@@ -673,7 +679,7 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
         } else {
             stages::ep::Mass::Lumped
         },
-        frames: !a.no_frames,
+        frames_every: (!a.no_frames).then_some(a.frames_every),
         results: a.results,
         sets: parse_sets(&a.set)?,
     };

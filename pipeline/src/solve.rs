@@ -33,8 +33,9 @@ pub struct Options {
     pub dt: f64,
     pub output_every: f64,
     pub mass: Mass,
-    /// Write a VTU frame at every output time (else only probes etc.).
-    pub frames: bool,
+    /// Interval of the VTU frames, s (None: no frames). A multiple of
+    /// `output_every` is kept: frames fall on output times.
+    pub frames_every: Option<f64>,
     pub results: Option<PathBuf>,
     /// `ep.key=value` overrides of the bundle's parameters.
     pub sets: Vec<(String, toml::Value)>,
@@ -191,6 +192,14 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             )));
         }
     }
+    if let Some(f) = o.frames_every {
+        if !(f >= o.output_every && f.is_finite()) {
+            return Err(Error::input(format!(
+                "--frames-every {f}: must be at least --output-every ({})",
+                o.output_every
+            )));
+        }
+    }
     if o.output_every < o.dt {
         return Err(Error::input(format!(
             "--output-every {} is shorter than --dt {}",
@@ -200,7 +209,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let (model, model_json) = model(&bundle, &o.sets)?;
     let options_json = json!({
         "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
-        "mass": o.mass, "frames": o.frames,
+        "mass": o.mass, "frames_every": o.frames_every,
     });
     let key = cache::sha256_bytes(
         serde_json::to_string(&json!({
@@ -319,7 +328,10 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         frames.push((t, name));
         Ok(())
     };
-    if o.frames {
+    let frame_every = o
+        .frames_every
+        .map(|f| ((f / o.output_every).round() as u64).max(1) * every);
+    if frame_every.is_some() {
         write_frame(0.0, &tissue.state, &mut frames)?;
     }
     for step in 1..=steps {
@@ -359,7 +371,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             for (p, &v) in probe_node.iter().enumerate() {
                 us_trace[p].push(tissue.state.u_s[v]);
             }
-            if o.frames {
+            if frame_every.is_some_and(|f| step % f == 0) {
                 write_frame(t, &tissue.state, &mut frames)?;
             }
             stages::progress::Progress::step(&pb, &format!("t = {t:.1} s"), step, steps);
