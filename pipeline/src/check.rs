@@ -652,6 +652,22 @@ pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::Cas
             });
         }
     }
+    for f in &fields {
+        let count = if f.location == Location::Point {
+            m.vertices.len()
+        } else {
+            m.tets.len()
+        };
+        if f.data.len() != count * f.components {
+            return Err(Error::input(format!(
+                "`{}`: field `{}` has {} values, not {count} × {} (run `pipeline check`)",
+                p.display(),
+                f.name,
+                f.data.len(),
+                f.components
+            )));
+        }
+    }
     Ok(CaseMesh {
         vertices: m.vertices,
         tet_groups: vec![vec![]; m.tets.len()],

@@ -380,11 +380,24 @@ impl CaseMesh {
         vtk.write_xml(w)
     }
 
+    /// The XDMF geometry's data item (after its `<Geometry>` tag) and close.
+    fn write_xdmf_points(&self, w: &mut impl Write) -> io::Result<()> {
+        let n = self.vertices.len();
+        writeln!(
+            w,
+            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
+        )?;
+        for p in &self.vertices {
+            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+        }
+        writeln!(w, "</DataItem>\n</Geometry>")
+    }
+
     /// XDMF 3 with inline XML data: one grid `mesh` with the tetrahedra and
     /// every field (meshio and dolfinx read it; `region` is the first cell
     /// attribute, so dolfinx's `read_meshtags(mesh, "mesh")` gives it).
     pub fn write_xdmf(&self, mut w: impl Write) -> io::Result<()> {
-        let (n, nt) = (self.vertices.len(), self.tets.len());
+        let nt = self.tets.len();
         writeln!(
             w,
             "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\" xmlns:xi=\"http://www.w3.org/2001/XInclude\">\n<Domain>\n<Grid Name=\"mesh\" GridType=\"Uniform\">"
@@ -401,14 +414,7 @@ impl CaseMesh {
             w,
             "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
         )?;
-        writeln!(
-            w,
-            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
-        )?;
-        for p in &self.vertices {
-            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
-        }
-        writeln!(w, "</DataItem>\n</Geometry>")?;
+        self.write_xdmf_points(&mut w)?;
         let mut order: Vec<&Field> = self.fields.iter().collect();
         order.sort_by_key(|f| (f.location == Location::Point, f.name != "region"));
         for f in order {
@@ -445,7 +451,7 @@ impl CaseMesh {
     /// (each face's wall surface: lumen, serosa, inlet, outlet) and `groups`
     /// (each face's own physical group, as in `mesh.msh`).
     pub fn write_xdmf_facets(&self, mut w: impl Write) -> io::Result<()> {
-        let (n, nf) = (self.vertices.len(), self.faces.len());
+        let nf = self.faces.len();
         writeln!(
             w,
             "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\">\n<Domain>\n<Grid Name=\"facets\" GridType=\"Uniform\">"
@@ -465,14 +471,7 @@ impl CaseMesh {
             w,
             "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
         )?;
-        writeln!(
-            w,
-            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
-        )?;
-        for p in &self.vertices {
-            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
-        }
-        writeln!(w, "</DataItem>\n</Geometry>")?;
+        self.write_xdmf_points(&mut w)?;
         let mut attr = |name: &str, values: Vec<u32>| -> io::Result<()> {
             writeln!(
                 w,
