@@ -595,8 +595,10 @@ fn clean_removes_results_and_keeps_the_configuration() {
     let t = tempfile::tempdir().unwrap();
     copy_sample(t.path(), "colon_short.stl");
     run(t.path(), &["make", "colon_short.stl", "--out", "c.case"]).ok();
+    assert!(t.path().join("c.case/bundle/case.json").exists());
     run(t.path(), &["clean", "c.case"]).ok();
     assert!(!t.path().join("c.case/.cache").exists());
+    assert!(!t.path().join("c.case/bundle").exists());
     let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
     assert_eq!(stage(&st, "repair")["state"], "missing");
     let doc = run(t.path(), &["run", "ingest", "c.case", "--json"])

@@ -58,7 +58,7 @@ Examples:
     Run(RunArgs),
     /// Show each stage: fresh, stale (and why) or missing.
     Status(StatusArgs),
-    /// Delete a case's computed results.
+    /// Delete a case's cache, stage results and bundle (the configuration and solver results/ stay).
     Clean(CleanArgs),
     /// Write an idealised lumen surface (colon, c-loop, u-loop, helix).
     #[command(after_help = "\
@@ -506,7 +506,9 @@ fn status(a: StatusArgs) -> Result<()> {
 fn clean(a: CleanArgs, ui: Ui) -> Result<()> {
     let case = Case::open(&a.dir)?;
     let lock = case::lock(&case.dir, true, |m| ui.note(m))?;
-    for sub in [".cache", "stages"] {
+    // the bundle is a copy of cached results; solver results (results/)
+    // cost far more to recompute and are kept
+    for sub in [".cache", "stages", pipeline::steps::bundle::DIR] {
         let p = case.dir.join(sub);
         if p.exists() {
             std::fs::remove_dir_all(&p).map_err(|e| Error::io("cannot remove", &p, e))?;
@@ -518,7 +520,7 @@ fn clean(a: CleanArgs, ui: Ui) -> Result<()> {
         ui.note(&format!("removed {}", case.dir.display()));
     } else {
         ui.note(&format!(
-            "cleaned {} (configuration kept; `pipeline run ingest {}` rebuilds)",
+            "cleaned {} (configuration and solver results/ kept; `pipeline run ingest {}` rebuilds)",
             case.dir.display(),
             case.dir.display()
         ));
