@@ -601,18 +601,8 @@ pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::Cas
     use crate::error::Error;
     use stages::bundle::{CaseMesh, Field, Group, Location};
     use vtkio::model::{DataSet, Piece};
-    let p = bundle.join("mesh.msh");
-    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let m =
-        stages::msh::parse(&text).map_err(|e| Error::input(format!("`{}`: {e}", p.display())))?;
-    let p = bundle.join(MANIFEST);
-    let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let man: Manifest = serde_json::from_slice(&bytes).map_err(|e| {
-        Error::input(format!(
-            "`{}` does not follow case.schema.json: {e}",
-            p.display()
-        ))
-    })?;
+    let m = read_msh(&bundle.join("mesh.msh"))?;
+    let man = read_manifest(bundle)?;
     let p = bundle.join("mesh.vtu");
     let vtk = vtkio::Vtk::import(&p)
         .map_err(|e| Error::input(format!("`{}` cannot be read: {e}", p.display())))?;
@@ -733,23 +723,30 @@ pub fn read_centreline_csv(bundle: &Path) -> crate::error::Result<Vec<stages::me
 
 /// The second bodies of a bundle (`bodies` in case.json), from their `.msh`.
 pub fn read_bodies(bundle: &Path) -> crate::error::Result<Vec<stages::bundle::CaseMesh>> {
+    let man = read_manifest(bundle)?;
+    man.bodies
+        .iter()
+        .map(|b| {
+            let m = read_msh(&bundle.join(format!("{}.msh", b.name)))?;
+            Ok(crate::steps::bundle::body_mesh(&m, &b.name))
+        })
+        .collect()
+}
+
+fn read_manifest(bundle: &Path) -> crate::error::Result<Manifest> {
     use crate::error::Error;
     let p = bundle.join(MANIFEST);
     let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let man: Manifest = serde_json::from_slice(&bytes).map_err(|e| {
+    serde_json::from_slice(&bytes).map_err(|e| {
         Error::input(format!(
             "`{}` does not follow case.schema.json: {e}",
             p.display()
         ))
-    })?;
-    man.bodies
-        .iter()
-        .map(|b| {
-            let p = bundle.join(format!("{}.msh", b.name));
-            let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-            let m = stages::msh::parse(&text)
-                .map_err(|e| Error::input(format!("`{}`: {e}", p.display())))?;
-            Ok(crate::steps::bundle::body_mesh(&m, &b.name))
-        })
-        .collect()
+    })
+}
+
+fn read_msh(p: &Path) -> crate::error::Result<stages::msh::TetMesh> {
+    use crate::error::Error;
+    let text = std::fs::read_to_string(p).map_err(|e| Error::io("cannot read", p, e))?;
+    stages::msh::parse(&text).map_err(|e| Error::input(format!("`{}`: {e}", p.display())))
 }
