@@ -817,8 +817,27 @@ fn real_surfaces_are_opened() {
         .ok()
         .json();
     assert_eq!(stage(&st, "repair")["state"], "fresh");
-    // …and by default its inner wall is kept: the rim is one end, the cut
-    // across the fold the other, both planar and far apart
+    // …and by default its outer wall (the organ's outline) is kept: the rim
+    // is one end, the cut across the fold the other, both planar and far
+    // apart. (Keeping the inner wall works too; its ragged rim once failed
+    // to square off because the section reached past the cut's first
+    // radius.)
+    run(
+        t.path(),
+        &[
+            "make",
+            "duodenum_dirty_vhm_00070.vtk",
+            "--out",
+            "inner.case",
+            "--until",
+            "open",
+            "--set",
+            "open.double_wall=inner",
+        ],
+    )
+    .ok();
+    let e = read_report(&t.path().join("inner.case"), "open", "ends.json");
+    assert_eq!(e["double_wall"]["kept"], "inner");
     let r = run(
         t.path(),
         &[
@@ -833,7 +852,7 @@ fn real_surfaces_are_opened() {
     .ok();
     assert!(r.stderr.contains("double-walled"), "{}", r.stderr);
     let e = read_report(&t.path().join("dirty.case"), "open", "ends.json");
-    assert_eq!(e["double_wall"]["kept"], "inner");
+    assert_eq!(e["double_wall"]["kept"], "outer");
     // the segmentation's wall: about 3 mm between the two sheets
     let gap = e["double_wall"]["wall_gap_cm"].as_f64().unwrap();
     assert!(gap > 0.1 && gap < 0.5, "{e}");
@@ -870,14 +889,18 @@ fn real_surfaces_are_opened() {
         let v = read_report(&t.path().join("dirty.case"), "volume", "volume_report.json");
         assert_eq!(v["quality"]["inverted"], 0);
         assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
-        // VMTK returns nothing here. Measured 0.17 cm (the inner wall
-        // narrows to 1.5 mm at s ≈ 10–14 cm, where the midline runs 4 mm
-        // off); the target of 0.25 × the median radius (0.15 cm) is not met
-        let d = midline_distance(
-            &t.path().join("dirty.case"),
-            &data.join("small_intestine_vhm_00070_path.jsn"),
-        );
-        assert!(d < 0.2, "mean {d} cm from the reference midline");
+        // the wall is built inwards from the serosa at the thickness the
+        // segmentation measured
+        let th = read_report(&t.path().join("dirty.case"), "thicken", "thicken_report.json");
+        assert_eq!(th["direction"], "inward");
+        assert_eq!(th["thickness_source"], "segmentation");
+        assert!((th["target_thickness_cm"].as_f64().unwrap() - gap).abs() < 1e-12);
+        // VMTK returns nothing here; the target is a quarter of the median
+        // radius
+        let dir = t.path().join("dirty.case");
+        let d = midline_distance(&dir, &data.join("small_intestine_vhm_00070_path.jsn"));
+        let bound = 0.25 * median_radius(&dir, "centreline");
+        assert!(d < bound, "mean {d} cm from the reference midline (bound {bound})");
     }
 }
 
@@ -1272,6 +1295,24 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
 /// between the midline points nearest the centreline's two ends.
 fn midline_distance(case: &Path, reference: &Path) -> f64 {
     midline_distance_of(case, "centreline", reference)
+}
+
+/// The median inscribed radius of the centreline written by `stage`.
+fn median_radius(case: &Path, stage: &str) -> f64 {
+    let text =
+        std::fs::read_to_string(case.join("stages").join(stage).join("centreline.csv")).unwrap();
+    let mut lines = text.lines();
+    let col = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == "radius")
+        .unwrap();
+    let mut r: Vec<f64> = lines
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    r.sort_by(f64::total_cmp);
+    r[r.len() / 2]
 }
 
 /// As [`midline_distance`], for the centreline written by `stage`.
@@ -2154,12 +2195,11 @@ fn midlines_of_the_real_surfaces_follow_the_reference_paths() {
             "duodenum_00090_path.csv",
             1.25 * 0.37,
         ),
-        // (the target there, a quarter of the median radius, is 0.15 cm;
-        // the wall-based centreline reaches 0.17 cm)
+        // (the target there is a quarter of the median radius; < 0 below)
         (
             "duodenum_dirty_vhm_00070.vtk",
             "small_intestine_vhm_00070_path.jsn",
-            0.2,
+            -0.25,
         ),
     ];
     for (file, path, bound) in cases {
@@ -2172,6 +2212,11 @@ fn midlines_of_the_real_surfaces_follow_the_reference_paths() {
         .ok();
         let dir = t.path().join(&case);
         let d = midline_distance_of(&dir, "midline", &data.join(path));
+        let bound = if bound < 0.0 {
+            -bound * median_radius(&dir, "midline")
+        } else {
+            bound
+        };
         eprintln!("{file}: midline mean {d:.3} cm from the reference (bound {bound:.3})");
         assert!(
             d < bound,

@@ -83,7 +83,9 @@ pub struct OpenParams {
 pub enum DoubleWallPolicy {
     /// Keep the inner wall (the lumen surface; thicken outward).
     Inner,
-    /// Keep the outer wall (the serosal surface; thicken inward).
+    /// Keep the outer wall (the serosal surface; thicken inward). The
+    /// default: the organ's outline, where a collapsed segment's inner wall
+    /// can be a narrow slit off its axis.
     Outer,
     /// Refuse such surfaces.
     Refuse,
@@ -120,7 +122,7 @@ impl Default for OpenParams {
             cut_depth: 1.0,
             opening_fraction: 0.5,
             cut_planes: Vec::new(),
-            double_wall: DoubleWallPolicy::Inner,
+            double_wall: DoubleWallPolicy::Outer,
         }
     }
 }
@@ -885,6 +887,38 @@ const FLANGE_DEG: f64 = 35.0;
 const SNAP: f64 = 0.15;
 
 fn plane_cut(
+    s: &mut Surface,
+    o: Point3<f64>,
+    n: Vector3<f64>,
+    region: f64,
+    tip: u32,
+    end: &'static str,
+) -> Result<(Vec<u32>, usize), OpenError> {
+    // A cross-section far from round (a flattened or pouched tube) reaches
+    // past the first region; widen it until the cut closes, up to 4 times.
+    let mut first_error = None;
+    for grow in [1.0, 1.5, 2.25, 3.0, 4.0] {
+        let mut trial = s.clone();
+        match plane_cut_within(&mut trial, o, n, grow * region, tip, end) {
+            Ok(r) => {
+                *s = trial;
+                return Ok(r);
+            }
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    Err(first_error.unwrap_or(OpenError::CutFailed {
+        end,
+        why: "no cut closed".into(),
+    }))
+}
+
+/// Cut `s` with the plane (o, n) within `region` of its axis line and
+/// remove the part that holds `tip`; returns the new ring and the number of
+/// faces added.
+fn plane_cut_within(
     s: &mut Surface,
     o: Point3<f64>,
     n: Vector3<f64>,

@@ -44,6 +44,13 @@ impl Direction {
             _ => None,
         }
     }
+    pub fn name(self) -> &'static str {
+        match self {
+            Direction::Outward => "outward",
+            Direction::Inward => "inward",
+            Direction::Centred => "centred",
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]

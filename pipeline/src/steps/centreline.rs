@@ -389,13 +389,13 @@ impl Stage for Fields {
         "fields"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "model fields from the centreline coordinates: ICC excitability ε_i, mesentery springs η, regions and per-cell material, self-contact surfaces"
     }
     fn deps(&self) -> &'static [&'static str] {
-        &["volume", "coordinates"]
+        &["volume", "coordinates", "thicken"]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
         vec![
@@ -444,7 +444,7 @@ impl Stage for Fields {
         }
         let serosa = m.group_nodes("serosa");
         let (eps, eta, rep) = stages::fields::fields(&co[0], &co[1], &co[2], &serosa, &ex, &me);
-        let spec = region_spec(p)?;
+        let spec = region_spec(p, wall_thickness(ctx)?)?;
         let coords = stages::regions::NodeCoords {
             s: &co[0],
             r: &co[1],
@@ -626,7 +626,23 @@ fn zone(p: &Params, section: &str, theta: f64, half_width: f64) -> Result<stages
     })
 }
 
-fn region_spec(p: &Params) -> Result<stages::regions::RegionSpec> {
+/// The wall thickness thicken built (the parameter, or what a double-walled
+/// segmentation measured).
+fn wall_thickness(ctx: &StageCtx) -> Result<f64> {
+    let path = ctx.input("thicken", "thicken_report.json")?;
+    let v: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
+    )
+    .map_err(|e| Error::internal(format!("cache artifact `{}` is damaged: {e}", path.display())))?;
+    v["target_thickness_cm"].as_f64().ok_or_else(|| {
+        Error::internal(format!(
+            "cache artifact `{}` has no target_thickness_cm",
+            path.display()
+        ))
+    })
+}
+
+fn region_spec(p: &Params, thickness: f64) -> Result<stages::regions::RegionSpec> {
     let pi = std::f64::consts::PI;
     let patch = stages::regions::Patch {
         s: p.f64("patch.s")?,
@@ -652,10 +668,9 @@ fn region_spec(p: &Params) -> Result<stages::regions::RegionSpec> {
             return Err(Error::input(format!("`patch.{k}` = {v}: must be ≥ 0")));
         }
     }
-    let thickness = p.f64("thicken.thickness")?;
     if patch.r_max > 0.0 && patch.depth > thickness {
         return Err(Error::input(format!(
-            "`patch.depth` = {} cm is deeper than the wall (`thicken.thickness` = {thickness} cm)",
+            "`patch.depth` = {} cm is deeper than the wall ({thickness} cm, from `thicken`)",
             patch.depth
         )));
     }

@@ -74,7 +74,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        5
+        6
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -97,7 +97,9 @@ impl Stage for Open {
                 Error::input(format!("{source}: {e}"))
             }
             OpenError::CutFailed { .. } => Error::input(format!(
-                "{source}: {e}; try `--set open.cut_depth=` with a larger value, or check the surface near that end"
+                "{source}: {e}; for a capped end, try `--set open.cut_depth=` with a larger value; \
+                 otherwise give that end's cut plane in `open.cut_planes` ([x, y, z, nx, ny, nz], \
+                 the normal pointing at the part to remove) or check the surface near that end"
             )),
         })?;
         write_surface(ctx.out, &s)?;
@@ -119,8 +121,8 @@ impl Stage for Open {
         let mut notes = Vec::new();
         if let Some(dw) = &rep.double_wall {
             notes.push(format!(
-                "warning: the surface is double-walled (two rims {:.2} cm apart, walls {:.2} cm apart, joined at the far end); kept the {} wall and dropped {} faces of the other — the wall is rebuilt by thicken at thicken.thickness (set it to {:.2} to match the segmentation)",
-                dw.rim_gap_cm, dw.wall_gap_cm, dw.kept, dw.faces_dropped, dw.wall_gap_cm
+                "warning: the surface is double-walled (two rims {:.2} cm apart, walls {:.2} cm apart, joined at the far end); kept the {} wall and dropped {} faces of the other (`open.double_wall`); thicken rebuilds the wall from it",
+                dw.rim_gap_cm, dw.wall_gap_cm, dw.kept, dw.faces_dropped
             ));
         }
         notes.push(describe("inlet", &rep.inlet));

@@ -15,19 +15,47 @@ pub struct Thicken;
 
 pub const WALL_FILE: &str = "wall.bin";
 
-pub fn thicken_params(p: &Params) -> Result<ThickenParams> {
+/// Where the wall thickness came from.
+pub struct Resolved {
+    pub params: ThickenParams,
+    /// "parameter" or "segmentation"
+    pub thickness_source: &'static str,
+}
+
+/// The thicken parameters, with `direction = "auto"` and
+/// `from_segmentation` resolved against what open found: a kept outer wall
+/// of a double-walled segmentation is the serosa, and the gap between its
+/// two walls is the wall thickness it was segmented with.
+pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
+    let kept_outer = ends.double_wall.as_ref().map(|d| d.kept == "outer");
     let d = p.str("thicken.direction")?;
-    let direction = Direction::parse(d).ok_or_else(|| {
-        Error::input(format!(
-            "`thicken.direction` = `{d}`: use outward (the input is the lumen), inward (the input is the serosa) or centred"
-        ))
-    })?;
-    Ok(ThickenParams {
-        thickness: p.f64("thicken.thickness")?,
+    let direction = match d {
+        "auto" if kept_outer == Some(true) => Direction::Inward,
+        "auto" => Direction::Outward,
+        _ => Direction::parse(d).ok_or_else(|| {
+            Error::input(format!(
+                "`thicken.direction` = `{d}`: use auto, outward (the input is the lumen), inward (the input is the serosa) or centred"
+            ))
+        })?,
+    };
+    let measured = ends
+        .double_wall
+        .as_ref()
+        .map(|d| d.wall_gap_cm)
+        .filter(|g| *g > 0.0 && g.is_finite());
+    let (thickness, thickness_source) = match measured {
+        Some(g) if p.bool("thicken.from_segmentation")? => (g, "segmentation"),
+        _ => (p.f64("thicken.thickness")?, "parameter"),
+    };
+    Ok(Resolved {
+        thickness_source,
+        params: ThickenParams {
+        thickness,
         direction,
         normal_smoothing: p.usize("thicken.normal_smoothing")?,
         gap_fraction: p.f64("thicken.gap_fraction")?,
         min_fraction: p.f64("thicken.min_fraction")?,
+    },
     })
 }
 
@@ -36,7 +64,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        3
+        4
     }
     fn describe(&self) -> &'static str {
         "offset the tube by the wall thickness into a closed wall solid"
@@ -49,7 +77,6 @@ impl Stage for Thicken {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let params = thicken_params(ctx.params)?;
         let s = read_surface(&ctx.input("open", SURFACE_FILE)?)?;
         let ends_path = ctx.input("open", "ends.json")?;
         let ends: OpenReport = serde_json::from_slice(
@@ -61,6 +88,10 @@ impl Stage for Thicken {
                 ends_path.display()
             ))
         })?;
+        let Resolved {
+            params,
+            thickness_source,
+        } = thicken_params(ctx.params, &ends)?;
         let (wall, rep) =
             thicken::thicken(&s, &ends.inlet, &ends.outlet, &params).map_err(|e| match e {
                 ThickenError::Invalid(_) => Error::internal(format!(
@@ -72,16 +103,27 @@ impl Stage for Thicken {
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
         write_stl(ctx.out, "wall.stl", &wall, true)?;
         write_vtp(ctx.out, "wall.vtp", &wall)?;
-        let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        let mut report =
+            serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        report["direction"] = serde_json::json!(params.direction.name());
+        report["thickness_source"] = serde_json::json!(thickness_source);
         write_json(ctx.out, "thicken_report.json", &report)?;
-        let mut notes = vec![format!(
+        let mut notes = Vec::new();
+        if thickness_source == "segmentation" {
+            notes.push(format!(
+                "built {} from the kept wall at the segmentation's own wall thickness, {:.3} cm (`--set thicken.from_segmentation=false` uses `thicken.thickness`)",
+                params.direction.name(),
+                params.thickness
+            ));
+        }
+        notes.push(format!(
             "wall {:.3}-{:.3} cm thick (target {:.3}), volume {:.2} cm³, {} triangles",
             rep.min_thickness_cm,
             rep.max_thickness_cm,
             rep.target_thickness_cm,
             rep.volume_cm3,
             rep.triangles
-        )];
+        ));
         if rep.limited_vertices > 0 {
             notes.push(format!(
                 "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm near ({:.2}, {:.2}, {:.2}) cm)",
