@@ -194,6 +194,64 @@ pub fn harmonic(
     }
 }
 
+/// ζ_z whose lumen values are the lumen surface's own harmonic field: a
+/// Laplace–Beltrami solve on the lumen (0 on the inlet ring, 1 on the
+/// outlet ring), extended through the wall by a Laplace solve with those
+/// values, and 0/1 on the end annuli, as Dirichlet data (the serosa is
+/// free). Where the wall is far from uniform (folds of the lumen filled
+/// with wall, a serosa that does not follow the lumen's pouches), the wall
+/// solve alone bends the lumen's level sets into the thick parts; this way
+/// the sections the centreline is built from depend on the lumen only, and
+/// every node still gets a ζ_z consistent with them.
+pub fn harmonic_from_lumen(
+    m: &TetMesh,
+    p1: &P1,
+    solver: Solver,
+) -> Result<(Vec<f64>, SolveStats), CentrelineError> {
+    let view = LumenView::of_wall(m)?;
+    let mut local = vec![u32::MAX; m.vertices.len()];
+    let mut nodes: Vec<u32> = Vec::new();
+    for t in &view.lumen {
+        for &v in t {
+            if local[v as usize] == u32::MAX {
+                local[v as usize] = nodes.len() as u32;
+                nodes.push(v);
+            }
+        }
+    }
+    let pts: Vec<Point3<f64>> = nodes.iter().map(|&v| m.vertices[v as usize]).collect();
+    let tris: Vec<[u32; 3]> = view
+        .lumen
+        .iter()
+        .map(|t| t.map(|v| local[v as usize]))
+        .collect();
+    let ks = crate::fem::surface_stiffness(&pts, &tris);
+    let ring_bc: Vec<(u32, f64)> = view
+        .inlet_ring
+        .iter()
+        .map(|&v| (local[v as usize], 0.0))
+        .chain(view.outlet_ring.iter().map(|&v| (local[v as usize], 1.0)))
+        .collect();
+    let solve = |k: &crate::fem::Csc, bc: &[(u32, f64)]| match solve_dirichlet(k, None, bc, solver) {
+        Ok(r) => Ok(r),
+        Err(FemError::NoConvergence { .. }) => solve_dirichlet(k, None, bc, Solver::Cholesky),
+        Err(e) => Err(e),
+    };
+    let (zs, _) = solve(&ks, &ring_bc)?;
+    let mut bc = m.dirichlet_0_1("inlet", "outlet");
+    let mut fixed = vec![false; m.vertices.len()];
+    for &(v, _) in &bc {
+        fixed[v as usize] = true;
+    }
+    for (i, &v) in nodes.iter().enumerate() {
+        if !fixed[v as usize] {
+            bc.push((v, zs[i].clamp(0.0, 1.0)));
+        }
+    }
+    let k = p1.stiffness(None);
+    Ok(solve(&k, &bc)?)
+}
+
 /// The centreline from ζ_z on the wall mesh `m`.
 /// What the centreline is extracted from: the lumen triangles, the nodes of
 /// the two end rings, and ζ_z at every node (of the wall mesh or of the

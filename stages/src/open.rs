@@ -886,7 +886,7 @@ const FLANGE_DEG: f64 = 35.0;
 /// ends moves that end onto the plane instead.
 const SNAP: f64 = 0.15;
 
-fn plane_cut(
+pub(crate) fn plane_cut(
     s: &mut Surface,
     o: Point3<f64>,
     n: Vector3<f64>,

@@ -130,7 +130,7 @@ impl Stage for Centreline {
         "centreline"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "the centreline from the longitudinal harmonic field: arc length, radius, curvature, torsion, frames"
@@ -154,8 +154,17 @@ impl Stage for Centreline {
         };
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
-        let (zeta, stats) = cl::harmonic(&m, &p1, "inlet", "outlet", params.solver)
-            .map_err(|e| centreline_error(ctx, e))?;
+        let zeta_from = ctx.params.str("centreline.zeta")?;
+        let (zeta, stats) = match zeta_from {
+            "lumen" => cl::harmonic_from_lumen(&m, &p1, params.solver),
+            "wall" => cl::harmonic(&m, &p1, "inlet", "outlet", params.solver),
+            _ => {
+                return Err(Error::input(format!(
+                    "`centreline.zeta` = `{zeta_from}`: use lumen (the lumen's own harmonic field, extended through the wall) or wall (one solve over the wall)"
+                )))
+            }
+        }
+        .map_err(|e| centreline_error(ctx, e))?;
         let solve_seconds = t0.elapsed().as_secs_f64();
         ctx.progress.step("sections", 1, 2);
         let (curve, rep) =

@@ -18,6 +18,10 @@ pub const WALL_FILE: &str = "wall.bin";
 /// Where the wall thickness came from.
 pub struct Resolved {
     pub params: ThickenParams,
+    /// "auto", "offset" or "distance"
+    pub method: &'static str,
+    /// Grid step of the distance method, cm (0: a third of the thickness).
+    pub grid: f64,
     /// "parameter" or "segmentation"
     pub thickness_source: &'static str,
 }
@@ -47,7 +51,32 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         Some(g) if p.bool("thicken.from_segmentation")? => (g, "segmentation"),
         _ => (p.f64("thicken.thickness")?, "parameter"),
     };
+    let m = p.str("thicken.method")?;
+    let method = match m {
+        "auto" => "auto",
+        "offset" => "offset",
+        "distance" => "distance",
+        _ => {
+            return Err(Error::input(format!(
+                "`thicken.method` = `{m}`: use auto (offset, and distance where the offset fails), offset or distance"
+            )))
+        }
+    };
+    if method == "distance" && direction != Direction::Outward {
+        return Err(Error::input(format!(
+            "`thicken.method` = distance builds the wall outwards from the lumen only; `thicken.direction` is {}",
+            direction.name()
+        )));
+    }
+    let grid = p.f64("thicken.grid")?;
+    if !(grid >= 0.0 && grid.is_finite()) {
+        return Err(Error::input(format!(
+            "`thicken.grid` = {grid}: the grid step in cm must be ≥ 0 (0: a third of the thickness)"
+        )));
+    }
     Ok(Resolved {
+        method,
+        grid,
         thickness_source,
         params: ThickenParams {
         thickness,
@@ -64,7 +93,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        4
+        5
     }
     fn describe(&self) -> &'static str {
         "offset the tube by the wall thickness into a closed wall solid"
@@ -90,15 +119,59 @@ impl Stage for Thicken {
         })?;
         let Resolved {
             params,
+            method,
+            grid,
             thickness_source,
         } = thicken_params(ctx.params, &ends)?;
-        let (wall, rep) =
-            thicken::thicken(&s, &ends.inlet, &ends.outlet, &params).map_err(|e| match e {
-                ThickenError::Invalid(_) => Error::internal(format!(
-                    "thicken: {e} (please report this with the input surface)"
-                )),
-                _ => Error::input(e.to_string()),
-            })?;
+        let mut notes = Vec::new();
+        let by_distance = || {
+            stages::envelope::thicken_by_distance(
+                &s,
+                &ends.inlet,
+                &ends.outlet,
+                params.thickness,
+                grid,
+            )
+        };
+        let offset = if method == "distance" {
+            None
+        } else {
+            Some(thicken::thicken(&s, &ends.inlet, &ends.outlet, &params))
+        };
+        let (wall, rep, used, grid_stats) = match offset {
+            Some(Ok((w, r))) => (w, r, "offset", None),
+            Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
+                if method == "auto" && params.direction == Direction::Outward =>
+            {
+                notes.push(format!(
+                    "the normal offset cannot make this wall ({e}); built the serosa as the surface at {:.3} cm from the lumen instead (`thicken.method = \"distance\"`)",
+                    params.thickness
+                ));
+                let (w, r, st) = by_distance().map_err(|e2| {
+                    Error::input(format!(
+                        "{e}; and the distance method failed too: {e2}"
+                    ))
+                })?;
+                (w, r, "distance", Some(st))
+            }
+            Some(Err(e)) => {
+                return Err(match e {
+                    ThickenError::Invalid(_) => Error::internal(format!(
+                        "thicken: {e} (please report this with the input surface)"
+                    )),
+                    _ => Error::input(e.to_string()),
+                })
+            }
+            None => {
+                let (w, r, st) = by_distance().map_err(|e| match e {
+                    ThickenError::Invalid(_) => Error::internal(format!(
+                        "thicken: {e} (please report this with the input surface)"
+                    )),
+                    _ => Error::input(e.to_string()),
+                })?;
+                (w, r, "distance", Some(st))
+            }
+        };
         let p = ctx.out.join(WALL_FILE);
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
         write_stl(ctx.out, "wall.stl", &wall, true)?;
@@ -107,8 +180,11 @@ impl Stage for Thicken {
             serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["direction"] = serde_json::json!(params.direction.name());
         report["thickness_source"] = serde_json::json!(thickness_source);
+        report["method"] = serde_json::json!(used);
+        if let Some(st) = &grid_stats {
+            report["grid"] = serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;
+        }
         write_json(ctx.out, "thicken_report.json", &report)?;
-        let mut notes = Vec::new();
         if thickness_source == "segmentation" {
             notes.push(format!(
                 "built {} from the kept wall at the segmentation's own wall thickness, {:.3} cm (`--set thicken.from_segmentation=false` uses `thicken.thickness`)",
@@ -124,7 +200,7 @@ impl Stage for Thicken {
             rep.volume_cm3,
             rep.triangles
         ));
-        if rep.limited_vertices > 0 {
+        if rep.limited_vertices > 0 && used == "offset" {
             notes.push(format!(
                 "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm near ({:.2}, {:.2}, {:.2}) cm)",
                 rep.limited_vertices, rep.min_thickness_cm, rep.thinnest_at[0], rep.thinnest_at[1], rep.thinnest_at[2]

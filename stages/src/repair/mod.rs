@@ -438,7 +438,7 @@ pub fn repair_with_progress(
 /// their neighbours' average until it is gone (a few rounds at most; the
 /// boundary stays). Returns the crossings left, the number of crossings
 /// untangled and the number of fin edges (faces almost back to back) left.
-fn untangle(s: &mut Surface) -> (Vec<(usize, usize)>, usize, Vec<[u32; 2]>) {
+pub(crate) fn untangle(s: &mut Surface) -> (Vec<(usize, usize)>, usize, Vec<[u32; 2]>) {
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
     let mut fixed = vec![false; s.vertices.len()];
     for lp in boundary_loops(&s.triangles) {
@@ -502,9 +502,124 @@ fn untangle(s: &mut Surface) -> (Vec<(usize, usize)>, usize, Vec<[u32; 2]>) {
         }
         crossings = crate::intersect::self_intersections(s, 1000);
     }
+    if crossings
+        .iter()
+        .any(|&(f, g)| hops_within(&nb, &s.triangles[f], &s.triangles[g], FOLD_HOPS))
+    {
+        crossings = excise_crumples(s, crossings);
+    }
     let untangled = first.len().saturating_sub(crossings.len());
     let fins = fin_edges(s);
     (crossings, untangled, fins)
+}
+
+/// Crumples that smoothing cannot iron out (a few tiny faces folded onto
+/// each other): cut out a small disc of the surface round each local
+/// crossing and span the hole with a faired membrane, keeping the change
+/// only if the crossing is gone and none is added. The disc grows from two
+/// to six rings until that works; it must be a topological disc away from
+/// the surface's boundary, so the topology never changes. Returns the
+/// crossings left.
+fn excise_crumples(s: &mut Surface, mut crossings: Vec<(usize, usize)>) -> Vec<(usize, usize)> {
+    let mut attempts = 0;
+    while attempts < 64 {
+        let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+        let Some(&(f, g)) = crossings
+            .iter()
+            .find(|&&(f, g)| hops_within(&nb, &s.triangles[f], &s.triangles[g], FOLD_HOPS))
+        else {
+            break;
+        };
+        attempts += 1;
+        let boundary: Vec<bool> = {
+            let mut b = vec![false; s.vertices.len()];
+            for lp in boundary_loops(&s.triangles) {
+                for v in lp {
+                    b[v as usize] = true;
+                }
+            }
+            b
+        };
+        let mut done = false;
+        for rings in 2..=6 {
+            let mut inside = vec![false; s.vertices.len()];
+            let mut frontier: Vec<u32> = s.triangles[f].into_iter().chain(s.triangles[g]).collect();
+            for &v in &frontier {
+                inside[v as usize] = true;
+            }
+            for _ in 0..rings {
+                let mut next = Vec::new();
+                for &v in &frontier {
+                    for &u in nb.of(v as usize) {
+                        if !inside[u as usize] {
+                            inside[u as usize] = true;
+                            next.push(u);
+                        }
+                    }
+                }
+                frontier = next;
+            }
+            // faces with a corner inside; their outer corners stay
+            let remove: Vec<bool> = s
+                .triangles
+                .iter()
+                .map(|t| t.iter().any(|&v| inside[v as usize]))
+                .collect();
+            let touches_boundary = s
+                .triangles
+                .iter()
+                .zip(&remove)
+                .any(|(t, &r)| r && t.iter().any(|&v| boundary[v as usize]));
+            if touches_boundary {
+                break;
+            }
+            // a disc (Euler characteristic 1), or a disc with tiny handles
+            // (−1, −3, …: the crumple is where the segmentation glued the
+            // surface to itself), which the membrane removes
+            let removed: Vec<[u32; 3]> = s
+                .triangles
+                .iter()
+                .zip(&remove)
+                .filter(|(_, &r)| r)
+                .map(|(t, _)| *t)
+                .collect();
+            let mut verts: Vec<u32> = removed.iter().flatten().copied().collect();
+            verts.sort_unstable();
+            verts.dedup();
+            let edges = EdgeMap::build(&removed).len();
+            if verts.len() as i64 - edges as i64 + removed.len() as i64 > 1 {
+                continue;
+            }
+            let mut trial = s.clone();
+            let group = trial.face_group[f];
+            let keep: Vec<bool> = remove.iter().map(|r| !r).collect();
+            trial.retain_faces(&keep);
+            let loops = boundary_loops(&trial.triangles);
+            let before = boundary_loops(&s.triangles).len();
+            if loops.len() != before + 1 {
+                continue; // not a disc (an annulus, or pinched)
+            }
+            let Some(hole) = loops
+                .into_iter()
+                .find(|l| l.iter().all(|&v| !boundary[v as usize]))
+            else {
+                continue;
+            };
+            holes::fill_membrane(&mut trial, &hole, group, true);
+            trial.remove_unused_vertices();
+            let left = crate::intersect::self_intersections(&trial, 1000);
+            if left.len() < crossings.len() {
+                *s = trial;
+                crossings = left;
+                done = true;
+                break;
+            }
+        }
+        if !done {
+            break;
+        }
+    }
+    crossings
 }
 
 /// Edges where the surface turns back on itself by more than FIN_DEG
