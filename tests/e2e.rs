@@ -631,9 +631,10 @@ fn clean_removes_results_and_keeps_the_configuration() {
 fn real_surfaces_ingest_and_repair_cleanly() {
     let data = shared_data();
     let t = tempfile::tempdir().unwrap();
-    // (file, tube openings, watertight, dropped components, passes through itself)
+    // (file, tube openings, watertight, dropped components, still passes
+    // through itself after repair)
     for (file, openings, watertight, dropped, crossing) in [
-        ("colon_transverse_open_00020.vtk", 2, false, 0, true),
+        ("colon_transverse_open_00020.vtk", 2, false, 0, false),
         ("duodenum_closed_00090.vtk", 0, true, 0, false),
         ("duodenum_dirty_vhm_00070.vtk", 2, false, 1, true),
     ] {
@@ -670,9 +671,13 @@ fn real_surfaces_ingest_and_repair_cleanly() {
         );
         assert_eq!(rep["orientation_conflicts"], 0, "{file}");
         // found by the repair report, checked by hand for the colon: two
-        // triangle pairs cross near (33.3, 14.2, 56.7) cm
+        // triangle pairs cross near (33.3, 14.2, 56.7) cm, in a crumple of
+        // tiny faces glued into a tiny handle that repair cuts out
         let n_cross = rep["self_intersections"].as_u64().unwrap();
         assert_eq!(n_cross > 0, crossing, "{file}: {n_cross} crossings");
+        if file.starts_with("colon") {
+            assert!(rep["local_folds_untangled"].as_u64().unwrap() >= 2, "{rep}");
+        }
         assert!(
             rep["signed_volume_cm3"].as_f64().unwrap() > 0.0,
             "{file}: not outward"
@@ -781,22 +786,39 @@ fn real_surfaces_are_opened() {
         );
         assert!(d < 1.25 * 0.37, "mean {d} cm from the reference midline");
     }
-    // the transverse colon's wall touches itself (three handles): refused
-    let r = run(
-        t.path(),
-        &[
-            "make",
-            "colon_transverse_open_00020.vtk",
-            "--out",
-            "colon.case",
-        ],
-    );
-    assert_eq!(r.code, 2);
-    assert!(
-        r.stderr.contains("another part of the tube is that close"),
-        "{}",
-        r.stderr
-    );
+    // The transverse colon's lumen nearly touches itself (0.01–0.05 cm at
+    // three spots, folds back on itself in narrow clefts, and its outlet
+    // lies against the colon 10 cm farther on): the normal offset cannot
+    // make its wall, so the serosa is built as the level set at the wall
+    // thickness from the lumen, with no option; the bundle checks out and
+    // its centreline follows the authors' midline (VMTK: 0.32 cm; allowed
+    // 1.25 × that).
+    if gmsh_available() {
+        let r = run(
+            t.path(),
+            &[
+                "make",
+                "colon_transverse_open_00020.vtk",
+                "--out",
+                "colon.case",
+            ],
+        )
+        .ok();
+        assert!(r.stderr.contains("the normal offset cannot make this wall"), "{}", r.stderr);
+        let dir = t.path().join("colon.case");
+        let th = read_report(&dir, "thicken", "thicken_report.json");
+        assert_eq!(th["method"], "distance");
+        // nowhere much thinner than asked; the filled folds are thicker
+        assert!(th["min_thickness_cm"].as_f64().unwrap() > 0.4, "{th}");
+        assert!(th["max_thickness_cm"].as_f64().unwrap() > 1.0, "{th}");
+        let v = read_report(&dir, "volume", "volume_report.json");
+        assert_eq!(v["quality"]["inverted"], 0);
+        assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
+        assert!(v["volume_error"].as_f64().unwrap() < 1e-3, "{v}");
+        run(t.path(), &["check", "colon.case"]).ok();
+        let d = midline_distance(&dir, &data.join("colon_00020_path.jsn"));
+        assert!(d < 1.25 * 0.32, "mean {d} cm from the reference midline");
+    }
 
     // the dirty duodenum is double-walled: refused when asked to…
     let r = run(

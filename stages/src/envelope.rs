@@ -48,11 +48,23 @@ pub struct EnvelopeStats {
     /// Pieces of the level set other than the organ's (dropped).
     pub pieces_dropped: usize,
     pub serosa_triangles: usize,
+    /// Grid steps tried until one gave a valid wall.
+    pub attempts: usize,
 }
+
+/// The closing radius, as a fraction of the lumen's mean edge length.
+const CLOSING: f64 = 0.5;
+
+/// Grid steps tried in turn, as fractions of the wall thickness, when the
+/// caller leaves the step to us: where the serosa nearly touches itself the
+/// result depends on where the grid's nodes fall, and a slightly different
+/// grid usually clears a near-contact that a remeshed face would cross.
+const SCHEDULE: [f64; 4] = [1.0 / 3.0, 1.0 / 3.1, 1.0 / 4.0, 1.0 / 5.0];
 
 /// The wall solid between the lumen `s` and the surface at distance
 /// `thickness` outside it; `spacing` is the grid step (0: a third of the
-/// thickness). Groups as [`crate::thicken::thicken`] makes them.
+/// thickness, then finer ones if that fails). Groups as
+/// [`crate::thicken::thicken`] makes them.
 pub fn thicken_by_distance(
     s: &Surface,
     inlet: &TubeEnd,
@@ -63,20 +75,38 @@ pub fn thicken_by_distance(
     if !(thickness > 0.0 && thickness.is_finite()) {
         return Err(ThickenError::BadThickness(thickness));
     }
-    let h = if spacing > 0.0 { spacing } else { thickness / 3.0 };
-    let (mut serosa, mut stats) = level_set(s, inlet, outlet, thickness, h)?;
-    let target = s.mean_edge_length();
-    crate::repair::remesh(&mut serosa, target, 5);
-    // the remesher can fold a few faces over at the level set's creases
-    let (left, _, _) = crate::repair::untangle(&mut serosa);
-    if let Some(&(f, _)) = left.first() {
-        let q = serosa.triangle_points(f)[0];
-        return Err(ThickenError::Invalid(format!(
-            "the serosa level set folds over itself near ({:.2}, {:.2}, {:.2}) cm after remeshing; try a finer grid (`--set thicken.grid=`)",
-            q.x, q.y, q.z
-        )));
+    let steps: Vec<f64> = if spacing > 0.0 {
+        vec![spacing]
+    } else {
+        SCHEDULE.iter().map(|f| f * thickness).collect()
+    };
+    let mut first_error = None;
+    for (k, &h) in steps.iter().enumerate() {
+        match attempt(s, inlet, outlet, thickness, h) {
+            Ok((w, r, mut st)) => {
+                st.attempts = k + 1;
+                return Ok((w, r, st));
+            }
+            Err(e @ ThickenError::Invalid(_)) => {
+                first_error.get_or_insert(e);
+            }
+            Err(e) => return Err(e),
+        }
     }
-    let mut rings = Vec::new();
+    Err(first_error.unwrap_or(ThickenError::Invalid("no grid step to try".into())))
+}
+
+fn attempt(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    thickness: f64,
+    h: f64,
+) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
+    let target = s.mean_edge_length();
+    let (mut serosa, mut stats) = level_set(s, inlet, outlet, thickness, h, CLOSING * target)?;
+    // cut the caps off first: the level set wraps tightly round the lumen's
+    // rims there, which a coarser mesh cannot follow without folding
     for (e, name) in [(inlet, "inlet"), (outlet, "outlet")] {
         let c = Point3::from(e.centre);
         let n = Vector3::from(e.normal);
@@ -97,22 +127,83 @@ pub fn thicken_by_distance(
             .ok_or_else(|| {
                 ThickenError::Invalid(format!("the serosa level set has no cap beyond the {name} plane"))
             })?;
-        let region = 2.0 * (e.radius + thickness);
-        let (ring, _) = crate::open::plane_cut(&mut serosa, c, n, region, tip as u32, name)
-            .map_err(|err| {
-                ThickenError::Invalid(format!(
-                    "cutting the serosa level set at the {name} plane: {err}"
-                ))
-            })?;
-        rings.push(ring);
-    }
-    // ring vertex ids survive compaction only through the remap
-    let remap = compact(&mut serosa);
-    for r in &mut rings {
-        for v in r.iter_mut() {
-            *v = remap[*v as usize];
+        // the serosa's outline in the plane lies within a wall (and the
+        // closing radius) of the lumen ring; another part of the organ
+        // farther out is left alone
+        let ring_reach = e
+            .ring
+            .iter()
+            .map(|&v| {
+                let d = s.vertices[v as usize] - c;
+                (d - n * d.dot(&n)).norm()
+            })
+            .fold(0.0, f64::max);
+        let mut result = Err(ThickenError::Invalid(String::new()));
+        for grow in [1.0, 1.25, 1.6] {
+            let region = ring_reach + grow * (thickness + target + 3.0 * h);
+            let mut trial = serosa.clone();
+            // only the cap round this end's rim goes, not another part of
+            // the organ that crosses the plane farther out
+            let rim: Vec<Point3<f64>> = e.ring.iter().map(|&v| s.vertices[v as usize]).collect();
+            let near = grow * (thickness + target + 3.0 * h);
+            let near_rim = |p: &Point3<f64>| {
+                let d = p - c;
+                let radial = (d - n * d.dot(&n)).norm();
+                radial <= ring_reach || rim.iter().any(|q| (p - q).norm() < near)
+            };
+            match crate::open::plane_cut_within(&mut trial, c, n, region, tip as u32, name, &near_rim) {
+                Ok(_) => {
+                    serosa = trial;
+                    result = Ok(());
+                    break;
+                }
+                Err(err) => {
+                    if grow == 1.0 {
+                        result = Err(ThickenError::Invalid(format!(
+                            "cutting the serosa level set at the {name} plane: {err} (is another part of the tube within a wall's thickness of that end? then cut the end further in with `open.cut_planes`)"
+                        )));
+                    }
+                }
+            }
         }
+        result?;
     }
+    compact(&mut serosa);
+    // to the lumen's edge length (the rings stay in their planes: the
+    // remesher never moves boundary vertices)
+    crate::repair::remesh(&mut serosa, target, 5);
+    // the remesher can fold a few faces over at the level set's creases
+    let (left, _, _) = crate::repair::untangle(&mut serosa);
+    if let Some(&(f, _)) = left.first() {
+        let q = serosa.triangle_points(f)[0];
+        return Err(ThickenError::Invalid(format!(
+            "the serosa level set folds over itself near ({:.2}, {:.2}, {:.2}) cm after remeshing; try a finer grid (`--set thicken.grid=`)",
+            q.x, q.y, q.z
+        )));
+    }
+    compact(&mut serosa);
+    // its two rings, by the end plane they lie in
+    let loops = boundary_loops(&serosa.triangles);
+    if loops.len() != 2 {
+        return Err(ThickenError::Invalid(format!(
+            "the cut serosa level set has {} boundary loops, not two end rings",
+            loops.len()
+        )));
+    }
+    let off_plane = |l: &[u32], e: &TubeEnd| {
+        let (c, n) = (Point3::from(e.centre), Vector3::from(e.normal));
+        l.iter()
+            .map(|&v| (serosa.vertices[v as usize] - c).dot(&n).abs())
+            .sum::<f64>()
+            / l.len() as f64
+    };
+    let first_is_inlet = off_plane(&loops[0], inlet) + off_plane(&loops[1], outlet)
+        <= off_plane(&loops[1], inlet) + off_plane(&loops[0], outlet);
+    let rings = if first_is_inlet {
+        [loops[0].clone(), loops[1].clone()]
+    } else {
+        [loops[1].clone(), loops[0].clone()]
+    };
     stats.serosa_triangles = serosa.triangles.len();
     let wall = assemble(s, &serosa, inlet, outlet, &rings[0], &rings[1])?;
     verify(&wall)?;
@@ -170,19 +261,202 @@ fn disc(s: &Surface, e: &TubeEnd, vertices: &mut Vec<Point3<f64>>, tris: &mut Ve
     }
 }
 
-/// The closed level set f = 0 round the organ (before remeshing and
-/// cutting).
+/// A regular grid of nodes.
+struct Grid {
+    lo: Point3<f64>,
+    h: f64,
+    dims: [usize; 3],
+}
+
+impl Grid {
+    fn len(&self) -> usize {
+        self.dims.iter().product()
+    }
+    fn pos(&self, id: usize) -> PPoint<f64> {
+        let [nx, ny, _] = self.dims;
+        let (i, r) = (id % nx, id / nx);
+        let (j, k) = (r % ny, r / ny);
+        PPoint::new(
+            self.lo.x + i as f64 * self.h,
+            self.lo.y + j as f64 * self.h,
+            self.lo.z + k as f64 * self.h,
+        )
+    }
+
+    /// Marching tetrahedra (six per cell, Freudenthal split) on the node
+    /// values `f`: the closed surface f = 0, facing from f > 0 to f ≤ 0,
+    /// its largest piece only. Returns it and the number of pieces dropped.
+    fn march(&self, f: &[f32]) -> Result<(Surface, usize), ThickenError> {
+        const CORNERS: [[usize; 3]; 8] = [
+            [0, 0, 0],
+            [1, 0, 0],
+            [0, 1, 0],
+            [1, 1, 0],
+            [0, 0, 1],
+            [1, 0, 1],
+            [0, 1, 1],
+            [1, 1, 1],
+        ];
+        // the six tets round the main diagonal 0–7
+        const TETS: [[usize; 4]; 6] = [
+            [0, 1, 3, 7],
+            [0, 3, 2, 7],
+            [0, 2, 6, 7],
+            [0, 6, 4, 7],
+            [0, 4, 5, 7],
+            [0, 5, 1, 7],
+        ];
+        let [nx, ny, nz] = self.dims;
+        let node = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
+        let mut vertices: Vec<Point3<f64>> = Vec::new();
+        let mut key: FxHashMap<(usize, usize), u32> = FxHashMap::default();
+        let mut triangles: Vec<[u32; 3]> = Vec::new();
+        let point_on = |a: usize, b: usize| {
+            let (fa, fb) = (f[a] as f64, f[b] as f64);
+            let w = fa / (fa - fb);
+            let (pa, pb) = (self.pos(a), self.pos(b));
+            Point3::new(
+                pa.x + (pb.x - pa.x) * w,
+                pa.y + (pb.y - pa.y) * w,
+                pa.z + (pb.z - pa.z) * w,
+            )
+        };
+        for k in 0..nz - 1 {
+            for j in 0..ny - 1 {
+                for i in 0..nx - 1 {
+                    let c: [usize; 8] = CORNERS.map(|[a, b, d]| node(i + a, j + b, k + d));
+                    let inside_count = c.iter().filter(|&&id| f[id] > 0.0).count();
+                    if inside_count == 0 || inside_count == 8 {
+                        continue;
+                    }
+                    for tet in TETS {
+                        let v = tet.map(|q| c[q]);
+                        let (mut ins, mut outs) = ([0usize; 4], [0usize; 4]);
+                        let (mut ni, mut no) = (0, 0);
+                        for &id in &v {
+                            if f[id] > 0.0 {
+                                ins[ni] = id;
+                                ni += 1;
+                            } else {
+                                outs[no] = id;
+                                no += 1;
+                            }
+                        }
+                        if ni == 0 || no == 0 {
+                            continue;
+                        }
+                        let mut edge_vertex = |a: usize, b: usize| -> u32 {
+                            let kk = if a < b { (a, b) } else { (b, a) };
+                            *key.entry(kk).or_insert_with(|| {
+                                vertices.push(point_on(kk.0, kk.1));
+                                (vertices.len() - 1) as u32
+                            })
+                        };
+                        let mut tris = [[0u32; 3]; 2];
+                        let nt = match (ni, no) {
+                            (1, 3) => {
+                                tris[0] = [
+                                    edge_vertex(ins[0], outs[0]),
+                                    edge_vertex(ins[0], outs[1]),
+                                    edge_vertex(ins[0], outs[2]),
+                                ];
+                                1
+                            }
+                            (3, 1) => {
+                                tris[0] = [
+                                    edge_vertex(outs[0], ins[0]),
+                                    edge_vertex(outs[0], ins[1]),
+                                    edge_vertex(outs[0], ins[2]),
+                                ];
+                                1
+                            }
+                            _ => {
+                                // a quad: in0–out0, in0–out1, in1–out1, in1–out0
+                                let a = edge_vertex(ins[0], outs[0]);
+                                let b = edge_vertex(ins[0], outs[1]);
+                                let cc = edge_vertex(ins[1], outs[1]);
+                                let d = edge_vertex(ins[1], outs[0]);
+                                tris[0] = [a, b, cc];
+                                tris[1] = [a, cc, d];
+                                2
+                            }
+                        };
+                        // orient each triangle to face out of f > 0
+                        let centre = |ids: &[usize]| {
+                            let mut q = Vector3::zeros();
+                            for &id in ids {
+                                q += self.pos(id).coords;
+                            }
+                            q / ids.len() as f64
+                        };
+                        let outward = centre(&outs[..no]) - centre(&ins[..ni]);
+                        for tr in &tris[..nt] {
+                            if tr[0] == tr[1] || tr[1] == tr[2] || tr[0] == tr[2] {
+                                continue;
+                            }
+                            let [p0, p1, p2] = tr.map(|x| vertices[x as usize]);
+                            let nrm = (p1 - p0).cross(&(p2 - p0));
+                            triangles.push(if nrm.dot(&outward) < 0.0 {
+                                [tr[0], tr[2], tr[1]]
+                            } else {
+                                *tr
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        let mut surf = Surface::new(vertices, triangles);
+        let em = EdgeMap::build(&surf.triangles);
+        let (comp, nc) = face_components(&em, surf.triangles.len());
+        let mut size = vec![0usize; nc];
+        for &c in &comp {
+            size[c as usize] += 1;
+        }
+        let big = (0..nc).max_by_key(|&c| size[c]).unwrap_or(0) as u32;
+        let keep: Vec<bool> = comp.iter().map(|&c| c == big).collect();
+        surf.retain_faces(&keep);
+        surf.remove_unused_vertices();
+        if surf.triangles.is_empty() || !boundary_loops(&surf.triangles).is_empty() {
+            return Err(ThickenError::Invalid(
+                "the serosa level set is not closed (the grid does not hold the organ)".into(),
+            ));
+        }
+        Ok((surf, nc.saturating_sub(1)))
+    }
+}
+
+/// Keep node values off zero, so that no level-set vertex sits on a node
+/// (which would leave degenerate triangles).
+fn off_zero(v: f64, snap: f64) -> f32 {
+    (if v.abs() < snap {
+        if v < 0.0 {
+            -snap
+        } else {
+            snap
+        }
+    } else {
+        v
+    }) as f32
+}
+
+/// The closed level set round the organ (before cutting and remeshing):
+/// the boundary of {within t of the lumen, or in its cavity}, closed
+/// morphologically with radius `r` (dilated by r, eroded by r), which
+/// fills valleys narrower than about 2r between bulges of the serosa that
+/// a mesh of edge r could not follow.
 fn level_set(
     s: &Surface,
     inlet: &TubeEnd,
     outlet: &TubeEnd,
     t: f64,
     h0: f64,
+    r: f64,
 ) -> Result<(Surface, EnvelopeStats), ThickenError> {
     let bb = s
         .bounding_box()
         .ok_or_else(|| ThickenError::Invalid("empty surface".into()))?;
-    let margin = t + 3.0 * h0;
+    let margin = t + r + 3.0 * h0;
     let lo = bb.min - Vector3::repeat(margin);
     let ext = bb.max - bb.min + Vector3::repeat(2.0 * margin);
     // coarsen the grid if it would be too large
@@ -197,41 +471,50 @@ fn level_set(
     while dims(h).iter().product::<usize>() > MAX_NODES {
         h *= 1.25;
     }
-    let [nx, ny, nz] = dims(h);
-    let n = nx * ny * nz;
-    let node = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
-    let pos = |id: usize| {
-        let (i, r) = (id % nx, id / nx);
-        let (j, k) = (r % ny, r / ny);
-        PPoint::new(
-            lo.x + i as f64 * h,
-            lo.y + j as f64 * h,
-            lo.z + k as f64 * h,
-        )
+    let grid = Grid {
+        lo,
+        h,
+        dims: dims(h),
     };
+    let [nx, ny, nz] = grid.dims;
+    let n = grid.len();
+    let node = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
     let lumen = parry_mesh(&s.vertices, s.triangles.clone())?;
     let (mut dv, mut dt) = (Vec::new(), Vec::new());
     disc(s, inlet, &mut dv, &mut dt);
     disc(s, outlet, &mut dv, &mut dt);
     let discs = parry_mesh(&dv, dt)?;
-    let band = t + 2.0 * h;
+    // the dilated organ's level is t + r
+    let level = t + r;
+    let band = level + 2.0 * h;
     let barrier = 0.51 * h;
     // distance to the lumen within the band (NaN beyond), and whether the
     // node is a barrier for the flood fill
-    let (dist, wall): (Vec<f32>, Vec<bool>) = (0..n)
+    // The discs close the cavity, which is part of the organ: the dilation
+    // pushes them out by r + h too, so that after the erosion the organ
+    // still reaches a little past the end planes (where the cut takes it
+    // off) instead of stopping short of them.
+    let disc_reach = r + h;
+    let (dist, disc_dist): (Vec<f32>, Vec<f32>) = (0..n)
         .into_par_iter()
         .map(|id| {
-            let p = pos(id);
+            let p = grid.pos(id);
             let d = lumen
                 .project_local_point_and_get_location_with_max_dist(&p, false, band)
                 .map(|(pr, _)| (pr.point - p).norm())
                 .unwrap_or(f64::NAN);
-            let near_disc = discs
-                .project_local_point_and_get_location_with_max_dist(&p, false, barrier)
-                .is_some();
-            (d as f32, near_disc || d <= barrier)
+            let dd = discs
+                .project_local_point_and_get_location_with_max_dist(&p, false, disc_reach + 2.0 * h)
+                .map(|(pr, _)| (pr.point - p).norm())
+                .unwrap_or(f64::NAN);
+            (d as f32, dd as f32)
         })
         .unzip();
+    let wall: Vec<bool> = dist
+        .iter()
+        .zip(&disc_dist)
+        .map(|(&d, &dd)| (d as f64) <= barrier || (dd as f64) <= barrier)
+        .collect();
     // flood the outside from the grid's border
     let mut outside = vec![false; n];
     let mut queue = VecDeque::new();
@@ -249,8 +532,8 @@ fn level_set(
         }
     }
     while let Some(id) = queue.pop_front() {
-        let (i, r) = (id % nx, id / nx);
-        let (j, k) = (r % ny, r / ny);
+        let (i, rest) = (id % nx, id / nx);
+        let (j, k) = (rest % ny, rest / ny);
         let mut visit = |m: usize| {
             if !wall[m] && !outside[m] {
                 outside[m] = true;
@@ -276,7 +559,9 @@ fn level_set(
             visit(id + nx * ny);
         }
     }
-    // f > 0 inside the organ (cavity, or within t of the lumen)
+    drop(wall);
+    // f > 0 inside the dilated organ (the cavity, or within t + r of the
+    // lumen on either side)
     let snap = 0.02 * h;
     let f: Vec<f32> = (0..n)
         .into_par_iter()
@@ -284,163 +569,70 @@ fn level_set(
             let d = dist[id] as f64;
             let v = if d.is_nan() {
                 if outside[id] {
-                    -(band - t)
+                    level - band
                 } else {
                     band
                 }
-            } else if d <= t || !outside[id] {
-                // near the lumen either side, or in the cavity
-                if outside[id] {
-                    t - d
-                } else {
-                    t + d
-                }
+            } else if outside[id] {
+                level - d
             } else {
-                t - d
+                level + d
             };
-            let v = if v.abs() < snap {
-                if v < 0.0 {
-                    -snap
-                } else {
-                    snap
-                }
+            let dd = disc_dist[id] as f64;
+            let v = if outside[id] && !dd.is_nan() {
+                v.max(disc_reach - dd)
             } else {
                 v
             };
-            v as f32
+            off_zero(v, snap)
         })
         .collect();
     let band_nodes = dist.iter().filter(|d| !d.is_nan()).count();
     drop(dist);
-    drop(wall);
-    // marching tetrahedra
-    const CORNERS: [[usize; 3]; 8] = [
-        [0, 0, 0],
-        [1, 0, 0],
-        [0, 1, 0],
-        [1, 1, 0],
-        [0, 0, 1],
-        [1, 0, 1],
-        [0, 1, 1],
-        [1, 1, 1],
-    ];
-    // the six tets along the main diagonal 0–7
-    const TETS: [[usize; 4]; 6] = [
-        [0, 1, 3, 7],
-        [0, 3, 2, 7],
-        [0, 2, 6, 7],
-        [0, 6, 4, 7],
-        [0, 4, 5, 7],
-        [0, 5, 1, 7],
-    ];
-    let mut vertices: Vec<Point3<f64>> = Vec::new();
-    let mut key: FxHashMap<(usize, usize), u32> = FxHashMap::default();
-    let mut triangles: Vec<[u32; 3]> = Vec::new();
-    let point_on = |a: usize, b: usize, f: &[f32]| {
-        let (fa, fb) = (f[a] as f64, f[b] as f64);
-        let w = fa / (fa - fb);
-        let (pa, pb) = (pos(a), pos(b));
-        Point3::new(
-            pa.x + (pb.x - pa.x) * w,
-            pa.y + (pb.y - pa.y) * w,
-            pa.z + (pb.z - pa.z) * w,
-        )
-    };
-    for k in 0..nz - 1 {
-        for j in 0..ny - 1 {
-            for i in 0..nx - 1 {
-                let c: [usize; 8] =
-                    CORNERS.map(|[a, b, d]| node(i + a, j + b, k + d));
-                let pos_count = c.iter().filter(|&&id| f[id] > 0.0).count();
-                if pos_count == 0 || pos_count == 8 {
-                    continue;
-                }
-                for tet in TETS {
-                    let v = tet.map(|q| c[q]);
-                    let inside: Vec<usize> = v.iter().copied().filter(|&id| f[id] > 0.0).collect();
-                    let outs: Vec<usize> = v.iter().copied().filter(|&id| f[id] <= 0.0).collect();
-                    if inside.is_empty() || outs.is_empty() {
-                        continue;
-                    }
-                    let mut edge_vertex = |a: usize, b: usize| -> u32 {
-                        let kk = if a < b { (a, b) } else { (b, a) };
-                        *key.entry(kk).or_insert_with(|| {
-                            vertices.push(point_on(kk.0, kk.1, &f));
-                            (vertices.len() - 1) as u32
-                        })
-                    };
-                    let mut tris: Vec<[u32; 3]> = Vec::new();
-                    match (inside.len(), outs.len()) {
-                        (1, 3) => tris.push([
-                            edge_vertex(inside[0], outs[0]),
-                            edge_vertex(inside[0], outs[1]),
-                            edge_vertex(inside[0], outs[2]),
-                        ]),
-                        (3, 1) => tris.push([
-                            edge_vertex(outs[0], inside[0]),
-                            edge_vertex(outs[0], inside[1]),
-                            edge_vertex(outs[0], inside[2]),
-                        ]),
-                        _ => {
-                            // a quad: in0–out0, in0–out1, in1–out1, in1–out0
-                            let a = edge_vertex(inside[0], outs[0]);
-                            let b = edge_vertex(inside[0], outs[1]);
-                            let cc = edge_vertex(inside[1], outs[1]);
-                            let d = edge_vertex(inside[1], outs[0]);
-                            tris.push([a, b, cc]);
-                            tris.push([a, cc, d]);
-                        }
-                    }
-                    // orient each triangle to face out of the organ
-                    let centre = |ids: &[usize]| {
-                        let mut q = Vector3::zeros();
-                        for &id in ids {
-                            q += pos(id).coords;
-                        }
-                        q / ids.len() as f64
-                    };
-                    let outward = centre(&outs) - centre(&inside);
-                    for tr in tris {
-                        let [p0, p1, p2] = tr.map(|x| vertices[x as usize]);
-                        let nrm = (p1 - p0).cross(&(p2 - p0));
-                        if tr[0] == tr[1] || tr[1] == tr[2] || tr[0] == tr[2] {
-                            continue;
-                        }
-                        triangles.push(if nrm.dot(&outward) < 0.0 {
-                            [tr[0], tr[2], tr[1]]
-                        } else {
-                            tr
-                        });
-                    }
-                }
-            }
-        }
-    }
-    let mut surf = Surface::new(vertices, triangles);
-    // keep the largest piece
-    let em = EdgeMap::build(&surf.triangles);
-    let (comp, nc) = face_components(&em, surf.triangles.len());
-    let mut size = vec![0usize; nc];
-    for &c in &comp {
-        size[c as usize] += 1;
-    }
-    let big = (0..nc).max_by_key(|&c| size[c]).unwrap_or(0) as u32;
-    let keep: Vec<bool> = comp.iter().map(|&c| c == big).collect();
-    surf.retain_faces(&keep);
-    surf.remove_unused_vertices();
-    if !boundary_loops(&surf.triangles).is_empty() {
-        return Err(ThickenError::Invalid(
-            "the serosa level set is not closed (the grid does not hold the organ)".into(),
+    drop(disc_dist);
+    drop(outside);
+    let (dilated, mut dropped) = grid.march(&f)?;
+    if !(r > 0.0) {
+        return Ok((
+            dilated,
+            EnvelopeStats {
+                grid_spacing_cm: h,
+                grid_nodes: n,
+                band_nodes,
+                pieces_dropped: dropped,
+                serosa_triangles: 0,
+                attempts: 0,
+            },
         ));
     }
+    // erode by r: the nodes at least r inside the dilated surface
+    let m = parry_mesh(&dilated.vertices, dilated.triangles.clone())?;
+    let reach = r + 2.0 * h;
+    let g: Vec<f32> = (0..n)
+        .into_par_iter()
+        .map(|id| {
+            let inside = f[id] > 0.0;
+            let p = grid.pos(id);
+            let d = m
+                .project_local_point_and_get_location_with_max_dist(&p, false, reach)
+                .map(|(pr, _)| (pr.point - p).norm())
+                .unwrap_or(reach);
+            let v = if inside { d - r } else { -(d + r) };
+            off_zero(v, snap)
+        })
+        .collect();
+    drop(f);
+    let (closed, more) = grid.march(&g)?;
+    dropped += more;
     Ok((
-        surf,
+        closed,
         EnvelopeStats {
             grid_spacing_cm: h,
             grid_nodes: n,
             band_nodes,
-            pieces_dropped: nc.saturating_sub(1),
+            pieces_dropped: dropped,
             serosa_triangles: 0,
+            attempts: 0,
         },
     ))
 }
@@ -549,7 +741,10 @@ fn assemble(
 
 /// Triangulate the planar annulus between an inner and an outer ring of the
 /// same plane, facing along the end's normal (out of the tube): both rings
-/// are ordered by angle round the centre and merged.
+/// run the same way round, start at their closest pair, and are zipped
+/// with the shorter of the two possible diagonals at each step (the
+/// greedy contour stitching of Christiansen and Sederberg), which suits a
+/// ring and its offset whatever their shape.
 fn zip_annulus(
     vertices: &[Point3<f64>],
     e: &TubeEnd,
@@ -558,21 +753,14 @@ fn zip_annulus(
 ) -> Result<Vec<[u32; 3]>, ThickenError> {
     let c = Point3::from(e.centre);
     let n = Vector3::from(e.normal);
-    let u = {
-        let a = if n.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        (a - n * a.dot(&n)).normalize()
-    };
-    let w = n.cross(&u);
-    let angle = |v: u32| {
-        let d = vertices[v as usize] - c;
-        d.dot(&w).atan2(d.dot(&u))
-    };
-    // counter-clockwise about n, starting at the smallest angle, unwrapped
-    let order = |ring: &[u32]| -> Result<(Vec<u32>, Vec<f64>), ThickenError> {
+    if inner.len() < 3 || outer.len() < 3 {
+        return Err(ThickenError::Invalid(format!(
+            "an end ring of the {} end has fewer than three vertices",
+            e.kind
+        )));
+    }
+    // counter-clockwise about n
+    let ccw = |ring: &[u32]| -> Vec<u32> {
         let mut r: Vec<u32> = ring.to_vec();
         let area: f64 = (0..r.len())
             .map(|i| {
@@ -584,68 +772,128 @@ fn zip_annulus(
         if area < 0.0 {
             r.reverse();
         }
-        let start = (0..r.len())
-            .min_by(|&a, &b| {
-                angle(r[a])
-                    .rem_euclid(std::f64::consts::TAU)
-                    .total_cmp(&angle(r[b]).rem_euclid(std::f64::consts::TAU))
-            })
-            .unwrap_or(0);
-        r.rotate_left(start);
-        let mut a: Vec<f64> = Vec::with_capacity(r.len());
-        let mut prev = angle(r[0]).rem_euclid(std::f64::consts::TAU);
-        a.push(prev);
-        for &v in &r[1..] {
-            let mut x = angle(v);
-            while x < prev - std::f64::consts::PI {
-                x += std::f64::consts::TAU;
-            }
-            while x > prev + std::f64::consts::PI {
-                x -= std::f64::consts::TAU;
-            }
-            if x < prev {
-                return Err(ThickenError::Invalid(format!(
-                    "the {} end's rings are not star-shaped about its centre; the annulus cannot be zipped",
-                    if e.kind.is_empty() { "an" } else { &e.kind }
-                )));
-            }
-            a.push(x);
-            prev = x;
-        }
-        Ok((r, a))
+        r
     };
-    let (ri, ai) = order(inner)?;
-    let (ro, ao) = order(outer)?;
+    let ri = ccw(inner);
+    let mut ro = ccw(outer);
+    let p = |v: u32| vertices[v as usize];
+    let start = (0..ro.len())
+        .min_by(|&a, &b| (p(ro[a]) - p(ri[0])).norm().total_cmp(&(p(ro[b]) - p(ri[0])).norm()))
+        .unwrap_or(0);
+    ro.rotate_left(start);
     let (ni, no) = (ri.len(), ro.len());
-    let next = |a: &[f64], i: usize| {
-        if i + 1 < a.len() {
-            a[i + 1]
-        } else {
-            a[0] + std::f64::consts::TAU
-        }
-    };
-    // both sequences start near angle 0; the outer one may start before or
-    // after the inner one, so begin with the outer vertex nearest in angle
     let mut tris = Vec::with_capacity(ni + no);
     let (mut i, mut j) = (0usize, 0usize);
     while i < ni || j < no {
-        let ai_next = if i < ni { next(&ai, i) } else { f64::INFINITY };
-        let ao_next = if j < no { next(&ao, j) } else { f64::INFINITY };
         let (a, b) = (ri[i % ni], ro[j % no]);
-        if ai_next <= ao_next {
-            tris.push([a, ri[(i + 1) % ni], b]);
+        let (a1, b1) = (ri[(i + 1) % ni], ro[(j + 1) % no]);
+        let advance_inner = if i == ni {
+            false
+        } else if j == no {
+            true
+        } else {
+            (p(a1) - p(b)).norm() <= (p(a) - p(b1)).norm()
+        };
+        // both rings counter-clockwise about n, the outer one to the right
+        // of the inner one's edges: these corner orders face along n
+        if advance_inner {
+            tris.push([a, b, a1]);
             i += 1;
         } else {
-            tris.push([a, ro[(j + 1) % no], b]);
+            tris.push([a, b, b1]);
             j += 1;
         }
     }
-    // face along n (out of the tube)
-    for t in tris.iter_mut() {
-        let [p0, p1, p2] = t.map(|x| vertices[x as usize]);
-        if (p1 - p0).cross(&(p2 - p0)).dot(&n) < 0.0 {
-            t.swap(1, 2);
+    Ok(tris)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::open::{open, OpenParams};
+    use crate::samples::{generate, SampleParams, Shape};
+    use crate::thicken::{thicken, ThickenParams};
+
+    fn straight(edge: f64) -> Surface {
+        let p = SampleParams {
+            length: 12.0,
+            edge,
+            ..Shape::Colon.defaults()
+        };
+        generate(&p).unwrap().surface
+    }
+
+    #[test]
+    fn a_straight_tube_gets_a_wall_of_the_asked_thickness() {
+        let mut s = straight(0.3);
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let (w, r, st) = thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.5, 0.0).unwrap();
+        assert_eq!(&w.groups[..4], ["lumen", "serosa", "inlet", "outlet"]);
+        assert!(w.group_face_counts().iter().all(|&c| c > 0));
+        assert!(st.attempts >= 1 && st.grid_nodes > 0);
+        // the level set of a cylinder is the cylinder r + t: the annulus
+        // volume, within 3 % (grid, remeshing and the end cuts)
+        let exact = std::f64::consts::PI * (3.0f64.powi(2) - 2.5f64.powi(2)) * 12.0;
+        assert!(
+            (r.volume_cm3 / exact - 1.0).abs() < 0.03,
+            "{} vs {exact}",
+            r.volume_cm3
+        );
+        for (q, t) in measured_thickness(&w) {
+            if q.x > 1.0 && q.x < 11.0 {
+                assert!((t / 0.5 - 1.0).abs() < 0.05, "thickness {t} at {q:?}");
+            }
+        }
+        // both end annuli lie in their rings' planes
+        for (g, e) in [(2u32, &ends.inlet), (3u32, &ends.outlet)] {
+            let (c, n) = (Point3::from(e.centre), Vector3::from(e.normal));
+            for (f, t) in w.triangles.iter().enumerate() {
+                if w.face_group[f] == g {
+                    for &v in t {
+                        let off = (w.vertices[v as usize] - c).dot(&n).abs();
+                        assert!(off < 0.02, "an end face corner {off} cm off its plane");
+                    }
+                }
+            }
         }
     }
-    Ok(tris)
+
+    /// A lumen with a thin annular fold (a haustral fold, one or two
+    /// vertex rows wide): the fold is filled with wall, which is nowhere
+    /// thinner than asked.
+    #[test]
+    fn a_thin_fold_of_the_lumen_is_filled_with_wall() {
+        let mut s = straight(0.25);
+        let (amp, width, x0) = (1.0, 0.12, 6.0);
+        for p in s.vertices.iter_mut() {
+            let rr = (p.y * p.y + p.z * p.z).sqrt();
+            if rr > 0.0 {
+                let k = (2.5 - amp * (-((p.x - x0) / width).powi(2)).exp()) / rr;
+                p.y *= k;
+                p.z *= k;
+            }
+        }
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let (w, r, _) = thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.5, 0.0).unwrap();
+        let th = measured_thickness(&w);
+        let inner: Vec<f64> = th
+            .iter()
+            .filter(|(q, _)| q.x > 1.0 && q.x < 11.0)
+            .map(|(_, t)| *t)
+            .collect();
+        let lo = inner.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = inner.iter().copied().fold(0.0, f64::max);
+        assert!(lo > 0.45, "thinnest {lo}");
+        // the fold's tip is a full fold height from the serosa
+        assert!(hi > 0.5 + 0.8 * amp, "thickest {hi}");
+        // more wall than the same tube without the fold
+        let mut plain = straight(0.25);
+        let pe = open(&mut plain, &OpenParams::default()).unwrap();
+        let (_, rp, _) = thicken_by_distance(&plain, &pe.inlet, &pe.outlet, 0.5, 0.0).unwrap();
+        assert!(r.volume_cm3 > rp.volume_cm3, "{} vs {}", r.volume_cm3, rp.volume_cm3);
+        // the normal offset does not fill it: it thins the wall there or fails
+        if let Ok((_, ro)) = thicken(&s, &ends.inlet, &ends.outlet, &ThickenParams::default()) {
+            assert!(ro.max_thickness_cm < hi, "{} vs {hi}", ro.max_thickness_cm);
+        }
+    }
 }

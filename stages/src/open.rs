@@ -332,10 +332,12 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         let clearance = (0.05 * e.radius).max(0.5 * s.mean_edge_length());
         let plane_point = c + n * (deepest - clearance);
         let name = if i == 0 { "first" } else { "second" };
+        let was_fold = e.kind == "fold";
         let (ring, faces_added) = plane_cut(s, plane_point, n, 2.0 * e.radius, tip_v, name)?;
         added += faces_added;
         ends[i] = ring_end(s, &ring, "opening");
-        ends[i].kind = "squared".into();
+        // (a fold's cut squared off once more is still the fold's end)
+        ends[i].kind = if was_fold { "fold" } else { "squared" }.into();
     }
     // Flat caps, as segmentation tools make them: planar patches whose whole
     // outline is a sharp crease. Removing one leaves a planar ring.
@@ -899,7 +901,7 @@ pub(crate) fn plane_cut(
     let mut first_error = None;
     for grow in [1.0, 1.5, 2.25, 3.0, 4.0] {
         let mut trial = s.clone();
-        match plane_cut_within(&mut trial, o, n, grow * region, tip, end) {
+        match plane_cut_within(&mut trial, o, n, grow * region, tip, end, &|_| true) {
             Ok(r) => {
                 *s = trial;
                 return Ok(r);
@@ -916,15 +918,16 @@ pub(crate) fn plane_cut(
 }
 
 /// Cut `s` with the plane (o, n) within `region` of its axis line and
-/// remove the part that holds `tip`; returns the new ring and the number of
-/// faces added.
-fn plane_cut_within(
+/// remove the part that holds `tip`, made of faces whose corners are all
+/// `removable`; returns the new ring and the number of faces added.
+pub(crate) fn plane_cut_within(
     s: &mut Surface,
     o: Point3<f64>,
     n: Vector3<f64>,
     region: f64,
     tip: u32,
     end: &'static str,
+    removable: &dyn Fn(&Point3<f64>) -> bool,
 ) -> Result<(Vec<u32>, usize), OpenError> {
     let eps = 1e-3 * s.mean_edge_length();
     let in_region = |p: &Point3<f64>| {
@@ -1083,10 +1086,16 @@ fn plane_cut_within(
         remove[f] = true;
     }
     // faces on the tip's side of the plane (all faces crossing it near the
-    // axis were split above, so the ring is a barrier)
+    // axis were split above, so the ring is a barrier), near the axis only:
+    // a part of the surface beyond the plane but outside the region (the
+    // next loop of a coiled tube) is never the cap
     let beyond = |f: usize, d: &[f64]| {
         let t = s.triangles[f];
         d[t[0] as usize] + d[t[1] as usize] + d[t[2] as usize] > 0.0
+            && t.iter().all(|&v| {
+                let p = &s.vertices[v as usize];
+                in_region(p) && removable(p)
+            })
     };
     while let Some(f) = stack.pop() {
         for k in 0..3 {

@@ -31,7 +31,7 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        9
+        10
     }
     fn describe(&self) -> &'static str {
         "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"

@@ -81,7 +81,7 @@ impl Stage for Volume {
         let wall = super::read_surface(&wall_path)?;
         let phys = physical_surfaces(&wall);
         let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-        let (exe, mesh, q, gmsh_seconds) = mesh_discrete(
+        let (exe, mesh, q, gmsh_seconds, used) = mesh_discrete(
             ctx,
             "wall",
             &wall,
@@ -104,7 +104,7 @@ impl Stage for Volume {
         let report = json!({
             "gmsh": gmsh::version(&exe).unwrap_or_default(),
             "gmsh_seconds": gmsh_seconds,
-            "algorithm": ctx.params.str("volume.algorithm")?,
+            "algorithm": used,
             "quality": q,
             "wall_volume_cm3": expected,
             "volume_error": (q.volume_cm3 - expected).abs() / expected.abs().max(1e-300),
@@ -112,10 +112,16 @@ impl Stage for Volume {
             "physical_surfaces": group_faces,
         });
         write_json(ctx.out, "volume_report.json", &report)?;
-        let notes = vec![format!(
+        let mut notes = vec![format!(
             "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; gmsh {:.2} s",
             q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers, gmsh_seconds
         )];
+        if used != ctx.params.str("volume.algorithm")? {
+            notes.push(format!(
+                "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
+                ctx.params.str("volume.algorithm")?
+            ));
+        }
         Ok(StageOutput { report, notes })
     }
 }
@@ -134,7 +140,7 @@ pub fn mesh_discrete(
     loops: &[Vec<usize>],
     what: &str,
     phys: &[(String, Vec<usize>)],
-) -> Result<(std::path::PathBuf, msh::TetMesh, msh::Quality, f64)> {
+) -> Result<(std::path::PathBuf, msh::TetMesh, msh::Quality, f64, &'static str)> {
     let algorithm = match ctx.params.str("volume.algorithm")? {
         "hxt" => 10,
         "delaunay" => 1,
@@ -171,24 +177,37 @@ pub fn mesh_discrete(
             list.join(", ")
         ));
     }
-    geo.push_str(&format!(
-        "Mesh.Algorithm3D = {algorithm};\nGeneral.NumThreads = {threads};\n"
-    ));
     let geo_name = format!("{stem}.geo");
     let geo_path = ctx.out.join(&geo_name);
-    std::fs::write(&geo_path, &geo).map_err(|e| Error::io("cannot write", &geo_path, e))?;
     let msh_name = format!("{stem}.msh");
     let msh_path = ctx.out.join(&msh_name);
     let nt = threads.to_string();
     let t0 = std::time::Instant::now();
-    gmsh::run(
-        &exe,
-        ctx.out,
-        &[
-            "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
-        ],
-        &msh_path,
-    )?;
+    let mut used = algorithm;
+    // HXT cannot always recover a boundary with near-contacts that the
+    // Delaunay mesher (TetGen's recovery) still takes: try it before
+    // giving up
+    let fallback: &[i32] = if algorithm == 10 { &[10, 1] } else { &[algorithm] };
+    for (k, &alg) in fallback.iter().enumerate() {
+        let text = format!("{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n");
+        std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
+        let _ = std::fs::remove_file(&msh_path);
+        match gmsh::run(
+            &exe,
+            ctx.out,
+            &[
+                "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
+            ],
+            &msh_path,
+        ) {
+            Ok(_) => {
+                used = alg;
+                break;
+            }
+            Err(_) if k + 1 < fallback.len() => {}
+            Err(e) => return Err(e),
+        }
+    }
     let gmsh_seconds = t0.elapsed().as_secs_f64();
     let text =
         std::fs::read_to_string(&msh_path).map_err(|e| Error::io("cannot read", &msh_path, e))?;
@@ -210,5 +229,10 @@ pub fn mesh_discrete(
             q.inverted
         )));
     }
-    Ok((exe, mesh, q, gmsh_seconds))
+    let used = match used {
+        10 => "hxt",
+        1 => "delaunay",
+        _ => "frontal",
+    };
+    Ok((exe, mesh, q, gmsh_seconds, used))
 }
