@@ -4,7 +4,9 @@
 //! tetrahedra, and on a c-loop; peak memory (VmHWM) after each.
 //! Run: cargo bench -p gut-stages --bench centreline
 
-use stages::centreline::{centreline, coordinates, default_solver, harmonic, CentrelineParams};
+use stages::centreline::{
+    centreline, coordinates, default_solver, harmonic, harmonic_from_lumen, CentrelineParams,
+};
 use stages::fem::P1;
 use stages::samples::{swept_annulus_tets, Centreline};
 use std::time::Instant;
@@ -51,6 +53,11 @@ fn main() {
         let t0 = Instant::now();
         let (z, st) = harmonic(&m, &p1, "inlet", "outlet", default_solver()).expect("ζ_z");
         let t_z = t0.elapsed().as_secs_f64();
+        // the pipeline's default: the lumen's own ζ, extended through the wall
+        let t0 = Instant::now();
+        let (zl, stl) = harmonic_from_lumen(&m, &p1, default_solver()).expect("ζ_z from the lumen");
+        let t_zl = t0.elapsed().as_secs_f64();
+        let dz = z.iter().zip(&zl).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         let t0 = Instant::now();
         let (c, rep) = centreline(&m, &z, &CentrelineParams::default(), st).expect("centreline");
         let t_c = t0.elapsed().as_secs_f64();
@@ -88,6 +95,10 @@ fn main() {
             rep.length_cm,
             cl.length(),
             co.s.len()
+        );
+        println!(
+            "{name}: ζ_z from the lumen (surface solve + wall extension) {t_zl:.2} s ({} CG its in the wall), max |Δζ| vs the wall solve {dz:.2e}",
+            stl.iterations
         );
     }
 }
