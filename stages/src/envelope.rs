@@ -186,7 +186,7 @@ fn attempt(
     let loops = boundary_loops(&serosa.triangles);
     if loops.len() != 2 {
         return Err(ThickenError::Invalid(format!(
-            "the cut serosa level set has {} boundary loops, not two end rings",
+            "the cut serosa level set has {} boundary loops, not two end rings: at an end, the wall meets another part of the tube; use a thinner wall (`--set thicken.thickness=`) or cut that end further in (`open.cut_planes`)",
             loops.len()
         )));
     }
