@@ -858,6 +858,40 @@ mod tests {
         }
     }
 
+    /// Painted groups reach the serosa above them: each serosa face takes
+    /// the group of the lumen face nearest it.
+    #[test]
+    fn painted_bands_cover_the_serosa_above_them() {
+        let p = SampleParams {
+            length: 12.0,
+            edge: 0.3,
+            bands: 3,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let (w, _, _) = thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.5, 0.0).unwrap();
+        let counts = w.group_face_counts();
+        for b in 1..=3 {
+            for side in ["lumen", "serosa"] {
+                let name = format!("{side}/band{b}");
+                let g = w.groups.iter().position(|x| *x == name).unwrap();
+                assert!(counts[g] > 0, "{name} is empty");
+                // every face of the group lies over its band (a third of
+                // the 12 cm each, along x)
+                let (lo, hi) = (4.0 * (b - 1) as f64, 4.0 * b as f64);
+                for (f, t) in w.triangles.iter().enumerate() {
+                    if w.face_group[f] as usize == g {
+                        let x = t.iter().map(|&v| w.vertices[v as usize].x).sum::<f64>() / 3.0;
+                        assert!(x > lo - 0.4 && x < hi + 0.4, "{name} face at x = {x}");
+                    }
+                }
+            }
+        }
+        // the plain groups are only the ends now
+        assert_eq!(counts[0] + counts[1], 0);
+    }
+
     /// A lumen with a thin annular fold (a haustral fold, one or two
     /// vertex rows wide): the fold is filled with wall, which is nowhere
     /// thinner than asked.
