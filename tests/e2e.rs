@@ -804,7 +804,11 @@ fn real_surfaces_are_opened() {
             ],
         )
         .ok();
-        assert!(r.stderr.contains("the normal offset cannot make this wall"), "{}", r.stderr);
+        assert!(
+            r.stderr.contains("the normal offset cannot make this wall"),
+            "{}",
+            r.stderr
+        );
         let dir = t.path().join("colon.case");
         let th = read_report(&dir, "thicken", "thicken_report.json");
         assert_eq!(th["method"], "distance");
@@ -913,7 +917,11 @@ fn real_surfaces_are_opened() {
         assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
         // the wall is built inwards from the serosa at the thickness the
         // segmentation measured
-        let th = read_report(&t.path().join("dirty.case"), "thicken", "thicken_report.json");
+        let th = read_report(
+            &t.path().join("dirty.case"),
+            "thicken",
+            "thicken_report.json",
+        );
         assert_eq!(th["direction"], "inward");
         assert_eq!(th["thickness_source"], "segmentation");
         assert!((th["target_thickness_cm"].as_f64().unwrap() - gap).abs() < 1e-12);
@@ -922,7 +930,10 @@ fn real_surfaces_are_opened() {
         let dir = t.path().join("dirty.case");
         let d = midline_distance(&dir, &data.join("small_intestine_vhm_00070_path.jsn"));
         let bound = 0.25 * median_radius(&dir, "centreline");
-        assert!(d < bound, "mean {d} cm from the reference midline (bound {bound})");
+        assert!(
+            d < bound,
+            "mean {d} cm from the reference midline (bound {bound})"
+        );
     }
 }
 

@@ -57,7 +57,11 @@ fn main() {
         let t0 = Instant::now();
         let (zl, stl) = harmonic_from_lumen(&m, &p1, default_solver()).expect("ζ_z from the lumen");
         let t_zl = t0.elapsed().as_secs_f64();
-        let dz = z.iter().zip(&zl).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let dz = z
+            .iter()
+            .zip(&zl)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         let t0 = Instant::now();
         let (c, rep) = centreline(&m, &z, &CentrelineParams::default(), st).expect("centreline");
         let t_c = t0.elapsed().as_secs_f64();

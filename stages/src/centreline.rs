@@ -232,7 +232,8 @@ pub fn harmonic_from_lumen(
         .map(|&v| (local[v as usize], 0.0))
         .chain(view.outlet_ring.iter().map(|&v| (local[v as usize], 1.0)))
         .collect();
-    let solve = |k: &crate::fem::Csc, bc: &[(u32, f64)]| match solve_dirichlet(k, None, bc, solver) {
+    let solve = |k: &crate::fem::Csc, bc: &[(u32, f64)]| match solve_dirichlet(k, None, bc, solver)
+    {
         Ok(r) => Ok(r),
         Err(FemError::NoConvergence { .. }) => solve_dirichlet(k, None, bc, Solver::Cholesky),
         Err(e) => Err(e),

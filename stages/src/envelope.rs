@@ -26,7 +26,7 @@
 
 use crate::mesh::Surface;
 use crate::open::TubeEnd;
-use crate::thicken::{measured_thickness, verify, ThickenError, ThickenReport};
+use crate::thicken::{measured_thickness, verify, ThickenError, ThickenReport, WallGroups};
 use crate::topology::{boundary_loops, face_components, EdgeMap};
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::Point as PPoint;
@@ -125,7 +125,9 @@ fn attempt(
                     .total_cmp(&(serosa.vertices[b] - c).dot(&n))
             })
             .ok_or_else(|| {
-                ThickenError::Invalid(format!("the serosa level set has no cap beyond the {name} plane"))
+                ThickenError::Invalid(format!(
+                    "the serosa level set has no cap beyond the {name} plane"
+                ))
             })?;
         // the serosa's outline in the plane lies within a wall (and the
         // closing radius) of the lumen ring; another part of the organ
@@ -151,7 +153,9 @@ fn attempt(
                 let radial = (d - n * d.dot(&n)).norm();
                 radial <= ring_reach || rim.iter().any(|q| (p - q).norm() < near)
             };
-            match crate::open::plane_cut_within(&mut trial, c, n, region, tip as u32, name, &near_rim) {
+            match crate::open::plane_cut_within(
+                &mut trial, c, n, region, tip as u32, name, &near_rim,
+            ) {
                 Ok(_) => {
                     serosa = trial;
                     result = Ok(());
@@ -592,18 +596,16 @@ fn level_set(
     drop(disc_dist);
     drop(outside);
     let (dilated, mut dropped) = grid.march(&f)?;
+    let stats = |pieces_dropped| EnvelopeStats {
+        grid_spacing_cm: h,
+        grid_nodes: n,
+        band_nodes,
+        pieces_dropped,
+        serosa_triangles: 0,
+        attempts: 0,
+    };
     if !(r > 0.0) {
-        return Ok((
-            dilated,
-            EnvelopeStats {
-                grid_spacing_cm: h,
-                grid_nodes: n,
-                band_nodes,
-                pieces_dropped: dropped,
-                serosa_triangles: 0,
-                attempts: 0,
-            },
-        ));
+        return Ok((dilated, stats(dropped)));
     }
     // erode by r: the nodes at least r inside the dilated surface
     let m = parry_mesh(&dilated.vertices, dilated.triangles.clone())?;
@@ -624,17 +626,7 @@ fn level_set(
     drop(f);
     let (closed, more) = grid.march(&g)?;
     dropped += more;
-    Ok((
-        closed,
-        EnvelopeStats {
-            grid_spacing_cm: h,
-            grid_nodes: n,
-            band_nodes,
-            pieces_dropped: dropped,
-            serosa_triangles: 0,
-            attempts: 0,
-        },
-    ))
+    Ok((closed, stats(dropped)))
 }
 
 /// Drop unused vertices; returns old → new ids (u32::MAX for dropped).
@@ -669,30 +661,12 @@ fn assemble(
     let mut vertices = s.vertices.clone();
     vertices.extend_from_slice(&serosa.vertices);
     let painted = s.groups.len() > 1;
-    let mut groups: Vec<String> = vec![
-        "lumen".into(),
-        "serosa".into(),
-        "inlet".into(),
-        "outlet".into(),
-    ];
-    let mut group_id = |name: String| -> u32 {
-        match groups.iter().position(|g| *g == name) {
-            Some(i) => i as u32,
-            None => {
-                groups.push(name);
-                (groups.len() - 1) as u32
-            }
-        }
-    };
+    let mut groups = WallGroups::of(s);
     let mut triangles = Vec::new();
     let mut face_group = Vec::new();
     for (f, t) in s.triangles.iter().enumerate() {
         triangles.push([t[0], t[2], t[1]]);
-        face_group.push(if painted {
-            group_id(format!("lumen/{}", s.groups[s.face_group[f] as usize]))
-        } else {
-            0
-        });
+        face_group.push(groups.lumen(f));
     }
     // a serosa face takes the painted group of the lumen face nearest it
     let nearest_lumen_face: Vec<u32> = if painted {
@@ -715,12 +689,7 @@ fn assemble(
     };
     for (f, t) in serosa.triangles.iter().enumerate() {
         triangles.push([t[0] + nv, t[1] + nv, t[2] + nv]);
-        face_group.push(if painted {
-            let lf = nearest_lumen_face[f] as usize;
-            group_id(format!("serosa/{}", s.groups[s.face_group[lf] as usize]))
-        } else {
-            1
-        });
+        face_group.push(groups.serosa(nearest_lumen_face.get(f).map_or(0, |&lf| lf as usize)));
     }
     for (e, outer, g) in [(inlet, serosa_inlet, 2u32), (outlet, serosa_outlet, 3u32)] {
         let outer: Vec<u32> = outer.iter().map(|&v| v + nv).collect();
@@ -733,7 +702,7 @@ fn assemble(
         vertices,
         triangles,
         face_group,
-        groups,
+        groups: groups.names,
     };
     wall.remove_unused_vertices();
     Ok(wall)
@@ -778,7 +747,11 @@ fn zip_annulus(
     let mut ro = ccw(outer);
     let p = |v: u32| vertices[v as usize];
     let start = (0..ro.len())
-        .min_by(|&a, &b| (p(ro[a]) - p(ri[0])).norm().total_cmp(&(p(ro[b]) - p(ri[0])).norm()))
+        .min_by(|&a, &b| {
+            (p(ro[a]) - p(ri[0]))
+                .norm()
+                .total_cmp(&(p(ro[b]) - p(ri[0])).norm())
+        })
         .unwrap_or(0);
     ro.rotate_left(start);
     let (ni, no) = (ri.len(), ro.len());
@@ -924,7 +897,12 @@ mod tests {
         let mut plain = straight(0.25);
         let pe = open(&mut plain, &OpenParams::default()).unwrap();
         let (_, rp, _) = thicken_by_distance(&plain, &pe.inlet, &pe.outlet, 0.5, 0.0).unwrap();
-        assert!(r.volume_cm3 > rp.volume_cm3, "{} vs {}", r.volume_cm3, rp.volume_cm3);
+        assert!(
+            r.volume_cm3 > rp.volume_cm3,
+            "{} vs {}",
+            r.volume_cm3,
+            rp.volume_cm3
+        );
         // the normal offset does not fill it: it thins the wall there or fails
         if let Ok((_, ro)) = thicken(&s, &ends.inlet, &ends.outlet, &ThickenParams::default()) {
             assert!(ro.max_thickness_cm < hi, "{} vs {hi}", ro.max_thickness_cm);

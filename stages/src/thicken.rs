@@ -585,36 +585,13 @@ fn build(
     for v in 0..nv {
         vertices.push(s.vertices[v] + normals[v] * t_out[v]);
     }
-    let painted = s.groups.len() > 1;
-    let mut groups: Vec<String> = vec![
-        "lumen".into(),
-        "serosa".into(),
-        "inlet".into(),
-        "outlet".into(),
-    ];
-    let group_id = |name: String, groups: &mut Vec<String>| -> u32 {
-        match groups.iter().position(|g| *g == name) {
-            Some(i) => i as u32,
-            None => {
-                groups.push(name);
-                (groups.len() - 1) as u32
-            }
-        }
-    };
+    let mut groups = WallGroups::of(s);
     let mut triangles =
         Vec::with_capacity(2 * s.triangles.len() + 2 * (inlet.ring.len() + outlet.ring.len()));
     let mut face_group = Vec::with_capacity(triangles.capacity());
     let off = nv as u32;
     for (f, t) in s.triangles.iter().enumerate() {
-        let (gl, gs) = if painted {
-            let name = &s.groups[s.face_group[f] as usize];
-            (
-                group_id(format!("lumen/{name}"), &mut groups),
-                group_id(format!("serosa/{name}"), &mut groups),
-            )
-        } else {
-            (0, 1)
-        };
+        let (gl, gs) = (groups.lumen(f), groups.serosa(f));
         // the lumen faces point into the lumen, out of the wall
         triangles.push([t[0], t[2], t[1]]);
         face_group.push(gl);
@@ -650,10 +627,53 @@ fn build(
         vertices,
         triangles,
         face_group,
-        groups,
+        groups: groups.names,
     };
     wall.remove_unused_vertices();
     wall
+}
+
+/// The wall's groups: `lumen`, `serosa`, `inlet`, `outlet` (ids 0–3), then
+/// `lumen/<g>` and `serosa/<g>` for each group `g` the user painted on the
+/// tube surface, in order of first use.
+pub(crate) struct WallGroups<'a> {
+    s: &'a Surface,
+    pub names: Vec<String>,
+}
+
+impl<'a> WallGroups<'a> {
+    pub fn of(s: &'a Surface) -> Self {
+        WallGroups {
+            s,
+            names: ["lumen", "serosa", "inlet", "outlet"]
+                .map(String::from)
+                .to_vec(),
+        }
+    }
+    fn side(&mut self, side: usize, f: usize) -> u32 {
+        if self.s.groups.len() <= 1 {
+            return side as u32;
+        }
+        let name = format!(
+            "{}/{}",
+            self.names[side], self.s.groups[self.s.face_group[f] as usize]
+        );
+        match self.names.iter().position(|g| *g == name) {
+            Some(i) => i as u32,
+            None => {
+                self.names.push(name);
+                (self.names.len() - 1) as u32
+            }
+        }
+    }
+    /// The group of the lumen face over tube face `f`.
+    pub fn lumen(&mut self, f: usize) -> u32 {
+        self.side(0, f)
+    }
+    /// The group of the serosa face over tube face `f`.
+    pub fn serosa(&mut self, f: usize) -> u32 {
+        self.side(1, f)
+    }
 }
 
 /// Closed, consistently and outward oriented, free of self-intersections.

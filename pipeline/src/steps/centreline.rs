@@ -642,7 +642,12 @@ fn wall_thickness(ctx: &StageCtx) -> Result<f64> {
     let v: serde_json::Value = serde_json::from_slice(
         &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
     )
-    .map_err(|e| Error::internal(format!("cache artifact `{}` is damaged: {e}", path.display())))?;
+    .map_err(|e| {
+        Error::internal(format!(
+            "cache artifact `{}` is damaged: {e}",
+            path.display()
+        ))
+    })?;
     v["target_thickness_cm"].as_f64().ok_or_else(|| {
         Error::internal(format!(
             "cache artifact `{}` has no target_thickness_cm",

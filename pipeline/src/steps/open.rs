@@ -93,9 +93,7 @@ impl Stage for Open {
         let rep = open::open(&mut s, &params).map_err(|e| match e {
             OpenError::NoTubeEnds { .. }
             | OpenError::TooManyOpenings { .. }
-            | OpenError::DoubleWalled { .. } => {
-                Error::input(format!("{source}: {e}"))
-            }
+            | OpenError::DoubleWalled { .. } => Error::input(format!("{source}: {e}")),
             OpenError::CutFailed { .. } => Error::input(format!(
                 "{source}: {e}; for a capped end, try `--set open.cut_depth=` with a larger value; \
                  otherwise give that end's cut plane in `open.cut_planes` ([x, y, z, nx, ny, nz], \

@@ -79,12 +79,12 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         grid,
         thickness_source,
         params: ThickenParams {
-        thickness,
-        direction,
-        normal_smoothing: p.usize("thicken.normal_smoothing")?,
-        gap_fraction: p.f64("thicken.gap_fraction")?,
-        min_fraction: p.f64("thicken.min_fraction")?,
-    },
+            thickness,
+            direction,
+            normal_smoothing: p.usize("thicken.normal_smoothing")?,
+            gap_fraction: p.f64("thicken.gap_fraction")?,
+            min_fraction: p.f64("thicken.min_fraction")?,
+        },
     })
 }
 
@@ -148,9 +148,7 @@ impl Stage for Thicken {
                     params.thickness
                 ));
                 let (w, r, st) = by_distance().map_err(|e2| {
-                    Error::input(format!(
-                        "{e}; and the distance method failed too: {e2}"
-                    ))
+                    Error::input(format!("{e}; and the distance method failed too: {e2}"))
                 })?;
                 (w, r, "distance", Some(st))
             }
@@ -176,13 +174,13 @@ impl Stage for Thicken {
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
         write_stl(ctx.out, "wall.stl", &wall, true)?;
         write_vtp(ctx.out, "wall.vtp", &wall)?;
-        let mut report =
-            serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
+        let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["direction"] = serde_json::json!(params.direction.name());
         report["thickness_source"] = serde_json::json!(thickness_source);
         report["method"] = serde_json::json!(used);
         if let Some(st) = &grid_stats {
-            report["grid"] = serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;
+            report["grid"] =
+                serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;
         }
         write_json(ctx.out, "thicken_report.json", &report)?;
         if thickness_source == "segmentation" {

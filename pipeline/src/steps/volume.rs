@@ -140,7 +140,13 @@ pub fn mesh_discrete(
     loops: &[Vec<usize>],
     what: &str,
     phys: &[(String, Vec<usize>)],
-) -> Result<(std::path::PathBuf, msh::TetMesh, msh::Quality, f64, &'static str)> {
+) -> Result<(
+    std::path::PathBuf,
+    msh::TetMesh,
+    msh::Quality,
+    f64,
+    &'static str,
+)> {
     let algorithm = match ctx.params.str("volume.algorithm")? {
         "hxt" => 10,
         "delaunay" => 1,
@@ -187,7 +193,11 @@ pub fn mesh_discrete(
     // HXT cannot always recover a boundary with near-contacts that the
     // Delaunay mesher (TetGen's recovery) still takes: try it before
     // giving up
-    let fallback: &[i32] = if algorithm == 10 { &[10, 1] } else { &[algorithm] };
+    let fallback: &[i32] = if algorithm == 10 {
+        &[10, 1]
+    } else {
+        &[algorithm]
+    };
     for (k, &alg) in fallback.iter().enumerate() {
         let text = format!("{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n");
         std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
