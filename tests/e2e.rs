@@ -1159,6 +1159,49 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
     let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
     assert_eq!(stage(&st, "thicken")["state"], "fresh");
     assert_eq!(stage(&st, "volume")["state"], "missing");
+
+    // a gmsh whose HXT mesher fails (as it can on near-contacts that its
+    // Delaunay mesher still recovers): the volume is meshed with Delaunay,
+    // and the report and a warning say so
+    if gmsh_available() {
+        let real = String::from_utf8(
+            Command::new("sh")
+                .args(["-c", "command -v gmsh"])
+                .output()
+                .unwrap()
+                .stdout,
+        )
+        .unwrap();
+        let hxt_fails = t.path().join("hxt-fails-gmsh");
+        std::fs::write(
+            &hxt_fails,
+            format!(
+                "#!/bin/sh\nif [ \"$1\" = -3 ] && grep -q 'Mesh.Algorithm3D = 10;' \"$2\"; then echo 'Error   : HXT 3D mesh failed' >&2; exit 1; fi\nexec {} \"$@\"\n",
+                real.trim()
+            ),
+        )
+        .unwrap();
+        std::fs::set_permissions(&hxt_fails, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let r = run(
+            t.path(),
+            &[
+                "run",
+                "volume",
+                "c.case",
+                "--gmsh",
+                hxt_fails.to_str().unwrap(),
+            ],
+        )
+        .ok();
+        assert!(
+            r.stderr.contains("meshed with its delaunay mesher instead"),
+            "{}",
+            r.stderr
+        );
+        let v = read_report(&t.path().join("c.case"), "volume", "volume_report.json");
+        assert_eq!(v["algorithm"], "delaunay");
+        assert_eq!(v["quality"]["inverted"], 0);
+    }
 }
 
 /// The centreline stage's output against the sample's analytic centreline:
