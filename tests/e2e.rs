@@ -822,6 +822,15 @@ fn real_surfaces_are_opened() {
         run(t.path(), &["check", "colon.case"]).ok();
         let d = midline_distance(&dir, &data.join("colon_00020_path.jsn"));
         assert!(d < 1.25 * 0.32, "mean {d} cm from the reference midline");
+        // and the solver runs on it (its mass and stiffness factor: every
+        // node is in a tetrahedron)
+        run(
+            t.path(),
+            &["solve", "colon.case", "--t-end", "5", "--no-frames", "-q"],
+        )
+        .ok();
+        let s = solve_summary(&dir.join("results/ep"));
+        assert_eq!(s["complete"], true);
     }
 
     // the dirty duodenum is double-walled: refused when asked to…

@@ -410,6 +410,21 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             *e = ring_end(s, &ring, &kind);
         }
     }
+    // A cut through a fold can leave a separate scrap (an island it closed
+    // flat): only the piece that holds the end rings is the tube.
+    {
+        let em = EdgeMap::build(&s.triangles);
+        let (comp, nc) = crate::topology::face_components(&em, s.triangles.len());
+        if nc > 1 {
+            let mut size = vec![0usize; nc];
+            for &c in &comp {
+                size[c as usize] += 1;
+            }
+            let big = (0..nc).max_by_key(|&c| size[c]).unwrap_or(0) as u32;
+            let keep: Vec<bool> = comp.iter().map(|&c| c == big).collect();
+            s.retain_faces(&keep);
+        }
+    }
     // renumber vertices after removing the caps, keeping the rings valid
     let remap = compact(s);
     for e in &mut ends {

@@ -686,6 +686,12 @@ pub fn verify(w: &Surface) -> Result<(), ThickenError> {
             "{open} open and {nm} non-manifold edges"
         )));
     }
+    let (_, pieces) = crate::topology::face_components(&em, w.triangles.len());
+    if pieces != 1 {
+        return Err(ThickenError::Invalid(format!(
+            "the wall's boundary is {pieces} separate closed surfaces, not one"
+        )));
+    }
     if !em.is_consistently_oriented_with(&w.triangles) {
         return Err(ThickenError::Invalid("inconsistent orientation".into()));
     }
@@ -775,6 +781,27 @@ mod tests {
         let counts = w.group_face_counts();
         assert_eq!(&w.groups[..4], ["lumen", "serosa", "inlet", "outlet"]);
         assert!(counts.iter().all(|&c| c > 0));
+    }
+
+    /// A scrap beside the wall (a closed bubble a cut left behind) is not
+    /// part of one solid: gmsh would leave it unmeshed.
+    #[test]
+    fn two_separate_closed_surfaces_are_not_a_wall() {
+        let a = crate::samples::test_cube();
+        assert_eq!(verify(&a), Ok(()));
+        let mut two = a.clone();
+        let off = a.vertices.len() as u32;
+        two.vertices
+            .extend(a.vertices.iter().map(|p| p + Vector3::new(5.0, 0.0, 0.0)));
+        two.triangles
+            .extend(a.triangles.iter().map(|t| t.map(|v| v + off)));
+        two.face_group.extend(a.face_group.iter().copied());
+        match verify(&two) {
+            Err(ThickenError::Invalid(m)) => {
+                assert!(m.contains("2 separate closed surfaces"), "{m}")
+            }
+            r => panic!("{r:?}"),
+        }
     }
 
     #[test]

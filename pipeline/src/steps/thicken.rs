@@ -93,7 +93,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        5
+        6
     }
     fn describe(&self) -> &'static str {
         "offset the tube by the wall thickness into a closed wall solid"

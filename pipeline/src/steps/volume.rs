@@ -56,7 +56,7 @@ impl Stage for Volume {
         "volume"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall with gmsh and tag its boundary"
@@ -189,7 +189,61 @@ pub fn mesh_discrete(
     let msh_path = ctx.out.join(&msh_name);
     let nt = threads.to_string();
     let t0 = std::time::Instant::now();
-    let mut used = algorithm;
+    // one run of gmsh with 3-D algorithm `alg`, read back and checked
+    let attempt = |alg: i32| -> Result<(msh::TetMesh, msh::Quality)> {
+        let text = format!("{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n");
+        std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
+        let _ = std::fs::remove_file(&msh_path);
+        gmsh::run(
+            &exe,
+            ctx.out,
+            &[
+                "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
+            ],
+            &msh_path,
+        )?;
+        let text = std::fs::read_to_string(&msh_path)
+            .map_err(|e| Error::io("cannot read", &msh_path, e))?;
+        let mesh = msh::parse(&text).map_err(|e| {
+            Error::internal(format!(
+                "gmsh wrote an unreadable `{}`: {e}",
+                msh_path.display()
+            ))
+        })?;
+        let q = msh::quality(&mesh);
+        if q.tets == 0 {
+            return Err(Error::internal(
+                "gmsh produced no tetrahedra (see gmsh.log)",
+            ));
+        }
+        if q.inverted > 0 {
+            return Err(Error::internal(format!(
+                "gmsh produced {} inverted tetrahedra (see gmsh.log)",
+                q.inverted
+            )));
+        }
+        // a boundary it did not fully recover (gmsh can say nothing):
+        // boundary faces that are no tetrahedron's face, nodes in no
+        // tetrahedron
+        let loose = mesh
+            .boundary_face_cells()
+            .iter()
+            .filter(|c| c.is_none())
+            .count();
+        let mut used_node = vec![false; mesh.vertices.len()];
+        for t in &mesh.tets {
+            for &v in t {
+                used_node[v as usize] = true;
+            }
+        }
+        let orphans = used_node.iter().filter(|u| !**u).count();
+        if loose > 0 || orphans > 0 {
+            return Err(Error::internal(format!(
+                "gmsh's volume mesh does not fill the wall's boundary: {loose} boundary faces are no tetrahedron's face and {orphans} nodes belong to no tetrahedron"
+            )));
+        }
+        Ok((mesh, q))
+    };
     // HXT cannot always recover a boundary with near-contacts that the
     // Delaunay mesher (TetGen's recovery) still takes: try it before
     // giving up
@@ -198,47 +252,21 @@ pub fn mesh_discrete(
     } else {
         &[algorithm]
     };
+    let mut result = None;
     for (k, &alg) in fallback.iter().enumerate() {
-        let text = format!("{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n");
-        std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
-        let _ = std::fs::remove_file(&msh_path);
-        match gmsh::run(
-            &exe,
-            ctx.out,
-            &[
-                "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
-            ],
-            &msh_path,
-        ) {
-            Ok(_) => {
-                used = alg;
+        match attempt(alg) {
+            Ok(r) => {
+                result = Some((alg, r));
                 break;
             }
             Err(_) if k + 1 < fallback.len() => {}
             Err(e) => return Err(e),
         }
     }
+    let Some((used, (mesh, q))) = result else {
+        return Err(Error::internal("gmsh was not run"));
+    };
     let gmsh_seconds = t0.elapsed().as_secs_f64();
-    let text =
-        std::fs::read_to_string(&msh_path).map_err(|e| Error::io("cannot read", &msh_path, e))?;
-    let mesh = msh::parse(&text).map_err(|e| {
-        Error::internal(format!(
-            "gmsh wrote an unreadable `{}`: {e}",
-            msh_path.display()
-        ))
-    })?;
-    let q = msh::quality(&mesh);
-    if q.tets == 0 {
-        return Err(Error::internal(
-            "gmsh produced no tetrahedra (see gmsh.log)",
-        ));
-    }
-    if q.inverted > 0 {
-        return Err(Error::internal(format!(
-            "gmsh produced {} inverted tetrahedra (see gmsh.log)",
-            q.inverted
-        )));
-    }
     let used = match used {
         10 => "hxt",
         1 => "delaunay",
