@@ -88,6 +88,17 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
     })
 }
 
+/// A wall that fails its own verification is our fault (exit 1); anything
+/// else is about the input or the parameters (exit 2).
+fn thicken_error(e: ThickenError) -> Error {
+    match e {
+        ThickenError::Invalid(_) => Error::internal(format!(
+            "thicken: {e} (please report this with the input surface)"
+        )),
+        _ => Error::input(e.to_string()),
+    }
+}
+
 impl Stage for Thicken {
     fn name(&self) -> &'static str {
         "thicken"
@@ -96,7 +107,7 @@ impl Stage for Thicken {
         6
     }
     fn describe(&self) -> &'static str {
-        "offset the tube by the wall thickness into a closed wall solid"
+        "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
     }
     fn deps(&self) -> &'static [&'static str] {
         &["open"]
@@ -152,21 +163,9 @@ impl Stage for Thicken {
                 })?;
                 (w, r, "distance", Some(st))
             }
-            Some(Err(e)) => {
-                return Err(match e {
-                    ThickenError::Invalid(_) => Error::internal(format!(
-                        "thicken: {e} (please report this with the input surface)"
-                    )),
-                    _ => Error::input(e.to_string()),
-                })
-            }
+            Some(Err(e)) => return Err(thicken_error(e)),
             None => {
-                let (w, r, st) = by_distance().map_err(|e| match e {
-                    ThickenError::Invalid(_) => Error::internal(format!(
-                        "thicken: {e} (please report this with the input surface)"
-                    )),
-                    _ => Error::input(e.to_string()),
-                })?;
+                let (w, r, st) = by_distance().map_err(thicken_error)?;
                 (w, r, "distance", Some(st))
             }
         };
