@@ -24,7 +24,6 @@ use crate::msh::TetMesh;
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{PointQuery, Ray, RayCast};
-use parry3d_f64::shape::TriMesh;
 use serde::Serialize;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -381,16 +380,12 @@ pub fn centreline_of(
     zs.push(1.0);
     centroids.push(outlet);
     // inscribed-sphere centres within each section's plane
-    let verts: Vec<PPoint<f64>> = m
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
-    let lumen_mesh =
-        TriMesh::new(verts, lumen.clone()).map_err(|e| CentrelineError::BadParameter {
+    let lumen_mesh = crate::mesh::parry_trimesh(&m.vertices, lumen.clone()).map_err(|e| {
+        CentrelineError::BadParameter {
             name: "mesh",
-            why: format!("the lumen surface cannot be indexed: {e:?}"),
-        })?;
+            why: format!("the lumen surface cannot be indexed: {e}"),
+        }
+    })?;
     let dist = |x: &Point3<f64>| -> (f64, Vector3<f64>) {
         let pr = lumen_mesh.project_local_point(&PPoint::new(x.x, x.y, x.z), false);
         let d = Vector3::new(x.x - pr.point.x, x.y - pr.point.y, x.z - pr.point.z);
@@ -569,14 +564,11 @@ pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<Vec<Probe>, Cen
         });
     }
     let lumen = group_faces(m, "lumen")?;
-    let verts: Vec<PPoint<f64>> = m
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
-    let mesh = TriMesh::new(verts, lumen).map_err(|e| CentrelineError::BadParameter {
-        name: "mesh",
-        why: format!("the lumen surface cannot be indexed: {e:?}"),
+    let mesh = crate::mesh::parry_trimesh(&m.vertices, lumen).map_err(|e| {
+        CentrelineError::BadParameter {
+            name: "mesh",
+            why: format!("the lumen surface cannot be indexed: {e:?}"),
+        }
     })?;
     let length = c.length();
     (0..p.n)

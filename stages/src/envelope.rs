@@ -243,12 +243,8 @@ fn attempt(
 }
 
 fn parry_mesh(vertices: &[Point3<f64>], triangles: Vec<[u32; 3]>) -> Result<TriMesh, ThickenError> {
-    let v: Vec<PPoint<f64>> = vertices
-        .iter()
-        .map(|p| PPoint::new(p.x, p.y, p.z))
-        .collect();
-    TriMesh::new(v, triangles)
-        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e:?}")))
+    crate::mesh::parry_trimesh(vertices, triangles)
+        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e}")))
 }
 
 /// Fan triangles closing an end ring (for the inside test only).

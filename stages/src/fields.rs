@@ -229,7 +229,6 @@ pub struct Contact {
 pub fn contact_pairs(m: &crate::msh::TetMesh, s: &[f64], max_gap: f64) -> Contact {
     use parry3d_f64::math::{Point as PPoint, Vector as PVector};
     use parry3d_f64::query::{Ray, RayCast};
-    use parry3d_f64::shape::TriMesh;
     let Some(tag) = m.surface_tag("serosa") else {
         return Contact::default();
     };
@@ -264,13 +263,8 @@ pub fn contact_pairs(m: &crate::msh::TetMesh, s: &[f64], max_gap: f64) -> Contac
             }
         })
         .collect();
-    let verts: Vec<PPoint<f64>> = m
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
     let tris: Vec<[u32; 3]> = faces.iter().map(|&f| m.faces[f]).collect();
-    let Ok(mesh) = TriMesh::new(verts, tris.clone()) else {
+    let Ok(mesh) = crate::mesh::parry_trimesh(&m.vertices, tris.clone()) else {
         return Contact::default();
     };
     let nt = tris.len() as u32;

@@ -5,7 +5,7 @@
 use crate::mesh::Surface;
 use nalgebra::Isometry3;
 use parry3d_f64::math::Point as PPoint;
-use parry3d_f64::shape::{Shape, TriMesh, Triangle};
+use parry3d_f64::shape::{Shape, Triangle};
 
 /// How far [`self_intersections`] pulls faces that share corners towards
 /// their centroids before testing them (a fraction of each corner's
@@ -22,12 +22,7 @@ pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
 /// corners they share (neighbours folded through each other count).
 pub fn self_intersections(w: &Surface, limit: usize) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
-    let verts: Vec<PPoint<f64>> = w
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
-    let Ok(mesh) = TriMesh::new(verts, w.triangles.clone()) else {
+    let Ok(mesh) = crate::mesh::parry_trimesh(&w.vertices, w.triangles.clone()) else {
         return out;
     };
     let id = Isometry3::identity();

@@ -5,7 +5,6 @@ use crate::mesh::Surface;
 use nalgebra::Vector3;
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
-use parry3d_f64::shape::TriMesh;
 
 /// Estimate the radius of a tube-like surface.
 ///
@@ -74,12 +73,7 @@ fn estimate_tube_radius_exact(s: &Surface, samples: usize) -> Option<f64> {
     if n == 0 {
         return None;
     }
-    let verts: Vec<PPoint<f64>> = s
-        .vertices
-        .iter()
-        .map(|p| PPoint::new(p.x, p.y, p.z))
-        .collect();
-    let mesh = TriMesh::new(verts, s.triangles.clone()).ok()?;
+    let mesh = crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone()).ok()?;
     let diag = s.bounding_box()?.diagonal();
     let eps = 1e-7 * diag;
     let step = (n / samples.max(1)).max(1);

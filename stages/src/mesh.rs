@@ -182,6 +182,19 @@ impl Surface {
     }
 }
 
+/// A parry triangle mesh (with its BVH) over `vertices` and `triangles`,
+/// for distance, ray and intersection queries.
+pub fn parry_trimesh(
+    vertices: &[Point3<f64>],
+    triangles: Vec<[u32; 3]>,
+) -> Result<parry3d_f64::shape::TriMesh, String> {
+    let v: Vec<parry3d_f64::math::Point<f64>> = vertices
+        .iter()
+        .map(|p| parry3d_f64::math::Point::new(p.x, p.y, p.z))
+        .collect();
+    parry3d_f64::shape::TriMesh::new(v, triangles).map_err(|e| format!("{e:?}"))
+}
+
 /// Magic bytes of the internal binary surface format.
 const SURFACE_MAGIC: &[u8; 8] = b"GUTSRF01";
 

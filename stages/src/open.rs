@@ -21,7 +21,6 @@ use crate::topology::{boundary_loops, face_components, EdgeMap, VertexNeighbours
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
-use parry3d_f64::shape::TriMesh;
 use serde::{Deserialize, Serialize};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -707,12 +706,8 @@ fn cut_cap(
             normals[v as usize] += n;
         }
     }
-    let verts: Vec<PPoint<f64>> = s
-        .vertices
-        .iter()
-        .map(|p| PPoint::new(p.x, p.y, p.z))
-        .collect();
-    let mesh = TriMesh::new(verts, s.triangles.clone()).map_err(|_| no_ring())?;
+    let mesh =
+        crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone()).map_err(|_| no_ring())?;
     let eps = 1e-6 * radius;
     // (medial point, half chord = local radius)
     let mut medial: Vec<(Point3<f64>, f64)> = Vec::new();

@@ -25,7 +25,6 @@ use crate::topology::{EdgeMap, VertexNeighbours};
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
-use parry3d_f64::shape::TriMesh;
 use serde::Serialize;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -191,13 +190,8 @@ pub fn thicken(
         Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
     };
     // free distance ahead along ±normal, by ray casting against the surface
-    let verts: Vec<PPoint<f64>> = s
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
-    let mesh = TriMesh::new(verts, s.triangles.clone())
-        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e:?}")))?;
+    let mesh = crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone())
+        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e}")))?;
     let eps = 1e-6 * p.thickness;
     // Hits on faces of the vertex's own neighbourhood (a few rings) are local
     // folds, which the thinning below deals with; they are passed through.
@@ -714,13 +708,8 @@ pub fn measured_thickness(w: &Surface) -> Vec<(Point3<f64>, f64)> {
     let serosa: Vec<usize> = (0..w.triangles.len())
         .filter(|&f| w.groups[w.face_group[f] as usize].starts_with("serosa"))
         .collect();
-    let verts: Vec<PPoint<f64>> = w
-        .vertices
-        .iter()
-        .map(|q| PPoint::new(q.x, q.y, q.z))
-        .collect();
     let tris: Vec<[u32; 3]> = serosa.iter().map(|&f| w.triangles[f]).collect();
-    let Ok(mesh) = TriMesh::new(verts, tris) else {
+    let Ok(mesh) = crate::mesh::parry_trimesh(&w.vertices, tris) else {
         return vec![];
     };
     let mut lumen_vertices: Vec<u32> = (0..w.triangles.len())

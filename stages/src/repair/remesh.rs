@@ -52,14 +52,7 @@ pub fn remesh_with_progress(
         r.mean_edge_after_cm = r.mean_edge_before_cm;
         return r;
     }
-    let reference = {
-        let v: Vec<PPoint<f64>> = s
-            .vertices
-            .iter()
-            .map(|p| PPoint::new(p.x, p.y, p.z))
-            .collect();
-        TriMesh::new(v, s.triangles.clone()).ok()
-    };
+    let reference = { crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone()).ok() };
     let hi = 4.0 / 3.0 * target;
     let lo = 4.0 / 5.0 * target;
     for it in 0..iterations {
