@@ -50,12 +50,12 @@ fn copy_sample(dir: &Path, name: &str) -> PathBuf {
     to
 }
 
-/// The real surfaces shipped beside the repository (read-only there).
+/// The real surfaces committed with the tests (GCA-Models, CC-BY-4.0: `tests/data/gca/README.md`).
 fn shared_data() -> PathBuf {
-    let d = repo().join("..").join("shared").join("data").join("gca");
+    let d = repo().join("tests").join("data").join("gca");
     assert!(
         d.is_dir(),
-        "the real test surfaces are missing: expected {} (the shared/ folder beside the repository)",
+        "the real test surfaces are missing: expected {}",
         d.display()
     );
     d
@@ -2308,4 +2308,109 @@ fn midlines_of_the_real_surfaces_follow_the_reference_paths() {
             "{file}: mean {d} cm from the reference midline (bound {bound})"
         );
     }
+}
+
+/// Run `pipeline` with stdout and stderr going to the given places.
+fn run_with_outputs(
+    dir: &Path,
+    args: &[&str],
+    stdout: std::process::Stdio,
+    stderr: std::process::Stdio,
+) -> (i32, String) {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_pipeline"));
+    c.current_dir(dir).args(args).stdout(stdout).stderr(stderr);
+    let out = c.output().expect("run pipeline");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// A reader that closes the pipe at once (`| head -c0`): the program stops
+/// quietly, exit 0, no panic.
+#[test]
+fn a_closed_stdout_ends_quietly_and_a_full_one_is_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    for args in [
+        &["templates"][..],
+        &["templates", "show", "colon-healthy"][..],
+    ] {
+        // a pipe whose read end is already closed
+        let (r, w) = std::io::pipe().unwrap();
+        drop(r);
+        let mut c = Command::new(env!("CARGO_BIN_EXE_pipeline"));
+        c.current_dir(tmp.path()).args(args).stdout(w);
+        let out = c.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        // a full device: an ordinary error, exit 1, one line that says so
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let (code, err) =
+            run_with_outputs(tmp.path(), args, full.into(), std::process::Stdio::piped());
+        assert_eq!(code, 1, "{args:?}: {err}");
+        assert!(err.contains("cannot write to standard output"), "{err}");
+        assert_eq!(err.trim().lines().count(), 1, "{err}");
+    }
+}
+
+/// `make … 2>&1 | head -1`: the notes' pipe closes after the first line, and
+/// the case is still built to the end.
+#[test]
+fn make_finishes_when_its_notes_pipe_closes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stl = copy_sample(tmp.path(), "colon_short.stl");
+    let (r, w) = std::io::pipe().unwrap();
+    drop(r);
+    let w2 = w.try_clone().unwrap();
+    let (code, _) = run_with_outputs(
+        tmp.path(),
+        &[
+            "make",
+            stl.to_str().unwrap(),
+            "--out",
+            "c.case",
+            "--until",
+            "open",
+        ],
+        w.into(),
+        w2.into(),
+    );
+    assert_eq!(code, 0);
+    let st = run(tmp.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "open")["state"], "fresh", "{st}");
+}
+
+/// `make --json` prints one JSON document when it fails too.
+#[test]
+fn make_json_reports_a_failure_as_json() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stl = copy_sample(tmp.path(), "colon_short.stl");
+    let r = run(
+        tmp.path(),
+        &[
+            "make",
+            stl.to_str().unwrap(),
+            "--out",
+            "c.case",
+            "--json",
+            "--set",
+            "ingest.units=furlong",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    let doc = r.json();
+    assert_eq!(doc["error"]["exit_status"], 2, "{doc}");
+    assert_eq!(doc["error"]["class"], "input");
+    assert_eq!(doc["error"]["stage"], "ingest");
+    assert!(
+        doc["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("ingest.units"),
+        "{doc}"
+    );
 }
