@@ -12,6 +12,9 @@ pub enum Error {
     /// Something failed that the user did not cause.
     #[error("{0}")]
     Internal(String),
+    /// Standard output was closed by its reader (`| head`): stop quietly.
+    #[error("standard output closed")]
+    OutputClosed,
     /// An I/O operation on a named path failed.
     #[error("{what} `{path}`: {source}")]
     Io {
@@ -40,6 +43,7 @@ impl Error {
         match self {
             Error::Input(_) => 2,
             Error::Internal(_) | Error::Io { .. } => 1,
+            Error::OutputClosed => 0,
         }
     }
 }

@@ -7,7 +7,7 @@ use pipeline::error::{Error, Result};
 use pipeline::params::{self, Params, BUILTIN_TEMPLATES};
 use pipeline::runner::{self, StageRun};
 use pipeline::stage;
-use pipeline::ui::Ui;
+use pipeline::ui::{self, Ui};
 use serde_json::json;
 use stages::samples::{self, SampleParams, Shape};
 use std::path::{Path, PathBuf};
@@ -294,13 +294,31 @@ struct SampleArgs {
     ascii: bool,
 }
 
+/// A line on standard output. A closed pipe (`| head`) ends the program
+/// quietly; any other write error (a full device) is a failure, exit 1.
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($arg)*).map_err(stdout_error)?
+    }};
+}
+
+fn stdout_error(e: std::io::Error) -> Error {
+    if e.kind() == std::io::ErrorKind::BrokenPipe {
+        Error::OutputClosed
+    } else {
+        Error::internal(format!("cannot write to standard output: {e}"))
+    }
+}
+
 fn main() {
     let cli = Cli::parse();
     let ui = Ui::new(cli.quiet);
     let code = match run(cli, ui) {
         Ok(()) => 0,
+        Err(Error::OutputClosed) => 0,
         Err(e) => {
-            eprintln!("error: {e}");
+            ui::say(&format!("error: {e}"));
             e.exit_code()
         }
     };
@@ -325,7 +343,7 @@ fn parse_sets(sets: &[String]) -> Result<Vec<(String, toml::Value)>> {
     sets.iter().map(|s| params::parse_set(s)).collect()
 }
 
-fn print_runs(dir: &Path, runs: &[StageRun]) {
+fn print_runs(dir: &Path, runs: &[StageRun]) -> Result<()> {
     let doc = json!({
         "case": dir.display().to_string(),
         "stages": runs.iter().map(|r| json!({
@@ -336,7 +354,8 @@ fn print_runs(dir: &Path, runs: &[StageRun]) {
             "dir": r.dir.display().to_string(),
         })).collect::<Vec<_>>(),
     });
-    println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+    out!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+    Ok(())
 }
 
 fn use_gmsh(p: &Option<PathBuf>) {
@@ -427,12 +446,35 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
     match result {
         Ok(runs) => {
             if a.common.json {
-                print_runs(&case.dir, &runs);
+                print_runs(&case.dir, &runs)?;
             }
             ui.note(&format!("case ready: {}", case.dir.display()));
             Ok(())
         }
         Err(e) => {
+            if a.common.json {
+                // one JSON document on stdout, failures too: which stage, what, exit class
+                let failed = runner::plan_for_status(&case, &params)
+                    .ok()
+                    .and_then(|plan| {
+                        runner::status(&case, &plan)
+                            .into_iter()
+                            .find(|s| s.state != "fresh")
+                            .map(|s| s.name)
+                    });
+                let doc = json!({
+                    "case": case.dir.display().to_string(),
+                    "error": {
+                        "stage": failed,
+                        "message": e.to_string(),
+                        "exit_status": e.exit_code(),
+                        "class": if e.exit_code() == 2 { "input" } else { "internal" },
+                    },
+                });
+                use std::io::Write as _;
+                let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
+                let _ = writeln!(std::io::stdout().lock(), "{text}");
+            }
             let committed = stage::names()
                 .iter()
                 .any(|n| !pipeline::cache::Store::new(&case.dir).records(n).is_empty());
@@ -465,7 +507,7 @@ fn rerun(a: RunArgs, ui: Ui) -> Result<()> {
     };
     let runs = runner::execute(&case, &params, &plan, &targets, &force, ui)?;
     if a.common.json {
-        print_runs(&case.dir, &runs);
+        print_runs(&case.dir, &runs)?;
     }
     Ok(())
 }
@@ -480,24 +522,24 @@ fn status(a: StatusArgs) -> Result<()> {
             "case": case.dir.display().to_string(),
             "stages": st,
         });
-        println!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
+        out!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
         return Ok(());
     }
-    println!("case {}", case.dir.display());
+    out!("case {}", case.dir.display());
     if let Some(i) = &case.config.input {
-        println!("input {}", i.display());
+        out!("input {}", i.display());
     }
     if let Some(t) = &case.config.template {
-        println!("template {t}");
+        out!("template {t}");
     }
     for s in &st {
         let secs = s
             .seconds
             .map(|x| format!("{x:.2} s"))
             .unwrap_or_else(|| "-".into());
-        println!("{:<10} {:<8} {}  {}", s.name, s.state, &s.key[..12], secs);
+        out!("{:<10} {:<8} {}  {}", s.name, s.state, &s.key[..12], secs);
         for r in &s.reasons {
-            println!("           because {r}");
+            out!("           because {r}");
         }
     }
     Ok(())
@@ -591,13 +633,13 @@ fn templates(what: Option<TemplatesCmd>) -> Result<()> {
         TemplatesCmd::List => {
             for (name, _) in BUILTIN_TEMPLATES {
                 let t = params::load_template(name)?;
-                println!("{:<20} {}", t.name, t.description);
+                out!("{:<20} {}", t.name, t.description);
             }
         }
         TemplatesCmd::Show { name } => {
             let t = params::load_template(&name)?;
             let p = Params::resolve(Some(&t), &[])?;
-            println!("# template {} ({})\n{}", t.name, t.origin, p.to_toml());
+            out!("# template {} ({})\n{}", t.name, t.origin, p.to_toml());
         }
     }
     Ok(())
@@ -606,26 +648,26 @@ fn templates(what: Option<TemplatesCmd>) -> Result<()> {
 fn check(a: CheckArgs) -> Result<()> {
     let r = pipeline::check::check(&a.dir);
     if a.json {
-        println!(
+        out!(
             "{}",
             serde_json::to_string_pretty(&r).map_err(|e| Error::internal(e.to_string()))?
         );
     } else {
-        println!("bundle {}", r.bundle.display());
+        out!("bundle {}", r.bundle.display());
         for (k, v) in &r.summary {
             match v {
-                serde_json::Value::Array(a) => println!(
+                serde_json::Value::Array(a) => out!(
                     "  {k}: {}",
                     a.iter()
                         .filter_map(|x| x.as_str())
                         .collect::<Vec<_>>()
                         .join(", ")
                 ),
-                v => println!("  {k}: {v}"),
+                v => out!("  {k}: {v}"),
             }
         }
         if r.valid {
-            println!("valid");
+            out!("valid");
         }
     }
     if r.valid {
@@ -688,7 +730,7 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
     let r = pipeline::solve::solve_ep(&a.dir, &o, ui)?;
     let s = &r.summary;
     if a.json {
-        println!(
+        out!(
             "{}",
             serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
         );

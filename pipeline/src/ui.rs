@@ -5,6 +5,14 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
 use std::time::Duration;
 
+/// One line on stderr. A closed or full stderr must not stop the work (a
+/// `make … 2>&1 | head -1` still finishes its case), so a failed write is
+/// ignored.
+pub fn say(msg: &str) {
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr().lock(), "{msg}");
+}
+
 #[derive(Clone, Copy)]
 pub struct Ui {
     pub quiet: bool,
@@ -22,7 +30,7 @@ impl Ui {
     /// A message for people (stderr), unless quiet.
     pub fn note(&self, msg: &str) {
         if !self.quiet {
-            eprintln!("{msg}");
+            say(msg);
         }
     }
 
