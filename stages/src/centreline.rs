@@ -40,8 +40,6 @@ pub enum CentrelineError {
     BadParameter { name: &'static str, why: String },
     #[error("probe {id} at s = {s:.2} cm is beyond the centreline's {length:.2} cm; use fewer probes, a smaller spacing or start")]
     ProbeBeyondEnd { id: usize, s: f64, length: f64 },
-    #[error("probe {id} at s = {s:.2} cm: no lumen wall in direction θ = {theta:.2} rad")]
-    ProbeMissesWall { id: usize, s: f64, theta: f64 },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -552,8 +550,42 @@ pub struct Probe {
     pub s: f64,
 }
 
+/// What became of a probe that could not stay where it was asked to be.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProbeMove {
+    /// Its index among the requested probes (s0 + index·ds).
+    pub requested: usize,
+    /// Where it was asked to be.
+    pub s: f64,
+    pub theta: f64,
+    /// Where it was placed, or `None` when it was dropped.
+    pub placed: Option<(f64, f64)>,
+}
+
+/// Probes placed on the lumen, and those that had to move or were dropped.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ProbePlacement {
+    pub probes: Vec<Probe>,
+    pub moved: Vec<ProbeMove>,
+}
+
+impl ProbePlacement {
+    pub fn dropped(&self) -> usize {
+        self.moved.iter().filter(|m| m.placed.is_none()).count()
+    }
+}
+
 /// Sensors at s0 + k·ds, k < n, on the lumen in direction θ.
-pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<Vec<Probe>, CentrelineError> {
+///
+/// A sensor sits where the ray from the centreline at s, normal to it in
+/// direction θ, meets the lumen, and only if that wall belongs to the tube
+/// at s: within ten radii, and nearest to a centreline point within
+/// max(3 r, ds) of s. At an opening or a fold the ray can leave the tube or
+/// land on another part of it; then the sensor turns in θ (steps of 15° either
+/// way), then shifts along s (by up to 0.4 ds either way, within the
+/// centreline), and is dropped if no direction finds the wall. Ids are
+/// consecutive over the placed sensors; `moved` says what moved.
+pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<ProbePlacement, CentrelineError> {
     if !(p.ds > 0.0 && p.ds.is_finite()) || !(p.s0 >= 0.0) || !p.theta.is_finite() {
         return Err(CentrelineError::BadParameter {
             name: "probes",
@@ -571,32 +603,77 @@ pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<Vec<Probe>, Cen
         }
     })?;
     let length = c.length();
-    (0..p.n)
-        .map(|id| {
-            let s = p.s0 + p.ds * id as f64;
-            if s > length + 1e-9 {
-                return Err(CentrelineError::ProbeBeyondEnd { id, s, length });
-            }
-            let (o, _, n, b) = c.frame_at(s);
-            let u = n * p.theta.cos() + b * p.theta.sin();
-            let ray = Ray::new(PPoint::new(o.x, o.y, o.z), PVector::new(u.x, u.y, u.z));
-            let hit = mesh
-                .cast_local_ray(&ray, 10.0 * c.radius_at(s).max(1.0), false)
-                .ok_or(CentrelineError::ProbeMissesWall {
-                    id,
-                    s,
-                    theta: p.theta,
-                })?;
-            let q = o + u * hit;
-            Ok(Probe {
-                id,
-                x: q.x,
-                y: q.y,
-                z: q.z,
-                s,
+    let nearest_s = |q: &Point3<f64>| {
+        c.points
+            .iter()
+            .zip(&c.s)
+            .min_by(|a, b| {
+                (a.0 - q)
+                    .norm_squared()
+                    .total_cmp(&(b.0 - q).norm_squared())
             })
-        })
-        .collect()
+            .map(|(_, &s)| s)
+            .unwrap_or(0.0)
+    };
+    let cast = |s: f64, theta: f64| -> Option<Point3<f64>> {
+        let (o, _, n, b) = c.frame_at(s);
+        let u = n * theta.cos() + b * theta.sin();
+        let r = c.radius_at(s).max(1e-3);
+        let ray = Ray::new(PPoint::new(o.x, o.y, o.z), PVector::new(u.x, u.y, u.z));
+        let hit = mesh.cast_local_ray(&ray, 10.0 * r.max(1.0), false)?;
+        let q = o + u * hit;
+        ((nearest_s(&q) - s).abs() <= (3.0 * r).max(p.ds)).then_some(q)
+    };
+    let mut turns = vec![0.0];
+    for k in 1..=12 {
+        let a = k as f64 * std::f64::consts::PI / 12.0;
+        turns.push(a);
+        if k < 12 {
+            turns.push(-a);
+        }
+    }
+    let shifts = [0.0, 0.1, -0.1, 0.2, -0.2, 0.3, -0.3, 0.4, -0.4];
+    let mut placement = ProbePlacement {
+        probes: Vec::new(),
+        moved: Vec::new(),
+    };
+    for k in 0..p.n {
+        let s = p.s0 + p.ds * k as f64;
+        if s > length + 1e-9 {
+            return Err(CentrelineError::ProbeBeyondEnd { id: k, s, length });
+        }
+        let found = shifts
+            .iter()
+            .map(|f| (s + f * p.ds).clamp(0.0, length))
+            .flat_map(|si| turns.iter().map(move |dt| (si, p.theta + dt)))
+            .find_map(|(si, th)| cast(si, th).map(|q| (si, th, q)));
+        match found {
+            Some((si, th, q)) => {
+                if si != s || th != p.theta {
+                    placement.moved.push(ProbeMove {
+                        requested: k,
+                        s,
+                        theta: p.theta,
+                        placed: Some((si, th)),
+                    });
+                }
+                placement.probes.push(Probe {
+                    id: placement.probes.len(),
+                    x: q.x,
+                    y: q.y,
+                    z: q.z,
+                    s: si,
+                });
+            }
+            None => placement.moved.push(ProbeMove {
+                requested: k,
+                s,
+                theta: p.theta,
+                placed: None,
+            }),
+        }
+    }
+    Ok(placement)
 }
 
 #[cfg(test)]
@@ -751,7 +828,9 @@ mod tests {
             s0: 1.0,
             theta: 0.7,
         };
-        let pr = probes(&m, &c, &p).unwrap();
+        let placed = probes(&m, &c, &p).unwrap();
+        assert!(placed.moved.is_empty(), "{:?}", placed.moved);
+        let pr = placed.probes;
         assert_eq!(pr.len(), 10);
         for q in &pr {
             let x = Point3::new(q.x, q.y, q.z);
@@ -770,5 +849,66 @@ mod tests {
             matches!(r, Err(CentrelineError::ProbeBeyondEnd { id: 12, .. })),
             "{r:?}"
         );
+    }
+
+    /// Where the ray finds no lumen (an opening, a window, a gap between
+    /// segments), the probe turns, then shifts along s, then is dropped; the
+    /// others stay where they were asked to be.
+    #[test]
+    fn probes_move_around_missing_wall_or_are_dropped() {
+        let a = Analytic::Straight { length: 14.0 };
+        let mut m = mesh_of(&a, 1.0);
+        let (c, _, _, _) = run(&m);
+        let lumen = m.surface_tag("lumen").unwrap();
+        let (_, _, n3, _) = c.frame_at(3.0);
+        let verts = m.vertices.clone();
+        for (f, tags) in m.faces.iter().zip(m.face_tags.iter_mut()) {
+            let g = (verts[f[0] as usize].coords
+                + verts[f[1] as usize].coords
+                + verts[f[2] as usize].coords)
+                / 3.0;
+            let radial = Vector3::new(0.0, g.y, g.z).normalize();
+            // a window 50° wide at s = 3 facing θ = 0, a ring gap around s = 7
+            // that a shift of 0.3 cm clears, one around s = 10 that nothing clears
+            let window = (g.x - 3.0).abs() < 0.3 && radial.dot(&n3) > 25f64.to_radians().cos();
+            let ring = (g.x - 7.0).abs() < 0.2 || (g.x - 10.0).abs() < 0.5;
+            if window || ring {
+                tags.retain(|&t| t != lumen);
+            }
+        }
+        let p = ProbeParams {
+            n: 12,
+            ds: 1.0,
+            s0: 1.0,
+            theta: 0.0,
+        };
+        let placed = probes(&m, &c, &p).unwrap();
+        assert_eq!(placed.probes.len(), 11, "{:?}", placed.moved);
+        assert_eq!(placed.dropped(), 1);
+        let by = |k: usize| placed.moved.iter().find(|mv| mv.requested == k);
+        // s = 3: turned, not shifted
+        let (s3, t3) = by(2)
+            .and_then(|mv| mv.placed)
+            .expect("probe at s = 3 moved");
+        assert_eq!(s3, 3.0);
+        assert!(
+            t3.abs() > 20f64.to_radians() && t3.abs() < 40f64.to_radians(),
+            "{t3}"
+        );
+        // s = 7: shifted along s, past the gap
+        let (s7, _) = by(6)
+            .and_then(|mv| mv.placed)
+            .expect("probe at s = 7 moved");
+        assert!((s7 - 7.0).abs() >= 0.2 && (s7 - 7.0).abs() <= 0.41, "{s7}");
+        // s = 10: dropped
+        assert_eq!(by(9).map(|mv| mv.placed), Some(None));
+        assert_eq!(placed.moved.len(), 3, "{:?}", placed.moved);
+        // ids are consecutive, every probe is on the lumen at its own s
+        for (i, q) in placed.probes.iter().enumerate() {
+            assert_eq!(q.id, i);
+            let x = Point3::new(q.x, q.y, q.z);
+            assert!((a.distance(&x) - 1.0).abs() < 0.01, "{q:?}");
+            assert!((q.x - q.s).abs() < 0.02, "{q:?}");
+        }
     }
 }

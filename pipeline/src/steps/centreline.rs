@@ -255,7 +255,7 @@ impl Stage for Probes {
         "probes"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "manometry sensor positions on the lumen, evenly spaced along s"
@@ -294,7 +294,7 @@ impl Stage for Probes {
                 p.ds
             ));
         }
-        let probes = cl::probes(
+        let placed = cl::probes(
             &m,
             &curve,
             &ProbeParams {
@@ -303,13 +303,26 @@ impl Stage for Probes {
             },
         )
         .map_err(|e| centreline_error(ctx, e))?;
+        if !placed.moved.is_empty() {
+            notes.push(probe_moves_warning(&placed, fit));
+        }
+        let probes = &placed.probes;
         let path = ctx.out.join("probes.csv");
         let mut text = String::from("id,x,y,z,s\n");
-        for q in &probes {
+        for q in probes {
             text.push_str(&format!("{},{},{},{},{}\n", q.id, q.x, q.y, q.z, q.s));
         }
         std::fs::write(&path, text).map_err(|e| Error::io("cannot write", &path, e))?;
-        let report = json!({"requested": want, "placed": probes.len(), "ds_cm": p.ds, "s0_cm": p.s0, "theta_rad": p.theta});
+        let moves: Vec<_> = placed
+            .moved
+            .iter()
+            .map(|mv| {
+                json!({"requested": mv.requested, "s_cm": mv.s, "theta_rad": mv.theta,
+                       "placed": mv.placed.map(|(s, t)| json!({"s_cm": s, "theta_rad": t}))})
+            })
+            .collect();
+        let report = json!({"requested": want, "placed": probes.len(), "ds_cm": p.ds, "s0_cm": p.s0,
+                            "theta_rad": p.theta, "dropped": placed.dropped(), "moved": moves});
         write_json(ctx.out, "probes_report.json", &report)?;
         notes.push(format!(
             "{} probes from s = {} cm, {} cm apart, at θ = {} rad",
@@ -320,6 +333,28 @@ impl Stage for Probes {
         ));
         Ok(StageOutput { report, notes })
     }
+}
+
+/// One line that lists every probe that moved or was dropped.
+fn probe_moves_warning(placed: &cl::ProbePlacement, asked: usize) -> String {
+    let dropped = placed.dropped();
+    let moved = placed.moved.len() - dropped;
+    let list: Vec<String> = placed
+        .moved
+        .iter()
+        .map(|mv| match mv.placed {
+            Some((s, t)) => format!(
+                "#{} s {:.2}→{:.2} cm θ {:.2}→{:.2} rad",
+                mv.requested, mv.s, s, mv.theta, t
+            ),
+            None => format!("#{} at s {:.2} cm dropped", mv.requested, mv.s),
+        })
+        .collect();
+    format!(
+        "warning: {moved} of {asked} probes moved and {dropped} dropped where no lumen wall lies in their direction (an opening or a fold): {}; placed {} (see probes_report.json)",
+        list.join(", "),
+        placed.probes.len()
+    )
 }
 
 pub struct Fibres;
