@@ -1,9 +1,16 @@
 //! ingest: read the user's surface, whatever its format, and bring it to
 //! centimetres.
 //!
-//! Units are either given or inferred from the tube's radius: gut radii are
-//! 0.5–3.5 cm, so a radius of 5–35 means millimetres and 0.005–0.035 means
-//! metres. The three ranges are a decade apart, so the choice is clear-cut.
+//! Units are either given or inferred from three cues measured in the file's
+//! own units: the tube radius, the bounding box's diagonal and the tube's
+//! length (area / 2πr). A unit is plausible when, converted with it, each cue
+//! lies in the range of human gut segments (radius 0.15–4 cm: appendix to
+//! caecum; extent 0.5–60 cm: a sphincter to a whole colon in the abdomen;
+//! length 0.5–1000 cm). The units are a decade apart, so usually one unit is
+//! plausible. When several are, the one whose radius is most typical
+//! (0.5–3.5 cm) wins, and the others are reported unless its radius is
+//! typical; when none is, the cues
+//! disagree and the user must say (`--units`).
 
 use crate::io::{self, Format, ReadError};
 use crate::measure::estimate_tube_radius;
@@ -45,6 +52,52 @@ impl Units {
 
 /// Typical gut radius range, cm.
 pub const GUT_RADIUS_CM: (f64, f64) = (0.5, 3.5);
+/// Plausible ranges of the three cues in cm: tube radius, bounding-box
+/// diagonal, tube length.
+pub const PLAUSIBLE_RADIUS_CM: (f64, f64) = (0.15, 4.0);
+pub const PLAUSIBLE_EXTENT_CM: (f64, f64) = (0.5, 60.0);
+pub const PLAUSIBLE_LENGTH_CM: (f64, f64) = (0.5, 1000.0);
+/// Coordinates beyond this magnitude (in any unit) are not a gut segment;
+/// they are refused before any geometry is built on them.
+pub const MAX_COORDINATE: f64 = 1e7;
+
+/// What a file's size says about its units, in the file's own units.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct UnitCues {
+    pub radius: f64,
+    pub extent: f64,
+    pub length: f64,
+}
+
+impl UnitCues {
+    /// Which of the cues are out of their plausible range in units `u`.
+    pub fn misfits(&self, u: Units) -> Vec<String> {
+        let k = u.to_cm();
+        let mut out = Vec::new();
+        for (name, v, (lo, hi)) in [
+            ("radius", self.radius, PLAUSIBLE_RADIUS_CM),
+            ("extent", self.extent, PLAUSIBLE_EXTENT_CM),
+            ("length", self.length, PLAUSIBLE_LENGTH_CM),
+        ] {
+            let c = v * k;
+            if !(c >= lo && c <= hi) {
+                out.push(format!("{name} {c:.3} cm outside {lo}–{hi}"));
+            }
+        }
+        out
+    }
+
+    fn describe(&self, u: Units) -> String {
+        let k = u.to_cm();
+        format!(
+            "as {}: radius {:.3} cm, extent {:.3} cm, length {:.3} cm",
+            u.name(),
+            self.radius * k,
+            self.extent * k,
+            self.length * k
+        )
+    }
+}
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct IngestReport {
@@ -52,6 +105,10 @@ pub struct IngestReport {
     pub units: Units,
     /// True when the units were inferred rather than given.
     pub units_inferred: bool,
+    /// Other units that would also make the surface a plausible gut segment.
+    pub alternatives: Vec<Units>,
+    /// What the units were inferred from (file units).
+    pub cues: Option<UnitCues>,
     /// Estimated tube radius in cm (after conversion), if measurable.
     pub radius_cm: Option<f64>,
     pub vertices: usize,
@@ -69,27 +126,59 @@ pub enum IngestError {
          give them with `--units mm|cm|m`"
     )]
     UnitsUndecidable,
+    #[error("cannot infer the units: no unit makes this a gut segment ({why}); give them with `--units mm|cm|m`")]
+    UnitsDisagree { why: String },
+    #[error("vertex {vertex} has a coordinate of {value:e}, beyond ±{MAX_COORDINATE:e} in any unit: not a gut surface (a corrupt or mis-scaled file?)")]
+    HugeCoordinate { vertex: usize, value: f64 },
 }
 
-/// Pick the units that put `radius` (in file units) into the gut range.
-/// Returns the units and whether the radius actually falls in the range.
-pub fn infer_units(radius: f64) -> (Units, bool) {
-    let mut best = (Units::Cm, f64::INFINITY);
-    for u in [Units::Mm, Units::Cm, Units::M] {
-        let r = radius * u.to_cm();
-        let (lo, hi) = GUT_RADIUS_CM;
-        let miss = if r < lo {
-            (lo / r).ln()
-        } else if r > hi {
-            (r / hi).ln()
-        } else {
-            0.0
-        };
-        if miss < best.1 {
-            best = (u, miss);
-        }
+/// The plausible units for these cues, best first: the first has the most
+/// typical radius. Only the first when its radius is typical (0.5–3.5 cm).
+/// An error when none is plausible.
+pub fn infer_units(cues: &UnitCues) -> Result<Vec<Units>, IngestError> {
+    let mut ok: Vec<(Units, f64)> = [Units::Mm, Units::Cm, Units::M]
+        .into_iter()
+        .filter(|&u| cues.misfits(u).is_empty())
+        .map(|u| {
+            let r = cues.radius * u.to_cm();
+            let (lo, hi) = GUT_RADIUS_CM;
+            let miss = if r < lo {
+                (lo / r).ln()
+            } else if r > hi {
+                (r / hi).ln()
+            } else {
+                0.0
+            };
+            (u, miss)
+        })
+        .collect();
+    if ok.is_empty() {
+        let why = [Units::Mm, Units::Cm, Units::M]
+            .into_iter()
+            .map(|u| format!("{} ({})", cues.describe(u), cues.misfits(u).join(", ")))
+            .collect::<Vec<_>>()
+            .join("; ");
+        return Err(IngestError::UnitsDisagree { why });
     }
-    (best.0, best.1 == 0.0)
+    ok.sort_by(|a, b| a.1.total_cmp(&b.1));
+    // a typical radius settles it (the typical range spans less than a decade,
+    // so no other unit can have one too)
+    if ok[0].1 == 0.0 {
+        ok.truncate(1);
+    }
+    Ok(ok.into_iter().map(|(u, _)| u).collect())
+}
+
+/// Radius, extent and length of a surface in its own units; `None` when no
+/// tube radius can be measured.
+pub fn unit_cues(s: &Surface) -> Option<UnitCues> {
+    let radius = estimate_tube_radius(s, 2000)?;
+    let extent = s.bounding_box().map(|b| b.diagonal()).unwrap_or(0.0);
+    Some(UnitCues {
+        radius,
+        extent,
+        length: s.area() / (2.0 * std::f64::consts::PI * radius),
+    })
 }
 
 /// Read a surface from bytes and convert it to cm.
@@ -99,12 +188,24 @@ pub fn ingest(
     units: Option<Units>,
 ) -> Result<(Surface, IngestReport), IngestError> {
     let (mut surface, format) = io::read_surface(bytes, extension)?;
-    let raw_radius = estimate_tube_radius(&surface, 2000);
-    let (units, inferred) = match units {
-        Some(u) => (u, false),
+    if let Some((vertex, value)) = surface
+        .vertices
+        .iter()
+        .enumerate()
+        .flat_map(|(i, p)| p.iter().map(move |&c| (i, c)))
+        .find(|(_, c)| c.abs() > MAX_COORDINATE)
+    {
+        return Err(IngestError::HugeCoordinate { vertex, value });
+    }
+    let cues = unit_cues(&surface);
+    let raw_radius = cues.map(|c| c.radius);
+    let (units, inferred, alternatives) = match units {
+        Some(u) => (u, false, Vec::new()),
         None => {
-            let r = raw_radius.ok_or(IngestError::UnitsUndecidable)?;
-            (infer_units(r).0, true)
+            let c = cues.ok_or(IngestError::UnitsUndecidable)?;
+            let mut ranked = infer_units(&c)?;
+            let best = ranked.remove(0);
+            (best, true, ranked)
         }
     };
     surface.scale(units.to_cm());
@@ -118,6 +219,8 @@ pub fn ingest(
         format,
         units,
         units_inferred: inferred,
+        alternatives,
+        cues,
         radius_cm: raw_radius.map(|r| r * units.to_cm()),
         vertices: surface.vertices.len(),
         triangles: surface.triangles.len(),
@@ -132,15 +235,51 @@ mod tests {
     use crate::io::stl;
     use crate::samples::{generate, Shape};
 
+    fn cues(radius: f64, extent: f64, length: f64) -> UnitCues {
+        UnitCues {
+            radius,
+            extent,
+            length,
+        }
+    }
+
     #[test]
-    fn units_are_inferred_from_the_radius() {
-        assert_eq!(infer_units(25.0), (Units::Mm, true));
-        assert_eq!(infer_units(2.5), (Units::Cm, true));
-        assert_eq!(infer_units(0.025), (Units::M, true));
-        // outside every range: the nearest one (in log scale) wins, flagged
-        assert_eq!(infer_units(3.9), (Units::Cm, false));
-        assert_eq!(infer_units(4.5), (Units::Mm, false));
-        assert_eq!(infer_units(200.0), (Units::Mm, false));
+    fn units_are_inferred_from_radius_extent_and_length() {
+        // a 50 cm colon of radius 2.5 cm, in each unit
+        assert_eq!(infer_units(&cues(25.0, 500.0, 500.0)), Ok(vec![Units::Mm]));
+        assert_eq!(infer_units(&cues(2.5, 50.0, 50.0)), Ok(vec![Units::Cm]));
+        assert_eq!(infer_units(&cues(0.025, 0.5, 0.5)), Ok(vec![Units::M]));
+        // a thin ileum in mm (radius 2.9 mm, 10 cm across): the radius alone
+        // would say cm, but a 1 m extent is not a segment in the abdomen
+        assert_eq!(infer_units(&cues(2.94, 99.9, 349.0)), Ok(vec![Units::Mm]));
+        // an appendix in mm (3.7 mm, 5 cm across) is a plausible caecum in
+        // cm as well: the more typical radius first, the other reported
+        assert_eq!(
+            infer_units(&cues(3.67, 51.9, 70.7)),
+            Ok(vec![Units::Cm, Units::Mm])
+        );
+        // cues that no unit reconciles: the user must say
+        let e = infer_units(&cues(0.11, 28.8, 302.0)).unwrap_err();
+        assert!(matches!(e, IngestError::UnitsDisagree { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("--units") && msg.contains("as mm: radius"),
+            "{msg}"
+        );
+    }
+
+    #[test]
+    fn huge_coordinates_are_refused_before_any_geometry() {
+        let p = Shape::Colon.defaults();
+        let mut s = generate(&p).unwrap().surface;
+        s.vertices[7].y = 1e86;
+        let mut bytes = Vec::new();
+        stl::write_ascii(&s, &mut bytes).unwrap();
+        let e = ingest(&bytes, Some("stl"), None).unwrap_err();
+        assert!(
+            matches!(e, IngestError::HugeCoordinate { value, .. } if value > 1e85),
+            "{e}"
+        );
     }
 
     #[test]

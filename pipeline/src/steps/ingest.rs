@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
 use serde_json::json;
-use stages::ingest::{self, Units, GUT_RADIUS_CM};
+use stages::ingest::{self, Units};
 use stages::samples::{self, SampleParams, Shape};
 use std::collections::BTreeMap;
 
@@ -54,7 +54,7 @@ impl Stage for Ingest {
         "ingest"
     }
     fn version(&self) -> u32 {
-        1
+        2
     }
     fn describe(&self) -> &'static str {
         "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"
@@ -100,20 +100,30 @@ impl Stage for Ingest {
         let (surface, rep) = ingest::ingest(&bytes, ext, units)
             .map_err(|e| Error::input(format!("`{}`: {e}", path.display())))?;
         if rep.units_inferred {
-            let r = rep.radius_cm.unwrap_or(f64::NAN);
-            let (lo, hi) = GUT_RADIUS_CM;
-            let raw = r / rep.units.to_cm();
-            if (lo..=hi).contains(&r) {
+            let u = rep.units.name();
+            let cues = rep
+                .cues
+                .map(|c| {
+                    let k = rep.units.to_cm();
+                    format!(
+                        "tube radius {:.3} {u} = {:.2} cm, {:.1} cm across, {:.1} cm long",
+                        c.radius,
+                        c.radius * k,
+                        c.extent * k,
+                        c.length * k
+                    )
+                })
+                .unwrap_or_default();
+            if rep.alternatives.is_empty() {
                 notes.push(format!(
-                    "units inferred as {u}: the tube radius measures {raw:.3} {u} = {r:.2} cm \
-                     (pass --units to override)",
-                    u = rep.units.name()
+                    "units inferred as {u}: {cues} (pass --units to override)"
                 ));
             } else {
+                let alt: Vec<&str> = rep.alternatives.iter().map(|a| a.name()).collect();
                 notes.push(format!(
-                    "warning: units guessed as {u}, but the tube radius ({raw:.3} {u} = {r:.2} cm) \
-                     is outside the gut range {lo}-{hi} cm; pass --units mm|cm|m if this is wrong",
-                    u = rep.units.name()
+                    "warning: units inferred as {u} ({cues}), but {} would also fit a gut segment; pass --units {} if that is right",
+                    alt.join(" or "),
+                    alt[0]
                 ));
             }
         }
@@ -123,6 +133,8 @@ impl Stage for Ingest {
             "format": rep.format.name(),
             "units": rep.units.name(),
             "units_inferred": rep.units_inferred,
+            "units_alternatives": rep.alternatives.iter().map(|a| a.name()).collect::<Vec<_>>(),
+            "unit_cues": rep.cues,
             "radius_cm": rep.radius_cm,
             "vertices": rep.vertices,
             "triangles": rep.triangles,
