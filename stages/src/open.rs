@@ -3,6 +3,9 @@
 //! - Boundary loops comparable to the tube's circumference are tube
 //!   openings; smaller ones were holes (repair fills them).
 //! - Two openings: the tube is already open; each end is that loop.
+//! - More than two: the tube's ends are the two farthest apart along the
+//!   surface (geodesically); the others (side branches, stubs of another
+//!   loop) are capped with a membrane and reported.
 //! - A capped end is found as a geodesic extreme of the surface (farthest
 //!   vertex, by Dijkstra over the edges, from the other end). Far enough
 //!   from the tip the geodesic level sets are cross-section rings; a plane
@@ -155,6 +158,9 @@ pub struct OpenReport {
     /// Set when the input was double-walled and one wall was dropped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub double_wall: Option<DoubleWall>,
+    /// Openings off the main tube (beyond the two ends), capped here.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub capped: Vec<TubeEnd>,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -163,11 +169,6 @@ pub enum OpenError {
         "the surface has no tube-like ends: {why}; a tube segment (open, or capped at both ends) is needed"
     )]
     NoTubeEnds { why: String },
-    #[error(
-        "the surface has {n} tube-sized openings (perimeters {perimeters}); expected at most 2 — \
-         cut the segment to one tube, or give explicit cut planes"
-    )]
-    TooManyOpenings { n: usize, perimeters: String },
     #[error(
         "the two openings (at {a:?} and {b:?} cm, {gap:.2} cm apart) are the inner and outer rims of \
          one end: the surface is double-walled (it already has a wall thickness), which is not \
@@ -262,6 +263,8 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             })?;
         }
     }
+    let n_before = faces_at_start;
+    let mut added = cut_faces_added;
     let circumference = 2.0 * PI * radius;
     let loops = boundary_loops(&s.triangles);
     let mut openings: Vec<Vec<u32>> = Vec::new();
@@ -274,24 +277,29 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             small += 1;
         }
     }
+    // More than two openings (side branches, a second loop's stub): the main
+    // tube runs between the two farthest apart along the surface; every other
+    // opening is capped with a membrane, and reported.
+    let mut capped = Vec::new();
     if openings.len() > 2 {
-        let perimeters = openings
-            .iter()
-            .map(|l| format!("{:.2} cm", crate::repair::loop_perimeter(s, l)))
-            .collect::<Vec<_>>()
-            .join(", ");
-        return Err(OpenError::TooManyOpenings {
-            n: openings.len(),
-            perimeters,
-        });
+        let (a, b) = farthest_pair(s, &openings);
+        let mut keep = Vec::new();
+        for (i, lp) in openings.into_iter().enumerate() {
+            if i == a || i == b {
+                keep.push(lp);
+            } else {
+                capped.push(ring_end(s, &lp, "capped"));
+                let group = s.face_group[face_on_edge(s, lp[0], lp[1]).unwrap_or(0)];
+                added += crate::repair::holes::fill_membrane(s, &lp, group, false);
+            }
+        }
+        openings = keep;
     }
     if small > 0 && openings.is_empty() {
         return Err(OpenError::NoTubeEnds {
             why: format!("{small} boundary loops, none as large as the tube's circumference"),
         });
     }
-    let n_before = faces_at_start;
-    let mut added = cut_faces_added;
 
     let mut ends: Vec<TubeEnd> = openings
         .iter()
@@ -420,6 +428,27 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 size[c as usize] += 1;
             }
             let big = (0..nc).max_by_key(|&c| size[c]).unwrap_or(0) as u32;
+            // every end ring must lie on the piece that is kept
+            let mut on = vec![false; s.vertices.len()];
+            for (f, t) in s.triangles.iter().enumerate() {
+                if comp[f] == big {
+                    for &v in t {
+                        on[v as usize] = true;
+                    }
+                }
+            }
+            if let Some(e) = ends
+                .iter()
+                .find(|e| e.ring.iter().any(|&v| !on[v as usize]))
+            {
+                return Err(OpenError::CutFailed {
+                    end: if std::ptr::eq(e, &ends[0]) { "first" } else { "second" },
+                    why: format!(
+                        "the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) is not on the main piece of the tube after the cuts",
+                        e.centre[0], e.centre[1], e.centre[2], e.radius
+                    ),
+                });
+            }
             let keep: Vec<bool> = comp.iter().map(|&c| c == big).collect();
             s.retain_faces(&keep);
         }
@@ -451,7 +480,35 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         faces_removed: n_before + added - s.triangles.len(),
         faces_added: added,
         double_wall,
+        capped,
     })
+}
+
+/// The two loops farthest apart along the surface (by the geodesic
+/// distance between their nearest vertices).
+fn farthest_pair(s: &Surface, loops: &[Vec<u32>]) -> (usize, usize) {
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let mut best = (0, 1, -1.0);
+    for i in 0..loops.len() {
+        let d = dijkstra(s, &nb, &loops[i]);
+        for (j, lp) in loops.iter().enumerate().skip(i + 1) {
+            let dij = lp
+                .iter()
+                .map(|&v| d[v as usize])
+                .fold(f64::INFINITY, f64::min);
+            if dij.is_finite() && dij > best.2 {
+                best = (i, j, dij);
+            }
+        }
+    }
+    (best.0, best.1)
+}
+
+/// A face that has the edge (a, b).
+fn face_on_edge(s: &Surface, a: u32, b: u32) -> Option<usize> {
+    s.triangles
+        .iter()
+        .position(|t| t.contains(&a) && t.contains(&b))
 }
 
 /// Boundary loops large enough to be tube ends.
@@ -1496,6 +1553,43 @@ mod tests {
         assert_eq!(s.triangles.len(), n);
         assert_eq!(r.inlet.kind, "opening");
         check_open(&s, &r);
+    }
+
+    /// A side opening (a branch's stump) on an open tube: the ends are the
+    /// two openings farthest apart; the side one is capped and reported.
+    #[test]
+    fn a_third_opening_off_the_main_tube_is_capped() {
+        let p = SampleParams {
+            capped: false,
+            ..Shape::Colon.defaults()
+        };
+        let sample = generate(&p).unwrap();
+        let mut s = sample.surface.clone();
+        let len = sample.centreline.length();
+        let (c, t) = sample.centreline.eval(0.4 * len);
+        let side = c + crate::curve::any_normal(&t) * p.radius;
+        let keep: Vec<bool> = (0..s.triangles.len())
+            .map(|f| {
+                let [a, b, d] = s.triangle_points(f);
+                let g = Point3::from((a.coords + b.coords + d.coords) / 3.0);
+                (g - side).norm() > 0.8 * p.radius
+            })
+            .collect();
+        s.retain_faces(&keep);
+        assert_eq!(boundary_loops(&s.triangles).len(), 3);
+        let r = open(&mut s, &OpenParams::default()).unwrap();
+        check_open(&s, &r);
+        assert_eq!(r.capped.len(), 1, "{:?}", r.capped);
+        assert!((Point3::from(r.capped[0].centre) - side).norm() < 0.3 * p.radius);
+        for (e, at) in [(&r.inlet, 0.0), (&r.outlet, len)] {
+            let (c, _) = sample.centreline.eval(at);
+            assert!((Point3::from(e.centre) - c).norm() < 1e-6, "{e:?}");
+        }
+        // the membrane spans the hole: the surface stays consistently oriented and closed
+        // there (check_open), and no vertex leaves the tube's neighbourhood
+        for v in &s.vertices {
+            assert!(sample.centreline.distance(v) < 1.01 * p.radius);
+        }
     }
 
     /// Unit sphere: an octahedron subdivided `levels` times, projected.

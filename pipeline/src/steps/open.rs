@@ -74,7 +74,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        7
+        8
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -91,9 +91,9 @@ impl Stage for Open {
         let mut s = read_surface(&ctx.input("repair", SURFACE_FILE)?)?;
         let source = ctx.source();
         let rep = open::open(&mut s, &params).map_err(|e| match e {
-            OpenError::NoTubeEnds { .. }
-            | OpenError::TooManyOpenings { .. }
-            | OpenError::DoubleWalled { .. } => Error::input(format!("{source}: {e}")),
+            OpenError::NoTubeEnds { .. } | OpenError::DoubleWalled { .. } => {
+                Error::input(format!("{source}: {e}"))
+            }
             OpenError::CutFailed { .. } => Error::input(format!(
                 "{source}: {e}; for a capped end, try `--set open.cut_depth=` with a larger value; \
                  otherwise give that end's cut plane in `open.cut_planes` ([x, y, z, nx, ny, nz], \
@@ -121,6 +121,23 @@ impl Stage for Open {
             notes.push(format!(
                 "warning: the surface is double-walled (two rims {:.2} cm apart, walls {:.2} cm apart, joined at the far end); kept the {} wall and dropped {} faces of the other (`open.double_wall`); thicken rebuilds the wall from it",
                 dw.rim_gap_cm, dw.wall_gap_cm, dw.kept, dw.faces_dropped
+            ));
+        }
+        if !rep.capped.is_empty() {
+            let list: Vec<String> = rep
+                .capped
+                .iter()
+                .map(|e| {
+                    format!(
+                        "({:.2}, {:.2}, {:.2}) cm radius {:.2} cm",
+                        e.centre[0], e.centre[1], e.centre[2], e.radius
+                    )
+                })
+                .collect();
+            notes.push(format!(
+                "warning: {} openings besides the tube's two ends (the pair farthest apart along the surface) were capped: {}; to keep another pair, cut the surface with `open.cut_planes`",
+                rep.capped.len(),
+                list.join(", ")
             ));
         }
         notes.push(describe("inlet", &rep.inlet));
