@@ -2414,3 +2414,122 @@ fn make_json_reports_a_failure_as_json() {
         "{doc}"
     );
 }
+
+/// Two `make` on one new case at once: the second waits for the first's
+/// lock and then reuses its work, instead of calling the folder "not a case".
+/// A folder left holding only a lock (a run killed before writing its
+/// configuration) is still a new case.
+#[test]
+fn concurrent_makes_on_a_new_case_both_succeed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let stl = copy_sample(tmp.path(), "colon_short.stl");
+    for trial in 0..3 {
+        let out = format!("c{trial}.case");
+        let args = [
+            "make",
+            stl.to_str().unwrap(),
+            "--out",
+            &out,
+            "--until",
+            "open",
+            "-q",
+        ];
+        let spawn = || {
+            Command::new(env!("CARGO_BIN_EXE_pipeline"))
+                .current_dir(tmp.path())
+                .args(args)
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .unwrap()
+        };
+        let (a, b) = (spawn(), spawn());
+        for c in [a, b] {
+            let o = c.wait_with_output().unwrap();
+            assert_eq!(
+                o.status.code(),
+                Some(0),
+                "{}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+    }
+    let left = tmp.path().join("left.case");
+    std::fs::create_dir(&left).unwrap();
+    std::fs::write(left.join(".lock"), "pid 1").unwrap();
+    run(
+        tmp.path(),
+        &[
+            "make",
+            stl.to_str().unwrap(),
+            "--out",
+            "left.case",
+            "--until",
+            "ingest",
+        ],
+    )
+    .ok();
+    // a folder with anything else in it is still refused
+    let other = tmp.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::write(other.join("notes.txt"), "mine").unwrap();
+    let r = run(
+        tmp.path(),
+        &[
+            "make",
+            stl.to_str().unwrap(),
+            "--out",
+            "other",
+            "--until",
+            "ingest",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("not a case"), "{}", r.stderr);
+    assert!(other.join("notes.txt").exists());
+}
+
+/// Every error is one line, a reader's multi-line message too; negative
+/// numbers reach the option checks (and are refused there by name).
+#[test]
+fn errors_are_one_line_and_negative_options_are_checked() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plys: [&[u8]; 3] = [
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0\n",
+        b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\nzero one two\n",
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 1000\nproperty float x\nproperty float y\nproperty float z\nend_header\n\x01\x02",
+    ];
+    for (i, bytes) in plys.iter().enumerate() {
+        let f = tmp.path().join(format!("bad{i}.ply"));
+        std::fs::write(&f, bytes).unwrap();
+        let r = run(
+            tmp.path(),
+            &["make", f.to_str().unwrap(), "--out", "x.case"],
+        );
+        assert_eq!(r.code, 2, "{i}: {}", r.stderr);
+        assert_eq!(r.stderr.trim().lines().count(), 1, "{i}: {}", r.stderr);
+        assert!(
+            r.stderr.contains(&format!("bad{i}.ply")),
+            "{i}: {}",
+            r.stderr
+        );
+    }
+    for (opt, val) in [
+        ("--dt", "-0.1"),
+        ("--t-end", "-5"),
+        ("--output-every", "-1"),
+    ] {
+        let r = run(tmp.path(), &["solve", "nowhere", opt, val]);
+        assert_eq!(r.code, 2, "{}", r.stderr);
+        assert!(
+            r.stderr
+                .contains(&format!("{opt} {}", val.trim_start_matches('+'))),
+            "{}",
+            r.stderr
+        );
+        assert!(
+            r.stderr.contains("must be a positive number"),
+            "{}",
+            r.stderr
+        );
+    }
+}

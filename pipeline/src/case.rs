@@ -56,30 +56,46 @@ impl Case {
     }
 
     /// Create the directory if needed and write the configuration.
-    pub fn create(dir: &Path, config: CaseConfig) -> Result<Case> {
+    /// Create (or reopen) the case directory `dir` and take its lock. The
+    /// lock comes first and the directory is inspected under it, so two runs
+    /// that create the same case at once do not refuse each other. A folder
+    /// that holds only a lock (a run killed before it wrote its config) is
+    /// still a new case.
+    pub fn create(
+        dir: &Path,
+        config: CaseConfig,
+        wait: bool,
+        on_wait: impl FnOnce(&str),
+    ) -> Result<(Case, CaseLock)> {
         if dir.exists() && !dir.is_dir() {
             return Err(Error::input(format!(
                 "`{}` exists and is not a directory; choose another --out",
                 dir.display()
             )));
         }
-        if dir.is_dir() && !dir.join(CONFIG_FILE).exists() {
-            let nonempty = std::fs::read_dir(dir)
-                .map(|mut d| d.next().is_some())
-                .unwrap_or(false);
-            if nonempty {
-                return Err(Error::input(format!(
-                    "`{}` is a non-empty directory that is not a case; choose another --out",
-                    dir.display()
-                )));
-            }
+        if dir.is_dir() && !dir.join(CONFIG_FILE).exists() && !only_case_leftovers(dir) {
+            return Err(not_a_case(dir));
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+        let mut held = lock(dir, wait, on_wait)?;
+        // a run that held the lock may have removed the case (`clean --all`,
+        // or a failed first run) while this one waited: start it again
+        for _ in 0..5 {
+            if held.is_at(&dir.join(LOCK_FILE)) {
+                break;
+            }
+            drop(held);
+            std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+            held = lock(dir, wait, |_| {})?;
+        }
+        if !dir.join(CONFIG_FILE).exists() && !only_case_leftovers(dir) {
+            return Err(not_a_case(dir));
+        }
         let case = Case {
             dir: dir.to_path_buf(),
             config,
         };
-        Ok(case)
+        Ok((case, held))
     }
 
     pub fn save_config(&self) -> Result<()> {
@@ -185,10 +201,39 @@ struct InputFingerprint {
     sha256: String,
 }
 
+/// Whether `dir` holds nothing but what a case run leaves before it writes
+/// its config: the lock file and the config's temporary file.
+fn only_case_leftovers(dir: &Path) -> bool {
+    let leftover =
+        |n: &std::ffi::OsStr| n == LOCK_FILE || n == format!(".{CONFIG_FILE}.tmp").as_str();
+    std::fs::read_dir(dir)
+        .map(|d| d.flatten().all(|e| leftover(&e.file_name())))
+        .unwrap_or(true)
+}
+
+fn not_a_case(dir: &Path) -> Error {
+    Error::input(format!(
+        "`{}` is a non-empty directory that is not a case; choose another --out",
+        dir.display()
+    ))
+}
+
 /// An exclusive lock on a case directory, released on drop (and by the
 /// operating system if the process dies).
 pub struct CaseLock {
     _file: File,
+}
+
+impl CaseLock {
+    /// Whether the locked file is still the one at `path` (not removed or
+    /// replaced since it was opened).
+    pub fn is_at(&self, path: &Path) -> bool {
+        use std::os::unix::fs::MetadataExt;
+        match (self._file.metadata(), std::fs::metadata(path)) {
+            (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+            _ => false,
+        }
+    }
 }
 
 /// Take the case lock. If another run holds it, either wait (calling

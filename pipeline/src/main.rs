@@ -174,13 +174,13 @@ struct SolveArgs {
     #[arg(long, default_value = "ep", value_parser = ["ep"])]
     physics: String,
     /// Simulated time, s.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1000.0)]
     t_end: f64,
     /// Time step, s.
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     dt: f64,
     /// Interval of the probe samples and frames, s.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0)]
     output_every: f64,
     /// Mass matrix of the time derivative. Consistent by default: on the
     /// colon its conduction velocity moves 2 % from a 0.8 cm to a 0.3 cm
@@ -189,7 +189,12 @@ struct SolveArgs {
     mass: String,
     /// Interval of the VTU frames, s (each frame of colon-healthy's default
     /// mesh is about 8 MB).
-    #[arg(long, default_value_t = 10.0, value_name = "SECONDS")]
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 10.0,
+        value_name = "SECONDS"
+    )]
     frames_every: f64,
     /// Do not write VTU frames.
     #[arg(long)]
@@ -318,7 +323,14 @@ fn main() {
         Ok(()) => 0,
         Err(Error::OutputClosed) => 0,
         Err(e) => {
-            ui::say(&format!("error: {e}"));
+            // every error is one line, whatever a reader's message held
+            let msg = e.to_string();
+            let one: Vec<&str> = msg
+                .lines()
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            ui::say(&format!("error: {}", one.join("; ")));
             e.exit_code()
         }
     };
@@ -432,9 +444,8 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
         (None, None, None) => PathBuf::from("case"),
     };
     let created_now = !out.exists();
-    let case = Case::create(&out, config)?;
+    let (case, _lock) = Case::create(&out, config, !a.common.no_wait, |m| ui.note(m))?;
     let result = (|| {
-        let _lock = case::lock(&case.dir, !a.common.no_wait, |m| ui.note(m))?;
         case.save_config()?;
         let plan = runner::plan(&case, &params)?;
         let targets = match &a.until {
@@ -556,11 +567,14 @@ fn clean(a: CleanArgs, ui: Ui) -> Result<()> {
             std::fs::remove_dir_all(&p).map_err(|e| Error::io("cannot remove", &p, e))?;
         }
     }
-    drop(lock);
     if a.all {
+        // still under the lock: a run waiting for it finds the case gone and
+        // starts a new one
         std::fs::remove_dir_all(&case.dir).map_err(|e| Error::io("cannot remove", &case.dir, e))?;
+        drop(lock);
         ui.note(&format!("removed {}", case.dir.display()));
     } else {
+        drop(lock);
         ui.note(&format!(
             "cleaned {} (configuration and solver results/ kept; `pipeline run ingest {}` rebuilds)",
             case.dir.display(),

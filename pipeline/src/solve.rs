@@ -173,14 +173,7 @@ pub struct Outcome {
 }
 
 pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
-    let bundle = crate::check::locate(dir);
-    let manifest = bundle.join(crate::steps::bundle::MANIFEST);
-    let man_bytes = std::fs::read(&manifest).map_err(|_| {
-        Error::input(format!(
-            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
-            dir.display()
-        ))
-    })?;
+    // the options first: a bad one is reported before anything is read
     for (name, v, lo) in [
         ("--dt", o.dt, 0.0),
         ("--t-end", o.t_end, 0.0),
@@ -192,6 +185,14 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             )));
         }
     }
+    let bundle = crate::check::locate(dir);
+    let manifest = bundle.join(crate::steps::bundle::MANIFEST);
+    let man_bytes = std::fs::read(&manifest).map_err(|_| {
+        Error::input(format!(
+            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
+            dir.display()
+        ))
+    })?;
     if let Some(f) = o.frames_every {
         if !(f >= o.output_every && f.is_finite()) {
             return Err(Error::input(format!(
