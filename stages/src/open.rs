@@ -283,14 +283,18 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
     let mut capped = Vec::new();
     if openings.len() > 2 {
         let (a, b) = farthest_pair(s, &openings);
+        let em = EdgeMap::build(&s.triangles);
+        let groups: Vec<u32> = openings
+            .iter()
+            .map(|lp| crate::repair::group_next_to(s, &em, lp))
+            .collect();
         let mut keep = Vec::new();
         for (i, lp) in openings.into_iter().enumerate() {
             if i == a || i == b {
                 keep.push(lp);
             } else {
                 capped.push(ring_end(s, &lp, "capped"));
-                let group = s.face_group[face_on_edge(s, lp[0], lp[1]).unwrap_or(0)];
-                added += crate::repair::holes::fill_membrane(s, &lp, group, false);
+                added += crate::repair::holes::fill_membrane(s, &lp, groups[i], false);
             }
         }
         openings = keep;
@@ -502,13 +506,6 @@ fn farthest_pair(s: &Surface, loops: &[Vec<u32>]) -> (usize, usize) {
         }
     }
     (best.0, best.1)
-}
-
-/// A face that has the edge (a, b).
-fn face_on_edge(s: &Surface, a: u32, b: u32) -> Option<usize> {
-    s.triangles
-        .iter()
-        .position(|t| t.contains(&a) && t.contains(&b))
 }
 
 /// Boundary loops large enough to be tube ends.

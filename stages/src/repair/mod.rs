@@ -679,7 +679,8 @@ fn resolve(map: &[u32], mut v: u32) -> u32 {
 }
 
 /// Group of the face on the first edge of a boundary loop.
-fn group_next_to(s: &Surface, em: &EdgeMap, lp: &[u32]) -> u32 {
+/// The group of the face along a boundary loop's first edge (0 if none).
+pub(crate) fn group_next_to(s: &Surface, em: &EdgeMap, lp: &[u32]) -> u32 {
     let (a, b) = (lp[0], lp[1 % lp.len()]);
     let key = if a < b { [a, b] } else { [b, a] };
     em.edges
