@@ -2533,3 +2533,249 @@ fn errors_are_one_line_and_negative_options_are_checked() {
         );
     }
 }
+
+fn file_sha(path: &Path) -> String {
+    use sha2::Digest;
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    format!("{:x}", sha2::Sha256::digest(&bytes))
+}
+
+#[test]
+fn the_cache_trusts_only_results_that_verify() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let make = |extra: &[&str]| {
+        let mut a = vec!["make", "colon_short.stl", "--out", "c.case", "--json"];
+        a.extend_from_slice(extra);
+        run(t.path(), &a).ok()
+    };
+    let first = make(&[]);
+    let case = t.path().join("c.case");
+    let stages = case.join("stages");
+    let msh_sha = file_sha(&stages.join("volume").join("wall.msh"));
+
+    // 1. a truncated record: status says damaged, make recomputes and replaces it
+    let rec = stages.join("volume").join("stage.json");
+    let text = std::fs::read(&rec).unwrap();
+    std::fs::write(&rec, &text[..text.len() / 2]).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "volume")["state"], "damaged", "{st}");
+    assert!(stage(&st, "volume")["reasons"]
+        .to_string()
+        .contains("stage.json"));
+    let human = run(t.path(), &["status", "c.case"]).ok().stdout;
+    assert!(human.contains("damaged"), "{human}");
+    let second = make(&[]);
+    assert!(
+        second
+            .stderr
+            .contains("volume: the cached result does not verify"),
+        "{}",
+        second.stderr
+    );
+    let doc = second.json();
+    assert_eq!(stage(&doc, "volume")["action"], "ran");
+    // one thread: gmsh gives the same mesh again, so what reads it is reused
+    assert_eq!(file_sha(&stages.join("volume").join("wall.msh")), msh_sha);
+    assert_eq!(stage(&doc, "centreline")["action"], "reused", "{doc}");
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    for s in st["stages"].as_array().unwrap() {
+        assert_eq!(s["state"], "fresh", "{s}");
+    }
+
+    // 2. a deleted output, 3. an output changed in place with its size kept
+    std::fs::remove_file(stages.join("thicken").join("wall.bin")).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "thicken")["state"], "damaged");
+    assert!(stage(&st, "thicken")["reasons"]
+        .to_string()
+        .contains("wall.bin"));
+    let third = make(&[]);
+    assert_eq!(stage(&third.json(), "thicken")["action"], "ran");
+    let report = stages.join("centreline").join("centreline.csv");
+    let mut bytes = std::fs::read(&report).unwrap();
+    let i = bytes.len() / 2;
+    bytes[i] = if bytes[i] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&report, &bytes).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "centreline")["state"], "damaged");
+    assert!(
+        stage(&st, "centreline")["reasons"]
+            .to_string()
+            .contains("SHA-256"),
+        "{st}"
+    );
+    let fourth = make(&[]);
+    assert_eq!(stage(&fourth.json(), "centreline")["action"], "ran");
+    assert_ne!(std::fs::read(&report).unwrap(), bytes);
+
+    // 4. the bundle is a copy: editing it leaves the cache intact, and make
+    // publishes it again
+    let vtu = case.join("bundle").join("mesh.vtu");
+    let cached_vtu = stages.join("bundle").join("mesh.vtu");
+    let good = file_sha(&cached_vtu);
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&vtu)
+        .and_then(|mut f| std::io::Write::write_all(&mut f, b"edited"))
+        .unwrap();
+    assert_eq!(file_sha(&cached_vtu), good);
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "bundle")["state"], "stale");
+    assert!(stage(&st, "bundle")["reasons"]
+        .to_string()
+        .contains("mesh.vtu"));
+    let fifth = make(&[]);
+    assert!(
+        fifth.stderr.contains("published it again"),
+        "{}",
+        fifth.stderr
+    );
+    assert_eq!(file_sha(&vtu), good);
+    // a missing bundle (an interrupted publish) shows and is published again;
+    // leftovers of dead runs are removed
+    std::fs::rename(case.join("bundle"), case.join(".bundle.old-999999999")).unwrap();
+    std::fs::create_dir(case.join(".bundle.tmp-999999999")).unwrap();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(stage(&st, "bundle")["state"], "stale");
+    let sixth = make(&[]);
+    assert!(
+        case.join("bundle").join("case.json").is_file(),
+        "{}",
+        sixth.stderr
+    );
+    assert!(!case.join(".bundle.old-999999999").exists());
+    assert!(!case.join(".bundle.tmp-999999999").exists());
+    run(t.path(), &["check", "c.case"]).ok();
+    let _ = first;
+}
+
+#[test]
+fn run_json_lists_every_stage_and_make_says_which_overrides_it_drops() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--until",
+            "midline",
+        ],
+    )
+    .ok();
+    let doc = run(t.path(), &["run", "volume", "c.case", "--json"])
+        .ok()
+        .json();
+    let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
+    assert_eq!(
+        doc["stages"].as_array().unwrap().len(),
+        st["stages"].as_array().unwrap().len()
+    );
+    assert_eq!(stage(&doc, "midline")["action"], "not needed", "{doc}");
+    assert_eq!(stage(&doc, "midline")["cached"], true, "{doc}");
+    assert_eq!(stage(&doc, "volume")["action"], "ran", "{doc}");
+    assert_eq!(stage(&doc, "open")["action"], "reused", "{doc}");
+    let human = run(t.path(), &["status", "c.case"]).ok().stdout;
+    // columns line up: the state column starts at the same place in every row
+    let rows: Vec<&str> = human
+        .lines()
+        .filter(|l| {
+            ["ingest ", "coordinates ", "bundle "]
+                .iter()
+                .any(|s| l.starts_with(s))
+        })
+        .collect();
+    assert_eq!(rows.len(), 3, "{human}");
+    let col = |l: &str| {
+        l.find(|c: char| c == ' ')
+            .map(|i| i + l[i..].find(|c: char| c != ' ').unwrap())
+    };
+    assert!(rows.iter().all(|l| col(l) == col(rows[0])), "{human}");
+    // a `run --set` override is shown, and a later make says it drops it
+    run(
+        t.path(),
+        &[
+            "run",
+            "open",
+            "c.case",
+            "--set",
+            "repair.smooth_iterations=3",
+        ],
+    )
+    .ok();
+    // (run open brings open and what follows it up to date: the whole chain)
+    let human = run(t.path(), &["status", "c.case"]).ok().stdout;
+    assert!(
+        human.contains("set repair.smooth_iterations = 3"),
+        "{human}"
+    );
+    let m = run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--until",
+            "open",
+        ],
+    )
+    .ok();
+    assert!(
+        m.stderr
+            .contains("drops the saved override(s) repair.smooth_iterations=3"),
+        "{}",
+        m.stderr
+    );
+    let human = run(t.path(), &["status", "c.case"]).ok().stdout;
+    assert!(!human.contains("set repair.smooth_iterations"), "{human}");
+}
+
+#[test]
+fn readers_wait_for_a_writer_and_do_not_block_each_other() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    run(t.path(), &["make", "colon_short.stl", "--out", "c.case"]).ok();
+    let lock_path = t.path().join("c.case").join(".lock");
+    // a second reader holds a shared lock: check still runs at once
+    let shared = std::fs::File::open(&lock_path).unwrap();
+    shared.lock_shared().unwrap();
+    run(t.path(), &["check", "c.case"]).ok();
+    drop(shared);
+    // a writer holds the exclusive lock: check waits for it, and says so
+    let writer = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&lock_path)
+        .unwrap();
+    writer.lock().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_pipeline"))
+        .current_dir(t.path())
+        .args(["check", "c.case"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let mut child = child;
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "check did not wait for the writer"
+    );
+    drop(writer);
+    let out = child.wait_with_output().unwrap();
+    assert!(out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("waiting for it to finish before reading"),
+        "{err}"
+    );
+}

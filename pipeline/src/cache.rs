@@ -26,6 +26,18 @@
 //! stored in its `stage.json`; a cached rerun only reads small `stage.json`
 //! files.
 //!
+//! ## Verifying a record before trusting it
+//! A committed result is used only when it verifies: `stage.json` parses and
+//! names this stage and key, and every output it lists exists with its
+//! recorded size. An output whose modification time differs from the one
+//! recorded at commit is hashed again and must match its SHA-256 (editing,
+//! `touch` or a copy changes the time; the common case reads only metadata).
+//! A result that does not verify is removed and recomputed, with a note that
+//! says why. Each record also holds a digest of every result its stage read
+//! (`upstream`); a result whose input has since been recomputed into other
+//! bytes is recomputed too, so a rebuilt mesh never sits under fields made
+//! on the old one.
+//!
 //! ## Atomicity
 //! A stage writes into `.cache/<stage>/.tmp-<key>-<pid>/`, then writes
 //! `stage.json` there, then renames the directory to `<key>`. A directory
@@ -119,9 +131,66 @@ pub fn sha256_bytes(bytes: &[u8]) -> String {
 /// One output file of a stage.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct OutputFile {
+    /// Path relative to the result directory (`/`-separated).
     pub file: String,
     pub bytes: u64,
     pub sha256: String,
+    /// Modification time at commit, nanoseconds since the Unix epoch; while
+    /// the file still has it (and its size), its hash is not recomputed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub modified_ns: Option<u64>,
+}
+
+/// Modification time of a file in nanoseconds since the Unix epoch.
+pub fn modified_ns(meta: &std::fs::Metadata) -> Option<u64> {
+    let t = meta.modified().ok()?;
+    let d = t.duration_since(std::time::UNIX_EPOCH).ok()?;
+    u64::try_from(d.as_nanos()).ok()
+}
+
+/// Check files in `dir` against their records: existence and size always,
+/// the SHA-256 when the modification time is not the recorded one. `Err`
+/// says, for a person, what does not match.
+pub fn verify_outputs(dir: &Path, outputs: &[OutputFile]) -> std::result::Result<(), String> {
+    for o in outputs {
+        let p = dir.join(&o.file);
+        let meta = match std::fs::metadata(&p) {
+            Ok(m) if m.is_file() => m,
+            Ok(_) => return Err(format!("`{}` is not a file", o.file)),
+            Err(_) => return Err(format!("`{}` is missing", o.file)),
+        };
+        if meta.len() != o.bytes {
+            return Err(format!(
+                "`{}` is {} bytes, {} when it was made",
+                o.file,
+                meta.len(),
+                o.bytes
+            ));
+        }
+        if o.modified_ns.is_none() || modified_ns(&meta) != o.modified_ns {
+            match sha256_file(&p) {
+                Ok(h) if h == o.sha256 => {}
+                Ok(_) => {
+                    return Err(format!(
+                        "`{}` was changed after it was made (its SHA-256 differs)",
+                        o.file
+                    ))
+                }
+                Err(e) => return Err(e.to_string()),
+            }
+        }
+    }
+    Ok(())
+}
+
+/// What the cache holds for one stage and key.
+#[derive(Debug)]
+pub enum Found {
+    /// A committed result that verifies.
+    Fresh(StageRecord),
+    /// A result directory whose record or outputs do not verify: why.
+    Damaged(String),
+    Missing,
 }
 
 /// `stage.json`: the record of a committed stage result.
@@ -136,6 +205,26 @@ pub struct StageRecord {
     pub committed_at: f64,
     pub tool_version: String,
     pub report: serde_json::Value,
+    /// For each stage this one read: the [`outputs_digest`] of the result it
+    /// read. A result whose input has since been recomputed into different
+    /// bytes (a forced rerun, a damaged result rebuilt) is not reused.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub upstream: BTreeMap<String, String>,
+}
+
+/// One digest of a result's data files (names and SHA-256s). Logs and
+/// `*_report.json` files are left out: they describe the run, with its
+/// timings, and two runs that made the same data differ in them.
+pub fn outputs_digest(outputs: &[OutputFile]) -> String {
+    let mut h = Sha256::new();
+    let data = |f: &str| !f.ends_with(".log") && !f.ends_with("_report.json");
+    for o in outputs.iter().filter(|o| data(&o.file)) {
+        h.update(o.file.as_bytes());
+        h.update(b" ");
+        h.update(o.sha256.as_bytes());
+        h.update(b"\n");
+    }
+    hex(&h.finalize()[..12])
 }
 
 pub const RECORD_FILE: &str = "stage.json";
@@ -160,11 +249,52 @@ impl Store {
         self.root.join(stage).join(key)
     }
 
-    /// The committed record for `stage` at `key`, if any.
+    /// The committed record for `stage` at `key` if it verifies (see the
+    /// module notes); what is wrong with it if it does not.
+    pub fn verify(&self, stage: &str, key: &str) -> Found {
+        let dir = self.dir(stage, key);
+        if !dir.is_dir() {
+            return Found::Missing;
+        }
+        let path = dir.join(RECORD_FILE);
+        let rec: StageRecord = match std::fs::read(&path) {
+            Err(e) => {
+                return Found::Damaged(format!("its record `{RECORD_FILE}` cannot be read ({e})"))
+            }
+            Ok(text) => match serde_json::from_slice(&text) {
+                Ok(r) => r,
+                Err(e) => {
+                    return Found::Damaged(format!("its record `{RECORD_FILE}` is damaged ({e})"))
+                }
+            },
+        };
+        if rec.stage != stage || rec.key != key {
+            return Found::Damaged(format!(
+                "its record `{RECORD_FILE}` describes {} {}",
+                rec.stage, rec.key
+            ));
+        }
+        match verify_outputs(&dir, &rec.outputs) {
+            Ok(()) => Found::Fresh(rec),
+            Err(why) => Found::Damaged(why),
+        }
+    }
+
+    /// The committed record for `stage` at `key`, if it verifies.
     pub fn lookup(&self, stage: &str, key: &str) -> Option<StageRecord> {
-        let path = self.dir(stage, key).join(RECORD_FILE);
-        let text = std::fs::read(&path).ok()?;
-        serde_json::from_slice(&text).ok()
+        match self.verify(stage, key) {
+            Found::Fresh(r) => Some(r),
+            _ => None,
+        }
+    }
+
+    /// Remove a result that does not verify. Call only under the case lock.
+    pub fn remove(&self, stage: &str, key: &str) -> Result<()> {
+        let dir = self.dir(stage, key);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir).map_err(|e| Error::io("cannot remove", &dir, e))?;
+        }
+        Ok(())
     }
 
     /// All committed records of a stage, newest first.
@@ -204,6 +334,7 @@ impl Store {
         parts: KeyParts,
         seconds: f64,
         report: serde_json::Value,
+        upstream: BTreeMap<String, String>,
     ) -> Result<StageRecord> {
         let key = parts.key();
         let stage = parts.stage.clone();
@@ -212,24 +343,14 @@ impl Store {
             std::process::abort();
         }
         let mut outputs = Vec::new();
-        let mut names: Vec<PathBuf> = std::fs::read_dir(tmp)
-            .map_err(|e| Error::io("cannot list", tmp, e))?
-            .flatten()
-            .map(|e| e.path())
-            .collect();
-        names.sort();
-        for p in names {
-            if p.is_file() {
-                let bytes = p.metadata().map(|m| m.len()).unwrap_or(0);
-                outputs.push(OutputFile {
-                    file: p
-                        .file_name()
-                        .map(|n| n.to_string_lossy().into_owned())
-                        .unwrap_or_default(),
-                    bytes,
-                    sha256: sha256_file(&p)?,
-                });
-            }
+        for (rel, p) in files_under(tmp)? {
+            let meta = p.metadata().map_err(|e| Error::io("cannot read", &p, e))?;
+            outputs.push(OutputFile {
+                file: rel,
+                bytes: meta.len(),
+                sha256: sha256_file(&p)?,
+                modified_ns: modified_ns(&meta),
+            });
         }
         let record = StageRecord {
             stage: stage.clone(),
@@ -240,6 +361,7 @@ impl Store {
             committed_at: now(),
             tool_version: env!("CARGO_PKG_VERSION").to_string(),
             report,
+            upstream,
         };
         let rec_path = tmp.join(RECORD_FILE);
         let text = serde_json::to_vec_pretty(&record)
@@ -277,6 +399,72 @@ impl Store {
             }
         }
         n
+    }
+}
+
+/// Every file below `dir`, as (`/`-separated relative path, path), sorted.
+pub fn files_under(dir: &Path) -> Result<Vec<(String, PathBuf)>> {
+    fn walk(dir: &Path, prefix: &str, out: &mut Vec<(String, PathBuf)>) -> Result<()> {
+        for e in std::fs::read_dir(dir).map_err(|e| Error::io("cannot list", dir, e))? {
+            let e = e.map_err(|e| Error::io("cannot list", dir, e))?;
+            let name = e.file_name().to_string_lossy().into_owned();
+            let rel = if prefix.is_empty() {
+                name.clone()
+            } else {
+                format!("{prefix}/{name}")
+            };
+            let p = e.path();
+            if p.is_dir() {
+                walk(&p, &rel, out)?;
+            } else if p.is_file() {
+                out.push((rel, p));
+            }
+        }
+        Ok(())
+    }
+    let mut out = Vec::new();
+    walk(dir, "", &mut out)?;
+    out.sort();
+    Ok(out)
+}
+
+/// Remove `<dir>/<prefix>*-PID` entries left by runs that are no longer
+/// alive (a PID that still runs is left alone: it may be working there).
+/// Returns how many were removed.
+pub fn remove_dead_leftovers(dir: &Path, prefixes: &[&str]) -> usize {
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if !prefixes.iter().any(|p| name.starts_with(p)) {
+            continue;
+        }
+        let pid = name.rsplit('-').next().and_then(|p| p.parse::<u32>().ok());
+        let alive = pid.is_some_and(|p| p != std::process::id() && process_alive(p));
+        if alive {
+            continue;
+        }
+        let p = e.path();
+        let ok = if p.is_dir() {
+            std::fs::remove_dir_all(&p).is_ok()
+        } else {
+            std::fs::remove_file(&p).is_ok()
+        };
+        if ok {
+            n += 1;
+        }
+    }
+    n
+}
+
+fn process_alive(pid: u32) -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        Path::new("/proc").join(pid.to_string()).exists()
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = pid;
+        true
     }
 }
 
@@ -347,7 +535,9 @@ mod tests {
         std::fs::write(tmp.join("out.bin"), b"hello").unwrap();
         assert!(store.lookup("repair", &key).is_none());
         assert!(store.records("repair").is_empty());
-        let rec = store.commit(&tmp, p, 0.1, serde_json::json!({})).unwrap();
+        let rec = store
+            .commit(&tmp, p, 0.1, serde_json::json!({}), BTreeMap::new())
+            .unwrap();
         assert!(!tmp.exists());
         assert_eq!(rec.outputs.len(), 1);
         assert_eq!(rec.outputs[0].sha256, sha256_bytes(b"hello"));

@@ -218,8 +218,8 @@ fn not_a_case(dir: &Path) -> Error {
     ))
 }
 
-/// An exclusive lock on a case directory, released on drop (and by the
-/// operating system if the process dies).
+/// A lock on a case directory (exclusive for writers, shared for readers),
+/// released on drop (and by the operating system if the process dies).
 pub struct CaseLock {
     _file: File,
 }
@@ -234,6 +234,39 @@ impl CaseLock {
             _ => false,
         }
     }
+}
+
+/// A shared lock for a reader (`solve`, `check`, `preview`) of a case's
+/// published bundle: many readers at once, but never while a writer
+/// (`make`, `run`, `clean`) republishes it. `bundle` is the bundle folder
+/// (or the case folder); a bundle that is not inside a case (copied
+/// elsewhere, read-only) has no lock to take and gets `None`.
+pub fn read_lock(bundle: &Path, on_wait: impl FnOnce(&str)) -> Result<Option<CaseLock>> {
+    let case_dir = if bundle.join(CONFIG_FILE).is_file() {
+        bundle.to_path_buf()
+    } else {
+        match bundle.parent() {
+            Some(p) if p.join(CONFIG_FILE).is_file() => p.to_path_buf(),
+            _ => return Ok(None),
+        }
+    };
+    let path = case_dir.join(LOCK_FILE);
+    let Ok(file) = File::open(&path) else {
+        return Ok(None);
+    };
+    match file.try_lock_shared() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            on_wait(&format!(
+                "a `pipeline` run is rebuilding `{}`; waiting for it to finish before reading the bundle…",
+                case_dir.display()
+            ));
+            file.lock_shared()
+                .map_err(|e| Error::io("cannot lock", &path, e))?;
+        }
+        Err(std::fs::TryLockError::Error(e)) => return Err(Error::io("cannot lock", &path, e)),
+    }
+    Ok(Some(CaseLock { _file: file }))
 }
 
 /// Take the case lock. If another run holds it, either wait (calling

@@ -345,7 +345,7 @@ fn run(cli: Cli, ui: Ui) -> Result<()> {
         Cmd::Clean(a) => clean(a, ui),
         Cmd::Sample(a) => sample(a, ui),
         Cmd::Templates { what } => templates(what),
-        Cmd::Check(a) => check(a),
+        Cmd::Check(a) => check(a, ui),
         Cmd::Preview(a) => preview(a, ui),
         Cmd::Solve(a) => solve(a, ui),
     }
@@ -355,16 +355,38 @@ fn parse_sets(sets: &[String]) -> Result<Vec<(String, toml::Value)>> {
     sets.iter().map(|s| params::parse_set(s)).collect()
 }
 
-fn print_runs(dir: &Path, runs: &[StageRun]) -> Result<()> {
+/// `--json` of `make` and `run`: every stage of the case in order (as
+/// `status` lists them), with what this run did to it: `ran`, `reused` (its
+/// cached result), or `not needed` (outside what the run was asked for).
+fn print_runs(case: &Case, params: &Params, runs: &[StageRun]) -> Result<()> {
+    let plan = runner::plan_for_status(case, params)?;
+    let stages: Vec<serde_json::Value> = plan
+        .iter()
+        .map(|p| {
+            let name = p.stage.name();
+            match runs.iter().find(|r| r.name == name) {
+                Some(r) => json!({
+                    "name": r.name,
+                    "key": r.key,
+                    "action": if r.cached { "reused" } else { "ran" },
+                    "cached": r.cached,
+                    "seconds": r.seconds,
+                    "dir": r.dir.display().to_string(),
+                }),
+                None => json!({
+                    "name": name,
+                    "key": p.key,
+                    "action": "not needed",
+                    "cached": pipeline::cache::Store::new(&case.dir).lookup(name, &p.key).is_some(),
+                    "seconds": null,
+                    "dir": pipeline::cache::Store::new(&case.dir).dir(name, &p.key).display().to_string(),
+                }),
+            }
+        })
+        .collect();
     let doc = json!({
-        "case": dir.display().to_string(),
-        "stages": runs.iter().map(|r| json!({
-            "name": r.name,
-            "key": r.key,
-            "cached": r.cached,
-            "seconds": r.seconds,
-            "dir": r.dir.display().to_string(),
-        })).collect::<Vec<_>>(),
+        "case": case.dir.display().to_string(),
+        "stages": stages,
     });
     out!("{}", serde_json::to_string_pretty(&doc).unwrap_or_default());
     Ok(())
@@ -445,6 +467,25 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
     };
     let created_now = !out.exists();
     let (case, _lock) = Case::create(&out, config, !a.common.no_wait, |m| ui.note(m))?;
+    // `make` describes the whole case: its command line replaces what the
+    // case held. Say what that drops (overrides saved by `run --set`).
+    if let Ok(before) = Case::open(&case.dir) {
+        let dropped: Vec<String> = before
+            .config
+            .set
+            .iter()
+            .filter(|(k, _)| !case.config.set.contains_key(*k))
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        if !dropped.is_empty() {
+            ui.note(&format!(
+                "note: `make` sets the case from its own command line; it drops the saved override(s) {} \
+                 (add `--set` for each to keep them, or use `pipeline run STAGE {}` to rebuild with them)",
+                dropped.join(" "),
+                case.dir.display()
+            ));
+        }
+    }
     let result = (|| {
         case.save_config()?;
         let plan = runner::plan(&case, &params)?;
@@ -457,7 +498,7 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
     match result {
         Ok(runs) => {
             if a.common.json {
-                print_runs(&case.dir, &runs)?;
+                print_runs(&case, &params, &runs)?;
             }
             ui.note(&format!("case ready: {}", case.dir.display()));
             Ok(())
@@ -518,7 +559,7 @@ fn rerun(a: RunArgs, ui: Ui) -> Result<()> {
     };
     let runs = runner::execute(&case, &params, &plan, &targets, &force, ui)?;
     if a.common.json {
-        print_runs(&case.dir, &runs)?;
+        print_runs(&case, &params, &runs)?;
     }
     Ok(())
 }
@@ -543,14 +584,31 @@ fn status(a: StatusArgs) -> Result<()> {
     if let Some(t) = &case.config.template {
         out!("template {t}");
     }
+    for (k, v) in &case.config.set {
+        out!("set {k} = {v}");
+    }
+    let name_w = st.iter().map(|s| s.name.len()).max().unwrap_or(0).max(5);
+    let state_w = st.iter().map(|s| s.state.len()).max().unwrap_or(0).max(5);
+    out!(
+        "{:<name_w$}  {:<state_w$}  {:<12}  time",
+        "stage",
+        "state",
+        "key"
+    );
     for s in &st {
         let secs = s
             .seconds
             .map(|x| format!("{x:.2} s"))
             .unwrap_or_else(|| "-".into());
-        out!("{:<10} {:<8} {}  {}", s.name, s.state, &s.key[..12], secs);
+        out!(
+            "{:<name_w$}  {:<state_w$}  {:<12}  {}",
+            s.name,
+            s.state,
+            &s.key[..s.key.len().min(12)],
+            secs
+        );
         for r in &s.reasons {
-            out!("           because {r}");
+            out!("{:name_w$}  because {r}", "");
         }
     }
     Ok(())
@@ -659,8 +717,10 @@ fn templates(what: Option<TemplatesCmd>) -> Result<()> {
     Ok(())
 }
 
-fn check(a: CheckArgs) -> Result<()> {
+fn check(a: CheckArgs, ui: Ui) -> Result<()> {
+    let reading = case::read_lock(&pipeline::check::locate(&a.dir), |m| ui.note(m))?;
     let r = pipeline::check::check(&a.dir);
+    drop(reading);
     if a.json {
         out!(
             "{}",
@@ -716,6 +776,7 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
         }
         None => bundle.join(PREVIEW_DIR),
     };
+    let _reading = case::read_lock(&bundle, |m| ui.note(m))?;
     let cm = pipeline::check::read_case_mesh(&bundle)?;
     let bodies = pipeline::check::read_bodies(&bundle)?;
     let refs: Vec<&stages::bundle::CaseMesh> = bodies.iter().collect();

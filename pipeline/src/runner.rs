@@ -1,7 +1,9 @@
 //! Plans and runs stages: computes every key, reuses committed results,
 //! runs what is missing in order, and commits each result atomically.
 
-use crate::cache::{canonical_value, KeyParts, StageRecord, Store};
+use crate::cache::{
+    canonical_value, outputs_digest, Found, KeyParts, OutputFile, StageRecord, Store,
+};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -90,7 +92,8 @@ pub fn execute(
     ui: Ui,
 ) -> Result<Vec<StageRun>> {
     let store = Store::new(&case.dir);
-    let removed = store.remove_leftovers();
+    let removed = store.remove_leftovers()
+        + crate::cache::remove_dead_leftovers(&case.dir, &[".bundle.tmp-", ".bundle.old-"]);
     if removed > 0 {
         ui.note(&format!(
             "removed {removed} unfinished stage result(s) left by an interrupted run"
@@ -113,6 +116,8 @@ pub fn execute(
         .count();
     let mut runs = Vec::new();
     let mut dirs: BTreeMap<&'static str, PathBuf> = BTreeMap::new();
+    // digest of the outputs of each stage's current result
+    let mut digests: BTreeMap<&'static str, String> = BTreeMap::new();
     for p in plan {
         let name = p.stage.name();
         if !needed.contains(&name) {
@@ -121,12 +126,19 @@ pub fn execute(
         let n = runs.len() + 1;
         let dir = store.dir(name, &p.key);
         let forced = force.contains(&name);
-        if !forced {
-            if let Some(rec) = store.lookup(name, &p.key) {
+        let upstream: BTreeMap<String, String> = p
+            .stage
+            .deps()
+            .iter()
+            .filter_map(|d| digests.get(d).map(|g| (d.to_string(), g.clone())))
+            .collect();
+        match store.verify(name, &p.key) {
+            Found::Fresh(rec) if !forced && upstream_differs(&rec, &upstream).is_none() => {
                 ui.note(&format!("[{n}/{total}] {name}: cached ({})", short(&p.key)));
                 dirs.insert(name, dir.clone());
+                digests.insert(name, outputs_digest(&rec.outputs));
                 link_current(case, name, &p.key);
-                publish(case, name, &dir, ui)?;
+                publish(case, name, &dir, &rec.outputs, ui)?;
                 runs.push(StageRun {
                     name: name.into(),
                     key: p.key.clone(),
@@ -136,6 +148,20 @@ pub fn execute(
                 });
                 continue;
             }
+            Found::Fresh(rec) => {
+                if let (false, Some(d)) = (forced, upstream_differs(&rec, &upstream)) {
+                    ui.note(&format!(
+                        "[{n}/{total}] {name}: recomputing: its input `{d}` was recomputed since and came out different"
+                    ));
+                }
+            }
+            Found::Damaged(why) => {
+                ui.note(&format!(
+                    "[{n}/{total}] {name}: the cached result does not verify ({why}); recomputing it"
+                ));
+                store.remove(name, &p.key)?;
+            }
+            Found::Missing => {}
         }
         let tmp = store.begin(name, &p.key)?;
         let pb = ui.stage_progress(format!("[{n}/{total}] {name}"));
@@ -176,10 +202,12 @@ pub fn execute(
             }
         };
         let seconds = t0.elapsed().as_secs_f64();
-        if forced && dir.exists() {
+        if dir.exists() {
             std::fs::remove_dir_all(&dir).map_err(|e| Error::io("cannot replace", &dir, e))?;
         }
-        let rec: StageRecord = store.commit(&tmp, p.parts.clone(), seconds, out.report)?;
+        let rec: StageRecord =
+            store.commit(&tmp, p.parts.clone(), seconds, out.report, upstream)?;
+        digests.insert(name, outputs_digest(&rec.outputs));
         ui.note(&format!(
             "[{n}/{total}] {name}: done in {seconds:.2} s ({})",
             short(&rec.key)
@@ -189,7 +217,7 @@ pub fn execute(
         }
         dirs.insert(name, dir.clone());
         link_current(case, name, &p.key);
-        publish(case, name, &dir, ui)?;
+        publish(case, name, &dir, &rec.outputs, ui)?;
         runs.push(StageRun {
             name: name.into(),
             key: p.key.clone(),
@@ -201,26 +229,53 @@ pub fn execute(
     Ok(runs)
 }
 
-/// The bundle stage's result is also published as `<case>/bundle/`
-/// (unless it is already the one there).
-fn publish(case: &Case, name: &str, entry: &Path, ui: Ui) -> Result<()> {
-    if name != "bundle" {
+/// The first input whose current result is not the one `rec` was made
+/// from (records written before inputs were recorded are trusted).
+fn upstream_differs<'a>(rec: &StageRecord, now: &'a BTreeMap<String, String>) -> Option<&'a str> {
+    if rec.upstream.is_empty() {
+        return None;
+    }
+    now.iter()
+        .find(|(d, g)| rec.upstream.get(*d) != Some(g))
+        .map(|(d, _)| d.as_str())
+}
+
+/// The bundle stage's result is also published as `<case>/bundle/`, as a
+/// copy; it is published again whenever the copy there does not verify
+/// against the cached result (missing, a file changed or removed).
+fn publish(case: &Case, name: &str, entry: &Path, outputs: &[OutputFile], ui: Ui) -> Result<()> {
+    if name != crate::steps::bundle::STAGE {
         return Ok(());
     }
-    let manifest = crate::steps::bundle::MANIFEST;
-    let published = case.dir.join(crate::steps::bundle::DIR).join(manifest);
-    let same = match (
-        std::fs::read(&published),
-        std::fs::read(entry.join(manifest)),
-    ) {
-        (Ok(a), Ok(b)) => a == b,
-        _ => false,
+    let published = case.dir.join(crate::steps::bundle::DIR);
+    let why = match crate::cache::verify_outputs(&published, outputs) {
+        Ok(()) => return Ok(()),
+        Err(_) if !published.exists() => None,
+        Err(why) => Some(why),
     };
-    if !same {
-        let dir = crate::steps::bundle::publish(&case.dir, entry)?;
-        ui.note(&format!("      bundle: published {}", dir.display()));
+    let dir = crate::steps::bundle::publish(&case.dir, entry)?;
+    match why {
+        Some(why) => ui.note(&format!(
+            "      bundle: {} did not match the cached result ({why}); published it again",
+            dir.display()
+        )),
+        None => ui.note(&format!("      bundle: published {}", dir.display())),
     }
     Ok(())
+}
+
+/// Whether `<case>/bundle/` is the copy of the bundle stage's result `rec`.
+pub fn published_matches(case: &Case, rec: &StageRecord) -> std::result::Result<(), String> {
+    let published = case.dir.join(crate::steps::bundle::DIR);
+    if !published.exists() {
+        return Err(format!("{} is missing", published.display()));
+    }
+    crate::cache::verify_outputs(&published, &rec.outputs).map_err(|why| {
+        format!(
+            "{} differs from the cached result: {why}",
+            published.display()
+        )
+    })
 }
 
 fn short(key: &str) -> &str {
@@ -254,7 +309,8 @@ fn link_current(case: &Case, name: &str, key: &str) {
 pub struct StageStatus {
     pub name: String,
     pub key: String,
-    /// `fresh`, `stale` or `missing`.
+    /// `fresh`, `stale`, `missing`, or `damaged` (a cached result whose
+    /// record or outputs do not verify; the next run recomputes it).
     pub state: &'static str,
     pub cached: bool,
     /// Seconds the current (fresh) or latest (stale) result took.
@@ -267,20 +323,57 @@ pub struct StageStatus {
 
 pub fn status(case: &Case, plan: &[Planned]) -> Vec<StageStatus> {
     let store = Store::new(&case.dir);
+    let mut digests: BTreeMap<&str, String> = BTreeMap::new();
     plan.iter()
         .map(|p| {
             let name = p.stage.name();
             let dir = store.dir(name, &p.key);
-            if let Some(rec) = store.lookup(name, &p.key) {
-                return StageStatus {
-                    name: name.into(),
-                    key: p.key.clone(),
-                    state: "fresh",
-                    cached: true,
-                    seconds: Some(rec.seconds),
-                    reasons: vec![],
-                    dir,
-                };
+            match store.verify(name, &p.key) {
+                Found::Fresh(rec) => {
+                    let upstream: BTreeMap<String, String> = p
+                        .stage
+                        .deps()
+                        .iter()
+                        .filter_map(|d| digests.get(d).map(|g| (d.to_string(), g.clone())))
+                        .collect();
+                    digests.insert(name, outputs_digest(&rec.outputs));
+                    let unpublished = match upstream_differs(&rec, &upstream) {
+                        Some(d) => Some(format!(
+                            "its input `{d}` was recomputed since and came out different"
+                        )),
+                        None => (name == crate::steps::bundle::STAGE)
+                            .then(|| published_matches(case, &rec).err())
+                            .flatten()
+                            .map(|w| format!("{w}; `pipeline make` publishes it again")),
+                    };
+                    return StageStatus {
+                        name: name.into(),
+                        key: p.key.clone(),
+                        state: if unpublished.is_some() {
+                            "stale"
+                        } else {
+                            "fresh"
+                        },
+                        cached: true,
+                        seconds: Some(rec.seconds),
+                        reasons: unpublished.into_iter().collect(),
+                        dir,
+                    };
+                }
+                Found::Damaged(why) => {
+                    return StageStatus {
+                        name: name.into(),
+                        key: p.key.clone(),
+                        state: "damaged",
+                        cached: false,
+                        seconds: None,
+                        reasons: vec![format!(
+                            "the cached result does not verify: {why}; the next run recomputes it"
+                        )],
+                        dir,
+                    };
+                }
+                Found::Missing => {}
             }
             let records = store.records(name);
             match records.first() {

@@ -186,6 +186,9 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         }
     }
     let bundle = crate::check::locate(dir);
+    // read the bundle under a shared lock: a `make` does not republish it
+    // while it is read (the solve itself runs after the lock is released)
+    let reading = crate::case::read_lock(&bundle, |m| ui.note(m))?;
     let manifest = bundle.join(crate::steps::bundle::MANIFEST);
     let man_bytes = std::fs::read(&manifest).map_err(|_| {
         Error::input(format!(
@@ -241,6 +244,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let d_scale = field(&cm, "d_scale", Location::Cell)?;
     let rho = field(&cm, "reaction_scale", Location::Cell)?;
     let probes = probes(&bundle)?;
+    drop(reading);
     let probe_node: Vec<usize> = probes
         .iter()
         .map(|(x, _)| {

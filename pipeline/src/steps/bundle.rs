@@ -51,8 +51,7 @@ pub fn render_previews(
     };
     let mut out = Vec::new();
     for (name, img) in scene.all() {
-        // written beside and renamed: a published bundle's files are hard
-        // links into the cache, which must not change under it
+        // written beside and renamed, so that a reader never sees half a file
         let p = dir.join(name);
         let tmp = format!(".{name}.tmp-{}", std::process::id());
         img.write_png(create(dir, &tmp)?)
@@ -68,6 +67,8 @@ pub const SCHEMA: &str = include_str!("../../../docs/case.schema.json");
 pub const MANIFEST: &str = "case.json";
 /// Where a case publishes its bundle.
 pub const DIR: &str = "bundle";
+/// The stage's name.
+pub const STAGE: &str = "bundle";
 
 /// Every field of the bundle: name, location, components, meaning, units.
 pub const FIELDS: &[(&str, Location, usize, &str, &str)] = &[
@@ -364,7 +365,7 @@ fn written(dir: &Path, name: &str, r: std::io::Result<()>) -> Result<()> {
 
 impl Stage for Bundle {
     fn name(&self) -> &'static str {
-        "bundle"
+        STAGE
     }
     fn version(&self) -> u32 {
         4
@@ -686,14 +687,11 @@ pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
     let old = case_dir.join(format!(".bundle.old-{pid}"));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(&tmp).map_err(|e| Error::io("cannot create", &tmp, e))?;
-    let list = std::fs::read_dir(entry).map_err(|e| Error::io("cannot read", entry, e))?;
-    for e in list {
-        let e = e.map_err(|e| Error::io("cannot read", entry, e))?;
-        let name = e.file_name();
-        if name == cache::RECORD_FILE {
+    for (rel, from) in cache::files_under(entry)? {
+        if rel == cache::RECORD_FILE {
             continue;
         }
-        link_tree(&e.path(), &tmp.join(&name))?;
+        copy_keeping_time(&from, &tmp.join(&rel))?;
     }
     if target.exists() {
         std::fs::rename(&target, &old).map_err(|e| Error::io("cannot replace", &target, e))?;
@@ -703,20 +701,26 @@ pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
     Ok(target)
 }
 
-/// Hard-link (or copy) a file, or a directory's files recursively.
-fn link_tree(from: &Path, to: &Path) -> Result<()> {
-    if from.is_dir() {
-        std::fs::create_dir_all(to).map_err(|e| Error::io("cannot create", to, e))?;
-        for e in std::fs::read_dir(from).map_err(|e| Error::io("cannot read", from, e))? {
-            let e = e.map_err(|e| Error::io("cannot read", from, e))?;
-            link_tree(&e.path(), &to.join(e.file_name()))?;
-        }
-        return Ok(());
+/// Copy a file (creating its folder) and give the copy the original's
+/// modification time, so that the copy verifies against the cache record
+/// without being hashed. A copy, not a hard link: a user who edits a
+/// bundle file must not change the cache under it.
+fn copy_keeping_time(from: &Path, to: &Path) -> Result<()> {
+    if let Some(parent) = to.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| Error::io("cannot create", parent, e))?;
     }
-    if std::fs::hard_link(from, to).is_err() {
-        std::fs::copy(from, to).map_err(|e| Error::io("cannot copy", from, e))?;
-    }
-    Ok(())
+    std::fs::copy(from, to).map_err(|e| Error::io("cannot copy", from, e))?;
+    let modified = std::fs::metadata(from)
+        .and_then(|m| m.modified())
+        .map_err(|e| Error::io("cannot read", from, e))?;
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(to)
+        .and_then(|f| {
+            f.set_modified(modified)?;
+            f.sync_all()
+        })
+        .map_err(|e| Error::io("cannot write", to, e))
 }
 
 /// A second body's mesh in bundle form: one volume group named `name`,
