@@ -201,6 +201,9 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "c.case",
             "--set",
             "ingest.units=mm",
+            // the tube is then 0.25 cm across: a wall that fits it
+            "--set",
+            "thicken.thickness=0.05",
             "--json",
         ],
     )
@@ -2405,7 +2408,8 @@ fn make_json_reports_a_failure_as_json() {
     let doc = r.json();
     assert_eq!(doc["error"]["exit_status"], 2, "{doc}");
     assert_eq!(doc["error"]["class"], "input");
-    assert_eq!(doc["error"]["stage"], "ingest");
+    // refused before any stage ran
+    assert_eq!(doc["error"]["stage"], Value::Null, "{doc}");
     assert!(
         doc["error"]["message"]
             .as_str()
@@ -2778,4 +2782,243 @@ fn readers_wait_for_a_writer_and_do_not_block_each_other() {
         err.contains("waiting for it to finish before reading"),
         "{err}"
     );
+}
+
+#[test]
+fn parameters_are_checked_before_any_stage_runs() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    for bad in [
+        "contact.max_gap=-1",
+        "thicken.thickness=1e-9",
+        "thicken.thickness=10",
+        "probes.n=0",
+        "coordinates.theta_zero=[0, 0, 0]",
+    ] {
+        let r = run(
+            t.path(),
+            &["make", "colon_short.stl", "--out", "c.case", "--set", bad],
+        );
+        assert_eq!(r.code, 2, "{bad}: {}", r.stderr);
+        let key = bad.split('=').next().unwrap();
+        assert!(
+            r.stderr.contains(key) && r.stderr.contains("--set"),
+            "{bad}: {}",
+            r.stderr
+        );
+        assert!(
+            !r.stderr.contains("[1/"),
+            "a stage ran before `{bad}` was refused: {}",
+            r.stderr
+        );
+        assert!(!t.path().join("c.case").exists(), "{bad} left a case");
+    }
+    // a rejected `run --set` is not saved: the next plain run still works
+    run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--until",
+            "repair",
+        ],
+    )
+    .ok();
+    let r = run(
+        t.path(),
+        &[
+            "run",
+            "repair",
+            "c.case",
+            "--set",
+            "repair.max_hole_edges=1",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    let cfg = std::fs::read_to_string(t.path().join("c.case").join("pipeline.toml")).unwrap();
+    assert!(!cfg.contains("max_hole_edges"), "{cfg}");
+    run(t.path(), &["run", "repair", "c.case"]).ok();
+}
+
+#[test]
+fn a_wall_thicker_than_the_tube_is_refused_with_a_fix_that_works() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    // the sample's lumen radius is 2.5 cm
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--set",
+            "thicken.thickness=3",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("larger than the tube's radius"),
+        "{}",
+        r.stderr
+    );
+    let fix = r
+        .stderr
+        .split('`')
+        .find(|s| s.starts_with("--set thicken.thickness="))
+        .unwrap_or_else(|| panic!("no fix in {}", r.stderr))
+        .to_string();
+    let mut args = vec!["make", "colon_short.stl", "--out", "c.case"];
+    args.extend(fix.split(' '));
+    let ok = run(t.path(), &args).ok();
+    // θ = 0 along the axis (the sample lies along x) is warned about
+    let w = run(
+        t.path(),
+        &[
+            "run",
+            "centreline",
+            "c.case",
+            "--set",
+            "coordinates.theta_zero=[1, 0, 0.01]",
+        ],
+    )
+    .ok();
+    assert!(w.stderr.contains("from the tube's axis"), "{}", w.stderr);
+    let _ = ok;
+}
+
+#[test]
+fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let a = run(t.path(), &["make", "colon_short.stl", "--out", "a.case"]).ok();
+    run(t.path(), &["make", "colon_short.stl", "--out", "b.case"]).ok();
+    // every file of the bundle but its manifest, which records the stages' timings
+    let files: Vec<String> = std::fs::read_dir(t.path().join("a.case").join("bundle"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_file())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|f| f != "case.json")
+        .collect();
+    assert!(
+        files.len() > 10 && files.contains(&"mesh.msh".to_string()),
+        "{files:?}"
+    );
+    for f in &files {
+        assert_eq!(
+            file_sha(&t.path().join("a.case").join("bundle").join(f)),
+            file_sha(&t.path().join("b.case").join("bundle").join(f)),
+            "{f} differs between two clean runs"
+        );
+    }
+    let rep = read_report(&t.path().join("a.case"), "volume", "volume_report.json");
+    let hist = rep["quality"]["histogram"].as_array().unwrap();
+    let total: u64 = hist.iter().map(|b| b[1].as_u64().unwrap()).sum();
+    assert_eq!(total, rep["quality"]["tets"].as_u64().unwrap());
+    assert!(a.stderr.contains("radius ratio histogram"), "{}", a.stderr);
+    // the README sample meshes above the documented floor (gmsh's stronger
+    // optimisation mends its one sliver)
+    assert!(
+        rep["quality"]["min_radius_ratio"].as_f64().unwrap() >= 0.01,
+        "{rep}"
+    );
+    assert!(
+        !a.stderr.contains("have radius ratio below the floor"),
+        "{}",
+        a.stderr
+    );
+    assert!(
+        a.stderr
+            .contains("meshed again with gmsh's optimiser at 0.5"),
+        "{}",
+        a.stderr
+    );
+    // a floor above the mesh's minimum warns with the cause and a remedy
+    let w = run(
+        t.path(),
+        &[
+            "run",
+            "volume",
+            "a.case",
+            "--set",
+            "volume.min_radius_ratio=0.6",
+        ],
+    )
+    .ok();
+    assert!(
+        w.stderr.contains("below the floor 0.6") && w.stderr.contains("--set"),
+        "{}",
+        w.stderr
+    );
+}
+
+#[test]
+fn solve_checks_its_options_first_and_refuses_unstable_steps() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    run(t.path(), &["make", "colon_short.stl", "--out", "c.case"]).ok();
+    let r = run(
+        t.path(),
+        &["solve", "c.case", "--t-end", "1e300", "--dt", "1e-300"],
+    );
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("--max-steps"), "{}", r.stderr);
+    std::fs::write(t.path().join("afile"), b"x").unwrap();
+    let r = run(
+        t.path(),
+        &["solve", "c.case", "--t-end", "5", "--results", "afile"],
+    );
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("is a file"), "{}", r.stderr);
+    let leftovers: Vec<_> = std::fs::read_dir(t.path())
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty());
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--t-end",
+            "100",
+            "--dt",
+            "10",
+            "--output-every",
+            "10",
+            "--no-frames",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("unstable") && r.stderr.contains("smaller --dt"),
+        "{}",
+        r.stderr
+    );
+    let first = run(
+        t.path(),
+        &["solve", "c.case", "--t-end", "20", "--no-frames"],
+    )
+    .ok();
+    assert!(first.stderr.contains("60 s window"), "{}", first.stderr);
+    assert!(!first.stderr.contains("reused"), "{}", first.stderr);
+    let again = run(
+        t.path(),
+        &["solve", "c.case", "--t-end", "20", "--no-frames"],
+    )
+    .ok();
+    assert!(again.stderr.contains("reused"), "{}", again.stderr);
 }

@@ -199,6 +199,10 @@ struct SolveArgs {
     /// Do not write VTU frames.
     #[arg(long)]
     no_frames: bool,
+    /// Refuse a run of more time steps than this (--t-end / --dt); raise it
+    /// to run a longer one on purpose.
+    #[arg(long, default_value_t = pipeline::solve::MAX_STEPS, value_name = "N")]
+    max_steps: u64,
     /// Results directory [default: <case>/results/<physics>].
     #[arg(long, value_name = "DIR")]
     results: Option<PathBuf>,
@@ -402,6 +406,39 @@ fn use_gmsh(p: &Option<PathBuf>) {
 }
 
 fn make(a: MakeArgs, ui: Ui) -> Result<()> {
+    let json = a.common.json;
+    let mut case_dir = None;
+    let result = make_case(a, ui, &mut case_dir);
+    if let (Err(e), true) = (&result, json) {
+        // one JSON document on stdout, failures too: which stage, what, exit
+        // class (the stage is null when no stage ran: a bad input path or
+        // parameter is refused before any)
+        let failed = case_dir.as_ref().and_then(|d: &PathBuf| {
+            let case = Case::open(d).ok()?;
+            let params = case.params().ok()?;
+            let plan = runner::plan_for_status(&case, &params).ok()?;
+            runner::status(&case, &plan)
+                .into_iter()
+                .find(|s| s.state != "fresh")
+                .map(|s| s.name)
+        });
+        let doc = json!({
+            "case": case_dir.as_ref().map(|d| d.display().to_string()),
+            "error": {
+                "stage": failed,
+                "message": e.to_string(),
+                "exit_status": e.exit_code(),
+                "class": if e.exit_code() == 2 { "input" } else { "internal" },
+            },
+        });
+        use std::io::Write as _;
+        let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
+        let _ = writeln!(std::io::stdout().lock(), "{text}");
+    }
+    result
+}
+
+fn make_case(a: MakeArgs, ui: Ui, case_dir: &mut Option<PathBuf>) -> Result<()> {
     use_gmsh(&a.common.gmsh);
     let input = match &a.input {
         Some(p) => {
@@ -504,29 +541,7 @@ fn make(a: MakeArgs, ui: Ui) -> Result<()> {
             Ok(())
         }
         Err(e) => {
-            if a.common.json {
-                // one JSON document on stdout, failures too: which stage, what, exit class
-                let failed = runner::plan_for_status(&case, &params)
-                    .ok()
-                    .and_then(|plan| {
-                        runner::status(&case, &plan)
-                            .into_iter()
-                            .find(|s| s.state != "fresh")
-                            .map(|s| s.name)
-                    });
-                let doc = json!({
-                    "case": case.dir.display().to_string(),
-                    "error": {
-                        "stage": failed,
-                        "message": e.to_string(),
-                        "exit_status": e.exit_code(),
-                        "class": if e.exit_code() == 2 { "input" } else { "internal" },
-                    },
-                });
-                use std::io::Write as _;
-                let text = serde_json::to_string_pretty(&doc).unwrap_or_default();
-                let _ = writeln!(std::io::stdout().lock(), "{text}");
-            }
+            *case_dir = Some(case.dir.clone());
             let committed = stage::names()
                 .iter()
                 .any(|n| !pipeline::cache::Store::new(&case.dir).records(n).is_empty());
@@ -801,6 +816,7 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
         frames_every: (!a.no_frames).then_some(a.frames_every),
         results: a.results,
         sets: parse_sets(&a.set)?,
+        max_steps: a.max_steps,
     };
     let r = pipeline::solve::solve_ep(&a.dir, &o, ui)?;
     let s = &r.summary;
@@ -815,11 +831,19 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
             .map(|x| format!("{x:.d$}"))
             .unwrap_or_else(|| "—".into())
     };
+    let window = pipeline::solve::WINDOW;
+    let frequency = match s["frequency_cpm"].as_f64() {
+        Some(f) => format!("{f:.3} cpm"),
+        None if s["t_reached_s"].as_f64().unwrap_or(0.0) < window => format!(
+            "— (it is measured over a {window:.0} s window: run at least --t-end {window:.0})"
+        ),
+        None => "— (fewer than two waves at some probe in the last window)".to_string(),
+    };
     ui.note(&format!(
-        "ep: t = {} s, {} nodes; frequency {} cpm (proximal intrinsic {}), entrained at {} s, CV {} cm/s; {} steps/s",
+        "ep{}: t = {} s, {} nodes; frequency {frequency} (proximal intrinsic {} cpm), entrained at {} s, CV {} cm/s; {} steps/s",
+        if r.cached { " (reused: the results of an identical run)" } else { "" },
         num("t_reached_s", 1),
         s["nodes"],
-        num("frequency_cpm", 3),
         num("proximal_intrinsic_cpm", 3),
         num("entrained_at_s", 0),
         num("cv_cm_per_s", 2),

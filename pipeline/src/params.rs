@@ -253,6 +253,238 @@ pub fn parse_set(arg: &str) -> Result<(String, Value), Error> {
     Ok((k, parsed))
 }
 
+/// What a parameter's value must be, checked when the table is resolved:
+/// before any stage runs, so a bad value costs nothing upstream.
+#[derive(Debug, Clone, Copy)]
+enum Rule {
+    /// A number > 0.
+    Pos,
+    /// A number >= 0.
+    NonNeg,
+    /// A number in [lo, hi].
+    In(f64, f64),
+    /// A number in (lo, hi].
+    Above(f64, f64),
+    /// An integer >= this.
+    IntAtLeast(i64),
+    /// An integer in [lo, hi].
+    IntIn(i64, i64),
+    /// One of these words.
+    OneOf(&'static [&'static str]),
+    /// [x, y, z], finite, not zero.
+    Direction,
+    /// A word of `OneOf` or a point [x, y, z].
+    WordOrPoint(&'static [&'static str]),
+    /// A list of [x, y, z, nx, ny, nz] with a non-zero normal.
+    Planes,
+    /// A list of [from, to] ranges with from < to.
+    Ranges,
+    /// Any finite number (checked on reading).
+    Any,
+}
+
+const PROXIMAL: &[&str] = &["auto", "min-x", "max-x", "min-y", "max-y", "min-z", "max-z"];
+
+/// The rule of `key` (every key of defaults.toml has one; a test checks).
+fn rule(key: &str) -> Option<Rule> {
+    use Rule::*;
+    let (section, name) = key.split_once('.')?;
+    let material = ["material", "pre_strangulation", "strangulation", "adhesion"];
+    if material.contains(&section) || section == "patch" {
+        if name.ends_with("_scale") {
+            return Some(NonNeg);
+        }
+        if name == "mu" {
+            return Some(Pos);
+        }
+        if name.starts_with("k1_") || name.starts_with("k2_") {
+            return Some(NonNeg);
+        }
+    }
+    Some(match key {
+        "geometry.sample" => OneOf(&["colon", "c-loop", "u-loop", "helix"]),
+        "geometry.radius"
+        | "geometry.length"
+        | "geometry.bend_radius"
+        | "geometry.pitch"
+        | "geometry.turns"
+        | "geometry.edge"
+        | "geometry.gap" => Pos,
+        "geometry.angle_deg" => Above(0.0, 360.0),
+        "geometry.noise" => NonNeg,
+        "geometry.seed" => IntAtLeast(0),
+        "geometry.capped" => return None,
+        "ingest.units" => OneOf(&["auto", "mm", "cm", "m"]),
+        "repair.weld_tolerance" | "repair.target_edge_length" => NonNeg,
+        "repair.max_hole_edges" => IntAtLeast(3),
+        "repair.opening_fraction" | "open.opening_fraction" => Above(0.0, 10.0),
+        "repair.smooth_iterations" | "repair.remesh_iterations" => IntIn(0, 10_000),
+        "repair.smooth_lambda" => Above(0.0, 1.0),
+        "repair.smooth_mu" => In(-1.0, 0.0),
+        "repair.feature_angle" => Above(0.0, 180.0),
+        "open.proximal" => WordOrPoint(PROXIMAL),
+        "open.cut_depth" => Pos,
+        "open.cut_planes" => Planes,
+        "open.double_wall" => OneOf(&["outer", "inner", "refuse"]),
+        // a tenth of a millimetre to 5 cm: gut walls are 0.1–1 cm thick
+        "thicken.thickness" => In(0.01, 5.0),
+        "thicken.direction" => OneOf(&["auto", "outward", "inward", "centred"]),
+        "thicken.method" => OneOf(&["auto", "offset", "distance"]),
+        "thicken.grid" => NonNeg,
+        "thicken.normal_smoothing" => IntIn(0, 1000),
+        "thicken.gap_fraction" => Above(0.0, 1.0),
+        "thicken.min_fraction" => In(0.0, 1.0),
+        "volume.algorithm" => OneOf(&["hxt", "delaunay", "frontal"]),
+        "volume.threads" => IntIn(1, 1024),
+        "volume.optimize_threshold" => In(0.0, 1.0),
+        "volume.size_factor" => Above(0.0, 100.0),
+        "volume.max_size" => NonNeg,
+        "volume.min_radius_ratio" => In(0.0, 1.0),
+        "centreline.spacing" => Pos,
+        "centreline.smoothing" => IntIn(0, 10_000),
+        "centreline.zeta" => OneOf(&["lumen", "wall"]),
+        "coordinates.theta_zero" => Direction,
+        "probes.n" => IntIn(1, 10_000),
+        "probes.ds" => Pos,
+        "probes.s0" => NonNeg,
+        "probes.theta" | "patch.theta" | "adhesion.theta" | "mesentery.theta0"
+        | "mesentery.beta" | "mesentery.gamma" | "excitability.base" | "ep.a_s" | "ep.a_i"
+        | "ep.beta_s" | "ep.beta_i" | "ep.alpha_s" | "ep.alpha_i" | "patch.s" => Any,
+        "fibres.angle" => In(0.0, 90.0),
+        "excitability.amplitude" => NonNeg,
+        "excitability.length" => Pos,
+        "mesentery.eta_max" | "mesentery.eta_min" => NonNeg,
+        "mesentery.sigma" => Pos,
+        "contact.max_gap" => NonNeg,
+        "ep.k_s" | "ep.k_i" | "ep.lambda_s" | "ep.lambda_i" | "ep.epsilon_s" => Pos,
+        "ep.d_si" | "ep.d_s" | "ep.d_is" | "ep.d_i" => NonNeg,
+        "activation.alpha_c" | "activation.alpha_l" => In(0.0, 1.0),
+        "activation.beta_1" | "activation.beta_2" => Pos,
+        "activation.v_th" => In(0.0, 1.0),
+        "patch.r_max" => NonNeg,
+        "patch.r_min" | "patch.depth" => Pos,
+        "pre_strangulation.s" | "strangulation.s" | "adhesion.s" => Ranges,
+        "adhesion.half_width" => Above(0.0, std::f64::consts::PI),
+        "adhesion.eta_a" => NonNeg,
+        "balloon.enabled" => return None,
+        "balloon.position" => In(0.0, 1.0),
+        "balloon.length" | "balloon.thickness" | "balloon.edge" => Pos,
+        "balloon.radius_fraction" => Above(0.0, 1.0),
+        "balloon.pressure" | "balloon.ramp" => NonNeg,
+        _ => return None,
+    })
+}
+
+fn number(v: &Value) -> Option<f64> {
+    v.as_float()
+        .or_else(|| v.as_integer().map(|i| i as f64))
+        .filter(|x| x.is_finite())
+}
+
+fn numbers(v: &Value) -> Option<Vec<f64>> {
+    v.as_array()?.iter().map(number).collect()
+}
+
+/// `None` when `v` obeys `rule`, else what it must be.
+fn violates(rule: Rule, v: &Value) -> Option<String> {
+    use Rule::*;
+    let num = number(v);
+    let fmt = |x: f64| format!("{x}");
+    match rule {
+        Pos => (!num.is_some_and(|x| x > 0.0)).then(|| "must be a number above 0".to_string()),
+        NonNeg => (!num.is_some_and(|x| x >= 0.0)).then(|| "must be 0 or more".to_string()),
+        In(lo, hi) => (!num.is_some_and(|x| x >= lo && x <= hi))
+            .then(|| format!("must be between {} and {}", fmt(lo), fmt(hi))),
+        Above(lo, hi) => (!num.is_some_and(|x| x > lo && x <= hi))
+            .then(|| format!("must be above {} and at most {}", fmt(lo), fmt(hi))),
+        IntAtLeast(lo) => (!v.as_integer().is_some_and(|i| i >= lo))
+            .then(|| format!("must be an integer, at least {lo}")),
+        IntIn(lo, hi) => (!v.as_integer().is_some_and(|i| i >= lo && i <= hi))
+            .then(|| format!("must be an integer from {lo} to {hi}")),
+        OneOf(words) => (!v.as_str().is_some_and(|s| words.contains(&s)))
+            .then(|| format!("must be one of {}", words.join(", "))),
+        Direction => (!numbers(v).is_some_and(|x| x.len() == 3 && x.iter().any(|&c| c != 0.0)))
+            .then(|| "must be a non-zero direction [x, y, z]".to_string()),
+        WordOrPoint(words) => {
+            let ok = match v {
+                Value::String(s) => words.contains(&s.as_str()),
+                _ => numbers(v).is_some_and(|x| x.len() == 3),
+            };
+            (!ok).then(|| {
+                format!(
+                    "must be one of {} or a point [x, y, z] in cm",
+                    words.join(", ")
+                )
+            })
+        }
+        Planes => {
+            let ok = v.as_array().is_some_and(|a| {
+                a.iter().all(|p| {
+                    numbers(p).is_some_and(|x| x.len() == 6 && x[3..].iter().any(|&c| c != 0.0))
+                })
+            });
+            (!ok).then(|| {
+                "must be a list of planes [x, y, z, nx, ny, nz]: a point in cm and a non-zero \
+                 normal pointing at the part to remove"
+                    .to_string()
+            })
+        }
+        Ranges => {
+            let range = |r: &Value| numbers(r).is_some_and(|x| x.len() == 2 && x[0] < x[1]);
+            let ok = range(v) || v.as_array().is_some_and(|a| a.iter().all(range));
+            (!ok).then(|| {
+                "must be [from, to] or a list of [from, to] ranges of s in cm, from < to"
+                    .to_string()
+            })
+        }
+        Any => None,
+    }
+}
+
+/// Check every value against its rule and the rules that tie keys
+/// together; all problems in one message. `origin` says where a key's
+/// value came from.
+fn check_values(
+    values: &BTreeMap<String, Value>,
+    origin: &BTreeMap<String, String>,
+) -> Result<(), Error> {
+    let mut problems = Vec::new();
+    let from = |k: &str| {
+        origin
+            .get(k)
+            .map(|o| format!(" (from {o})"))
+            .unwrap_or_default()
+    };
+    for (k, v) in values {
+        if let Some(why) = rule(k).and_then(|r| violates(r, v)) {
+            problems.push(format!("`{k}` = {v}{}: {why}", from(k)));
+        }
+    }
+    let f = |k: &str| values.get(k).and_then(number);
+    if let (Some(l), Some(m)) = (f("repair.smooth_lambda"), f("repair.smooth_mu")) {
+        if m >= -l {
+            problems.push(format!(
+                "`repair.smooth_mu` = {m}{}: must be below -repair.smooth_lambda ({}), or smoothing shrinks the tube",
+                from("repair.smooth_mu"),
+                -l
+            ));
+        }
+    }
+    if let (Some(a), Some(b)) = (f("mesentery.eta_min"), f("mesentery.eta_max")) {
+        if a > b {
+            problems.push(format!(
+                "`mesentery.eta_min` = {a}{}: must not exceed `mesentery.eta_max` ({b})",
+                from("mesentery.eta_min")
+            ));
+        }
+    }
+    if problems.is_empty() {
+        Ok(())
+    } else {
+        Err(Error::input(problems.join("; ")))
+    }
+}
+
 impl Params {
     /// Defaults, then the template, then the overrides in order.
     pub fn resolve(
@@ -263,10 +495,12 @@ impl Params {
         if values.is_empty() {
             return Err(Error::internal("the built-in defaults.toml does not parse"));
         }
+        let mut origin = BTreeMap::new();
         if let Some(t) = template {
             for (k, v) in &t.values {
                 let v = coerce(&values[k], v.clone(), k, &format!("template `{}`", t.name))?;
                 values.insert(k.clone(), v);
+                origin.insert(k.clone(), format!("template `{}`", t.name));
             }
         }
         for (k, v) in overrides {
@@ -274,7 +508,9 @@ impl Params {
             check_key(&defaults, k, "--set")?;
             let v = coerce(&defaults[k], v.clone(), k, "--set")?;
             values.insert(k.clone(), v);
+            origin.insert(k.clone(), "--set".to_string());
         }
+        check_values(&values, &origin)?;
         Ok(Params { values })
     }
 
@@ -375,8 +611,8 @@ mod tests {
         let (k, v) = parse_set("repair.smooth_iterations=20").unwrap();
         let p = Params::resolve(None, &[(k, v)]).unwrap();
         assert_eq!(p.usize("repair.smooth_iterations").unwrap(), 20);
-        let p = Params::resolve(None, &[parse_set("repair.smooth_lambda=1").unwrap()]).unwrap();
-        assert_eq!(p.f64("repair.smooth_lambda").unwrap(), 1.0);
+        let p = Params::resolve(None, &[parse_set("repair.weld_tolerance=1").unwrap()]).unwrap();
+        assert_eq!(p.f64("repair.weld_tolerance").unwrap(), 1.0);
         let p = Params::resolve(None, &[parse_set("ingest.units=mm").unwrap()]).unwrap();
         assert_eq!(p.str("ingest.units").unwrap(), "mm");
         let e = Params::resolve(None, &[parse_set("repair.smooth_iteration=20").unwrap()])
@@ -392,6 +628,57 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("no section `nosuch`"), "{e}");
+    }
+
+    #[test]
+    fn every_parameter_has_a_rule_and_bad_values_are_refused_up_front() {
+        for (k, v) in defaults() {
+            let untyped = matches!(v, Value::Boolean(_));
+            assert!(untyped || rule(&k).is_some(), "no rule for `{k}`");
+        }
+        let bad = [
+            "contact.max_gap=-1",
+            "thicken.thickness=1e-9",
+            "thicken.thickness=10",
+            "probes.n=0",
+            "coordinates.theta_zero=[0, 0, 0]",
+            "volume.threads=0",
+            "open.cut_planes=[[0, 0, 0, 0, 0, 0]]",
+            "strangulation.s=[[5, 2]]",
+            "ingest.units=inch",
+            "repair.smooth_mu=-0.2",
+        ];
+        for b in bad {
+            let e = Params::resolve(None, &[parse_set(b).unwrap()])
+                .unwrap_err()
+                .to_string();
+            let key = b.split('=').next().unwrap();
+            assert!(e.contains(key) && e.contains("(from --set)"), "{b}: {e}");
+        }
+        let good = [
+            "contact.max_gap=0",
+            "thicken.thickness=0.3",
+            "open.proximal=[1, 2, 3]",
+            "open.cut_planes=[[0, 0, 0, 1, 0, 0]]",
+            "strangulation.s=[[2, 5], [10, 12]]",
+        ];
+        for g in good {
+            Params::resolve(None, &[parse_set(g).unwrap()]).unwrap();
+        }
+        // two problems at once are both named, on one line
+        let e = Params::resolve(
+            None,
+            &[
+                parse_set("probes.n=0").unwrap(),
+                parse_set("contact.max_gap=-1").unwrap(),
+            ],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("probes.n") && e.contains("contact.max_gap") && !e.contains('\n'),
+            "{e}"
+        );
     }
 
     #[test]

@@ -26,6 +26,13 @@ pub const THRESHOLD: f64 = 0.5;
 pub const WINDOW: f64 = 60.0;
 /// Entrainment: the probes' frequencies within this relative spread.
 pub const SPREAD: f64 = 0.01;
+/// Default limit of the number of time steps (`--max-steps`).
+pub const MAX_STEPS: u64 = 5_000_000;
+/// The physical range of the model's variables: the Aliev potentials stay
+/// within about [-0.3, 1.3] and the recovery variables within [0, 10]; a
+/// value outside these wider bounds means the time step is unstable.
+pub const U_RANGE: (f64, f64) = (-2.0, 3.0);
+pub const V_RANGE: (f64, f64) = (-5.0, 50.0);
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -39,6 +46,8 @@ pub struct Options {
     pub results: Option<PathBuf>,
     /// `ep.key=value` overrides of the bundle's parameters.
     pub sets: Vec<(String, toml::Value)>,
+    /// Refuse more time steps than this.
+    pub max_steps: u64,
 }
 
 /// The model parameters: the bundle's `[ep]`, then the overrides.
@@ -165,6 +174,30 @@ fn results_dir(bundle: &Path, physics: &str, given: &Option<PathBuf>) -> PathBuf
     }
 }
 
+/// The first variable outside its physical range among the first `n`
+/// nodes, described.
+fn out_of_range(st: &ep::State, n: usize) -> Option<String> {
+    let fields = [
+        ("u_s", &st.u_s, U_RANGE),
+        ("u_i", &st.u_i, U_RANGE),
+        ("v_s", &st.v_s, V_RANGE),
+        ("v_i", &st.v_i, V_RANGE),
+    ];
+    for (name, data, (lo, hi)) in fields {
+        if let Some((i, x)) = data
+            .iter()
+            .take(n)
+            .enumerate()
+            .find(|(_, x)| !(**x >= lo && **x <= hi))
+        {
+            return Some(format!(
+                "{name} = {x:.3e} at node {i}, outside its physical range [{lo}, {hi}]"
+            ));
+        }
+    }
+    None
+}
+
 /// What `solve` did.
 pub struct Outcome {
     pub dir: PathBuf,
@@ -183,6 +216,31 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             return Err(Error::input(format!(
                 "{name} {v}: must be a positive number of seconds"
             )));
+        }
+    }
+    let steps_f = (o.t_end / o.dt).round();
+    if steps_f > o.max_steps as f64 {
+        return Err(Error::input(format!(
+            "--t-end {:?} / --dt {:?} is {steps_f:.3e} time steps, more than --max-steps {}; \
+             check the two values, or raise --max-steps to run it on purpose",
+            o.t_end, o.dt, o.max_steps
+        )));
+    }
+    if let Some(r) = &o.results {
+        if r.exists() && !r.is_dir() {
+            return Err(Error::input(format!(
+                "--results `{}` is a file; give a directory (it is created, or replaced when it holds results)",
+                r.display()
+            )));
+        }
+        if let Some(parent) = r.parent().filter(|p| !p.as_os_str().is_empty()) {
+            if parent.exists() && !parent.is_dir() {
+                return Err(Error::input(format!(
+                    "--results `{}`: `{}` is a file, not a directory",
+                    r.display(),
+                    parent.display()
+                )));
+            }
         }
     }
     let bundle = crate::check::locate(dir);
@@ -354,9 +412,12 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
                 *prev = now;
             }
         }
-        if !(tissue.state.u_s.iter().take(64).all(|x| x.is_finite())) {
+        // every step a cheap look at a few nodes, at every output the whole
+        // state: any variable outside its physical range is an unstable step
+        let look = if step % every == 0 { usize::MAX } else { 64 };
+        if let Some(bad) = out_of_range(&tissue.state, look) {
             return Err(Error::input(format!(
-                "the solution blew up at t = {t:.2} s (NaN); take a smaller --dt than {}",
+                "the solution became unstable at t = {t:.2} s ({bad}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
                 o.dt
             )));
         }

@@ -297,6 +297,26 @@ pub struct Quality {
     pub inverted: usize,
     /// Tets with radius ratio below 0.1 (slivers).
     pub slivers: usize,
+    /// Radius-ratio histogram: tets with ratio below each of
+    /// [`HISTOGRAM_BOUNDS`] and at least the previous bound.
+    pub histogram: Vec<(f64, usize)>,
+    /// Slivers whose four corners all lie on the boundary: no interior
+    /// node can move to mend them, so their cause is the surface
+    /// triangulation (or a wall thin against its triangles).
+    pub boundary_slivers: usize,
+    /// Every tet's radius ratio (for counts below any floor; not written).
+    #[serde(skip)]
+    pub ratios: Vec<f64>,
+}
+
+/// Upper bounds of the radius-ratio histogram's bins.
+pub const HISTOGRAM_BOUNDS: [f64; 8] = [0.001, 0.01, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0 + 1e-12];
+
+impl Quality {
+    /// Tets with radius ratio below `floor`.
+    pub fn below(&self, floor: f64) -> usize {
+        self.ratios.iter().filter(|&&q| q < floor).count()
+    }
 }
 
 pub fn signed_volume(p: &[Point3<f64>; 4]) -> f64 {
@@ -327,6 +347,17 @@ pub fn quality(m: &TetMesh) -> Quality {
     let mut sum_q = 0.0;
     let mut inverted = 0;
     let mut slivers = 0;
+    let mut boundary_slivers = 0;
+    let mut ratios = Vec::with_capacity(m.tets.len());
+    let mut histogram: Vec<(f64, usize)> = HISTOGRAM_BOUNDS.iter().map(|&b| (b, 0)).collect();
+    let mut on_boundary = vec![false; m.vertices.len()];
+    for f in &m.faces {
+        for &v in f {
+            if let Some(b) = on_boundary.get_mut(v as usize) {
+                *b = true;
+            }
+        }
+    }
     for t in &m.tets {
         let p = [
             m.vertices[t[0] as usize],
@@ -341,6 +372,16 @@ pub fn quality(m: &TetMesh) -> Quality {
         vol += v;
         let q = radius_ratio(&p);
         slivers += (q < 0.1) as usize;
+        if q < 0.1
+            && t.iter()
+                .all(|&v| on_boundary.get(v as usize) == Some(&true))
+        {
+            boundary_slivers += 1;
+        }
+        ratios.push(q);
+        if let Some(bin) = histogram.iter_mut().find(|(b, _)| q < *b) {
+            bin.1 += 1;
+        }
         min_q = min_q.min(q);
         sum_q += q;
     }
@@ -352,6 +393,9 @@ pub fn quality(m: &TetMesh) -> Quality {
         mean_radius_ratio: sum_q / m.tets.len().max(1) as f64,
         inverted,
         slivers,
+        histogram,
+        boundary_slivers,
+        ratios,
     }
 }
 
@@ -375,6 +419,36 @@ mod tests {
             Point3::from((p[0].coords + p[1].coords) * 0.5),
         ];
         assert_eq!(radius_ratio(&flat), 0.0);
+    }
+
+    #[test]
+    fn histogram_counts_every_tet_once_and_finds_boundary_slivers() {
+        let p = [
+            Point3::new(1.0, 1.0, 1.0),
+            Point3::new(1.0, -1.0, -1.0),
+            Point3::new(-1.0, 1.0, -1.0),
+            Point3::new(-1.0, -1.0, 1.0),
+            // nearly in the plane of the first three: a sliver
+            Point3::new(0.3, 0.3, -0.4 + 1e-4),
+        ];
+        let m = TetMesh {
+            vertices: p.to_vec(),
+            tets: vec![[0, 1, 2, 3], [0, 1, 2, 4]],
+            tet_tag: vec![1, 1],
+            // every node of the sliver is on the boundary, node 3 is not
+            faces: vec![[0, 1, 2], [0, 1, 4], [1, 2, 4]],
+            face_tags: vec![vec![2]; 3],
+            physical: vec![],
+        };
+        let q = quality(&m);
+        let total: usize = q.histogram.iter().map(|(_, n)| n).sum();
+        assert_eq!(total, 2);
+        assert_eq!(q.slivers, 1);
+        assert_eq!(q.boundary_slivers, 1);
+        assert_eq!(q.below(0.01), 1);
+        assert_eq!(q.below(0.001), 1);
+        assert_eq!(q.histogram.last().map(|b| b.1), Some(1)); // the regular tet
+        assert!(q.min_radius_ratio < 1e-3);
     }
 
     #[test]

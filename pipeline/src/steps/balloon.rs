@@ -69,7 +69,7 @@ impl Stage for Balloon {
             .enumerate()
             .map(|(i, n)| (n.to_string(), vec![i + 1]))
             .collect();
-        let (_, mesh, q, gmsh_seconds, _) = mesh_discrete(
+        let (_, mesh, q, gmsh_seconds, _, _) = mesh_discrete(
             ctx,
             "balloon",
             &surface,

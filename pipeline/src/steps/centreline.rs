@@ -130,7 +130,7 @@ impl Stage for Centreline {
         "centreline"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "the centreline from the longitudinal harmonic field: arc length, radius, curvature, torsion, frames"
@@ -174,7 +174,25 @@ impl Stage for Centreline {
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["zeta_solve_seconds"] = json!(solve_seconds);
         write_json(ctx.out, "centreline_report.json", &report)?;
-        let notes = vec![format!(
+        let mut notes = Vec::new();
+        // θ = 0 is theta_zero projected normal to the inlet's tangent: a
+        // direction nearly along the axis leaves little to project
+        if let Some(t) = curve.tangent.first() {
+            let z = params.theta_zero;
+            let zn = (z[0] * z[0] + z[1] * z[1] + z[2] * z[2]).sqrt();
+            let tn = t.norm().max(1e-300);
+            let cos = (t.x * z[0] + t.y * z[1] + t.z * z[2]) / (zn * tn);
+            let angle = cos.abs().clamp(0.0, 1.0).acos().to_degrees();
+            if angle < 15.0 {
+                notes.push(format!(
+                    "warning: `coordinates.theta_zero` = {:?} is only {angle:.1}° from the tube's axis at the inlet ({:.2}, {:.2}, {:.2}), so θ = 0 is poorly defined there; give a direction across the tube (e.g. towards the mesentery)",
+                    params.theta_zero, t.x, t.y, t.z
+                ));
+            }
+            report["theta_zero_axis_angle_deg"] = json!(angle);
+            write_json(ctx.out, "centreline_report.json", &report)?;
+        }
+        notes.push(format!(
             "{:.2} cm long, radius {:.2}–{:.2} cm (mean {:.2}), {} sections; ζ_z: {} unknowns, {} CG iterations, {:.2} s",
             rep.length_cm,
             rep.min_radius_cm,
@@ -184,7 +202,7 @@ impl Stage for Centreline {
             rep.zeta_solve.unknowns,
             rep.zeta_solve.iterations,
             solve_seconds
-        )];
+        ));
         Ok(StageOutput { report, notes })
     }
 }

@@ -51,6 +51,17 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         Some(g) if p.bool("thicken.from_segmentation")? => (g, "segmentation"),
         _ => (p.f64("thicken.thickness")?, "parameter"),
     };
+    // SPEC §6: a wall thicker than the tube's radius is bad input (inward it
+    // would close the lumen; outward no gut segment is built that way)
+    let r = ends.tube_radius_cm;
+    if thickness_source == "parameter" && r > 0.0 && thickness > r {
+        let suggest = ((r / 3.0) * 100.0).round().max(1.0) / 100.0;
+        return Err(Error::input(format!(
+            "the wall thickness {thickness} cm (`thicken.thickness`) is larger than the tube's radius, {r:.3} cm; \
+             gut walls are a fraction of the lumen's radius (if the radius looks wrong, check the units with `--units`); \
+             for a wall a third of the radius: `--set thicken.thickness={suggest}`"
+        )));
+    }
     let m = p.str("thicken.method")?;
     let method = match m {
         "auto" => "auto",
@@ -104,7 +115,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        6
+        7
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"

@@ -56,7 +56,7 @@ impl Stage for Volume {
         "volume"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall with gmsh and tag its boundary"
@@ -81,7 +81,7 @@ impl Stage for Volume {
         let wall = super::read_surface(&wall_path)?;
         let phys = physical_surfaces(&wall);
         let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-        let (exe, mesh, q, gmsh_seconds, used) = mesh_discrete(
+        let (exe, mesh, q, gmsh_seconds, used, threshold_used) = mesh_discrete(
             ctx,
             "wall",
             &wall,
@@ -105,6 +105,7 @@ impl Stage for Volume {
             "gmsh": gmsh::version(&exe).unwrap_or_default(),
             "gmsh_seconds": gmsh_seconds,
             "algorithm": used,
+            "optimize_threshold": threshold_used,
             "quality": q,
             "wall_volume_cm3": expected,
             "volume_error": (q.volume_cm3 - expected).abs() / expected.abs().max(1e-300),
@@ -116,6 +117,15 @@ impl Stage for Volume {
             "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; gmsh {:.2} s",
             q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers, gmsh_seconds
         )];
+        if threshold_used != ctx.params.f64("volume.optimize_threshold")? {
+            notes.push(format!(
+                "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
+            ));
+        }
+        notes.push(format!("radius ratio histogram: {}", histogram_text(&q)));
+        if let Some(w) = quality_warning(&q, ctx.params.f64("volume.min_radius_ratio")?) {
+            notes.push(w);
+        }
         if used != ctx.params.str("volume.algorithm")? {
             notes.push(format!(
                 "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
@@ -124,6 +134,61 @@ impl Stage for Volume {
         }
         Ok(StageOutput { report, notes })
     }
+}
+
+/// `<0.001: 1, 0.001-0.01: 0, …` (bins with no tets left out).
+pub fn histogram_text(q: &msh::Quality) -> String {
+    let mut lo = 0.0;
+    let mut parts = Vec::new();
+    for &(hi, n) in &q.histogram {
+        if n > 0 {
+            let hi_s = if hi > 1.0 {
+                "1".to_string()
+            } else {
+                format!("{hi}")
+            };
+            parts.push(if lo == 0.0 {
+                format!("<{hi_s}: {n}")
+            } else {
+                format!("{lo}-{hi_s}: {n}")
+            });
+        }
+        lo = hi;
+    }
+    parts.join(", ")
+}
+
+/// The warning for tetrahedra below the radius-ratio floor, with the cause
+/// and the fix: slivers with all four corners on the wall's surface come
+/// from the surface triangulation (or a wall thin against its triangles),
+/// which only a finer, more regular surface mends; others are the volume
+/// mesher's, which a stronger optimisation mends.
+pub fn quality_warning(q: &msh::Quality, floor: f64) -> Option<String> {
+    let bad = q.below(floor);
+    if bad == 0 || q.tets == 0 {
+        return None;
+    }
+    let cause = if q.boundary_slivers * 2 >= q.slivers.max(1) {
+        format!(
+            "{} of the {} slivers (< 0.1) have all four corners on the wall's surface: the cause is the surface \
+             (triangles long against the wall's thickness, or badly shaped). What can help: a finer, regular \
+             surface, `--set repair.target_edge_length=E` with E about half the wall thickness; then \
+             `--set volume.optimize_threshold=0.5` (slower)",
+            q.boundary_slivers, q.slivers
+        )
+    } else {
+        format!(
+            "{} of the {} slivers (< 0.1) have a corner inside the wall, where gmsh's optimiser can move it. \
+             What can help: `--set volume.optimize_threshold=0.5` (slower), or `--set volume.netgen=true`",
+            q.slivers - q.boundary_slivers,
+            q.slivers
+        )
+    };
+    Some(format!(
+        "warning: {bad} of {} tetrahedra have radius ratio below the floor {floor} (`volume.min_radius_ratio`; min {:.1e}): \
+         mechanics may not converge on them. {cause}",
+        q.tets, q.min_radius_ratio
+    ))
 }
 
 /// Mesh the volume bounded by a surface's discrete `solid` blocks with gmsh:
@@ -146,6 +211,7 @@ pub fn mesh_discrete(
     msh::Quality,
     f64,
     &'static str,
+    f64,
 )> {
     let algorithm = match ctx.params.str("volume.algorithm")? {
         "hxt" => 10,
@@ -158,6 +224,21 @@ pub fn mesh_discrete(
         }
     };
     let threads = ctx.params.usize("volume.threads")?.max(1);
+    let max_size = ctx.params.f64("volume.max_size")?;
+    let threshold = ctx.params.f64("volume.optimize_threshold")?;
+    let floor = ctx.params.f64("volume.min_radius_ratio")?;
+    let quality = |threshold: f64| -> Result<String> {
+        Ok(format!(
+        "Mesh.Optimize = 1;\nMesh.OptimizeThreshold = {threshold};\nMesh.OptimizeNetgen = {};\nMesh.MeshSizeFactor = {};\n{}",
+        ctx.params.bool("volume.netgen")? as u8,
+        ctx.params.f64("volume.size_factor")?,
+        if max_size > 0.0 {
+            format!("Mesh.MeshSizeMax = {max_size};\n")
+        } else {
+            String::new()
+        }
+    ))
+    };
     let exe = gmsh::locate()?;
     let stl = format!("{stem}.stl");
     super::write_stl(ctx.out, &stl, surface, true)?;
@@ -190,8 +271,11 @@ pub fn mesh_discrete(
     let nt = threads.to_string();
     let t0 = std::time::Instant::now();
     // one run of gmsh with 3-D algorithm `alg`, read back and checked
-    let attempt = |alg: i32| -> Result<(msh::TetMesh, msh::Quality)> {
-        let text = format!("{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n");
+    let attempt = |alg: i32, threshold: f64| -> Result<(msh::TetMesh, msh::Quality)> {
+        let text = format!(
+            "{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n{}",
+            quality(threshold)?
+        );
         std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
         let _ = std::fs::remove_file(&msh_path);
         gmsh::run(
@@ -254,7 +338,7 @@ pub fn mesh_discrete(
     };
     let mut result = None;
     for (k, &alg) in fallback.iter().enumerate() {
-        match attempt(alg) {
+        match attempt(alg, threshold) {
             Ok(r) => {
                 result = Some((alg, r));
                 break;
@@ -263,14 +347,55 @@ pub fn mesh_discrete(
             Err(e) => return Err(e),
         }
     }
-    let Some((used, (mesh, q))) = result else {
+    let mut threshold_used = threshold;
+    let Some((used, (mut mesh, mut q))) = result else {
         return Err(Error::internal("gmsh was not run"));
     };
+    // tets below the floor, and few tets for a stronger optimisation to
+    // work on (at most 5 % below 0.5, where its cost goes): mesh once more
+    // with it and keep the better mesh. Where many tets are poor (a wall
+    // one tet thick on long triangles) it costs several times the meshing
+    // and rarely helps; the warning then gives the fix.
+    const STRONG: f64 = 0.5;
+    if q.below(floor) > 0 && threshold < STRONG && q.below(STRONG) * 20 <= q.tets {
+        // the first run's files are kept aside and put back unless the
+        // second mesh is better: the stage's .geo, .msh and log stay one run's
+        let files: Vec<std::path::PathBuf> = [&geo_name, &msh_name, &"gmsh.log".to_string()]
+            .iter()
+            .map(|f| ctx.out.join(f))
+            .collect();
+        let aside = |p: &std::path::Path| p.with_extension("first");
+        for f in &files {
+            if f.exists() {
+                std::fs::rename(f, aside(f)).map_err(|e| Error::io("cannot move", f, e))?;
+            }
+        }
+        let better = match attempt(used, STRONG) {
+            Ok((m2, q2)) if q2.min_radius_ratio > q.min_radius_ratio => Some((m2, q2)),
+            _ => None,
+        };
+        for f in &files {
+            let a = aside(f);
+            if !a.exists() {
+                continue;
+            }
+            if better.is_some() {
+                let _ = std::fs::remove_file(&a);
+            } else {
+                std::fs::rename(&a, f).map_err(|e| Error::io("cannot move", &a, e))?;
+            }
+        }
+        if let Some((m2, q2)) = better {
+            mesh = m2;
+            q = q2;
+            threshold_used = STRONG;
+        }
+    }
     let gmsh_seconds = t0.elapsed().as_secs_f64();
     let used = match used {
         10 => "hxt",
         1 => "delaunay",
         _ => "frontal",
     };
-    Ok((exe, mesh, q, gmsh_seconds, used))
+    Ok((exe, mesh, q, gmsh_seconds, used, threshold_used))
 }

@@ -240,6 +240,80 @@ fn precheck_xml(bytes: &[u8]) -> Result<(), ReadError> {
     Ok(())
 }
 
+/// Cells as VTK 9 stores them: cell `c` is `conn[offsets[c]..offsets[c + 1]]`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct Cells {
+    pub offsets: Vec<u64>,
+    pub conn: Vec<u64>,
+}
+
+impl Cells {
+    /// From the legacy count-prefixed list `n i0 … i(n-1) n …`.
+    fn from_counted(list: &[u64], format: &'static str) -> Result<Cells, ReadError> {
+        let mut c = Cells {
+            offsets: vec![0],
+            conn: Vec::with_capacity(list.len()),
+        };
+        let mut i = 0usize;
+        while i < list.len() {
+            let n = list[i] as usize;
+            let end = i.saturating_add(1).saturating_add(n);
+            if end > list.len() {
+                return Err(ReadError::Format {
+                    format,
+                    msg: "the polygon list ends inside a polygon".into(),
+                });
+            }
+            c.conn.extend_from_slice(&list[i + 1..end]);
+            c.offsets.push(c.conn.len() as u64);
+            i = end;
+        }
+        Ok(c)
+    }
+
+    /// From offsets that hold each cell's end (VTK XML) or, with a leading
+    /// 0, each cell's start and the last end (legacy 5.x).
+    pub(crate) fn from_offsets(
+        mut offsets: Vec<u64>,
+        conn: Vec<u64>,
+        format: &'static str,
+    ) -> Result<Cells, ReadError> {
+        if offsets.first() != Some(&0) {
+            offsets.insert(0, 0);
+        }
+        let ok = offsets.windows(2).all(|w| w[0] <= w[1])
+            && offsets.last().is_some_and(|&l| l as usize <= conn.len());
+        if !ok {
+            return Err(ReadError::Format {
+                format,
+                msg: "polygon offsets are not increasing or run past the connectivity".into(),
+            });
+        }
+        Ok(Cells { offsets, conn })
+    }
+
+    fn len(&self) -> usize {
+        self.offsets.len().saturating_sub(1)
+    }
+
+    fn cell(&self, c: usize) -> &[u64] {
+        &self.conn[self.offsets[c] as usize..self.offsets[c + 1] as usize]
+    }
+}
+
+/// One piece of a PolyData file, as read by any of the readers.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct RawPiece {
+    /// x, y, z per point.
+    pub coords: Vec<f64>,
+    pub polys: Option<Cells>,
+    pub strips: Option<Cells>,
+    pub has_verts: bool,
+    pub has_lines: bool,
+    /// The cell array named `group`, one per cell (polys, then strips).
+    pub group: Option<Vec<i64>>,
+}
+
 fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
     let pieces = match vtk.data {
         DataSet::PolyData { pieces, .. } => pieces,
@@ -256,11 +330,7 @@ fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
             )));
         }
     };
-    let mut vertices: Vec<Point3<f64>> = Vec::new();
-    let mut triangles: Vec<[u32; 3]> = Vec::new();
-    let mut groups_raw: Vec<i64> = Vec::new();
-    let mut have_groups = true;
-    let mut saw_other = Vec::new();
+    let mut raw = Vec::new();
     for piece in pieces {
         let p: PolyDataPiece = match piece {
             Piece::Inline(b) => *b,
@@ -271,18 +341,59 @@ fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
                 })
             }
         };
-        let base = vertices.len();
         let coords: Vec<f64> = p.points.cast_into().ok_or_else(|| ReadError::Format {
             format,
             msg: "point coordinates are not numbers".into(),
         })?;
-        if coords.len() % 3 != 0 {
+        let cells = |v: Option<VertexNumbers>| -> Result<Option<Cells>, ReadError> {
+            v.map(|v| match v {
+                VertexNumbers::Legacy { vertices, .. } => {
+                    let list: Vec<u64> = vertices.iter().map(|&x| x as u64).collect();
+                    Cells::from_counted(&list, format)
+                }
+                VertexNumbers::XML {
+                    connectivity,
+                    offsets,
+                } => Cells::from_offsets(offsets, connectivity, format),
+            })
+            .transpose()
+        };
+        let group = p.data.cell.iter().find_map(|a| match a {
+            Attribute::DataArray(d) if d.name == "group" => d.data.clone().cast_into::<i64>(),
+            _ => None,
+        });
+        raw.push(RawPiece {
+            coords,
+            has_verts: p.verts.is_some(),
+            has_lines: p.lines.is_some(),
+            polys: cells(p.polys)?,
+            strips: cells(p.strips)?,
+            group,
+        });
+    }
+    assemble(raw, format)
+}
+
+/// The surface of a PolyData file's pieces: polygons split into fans, strips
+/// into triangles, a `group` cell array into group labels.
+pub(crate) fn assemble(pieces: Vec<RawPiece>, format: &'static str) -> Result<Surface, ReadError> {
+    let mut vertices: Vec<Point3<f64>> = Vec::new();
+    let mut triangles: Vec<[u32; 3]> = Vec::new();
+    let mut groups_raw: Vec<i64> = Vec::new();
+    let mut have_groups = true;
+    let mut saw_other = Vec::new();
+    for p in pieces {
+        let base = vertices.len();
+        if p.coords.len() % 3 != 0 {
             return Err(ReadError::Format {
                 format,
-                msg: format!("{} point coordinates is not a multiple of 3", coords.len()),
+                msg: format!(
+                    "{} point coordinates is not a multiple of 3",
+                    p.coords.len()
+                ),
             });
         }
-        for (i, c) in coords.chunks_exact(3).enumerate() {
+        for (i, c) in p.coords.chunks_exact(3).enumerate() {
             if !c.iter().all(|v| v.is_finite()) {
                 return Err(ReadError::NonFinitePoint {
                     place: Place::Point(i),
@@ -290,74 +401,56 @@ fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
             }
             vertices.push(Point3::new(c[0], c[1], c[2]));
         }
-        let np = coords.len() / 3;
+        let np = p.coords.len() / 3;
         let tri_before = triangles.len();
         let mut cell = 0usize;
         let mut cell_of_tri: Vec<usize> = Vec::new();
-        if p.verts.is_some() {
+        if p.has_verts {
             saw_other.push("vertices");
         }
-        if p.lines.is_some() {
+        if p.has_lines {
             saw_other.push("lines");
         }
-        if let Some(polys) = p.polys {
-            for_each_cell(polys, |ids| {
+        let check = |ids: &[u64], c: usize| -> Result<(), ReadError> {
+            match ids.iter().find(|&&i| i as usize >= np) {
+                Some(&i) => Err(ReadError::IndexOutOfRange {
+                    cell: Place::Cell(c),
+                    index: i,
+                    points: np,
+                }),
+                None => Ok(()),
+            }
+        };
+        let id = |i: u64| (base + i as usize) as u32;
+        if let Some(polys) = &p.polys {
+            for k in 0..polys.len() {
+                let ids = polys.cell(k);
                 let c = cell;
                 cell += 1;
                 if ids.len() < 3 {
-                    return Ok(());
+                    continue;
                 }
-                for &i in ids {
-                    if i as usize >= np {
-                        return Err(ReadError::IndexOutOfRange {
-                            cell: Place::Cell(c),
-                            index: i,
-                            points: np,
-                        });
-                    }
-                }
-                for k in 1..ids.len() - 1 {
-                    triangles.push([
-                        (base + ids[0] as usize) as u32,
-                        (base + ids[k] as usize) as u32,
-                        (base + ids[k + 1] as usize) as u32,
-                    ]);
+                check(ids, c)?;
+                for j in 1..ids.len() - 1 {
+                    triangles.push([id(ids[0]), id(ids[j]), id(ids[j + 1])]);
                     cell_of_tri.push(c);
                 }
-                Ok(())
-            })?;
+            }
         }
-        if let Some(strips) = p.strips {
-            for_each_cell(strips, |ids| {
+        if let Some(strips) = &p.strips {
+            for k in 0..strips.len() {
+                let ids = strips.cell(k);
                 let c = cell;
                 cell += 1;
-                for &i in ids {
-                    if i as usize >= np {
-                        return Err(ReadError::IndexOutOfRange {
-                            cell: Place::Cell(c),
-                            index: i,
-                            points: np,
-                        });
-                    }
-                }
-                for k in 0..ids.len().saturating_sub(2) {
-                    let (a, b) = if k % 2 == 0 { (k, k + 1) } else { (k + 1, k) };
-                    triangles.push([
-                        (base + ids[a] as usize) as u32,
-                        (base + ids[b] as usize) as u32,
-                        (base + ids[k + 2] as usize) as u32,
-                    ]);
+                check(ids, c)?;
+                for j in 0..ids.len().saturating_sub(2) {
+                    let (a, b) = if j % 2 == 0 { (j, j + 1) } else { (j + 1, j) };
+                    triangles.push([id(ids[a]), id(ids[b]), id(ids[j + 2])]);
                     cell_of_tri.push(c);
                 }
-                Ok(())
-            })?;
+            }
         }
-        // group labels from a cell array named `group`
-        let group_arr = p.data.cell.iter().find_map(|a| match a {
-            Attribute::DataArray(d) if d.name == "group" => d.data.clone().cast_into::<i64>(),
-            _ => None,
-        });
-        match group_arr {
+        match &p.group {
             Some(g) if g.len() == cell => {
                 groups_raw.extend(cell_of_tri.iter().map(|&c| g[c]));
             }
@@ -391,51 +484,6 @@ fn from_vtk(vtk: Vtk, format: &'static str) -> Result<Surface, ReadError> {
     }
     surface.remove_unused_vertices();
     Ok(surface)
-}
-
-fn for_each_cell(
-    v: VertexNumbers,
-    mut f: impl FnMut(&[u64]) -> Result<(), ReadError>,
-) -> Result<(), ReadError> {
-    match v {
-        VertexNumbers::Legacy { vertices, .. } => {
-            let mut i = 0usize;
-            let mut ids = Vec::new();
-            while i < vertices.len() {
-                let n = vertices[i] as usize;
-                let end = i + 1 + n;
-                if end > vertices.len() {
-                    return Err(ReadError::Format {
-                        format: "legacy VTK",
-                        msg: "the polygon list ends inside a polygon".into(),
-                    });
-                }
-                ids.clear();
-                ids.extend(vertices[i + 1..end].iter().map(|&x| x as u64));
-                f(&ids)?;
-                i = end;
-            }
-        }
-        VertexNumbers::XML {
-            connectivity,
-            offsets,
-        } => {
-            let mut start = 0usize;
-            for &o in &offsets {
-                let o = o as usize;
-                if o < start || o > connectivity.len() {
-                    return Err(ReadError::Format {
-                        format: "VTK XML",
-                        msg: "polygon offsets are not increasing or run past the connectivity"
-                            .into(),
-                    });
-                }
-                f(&connectivity[start..o])?;
-                start = o;
-            }
-        }
-    }
-    Ok(())
 }
 
 /// Build the vtkio model of a surface (points f64, triangles, `group` cell
