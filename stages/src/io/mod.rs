@@ -8,6 +8,7 @@ pub mod obj;
 pub mod ply;
 pub mod stl;
 pub mod vtk;
+pub mod vtk9;
 
 use crate::mesh::Surface;
 use nalgebra::Point3;

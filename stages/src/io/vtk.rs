@@ -1,5 +1,6 @@
-//! VTK surfaces through `vtkio`: legacy `DATASET POLYDATA` and XML `.vtp`
-//! in, `.vtp` out.
+//! VTK surfaces: legacy `DATASET POLYDATA` before version 5 through
+//! `vtkio`, version 5 and XML `.vtp` through [`super::vtk9`]; `.vtp` out
+//! through `vtkio`.
 //!
 //! Polygons with more than three corners are split into fans; triangle
 //! strips into triangles. An integer cell array named `group` (as this tool
@@ -14,6 +15,9 @@ use vtkio::model::{
 };
 
 pub fn read_legacy(bytes: &[u8]) -> Result<Surface, ReadError> {
+    if super::vtk9::is_legacy5(bytes) {
+        return super::vtk9::read_legacy5(bytes);
+    }
     precheck_legacy(bytes)?;
     let vtk = Vtk::parse_legacy_be(bytes).map_err(|e| ReadError::Format {
         format: "legacy VTK",
@@ -43,13 +47,11 @@ fn legacy_message(bytes: &[u8], e: &vtkio::Error) -> String {
     format!("{e} (check the POINTS/POLYGONS counts against the data that follows)")
 }
 
+/// VTK XML PolyData, every data mode and zlib compression (see
+/// [`super::vtk9`]; `vtkio` 0.6 reads neither ASCII nor compressed files).
 pub fn read_xml(bytes: &[u8]) -> Result<Surface, ReadError> {
     precheck_xml(bytes)?;
-    let vtk = Vtk::parse_xml(std::io::BufReader::new(bytes)).map_err(|e| ReadError::Format {
-        format: "VTK XML",
-        msg: e.to_string(),
-    })?;
-    from_vtk(vtk, "VTK XML")
+    super::vtk9::read_vtp(bytes)
 }
 
 /// Check the counts a legacy file declares against what it holds before
@@ -209,12 +211,12 @@ fn precheck_legacy(bytes: &[u8]) -> Result<(), ReadError> {
     close(&section)
 }
 
-fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
+pub(crate) fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
 }
 
-/// Bound the sizes an XML file declares by its length before `vtkio`
-/// allocates from them (allowing for compressed data).
+/// Bound the sizes an XML file declares by its length before anything is
+/// allocated from them (allowing for compressed data).
 fn precheck_xml(bytes: &[u8]) -> Result<(), ReadError> {
     let text = String::from_utf8_lossy(&bytes[..bytes.len().min(1 << 16)]);
     for attr in ["NumberOfPoints=\"", "NumberOfPolys=\"", "NumberOfStrips=\""] {

@@ -57,6 +57,24 @@ w.SetFileName("tube_ascii.vtp")
 w.SetDataModeToAscii()
 w.Write()
 
+# appended base64 with 64-bit headers, uncompressed
+w = vtk.vtkXMLPolyDataWriter()
+w.SetInputData(pd)
+w.SetFileName("tube_appended_b64_uint64.vtp")
+w.SetCompressorTypeToNone()
+w.SetDataModeToAppended()
+w.EncodeAppendedDataOn()
+w.SetHeaderTypeToUInt64()
+w.Write()
+
+# legacy 4.2 binary, as VTK 9 writes it when asked for the old layout
+w = vtk.vtkPolyDataWriter()
+w.SetInputData(pd)
+w.SetFileName("tube_legacy42_binary.vtk")
+w.SetFileTypeToBinary()
+w.SetFileVersion(42)
+w.Write()
+
 # and binary inline (base64), zlib-compressed
 w = vtk.vtkXMLPolyDataWriter()
 w.SetInputData(pd)
