@@ -341,10 +341,32 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         // clear of the ring by a good part of an edge, so that the cut
         // leaves no slivers between the old ring and the new one
         let clearance = (0.05 * e.radius).max(0.5 * s.mean_edge_length());
-        let plane_point = c + n * (deepest - clearance);
         let name = if i == 0 { "first" } else { "second" };
         let was_fold = e.kind == "fold";
-        let (ring, faces_added) = plane_cut(s, plane_point, n, 2.0 * e.radius, tip_v, name)?;
+        // just inside the ring's innermost point; where the plane still
+        // meets the ragged rim and closes no ring, a little further in
+        let r = e.radius;
+        let mut cut = None;
+        for extra in [0.0, 0.25, 0.5, 1.0, 1.5] {
+            let plane_point = c + n * (deepest - clearance - extra * r);
+            match plane_cut(s, plane_point, n, 2.0 * r, tip_v, name) {
+                Ok(x) => {
+                    cut = Some(Ok(x));
+                    break;
+                }
+                Err(e) => {
+                    if cut.is_none() {
+                        cut = Some(Err(e));
+                    }
+                }
+            }
+        }
+        let (ring, faces_added) = cut.unwrap_or_else(|| {
+            Err(OpenError::CutFailed {
+                end: name,
+                why: "no cut was tried".into(),
+            })
+        })?;
         added += faces_added;
         ends[i] = ring_end(s, &ring, "opening");
         // (a fold's cut squared off once more is still the fold's end)
@@ -815,10 +837,23 @@ fn cut_cap(
         local = half[half.len() / 2];
         pts = near.iter().map(|m| m.0).collect();
     }
-    let plane_point = c + u * (s_max - depth * local);
-    let n = u;
-    let radius = local;
-    plane_cut(s, plane_point, n, 2.0 * radius, tip, end)
+    // A rounded or irregular end can defeat the first cut (it does not close
+    // a ring, or leaves the cap joined to the tube): cut further in, up to
+    // three times as deep, before giving up.
+    let mut first_error = None;
+    for deeper in [1.0, 1.5, 2.0, 3.0] {
+        let plane_point = c + u * (s_max - deeper * depth * local);
+        if (tipp - plane_point).dot(&u) <= 0.0 {
+            break;
+        }
+        match plane_cut(s, plane_point, u, 2.0 * local, tip, end) {
+            Ok(r) => return Ok(r),
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    Err(first_error.unwrap_or_else(no_ring))
 }
 
 /// An opening whose ring strays more than this × its radius from a plane is

@@ -115,7 +115,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        7
+        8
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
@@ -146,40 +146,103 @@ impl Stage for Thicken {
             thickness_source,
         } = thicken_params(ctx.params, &ends)?;
         let mut notes = Vec::new();
-        let by_distance = || {
-            stages::envelope::thicken_by_distance(
-                &s,
-                &ends.inlet,
-                &ends.outlet,
-                params.thickness,
-                grid,
-            )
+        // one attempt at a given thickness: the offset, and the distance
+        // method where the offset cannot make the wall (`auto`)
+        let attempt = |t: f64,
+                       notes: &mut Vec<String>|
+         -> std::result::Result<
+            (
+                stages::mesh::Surface,
+                stages::thicken::ThickenReport,
+                &'static str,
+                Option<stages::envelope::EnvelopeStats>,
+            ),
+            // the error, and whether a thinner wall may fit
+            (Error, bool),
+        > {
+            let params = ThickenParams {
+                thickness: t,
+                ..params.clone()
+            };
+            let by_distance =
+                || stages::envelope::thicken_by_distance(&s, &ends.inlet, &ends.outlet, t, grid);
+            let offset = if method == "distance" {
+                None
+            } else {
+                Some(thicken::thicken(&s, &ends.inlet, &ends.outlet, &params))
+            };
+            Ok(match offset {
+                Some(Ok((w, r))) => (w, r, "offset", None),
+                Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
+                    if method == "auto" && params.direction == Direction::Outward =>
+                {
+                    let (w, r, st) = by_distance().map_err(|e2| {
+                        let fits = !matches!(e2, ThickenError::Invalid(_));
+                        (
+                            Error::input(format!("{e}; and the distance method failed too: {e2}")),
+                            fits || matches!(e, ThickenError::TooThin { .. }),
+                        )
+                    })?;
+                    notes.push(format!(
+                        "the normal offset cannot make this wall ({e}); built the serosa as the surface at {t:.3} cm from the lumen instead (`thicken.method = \"distance\"`)"
+                    ));
+                    (w, r, "distance", Some(st))
+                }
+                Some(Err(e)) => {
+                    let fits = matches!(e, ThickenError::TooThin { .. });
+                    return Err((thicken_error(e), fits));
+                }
+                None => {
+                    let (w, r, st) = by_distance().map_err(|e| {
+                        let fits = matches!(e, ThickenError::TooThin { .. });
+                        (thicken_error(e), fits)
+                    })?;
+                    (w, r, "distance", Some(st))
+                }
+            })
         };
-        let offset = if method == "distance" {
-            None
-        } else {
-            Some(thicken::thicken(&s, &ends.inlet, &ends.outlet, &params))
-        };
-        let (wall, rep, used, grid_stats) = match offset {
-            Some(Ok((w, r))) => (w, r, "offset", None),
-            Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
-                if method == "auto" && params.direction == Direction::Outward =>
-            {
-                notes.push(format!(
-                    "the normal offset cannot make this wall ({e}); built the serosa as the surface at {:.3} cm from the lumen instead (`thicken.method = \"distance\"`)",
-                    params.thickness
-                ));
-                let (w, r, st) = by_distance().map_err(|e2| {
-                    Error::input(format!("{e}; and the distance method failed too: {e2}"))
-                })?;
-                (w, r, "distance", Some(st))
+        // A wall that does not fit the tube (it comes closer to itself than
+        // the wall allows, or folds) is built thinner, in steps of 0.6×, down
+        // to a third of the asked thickness and not below 0.1 cm, with a
+        // warning; `thicken.thinner = false` stops instead.
+        let asked = params.thickness;
+        let thinner = ctx.params.bool("thicken.thinner")?;
+        let mut t = asked;
+        let built = loop {
+            match attempt(t, &mut notes) {
+                Ok(b) => break b,
+                Err((Error::Input(why), true)) => {
+                    let next = t * 0.6;
+                    if !thinner || next < asked / 3.0 - 1e-12 || next < 0.1 {
+                        return Err(Error::Input(if t < asked {
+                            format!(
+                                "{why} (tried walls from {asked} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
+                            )
+                        } else {
+                            why
+                        }));
+                    }
+                    notes.retain(|n| !n.starts_with("the normal offset cannot make this wall"));
+                    notes.push(format!(
+                        "warning: a {t:.3} cm wall does not fit this tube ({}); trying {next:.3} cm",
+                        why.split(';').next().unwrap_or(&why)
+                    ));
+                    t = next;
+                }
+                Err((e, _)) => return Err(e),
             }
-            Some(Err(e)) => return Err(thicken_error(e)),
-            None => {
-                let (w, r, st) = by_distance().map_err(thicken_error)?;
-                (w, r, "distance", Some(st))
-            }
         };
+        let (wall, rep, used, grid_stats) = built;
+        let params = ThickenParams {
+            thickness: t,
+            ..params
+        };
+        if t < asked {
+            notes.push(format!(
+                "warning: built the wall {t:.3} cm thick instead of the {asked} cm asked: the thicker wall does not fit this tube. `--set thicken.thickness={:.3}` asks for it directly; `--set thicken.thinner=false` stops instead",
+                t
+            ));
+        }
         let p = ctx.out.join(WALL_FILE);
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
         write_stl(ctx.out, "wall.stl", &wall, true)?;
