@@ -3022,3 +3022,122 @@ fn solve_checks_its_options_first_and_refuses_unstable_steps() {
     .ok();
     assert!(again.stderr.contains("reused"), "{}", again.stderr);
 }
+
+/// The end kinds real segmentations have, on small committed surfaces
+/// (`tests/data/ends/generate.py`): a blind end, rounded ends, a third
+/// opening, and a ring that is no tube.
+#[test]
+fn every_end_kind_builds_or_is_refused_with_its_reason() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let data = repo().join("tests").join("data").join("ends");
+    let make = |name: &str| {
+        let input = data.join(format!("{name}.stl"));
+        run(
+            t.path(),
+            &[
+                "make",
+                input.to_str().unwrap(),
+                "--out",
+                &format!("{name}.case"),
+            ],
+        )
+    };
+    let ends =
+        |name: &str| read_report(&t.path().join(format!("{name}.case")), "open", "ends.json");
+    // a blind end (caecum, appendix): the open end passes, the dome is cut
+    // open square to the axis, one radius inside (the tube runs x 0..12, the
+    // dome to 13.5)
+    let r = make("blind_end").ok();
+    let e = ends("blind_end");
+    let kinds = [e["inlet"]["kind"].clone(), e["outlet"]["kind"].clone()];
+    assert!(
+        kinds.contains(&Value::from("opening")) && kinds.contains(&Value::from("cap")),
+        "{e}"
+    );
+    let cap = if e["inlet"]["kind"] == "cap" {
+        &e["inlet"]
+    } else {
+        &e["outlet"]
+    };
+    let x = cap["centre"][0].as_f64().unwrap();
+    assert!((10.0..=12.01).contains(&x), "cap cut at x = {x}: {e}");
+    assert!(
+        (cap["normal"][0].as_f64().unwrap().abs() - 1.0).abs() < 1e-3,
+        "{e}"
+    );
+    assert!((cap["radius"].as_f64().unwrap() - 1.5).abs() < 0.05, "{e}");
+    run(t.path(), &["check", "blind_end.case"]).ok();
+    let _ = r;
+    // rounded ends at both ends
+    make("domed").ok();
+    let e = ends("domed");
+    assert_eq!(e["inlet"]["kind"], "cap", "{e}");
+    assert_eq!(e["outlet"]["kind"], "cap", "{e}");
+    let (a, b) = (
+        e["inlet"]["centre"][0].as_f64().unwrap(),
+        e["outlet"]["centre"][0].as_f64().unwrap(),
+    );
+    assert!(a > -0.01 && a < 2.0 && b > 10.0 && b < 12.01, "{e}");
+    run(t.path(), &["check", "domed.case"]).ok();
+    // three openings: the two farthest apart are the ends, the side one is
+    // capped and said
+    let r = make("side_opening").ok();
+    assert!(r.stderr.contains("were capped"), "{}", r.stderr);
+    let e = ends("side_opening");
+    assert_eq!(e["capped"].as_array().map(|c| c.len()), Some(1), "{e}");
+    let (a, b) = (
+        e["inlet"]["centre"][0].as_f64().unwrap(),
+        e["outlet"]["centre"][0].as_f64().unwrap(),
+    );
+    assert!(
+        a.min(b).abs() < 0.01 && (a.max(b) - 12.0).abs() < 0.01,
+        "{e}"
+    );
+    run(t.path(), &["check", "side_opening.case"]).ok();
+    // a ring is refused, with the reason, before anything is meshed
+    let r = make("ring");
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("closed on itself like a ring"),
+        "{}",
+        r.stderr
+    );
+    assert!(!r.stderr.contains("volume:"), "{}", r.stderr);
+}
+
+#[test]
+fn surfaces_written_by_vtk9_make_a_case() {
+    let t = tempfile::tempdir().unwrap();
+    let data = repo().join("tests").join("data").join("vtk9");
+    for name in [
+        "tube_legacy51_binary.vtk",
+        "tube_zlib.vtp",
+        "tube_ascii.vtp",
+    ] {
+        let input = data.join(name);
+        let r = run(
+            t.path(),
+            &[
+                "make",
+                input.to_str().unwrap(),
+                "--out",
+                "c.case",
+                "--until",
+                "open",
+                "--json",
+            ],
+        )
+        .ok();
+        let doc = r.json();
+        assert_eq!(stage(&doc, "open")["action"], "ran", "{name}: {doc}");
+        let rep = read_report(&t.path().join("c.case"), "ingest", "ingest_report.json");
+        assert!(
+            rep.to_string().contains("208") || rep.to_string().contains("384"),
+            "{name}: {rep}"
+        );
+        std::fs::remove_dir_all(t.path().join("c.case")).unwrap();
+    }
+}

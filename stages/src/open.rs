@@ -221,6 +221,30 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         cut_faces_added += added;
         compact(s);
     }
+    // A closed surface shaped as a ring (a torus: Euler characteristic 0 or
+    // less, no boundary), such as a sphincter or a valve's rim, is not a
+    // tube segment: no pair of ends makes it one.
+    if boundary_loops(&s.triangles).is_empty() {
+        let em = EdgeMap::build(&s.triangles);
+        let mut used = vec![false; s.vertices.len()];
+        for t in &s.triangles {
+            for &v in t {
+                used[v as usize] = true;
+            }
+        }
+        let v = used.iter().filter(|u| **u).count() as i64;
+        let chi = v - em.edges.len() as i64 + s.triangles.len() as i64;
+        if chi <= 0 {
+            let genus = (2 - chi) / 2;
+            return Err(OpenError::NoTubeEnds {
+                why: format!(
+                    "it is closed on itself like a ring (a surface with {genus} handle{}, as a sphincter or a valve's rim is), not a tube segment with two ends; \
+                     if it is a capped tube whose parts touch, cut one end open with `open.cut_planes`",
+                    if genus == 1 { "" } else { "s" }
+                ),
+            });
+        }
+    }
     let mut radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
         why: "no cross-section could be measured (a flat sheet?)".into(),
     })?;
@@ -361,12 +385,15 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 }
             }
         }
-        let (ring, faces_added) = cut.unwrap_or_else(|| {
-            Err(OpenError::CutFailed {
-                end: name,
-                why: "no cut was tried".into(),
+        let tip_p = s.vertices[tip_v as usize];
+        let (ring, faces_added) = cut
+            .unwrap_or_else(|| {
+                Err(OpenError::CutFailed {
+                    end: name,
+                    why: "no cut was tried".into(),
+                })
             })
-        })?;
+            .map_err(|e| with_plane(e, c + n * (deepest - clearance), n, tip_p))?;
         added += faces_added;
         ends[i] = ring_end(s, &ring, "opening");
         // (a fold's cut squared off once more is still the fold's end)
@@ -853,7 +880,25 @@ fn cut_cap(
             }
         }
     }
-    Err(first_error.unwrap_or_else(no_ring))
+    let e = first_error.unwrap_or_else(no_ring);
+    Err(with_plane(e, c + u * (s_max - depth * local), u, tipp))
+}
+
+/// Add to a failed end cut the plane it tried, as a ready `--set` line, and
+/// where the end's tip is, so that a user can adjust it.
+fn with_plane(e: OpenError, o: Point3<f64>, n: Vector3<f64>, tip: Point3<f64>) -> OpenError {
+    match e {
+        OpenError::CutFailed { end, why } => OpenError::CutFailed {
+            end,
+            why: format!(
+                "{why}; the end's tip is at ({:.2}, {:.2}, {:.2}) cm and the plane tried was \
+                 `--set 'open.cut_planes=[[{:.2},{:.2},{:.2},{:.3},{:.3},{:.3}]]'` (move its point along the normal, \
+                 towards the tip to cut less)",
+                tip.x, tip.y, tip.z, o.x, o.y, o.z, n.x, n.y, n.z
+            ),
+        },
+        other => other,
+    }
 }
 
 /// An opening whose ring strays more than this × its radius from a plane is

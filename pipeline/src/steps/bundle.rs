@@ -677,8 +677,8 @@ impl Stage for Bundle {
 }
 
 /// Publish a committed bundle (the stage's cache entry) as `<case>/bundle/`:
-/// hard links (copies where links fail) into a temporary sibling, then
-/// renamed into place. Readers see the old bundle, then none for an
+/// copies (with the cached files' modification times) into a temporary
+/// sibling, then renamed into place. Readers see the old bundle, then none for an
 /// instant, then the new one — never a mixture.
 pub fn publish(case_dir: &Path, entry: &Path) -> Result<PathBuf> {
     let target = case_dir.join(DIR);

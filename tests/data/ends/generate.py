@@ -1,0 +1,112 @@
+#!/usr/bin/env python3
+"""The small surfaces of the end-kind tests (no dependencies; binary STL, cm).
+Run from this folder: `python3 generate.py`.
+
+- blind_end.stl     a tube (radius 1.5, 12 long, along x) open at x = 0 and closed by a
+                    hemispherical dome at the other end, as a caecum or an appendix is
+- domed.stl         the same tube closed by domes at both ends (rounded ends, no opening)
+- side_opening.stl  the tube open at both ends with a window cut in its side (a side
+                    branch's stub): three openings
+- ring.stl          a torus (tube radius 1, ring radius 4): a closed ring, not a tube segment
+"""
+import math
+
+N = 32          # around
+R = 1.5         # tube radius
+L = 12.0        # tube length
+H = 0.4         # ring spacing along x
+
+
+def tube_rings():
+    n_along = int(round(L / H))
+    return [[(L * j / n_along, R * math.cos(2 * math.pi * i / N), R * math.sin(2 * math.pi * i / N))
+             for i in range(N)] for j in range(n_along + 1)]
+
+
+def dome(at_x, direction, levels=6):
+    """Rings of a hemisphere from the tube's rim (excluded) to the pole."""
+    rings = []
+    for k in range(1, levels):
+        a = (math.pi / 2) * k / levels
+        x = at_x + direction * R * math.sin(a)
+        r = R * math.cos(a)
+        rings.append([(x, r * math.cos(2 * math.pi * i / N), r * math.sin(2 * math.pi * i / N))
+                      for i in range(N)])
+    pole = (at_x + direction * R, 0.0, 0.0)
+    return rings, pole
+
+
+def strip(a, b, skip=lambda i: False):
+    """Triangles between two rings of N points (a then b along the tube)."""
+    out = []
+    for i in range(N):
+        if skip(i):
+            continue
+        j = (i + 1) % N
+        out.append((a[i], b[i], b[j]))
+        out.append((a[i], b[j], a[j]))
+    return out
+
+
+def fan(ring, pole, outward):
+    out = []
+    for i in range(N):
+        j = (i + 1) % N
+        out.append((ring[i], ring[j], pole) if outward else (ring[j], ring[i], pole))
+    return out
+
+
+def build(dome_start, dome_end, window=False):
+    rings = tube_rings()
+    tris = []
+    mid = len(rings) // 2
+    for j in range(len(rings) - 1):
+        # a window of 8 × 6 quads on the +y side near the middle
+        skip = (lambda i, j=j: window and abs(j - mid) < 4 and (i < 4 or i >= N - 4))
+        tris += strip(rings[j], rings[j + 1], skip)
+    if dome_end:
+        d, pole = dome(L, +1)
+        chain = [rings[-1]] + d
+        for a, b in zip(chain, chain[1:]):
+            tris += strip(a, b)
+        tris += fan(chain[-1], pole, True)
+    if dome_start:
+        d, pole = dome(0.0, -1)
+        chain = [rings[0]] + d
+        for a, b in zip(chain, chain[1:]):
+            tris += strip(b, a)
+        tris += fan(chain[-1], pole, False)
+    return tris
+
+
+def torus(big=4.0, small=1.0, nu=48, nv=16):
+    P = lambda u, v: ((big + small * math.cos(v)) * math.cos(u),
+                      (big + small * math.cos(v)) * math.sin(u),
+                      small * math.sin(v))
+    tris = []
+    for a in range(nu):
+        for b in range(nv):
+            u0, u1 = 2 * math.pi * a / nu, 2 * math.pi * (a + 1) / nu
+            v0, v1 = 2 * math.pi * b / nv, 2 * math.pi * (b + 1) / nv
+            tris.append((P(u0, v0), P(u1, v0), P(u1, v1)))
+            tris.append((P(u0, v0), P(u1, v1), P(u0, v1)))
+    return tris
+
+
+def write(name, tris):
+    """Binary STL."""
+    import struct
+    with open(name, "wb") as f:
+        f.write(b"end-kind test surface".ljust(80, b" "))
+        f.write(struct.pack("<I", len(tris)))
+        for t in tris:
+            f.write(struct.pack("<3f", 0.0, 0.0, 0.0))
+            for p in t:
+                f.write(struct.pack("<3f", *p))
+            f.write(b"\0\0")
+
+
+write("blind_end.stl", build(False, True))
+write("domed.stl", build(True, True))
+write("side_opening.stl", build(False, False, window=True))
+write("ring.stl", torus())
