@@ -490,20 +490,50 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                     }
                 }
             }
-            if let Some(e) = ends
-                .iter()
-                .find(|e| e.ring.iter().any(|&v| !on[v as usize]))
-            {
-                return Err(OpenError::CutFailed {
-                    end: if std::ptr::eq(e, &ends[0]) { "first" } else { "second" },
-                    why: format!(
-                        "the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) is not on the main piece of the tube after the cuts",
-                        e.centre[0], e.centre[1], e.centre[2], e.radius
-                    ),
-                });
-            }
+            let off: Vec<usize> = (0..ends.len())
+                .filter(|&i| ends[i].ring.iter().any(|&v| !on[v as usize]))
+                .collect();
+            let before = s.clone();
             let keep: Vec<bool> = comp.iter().map(|&c| c == big).collect();
             s.retain_faces(&keep);
+            // An end ring left on a scrap: the cut closed it off the tube.
+            // The tube's end there is then the main piece's own opening
+            // nearest to it (one that is no other end's ring).
+            let mut free: Vec<Vec<u32>> = boundary_loops(&s.triangles)
+                .into_iter()
+                .filter(|l| !ends.iter().any(|e| e.ring.contains(&l[0])))
+                .filter(|l| {
+                    crate::repair::loop_perimeter(s, l) >= p.opening_fraction * circumference * 0.25
+                })
+                .collect();
+            for &i in &off {
+                let c = Point3::from(ends[i].centre);
+                let nearest = (0..free.len()).min_by(|&a, &b| {
+                    let d = |l: &Vec<u32>| {
+                        let e = ring_end(s, l, "opening");
+                        (Point3::from(e.centre) - c).norm()
+                    };
+                    d(&free[a]).total_cmp(&d(&free[b]))
+                });
+                match nearest {
+                    Some(k) => {
+                        let lp = free.remove(k);
+                        let kind = ends[i].kind.clone();
+                        ends[i] = ring_end(s, &lp, &kind);
+                    }
+                    None => {
+                        *s = before;
+                        let e = &ends[i];
+                        return Err(OpenError::CutFailed {
+                            end: if i == 0 { "first" } else { "second" },
+                            why: format!(
+                                "the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) is not on the main piece of the tube after the cuts",
+                                e.centre[0], e.centre[1], e.centre[2], e.radius
+                            ),
+                        });
+                    }
+                }
+            }
         }
     }
     // renumber vertices after removing the caps, keeping the rings valid

@@ -332,14 +332,14 @@ fn read_attributes(c: &mut Cursor, n: usize) -> Result<Option<Vec<i64>>, ReadErr
                 if !lut.to_ascii_uppercase().starts_with("LOOKUP_TABLE") {
                     return Err(c.syntax(format!("SCALARS {name}: expected LOOKUP_TABLE")));
                 }
-                let v = c.values(n * comps, &ty, &format!("SCALARS {name}"))?;
+                let v = c.values(n.saturating_mul(comps), &ty, &format!("SCALARS {name}"))?;
                 if name == "group" && comps == 1 {
                     group = Some(v.iter().map(|&x| x as i64).collect());
                 }
             }
             "VECTORS" | "NORMALS" => {
                 let ty = w.get(2).copied().unwrap_or("float").to_string();
-                c.values(n * 3, &ty, w[0])?;
+                c.values(n.saturating_mul(3), &ty, w[0])?;
             }
             "FIELD" => {
                 let k: usize = w.get(2).and_then(|x| x.parse().ok()).unwrap_or(0);
@@ -355,7 +355,11 @@ fn read_attributes(c: &mut Cursor, n: usize) -> Result<Option<Vec<i64>>, ReadErr
                     let comps: usize = hw.get(1).and_then(|x| x.parse().ok()).unwrap_or(1);
                     let tuples: usize = hw.get(2).and_then(|x| x.parse().ok()).unwrap_or(0);
                     let ty = hw.get(3).copied().unwrap_or("float").to_string();
-                    let v = c.values(comps * tuples, &ty, &format!("FIELD array {}", hw[0]))?;
+                    let v = c.values(
+                        comps.saturating_mul(tuples),
+                        &ty,
+                        &format!("FIELD array {}", hw[0]),
+                    )?;
                     if hw[0] == "group" && comps == 1 && tuples == n {
                         group = Some(v.iter().map(|&x| x as i64).collect());
                     }
@@ -518,7 +522,9 @@ fn block(bytes: &[u8], enc: &Encoding, what: &str) -> Result<(Vec<u8>, usize), R
     for (i, &cs) in sizes.iter().enumerate() {
         let chunk = bytes.get(pos..pos.saturating_add(cs)).ok_or_else(short)?;
         let expect = if i + 1 == nb && last > 0 { last } else { bs };
-        let mut d = flate2::read::ZlibDecoder::new(chunk);
+        // at most one byte more than the header promises: a block that
+        // inflates further is damaged, and is not inflated to the end
+        let mut d = std::io::Read::take(flate2::read::ZlibDecoder::new(chunk), expect as u64 + 1);
         let mut buf = Vec::with_capacity(expect.min(1 << 28));
         std::io::Read::read_to_end(&mut d, &mut buf)
             .map_err(|e| xml_err(format!("{what}: block {i} does not inflate: {e}")))?;
