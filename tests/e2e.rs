@@ -3141,3 +3141,53 @@ fn surfaces_written_by_vtk9_make_a_case() {
         std::fs::remove_dir_all(t.path().join("c.case")).unwrap();
     }
 }
+
+/// `clean --all` deletes the case while it holds the lock; a `make` that was
+/// waiting for that lock then finds the case gone and builds it anew.
+#[test]
+fn a_make_waiting_while_the_case_is_removed_starts_it_anew() {
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let args = [
+        "make",
+        "colon_short.stl",
+        "--out",
+        "c.case",
+        "--until",
+        "repair",
+    ];
+    run(t.path(), &args).ok();
+    let case = t.path().join("c.case");
+    // stand in for `clean --all`: hold the lock, start a make, delete the
+    // case under the lock, then release it
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(case.join(".lock"))
+        .unwrap();
+    lock.lock().unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_pipeline"))
+        .current_dir(t.path())
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    std::fs::remove_dir_all(&case).unwrap();
+    drop(lock);
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("waiting"), "{err}");
+    assert!(case.join("pipeline.toml").is_file(), "{err}");
+    assert!(
+        case.join("stages")
+            .join("repair")
+            .join("surface.bin")
+            .is_file(),
+        "{err}"
+    );
+    // and `clean --all` itself removes the case
+    run(t.path(), &["clean", "c.case", "--all"]).ok();
+    assert!(!case.exists());
+}
