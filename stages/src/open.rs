@@ -571,7 +571,16 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
 /// distance between their nearest vertices).
 fn farthest_pair(s: &Surface, loops: &[Vec<u32>]) -> (usize, usize) {
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let ends: Vec<TubeEnd> = loops.iter().map(|l| ring_end(s, l, "opening")).collect();
+    // two openings side by side (closer than their radius: the rims of one
+    // end of a double wall) are never the tube's two ends, however far
+    // apart the surface runs between them
+    let apart = |i: usize, j: usize| {
+        (Point3::from(ends[i].centre) - Point3::from(ends[j].centre)).norm()
+            >= ends[i].radius.min(ends[j].radius)
+    };
     let mut best = (0, 1, -1.0);
+    let mut best_any = (0, 1, -1.0);
     for i in 0..loops.len() {
         let d = dijkstra(s, &nb, &loops[i]);
         for (j, lp) in loops.iter().enumerate().skip(i + 1) {
@@ -579,10 +588,16 @@ fn farthest_pair(s: &Surface, loops: &[Vec<u32>]) -> (usize, usize) {
                 .iter()
                 .map(|&v| d[v as usize])
                 .fold(f64::INFINITY, f64::min);
-            if dij.is_finite() && dij > best.2 {
+            if dij.is_finite() && dij > best_any.2 {
+                best_any = (i, j, dij);
+            }
+            if dij.is_finite() && dij > best.2 && apart(i, j) {
                 best = (i, j, dij);
             }
         }
+    }
+    if best.2 < 0.0 {
+        best = best_any;
     }
     (best.0, best.1)
 }
