@@ -463,8 +463,10 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             let clearance = 0.5 * s.mean_edge_length();
             let tip = farthest_along(s, &e.ring, c, n).unwrap_or(e.ring[0]);
             let name = if i == 0 { "first" } else { "second" };
-            let (ring, faces_added) =
-                plane_cut(s, c + n * (depth - clearance), n, 2.0 * e.radius, tip, name)?;
+            let tip_p = s.vertices[tip as usize];
+            let o = c + n * (depth - clearance);
+            let (ring, faces_added) = plane_cut(s, o, n, 2.0 * e.radius, tip, name)
+                .map_err(|err| with_plane(err, o, n, tip_p))?;
             added += faces_added;
             let kind = e.kind.clone();
             *e = ring_end(s, &ring, &kind);
