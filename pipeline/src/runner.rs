@@ -126,12 +126,7 @@ pub fn execute(
         let n = runs.len() + 1;
         let dir = store.dir(name, &p.key);
         let forced = force.contains(&name);
-        let upstream: BTreeMap<String, String> = p
-            .stage
-            .deps()
-            .iter()
-            .filter_map(|d| digests.get(d).map(|g| (d.to_string(), g.clone())))
-            .collect();
+        let upstream = upstream_of(p, &digests);
         match store.verify(name, &p.key) {
             Found::Fresh(rec) if !forced && upstream_differs(&rec, &upstream).is_none() => {
                 ui.note(&format!("[{n}/{total}] {name}: cached ({})", short(&p.key)));
@@ -227,6 +222,15 @@ pub fn execute(
         });
     }
     Ok(runs)
+}
+
+/// The digests of the current results of the stages `p` reads.
+fn upstream_of(p: &Planned, digests: &BTreeMap<&str, String>) -> BTreeMap<String, String> {
+    p.stage
+        .deps()
+        .iter()
+        .filter_map(|d| digests.get(d).map(|g| (d.to_string(), g.clone())))
+        .collect()
 }
 
 /// The first input whose current result is not the one `rec` was made
@@ -330,12 +334,7 @@ pub fn status(case: &Case, plan: &[Planned]) -> Vec<StageStatus> {
             let dir = store.dir(name, &p.key);
             match store.verify(name, &p.key) {
                 Found::Fresh(rec) => {
-                    let upstream: BTreeMap<String, String> = p
-                        .stage
-                        .deps()
-                        .iter()
-                        .filter_map(|d| digests.get(d).map(|g| (d.to_string(), g.clone())))
-                        .collect();
+                    let upstream = upstream_of(p, &digests);
                     digests.insert(name, outputs_digest(&rec.outputs));
                     let unpublished = match upstream_differs(&rec, &upstream) {
                         Some(d) => Some(format!(

@@ -544,43 +544,6 @@ fn b64(text: &[u8]) -> Option<Vec<u8>> {
     base64::decode(text).ok()
 }
 
-/// A base64 block. VTK encodes the header and the data as two base64
-/// streams (each padded); some writers encode them as one. Both are read.
-fn block_b64(text: &[u8], enc: &Encoding, what: &str) -> Result<Vec<u8>, ReadError> {
-    let clean: Vec<u8> = text
-        .iter()
-        .copied()
-        .filter(|b| !b.is_ascii_whitespace())
-        .collect();
-    let w = enc.header.size();
-    let chars = |bytes: usize| bytes.div_ceil(3) * 4;
-    // two streams
-    let separate = (|| -> Option<Vec<u8>> {
-        let head_bytes = if enc.zlib {
-            let first = b64(clean.get(..chars(3 * w))?)?;
-            let nb = word(first.get(..w)?, enc.little) as usize;
-            if nb > clean.len() {
-                return None;
-            }
-            (3 + nb) * w
-        } else {
-            w
-        };
-        let split = chars(head_bytes);
-        let mut head = b64(clean.get(..split)?)?;
-        head.truncate(head_bytes);
-        let data = b64(clean.get(split..)?)?;
-        head.extend_from_slice(&data);
-        block(&head, enc, what).ok().map(|(d, _)| d)
-    })();
-    if let Some(d) = separate {
-        return Ok(d);
-    }
-    let joint =
-        b64(&clean).ok_or_else(|| xml_err(format!("{what}: the base64 data does not decode")))?;
-    block(&joint, enc, what).map(|(d, _)| d)
-}
-
 fn scalar_size(ty: &str) -> Option<usize> {
     Some(match ty {
         "Int8" | "UInt8" => 1,
@@ -782,8 +745,7 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
                     xml_err(format!("{what}: offset {off} is past the appended data"))
                 })?;
                 let data = if appended_b64 {
-                    // up to the next array's start is unknown: decode what the block needs
-                    block_b64_prefix(rest, &enc, what)?
+                    block_b64(rest, &enc, what)?
                 } else {
                     block(rest, &enc, what)?.0
                 };
@@ -855,68 +817,55 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
     assemble(raw, XML)
 }
 
-/// A base64 appended block that runs into the next array's data. VTK
-/// encodes an appended array's header and data as one base64 stream (inline
-/// arrays as two); both are tried. The header is decoded first, then
-/// exactly the data it announces.
-fn block_b64_prefix(text: &[u8], enc: &Encoding, what: &str) -> Result<Vec<u8>, ReadError> {
+/// A base64 block (inline, or appended and running into the next array's
+/// data). VTK encodes an appended array's header and data as one base64
+/// stream and an inline array's as two (each padded); both are tried. The
+/// header is decoded first, then exactly the data it announces.
+fn block_b64(text: &[u8], enc: &Encoding, what: &str) -> Result<Vec<u8>, ReadError> {
     let clean: Vec<u8> = text
         .iter()
         .copied()
         .filter(|b| !b.is_ascii_whitespace())
         .collect();
     let w = enc.header.size();
-    let chars = |bytes: usize| bytes.div_ceil(3) * 4;
-    let bad = || xml_err(format!("{what}: the base64 appended data does not decode"));
-    // the first 3 words (or 1) decode the same either way, up to padding
+    let chars = |bytes: usize| bytes.div_ceil(3).saturating_mul(4);
+    let bad = || xml_err(format!("{what}: the base64 data does not decode"));
+    // the first 3 words (or 1) decode the same in either encoding
     let lead = if enc.zlib { 3 * w } else { w };
-    let first = b64(clean.get(..chars(lead)).ok_or_else(bad)?)
-        .or_else(|| {
-            // joint stream: decode a little more and cut
-            let n = chars(lead).div_ceil(4) * 4;
-            b64(clean.get(..n)?)
-        })
-        .ok_or_else(bad)?;
-    if first.len() < lead.min(w) {
+    let first = b64(clean.get(..chars(lead)).ok_or_else(bad)?).ok_or_else(bad)?;
+    if first.len() < lead {
         return Err(bad());
     }
     let head_bytes = if enc.zlib {
-        (3 + word(&first[..w], enc.little) as usize) * w
+        (3 + word(&first[..w], enc.little) as usize).saturating_mul(w)
     } else {
         w
     };
-    let head_len = |head: &[u8]| -> Option<usize> {
-        if head.len() < head_bytes {
-            return None;
-        }
-        Some(if enc.zlib {
-            let nb = head_bytes / w - 3;
-            (0..nb)
-                .map(|i| word(&head[(3 + i) * w..(4 + i) * w], enc.little) as usize)
-                .sum()
-        } else {
-            word(&head[..w], enc.little) as usize
-        })
-    };
-    // one stream: header and data together
-    let joint = (|| -> Option<Vec<u8>> {
-        let head_chars = chars(head_bytes).div_ceil(4) * 4 + 4;
-        let head = b64(clean.get(..head_chars.min(clean.len()))?)
-            .or_else(|| b64(clean.get(..chars(head_bytes))?))?;
-        let data_len = head_len(&head)?;
-        let total = head_bytes.checked_add(data_len)?;
-        let mut all = b64(clean.get(..chars(total).min(clean.len()))?)?;
-        all.truncate(total);
-        block(&all, enc, what).ok().map(|(d, _)| d)
-    })();
-    if let Some(d) = joint {
-        return Ok(d);
-    }
-    // two streams
     let split = chars(head_bytes);
     let head = b64(clean.get(..split).ok_or_else(bad)?).ok_or_else(bad)?;
-    let data_len = head_len(&head).ok_or_else(bad)?;
-    let data = b64(clean.get(split..split + chars(data_len)).ok_or_else(bad)?).ok_or_else(bad)?;
+    if head.len() < head_bytes {
+        return Err(bad());
+    }
+    let data_len: usize = if enc.zlib {
+        (0..head_bytes / w - 3)
+            .map(|i| word(&head[(3 + i) * w..(4 + i) * w], enc.little) as usize)
+            .fold(0usize, usize::saturating_add)
+    } else {
+        word(&head[..w], enc.little) as usize
+    };
+    let total = head_bytes.saturating_add(data_len);
+    // one stream: header and data together (appended arrays)
+    if let Some(mut all) = clean.get(..chars(total)).and_then(b64) {
+        all.truncate(total);
+        if let Ok((d, _)) = block(&all, enc, what) {
+            return Ok(d);
+        }
+    }
+    // two streams, each padded (inline arrays)
+    let data = clean
+        .get(split..split.saturating_add(chars(data_len)))
+        .and_then(b64)
+        .ok_or_else(bad)?;
     let mut all = head[..head_bytes].to_vec();
     all.extend_from_slice(&data[..data_len.min(data.len())]);
     block(&all, enc, what).map(|(d, _)| d)
