@@ -10,6 +10,7 @@ pub mod balloon;
 pub mod bundle;
 pub mod centreline;
 pub mod curve;
+pub mod cut;
 pub mod envelope;
 pub mod ep;
 pub mod fem;

@@ -18,6 +18,7 @@
 //! - A surface with no openings and no elongation (a sphere), or an open
 //!   sheet, has no tube-like ends: an error.
 
+use crate::cut::SNAP;
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
 use crate::topology::{boundary_loops, face_components, EdgeMap, VertexNeighbours};
@@ -385,15 +386,14 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 }
             }
         }
-        let tip_p = s.vertices[tip_v as usize];
-        let (ring, faces_added) = cut
-            .unwrap_or_else(|| {
-                Err(OpenError::CutFailed {
-                    end: name,
-                    why: "no cut was tried".into(),
-                })
-            })
-            .map_err(|e| with_plane(e, c + n * (deepest - clearance), n, tip_p))?;
+        // Where no plane squares it off (the ring is a wedge whose sides
+        // run into the other end, as a flexure cut by two planes is), the
+        // opening stays as it is: the tube ends there, with an end face that
+        // is not flat.
+        let Some(Ok((ring, faces_added))) = cut else {
+            ends[i].kind = if was_fold { "fold" } else { "ragged" }.into();
+            continue;
+        };
         added += faces_added;
         ends[i] = ring_end(s, &ring, "opening");
         // (a fold's cut squared off once more is still the fold's end)
@@ -445,7 +445,11 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             });
         }
         let name = if ends.is_empty() { "first" } else { "second" };
-        let (ring, faces_added) = cut_cap(s, tip, radius, p.cut_depth, name)?;
+        let other = ends.first().map(|e| e.ring.clone());
+        let (ring, faces_added) = match cut_cap(s, tip, radius, p.cut_depth, name) {
+            Ok(x) => x,
+            Err(e) => level_cut(s, tip, p.cut_depth, other.as_deref(), name).map_err(|_| e)?,
+        };
         added += faces_added;
         // vertex ids of earlier rings are unchanged: cut_cap keeps indices
         ends.push(ring_end(s, &ring, "cap"));
@@ -463,10 +467,11 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             let clearance = 0.5 * s.mean_edge_length();
             let tip = farthest_along(s, &e.ring, c, n).unwrap_or(e.ring[0]);
             let name = if i == 0 { "first" } else { "second" };
-            let tip_p = s.vertices[tip as usize];
             let o = c + n * (depth - clearance);
-            let (ring, faces_added) = plane_cut(s, o, n, 2.0 * e.radius, tip, name)
-                .map_err(|err| with_plane(err, o, n, tip_p))?;
+            // (where no cut gets past the flange, the ring stays)
+            let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name) else {
+                break;
+            };
             added += faces_added;
             let kind = e.kind.clone();
             *e = ring_end(s, &ring, &kind);
@@ -931,6 +936,92 @@ fn cut_cap(
     Err(with_plane(e, c + u * (s_max - depth * local), u, tipp))
 }
 
+/// Cut off the cap around `tip` by the geodesic distance from it, for ends
+/// the medial rays of [`cut_cap`] cannot read (a pouch, a stubby or flattened
+/// end, a tube pressed against its neighbours).
+///
+/// Far enough from the tip, the bands of equal geodesic distance are the
+/// tube's cross-sections: their centroids run down the axis and their mean
+/// distance from the centroid is the local radius r(L). The cap ends where a
+/// band's distance from the tip exceeds 1.6 r(L) (past a hemispherical
+/// cap's equator, π/2 r); the cut is `depth` radii further in, but never
+/// past 45 % of the way to the other end (`other`, or the farthest point),
+/// with the plane fitted to that band (normal along the axis).
+fn level_cut(
+    s: &mut Surface,
+    tip: u32,
+    depth: f64,
+    other: Option<&[u32]>,
+    end: &'static str,
+) -> Result<(Vec<u32>, usize), OpenError> {
+    let fail = |why: String| OpenError::CutFailed { end, why };
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let dist = dijkstra(s, &nb, &[tip]);
+    let reach = match other {
+        Some(ring) => ring
+            .iter()
+            .map(|&v| dist[v as usize])
+            .fold(f64::INFINITY, f64::min),
+        None => dist
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .fold(0.0, f64::max),
+    };
+    if !(reach.is_finite() && reach > 0.0) {
+        return Err(fail("the end's tip is not joined to the rest of the tube".into()));
+    }
+    let edge = s.mean_edge_length();
+    // the band of vertices at distance L from the tip: centroid, radius, points
+    let band = |l: f64| -> Option<(Point3<f64>, f64, Vec<Point3<f64>>)> {
+        let w = edge.max(0.02 * reach);
+        let pts: Vec<Point3<f64>> = (0..s.vertices.len())
+            .filter(|&v| (dist[v] - l).abs() < w && !nb.of(v).is_empty())
+            .map(|v| s.vertices[v])
+            .collect();
+        if pts.len() < 6 {
+            return None;
+        }
+        let c = Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
+        let r = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len() as f64;
+        Some((c, r, pts))
+    };
+    let step = edge.max(0.01 * reach);
+    let mut wall = None;
+    let mut l = step;
+    while l < 0.45 * reach {
+        if let Some((_, r, _)) = band(l) {
+            if l >= 1.6 * r {
+                wall = Some((l, r));
+                break;
+            }
+        }
+        l += step;
+    }
+    let (l_wall, r_wall) = wall.unwrap_or((0.45 * reach, 0.0));
+    let target = (l_wall + depth * r_wall).min(0.45 * reach);
+    let tipp = s.vertices[tip as usize];
+    let mut first_error = None;
+    for f in [1.0, 0.8, 1.25, 0.6] {
+        let Some((c, r, pts)) = band(target * f) else {
+            continue;
+        };
+        let (_, n) = plane_fit(&pts);
+        let n = if (tipp - c).dot(&n) < 0.0 { -n } else { n };
+        let mut trial = s.clone();
+        match plane_cut(&mut trial, c, n, 2.0 * r, tip, end) {
+            Ok(x) => {
+                *s = trial;
+                return Ok(x);
+            }
+            Err(e) => {
+                first_error.get_or_insert(with_plane(e, c, n, tipp));
+            }
+        }
+    }
+    Err(first_error.unwrap_or_else(|| fail("no cross-section of the tube found near the end".into())))
+}
+
 /// Add to a failed end cut the plane it tried, as a ready `--set` line, and
 /// where the end's tip is, so that a user can adjust it.
 fn with_plane(e: OpenError, o: Point3<f64>, n: Vector3<f64>, tip: Point3<f64>) -> OpenError {
@@ -1075,9 +1166,6 @@ fn flange_depth(s: &Surface, ring: &[u32], c: Point3<f64>, n: Vector3<f64>) -> O
 /// make a flange.
 const FLANGE_DEG: f64 = 35.0;
 
-/// A plane cut closer than this fraction of an edge's length to one of its
-/// ends moves that end onto the plane instead.
-const SNAP: f64 = 0.15;
 
 pub(crate) fn plane_cut(
     s: &mut Surface,
@@ -1093,19 +1181,55 @@ pub(crate) fn plane_cut(
     for grow in [1.0, 1.5, 2.25, 3.0, 4.0] {
         let mut trial = s.clone();
         match plane_cut_within(&mut trial, o, n, grow * region, tip, end, &|_| true) {
-            Ok(r) => {
+            Ok(r) if cut_kept_the_tube(&trial, &r.0) => {
                 *s = trial;
                 return Ok(r);
+            }
+            Ok(_) => {
+                first_error.get_or_insert(OpenError::CutFailed {
+                    end,
+                    why: "the cut also crossed another part of the tube and cut it apart".into(),
+                });
             }
             Err(e) => {
                 first_error.get_or_insert(e);
             }
         }
     }
+    // Where the cap stays joined to the tube beside the plane (the tube
+    // bends back through it, or the end is a pouch wider than the region),
+    // cut along the one contour round the axis instead: on a tube's surface
+    // that always separates the end.
+    let mut trial = s.clone();
+    if let Ok((ring, added)) = crate::cut::contour_cut(&mut trial, o, n, tip) {
+        let ring = merge_short_ring_edges(&mut trial, ring);
+        *s = trial;
+        return Ok((ring, added));
+    }
     Err(first_error.unwrap_or(OpenError::CutFailed {
         end,
         why: "no cut closed".into(),
     }))
+}
+
+/// Whether a cut left the tube in one piece: the faces off the piece that
+/// holds the new ring are at most a tenth of the surface (a flat scrap is
+/// dropped later; a band taken out of another limb of the tube, which cuts
+/// the tube in two, is not a cut of this end).
+fn cut_kept_the_tube(s: &Surface, ring: &[u32]) -> bool {
+    let em = EdgeMap::build(&s.triangles);
+    let (comp, nc) = face_components(&em, s.triangles.len());
+    if nc < 2 {
+        return true;
+    }
+    let Some(&r0) = ring.first() else {
+        return false;
+    };
+    let Some(main) = (0..s.triangles.len()).find(|&f| s.triangles[f].contains(&r0)) else {
+        return false;
+    };
+    let off = comp.iter().filter(|&&c| c != comp[main]).count();
+    off * 10 <= s.triangles.len()
 }
 
 /// Cut `s` with the plane (o, n) within `region` of its axis line and
@@ -1173,7 +1297,6 @@ pub(crate) fn plane_cut_within(
             *dv = 0.0;
         }
     }
-    let mut cut_vertex: rustc_hash::FxHashMap<(u32, u32), u32> = Default::default();
     let mut on_plane = vec![false; s.vertices.len()];
     for (v, &dv) in d.iter().enumerate() {
         on_plane[v] = dv == 0.0 && in_region(&s.vertices[v]);
@@ -1214,53 +1337,7 @@ pub(crate) fn plane_cut_within(
             }
         }
     }
-    let mut added = 0;
-    for f in 0..n_faces {
-        let t = s.triangles[f];
-        let ds = [d[t[0] as usize], d[t[1] as usize], d[t[2] as usize]];
-        if !in_strip[f] {
-            continue;
-        }
-        let mut split = |a: u32, b: u32, s: &mut Surface, d: &mut Vec<f64>, on: &mut Vec<bool>| {
-            let key = if a < b { (a, b) } else { (b, a) };
-            *cut_vertex.entry(key).or_insert_with(|| {
-                let (da, db) = (d[a as usize], d[b as usize]);
-                let tpar = da / (da - db);
-                let p = s.vertices[a as usize]
-                    + (s.vertices[b as usize] - s.vertices[a as usize]) * tpar;
-                s.vertices.push(p);
-                d.push(0.0);
-                on.push(true);
-                (s.vertices.len() - 1) as u32
-            })
-        };
-        let g = s.face_group[f];
-        // rotate so that corner 0 is the one alone on its side (or on the plane)
-        let k = (0..3)
-            .find(|&k| {
-                let (x, y, z) = (ds[k], ds[(k + 1) % 3], ds[(k + 2) % 3]);
-                (x == 0.0 && y * z < 0.0) || (x * y < 0.0 && x * z < 0.0)
-            })
-            .unwrap_or(0);
-        let (a, b, c) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
-        if ds[k] == 0.0 {
-            // the plane passes through a and crosses bc
-            let m = split(b, c, s, &mut d, &mut on_plane);
-            s.triangles[f] = [a, b, m];
-            s.triangles.push([a, m, c]);
-            s.face_group.push(g);
-            added += 1;
-        } else {
-            let m1 = split(a, b, s, &mut d, &mut on_plane);
-            let m2 = split(a, c, s, &mut d, &mut on_plane);
-            s.triangles[f] = [a, m1, m2];
-            s.triangles.push([m1, b, c]);
-            s.triangles.push([m1, c, m2]);
-            s.face_group.push(g);
-            s.face_group.push(g);
-            added += 2;
-        }
-    }
+    let mut added = crate::cut::split_crossing_faces(s, &mut d, &mut on_plane, &in_strip);
     // flood from the tip's faces without crossing edges on the plane
     let em = EdgeMap::build(&s.triangles);
     let mut remove = vec![false; s.triangles.len()];

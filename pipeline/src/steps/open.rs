@@ -110,6 +110,7 @@ impl Stage for Open {
                 match e.kind.as_str() {
                     "cap" => "cut open",
                     "squared" => "ragged, squared off",
+                    "ragged" => "ragged, kept as it is: no plane across the tube squares it off",
                     "fold" => "cut across the fold of the double wall",
                     _ => "open",
                 },
@@ -142,6 +143,14 @@ impl Stage for Open {
         }
         notes.push(describe("inlet", &rep.inlet));
         notes.push(describe("outlet", &rep.outlet));
+        for (name, e) in [("inlet", &rep.inlet), ("outlet", &rep.outlet)] {
+            if e.kind == "ragged" {
+                notes.push(format!(
+                    "warning: the {name} ring strays {:.2} cm from a plane (radius {:.2} cm), and every cut that would square it off crossed the tube's other end or closed no ring; the {name} face is left that shape (sliding end conditions assume a flat end); to choose the end yourself, give its plane in `open.cut_planes`",
+                    e.planarity, e.radius
+                ));
+            }
+        }
         Ok(StageOutput { report, notes })
     }
 }
