@@ -199,6 +199,38 @@ fn winding(pts: &[Point3<f64>], o: Point3<f64>, n: Vector3<f64>) -> f64 {
     total / (2.0 * PI)
 }
 
+/// The centre (by length along the curve) and mean radius of the closed
+/// curve where the plane (o, n) meets the surface round `o` (the nearest
+/// such curve), if there is one.
+pub fn section_centre(s: &Surface, o: Point3<f64>, n: Vector3<f64>) -> Option<(Point3<f64>, f64)> {
+    let n = n.try_normalize(0.0)?;
+    let d: Vec<f64> = s.vertices.iter().map(|p| (p - o).dot(&n)).collect();
+    let em = EdgeMap::build(&s.triangles);
+    let best = closed_contours(s, &em, &d)
+        .into_iter()
+        .filter(|c| winding(&c.points, o, n).abs() > 0.5)
+        .min_by(|a, b| {
+            let mean = |c: &Contour| {
+                c.points.iter().map(|p| (p - o).norm()).sum::<f64>() / c.points.len() as f64
+            };
+            mean(a).total_cmp(&mean(b))
+        })?;
+    let pts = &best.points;
+    let (mut sum, mut len) = (Vector3::zeros(), 0.0);
+    for i in 0..pts.len() {
+        let (a, b) = (pts[i], pts[(i + 1) % pts.len()]);
+        let l = (b - a).norm();
+        sum += (a.coords + b.coords) * (0.5 * l);
+        len += l;
+    }
+    if !(len > 0.0) {
+        return None;
+    }
+    let c = Point3::from(sum / len);
+    let r = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len() as f64;
+    Some((c, r))
+}
+
 /// Cut `s` with the plane (o, n) along the one closed contour that goes
 /// round `o` (of those that do, the one closest to it; when none does, the
 /// closest), and remove the side of that contour that holds `tip` (which
@@ -230,8 +262,13 @@ pub fn contour_cut(
         let (ka, kb) = (key(a), key(b));
         ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
     });
+    // only contours round the point are cross-sections of this end (the
+    // nearest first: a nested inner wall before the outer one); with none,
+    // the nearest of all
+    let around = contours.iter().filter(|c| !key(c).0).count();
+    let tried = if around > 0 { around.min(4) } else { 1 };
     let mut worst = None;
-    for c in contours.iter().take(6) {
+    for c in contours.iter().take(tried) {
         let mut trial = s.clone();
         match cut_along(&mut trial, n, &d0, c, tip) {
             Ok(r) => {
@@ -380,4 +417,149 @@ fn cut_along(
         .max_by_key(|l| l.len())
         .ok_or(ContourCutError::NoClosedContour)?;
     Ok((ring, added))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topology::face_components;
+
+    /// A surface of revolution about z of the profile (radius, z), open at
+    /// the first profile point and closed by a pole after the last when
+    /// `pole` is given.
+    fn revolve(profile: &[(f64, f64)], pole: Option<f64>, m: usize) -> Surface {
+        let mut vertices = Vec::new();
+        for &(r, z) in profile {
+            for j in 0..m {
+                let t = 2.0 * PI * j as f64 / m as f64;
+                vertices.push(Point3::new(r * t.cos(), r * t.sin(), z));
+            }
+        }
+        let mut triangles = Vec::new();
+        for i in 0..profile.len() - 1 {
+            for j in 0..m {
+                let a = (i * m + j) as u32;
+                let b = (i * m + (j + 1) % m) as u32;
+                triangles.push([a, b, a + m as u32]);
+                triangles.push([b, b + m as u32, a + m as u32]);
+            }
+        }
+        if let Some(z) = pole {
+            let p = vertices.len() as u32;
+            vertices.push(Point3::new(0.0, 0.0, z));
+            let last = ((profile.len() - 1) * m) as u32;
+            for j in 0..m as u32 {
+                triangles.push([last + j, last + (j + 1) % m as u32, p]);
+            }
+        }
+        Surface::new(vertices, triangles)
+    }
+
+    /// A stem of radius 1 (open at z = 0) under an umbrella of radius 3
+    /// whose skirt hangs back down past z = 6.5 round the stem.
+    fn mushroom() -> (Surface, u32) {
+        let mut profile: Vec<(f64, f64)> = (0..=32).map(|i| (1.0, 8.0 * i as f64 / 32.0)).collect();
+        // underside, out and down to the skirt's inner rim
+        for i in 1..=4 {
+            let t = i as f64 / 4.0;
+            profile.push((1.0 + 2.0 * t, 8.0 - 1.5 * t));
+        }
+        profile.push((3.3, 6.5)); // the rim
+        for i in 1..=4 {
+            profile.push((3.3, 6.5 + 2.5 * i as f64 / 4.0)); // outer skirt up to z = 9
+        }
+        for i in 1..4 {
+            let a = (PI / 2.0) * i as f64 / 4.0;
+            profile.push((3.3 * a.cos(), 9.0 + a.sin()));
+        }
+        let s = revolve(&profile, Some(10.0), 32);
+        let pole = (s.vertices.len() - 1) as u32;
+        (s, pole)
+    }
+
+    #[test]
+    fn the_contour_round_the_axis_cuts_the_whole_cap_off_where_it_folds_back_past_the_plane() {
+        let (mut s, pole) = mushroom();
+        let faces = s.triangles.len();
+        // the plane z = 7 crosses the stem (radius 1) and the skirt twice
+        // (radii 2.33 and 3.3); the cap (umbrella and skirt) is the pole's side
+        // of the stem's contour
+        let (ring, _) =
+            contour_cut(&mut s, Point3::new(0.0, 0.0, 7.0), Vector3::z(), pole).expect("cut");
+        let em = EdgeMap::build(&s.triangles);
+        assert_eq!(face_components(&em, s.triangles.len()).1, 1);
+        // nothing of the umbrella is left: every face is on the stem
+        for f in 0..s.triangles.len() {
+            for p in s.triangle_points(f) {
+                let r = (p.x * p.x + p.y * p.y).sqrt();
+                assert!(p.z <= 7.0 + 1e-9 && (r - 1.0).abs() < 1e-6, "{p:?} left");
+            }
+        }
+        // the ring is the stem's cross-section at z = 7, in the plane
+        assert!(ring.len() >= 32);
+        for &v in &ring {
+            let p = s.vertices[v as usize];
+            assert!((p.z - 7.0).abs() < 1e-9, "{p:?}");
+        }
+        assert_eq!(boundary_loops(&s.triangles).len(), 2);
+        assert!(s.triangles.len() < faces);
+    }
+
+    #[test]
+    fn of_two_limbs_the_plane_crosses_only_the_one_round_the_point_is_cut() {
+        // two parallel open tubes of radius 1 along z, 3 apart, one surface
+        let profile: Vec<(f64, f64)> = (0..=20).map(|i| (1.0, 10.0 * i as f64 / 20.0)).collect();
+        let a = revolve(&profile, None, 24);
+        let mut b = a.clone();
+        for p in &mut b.vertices {
+            p.x += 3.0;
+        }
+        let na = a.vertices.len() as u32;
+        let mut s = a.clone();
+        s.vertices.extend(b.vertices.iter().copied());
+        s.triangles
+            .extend(b.triangles.iter().map(|t| [t[0] + na, t[1] + na, t[2] + na]));
+        s.face_group = vec![0; s.triangles.len()];
+        // a vertex at the top of the second limb
+        let tip = (0..s.vertices.len() as u32)
+            .find(|&v| s.vertices[v as usize].x > 2.0 && s.vertices[v as usize].z > 9.9)
+            .unwrap();
+        let faces_a = a.triangles.len();
+        let o = Point3::new(3.0, 0.0, 6.1);
+        contour_cut(&mut s, o, Vector3::z(), tip).expect("cut");
+        // the first limb is whole, the second ends at z = 6.1
+        let (mut on_a, mut top_b) = (0, f64::NEG_INFINITY);
+        for f in 0..s.triangles.len() {
+            let pts = s.triangle_points(f);
+            if pts.iter().all(|p| p.x < 1.5) {
+                on_a += 1;
+            } else {
+                top_b = pts.iter().map(|p| p.z).fold(top_b, f64::max);
+            }
+        }
+        assert_eq!(on_a, faces_a);
+        assert!((top_b - 6.1).abs() < 1e-9, "{top_b}");
+    }
+
+    #[test]
+    fn a_plane_that_cuts_no_end_off_is_refused() {
+        let (mut s, pole) = mushroom();
+        let before = s.clone();
+        // the pole behind the plane
+        assert_eq!(
+            contour_cut(&mut s, Point3::new(0.0, 0.0, 7.0), -Vector3::z(), pole),
+            Err(ContourCutError::TipBehind)
+        );
+        // the plane misses the surface
+        assert_eq!(
+            contour_cut(&mut s, Point3::new(0.0, 0.0, -5.0), Vector3::z(), pole),
+            Err(ContourCutError::NoClosedContour)
+        );
+        // a cut near the open end: the pole's side is almost all of it
+        assert!(matches!(
+            contour_cut(&mut s, Point3::new(0.0, 0.0, 0.5), Vector3::z(), pole),
+            Err(ContourCutError::NotAnEnd { .. })
+        ));
+        assert_eq!(s, before, "a failed cut changes nothing");
+    }
 }

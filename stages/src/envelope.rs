@@ -170,6 +170,15 @@ fn attempt(
                 }
             }
         }
+        if result.is_err() {
+            // the cap stays joined beside the plane: cut along the one
+            // contour round this end's centre instead
+            let mut trial = serosa.clone();
+            if crate::cut::contour_cut(&mut trial, c, n, tip as u32).is_ok() {
+                serosa = trial;
+                result = Ok(());
+            }
+        }
         result?;
     }
     compact(&mut serosa);

@@ -126,6 +126,8 @@ pub enum IngestError {
          give them with `--units mm|cm|m`"
     )]
     UnitsUndecidable,
+    #[error("not a tube segment: in the only unit that gives it a gut's radius, it is shorter along its axis than its radius ({why}), as a valve's rim or a sphincter is; the pipeline builds tube segments")]
+    NotATube { why: String },
     #[error("cannot infer the units: no unit makes this a gut segment ({why}); give them with `--units mm|cm|m`")]
     UnitsDisagree { why: String },
     #[error("vertex {vertex} has a coordinate of {value:e}, beyond ±{MAX_COORDINATE:e} in any unit: not a gut surface (a corrupt or mis-scaled file?)")]
@@ -153,6 +155,19 @@ pub fn infer_units(cues: &UnitCues) -> Result<Vec<Units>, IngestError> {
         })
         .collect();
     if ok.is_empty() {
+        // In a unit that gives it a gut's radius and extent, a surface
+        // shorter along its axis than its radius is a ring or a flap (a
+        // valve's rim, a sphincter), not a tube segment: say so rather than
+        // ask for units that would not help.
+        let ring = [Units::Mm, Units::Cm, Units::M].into_iter().find(|&u| {
+            let m = cues.misfits(u);
+            m.len() == 1 && m[0].starts_with("length") && cues.length < cues.radius
+        });
+        if let Some(u) = ring {
+            return Err(IngestError::NotATube {
+                why: cues.describe(u),
+            });
+        }
         let why = [Units::Mm, Units::Cm, Units::M]
             .into_iter()
             .map(|u| format!("{} ({})", cues.describe(u), cues.misfits(u).join(", ")))
@@ -171,8 +186,27 @@ pub fn infer_units(cues: &UnitCues) -> Result<Vec<Units>, IngestError> {
 
 /// Radius, extent and length of a surface in its own units; `None` when no
 /// tube radius can be measured.
+///
+/// The radius is the larger of the cross-section radius measured by rays
+/// and the radius of the largest boundary loop (an opening's rim): in a
+/// double-walled segmentation (the wall's two faces, a few mm apart) the
+/// rays measure the gap between the walls, while the rims still span the
+/// tube.
 pub fn unit_cues(s: &Surface) -> Option<UnitCues> {
-    let radius = estimate_tube_radius(s, 2000)?;
+    let rays = estimate_tube_radius(s, 2000)?;
+    let rim = crate::topology::boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|l| l.len() >= 8)
+        .map(|l| {
+            let c = l.iter().fold(nalgebra::Vector3::zeros(), |a, &v| a + s.vertices[v as usize].coords)
+                / l.len() as f64;
+            l.iter()
+                .map(|&v| (s.vertices[v as usize].coords - c).norm())
+                .sum::<f64>()
+                / l.len() as f64
+        })
+        .fold(0.0, f64::max);
+    let radius = rays.max(rim);
     let extent = s.bounding_box().map(|b| b.diagonal()).unwrap_or(0.0);
     Some(UnitCues {
         radius,

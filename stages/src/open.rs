@@ -218,7 +218,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             });
         }
         let diag = s.bounding_box().map(|b| b.diagonal()).unwrap_or(1.0);
-        let (_, added) = plane_cut(s, o, n, 2.0 * diag, tip, "explicit")?;
+        let (_, added) = plane_cut(s, o, n, 2.0 * diag, tip, "explicit", false)?;
         cut_faces_added += added;
         compact(s);
     }
@@ -374,7 +374,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         let mut cut = None;
         for extra in [0.0, 0.25, 0.5, 1.0, 1.5] {
             let plane_point = c + n * (deepest - clearance - extra * r);
-            match plane_cut(s, plane_point, n, 2.0 * r, tip_v, name) {
+            match plane_cut(s, plane_point, n, 2.0 * r, tip_v, name, true) {
                 Ok(x) => {
                     cut = Some(Ok(x));
                     break;
@@ -469,7 +469,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             let name = if i == 0 { "first" } else { "second" };
             let o = c + n * (depth - clearance);
             // (where no cut gets past the flange, the ring stays)
-            let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name) else {
+            let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name, true) else {
                 break;
             };
             added += faces_added;
@@ -687,6 +687,7 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
         1.5 * spread,
         tip,
         "far (double-walled)",
+        false,
     )?;
     // two nested tubes now: keep the one holding the kept rim
     let em = EdgeMap::build(&s.triangles);
@@ -925,7 +926,7 @@ fn cut_cap(
         if (tipp - plane_point).dot(&u) <= 0.0 {
             break;
         }
-        match plane_cut(s, plane_point, u, 2.0 * local, tip, end) {
+        match plane_cut(s, plane_point, u, 2.0 * local, tip, end, true) {
             Ok(r) => return Ok(r),
             Err(e) => {
                 first_error.get_or_insert(e);
@@ -1007,9 +1008,31 @@ fn level_cut(
             continue;
         };
         let (_, n) = plane_fit(&pts);
-        let n = if (tipp - c).dot(&n) < 0.0 { -n } else { n };
+        let mut n = if (tipp - c).dot(&n) < 0.0 { -n } else { n };
+        let mut c = c;
+        // A band is a cross-section of a straight tube, but leans where the
+        // tube bends (the inner side is shorter). The centres of two
+        // parallel sections half a radius either side give the axis: a few
+        // rounds of that stand the plane square to it.
+        for _ in 0..4 {
+            let h = 0.5 * r;
+            let (Some((a, _)), Some((b, _))) = (
+                crate::cut::section_centre(s, c + n * h, n),
+                crate::cut::section_centre(s, c - n * h, n),
+            ) else {
+                break;
+            };
+            let Some(axis) = (a - b).try_normalize(1e-12) else {
+                break;
+            };
+            if axis.dot(&n) < 0.5 {
+                break; // not the same tube either side
+            }
+            n = axis;
+            c = nalgebra::center(&a, &b);
+        }
         let mut trial = s.clone();
-        match plane_cut(&mut trial, c, n, 2.0 * r, tip, end) {
+        match plane_cut(&mut trial, c, n, 2.0 * r, tip, end, true) {
             Ok(x) => {
                 *s = trial;
                 return Ok(x);
@@ -1174,6 +1197,7 @@ pub(crate) fn plane_cut(
     region: f64,
     tip: u32,
     end: &'static str,
+    one_piece: bool,
 ) -> Result<(Vec<u32>, usize), OpenError> {
     // A cross-section far from round (a flattened or pouched tube) reaches
     // past the first region; widen it until the cut closes, up to 4 times.
@@ -1181,7 +1205,7 @@ pub(crate) fn plane_cut(
     for grow in [1.0, 1.5, 2.25, 3.0, 4.0] {
         let mut trial = s.clone();
         match plane_cut_within(&mut trial, o, n, grow * region, tip, end, &|_| true) {
-            Ok(r) if cut_kept_the_tube(&trial, &r.0) => {
+            Ok(r) if !one_piece || cut_kept_the_tube(&trial, &r.0) => {
                 *s = trial;
                 return Ok(r);
             }
@@ -1636,6 +1660,46 @@ mod tests {
                 assert!(inlet.x < outlet.x, "auto proximal is min-x");
                 assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 1e-3);
             }
+        }
+    }
+
+    #[test]
+    fn the_geodesic_bands_cut_a_rounded_end_square_to_the_axis() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let sample = generate(&p).unwrap();
+            let r = p.radius;
+            let mut s = domed(&sample, 1.0);
+            let len = sample.centreline.length();
+            let (c_end, t_end) = sample.centreline.eval(len);
+            let pole = c_end + t_end * r;
+            let tip = (0..s.vertices.len() as u32)
+                .min_by(|&a, &b| {
+                    (s.vertices[a as usize] - pole)
+                        .norm()
+                        .total_cmp(&(s.vertices[b as usize] - pole).norm())
+                })
+                .unwrap();
+            let (ring, _) = level_cut(&mut s, tip, 1.0, None, "second").expect("cut");
+            let e = ring_end(&s, &ring, "cap");
+            let c = Point3::from(e.centre);
+            let (at, off) = sample.centreline.project(&c);
+            let (_, t) = sample.centreline.eval(at);
+            assert!(off < 0.05 * r, "{shape:?}: ring centre {off} off the axis");
+            assert!((e.radius / r - 1.0).abs() < 0.05, "{shape:?}: {e:?}");
+            assert!(e.planarity < 1e-9, "{shape:?}");
+            assert!(
+                Vector3::from(e.normal).dot(&t).abs() > 0.996,
+                "{shape:?}: normal {:?} against the axis {t:?}",
+                e.normal
+            );
+            // inside the dome's base, by about the cap's rule (1.6 r from the
+            // tip, then one radius; Dijkstra's paths run a little long)
+            let inside = len - at;
+            assert!(
+                inside > 0.3 * r && inside < 2.0 * r,
+                "{shape:?}: cut {inside} inside the end"
+            );
         }
     }
 
