@@ -263,6 +263,8 @@ enum Rule {
     NonNeg,
     /// A number in [lo, hi].
     In(f64, f64),
+    /// 0 (automatic) or a number in [lo, hi].
+    AutoOrIn(f64, f64),
     /// A number in (lo, hi].
     Above(f64, f64),
     /// An integer >= this.
@@ -327,7 +329,7 @@ fn rule(key: &str) -> Option<Rule> {
         "open.cut_planes" => Planes,
         "open.double_wall" => OneOf(&["outer", "inner", "refuse"]),
         // a tenth of a millimetre to 5 cm: gut walls are 0.1–1 cm thick
-        "thicken.thickness" => In(0.01, 5.0),
+        "thicken.thickness" => AutoOrIn(0.01, 5.0),
         "thicken.direction" => OneOf(&["auto", "outward", "inward", "centred"]),
         "thicken.method" => OneOf(&["auto", "offset", "distance"]),
         "thicken.grid" => NonNeg,
@@ -395,6 +397,8 @@ fn violates(rule: Rule, v: &Value) -> Option<String> {
         NonNeg => (!num.is_some_and(|x| x >= 0.0)).then(|| "must be 0 or more".to_string()),
         In(lo, hi) => (!num.is_some_and(|x| x >= lo && x <= hi))
             .then(|| format!("must be between {} and {}", fmt(lo), fmt(hi))),
+        AutoOrIn(lo, hi) => (!num.is_some_and(|x| x == 0.0 || (x >= lo && x <= hi)))
+            .then(|| format!("must be 0 (automatic) or between {} and {}", fmt(lo), fmt(hi))),
         Above(lo, hi) => (!num.is_some_and(|x| x > lo && x <= hi))
             .then(|| format!("must be above {} and at most {}", fmt(lo), fmt(hi))),
         IntAtLeast(lo) => (!v.as_integer().is_some_and(|i| i >= lo))

@@ -239,6 +239,7 @@ fn attempt(
         max_thickness_cm: hi,
         mean_thickness_cm: sum / th.len().max(1) as f64,
         limited_vertices: limited,
+        below_min_fraction: 0,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),
         groups: wall

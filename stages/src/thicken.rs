@@ -86,6 +86,10 @@ pub struct ThickenReport {
     pub mean_thickness_cm: f64,
     /// Vertices whose offset was limited below the target.
     pub limited_vertices: usize,
+    /// Vertices where the wall is thinner than `min_fraction` of the target
+    /// (at most [`few_vertices`] of them; more is an error).
+    #[serde(default)]
+    pub below_min_fraction: usize,
     pub volume_cm3: f64,
     pub triangles: usize,
     pub groups: Vec<(String, usize)>,
@@ -119,6 +123,12 @@ pub enum ThickenError {
         y: f64,
         z: f64,
     },
+    #[error(
+        "the surface passes through itself near ({x:.2}, {y:.2}, {z:.2}) cm (two parts of the tube \
+         cross there, as repair warned): no wall can be built on it; cut that part away with \
+         `open.cut_planes`, or mend the segmentation there"
+    )]
+    SurfaceCrossesItself { x: f64, y: f64, z: f64 },
     #[error("the thickened wall is not a valid solid: {0}")]
     Invalid(String),
 }
@@ -395,8 +405,17 @@ pub fn thicken(
             }
         }
     }
+    // A few vertices thinner than `min_fraction` (where two parts of the
+    // tube touch, or a crease) do not stop the case: the wall there is as
+    // thin as it must be to stay valid, and said. Many are an error.
+    let few = few_vertices(nv);
+    let thin_now = |t_in: &[f64], t_out: &[f64]| {
+        (0..nv)
+            .filter(|&v| (t_in[v] + t_out[v]) < p.min_fraction * (out_amount + in_amount))
+            .count()
+    };
     if let Some((frac, v, why)) = worst {
-        if frac < p.min_fraction {
+        if frac < p.min_fraction && thin_now(&t_in, &t_out) > few {
             let q = s.vertices[v];
             return Err(ThickenError::TooThin {
                 min: frac * p.thickness,
@@ -419,9 +438,26 @@ pub fn thicken(
         if bad.is_empty() {
             break;
         }
-        if shrink_rounds == MAX_SHRINK_ROUNDS {
+        // folds over a few vertices may shrink further, towards no wall
+        let max_rounds = if thin_now(&t_in, &t_out) <= few {
+            2 * MAX_SHRINK_ROUNDS
+        } else {
+            MAX_SHRINK_ROUNDS
+        };
+        if shrink_rounds >= max_rounds {
             // the shape defeats local thinning: a clear error, not a bad solid
             let (f, _) = bad[0];
+            // lumen faces (the even ones of the first 2·F) crossing each
+            // other: the input surface itself passes through itself there
+            let lumen = |f: usize| f < 2 * s.triangles.len() && f % 2 == 0;
+            if let Some(&(f, _)) = bad.iter().find(|&&(f, g)| lumen(f) && lumen(g)) {
+                let q = s.triangle_points(f / 2)[0];
+                return Err(ThickenError::SurfaceCrossesItself {
+                    x: q.x,
+                    y: q.y,
+                    z: q.z,
+                });
+            }
             let v = wall.triangles[f][0] as usize % nv;
             let q = s.vertices[v];
             return Err(ThickenError::TooThin {
@@ -466,7 +502,8 @@ pub fn thicken(
     let worst_now = (0..nv)
         .map(|v| ((t_in[v] + t_out[v]) / (out_amount + in_amount), v))
         .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
-    if worst_now.0 < p.min_fraction {
+    let below = thin_now(&t_in, &t_out);
+    if worst_now.0 < p.min_fraction && below > few {
         let q = s.vertices[worst_now.1];
         return Err(ThickenError::TooThin {
             min: worst_now.0 * p.thickness,
@@ -498,6 +535,7 @@ pub fn thicken(
         max_thickness_cm: thick.iter().copied().fold(0.0, f64::max),
         mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
         limited_vertices: limited,
+        below_min_fraction: below,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),
         groups: wall
@@ -508,6 +546,12 @@ pub fn thicken(
             .collect(),
     };
     Ok((wall, report))
+}
+
+/// How many vertices may be thinner than `min_fraction` of the target
+/// without failing the case: 1 % of them, at least 25.
+pub fn few_vertices(n: usize) -> usize {
+    (n / 100).max(25)
 }
 
 /// Rings around a vertex whose faces do not count as "another part".

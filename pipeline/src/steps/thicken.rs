@@ -49,7 +49,11 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         .filter(|g| *g > 0.0 && g.is_finite());
     let (thickness, thickness_source) = match measured {
         Some(g) if p.bool("thicken.from_segmentation")? => (g, "segmentation"),
-        _ => (p.f64("thicken.thickness")?, "parameter"),
+        _ => match p.f64("thicken.thickness")? {
+            // automatic: a colon's wall, or a third of a narrower tube's radius
+            t if t == 0.0 => (auto_thickness(ends.tube_radius_cm), "automatic"),
+            t => (t, "parameter"),
+        },
     };
     // SPEC §6: a wall thicker than the tube's radius is bad input (inward it
     // would close the lumen; outward no gut segment is built that way)
@@ -101,6 +105,18 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
 
 /// A wall that fails its own verification is our fault (exit 1); anything
 /// else is about the input or the parameters (exit 2).
+/// The automatic wall thickness (`thicken.thickness = 0`): a colon's 0.5 cm,
+/// or a third of the tube's radius (to 0.01 cm, at least 0.05 cm) where that
+/// is less.
+pub fn auto_thickness(radius_cm: f64) -> f64 {
+    let third = ((radius_cm / 3.0) * 100.0).round() / 100.0;
+    if third.is_finite() && third > 0.0 {
+        third.clamp(0.05, 0.5)
+    } else {
+        0.5
+    }
+}
+
 fn thicken_error(e: ThickenError) -> Error {
     match e {
         ThickenError::Invalid(_) => Error::internal(format!(
@@ -115,7 +131,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        8
+        9
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
@@ -256,6 +272,16 @@ impl Stage for Thicken {
                 serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;
         }
         write_json(ctx.out, "thicken_report.json", &report)?;
+        if thickness_source == "automatic" {
+            notes.push(format!(
+                "wall thickness {asked} cm, automatic (`thicken.thickness = 0`): {}; `--set thicken.thickness=` chooses it",
+                if asked < 0.5 {
+                    format!("a third of the tube's radius, {:.2} cm, as the tube is narrower than a colon", ends.tube_radius_cm)
+                } else {
+                    "a colon's wall".to_string()
+                }
+            ));
+        }
         if thickness_source == "segmentation" {
             notes.push(format!(
                 "built {} from the kept wall at the segmentation's own wall thickness, {:.3} cm (`--set thicken.from_segmentation=false` uses `thicken.thickness`)",
@@ -275,6 +301,13 @@ impl Stage for Thicken {
             notes.push(format!(
                 "warning: the wall was made thinner at {} vertices where the tube is close to itself or curves tightly (down to {:.3} cm near ({:.2}, {:.2}, {:.2}) cm)",
                 rep.limited_vertices, rep.min_thickness_cm, rep.thinnest_at[0], rep.thinnest_at[1], rep.thinnest_at[2]
+            ));
+        }
+        if rep.below_min_fraction > 0 {
+            notes.push(format!(
+                "warning: at {} vertices the wall is thinner than `thicken.min_fraction` of the target, down to {:.4} cm, where two parts of the tube touch or the surface creases (up to 1 % of the lumen's vertices, at least 25, may be; more stop the case); the tetrahedra there are thin",
+                rep.below_min_fraction,
+                rep.min_thickness_cm
             ));
         }
         Ok(StageOutput { report, notes })
