@@ -96,15 +96,48 @@ pub fn thicken_by_distance(
     Err(first_error.unwrap_or(ThickenError::Invalid("no grid step to try".into())))
 }
 
-fn attempt(
+/// The vertex of the serosa level set's cap round end `e`: the farthest
+/// beyond its plane, near its axis (other parts of the organ may reach
+/// farther along the normal).
+fn cap_tip(
+    serosa: &Surface,
+    e: &TubeEnd,
+    thickness: f64,
+    h: f64,
+    name: &str,
+) -> Result<usize, ThickenError> {
+    let c = Point3::from(e.centre);
+    let n = Vector3::from(e.normal);
+    let reach = e.radius + thickness + 2.0 * h;
+    (0..serosa.vertices.len())
+        .filter(|&v| {
+            let d = serosa.vertices[v] - c;
+            let along = d.dot(&n);
+            along > 0.0 && along < 2.0 * thickness + 3.0 * h && (d - n * along).norm() < reach
+        })
+        .max_by(|&a, &b| {
+            (serosa.vertices[a] - c)
+                .dot(&n)
+                .total_cmp(&(serosa.vertices[b] - c).dot(&n))
+        })
+        .ok_or_else(|| {
+            ThickenError::Invalid(format!(
+                "the serosa level set has no cap beyond the {name} plane"
+            ))
+        })
+}
+
+/// Cut the level set's caps off at the two end planes, each within a region
+/// round its end's rim.
+fn cut_caps_by_region(
+    serosa: &mut Surface,
     s: &Surface,
     inlet: &TubeEnd,
     outlet: &TubeEnd,
     thickness: f64,
+    target: f64,
     h: f64,
-) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
-    let target = s.mean_edge_length();
-    let (mut serosa, mut stats) = level_set(s, inlet, outlet, thickness, h, CLOSING * target)?;
+) -> Result<(), ThickenError> {
     // cut the caps off first: the level set wraps tightly round the lumen's
     // rims there, which a coarser mesh cannot follow without folding
     for (e, name) in [(inlet, "inlet"), (outlet, "outlet")] {
@@ -112,23 +145,7 @@ fn attempt(
         let n = Vector3::from(e.normal);
         // the cap the level set puts round this end: beyond the plane, near
         // the axis (other parts of the organ may reach farther along n)
-        let reach = e.radius + thickness + 2.0 * h;
-        let tip = (0..serosa.vertices.len())
-            .filter(|&v| {
-                let d = serosa.vertices[v] - c;
-                let along = d.dot(&n);
-                along > 0.0 && along < 2.0 * thickness + 3.0 * h && (d - n * along).norm() < reach
-            })
-            .max_by(|&a, &b| {
-                (serosa.vertices[a] - c)
-                    .dot(&n)
-                    .total_cmp(&(serosa.vertices[b] - c).dot(&n))
-            })
-            .ok_or_else(|| {
-                ThickenError::Invalid(format!(
-                    "the serosa level set has no cap beyond the {name} plane"
-                ))
-            })?;
+        let tip = cap_tip(serosa, e, thickness, h, name)?;
         // the serosa's outline in the plane lies within a wall (and the
         // closing radius) of the lumen ring; another part of the organ
         // farther out is left alone
@@ -143,7 +160,7 @@ fn attempt(
         let mut result = Err(ThickenError::Invalid(String::new()));
         for grow in [1.0, 1.25, 1.6] {
             let region = ring_reach + grow * (thickness + target + 3.0 * h);
-            let mut trial = serosa.clone();
+            let mut trial = (*serosa).clone();
             // only the cap round this end's rim goes, not another part of
             // the organ that crosses the plane farther out
             let rim: Vec<Point3<f64>> = e.ring.iter().map(|&v| s.vertices[v as usize]).collect();
@@ -157,7 +174,7 @@ fn attempt(
                 &mut trial, c, n, region, tip as u32, name, &near_rim,
             ) {
                 Ok(_) => {
-                    serosa = trial;
+                    *serosa = trial;
                     result = Ok(());
                     break;
                 }
@@ -170,16 +187,45 @@ fn attempt(
                 }
             }
         }
-        if result.is_err() {
-            // the cap stays joined beside the plane: cut along the one
-            // contour round this end's centre instead
-            let mut trial = serosa.clone();
-            if crate::cut::contour_cut(&mut trial, c, n, tip as u32).is_ok() {
-                serosa = trial;
-                result = Ok(());
+        result?;
+    }
+    Ok(())
+}
+
+fn attempt(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    thickness: f64,
+    h: f64,
+) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
+    let target = s.mean_edge_length();
+    let (mut serosa, mut stats) = level_set(s, inlet, outlet, thickness, h, CLOSING * target)?;
+    let uncut = serosa.clone();
+    let by_region = cut_caps_by_region(&mut serosa, s, inlet, outlet, thickness, target, h);
+    // Where the region cut fails, or leaves the serosa crossing an end plane
+    // more than once (a fold or a haustrum beside the end: extra rings), cut
+    // each cap along the one contour round its end's centre instead: on the
+    // closed level set (a sphere's topology) that separates the cap whole.
+    if by_region.is_err() || boundary_loops(&serosa.triangles).len() != 2 {
+        let mut trial = uncut;
+        let mut ok = true;
+        for e in [inlet, outlet] {
+            let (c, n) = (Point3::from(e.centre), Vector3::from(e.normal));
+            let Ok(tip) = cap_tip(&trial, e, thickness, h, "") else {
+                ok = false;
+                break;
+            };
+            if crate::cut::contour_cut(&mut trial, c, n, tip as u32).is_err() {
+                ok = false;
+                break;
             }
         }
-        result?;
+        if ok && boundary_loops(&trial.triangles).len() == 2 {
+            serosa = trial;
+        } else {
+            by_region?;
+        }
     }
     compact(&mut serosa);
     // to the lumen's edge length (the rings stay in their planes: the

@@ -464,17 +464,30 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             let Some(depth) = flange_depth(s, &e.ring, c, n) else {
                 break;
             };
+            // a "flange" reaching deeper than half a radius is the wall's
+            // own relief (a haustral fold across the tube), not a flange
+            if -depth > 0.5 * e.radius {
+                break;
+            }
             let clearance = 0.5 * s.mean_edge_length();
             let tip = farthest_along(s, &e.ring, c, n).unwrap_or(e.ring[0]);
             let name = if i == 0 { "first" } else { "second" };
             let o = c + n * (depth - clearance);
             // (where no cut gets past the flange, the ring stays)
+            let before = s.clone();
             let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name, true) else {
                 break;
             };
-            added += faces_added;
             let kind = e.kind.clone();
-            *e = ring_end(s, &ring, &kind);
+            let next = ring_end(s, &ring, &kind);
+            // a cut past a flange that opens a much larger ring ran along
+            // the tube, not across it: keep the ring as it was
+            if next.radius > 1.5 * e.radius {
+                *s = before;
+                break;
+            }
+            added += faces_added;
+            *e = next;
         }
     }
     // A cut through a fold can leave a separate scrap (an island it closed

@@ -54,7 +54,7 @@ impl Stage for Ingest {
         "ingest"
     }
     fn version(&self) -> u32 {
-        2
+        3
     }
     fn describe(&self) -> &'static str {
         "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"
