@@ -3106,6 +3106,56 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
         r.stderr
     );
     assert!(!r.stderr.contains("volume:"), "{}", r.stderr);
+    // a caecum-like pouch, wider than its opening and shorter than three of
+    // its radii: the opening stays, the dome is cut open square to the axis,
+    // past the neck (x 0..3) and short of the dome's pole (x = 7)
+    make("pouch").ok();
+    let e = ends("pouch");
+    let cap = if e["inlet"]["kind"] == "cap" {
+        &e["inlet"]
+    } else {
+        &e["outlet"]
+    };
+    assert_eq!(cap["kind"], "cap", "{e}");
+    let x = cap["centre"][0].as_f64().unwrap();
+    assert!((3.0..6.5).contains(&x), "cap cut at x = {x}: {e}");
+    assert!(
+        (cap["normal"][0].as_f64().unwrap().abs() - 1.0).abs() < 1e-3,
+        "{e}"
+    );
+    run(t.path(), &["check", "pouch.case"]).ok();
+}
+
+#[test]
+fn a_narrow_tube_gets_a_wall_a_third_of_its_radius_unless_one_is_given() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let input = repo().join("tests").join("data").join("ends").join("narrow.stl");
+    let input = input.to_str().unwrap();
+    // radius 0.36 cm: the automatic wall is 0.12 cm, not a colon's 0.5
+    let r = run(t.path(), &["make", input, "--out", "n.case"]).ok();
+    assert!(r.stderr.contains("automatic"), "{}", r.stderr);
+    let rep = read_report(&t.path().join("n.case"), "thicken", "thicken_report.json");
+    assert_eq!(rep["thickness_source"], "automatic", "{rep}");
+    assert!(
+        (rep["target_thickness_cm"].as_f64().unwrap() - 0.12).abs() < 1e-9,
+        "{rep}"
+    );
+    run(t.path(), &["check", "n.case"]).ok();
+    // a wall given as such is used as given, and refused when it is thicker
+    // than the tube's radius (SPEC §6)
+    let r = run(
+        t.path(),
+        &["make", input, "--out", "m.case", "--set", "thicken.thickness=0.5"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("larger than the tube's radius"),
+        "{}",
+        r.stderr
+    );
 }
 
 #[test]

@@ -303,6 +303,60 @@ mod tests {
     }
 
     #[test]
+    fn a_ring_shorter_than_its_radius_is_not_a_tube() {
+        // a valve's rim in mm: radius 9.7 mm and 29 mm across, but 3.6 mm
+        // along its axis; no unit makes it a segment, and units are not the
+        // problem
+        let e = infer_units(&cues(9.7, 28.8, 3.56)).unwrap_err();
+        assert!(matches!(e, IngestError::NotATube { .. }), "{e}");
+        assert!(e.to_string().contains("as mm: radius 0.970 cm"), "{e}");
+        // a short segment as long as it is wide is still a tube
+        assert_eq!(infer_units(&cues(9.7, 28.8, 9.8)), Ok(vec![Units::Mm]));
+    }
+
+    #[test]
+    fn a_double_walled_segment_is_measured_by_its_rims() {
+        // a bulb's wall segmented with both its faces, 1 mm apart: a bowl
+        // in mm, 14 mm in radius at its rim narrowing to 4 mm over 5 mm,
+        // open at both ends. The faces' normals point along the axis, so
+        // rays across the lumen leave through the openings and only the
+        // gap between the faces is measured; the rims span the bowl.
+        let m = 48;
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        for (k, off) in [0.0, 1.0].into_iter().enumerate() {
+            let base = vertices.len() as u32;
+            for i in 0..=10 {
+                let z = 0.5 * i as f64 + off * 0.9;
+                let r = 14.0 - 1.0 * (z / 0.5) - off * 0.45;
+                for j in 0..m {
+                    let t = 2.0 * std::f64::consts::PI * j as f64 / m as f64;
+                    vertices.push(nalgebra::Point3::new(r * t.cos(), r * t.sin(), z));
+                }
+            }
+            for i in 0..10u32 {
+                for j in 0..m as u32 {
+                    let a = base + i * m as u32 + j;
+                    let b = base + i * m as u32 + (j + 1) % m as u32;
+                    if k == 0 {
+                        triangles.push([a, b, a + m as u32]);
+                        triangles.push([b, b + m as u32, a + m as u32]);
+                    } else {
+                        triangles.push([a, a + m as u32, b]);
+                        triangles.push([b, a + m as u32, b + m as u32]);
+                    }
+                }
+            }
+        }
+        let s = Surface::new(vertices, triangles);
+        let rays = estimate_tube_radius(&s, 2000).unwrap();
+        let c = unit_cues(&s).unwrap();
+        assert!(rays < 2.0, "the rays measure the gap: {rays}");
+        assert!((c.radius - 13.8).abs() < 0.3, "{c:?}");
+        assert_eq!(infer_units(&c), Ok(vec![Units::Mm]));
+    }
+
+    #[test]
     fn huge_coordinates_are_refused_before_any_geometry() {
         let p = Shape::Colon.defaults();
         let mut s = generate(&p).unwrap().surface;

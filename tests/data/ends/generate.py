@@ -8,6 +8,10 @@ Run from this folder: `python3 generate.py`.
 - side_opening.stl  the tube open at both ends with a window cut in its side (a side
                     branch's stub): three openings
 - ring.stl          a torus (tube radius 1, ring radius 4): a closed ring, not a tube segment
+- pouch.stl         a caecum-like sac: open at x = 0 (radius 1.5), it swells to radius 2.4
+                    and closes with a dome 7 along x; shorter than three of its radii
+- narrow.stl        an open tube of radius 0.36, 5 long (an appendix's size): narrower than a
+                    colon's 0.5 cm wall
 """
 import math
 
@@ -106,7 +110,33 @@ def write(name, tris):
             f.write(b"\0\0")
 
 
+def revolve(profile, pole=None, n=N):
+    """Triangles of the surface of revolution about x of [(x, r), ...], open at the first
+    point, closed by a pole at x = `pole` after the last when given; normals outward."""
+    rings = [[(x, r * math.cos(2 * math.pi * i / n), r * math.sin(2 * math.pi * i / n))
+              for i in range(n)] for x, r in profile]
+    tris = []
+    for a, b in zip(rings, rings[1:]):
+        tris += strip(a, b)
+    if pole is not None:
+        tris += fan(rings[-1], (pole, 0.0, 0.0), True)
+    return tris
+
+
+def pouch():
+    prof = []
+    for k in range(9):                      # the neck swells from 1.5 to 2.4 over 3
+        x = 3.0 * k / 8
+        prof.append((x, 1.5 + 0.9 * (1 - math.cos(math.pi * k / 8)) / 2))
+    for k in range(1, 8):                   # a dome of 2.4 × 4 to x = 7
+        a = (math.pi / 2) * k / 8
+        prof.append((3.0 + 4.0 * math.sin(a), 2.4 * math.cos(a)))
+    return revolve(prof, pole=7.0)
+
+
 write("blind_end.stl", build(False, True))
+write("pouch.stl", pouch())
+write("narrow.stl", revolve([(5.0 * k / 40, 0.36) for k in range(41)]))
 write("domed.stl", build(True, True))
 write("side_opening.stl", build(False, False, window=True))
 write("ring.stl", torus())
