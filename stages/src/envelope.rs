@@ -286,6 +286,7 @@ fn attempt(
         mean_thickness_cm: sum / th.len().max(1) as f64,
         limited_vertices: limited,
         below_min_fraction: 0,
+        fins_blunted: 0,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),
         groups: wall

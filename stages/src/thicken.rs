@@ -90,6 +90,10 @@ pub struct ThickenReport {
     /// (at most [`few_vertices`] of them; more is an error).
     #[serde(default)]
     pub below_min_fraction: usize,
+    /// Lumen vertices moved to blunt fins (edges where the surface turns
+    /// back on itself) that folded the offset.
+    #[serde(default)]
+    pub fins_blunted: usize,
     pub volume_cm3: f64,
     pub triangles: usize,
     pub groups: Vec<(String, usize)>,
@@ -134,6 +138,119 @@ pub enum ThickenError {
 }
 
 pub fn thicken(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    p: &ThickenParams,
+) -> Result<(Surface, ThickenReport), ThickenError> {
+    match thicken_once(s, inlet, outlet, p) {
+        // A fin (an edge where the surface turns back on itself, its two
+        // faces almost back to back) folds the offset whatever its
+        // thickness. Where that stops the wall, the fins are blunted (their
+        // vertices moved towards their neighbours' average, a few rounds,
+        // the end rings fixed) and the wall built once more.
+        Err(e @ ThickenError::TooThin { .. }) => {
+            let Some((blunted, moved)) = blunt_fins(s, inlet, outlet) else {
+                return Err(e);
+            };
+            let (wall, mut rep) = thicken_once(&blunted, inlet, outlet, p).map_err(|_| e)?;
+            rep.fins_blunted = moved;
+            Ok((wall, rep))
+        }
+        other => other,
+    }
+}
+
+/// Vertices of fin edges: edges whose two faces turn by more than
+/// [`FIN_TURN_DEG`].
+fn fin_vertices(s: &Surface) -> Vec<usize> {
+    let em = crate::topology::EdgeMap::build(&s.triangles);
+    let cos = FIN_TURN_DEG.to_radians().cos();
+    let mut out = Vec::new();
+    for e in 0..em.len() {
+        let h = em.half_edges(e);
+        if h.len() != 2 {
+            continue;
+        }
+        let (a, b) = (
+            s.face_normal_scaled((h[0] / 3) as usize),
+            s.face_normal_scaled((h[1] / 3) as usize),
+        );
+        if a.norm() > 0.0 && b.norm() > 0.0 && a.normalize().dot(&b.normalize()) < cos {
+            out.extend(em.edges[e].iter().map(|&v| v as usize));
+        }
+    }
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// An edge whose faces turn by more than this is a fin.
+const FIN_TURN_DEG: f64 = 125.0;
+
+/// Move fin vertices and their neighbours towards their neighbours'
+/// average, up to [`BLUNT_ROUNDS`] rounds while fins are left (the end rings
+/// stay). Returns the surface and the vertices moved; None when there is no
+/// fin or blunting leaves as many as there were.
+fn blunt_fins(s: &Surface, inlet: &TubeEnd, outlet: &TubeEnd) -> Option<(Surface, usize)> {
+    let nv = s.vertices.len();
+    let nb = VertexNeighbours::build(nv, &s.triangles);
+    let mut fixed = vec![false; nv];
+    for e in [inlet, outlet] {
+        for &v in &e.ring {
+            if let Some(f) = fixed.get_mut(v as usize) {
+                *f = true;
+            }
+        }
+    }
+    let mut fins = fin_vertices(s);
+    let first = fins.len();
+    if first == 0 {
+        return None;
+    }
+    let mut out = s.clone();
+    let mut moved = vec![false; nv];
+    for _ in 0..BLUNT_ROUNDS {
+        if fins.is_empty() {
+            break;
+        }
+        let mut region = fins.clone();
+        for &v in &fins {
+            region.extend(nb.of(v).iter().map(|&u| u as usize));
+        }
+        region.sort_unstable();
+        region.dedup();
+        for _ in 0..3 {
+            let next: Vec<(usize, Point3<f64>)> = region
+                .iter()
+                .copied()
+                .filter(|&v| !fixed[v] && !nb.of(v).is_empty())
+                .map(|v| {
+                    let ns = nb.of(v);
+                    let mean = ns
+                        .iter()
+                        .fold(Vector3::zeros(), |a, &u| a + out.vertices[u as usize].coords)
+                        / ns.len() as f64;
+                    (v, Point3::from(mean))
+                })
+                .collect();
+            for (v, q) in next {
+                out.vertices[v] = q;
+                moved[v] = true;
+            }
+        }
+        fins = fin_vertices(&out);
+    }
+    if fins.len() >= first {
+        return None;
+    }
+    Some((out, moved.iter().filter(|&&m| m).count()))
+}
+
+/// Rounds of blunting before the fins left are given up on.
+const BLUNT_ROUNDS: usize = 6;
+
+fn thicken_once(
     s: &Surface,
     inlet: &TubeEnd,
     outlet: &TubeEnd,
@@ -536,6 +653,7 @@ pub fn thicken(
         mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
         limited_vertices: limited,
         below_min_fraction: below,
+        fins_blunted: 0,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),
         groups: wall
@@ -835,6 +953,57 @@ mod tests {
             }
             r => panic!("{r:?}"),
         }
+    }
+
+    #[test]
+    fn fins_are_blunted_where_they_are_and_nowhere_else() {
+        // a straight open colon with a blade pushed into its lumen: faces
+        // almost back to back along it (a fin)
+        let p = SampleParams {
+            capped: false,
+            ..Shape::Colon.defaults()
+        };
+        let sample = generate(&p).unwrap();
+        let mut s = sample.surface.clone();
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let h = s.mean_edge_length();
+        let blade: Vec<usize> = (0..s.vertices.len())
+            .filter(|&v| {
+                let q = s.vertices[v];
+                (q.x - 0.5 * p.length).abs() < 2.0 && q.y.abs() < 1e-6 && q.z > 0.0
+            })
+            .collect();
+        assert!(blade.len() >= 3, "{}", blade.len());
+        for &v in &blade {
+            s.vertices[v].z -= 4.0 * h;
+        }
+        let fins = fin_vertices(&s);
+        assert!(!fins.is_empty());
+        assert!(fins.iter().all(|&v| (s.vertices[v].x - 0.5 * p.length).abs() < 2.0 + 2.0 * h));
+        let (b, moved) = blunt_fins(&s, &ends.inlet, &ends.outlet).expect("blunted");
+        assert!(moved > 0);
+        assert!(fin_vertices(&b).len() < fins.len());
+        for v in 0..s.vertices.len() {
+            let far = (s.vertices[v].x - 0.5 * p.length).abs() > 2.0 + 8.0 * h;
+            if far {
+                assert_eq!(b.vertices[v], s.vertices[v], "vertex {v} far from the fin moved");
+            }
+        }
+        for e in [&ends.inlet, &ends.outlet] {
+            for &v in &e.ring {
+                assert_eq!(b.vertices[v as usize], s.vertices[v as usize]);
+            }
+        }
+        // the blunted tube still makes a valid wall
+        let t = ThickenParams {
+            thickness: 0.5,
+            ..Default::default()
+        };
+        let (w, _) = thicken(&b, &ends.inlet, &ends.outlet, &t).unwrap();
+        verify(&w).unwrap();
+        // a surface without fins has nothing to blunt
+        let clean = sample.surface.clone();
+        assert!(fin_vertices(&clean).is_empty());
     }
 
     #[test]

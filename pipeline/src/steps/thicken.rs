@@ -303,6 +303,12 @@ impl Stage for Thicken {
                 rep.limited_vertices, rep.min_thickness_cm, rep.thinnest_at[0], rep.thinnest_at[1], rep.thinnest_at[2]
             ));
         }
+        if rep.fins_blunted > 0 {
+            notes.push(format!(
+                "warning: fins of the surface (edges where it turns back on itself) folded the wall; {} lumen vertices there were moved towards their neighbours to blunt them",
+                rep.fins_blunted
+            ));
+        }
         if rep.below_min_fraction > 0 {
             notes.push(format!(
                 "warning: at {} vertices the wall is thinner than `thicken.min_fraction` of the target, down to {:.4} cm, where two parts of the tube touch or the surface creases (up to 1 % of the lumen's vertices, at least 25, may be; more stop the case); the tetrahedra there are thin",
