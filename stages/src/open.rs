@@ -374,7 +374,13 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         let mut cut = None;
         for extra in [0.0, 0.25, 0.5, 1.0, 1.5] {
             let plane_point = c + n * (deepest - clearance - extra * r);
+            let before = s.clone();
             match plane_cut(s, plane_point, n, 2.0 * r, tip_v, name, true) {
+                // a squared ring much larger than the opening ran along the
+                // tube (a bulge, a haustrum), not across it
+                Ok((ring, _)) if ring_end(s, &ring, "squared").radius > 1.5 * r => {
+                    *s = before;
+                }
                 Ok(x) => {
                     cut = Some(Ok(x));
                     break;

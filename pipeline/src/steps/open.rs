@@ -74,7 +74,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        9
+        10
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
