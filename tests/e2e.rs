@@ -779,7 +779,14 @@ fn real_surfaces_are_opened() {
         assert_eq!(v["quality"]["inverted"], 0);
         assert_eq!(v["physical_surfaces"].as_array().unwrap().len(), 4);
         let th = read_report(&t.path().join("duo.case"), "thicken", "thicken_report.json");
-        assert!((th["max_thickness_cm"].as_f64().unwrap() - 0.5).abs() < 1e-9);
+        // the automatic wall: a third of the duodenum's radius (narrower
+        // than a colon), reached away from the folds
+        let target = th["target_thickness_cm"].as_f64().unwrap();
+        assert_eq!(th["thickness_source"], "automatic", "{th}");
+        let e = read_report(&t.path().join("duo.case"), "open", "ends.json");
+        let r3 = e["tube_radius_cm"].as_f64().unwrap() / 3.0;
+        assert!(target < 0.5 && (target - r3).abs() < 0.006, "{target} for a radius / 3 of {r3}");
+        assert!((th["max_thickness_cm"].as_f64().unwrap() - target).abs() < 1e-9, "{th}");
         // the centreline against the data authors' midline: VMTK 1.5.2,
         // seeded by hand, lands at a mean 0.37 cm; allowed 1.25 × that
         // (measured: 0.32 cm)
