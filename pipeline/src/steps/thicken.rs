@@ -230,13 +230,14 @@ impl Stage for Thicken {
                 Err((Error::Input(why), true)) => {
                     let next = t * 0.6;
                     if !thinner || next < asked / 3.0 - 1e-12 || next < 0.1 {
-                        return Err(Error::Input(if t < asked {
+                        let why = if t < asked {
                             format!(
                                 "{why} (tried walls from {asked} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
                             )
                         } else {
                             why
-                        }));
+                        };
+                        return Err(Error::Input(format!("{}: {why}", ctx.source())));
                     }
                     notes.retain(|n| !n.starts_with("the normal offset cannot make this wall"));
                     notes.push(format!(
@@ -244,6 +245,9 @@ impl Stage for Thicken {
                         why.split(';').next().unwrap_or(&why)
                     ));
                     t = next;
+                }
+                Err((Error::Input(why), _)) => {
+                    return Err(Error::Input(format!("{}: {why}", ctx.source())))
                 }
                 Err((e, _)) => return Err(e),
             }
