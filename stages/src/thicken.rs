@@ -161,31 +161,30 @@ pub fn thicken(
     }
 }
 
-/// Vertices of fin edges: edges whose two faces turn by more than
-/// [`FIN_TURN_DEG`].
+/// Vertices at fins and crumples: any two of a vertex's faces turn by more
+/// than [`FIN_TURN_DEG`] (across a shared edge, a fin; across the fan, a
+/// pleat folded over the vertex).
 fn fin_vertices(s: &Surface) -> Vec<usize> {
-    let em = crate::topology::EdgeMap::build(&s.triangles);
     let cos = FIN_TURN_DEG.to_radians().cos();
-    let mut out = Vec::new();
-    for e in 0..em.len() {
-        let h = em.half_edges(e);
-        if h.len() != 2 {
-            continue;
-        }
-        let (a, b) = (
-            s.face_normal_scaled((h[0] / 3) as usize),
-            s.face_normal_scaled((h[1] / 3) as usize),
-        );
-        if a.norm() > 0.0 && b.norm() > 0.0 && a.normalize().dot(&b.normalize()) < cos {
-            out.extend(em.edges[e].iter().map(|&v| v as usize));
+    let mut normals_of: Vec<Vec<Vector3<f64>>> = vec![Vec::new(); s.vertices.len()];
+    for f in 0..s.triangles.len() {
+        let n = s.face_normal_scaled(f);
+        if n.norm() > 0.0 {
+            let n = n.normalize();
+            for &v in &s.triangles[f] {
+                normals_of[v as usize].push(n);
+            }
         }
     }
-    out.sort_unstable();
-    out.dedup();
-    out
+    (0..s.vertices.len())
+        .filter(|&v| {
+            let ns = &normals_of[v];
+            (0..ns.len()).any(|i| (i + 1..ns.len()).any(|j| ns[i].dot(&ns[j]) < cos))
+        })
+        .collect()
 }
 
-/// An edge whose faces turn by more than this is a fin.
+/// Two faces of a vertex turning by more than this make a fin or a crumple.
 const FIN_TURN_DEG: f64 = 125.0;
 
 /// Move fin vertices and their neighbours towards their neighbours'

@@ -131,7 +131,7 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        9
+        10
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
