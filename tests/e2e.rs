@@ -785,8 +785,14 @@ fn real_surfaces_are_opened() {
         assert_eq!(th["thickness_source"], "automatic", "{th}");
         let e = read_report(&t.path().join("duo.case"), "open", "ends.json");
         let r3 = e["tube_radius_cm"].as_f64().unwrap() / 3.0;
-        assert!(target < 0.5 && (target - r3).abs() < 0.006, "{target} for a radius / 3 of {r3}");
-        assert!((th["max_thickness_cm"].as_f64().unwrap() - target).abs() < 1e-9, "{th}");
+        assert!(
+            target < 0.5 && (target - r3).abs() < 0.006,
+            "{target} for a radius / 3 of {r3}"
+        );
+        assert!(
+            (th["max_thickness_cm"].as_f64().unwrap() - target).abs() < 1e-9,
+            "{th}"
+        );
         // the centreline against the data authors' midline: VMTK 1.5.2,
         // seeded by hand, lands at a mean 0.37 cm; allowed 1.25 × that
         // (measured: 0.32 cm)
@@ -3139,7 +3145,11 @@ fn a_narrow_tube_gets_a_wall_a_third_of_its_radius_unless_one_is_given() {
         return;
     }
     let t = tempfile::tempdir().unwrap();
-    let input = repo().join("tests").join("data").join("ends").join("narrow.stl");
+    let input = repo()
+        .join("tests")
+        .join("data")
+        .join("ends")
+        .join("narrow.stl");
     let input = input.to_str().unwrap();
     // radius 0.36 cm: the automatic wall is 0.12 cm, not a colon's 0.5
     let r = run(t.path(), &["make", input, "--out", "n.case"]).ok();
@@ -3155,7 +3165,14 @@ fn a_narrow_tube_gets_a_wall_a_third_of_its_radius_unless_one_is_given() {
     // than the tube's radius (SPEC §6)
     let r = run(
         t.path(),
-        &["make", input, "--out", "m.case", "--set", "thicken.thickness=0.5"],
+        &[
+            "make",
+            input,
+            "--out",
+            "m.case",
+            "--set",
+            "thicken.thickness=0.5",
+        ],
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(

@@ -397,8 +397,13 @@ fn violates(rule: Rule, v: &Value) -> Option<String> {
         NonNeg => (!num.is_some_and(|x| x >= 0.0)).then(|| "must be 0 or more".to_string()),
         In(lo, hi) => (!num.is_some_and(|x| x >= lo && x <= hi))
             .then(|| format!("must be between {} and {}", fmt(lo), fmt(hi))),
-        AutoOrIn(lo, hi) => (!num.is_some_and(|x| x == 0.0 || (x >= lo && x <= hi)))
-            .then(|| format!("must be 0 (automatic) or between {} and {}", fmt(lo), fmt(hi))),
+        AutoOrIn(lo, hi) => (!num.is_some_and(|x| x == 0.0 || (x >= lo && x <= hi))).then(|| {
+            format!(
+                "must be 0 (automatic) or between {} and {}",
+                fmt(lo),
+                fmt(hi)
+            )
+        }),
         Above(lo, hi) => (!num.is_some_and(|x| x > lo && x <= hi))
             .then(|| format!("must be above {} and at most {}", fmt(lo), fmt(hi))),
         IntAtLeast(lo) => (!v.as_integer().is_some_and(|i| i >= lo))

@@ -178,7 +178,13 @@ fn closed_contours(s: &Surface, em: &EdgeMap, d: &[f64]) -> Vec<Contour> {
 /// How many times `pts` (a closed polygon) winds around `o` in the plane
 /// of normal `n`.
 fn winding(pts: &[Point3<f64>], o: Point3<f64>, n: Vector3<f64>) -> f64 {
-    let e1 = n.cross(&if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() }).normalize();
+    let e1 = n
+        .cross(&if n.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        })
+        .normalize();
     let e2 = n.cross(&e1);
     let angle = |p: &Point3<f64>| {
         let q = p - o;
@@ -336,9 +342,7 @@ fn cut_along(
             };
             if v as u32 != tip
                 && !on_boundary[v]
-                && faces_of[v]
-                    .iter()
-                    .all(|&g| in_strip[g] || !crosses(g, &d))
+                && faces_of[v].iter().all(|&g| in_strip[g] || !crosses(g, &d))
             {
                 snap[v] = true;
             }
@@ -517,8 +521,11 @@ mod tests {
         let na = a.vertices.len() as u32;
         let mut s = a.clone();
         s.vertices.extend(b.vertices.iter().copied());
-        s.triangles
-            .extend(b.triangles.iter().map(|t| [t[0] + na, t[1] + na, t[2] + na]));
+        s.triangles.extend(
+            b.triangles
+                .iter()
+                .map(|t| [t[0] + na, t[1] + na, t[2] + na]),
+        );
         s.face_group = vec![0; s.triangles.len()];
         // a vertex at the top of the second limb
         let tip = (0..s.vertices.len() as u32)

@@ -198,8 +198,9 @@ pub fn unit_cues(s: &Surface) -> Option<UnitCues> {
         .into_iter()
         .filter(|l| l.len() >= 8)
         .map(|l| {
-            let c = l.iter().fold(nalgebra::Vector3::zeros(), |a, &v| a + s.vertices[v as usize].coords)
-                / l.len() as f64;
+            let c = l.iter().fold(nalgebra::Vector3::zeros(), |a, &v| {
+                a + s.vertices[v as usize].coords
+            }) / l.len() as f64;
             l.iter()
                 .map(|&v| (s.vertices[v as usize].coords - c).norm())
                 .sum::<f64>()

@@ -481,7 +481,8 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             let o = c + n * (depth - clearance);
             // (where no cut gets past the flange, the ring stays)
             let before = s.clone();
-            let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name, true) else {
+            let Ok((ring, faces_added)) = plane_cut(s, o, n, 2.0 * e.radius, tip, name, true)
+            else {
                 break;
             };
             let kind = e.kind.clone();
@@ -989,7 +990,9 @@ fn level_cut(
             .fold(0.0, f64::max),
     };
     if !(reach.is_finite() && reach > 0.0) {
-        return Err(fail("the end's tip is not joined to the rest of the tube".into()));
+        return Err(fail(
+            "the end's tip is not joined to the rest of the tube".into(),
+        ));
     }
     let edge = s.mean_edge_length();
     // the band of vertices at distance L from the tip: centroid, radius, points
@@ -1002,7 +1005,8 @@ fn level_cut(
         if pts.len() < 6 {
             return None;
         }
-        let c = Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
+        let c =
+            Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
         let r = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len() as f64;
         Some((c, r, pts))
     };
@@ -1061,7 +1065,8 @@ fn level_cut(
             }
         }
     }
-    Err(first_error.unwrap_or_else(|| fail("no cross-section of the tube found near the end".into())))
+    Err(first_error
+        .unwrap_or_else(|| fail("no cross-section of the tube found near the end".into())))
 }
 
 /// Add to a failed end cut the plane it tried, as a ready `--set` line, and
@@ -1207,7 +1212,6 @@ fn flange_depth(s: &Surface, ring: &[u32], c: Point3<f64>, n: Vector3<f64>) -> O
 /// Wall faces on an end ring tilted less than this from the ring's plane
 /// make a flange.
 const FLANGE_DEG: f64 = 35.0;
-
 
 pub(crate) fn plane_cut(
     s: &mut Surface,

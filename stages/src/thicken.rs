@@ -226,10 +226,9 @@ fn blunt_fins(s: &Surface, inlet: &TubeEnd, outlet: &TubeEnd) -> Option<(Surface
                 .filter(|&v| !fixed[v] && !nb.of(v).is_empty())
                 .map(|v| {
                     let ns = nb.of(v);
-                    let mean = ns
-                        .iter()
-                        .fold(Vector3::zeros(), |a, &u| a + out.vertices[u as usize].coords)
-                        / ns.len() as f64;
+                    let mean = ns.iter().fold(Vector3::zeros(), |a, &u| {
+                        a + out.vertices[u as usize].coords
+                    }) / ns.len() as f64;
                     (v, Point3::from(mean))
                 })
                 .collect();
@@ -978,14 +977,19 @@ mod tests {
         }
         let fins = fin_vertices(&s);
         assert!(!fins.is_empty());
-        assert!(fins.iter().all(|&v| (s.vertices[v].x - 0.5 * p.length).abs() < 2.0 + 2.0 * h));
+        assert!(fins
+            .iter()
+            .all(|&v| (s.vertices[v].x - 0.5 * p.length).abs() < 2.0 + 2.0 * h));
         let (b, moved) = blunt_fins(&s, &ends.inlet, &ends.outlet).expect("blunted");
         assert!(moved > 0);
         assert!(fin_vertices(&b).len() < fins.len());
         for v in 0..s.vertices.len() {
             let far = (s.vertices[v].x - 0.5 * p.length).abs() > 2.0 + 8.0 * h;
             if far {
-                assert_eq!(b.vertices[v], s.vertices[v], "vertex {v} far from the fin moved");
+                assert_eq!(
+                    b.vertices[v], s.vertices[v],
+                    "vertex {v} far from the fin moved"
+                );
             }
         }
         for e in [&ends.inlet, &ends.outlet] {
