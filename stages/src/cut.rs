@@ -428,35 +428,8 @@ mod tests {
     use super::*;
     use crate::topology::face_components;
 
-    /// A surface of revolution about z of the profile (radius, z), open at
-    /// the first profile point and closed by a pole after the last when
-    /// `pole` is given.
     fn revolve(profile: &[(f64, f64)], pole: Option<f64>, m: usize) -> Surface {
-        let mut vertices = Vec::new();
-        for &(r, z) in profile {
-            for j in 0..m {
-                let t = 2.0 * PI * j as f64 / m as f64;
-                vertices.push(Point3::new(r * t.cos(), r * t.sin(), z));
-            }
-        }
-        let mut triangles = Vec::new();
-        for i in 0..profile.len() - 1 {
-            for j in 0..m {
-                let a = (i * m + j) as u32;
-                let b = (i * m + (j + 1) % m) as u32;
-                triangles.push([a, b, a + m as u32]);
-                triangles.push([b, b + m as u32, a + m as u32]);
-            }
-        }
-        if let Some(z) = pole {
-            let p = vertices.len() as u32;
-            vertices.push(Point3::new(0.0, 0.0, z));
-            let last = ((profile.len() - 1) * m) as u32;
-            for j in 0..m as u32 {
-                triangles.push([last + j, last + (j + 1) % m as u32, p]);
-            }
-        }
-        Surface::new(vertices, triangles)
+        crate::samples::revolve_z(profile, m, pole, false)
     }
 
     /// A stem of radius 1 (open at z = 0) under an umbrella of radius 3

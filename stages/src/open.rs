@@ -1960,28 +1960,9 @@ mod tests {
         for i in (0..n_len).rev() {
             profile.push((r2, len * i as f64 / n_len as f64));
         }
-        let m = 48;
-        let mut vertices = Vec::new();
-        for &(r, z) in &profile {
-            for j in 0..m {
-                let t = 2.0 * PI * j as f64 / m as f64;
-                vertices.push(Point3::new(r * t.cos(), r * t.sin(), z));
-            }
-        }
-        let mut triangles = Vec::new();
-        for i in 0..profile.len() - 1 {
-            for j in 0..m {
-                let a = (i * m + j) as u32;
-                let b = (i * m + (j + 1) % m) as u32;
-                let c = a + m as u32;
-                let d = b + m as u32;
-                // inner wall faces the axis, outer wall faces away: the
-                // material lies between them
-                triangles.push([a, c, b]);
-                triangles.push([b, c, d]);
-            }
-        }
-        Surface::new(vertices, triangles)
+        // inner wall faces the axis, outer wall faces away: the material
+        // lies between them
+        crate::samples::revolve_z(&profile, 48, None, true)
     }
 
     #[test]

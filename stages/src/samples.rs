@@ -544,6 +544,45 @@ fn stitch(
     }
 }
 
+/// The surface of revolution about z of the profile [(radius, z), …] with
+/// `m` points round, open at the first profile point and, when `pole` is
+/// given, closed by a pole at z = `pole` after the last; a fixture for tests.
+/// Faces run (a, b, a + m) along the profile: outward for a profile that
+/// climbs in z; `flip` reverses them all.
+pub fn revolve_z(profile: &[(f64, f64)], m: usize, pole: Option<f64>, flip: bool) -> Surface {
+    let mut vertices = Vec::new();
+    for &(r, z) in profile {
+        for j in 0..m {
+            let t = 2.0 * PI * j as f64 / m as f64;
+            vertices.push(Point3::new(r * t.cos(), r * t.sin(), z));
+        }
+    }
+    let mut triangles = Vec::new();
+    let mm = m as u32;
+    for i in 0..profile.len().saturating_sub(1) as u32 {
+        for j in 0..mm {
+            let a = i * mm + j;
+            let b = i * mm + (j + 1) % mm;
+            triangles.push([a, b, a + mm]);
+            triangles.push([b, b + mm, a + mm]);
+        }
+    }
+    if let (Some(z), Some(last)) = (pole, profile.len().checked_sub(1)) {
+        let p = vertices.len() as u32;
+        vertices.push(Point3::new(0.0, 0.0, z));
+        let last = last as u32 * mm;
+        for j in 0..mm {
+            triangles.push([last + j, last + (j + 1) % mm, p]);
+        }
+    }
+    if flip {
+        for t in &mut triangles {
+            t.swap(1, 2);
+        }
+    }
+    Surface::new(vertices, triangles)
+}
+
 /// Unit cube [0,1]³ with outward faces; a fixture for tests.
 pub fn test_cube() -> Surface {
     let v = (0..8)
