@@ -162,6 +162,18 @@ impl Stage for Thicken {
             thickness_source,
         } = thicken_params(ctx.params, &ends)?;
         let mut notes = Vec::new();
+        // said first: the attempts below may build it thinner
+        if thickness_source == "automatic" {
+            notes.push(format!(
+                "wall thickness {} cm, automatic (`thicken.thickness = 0`): {}; `--set thicken.thickness=` chooses it",
+                params.thickness,
+                if params.thickness < 0.5 {
+                    format!("a third of the tube's radius, {:.2} cm, as the tube is narrower than a colon", ends.tube_radius_cm)
+                } else {
+                    "a colon's wall".to_string()
+                }
+            ));
+        }
         // one attempt at a given thickness: the offset, and the distance
         // method where the offset cannot make the wall (`auto`)
         let attempt = |t: f64,
@@ -276,16 +288,6 @@ impl Stage for Thicken {
                 serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;
         }
         write_json(ctx.out, "thicken_report.json", &report)?;
-        if thickness_source == "automatic" {
-            notes.push(format!(
-                "wall thickness {asked} cm, automatic (`thicken.thickness = 0`): {}; `--set thicken.thickness=` chooses it",
-                if asked < 0.5 {
-                    format!("a third of the tube's radius, {:.2} cm, as the tube is narrower than a colon", ends.tube_radius_cm)
-                } else {
-                    "a colon's wall".to_string()
-                }
-            ));
-        }
         if thickness_source == "segmentation" {
             notes.push(format!(
                 "built {} from the kept wall at the segmentation's own wall thickness, {:.3} cm (`--set thicken.from_segmentation=false` uses `thicken.thickness`)",
