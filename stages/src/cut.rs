@@ -382,30 +382,14 @@ fn cut_along(
     // this contour
     let em2 = EdgeMap::build(&s.triangles);
     let nf = s.triangles.len();
-    let mut remove = vec![false; nf];
-    let mut stack: Vec<usize> = (0..nf).filter(|&f| s.triangles[f].contains(&tip)).collect();
-    if stack.is_empty() {
+    let mut remove: Vec<bool> = (0..nf).map(|f| s.triangles[f].contains(&tip)).collect();
+    if !remove.iter().any(|&r| r) {
         return Err(ContourCutError::TipBehind);
     }
-    for &f in &stack {
-        remove[f] = true;
-    }
-    while let Some(f) = stack.pop() {
-        for k in 0..3 {
-            let e = em2.edge_of[3 * f + k] as usize;
-            let [a, b] = em2.edges[e];
-            if on_plane[a as usize] && on_plane[b as usize] {
-                continue;
-            }
-            for &h in em2.half_edges(e) {
-                let g = (h / 3) as usize;
-                if !remove[g] {
-                    remove[g] = true;
-                    stack.push(g);
-                }
-            }
-        }
-    }
+    crate::topology::flood_faces(&em2, &mut remove, |e, _| {
+        let [a, b] = em2.edges[e];
+        !(on_plane[a as usize] && on_plane[b as usize])
+    });
     let removed = remove.iter().filter(|&&r| r).count();
     if removed * 2 > nf {
         return Err(ContourCutError::NotAnEnd {

@@ -21,7 +21,7 @@
 use crate::cut::SNAP;
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
-use crate::topology::{boundary_loops, face_components, EdgeMap, VertexNeighbours};
+use crate::topology::{boundary_loops, face_components, flood_faces, EdgeMap, VertexNeighbours};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
 use parry3d_f64::query::{Ray, RayCast};
@@ -1358,47 +1358,27 @@ pub(crate) fn plane_cut_within(
         t.iter().any(|&v| d[v as usize] > 0.0) && t.iter().any(|&v| d[v as usize] < 0.0)
     };
     let em0 = EdgeMap::build(&s.triangles);
-    let mut in_strip = vec![false; n_faces];
-    let mut stack: Vec<usize> = (0..n_faces)
-        .filter(|&f| {
+    let mut in_strip: Vec<bool> = (0..n_faces)
+        .map(|f| {
             let t = s.triangles[f];
             crossing(&t, &d) && t.iter().all(|&v| in_region(&s.vertices[v as usize]))
         })
         .collect();
-    for &f in &stack {
-        in_strip[f] = true;
-    }
-    while let Some(f) = stack.pop() {
-        for k in 0..3 {
-            let e = em0.edge_of[3 * f + k] as usize;
-            let [a, b] = em0.edges[e];
-            if d[a as usize] * d[b as usize] >= 0.0 {
-                continue;
-            }
-            for &h in em0.half_edges(e) {
-                let g = (h / 3) as usize;
-                if !in_strip[g] {
-                    in_strip[g] = true;
-                    stack.push(g);
-                }
-            }
-        }
-    }
+    flood_faces(&em0, &mut in_strip, |e, _| {
+        let [a, b] = em0.edges[e];
+        d[a as usize] * d[b as usize] < 0.0
+    });
     let mut added = crate::cut::split_crossing_faces(s, &mut d, &mut on_plane, &in_strip);
     // flood from the tip's faces without crossing edges on the plane
     let em = EdgeMap::build(&s.triangles);
-    let mut remove = vec![false; s.triangles.len()];
-    let mut stack: Vec<usize> = (0..s.triangles.len())
-        .filter(|&f| s.triangles[f].contains(&tip))
+    let mut remove: Vec<bool> = (0..s.triangles.len())
+        .map(|f| s.triangles[f].contains(&tip))
         .collect();
-    if stack.is_empty() || d[tip as usize] <= 0.0 {
+    if !remove.iter().any(|&r| r) || d[tip as usize] <= 0.0 {
         return Err(OpenError::CutFailed {
             end,
             why: "the tip is not beyond the cut plane".into(),
         });
-    }
-    for &f in &stack {
-        remove[f] = true;
     }
     // faces on the tip's side of the plane (all faces crossing it near the
     // axis were split above, so the ring is a barrier), near the axis only:
@@ -1412,18 +1392,7 @@ pub(crate) fn plane_cut_within(
                 in_region(p) && removable(p)
             })
     };
-    while let Some(f) = stack.pop() {
-        for k in 0..3 {
-            let e = em.edge_of[3 * f + k] as usize;
-            for &h in em.half_edges(e) {
-                let g = (h / 3) as usize;
-                if !remove[g] && beyond(g, &d) {
-                    remove[g] = true;
-                    stack.push(g);
-                }
-            }
-        }
-    }
+    flood_faces(&em, &mut remove, |_, g| beyond(g, &d));
     let removed = remove.iter().filter(|&&r| r).count();
     if removed * 2 > s.triangles.len() {
         return Err(OpenError::CutFailed {

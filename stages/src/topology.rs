@@ -187,6 +187,25 @@ pub fn face_components(em: &EdgeMap, n_faces: usize) -> (Vec<u32>, usize) {
     (comp, n as usize)
 }
 
+/// Mark every face reachable from the marked ones: from face `f` across its
+/// edge `e` to face `g` when `step(e, g)` allows (each face is tested once
+/// it is reached). `marked` holds the seeds and, after, the flood.
+pub fn flood_faces(em: &EdgeMap, marked: &mut [bool], mut step: impl FnMut(usize, usize) -> bool) {
+    let mut stack: Vec<usize> = (0..marked.len()).filter(|&f| marked[f]).collect();
+    while let Some(f) = stack.pop() {
+        for k in 0..3 {
+            let e = em.edge_of[3 * f + k] as usize;
+            for &h in em.half_edges(e) {
+                let g = (h / 3) as usize;
+                if !marked[g] && step(e, g) {
+                    marked[g] = true;
+                    stack.push(g);
+                }
+            }
+        }
+    }
+}
+
 /// Vertex → the elements (triangles, tetrahedra, …) using it, in CSR
 /// layout: element ids of vertex v are `list[start[v]..start[v + 1]]`.
 pub fn vertex_elements<const K: usize>(nv: usize, elems: &[[u32; K]]) -> (Vec<u32>, Vec<u32>) {
