@@ -11,8 +11,10 @@
 #
 # One row per surface: exit status, seconds, the stage that stopped it (or `bundle` when the
 # bundle was built and `pipeline check` accepted it), the units ingest chose, tets, minimum
-# radius ratio, and the
-# centreline's mean distance to the organ's path divided by the median centreline radius.
+# radius ratio, the
+# centreline's mean distance to the organ's path divided by the median centreline radius, and
+# (with numpy and VTK's Python bindings, see centred.py) how far our centreline and the path each
+# lie from the lumen's section centres, over the median radius.
 # The organ's path is the `*path*.jsn`/`*path*.csv` file in the surface's folder (coordinates of
 # the surface file) nearest to our centreline, clipped between the path points nearest the
 # centreline's two ends. The last rows give the yield.
@@ -46,7 +48,7 @@ while IFS= read -r f; do
     "$P" -q check "$case_dir" > /dev/null 2>> "$work/err$n.txt"
     check_rc=$?
   fi
-  python3 - "$f" "$case_dir" "$rc" "$check_rc" "$t0" "$t1" "$work/err$n.txt" "$P" >> "$rows" <<'PY'
+  BENCHES="$root/pipeline/benches" python3 - "$f" "$case_dir" "$rc" "$check_rc" "$t0" "$t1" "$work/err$n.txt" "$P" >> "$rows" <<'PY'
 import glob, json, math, os, subprocess, sys
 f, case, rc, check_rc, t0, t1, errf, P = sys.argv[1:9]
 rc = int(rc)
@@ -65,7 +67,8 @@ else:
     stop = "ingest"
 if rc == 0 and check_rc != "0":
     stop = "check"
-tets = rr = rel = "-"
+tets = rr = rel = ours_off = path_off = "-"
+BENCHES = os.environ["BENCHES"]
 def rd(p):
     try:
         return json.load(open(p))
@@ -111,15 +114,26 @@ if rc == 0 and ing and os.path.exists(cl):
             continue
         mean = sum(min(seg(p, clip[j], clip[j + 1]) for j in range(len(clip) - 1)) for p in ours) / len(ours)
         if best is None or mean < best[0]:
-            best = (mean, os.path.basename(pf))
+            best = (mean, pf)
     if best:
         rel = f"{best[0] / med:.3f}"
+        surf = os.path.join(case, "stages", "open", "surface.vtp")
+        py = os.environ.get("CENTRED_PYTHON") or (
+            "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else "python3")
+        try:
+            out = subprocess.run([py, os.path.join(BENCHES, "centred.py"),
+                                  surf, cl, best[1], str(to_cm)],
+                                 capture_output=True, text=True, timeout=600).stdout.split()
+            if len(out) == 2:
+                ours_off, path_off = out
+        except Exception:
+            pass
 name = os.path.relpath(f, os.path.dirname(os.path.dirname(f)))
 msg = msg.replace("\t", " ")
 if len(msg) > 160:
     msg = msg[:157] + "..."
 units = ing["units"] if ing else "-"
-print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, msg if rc != 0 or check_rc != "0" else ""])))
+print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else ""])))
 PY
   tail -n 1 "$rows" >&2
 done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.stl' -o -iname '*.obj' -o -iname '*.ply' \) | sort)
@@ -127,16 +141,29 @@ done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.st
 python3 - "$rows" <<'PY'
 import sys
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
-hdr = ["surface", "exit", "s", "stopped at", "units", "tets", "min rr", "dist/r", "message"]
+hdr = ["surface", "exit", "s", "stopped at", "units", "tets", "min rr", "dist/r",
+       "off-centre/r ours", "off-centre/r path", "message"]
 print("| " + " | ".join(hdr) + " |")
 print("|" + "|".join("---" for _ in hdr) + "|")
 for r in rows:
-    print("| " + " | ".join(r[:9]) + " |")
-built = sum(1 for r in rows if r[3] == "bundle")
-close = sum(1 for r in rows if r[3] == "bundle" and r[7] not in ("-", "") and float(r[7]) <= 0.25)
+    print("| " + " | ".join(r[:11]) + " |")
+def num(x):
+    try:
+        return float(x)
+    except ValueError:
+        return None
+built = [r for r in rows if r[3] == "bundle"]
+close = [r for r in built if num(r[7]) is not None and num(r[7]) <= 0.25]
+# a case off its path where the path, not ours, is off the lumen's section centres
+off_path = [r for r in built if r not in close and None not in (num(r[8]), num(r[9]))
+            and num(r[9]) > 0.25 and num(r[8]) < num(r[9])]
 panics = sum(1 for r in rows if r[1] == "101")
 ones = sum(1 for r in rows if r[1] == "1")
 print()
-print(f"yield: {built} of {len(rows)} built a bundle that `pipeline check` accepts; "
-      f"{close} of them within 0.25 median radii of the path; exit 1: {ones}; panics: {panics}")
+print(f"yield: {len(built)} of {len(rows)} built a bundle that `pipeline check` accepts; "
+      f"{len(close)} of them within 0.25 median radii of the path; exit 1: {ones}; panics: {panics}")
+if off_path:
+    print(f"of the others, {len(off_path)} have a reference path that runs more than 0.25 median radii "
+          f"off the lumen's section centres, farther than our centreline: "
+          + ", ".join(f"{r[0]} (path {r[9]}, ours {r[8]})" for r in off_path))
 PY

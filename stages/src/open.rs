@@ -162,6 +162,10 @@ pub struct OpenReport {
     /// Openings off the main tube (beyond the two ends), capped here.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub capped: Vec<TubeEnd>,
+    /// Boundary loops besides the two end rings (small holes, loops pinched
+    /// off an end ring by a cut) closed at the end.
+    #[serde(default)]
+    pub holes_closed: usize,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -178,6 +182,19 @@ pub enum OpenError {
     DoubleWalled { a: [f64; 3], b: [f64; 3], gap: f64 },
     #[error("cutting the {end} end failed: {why}")]
     CutFailed { end: &'static str, why: String },
+    #[error(
+        "the surface is a wedge, not a tube segment: its {end} opening is two flat cuts at {angle_deg:.0}° \
+         to each other (at ({:.2}, {:.2}, {:.2}) and ({:.2}, {:.2}, {:.2}) cm) that meet inside the tube, \
+         so the tube has no length along their line, as a flexure cut by two planes that cross in it \
+         has; export the segment with its two end cuts farther apart (their line outside the tube)",
+        a[0], a[1], a[2], b[0], b[1], b[2]
+    )]
+    Wedge {
+        end: &'static str,
+        angle_deg: f64,
+        a: [f64; 3],
+        b: [f64; 3],
+    },
 }
 
 /// Open the tube; returns the opened surface's report (the surface is
@@ -252,41 +269,60 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
     let mut double_wall = None;
     let mut kept_rim: Option<Vec<u32>> = None;
     let openings = tube_openings(s, radius, p)?;
-    if openings.len() == 2 {
-        let (a, b) = (
-            ring_end(s, &openings[0], "opening"),
-            ring_end(s, &openings[1], "opening"),
-        );
-        let gap = (Point3::from(a.centre) - Point3::from(b.centre)).norm();
-        if gap < a.radius.min(b.radius) {
-            if p.double_wall == DoubleWallPolicy::Refuse {
-                return Err(OpenError::DoubleWalled {
-                    a: a.centre.map(|x| (x * 100.0).round() / 100.0),
-                    b: b.centre.map(|x| (x * 100.0).round() / 100.0),
-                    gap,
-                });
-            }
-            let inner_first = a.radius <= b.radius;
-            let keep_first = inner_first == (p.double_wall == DoubleWallPolicy::Inner);
-            let (keep, drop) = if keep_first {
-                (&openings[0], &openings[1])
+    // Two rims side by side are the two walls of a double-walled sheet (an
+    // inner and an outer wall joined at a fold). With exactly two openings
+    // the rims need only be closer than the smaller radius; among more (the
+    // fold itself may leave a hole), they must nearly coincide: half the
+    // smaller radius apart, facing the same way.
+    let rims: Vec<TubeEnd> = openings
+        .iter()
+        .map(|lp| ring_end(s, lp, "opening"))
+        .collect();
+    let mut pair = None;
+    for i in 0..rims.len() {
+        for j in i + 1..rims.len() {
+            let (a, b) = (&rims[i], &rims[j]);
+            let gap = (Point3::from(a.centre) - Point3::from(b.centre)).norm();
+            let r = a.radius.min(b.radius);
+            let side_by_side = if rims.len() == 2 {
+                gap < r
             } else {
-                (&openings[1], &openings[0])
+                gap < 0.5 * r && Vector3::from(a.normal).dot(&Vector3::from(b.normal)).abs() > 0.8
             };
-            kept_rim = Some(keep.clone());
-            let mut dw = split_double_wall(s, keep, drop)?;
-            dw.kept = if p.double_wall == DoubleWallPolicy::Inner {
-                "inner"
-            } else {
-                "outer"
+            if side_by_side && pair.is_none_or(|(_, _, g)| gap < g) {
+                pair = Some((i, j, gap));
             }
-            .into();
-            dw.rim_gap_cm = gap;
-            double_wall = Some(dw);
-            radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
-                why: "no cross-section of the kept wall could be measured".into(),
-            })?;
         }
+    }
+    if let Some((i, j, gap)) = pair {
+        let (a, b) = (&rims[i], &rims[j]);
+        if p.double_wall == DoubleWallPolicy::Refuse {
+            return Err(OpenError::DoubleWalled {
+                a: a.centre.map(|x| (x * 100.0).round() / 100.0),
+                b: b.centre.map(|x| (x * 100.0).round() / 100.0),
+                gap,
+            });
+        }
+        let inner_first = a.radius <= b.radius;
+        let keep_first = inner_first == (p.double_wall == DoubleWallPolicy::Inner);
+        let (keep, drop) = if keep_first {
+            (&openings[i], &openings[j])
+        } else {
+            (&openings[j], &openings[i])
+        };
+        kept_rim = Some(keep.clone());
+        let mut dw = split_double_wall(s, keep, drop)?;
+        dw.kept = if p.double_wall == DoubleWallPolicy::Inner {
+            "inner"
+        } else {
+            "outer"
+        }
+        .into();
+        dw.rim_gap_cm = gap;
+        double_wall = Some(dw);
+        radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+            why: "no cross-section of the kept wall could be measured".into(),
+        })?;
     }
     let n_before = faces_at_start;
     let mut added = cut_faces_added;
@@ -397,6 +433,16 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         // opening stays as it is: the tube ends there, with an end face that
         // is not flat.
         let Some(Ok((ring, faces_added))) = cut else {
+            // A ring far from any plane made of two flat cuts that meet
+            // inside the tube is a wedge: there is no tube between them.
+            if let Some((angle_deg, a, b)) = two_flat_cuts(s, &ends[i]) {
+                return Err(OpenError::Wedge {
+                    end: name,
+                    angle_deg,
+                    a,
+                    b,
+                });
+            }
             ends[i].kind = if was_fold { "fold" } else { "ragged" }.into();
             continue;
         };
@@ -570,6 +616,8 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             *v = remap[*v as usize];
         }
     }
+    let (holes_closed, faces_added) = settle_rings(s, &mut ends);
+    added += faces_added;
     let mut ends: [TubeEnd; 2] = [ends.remove(0), ends.remove(0)];
     let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
     if gap < radius {
@@ -591,7 +639,84 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         faces_added: added,
         double_wall,
         capped,
+        holes_closed,
     })
+}
+
+/// Make each end ring the boundary loop that holds it now (a later cut that
+/// met a ragged rim may have split its edges), and close every other
+/// boundary loop (a small hole, a loop pinched off a ring), which would
+/// leave the wall open. Returns the loops closed and the faces added.
+fn settle_rings(s: &mut Surface, ends: &mut [TubeEnd]) -> (usize, usize) {
+    let em = EdgeMap::build(&s.triangles);
+    let mut loops = boundary_loops(&s.triangles);
+    for e in ends.iter_mut() {
+        let ring: std::collections::HashSet<u32> = e.ring.iter().copied().collect();
+        let best =
+            (0..loops.len()).max_by_key(|&k| loops[k].iter().filter(|v| ring.contains(v)).count());
+        let Some(k) = best else { continue };
+        if !loops[k].iter().any(|v| ring.contains(v)) {
+            continue;
+        }
+        let lp = loops.remove(k);
+        if lp.len() != e.ring.len() || lp.iter().any(|v| !ring.contains(v)) {
+            let kind = e.kind.clone();
+            *e = ring_end(s, &lp, &kind);
+        }
+    }
+    let (mut closed, mut added) = (0, 0);
+    for lp in loops {
+        if lp.len() < 3 {
+            continue;
+        }
+        let g = crate::repair::group_next_to(s, &em, &lp);
+        added += crate::repair::holes::fill_membrane(s, &lp, g, false);
+        closed += 1;
+    }
+    (closed, added)
+}
+
+/// Whether an end ring that strays far from a plane (more than a quarter of
+/// its radius) is two flat arcs at an angle: the ring split at two of its
+/// vertices into arcs of at least a quarter of it each, both within a
+/// tenth of their extent from their own fitted plane (a cut's rim on a
+/// segmentation is notched), the planes at least 20° apart. Returns the angle and the two arcs' centres.
+fn two_flat_cuts(s: &Surface, e: &TubeEnd) -> Option<(f64, [f64; 3], [f64; 3])> {
+    let n = e.ring.len();
+    if n < 8 || e.planarity <= 0.25 * e.radius {
+        return None;
+    }
+    let pts: Vec<Point3<f64>> = e.ring.iter().map(|&v| s.vertices[v as usize]).collect();
+    let fit = |arc: &[Point3<f64>]| {
+        let (c, nrm) = plane_fit(arc);
+        let r = arc.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+        let off = arc
+            .iter()
+            .map(|p| (p - c).dot(&nrm).abs())
+            .fold(0.0, f64::max);
+        (c, nrm, off / r.max(1e-12))
+    };
+    let step = (n / 120).max(1);
+    let mut best: Option<(f64, f64, [f64; 3], [f64; 3])> = None;
+    for i in (0..n).step_by(step) {
+        for j in (i + n / 4..=i + n - n / 4).step_by(step) {
+            let a: Vec<Point3<f64>> = (i..=j).map(|k| pts[k % n]).collect();
+            let b: Vec<Point3<f64>> = (j..=i + n).map(|k| pts[k % n]).collect();
+            let ((ca, na, fa), (cb, nb, fb)) = (fit(&a), fit(&b));
+            let worst = fa.max(fb);
+            if worst > 0.1 {
+                continue;
+            }
+            let angle = na.dot(&nb).abs().min(1.0).acos().to_degrees();
+            if angle < 20.0 {
+                continue;
+            }
+            if best.is_none_or(|b| worst < b.0) {
+                best = Some((worst, angle, [ca.x, ca.y, ca.z], [cb.x, cb.y, cb.z]));
+            }
+        }
+    }
+    best.map(|(_, angle, a, b)| (angle, a, b))
 }
 
 /// The two loops farthest apart along the surface (by the geodesic
@@ -1578,6 +1703,25 @@ mod tests {
         for e in [&r.inlet, &r.outlet] {
             assert!(e.planarity < 1e-6 * e.radius.max(1.0), "{e:?}");
         }
+        check_rings(s, r);
+    }
+
+    /// Each end ring is one whole boundary loop of the surface.
+    fn check_rings(s: &Surface, r: &OpenReport) {
+        let loops = boundary_loops(&s.triangles);
+        for e in [&r.inlet, &r.outlet] {
+            let mut ring = e.ring.clone();
+            ring.sort_unstable();
+            assert!(
+                loops.iter().any(|l| {
+                    let mut l = l.clone();
+                    l.sort_unstable();
+                    l == ring
+                }),
+                "the {} ring is not a boundary loop",
+                e.kind
+            );
+        }
     }
 
     /// Bulge the flat end discs of a capped sample into domes of height
@@ -1932,6 +2076,157 @@ mod tests {
         // inner wall faces the axis, outer wall faces away: the material
         // lies between them
         crate::samples::revolve_z(&profile, 48, None, true)
+    }
+
+    #[test]
+    fn a_double_wall_whose_fold_has_a_hole_is_split_as_a_double_wall() {
+        // three openings: the two rims side by side at z = 0 and a hole
+        // through the fold (a quarter of its circumference)
+        let (r1, r2, len) = (1.0, 1.2, 10.0);
+        let mut s = folded_tube(r1, r2, len);
+        let m = 48;
+        let n_len = (len / 0.1f64).round() as usize;
+        let fold_strips = (n_len..n_len + 8).collect::<Vec<_>>();
+        let keep: Vec<bool> = (0..s.triangles.len())
+            .map(|f| {
+                let (strip, j) = (f / (2 * m), (f % (2 * m)) / 2);
+                !(fold_strips.contains(&strip) && j < 14)
+            })
+            .collect();
+        s.retain_faces(&keep);
+        assert_eq!(boundary_loops(&s.triangles).len(), 3);
+        let p = OpenParams {
+            proximal: Proximal::Min(2),
+            ..Default::default()
+        };
+        let r = open(&mut s, &p).unwrap();
+        check_open(&s, &r);
+        assert!(r.capped.is_empty(), "{:?}", r.capped);
+        let dw = r.double_wall.as_ref().expect("split as a double wall");
+        assert!((dw.wall_gap_cm - (r2 - r1)).abs() < 0.02, "{dw:?}");
+        // the outer wall is kept, cut square across below the fold
+        for q in &s.vertices {
+            let rho = (q.x * q.x + q.y * q.y).sqrt();
+            assert!((rho - r2).abs() < 2e-3, "{q:?}");
+        }
+        assert_eq!(r.outlet.kind, "fold");
+        assert!(
+            r.outlet.centre[2] < len && r.outlet.centre[2] > len - 1.5 * r2,
+            "{:?}",
+            r.outlet
+        );
+    }
+
+    /// The outer wall of a flexure cut by two planes that cross inside the
+    /// tube: the part of a cylinder (radius 3, along z) between the planes
+    /// z = ±k (x − x0), x > x0. Its one boundary is two flat arcs.
+    fn wedge(k: f64, x0: f64) -> Surface {
+        let r = 3.0;
+        let th0 = (x0 / r).acos();
+        let (m, n) = (40usize, 16usize);
+        let mut vertices = Vec::new();
+        for i in 1..m {
+            let th = -th0 + 2.0 * th0 * i as f64 / m as f64;
+            let (x, y) = (r * th.cos(), r * th.sin());
+            for j in 0..=n {
+                let z = (2.0 * j as f64 / n as f64 - 1.0) * k * (x - x0);
+                vertices.push(Point3::new(x, y, z));
+            }
+        }
+        let apex = |sgn: f64| Point3::new(x0, sgn * r * th0.sin(), 0.0);
+        vertices.push(apex(-1.0));
+        vertices.push(apex(1.0));
+        let (a0, a1) = ((vertices.len() - 2) as u32, (vertices.len() - 1) as u32);
+        let id = |i: usize, j: usize| ((i - 1) * (n + 1) + j) as u32;
+        let mut triangles = Vec::new();
+        for i in 1..m - 1 {
+            for j in 0..n {
+                triangles.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                triangles.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+            }
+        }
+        for j in 0..n {
+            triangles.push([a0, id(1, j), id(1, j + 1)]);
+            triangles.push([a1, id(m - 1, j + 1), id(m - 1, j)]);
+        }
+        let face_group = vec![0; triangles.len()];
+        Surface {
+            vertices,
+            triangles,
+            face_group,
+            groups: vec!["wall".into()],
+        }
+    }
+
+    #[test]
+    fn a_wedge_whose_two_cuts_meet_inside_the_tube_is_refused_as_one() {
+        let mut s = wedge(1.0, -2.4);
+        assert_eq!(boundary_loops(&s.triangles).len(), 1);
+        match open(&mut s, &OpenParams::default()) {
+            Err(OpenError::Wedge { angle_deg, .. }) => {
+                assert!((angle_deg - 90.0).abs() < 3.0, "{angle_deg}")
+            }
+            other => panic!("expected a wedge, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn end_rings_follow_split_edges_and_other_loops_are_closed() {
+        // an open tube; split one edge of the z = 0 ring (as a cut that
+        // meets the ring does) and punch a small hole in the middle
+        let profile: Vec<(f64, f64)> = (0..=40).map(|i| (1.0, 0.25 * i as f64)).collect();
+        let mut s = crate::samples::revolve_z(&profile, 24, None, false);
+        let loops = boundary_loops(&s.triangles);
+        let mut ends: Vec<TubeEnd> = loops.iter().map(|l| ring_end(&s, l, "opening")).collect();
+        let bottom = ends.iter().position(|e| e.centre[2].abs() < 1e-9).unwrap();
+        let (a, b) = (ends[bottom].ring[0], ends[bottom].ring[1]);
+        let f = s
+            .triangles
+            .iter()
+            .position(|t| t.contains(&a) && t.contains(&b))
+            .unwrap();
+        let t = s.triangles[f];
+        let c = *t.iter().find(|&&v| v != a && v != b).unwrap();
+        let mid =
+            Point3::from((s.vertices[a as usize].coords + s.vertices[b as usize].coords) / 2.0);
+        s.vertices.push(mid);
+        let m = (s.vertices.len() - 1) as u32;
+        // keep the face's orientation: replace it by two halves
+        let k = (0..3).find(|&k| t[k] == c).unwrap();
+        let (p, q) = (t[(k + 1) % 3], t[(k + 2) % 3]);
+        s.triangles[f] = [c, p, m];
+        s.triangles.push([c, m, q]);
+        s.face_group.push(s.face_group[f]);
+        // a hole: drop the two faces of one quad half way up
+        let mid_face = 20 * 48;
+        let keep: Vec<bool> = (0..s.triangles.len())
+            .map(|g| g != mid_face && g != mid_face + 1)
+            .collect();
+        s.retain_faces(&keep);
+        assert_eq!(boundary_loops(&s.triangles).len(), 3);
+        let (closed, added) = settle_rings(&mut s, &mut ends);
+        assert_eq!(closed, 1);
+        assert!(added >= 2);
+        assert!(
+            ends[bottom].ring.contains(&m),
+            "the ring takes the new vertex"
+        );
+        assert_eq!(ends[bottom].ring.len(), 25);
+        let r = OpenReport {
+            inlet: ends[0].clone(),
+            outlet: ends[1].clone(),
+            tube_radius_cm: 1.0,
+            faces_removed: 0,
+            faces_added: added,
+            double_wall: None,
+            capped: Vec::new(),
+            holes_closed: closed,
+        };
+        assert_eq!(boundary_loops(&s.triangles).len(), 2);
+        check_rings(&s, &r);
+        let em = EdgeMap::build(&s.triangles);
+        assert_eq!(em.non_manifold_edge_count(), 0);
+        assert!(em.is_consistently_oriented_with(&s.triangles));
     }
 
     #[test]

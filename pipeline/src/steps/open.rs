@@ -74,7 +74,7 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        10
+        11
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -91,9 +91,9 @@ impl Stage for Open {
         let mut s = read_surface(&ctx.input("repair", SURFACE_FILE)?)?;
         let source = ctx.source();
         let rep = open::open(&mut s, &params).map_err(|e| match e {
-            OpenError::NoTubeEnds { .. } | OpenError::DoubleWalled { .. } => {
-                Error::input(format!("{source}: {e}"))
-            }
+            OpenError::NoTubeEnds { .. }
+            | OpenError::DoubleWalled { .. }
+            | OpenError::Wedge { .. } => Error::input(format!("{source}: {e}")),
             OpenError::CutFailed { .. } => Error::input(format!(
                 "{source}: {e}; for a capped end, try `--set open.cut_depth=` with a larger value; \
                  otherwise give that end's cut plane in `open.cut_planes` ([x, y, z, nx, ny, nz], \
@@ -139,6 +139,13 @@ impl Stage for Open {
                 "warning: {} openings besides the tube's two ends (the pair farthest apart along the surface) were capped: {}; to keep another pair, cut the surface with `open.cut_planes`",
                 rep.capped.len(),
                 list.join(", ")
+            ));
+        }
+        if rep.holes_closed > 0 {
+            notes.push(format!(
+                "{} small boundary loop{} besides the end rings (left where a cut met a ragged rim) closed",
+                rep.holes_closed,
+                if rep.holes_closed == 1 { "" } else { "s" }
             ));
         }
         notes.push(describe("inlet", &rep.inlet));
