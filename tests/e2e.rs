@@ -2,6 +2,7 @@
 //! temporary directory, and check exit codes, messages, JSON and files.
 
 use serde_json::Value;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -1600,6 +1601,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         .filter_map(|l| l.split_whitespace().next())
         .collect();
     assert!(names.len() >= 7, "{templates}");
+    let mut digests = BTreeMap::new();
     for name in names {
         let case = format!("{name}.case");
         let mut args = vec!["make", "--template", name, "--out", &case];
@@ -1625,6 +1627,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         let bundle = dir.join("bundle");
         let r = run(t.path(), &["check", &case, "--json"]).ok();
         assert_eq!(r.json()["valid"], true, "{name}: {}", r.stdout);
+        digests.insert(name.to_string(), bundle_digest(&bundle));
         let man: Value =
             serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
         // previews: every picture, not blank
@@ -1923,6 +1926,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
             );
         }
     }
+    same_as_recorded(&digests);
 }
 
 /// `pipeline check` catches each kind of damage with its own message.
@@ -3264,4 +3268,79 @@ fn a_make_waiting_while_the_case_is_removed_starts_it_anew() {
     // and `clean --all` itself removes the case
     run(t.path(), &["clean", "c.case", "--all"]).ok();
     assert!(!case.exists());
+}
+
+/// sha256 of every file of a bundle (by path inside it), `seconds` fields of
+/// `case.json` aside: those are the only bytes that differ between two runs.
+fn bundle_digest(bundle: &Path) -> BTreeMap<String, String> {
+    use sha2::{Digest, Sha256};
+    fn strip(v: &mut Value) {
+        match v {
+            Value::Object(m) => {
+                m.remove("seconds");
+                m.values_mut().for_each(strip);
+            }
+            Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let mut out = BTreeMap::new();
+    let mut stack = vec![bundle.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            let rel = p
+                .strip_prefix(bundle)
+                .unwrap()
+                .to_string_lossy()
+                .replace('\\', "/");
+            let mut bytes = std::fs::read(&p).unwrap();
+            if rel == "case.json" {
+                let mut v: Value = serde_json::from_slice(&bytes).unwrap();
+                strip(&mut v);
+                bytes = serde_json::to_vec(&v).unwrap();
+            }
+            out.insert(rel, format!("{:x}", Sha256::digest(&bytes)));
+        }
+    }
+    out
+}
+
+/// The bundles' digests against `tests/data/bundle_sha256.json`, recorded
+/// before a refactoring that must not change behaviour. When a change of
+/// behaviour is meant, record them again with
+/// `PIPELINE_RECORD_BUNDLE_SHA256=1 REQUIRE_GMSH=1 cargo test --release --test e2e every_template`.
+fn same_as_recorded(digests: &BTreeMap<String, BTreeMap<String, String>>) {
+    let path = repo().join("tests/data/bundle_sha256.json");
+    if std::env::var_os("PIPELINE_RECORD_BUNDLE_SHA256").is_some() {
+        let mut text = serde_json::to_string_pretty(digests).unwrap();
+        text.push('\n');
+        std::fs::write(&path, text).unwrap();
+        return;
+    }
+    let recorded: BTreeMap<String, BTreeMap<String, String>> =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let mut differ = Vec::new();
+    for (name, files) in digests {
+        let Some(before) = recorded.get(name) else {
+            differ.push(format!("{name}: not recorded"));
+            continue;
+        };
+        for (f, h) in files {
+            if before.get(f) != Some(h) {
+                differ.push(format!("{name}/{f}"));
+            }
+        }
+        for f in before.keys().filter(|f| !files.contains_key(*f)) {
+            differ.push(format!("{name}/{f}: gone"));
+        }
+    }
+    assert!(
+        differ.is_empty(),
+        "bundle files differ from the recorded ones (tests/data/bundle_sha256.json): {differ:?}"
+    );
 }
