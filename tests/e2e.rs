@@ -980,8 +980,8 @@ fn gmsh_available() -> bool {
     ok
 }
 
-fn msh_of(path: &Path) -> stages::msh::TetMesh {
-    stages::msh::parse(&std::fs::read_to_string(path).unwrap()).unwrap()
+fn msh_of(path: &Path) -> gut_mesh::msh::TetMesh {
+    gut_mesh::msh::parse(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
 
 /// Every idealised shape, capped, becomes a valid tagged wall mesh that
@@ -1236,7 +1236,7 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
 /// ends, mean radius within 5 %; and s of the coordinates stage monotone
 /// along it.
 fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
-    use stages::samples::{Centreline, Shape};
+    use gut_mesh::samples::{Centreline, Shape};
     let mut p = Shape::from_name(kind).unwrap().defaults();
     if let Some(i) = extra.iter().position(|a| *a == "--length") {
         p.length = extra[i + 1].parse().unwrap();
@@ -1253,7 +1253,7 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
         .collect();
     assert!(rows.len() > 20, "{name}");
     let len = rows.last().unwrap()[3];
-    let pt = |r: &Vec<f64>| stages::mesh::Point3::new(r[0], r[1], r[2]);
+    let pt = |r: &Vec<f64>| gut_mesh::surface::Point3::new(r[0], r[1], r[2]);
     for r in &rows {
         let d = analytic.distance(&pt(r));
         let in_end = r[3] < p.radius || r[3] > len - p.radius;
@@ -1330,7 +1330,7 @@ fn check_centreline(dir: &Path, kind: &str, extra: &[&str], name: &str) {
         .collect();
     let v = |field: usize, i: usize| {
         let o = 3 * (field * n + i);
-        stages::mesh::Vector3::new(x[o], x[o + 1], x[o + 2])
+        gut_mesh::surface::Vector3::new(x[o], x[o + 1], x[o + 2])
     };
     for i in 0..n {
         let (l, c, r) = (v(0, i), v(1, i), v(2, i));
@@ -1627,7 +1627,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         let bundle = dir.join("bundle");
         let r = run(t.path(), &["check", &case, "--json"]).ok();
         assert_eq!(r.json()["valid"], true, "{name}: {}", r.stdout);
-        digests.insert(name.to_string(), bundle_digest(&bundle));
+        digests.insert(name.to_string(), dir_digest(&bundle, &["seconds"]));
         let man: Value =
             serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
         // previews: every picture, not blank
@@ -1926,7 +1926,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
             );
         }
     }
-    same_as_recorded(&digests);
+    same_as_recorded("bundle_sha256.json", &digests);
 }
 
 /// `pipeline check` catches each kind of damage with its own message.
@@ -2097,6 +2097,14 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
     let res = t.path().join("c.case/results/ep");
     let s = solve_summary(&res);
     assert_eq!(s["complete"], true);
+    // the same bits as recorded: probes, frequencies, map and summary
+    // (timings aside)
+    let mut d = BTreeMap::new();
+    d.insert(
+        "colon-healthy edge 0.6, 700 s".to_string(),
+        results_digest(&res),
+    );
+    same_as_recorded("ep_sha256.json", &d);
     let f = s["frequency_cpm"].as_f64().unwrap();
     let intrinsic = s["proximal_intrinsic_cpm"].as_f64().unwrap();
     assert!(
@@ -2109,9 +2117,9 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
         .expect("entrained within 700 s");
     assert!(at > 200.0 && at < 650.0, "entrained at {at} s");
     // the 1-D cable of the same model (50 cm, dx 0.1 cm), probes 1–36 cm
-    let m = stages::ep::Aliev::table1();
+    let m = gut_solver::ep::Aliev::table1();
     let eps = |z: f64| 0.032 + 0.05 * (-z / 68.0).exp();
-    let mut cable = stages::ep::Cable::new(m, 50.0, 501, 0.1, eps);
+    let mut cable = gut_solver::ep::Cable::new(m, 50.0, 501, 0.1, eps);
     let mut cross = Vec::new();
     let mut prev = 0.0;
     for k in 1..=7000 {
@@ -2122,7 +2130,7 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
         }
         prev = u;
     }
-    let f1 = stages::ep::frequency_at(&cross, 700.0, 60.0).unwrap();
+    let f1 = gut_solver::ep::frequency_at(&cross, 700.0, 60.0).unwrap();
     assert!((f - f1).abs() < 0.005 * f1, "3-D {f} vs cable {f1} cpm");
     // the outputs
     let probes = std::fs::read_to_string(res.join("probes.csv")).unwrap();
@@ -3270,17 +3278,39 @@ fn a_make_waiting_while_the_case_is_removed_starts_it_anew() {
     assert!(!case.exists());
 }
 
-/// sha256 of every file of a bundle (by path inside it), `seconds` fields of
-/// `case.json` aside: those are the only bytes that differ between two runs.
-fn bundle_digest(bundle: &Path) -> BTreeMap<String, String> {
+/// sha256 of the EP results' files but the frames, the timings of
+/// `summary.json` aside, and its cache key (which hashes the bundle's
+/// manifest, timings and all).
+fn results_digest(res: &Path) -> BTreeMap<String, String> {
+    let mut d = dir_digest(
+        res,
+        &[
+            "key",
+            "wall_seconds",
+            "setup_seconds",
+            "steps_per_second",
+            "solve_seconds",
+            "reaction_seconds",
+        ],
+    );
+    d.retain(|f, _| !f.starts_with("frames/"));
+    d
+}
+
+/// sha256 of every file under `bundle` (by path inside it), the fields
+/// `skip` of its manifest or summary aside (`seconds`: the only bytes that
+/// differ between two runs).
+fn dir_digest(bundle: &Path, skip: &[&str]) -> BTreeMap<String, String> {
     use sha2::{Digest, Sha256};
-    fn strip(v: &mut Value) {
+    fn strip(v: &mut Value, skip: &[&str]) {
         match v {
             Value::Object(m) => {
-                m.remove("seconds");
-                m.values_mut().for_each(strip);
+                for k in skip {
+                    m.remove(*k);
+                }
+                m.values_mut().for_each(|v| strip(v, skip));
             }
-            Value::Array(a) => a.iter_mut().for_each(strip),
+            Value::Array(a) => a.iter_mut().for_each(|v| strip(v, skip)),
             _ => {}
         }
     }
@@ -3299,9 +3329,9 @@ fn bundle_digest(bundle: &Path) -> BTreeMap<String, String> {
                 .to_string_lossy()
                 .replace('\\', "/");
             let mut bytes = std::fs::read(&p).unwrap();
-            if rel == "case.json" {
+            if rel == "case.json" || rel == "summary.json" {
                 let mut v: Value = serde_json::from_slice(&bytes).unwrap();
-                strip(&mut v);
+                strip(&mut v, skip);
                 bytes = serde_json::to_vec(&v).unwrap();
             }
             out.insert(rel, format!("{:x}", Sha256::digest(&bytes)));
@@ -3310,13 +3340,13 @@ fn bundle_digest(bundle: &Path) -> BTreeMap<String, String> {
     out
 }
 
-/// The bundles' digests against `tests/data/bundle_sha256.json`, recorded
-/// before a refactoring that must not change behaviour. When a change of
-/// behaviour is meant, record them again with
-/// `PIPELINE_RECORD_BUNDLE_SHA256=1 REQUIRE_GMSH=1 cargo test --release --test e2e every_template`.
-fn same_as_recorded(digests: &BTreeMap<String, BTreeMap<String, String>>) {
-    let path = repo().join("tests/data/bundle_sha256.json");
-    if std::env::var_os("PIPELINE_RECORD_BUNDLE_SHA256").is_some() {
+/// Digests against `tests/data/<file>` (the templates' bundles, the EP
+/// results), recorded before a refactoring that must not change behaviour.
+/// When a change of behaviour is meant, record them again with
+/// `PIPELINE_RECORD_SHA256=1 REQUIRE_GMSH=1 cargo test --release --test e2e`.
+fn same_as_recorded(file: &str, digests: &BTreeMap<String, BTreeMap<String, String>>) {
+    let path = repo().join("tests/data").join(file);
+    if std::env::var_os("PIPELINE_RECORD_SHA256").is_some() {
         let mut text = serde_json::to_string_pretty(digests).unwrap();
         text.push('\n');
         std::fs::write(&path, text).unwrap();
@@ -3341,6 +3371,6 @@ fn same_as_recorded(digests: &BTreeMap<String, BTreeMap<String, String>>) {
     }
     assert!(
         differ.is_empty(),
-        "bundle files differ from the recorded ones (tests/data/bundle_sha256.json): {differ:?}"
+        "files differ from the recorded ones (tests/data/{file}): {differ:?}"
     );
 }

@@ -309,7 +309,7 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     let Ok(text) = std::fs::read_to_string(bundle.join("mesh.msh")) else {
         return; // reported as missing above
     };
-    let m = match stages::msh::parse(&text) {
+    let m = match gut_mesh::msh::parse(&text) {
         Ok(m) => m,
         Err(e) => {
             problems.push(format!("mesh.msh: {e}"));
@@ -343,7 +343,7 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     {
         problems.push("mesh.msh: a node coordinate is NaN or infinite".into());
     }
-    let q = stages::msh::quality(&m);
+    let q = gut_mesh::msh::quality(&m);
     if q.inverted > 0 {
         problems.push(format!("mesh.msh: {} inverted tetrahedra", q.inverted));
     }
@@ -380,7 +380,7 @@ fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
 
 /// A physical group of `file` holds as many elements as the manifest says
 /// (and some).
-fn group_count(m: &stages::msh::TetMesh, g: &GroupEntry, file: &str, problems: &mut Vec<String>) {
+fn group_count(m: &gut_mesh::msh::TetMesh, g: &GroupEntry, file: &str, problems: &mut Vec<String>) {
     let n = if g.dim == 2 {
         m.face_tags.iter().filter(|t| t.contains(&g.id)).count()
     } else {
@@ -406,7 +406,7 @@ fn check_body(bundle: &Path, b: &BodyEntry, problems: &mut Vec<String>) {
         ));
         return;
     };
-    let m = match stages::msh::parse(&text) {
+    let m = match gut_mesh::msh::parse(&text) {
         Ok(m) => m,
         Err(e) => {
             problems.push(format!("{file}: {e}"));
@@ -422,7 +422,7 @@ fn check_body(bundle: &Path, b: &BodyEntry, problems: &mut Vec<String>) {
             problems.push(format!("{file}: {got} {what}, the manifest says {want}"));
         }
     }
-    if stages::msh::quality(&m).inverted > 0 {
+    if gut_mesh::msh::quality(&m).inverted > 0 {
         problems.push(format!("{file}: inverted tetrahedra"));
     }
     for g in &b.groups {
@@ -695,7 +695,9 @@ fn xdmf_ints(text: &str, name: &str) -> Option<Vec<u32>> {
 }
 
 /// Centreline points from a bundle's `centreline.csv`.
-pub fn read_centreline_csv(bundle: &Path) -> crate::error::Result<Vec<stages::mesh::Point3<f64>>> {
+pub fn read_centreline_csv(
+    bundle: &Path,
+) -> crate::error::Result<Vec<gut_mesh::surface::Point3<f64>>> {
     use crate::error::Error;
     let p = bundle.join("centreline.csv");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
@@ -710,7 +712,7 @@ pub fn read_centreline_csv(bundle: &Path) -> crate::error::Result<Vec<stages::me
                 .filter_map(|x| x.trim().parse().ok())
                 .collect();
             match v.as_slice() {
-                [x, y, z] => Ok(stages::mesh::Point3::new(*x, *y, *z)),
+                [x, y, z] => Ok(gut_mesh::surface::Point3::new(*x, *y, *z)),
                 _ => Err(Error::input(format!(
                     "`{}` line {}: expected x,y,z,… numbers",
                     p.display(),
@@ -745,8 +747,8 @@ fn read_manifest(bundle: &Path) -> crate::error::Result<Manifest> {
     })
 }
 
-fn read_msh(p: &Path) -> crate::error::Result<stages::msh::TetMesh> {
+fn read_msh(p: &Path) -> crate::error::Result<gut_mesh::msh::TetMesh> {
     use crate::error::Error;
     let text = std::fs::read_to_string(p).map_err(|e| Error::io("cannot read", p, e))?;
-    stages::msh::parse(&text).map_err(|e| Error::input(format!("`{}`: {e}", p.display())))
+    gut_mesh::msh::parse(&text).map_err(|e| Error::input(format!("`{}`: {e}", p.display())))
 }

@@ -139,3 +139,13 @@ pub fn version_cached(exe: &Path, cache_file: &Path) -> Result<String> {
     }
     Ok(v)
 }
+
+/// The mesher's version as key material of a stage that runs gmsh: its
+/// version changes the mesh, as cargo hashes rustc's.
+pub fn version_input(case: &crate::case::Case) -> std::collections::BTreeMap<String, String> {
+    let cache = case.dir.join(".cache").join("gmsh-version");
+    let v = locate()
+        .and_then(|exe| version_cached(&exe, &cache))
+        .unwrap_or_else(|_| "missing".into());
+    [("gmsh_version".to_string(), v)].into()
+}

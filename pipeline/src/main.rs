@@ -2,6 +2,7 @@
 //! people, exits 2 for bad input and 1 for failures of ours.
 
 use clap::{Args, Parser, Subcommand};
+use gut_mesh::samples::{self, SampleParams, Shape};
 use pipeline::case::{self, Case, CaseConfig};
 use pipeline::error::{Error, Result};
 use pipeline::params::{self, Params, BUILTIN_TEMPLATES};
@@ -9,7 +10,6 @@ use pipeline::runner::{self, StageRun};
 use pipeline::stage;
 use pipeline::ui::{self, Ui};
 use serde_json::json;
-use stages::samples::{self, SampleParams, Shape};
 use std::path::{Path, PathBuf};
 
 const ABOUT: &str = "Turn a segmented intestine surface into a simulation-ready case.";
@@ -687,13 +687,13 @@ fn sample(a: SampleArgs, ui: Ui) -> Result<()> {
         .map(|e| e.to_ascii_lowercase());
     let mut buf = Vec::new();
     match ext.as_deref() {
-        Some("vtp") => stages::io::vtk::write_vtp(&s.surface, &mut buf)
+        Some("vtp") => gut_mesh::io::vtk::write_vtp(&s.surface, &mut buf)
             .map_err(|e| Error::internal(format!("cannot encode VTP: {e}")))?,
         Some("stl") | None => {
             let r = if a.ascii {
-                stages::io::stl::write_ascii(&s.surface, &mut buf)
+                gut_mesh::io::stl::write_ascii(&s.surface, &mut buf)
             } else {
-                stages::io::stl::write_binary(&s.surface, &mut buf)
+                gut_mesh::io::stl::write_binary(&s.surface, &mut buf)
             };
             r.map_err(|e| Error::internal(e.to_string()))?
         }
@@ -809,9 +809,9 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
         dt: a.dt,
         output_every: a.output_every,
         mass: if a.mass == "consistent" {
-            stages::ep::Mass::Consistent
+            gut_solver::ep::Mass::Consistent
         } else {
-            stages::ep::Mass::Lumped
+            gut_solver::ep::Mass::Lumped
         },
         frames_every: (!a.no_frames).then_some(a.frames_every),
         results: a.results,

@@ -93,7 +93,14 @@ pub fn execute(
 ) -> Result<Vec<StageRun>> {
     let store = Store::new(&case.dir);
     let removed = store.remove_leftovers()
-        + crate::cache::remove_dead_leftovers(&case.dir, &[".bundle.tmp-", ".bundle.old-"]);
+        + STAGES
+            .iter()
+            .filter_map(|s| s.published_as())
+            .map(|d| {
+                let (tmp, old) = (format!(".{d}.tmp-"), format!(".{d}.old-"));
+                crate::cache::remove_dead_leftovers(&case.dir, &[&tmp, &old])
+            })
+            .sum::<usize>();
     if removed > 0 {
         ui.note(&format!(
             "removed {removed} unfinished stage result(s) left by an interrupted run"
@@ -133,7 +140,7 @@ pub fn execute(
                 dirs.insert(name, dir.clone());
                 digests.insert(name, outputs_digest(&rec.outputs));
                 link_current(case, name, &p.key);
-                publish(case, name, &dir, &rec.outputs, ui)?;
+                publish(case, p.stage, &dir, &rec.outputs, ui)?;
                 runs.push(StageRun {
                     name: name.into(),
                     key: p.key.clone(),
@@ -212,7 +219,7 @@ pub fn execute(
         }
         dirs.insert(name, dir.clone());
         link_current(case, name, &p.key);
-        publish(case, name, &dir, &rec.outputs, ui)?;
+        publish(case, p.stage, &dir, &rec.outputs, ui)?;
         runs.push(StageRun {
             name: name.into(),
             key: p.key.clone(),
@@ -244,33 +251,44 @@ fn upstream_differs<'a>(rec: &StageRecord, now: &'a BTreeMap<String, String>) ->
         .map(|(d, _)| d.as_str())
 }
 
-/// The bundle stage's result is also published as `<case>/bundle/`, as a
-/// copy; it is published again whenever the copy there does not verify
-/// against the cached result (missing, a file changed or removed).
-fn publish(case: &Case, name: &str, entry: &Path, outputs: &[OutputFile], ui: Ui) -> Result<()> {
-    if name != crate::steps::bundle::STAGE {
+/// A stage's result that is also published (the bundle, as
+/// `<case>/bundle/`) is published again whenever the copy there does not
+/// verify against the cached result (missing, a file changed or removed).
+fn publish(
+    case: &Case,
+    stage: &dyn Stage,
+    entry: &Path,
+    outputs: &[OutputFile],
+    ui: Ui,
+) -> Result<()> {
+    let Some(as_dir) = stage.published_as() else {
         return Ok(());
-    }
-    let published = case.dir.join(crate::steps::bundle::DIR);
+    };
+    let name = stage.name();
+    let published = case.dir.join(as_dir);
     let why = match crate::cache::verify_outputs(&published, outputs) {
         Ok(()) => return Ok(()),
         Err(_) if !published.exists() => None,
         Err(why) => Some(why),
     };
-    let dir = crate::steps::bundle::publish(&case.dir, entry)?;
+    let dir = stage.publish(&case.dir, entry)?;
     match why {
         Some(why) => ui.note(&format!(
-            "      bundle: {} did not match the cached result ({why}); published it again",
+            "      {name}: {} did not match the cached result ({why}); published it again",
             dir.display()
         )),
-        None => ui.note(&format!("      bundle: published {}", dir.display())),
+        None => ui.note(&format!("      {name}: published {}", dir.display())),
     }
     Ok(())
 }
 
-/// Whether `<case>/bundle/` is the copy of the bundle stage's result `rec`.
-pub fn published_matches(case: &Case, rec: &StageRecord) -> std::result::Result<(), String> {
-    let published = case.dir.join(crate::steps::bundle::DIR);
+/// Whether `<case>/<as_dir>` is the copy of a stage's result `rec`.
+pub fn published_matches(
+    case: &Case,
+    as_dir: &str,
+    rec: &StageRecord,
+) -> std::result::Result<(), String> {
+    let published = case.dir.join(as_dir);
     if !published.exists() {
         return Err(format!("{} is missing", published.display()));
     }
@@ -340,9 +358,10 @@ pub fn status(case: &Case, plan: &[Planned]) -> Vec<StageStatus> {
                         Some(d) => Some(format!(
                             "its input `{d}` was recomputed since and came out different"
                         )),
-                        None => (name == crate::steps::bundle::STAGE)
-                            .then(|| published_matches(case, &rec).err())
-                            .flatten()
+                        None => p
+                            .stage
+                            .published_as()
+                            .and_then(|d| published_matches(case, d, &rec).err())
                             .map(|w| format!("{w}; `pipeline make` publishes it again")),
                     };
                     return StageStatus {

@@ -11,28 +11,19 @@
 use crate::cache;
 use crate::error::{Error, Result};
 use crate::ui::Ui;
+use gut_fem::P1;
+use gut_solver::ep::{Aliev, Mass, State, Tissue};
+use gut_solver::ep_run;
 use serde_json::json;
 use stages::bundle::{CaseMesh, Field, Location};
-use stages::ep::{self, Aliev, Mass, Tissue};
-use stages::fem::P1;
-use std::io::Write;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-/// Threshold of the upstroke that times a slow wave.
-pub const THRESHOLD: f64 = 0.5;
-/// Sliding window of the frequency estimate, s.
-pub const WINDOW: f64 = 60.0;
-/// Entrainment: the probes' frequencies within this relative spread.
-pub const SPREAD: f64 = 0.01;
+pub use gut_solver::ep_run::{SPREAD, THRESHOLD, U_RANGE, V_RANGE, WINDOW};
 /// Default limit of the number of time steps (`--max-steps`).
 pub const MAX_STEPS: u64 = 5_000_000;
-/// The physical range of the model's variables: the Aliev potentials stay
-/// within about [-0.3, 1.3] and the recovery variables within [0, 10]; a
-/// value outside these wider bounds means the time step is unstable.
-pub const U_RANGE: (f64, f64) = (-2.0, 3.0);
-pub const V_RANGE: (f64, f64) = (-5.0, 50.0);
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -172,30 +163,6 @@ fn results_dir(bundle: &Path, physics: &str, given: &Option<PathBuf>) -> PathBuf
         Some(case) => case.join("results").join(physics),
         None => bundle.join("results").join(physics),
     }
-}
-
-/// The first variable outside its physical range among the first `n`
-/// nodes, described.
-fn out_of_range(st: &ep::State, n: usize) -> Option<String> {
-    let fields = [
-        ("u_s", &st.u_s, U_RANGE),
-        ("u_i", &st.u_i, U_RANGE),
-        ("v_s", &st.v_s, V_RANGE),
-        ("v_i", &st.v_i, V_RANGE),
-    ];
-    for (name, data, (lo, hi)) in fields {
-        if let Some((i, x)) = data
-            .iter()
-            .take(n)
-            .enumerate()
-            .find(|(_, x)| !(**x >= lo && **x <= hi))
-        {
-            return Some(format!(
-                "{name} = {x:.3e} at node {i}, outside its physical range [{lo}, {hi}]"
-            ));
-        }
-    }
-    None
 }
 
 /// What `solve` did.
@@ -341,118 +308,53 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         // a second handler cannot be installed in one process: ignore that
         let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
     }
-    let steps = (o.t_end / o.dt).round() as u64;
-    let every = ((o.output_every / o.dt).round() as u64).max(1);
     let np = probes.len();
     let pcsv = tmp.join("probes.csv");
     let mut pw = std::io::BufWriter::new(
         std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
     );
-    let header: Vec<String> = (0..np)
-        .map(|p| format!("us_{p}"))
-        .chain((0..np).map(|p| format!("ui_{p}")))
-        .collect();
-    writeln!(pw, "t,{}", header.join(",")).map_err(|e| Error::io("cannot write", &pcsv, e))?;
-    let mut frame_mesh = CaseMesh {
-        fields: vec![],
-        ..cm.clone()
+    let mut obs = Frames {
+        mesh: CaseMesh {
+            fields: vec![],
+            ..cm.clone()
+        },
+        dir: tmp.clone(),
+        written: Vec::new(),
+        pb: ui.stage_progress("solve ep".into()),
+        stop: stop.clone(),
+        failed: None,
     };
-    let mut frames: Vec<(f64, String)> = Vec::new();
-    let mut times: Vec<f64> = Vec::new();
-    let mut us_trace: Vec<Vec<f64>> = vec![Vec::new(); np];
-    let mut cross_s: Vec<Vec<f64>> = vec![Vec::new(); np];
-    let mut cross_i: Vec<Vec<f64>> = vec![Vec::new(); np];
-    let mut prev_s: Vec<f64> = vec![0.0; np];
-    let mut prev_i: Vec<f64> = vec![0.0; np];
-    let pb = ui.stage_progress("solve ep".into());
-    let t0 = std::time::Instant::now();
-    let mut done = 0u64;
-    let mut write_frame = |t: f64, st: &ep::State, frames: &mut Vec<(f64, String)>| -> Result<()> {
-        let name = format!("frames/ep_{:06}.vtu", frames.len());
-        frame_mesh.fields = [
-            ("u_s", &st.u_s),
-            ("v_s", &st.v_s),
-            ("u_i", &st.u_i),
-            ("v_i", &st.v_i),
-        ]
-        .iter()
-        .map(|(n, d)| Field {
-            name: n.to_string(),
-            location: Location::Point,
-            components: 1,
-            data: (*d).clone(),
-        })
-        .collect();
-        let p = tmp.join(&name);
-        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-        frame_mesh
-            .write_vtu(std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
-        frames.push((t, name));
-        Ok(())
+    let run = ep_run::RunOptions {
+        t_end: o.t_end,
+        dt: o.dt,
+        output_every: o.output_every,
+        frames_every: o.frames_every,
     };
-    let frame_every = o
-        .frames_every
-        .map(|f| ((f / o.output_every).round() as u64).max(1) * every);
-    if frame_every.is_some() {
-        write_frame(0.0, &tissue.state, &mut frames)?;
-    }
-    for step in 1..=steps {
-        tissue.step();
-        let t = step as f64 * o.dt;
-        for (p, &v) in probe_node.iter().enumerate() {
-            let (us, ui_) = (tissue.state.u_s[v], tissue.state.u_i[v]);
-            for (prev, now, list) in [
-                (&mut prev_s[p], us, &mut cross_s[p]),
-                (&mut prev_i[p], ui_, &mut cross_i[p]),
-            ] {
-                if *prev < THRESHOLD && now >= THRESHOLD {
-                    list.push(t - o.dt * (now - THRESHOLD) / (now - *prev));
-                }
-                *prev = now;
-            }
-        }
-        // every step a cheap look at a few nodes, at every output the whole
-        // state: any variable outside its physical range is an unstable step
-        let look = if step % every == 0 { usize::MAX } else { 64 };
-        if let Some(bad) = out_of_range(&tissue.state, look) {
+    let traces = ep_run::run(&mut tissue, &run, &probe_node, &mut pw, &mut obs);
+    obs.pb.finish();
+    let traces = match traces {
+        Ok(t) => t,
+        Err(ep_run::RunError::Unstable { t, what }) => {
             return Err(Error::input(format!(
-                "the solution became unstable at t = {t:.2} s ({bad}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
+                "the solution became unstable at t = {t:.2} s ({what}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
                 o.dt
-            )));
+            )))
         }
-        if step % every == 0 {
-            let row: Vec<String> = probe_node
-                .iter()
-                .map(|&v| format!("{}", tissue.state.u_s[v]))
-                .chain(
-                    probe_node
-                        .iter()
-                        .map(|&v| format!("{}", tissue.state.u_i[v])),
-                )
-                .collect();
-            writeln!(pw, "{t},{}", row.join(","))
-                .map_err(|e| Error::io("cannot write", &pcsv, e))?;
-            times.push(t);
-            for (p, &v) in probe_node.iter().enumerate() {
-                us_trace[p].push(tissue.state.u_s[v]);
-            }
-            if frame_every.is_some_and(|f| step % f == 0) {
-                write_frame(t, &tissue.state, &mut frames)?;
-            }
-            stages::progress::Progress::step(&pb, &format!("t = {t:.1} s"), step, steps);
+        Err(ep_run::RunError::Io(e)) => {
+            return Err(obs
+                .failed
+                .take()
+                .unwrap_or_else(|| Error::io("cannot write", &pcsv, e)))
         }
-        done = step;
-        if stop.load(Ordering::SeqCst) {
-            break;
-        }
-    }
-    pb.finish();
-    pw.flush()
-        .map_err(|e| Error::io("cannot write", &pcsv, e))?;
-    let wall = t0.elapsed().as_secs_f64();
+    };
+    drop(pw);
+    let frames = obs.written;
+    let (times, us_trace, cross_s, cross_i) =
+        (&traces.times, &traces.us, &traces.cross_s, &traces.cross_i);
+    let done = traces.done;
+    let wall = traces.wall_seconds;
     let t_reached = done as f64 * o.dt;
-    let complete = done == steps;
+    let complete = traces.complete();
     // ParaView time series
     let mut pvd = String::from(
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n",
@@ -465,67 +367,19 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     pvd.push_str("</Collection>\n</VTKFile>\n");
     std::fs::write(tmp.join("ep.pvd"), pvd)
         .map_err(|e| Error::io("cannot write", &tmp.join("ep.pvd"), e))?;
-    // frequency per probe over a sliding window, and entrainment
-    let ftimes: Vec<f64> = times.iter().copied().filter(|&t| t >= WINDOW).collect();
-    let freq: Vec<Vec<Option<f64>>> = cross_s
-        .iter()
-        .map(|c| {
-            ftimes
-                .iter()
-                .map(|&t| ep::frequency_at(c, t, WINDOW))
-                .collect()
-        })
-        .collect();
-    let mut fcsv = format!(
-        "t,{}\n",
-        (0..np)
-            .map(|p| format!("f_{p}"))
-            .collect::<Vec<_>>()
-            .join(",")
-    );
-    for (k, t) in ftimes.iter().enumerate() {
-        let row: Vec<String> = freq
-            .iter()
-            .map(|f| f[k].map(|x| format!("{x:.5}")).unwrap_or_default())
-            .collect();
-        fcsv.push_str(&format!("{t},{}\n", row.join(",")));
-    }
-    std::fs::write(tmp.join("frequency.csv"), fcsv)
-        .map_err(|e| Error::io("cannot write", &tmp.join("frequency.csv"), e))?;
-    let entrained = ep::entrained_at(&ftimes, &freq, SPREAD);
-    let last: Vec<f64> = freq
-        .iter()
-        .filter_map(|f| f.last().copied().flatten())
-        .collect();
-    let frequency = (last.len() == np && np > 0).then(|| last.iter().sum::<f64>() / np as f64);
-    let spread_end = (last.len() == np && np > 0).then(|| {
-        let (lo, hi) = last
-            .iter()
-            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
-        (hi - lo) / (last.iter().sum::<f64>() / np as f64)
-    });
-    let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
-    let intrinsic = ep::point_period(&model, eps0, o.dt, 200.0, THRESHOLD).map(|p| 60.0 / p);
-    // conduction velocity between two interior probes, from the last wave
-    let (pa, pb_) = (np / 3, (2 * np) / 3);
-    let cv = if pb_ > pa {
-        let d = probes[pb_].1 - probes[pa].1;
-        cross_s[pb_].last().and_then(|&t2| {
-            cross_s[pa]
-                .iter()
-                .rev()
-                .find(|&&t1| t1 < t2)
-                .map(|&t1| d / (t2 - t1))
-        })
-    } else {
-        None
-    };
-    // space–time map of u_s along the probes
+    // frequency per probe over a sliding window, entrainment, CV
     let probe_s: Vec<f64> = probes.iter().map(|p| p.1).collect();
+    let an = ep_run::analyse(&traces, &probe_s, &model, &eps_i, o.dt);
+    let fpath = tmp.join("frequency.csv");
+    let mut fcsv = Vec::new();
+    ep_run::write_frequency_csv(&an, &mut fcsv)
+        .and_then(|_| std::fs::write(&fpath, fcsv))
+        .map_err(|e| Error::io("cannot write", &fpath, e))?;
+    // space–time map of u_s along the probes
     let img = stages::preview::space_time_map(
         "U_S ALONG THE PROBES",
-        &us_trace,
-        &times,
+        us_trace,
+        times,
         &probe_s,
         -0.4,
         1.0,
@@ -547,13 +401,13 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "threshold": THRESHOLD,
         "frequency_window_s": WINDOW,
         "entrainment_spread": SPREAD,
-        "entrained_at_s": entrained,
-        "frequency_cpm": frequency,
-        "frequency_spread_at_end": spread_end,
-        "proximal_intrinsic_cpm": intrinsic,
-        "probe_frequency_cpm_at_end": last,
-        "cv_cm_per_s": cv,
-        "cv_probes": [pa, pb_],
+        "entrained_at_s": an.entrained_at,
+        "frequency_cpm": an.frequency,
+        "frequency_spread_at_end": an.spread_at_end,
+        "proximal_intrinsic_cpm": an.proximal_intrinsic,
+        "probe_frequency_cpm_at_end": an.last,
+        "cv_cm_per_s": an.cv,
+        "cv_probes": an.cv_probes,
         "wall_seconds": wall,
         "setup_seconds": setup_seconds,
         "steps_per_second": done as f64 / wall.max(1e-9),
@@ -579,4 +433,59 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         cached: false,
         summary,
     })
+}
+
+/// Writes the state frames as VTU files beside the probes, and shows the
+/// loop's progress.
+struct Frames {
+    mesh: CaseMesh,
+    dir: PathBuf,
+    written: Vec<(f64, String)>,
+    pb: crate::ui::StageProgress,
+    stop: Arc<AtomicBool>,
+    /// The error of a frame that could not be written, with its file.
+    failed: Option<Error>,
+}
+
+impl ep_run::Observer for Frames {
+    fn frame(&mut self, t: f64, st: &State) -> std::io::Result<()> {
+        let name = format!("frames/ep_{:06}.vtu", self.written.len());
+        self.mesh.fields = [
+            ("u_s", &st.u_s),
+            ("v_s", &st.v_s),
+            ("u_i", &st.u_i),
+            ("v_i", &st.v_i),
+        ]
+        .iter()
+        .map(|(n, d)| Field {
+            name: n.to_string(),
+            location: Location::Point,
+            components: 1,
+            data: (*d).clone(),
+        })
+        .collect();
+        let p = self.dir.join(&name);
+        let written = std::fs::File::create(&p)
+            .map_err(|e| Error::io("cannot create", &p, e))
+            .and_then(|f| {
+                self.mesh
+                    .write_vtu(std::io::BufWriter::new(f))
+                    .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+            });
+        if let Err(e) = written {
+            let msg = e.to_string();
+            self.failed = Some(e);
+            return Err(std::io::Error::other(msg));
+        }
+        self.written.push((t, name));
+        Ok(())
+    }
+
+    fn progress(&mut self, step: u64, steps: u64, t: f64) {
+        stages::progress::Progress::step(&self.pb, &format!("t = {t:.1} s"), step, steps);
+    }
+
+    fn stop(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
+    }
 }

@@ -62,24 +62,29 @@ pub trait Stage: Sync {
         Ok(BTreeMap::new())
     }
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput>;
+    /// Where the stage's result is also published, as a copy, in the case
+    /// directory (None: nowhere). The copy is made again whenever it does
+    /// not verify against the cached result.
+    fn published_as(&self) -> Option<&'static str> {
+        None
+    }
+    /// Publish the cached result `entry` as `<case>/<published_as>`
+    /// atomically; returns that directory.
+    fn publish(
+        &self,
+        _case_dir: &std::path::Path,
+        _entry: &std::path::Path,
+    ) -> Result<std::path::PathBuf> {
+        Err(crate::error::Error::internal(format!(
+            "stage {} publishes nothing",
+            self.name()
+        )))
+    }
 }
 
-/// Every stage, in an order where dependencies come first.
-pub static STAGES: &[&dyn Stage] = &[
-    &crate::steps::ingest::Ingest,
-    &crate::steps::repair::Repair,
-    &crate::steps::open::Open,
-    &crate::steps::midline::Midline,
-    &crate::steps::thicken::Thicken,
-    &crate::steps::volume::Volume,
-    &crate::steps::centreline::Centreline,
-    &crate::steps::centreline::Coordinates,
-    &crate::steps::centreline::Probes,
-    &crate::steps::centreline::Fibres,
-    &crate::steps::centreline::Fields,
-    &crate::steps::balloon::Balloon,
-    &crate::steps::bundle::Bundle,
-];
+/// Every stage, in an order where dependencies come first (listed with
+/// the adapters, in `steps/mod.rs`).
+pub use crate::steps::STAGES;
 
 pub fn find(name: &str) -> Option<&'static dyn Stage> {
     STAGES.iter().copied().find(|s| s.name() == name)

@@ -11,7 +11,7 @@
 //! inflation pressure acts). Each cross-section follows the centreline's
 //! rotation-minimising frame, so the balloon bends with the gut.
 
-use crate::centreline::Curve;
+use crate::curve::Curve;
 use crate::mesh::Surface;
 use nalgebra::{Point3, Vector3};
 use serde::Serialize;

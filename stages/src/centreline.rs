@@ -19,7 +19,7 @@
 //!   ray from the centreline in that direction meets the lumen.
 
 use crate::curve;
-use crate::fem::{solve_dirichlet, FemError, SolveStats, Solver, P1};
+use crate::fem::{solve_dirichlet_or_direct, FemError, SolveStats, Solver, P1};
 use crate::msh::TetMesh;
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
@@ -40,6 +40,11 @@ pub enum CentrelineError {
     BadParameter { name: &'static str, why: String },
     #[error("probe {id} at s = {s:.2} cm is beyond the centreline's {length:.2} cm; use fewer probes, a smaller spacing or start")]
     ProbeBeyondEnd { id: usize, s: f64, length: f64 },
+    /// The opened surface's boundary is not two end rings.
+    #[error("the opened surface has {0} boundary loops, not two end rings")]
+    NotTwoRings(usize),
+    #[error("the inlet and outlet centres fall on one ring")]
+    OneRing,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -74,67 +79,7 @@ pub fn default_solver() -> Solver {
     }
 }
 
-/// The centreline, sampled at uniform arc length.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
-pub struct Curve {
-    pub points: Vec<Point3<f64>>,
-    pub s: Vec<f64>,
-    /// Inscribed-sphere radius.
-    pub radius: Vec<f64>,
-    pub curvature: Vec<f64>,
-    pub torsion: Vec<f64>,
-    pub tangent: Vec<Vector3<f64>>,
-    /// Rotation-minimising frame normal (θ = 0); binormal = tangent × normal.
-    pub normal: Vec<Vector3<f64>>,
-    /// (ζ, s) of the sections, increasing in both: ζ_z → arc length.
-    pub zeta: Vec<f64>,
-    pub zeta_s: Vec<f64>,
-}
-
-impl Curve {
-    pub fn length(&self) -> f64 {
-        self.s.last().copied().unwrap_or(0.0)
-    }
-
-    /// Arc length of the section at longitudinal coordinate ζ.
-    pub fn s_of_zeta(&self, z: f64) -> f64 {
-        curve::interp(&self.zeta, &self.zeta_s, z)
-    }
-
-    /// Point, tangent, normal and binormal at arc length s (interpolated
-    /// between samples, the frame re-orthonormalised).
-    pub fn frame_at(&self, s: f64) -> (Point3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-        let n = self.s.len();
-        if n == 0 {
-            return (Point3::origin(), Vector3::x(), Vector3::y(), Vector3::z());
-        }
-        let i = self
-            .s
-            .partition_point(|&a| a <= s)
-            .clamp(1, n.max(2) - 1)
-            .min(n - 1);
-        let (a, b) = (i.saturating_sub(1), i);
-        let w = if self.s[b] > self.s[a] {
-            ((s - self.s[a]) / (self.s[b] - self.s[a])).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let p = self.points[a] + (self.points[b] - self.points[a]) * w;
-        let t = (self.tangent[a] * (1.0 - w) + self.tangent[b] * w).normalize();
-        let mut nn = self.normal[a] * (1.0 - w) + self.normal[b] * w;
-        nn -= t * t.dot(&nn);
-        let nn = if nn.norm() > 1e-12 {
-            nn.normalize()
-        } else {
-            curve::any_normal(&t)
-        };
-        (p, t, nn, t.cross(&nn))
-    }
-
-    pub fn radius_at(&self, s: f64) -> f64 {
-        curve::interp(&self.s, &self.radius, s)
-    }
-}
+pub use gut_mesh::curve::Curve;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CentrelineReport {
@@ -181,14 +126,8 @@ pub fn harmonic(
     group_faces(m, one)?;
     let bc = m.dirichlet_0_1(zero, one);
     let k = p1.stiffness(None);
-    match solve_dirichlet(&k, None, &bc, solver) {
-        Ok(r) => Ok(r),
-        // CG that stalls on a badly shaped mesh: fall back to the direct solve
-        Err(FemError::NoConvergence { .. }) => {
-            Ok(solve_dirichlet(&k, None, &bc, Solver::Cholesky)?)
-        }
-        Err(e) => Err(e.into()),
-    }
+    // CG that stalls on a badly shaped mesh falls back to the direct solve
+    Ok(solve_dirichlet_or_direct(&k, None, &bc, solver)?)
 }
 
 /// ζ_z whose lumen values are the lumen surface's own harmonic field: a
@@ -229,12 +168,8 @@ pub fn harmonic_from_lumen(
         .map(|&v| (local[v as usize], 0.0))
         .chain(view.outlet_ring.iter().map(|&v| (local[v as usize], 1.0)))
         .collect();
-    let solve = |k: &crate::fem::Csc, bc: &[(u32, f64)]| match solve_dirichlet(k, None, bc, solver)
-    {
-        Ok(r) => Ok(r),
-        Err(FemError::NoConvergence { .. }) => solve_dirichlet(k, None, bc, Solver::Cholesky),
-        Err(e) => Err(e),
-    };
+    let solve =
+        |k: &crate::fem::Csc, bc: &[(u32, f64)]| solve_dirichlet_or_direct(k, None, bc, solver);
     let (zs, _) = solve(&ks, &ring_bc)?;
     let mut bc = m.dirichlet_0_1("inlet", "outlet");
     let mut fixed = vec![false; m.vertices.len()];
@@ -253,6 +188,61 @@ pub fn harmonic_from_lumen(
 /// The centreline from ζ_z on the wall mesh `m`.
 /// What the centreline is extracted from: the lumen triangles, the nodes of
 /// the two end rings, and ζ_z at every node (of the wall mesh or of the
+
+/// The centreline of an opened lumen surface alone, with no wall (the
+/// midline stage): ζ_z is the Laplace–Beltrami harmonic on the lumen
+/// (cotangent P1), 0 on the boundary loop nearest `inlet`, 1 on the one
+/// nearest `outlet`; sections, centring, smoothing and frames are those of
+/// [`centreline_of`]. Returns the curve, its report and the seconds the ζ_z
+/// solve took.
+pub fn midline(
+    s: &crate::mesh::Surface,
+    inlet: Point3<f64>,
+    outlet: Point3<f64>,
+    p: &CentrelineParams,
+) -> Result<(Curve, CentrelineReport, f64), CentrelineError> {
+    let loops = crate::topology::boundary_loops(&s.triangles);
+    if loops.len() < 2 {
+        return Err(CentrelineError::NotTwoRings(loops.len()));
+    }
+    let loop_centre = |l: &Vec<u32>| {
+        Point3::from(
+            l.iter()
+                .fold(Vector3::zeros(), |a, &v| a + s.vertices[v as usize].coords)
+                / l.len() as f64,
+        )
+    };
+    let nearest = |c: Point3<f64>| {
+        (0..loops.len())
+            .min_by(|&a, &b| {
+                (loop_centre(&loops[a]) - c)
+                    .norm()
+                    .total_cmp(&(loop_centre(&loops[b]) - c).norm())
+            })
+            .unwrap_or(0)
+    };
+    let (li, lo) = (nearest(inlet), nearest(outlet));
+    if li == lo {
+        return Err(CentrelineError::OneRing);
+    }
+    let t0 = std::time::Instant::now();
+    let k = crate::fem::surface_stiffness(&s.vertices, &s.triangles);
+    let bc: Vec<(u32, f64)> = loops[li]
+        .iter()
+        .map(|&v| (v, 0.0))
+        .chain(loops[lo].iter().map(|&v| (v, 1.0)))
+        .collect();
+    let (zeta, stats) = crate::fem::solve_dirichlet(&k, None, &bc, p.solver)?;
+    let solve_seconds = t0.elapsed().as_secs_f64();
+    let view = LumenView {
+        vertices: &s.vertices,
+        lumen: s.triangles.clone(),
+        inlet_ring: loops[li].clone(),
+        outlet_ring: loops[lo].clone(),
+    };
+    let (curve, rep) = centreline_of(&view, &zeta, p, stats)?;
+    Ok((curve, rep, solve_seconds))
+}
 /// lumen surface alone).
 pub struct LumenView<'a> {
     pub vertices: &'a [Point3<f64>],

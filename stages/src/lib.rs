@@ -9,26 +9,25 @@
 pub mod balloon;
 pub mod bundle;
 pub mod centreline;
-pub mod curve;
-pub mod cut;
-pub mod envelope;
-pub mod ep;
-pub mod fem;
 pub mod fibres;
 pub mod fields;
 pub mod ingest;
-pub mod intersect;
-pub mod io;
 pub mod measure;
-pub mod mesh;
-pub mod msh;
 pub mod open;
+pub mod ops;
 pub mod preview;
 pub mod progress;
 pub mod regions;
 pub mod repair;
-pub mod samples;
 pub mod thicken;
-pub mod topology;
+
+// The mesh types, topology, spatial queries and file formats live in
+// `gut_mesh`; they are re-exported under their old paths.
+pub use gut_mesh::surface as mesh;
+pub use gut_mesh::{curve, ends, intersect, io, msh, samples, topology};
+// The finite elements and sparse solvers live in `gut_fem`.
+pub use gut_fem as fem;
+pub use ops::cut;
+pub use thicken::envelope;
 
 pub use mesh::Surface;

@@ -4,7 +4,6 @@
 //! surfaces `balloon_outer`, `balloon_ends`, `balloon_inner`),
 //! `balloon.stl`, `balloon.geo`, `gmsh.log` and `balloon.json`.
 
-use super::volume::mesh_discrete;
 use super::write_json;
 use crate::case::Case;
 use crate::error::{Error, Result};
@@ -15,8 +14,7 @@ use std::collections::BTreeMap;
 
 pub struct Balloon;
 
-pub const REPORT: &str = "balloon.json";
-pub const MESH: &str = "balloon.msh";
+use super::artifacts::BALLOON_REPORT;
 /// Physical surfaces, in tag order 2, 3, 4.
 pub const SURFACES: [&str; 3] = ["balloon_outer", "balloon_ends", "balloon_inner"];
 
@@ -37,14 +35,14 @@ impl Stage for Balloon {
         vec!["balloon", "volume"]
     }
     fn extra_inputs(&self, case: &Case) -> Result<BTreeMap<String, String>> {
-        super::volume::Volume.extra_inputs(case)
+        Ok(crate::gmsh::version_input(case))
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let p = ctx.params;
         if !p.bool("balloon.enabled")? {
             let report = json!({"enabled": false});
-            write_json(ctx.out, REPORT, &report)?;
+            write_json(ctx.out, BALLOON_REPORT.file, &report)?;
             return Ok(StageOutput {
                 report,
                 notes: vec![],
@@ -69,7 +67,7 @@ impl Stage for Balloon {
             .enumerate()
             .map(|(i, n)| (n.to_string(), vec![i + 1]))
             .collect();
-        let (_, mesh, q, gmsh_seconds, _, _) = mesh_discrete(
+        let (_, mesh, q, gmsh_seconds, _, _) = super::mesher::mesh_discrete(
             ctx,
             "balloon",
             &surface,
@@ -99,7 +97,7 @@ impl Stage for Balloon {
             "pressure_kpa": p.f64("balloon.pressure")?,
             "ramp_s": p.f64("balloon.ramp")?,
         });
-        write_json(ctx.out, REPORT, &report)?;
+        write_json(ctx.out, BALLOON_REPORT.file, &report)?;
         let notes = vec![format!(
             "balloon s {:.2}–{:.2} cm, radius {:.3} cm (lumen {:.3}), wall {} cm: {} tetrahedra, radius ratio min {:.3}, cavity {:.2} cm³",
             rep.s_from, rep.s_to, rep.radius_cm, rep.lumen_radius_cm, bp.thickness, q.tets, q.min_radius_ratio, rep.cavity_cm3

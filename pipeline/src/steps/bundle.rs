@@ -38,7 +38,7 @@ pub fn preview_meaning(file: &str) -> &'static str {
 pub fn render_previews(
     cm: &CaseMesh,
     bodies: &[&CaseMesh],
-    centreline: &[stages::mesh::Point3<f64>],
+    centreline: &[gut_mesh::surface::Point3<f64>],
     width: usize,
     dir: &Path,
 ) -> Result<Vec<(String, String)>> {
@@ -393,15 +393,21 @@ impl Stage for Bundle {
         all_sections()
     }
 
+    fn published_as(&self) -> Option<&'static str> {
+        Some(DIR)
+    }
+    fn publish(&self, case_dir: &Path, entry: &Path) -> Result<PathBuf> {
+        publish(case_dir, entry)
+    }
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let m = read_mesh(ctx)?;
         let (n, nt) = (m.vertices.len(), m.tets.len());
-        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
-        let fib_n = read_f64(&ctx.input("fibres", "fibres_nodes.f64")?, 3 * n, 5)?;
-        let fib_c = read_f64(&ctx.input("fibres", "fibres_cells.f64")?, 3 * nt, 5)?;
-        let fl = read_f64(&ctx.input("fields", "fields.f64")?, n, 3)?;
-        let reg = read_f64(&ctx.input("fields", "regions.f64")?, nt, 11)?;
-        let contact = read_json(&ctx.input("fields", "contact.json")?)?;
+        let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
+        let fib_n = read_f64(&ctx.path(&super::artifacts::FIBRES_NODES)?, 3 * n, 5)?;
+        let fib_c = read_f64(&ctx.path(&super::artifacts::FIBRES_CELLS)?, 3 * nt, 5)?;
+        let fl = read_f64(&ctx.path(&super::artifacts::FIELDS)?, n, 3)?;
+        let reg = read_f64(&ctx.path(&super::artifacts::FIELDS_REGIONS)?, nt, 11)?;
+        let contact = read_json(&ctx.path(&super::artifacts::FIELDS_CONTACT)?)?;
         let faces_of = |k: &str| -> Vec<usize> {
             contact[k]
                 .as_array()
@@ -520,11 +526,11 @@ impl Stage for Bundle {
         // second bodies
         let mut bodies_json = Vec::new();
         let mut bodies = Vec::new();
-        let balloon_rep = read_json(&ctx.input("balloon", super::balloon::REPORT)?)?;
+        let balloon_rep = read_json(&ctx.path(&super::artifacts::BALLOON_REPORT)?)?;
         if balloon_rep["enabled"] == true {
-            let p = ctx.input("balloon", super::balloon::MESH)?;
+            let p = ctx.path(&super::artifacts::BALLOON_MESH)?;
             let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-            let bm = stages::msh::parse(&text).map_err(|e| {
+            let bm = gut_mesh::msh::parse(&text).map_err(|e| {
                 Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
             })?;
             let body = body_mesh(&bm, "balloon");
@@ -558,15 +564,16 @@ impl Stage for Bundle {
         for (f, what) in previews {
             files.push((format!("{PREVIEW_DIR}/{f}"), format!("PNG preview: {what}")));
         }
-        for (stage, file) in [
-            ("centreline", "centreline.vtp"),
-            ("centreline", "centreline.csv"),
-            ("probes", "probes.csv"),
+        for a in [
+            super::artifacts::CENTRELINE_VTP,
+            super::artifacts::CENTRELINE_CSV,
+            super::artifacts::PROBES_CSV,
         ] {
-            let from = ctx.input(stage, file)?;
-            std::fs::copy(&from, out.join(file)).map_err(|e| Error::io("cannot copy", &from, e))?;
+            let from = ctx.path(&a)?;
+            std::fs::copy(&from, out.join(a.file))
+                .map_err(|e| Error::io("cannot copy", &from, e))?;
         }
-        let fields_rep = read_json(&ctx.input("fields", "regions.json")?)?;
+        let fields_rep = read_json(&ctx.path(&super::artifacts::FIELDS_REGIONS_JSON)?)?;
         let mut toml_text = format!(
             "# Fully resolved parameters of this case (units: cm, s, kPa).\n# Written by pipeline {}; `pipeline templates show` explains each key.\n\n{}",
             env!("CARGO_PKG_VERSION"),
@@ -725,7 +732,7 @@ fn copy_keeping_time(from: &Path, to: &Path) -> Result<()> {
 
 /// A second body's mesh in bundle form: one volume group named `name`,
 /// its surfaces as gmsh tagged them.
-pub fn body_mesh(m: &stages::msh::TetMesh, name: &str) -> CaseMesh {
+pub fn body_mesh(m: &gut_mesh::msh::TetMesh, name: &str) -> CaseMesh {
     let mut b = CaseMesh::assemble(m, &vec![0; m.tets.len()], &["healthy"], &[], vec![]);
     for g in &mut b.groups {
         if g.dim == 3 {

@@ -14,10 +14,10 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
+use gut_fem::P1;
+use gut_mesh::msh::{self, TetMesh};
 use serde_json::json;
 use stages::centreline::{self as cl, CentrelineError, CentrelineParams, Curve, ProbeParams};
-use stages::fem::P1;
-use stages::msh::{self, TetMesh};
 use std::path::Path;
 
 pub struct Centreline;
@@ -28,7 +28,7 @@ pub struct Coordinates;
 pub struct Probes;
 
 pub fn read_mesh(ctx: &StageCtx) -> Result<TetMesh> {
-    let path = ctx.input("volume", "wall.msh")?;
+    let path = ctx.path(&super::artifacts::VOLUME_MESH)?;
     let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
     msh::parse(&text).map_err(|e| {
         Error::internal(format!(
@@ -75,7 +75,7 @@ pub fn read_f64(path: &Path, n: usize, fields: usize) -> Result<Vec<Vec<f64>>> {
 }
 
 pub fn read_curve(ctx: &StageCtx) -> Result<Curve> {
-    let path = ctx.input("centreline", "centreline.json")?;
+    let path = ctx.path(&super::artifacts::CENTRELINE_CURVE)?;
     let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
     serde_json::from_slice(&bytes).map_err(|e| {
         Error::internal(format!(
@@ -92,11 +92,11 @@ pub fn write_curve(out: &Path, curve: &Curve) -> Result<()> {
     std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
     let p = out.join("centreline.csv");
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    stages::io::vtk::write_centreline_csv(curve, std::io::BufWriter::new(f))
+    gut_mesh::io::vtk::write_centreline_csv(curve, std::io::BufWriter::new(f))
         .map_err(|e| Error::io("cannot write", &p, e))?;
     let p = out.join("centreline.vtp");
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    stages::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
+    gut_mesh::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
         .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
 }
 
@@ -228,7 +228,7 @@ impl Stage for Coordinates {
         let m = read_mesh(ctx)?;
         let curve = read_curve(ctx)?;
         let n = m.vertices.len();
-        let zeta_z = read_f64(&ctx.input("centreline", "zeta_z.f64")?, n, 1)?.remove(0);
+        let zeta_z = read_f64(&ctx.path(&super::artifacts::CENTRELINE_ZETA)?, n, 1)?.remove(0);
         let p1 = p1_of(&m)?;
         ctx.progress.step("ζ_r", 0, 2);
         let t0 = std::time::Instant::now();
@@ -378,7 +378,7 @@ fn probe_moves_warning(placed: &cl::ProbePlacement, asked: usize) -> String {
 pub struct Fibres;
 
 /// Vectors as interleaved xyz, one field after another.
-fn flatten(fields: &[&Vec<stages::mesh::Vector3<f64>>]) -> Vec<f64> {
+fn flatten(fields: &[&Vec<gut_mesh::surface::Vector3<f64>>]) -> Vec<f64> {
     fields
         .iter()
         .flat_map(|f| f.iter().flat_map(|v| [v.x, v.y, v.z]))
@@ -412,7 +412,7 @@ impl Stage for Fibres {
             )));
         }
         // ζ_z and ζ_r as solved for the coordinates (one solve each, not two)
-        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
+        let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let p1 = p1_of(&m)?;
         let (nodes, cells, rep) = stages::fibres::fibres(&p1, &co[3], &co[4], angle.to_radians());
         let names = ["fibre_l", "fibre_c", "fibre_r", "fibre_d1", "fibre_d2"];
@@ -477,7 +477,7 @@ impl Stage for Fields {
         use stages::fields::{Excitability, Mesentery};
         let m = read_mesh(ctx)?;
         let n = m.vertices.len();
-        let co = read_f64(&ctx.input("coordinates", "coordinates.f64")?, n, 5)?;
+        let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let p = ctx.params;
         let ex = Excitability {
             base: p.f64("excitability.base")?,
@@ -691,7 +691,7 @@ fn zone(p: &Params, section: &str, theta: f64, half_width: f64) -> Result<stages
 /// The wall thickness thicken built (the parameter, or what a double-walled
 /// segmentation measured).
 fn wall_thickness(ctx: &StageCtx) -> Result<f64> {
-    let path = ctx.input("thicken", "thicken_report.json")?;
+    let path = ctx.path(&super::artifacts::THICKEN_REPORT)?;
     let v: serde_json::Value = serde_json::from_slice(
         &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
     )

@@ -6,9 +6,9 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
+use gut_mesh::samples::{self, SampleParams, Shape};
 use serde_json::json;
 use stages::ingest::{self, Units};
-use stages::samples::{self, SampleParams, Shape};
 use std::collections::BTreeMap;
 
 pub struct Ingest;

@@ -2,10 +2,12 @@
 //! the `stages` crate, write outputs and a report. File layout policy lives
 //! here, algorithms do not.
 
+pub mod artifacts;
 pub mod balloon;
 pub mod bundle;
 pub mod centreline;
 pub mod ingest;
+pub mod mesher;
 pub mod midline;
 pub mod open;
 pub mod repair;
@@ -43,7 +45,7 @@ pub fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<()> {
 pub fn write_vtp(dir: &Path, name: &str, s: &Surface) -> Result<()> {
     let p = dir.join(name);
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    stages::io::vtk::write_vtp(s, std::io::BufWriter::new(f))
+    gut_mesh::io::vtk::write_vtp(s, std::io::BufWriter::new(f))
         .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
 }
 
@@ -54,9 +56,26 @@ pub fn write_stl(dir: &Path, name: &str, s: &Surface, ascii: bool) -> Result<()>
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
     let w = std::io::BufWriter::new(f);
     let r = if ascii {
-        stages::io::stl::write_ascii(s, w)
+        gut_mesh::io::stl::write_ascii(s, w)
     } else {
-        stages::io::stl::write_binary(s, w)
+        gut_mesh::io::stl::write_binary(s, w)
     };
     r.map_err(|e| Error::io("cannot write", &p, e))
 }
+
+/// Every stage, in an order where dependencies come first.
+pub static STAGES: &[&dyn crate::stage::Stage] = &[
+    &crate::steps::ingest::Ingest,
+    &crate::steps::repair::Repair,
+    &crate::steps::open::Open,
+    &crate::steps::midline::Midline,
+    &crate::steps::thicken::Thicken,
+    &crate::steps::volume::Volume,
+    &crate::steps::centreline::Centreline,
+    &crate::steps::centreline::Coordinates,
+    &crate::steps::centreline::Probes,
+    &crate::steps::centreline::Fibres,
+    &crate::steps::centreline::Fields,
+    &crate::steps::balloon::Balloon,
+    &crate::steps::bundle::Bundle,
+];

@@ -1,7 +1,7 @@
 //! open: repaired surface → open tube `surface.bin` with `ends.json`
 //! (inlet = proximal, outlet = distal), `surface.vtp`, `open_report.json`.
 
-use super::{read_surface, write_json, write_surface, write_vtp, SURFACE_FILE};
+use super::{read_surface, write_json, write_surface, write_vtp};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -88,7 +88,7 @@ impl Stage for Open {
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let params = open_params(ctx.params)?;
-        let mut s = read_surface(&ctx.input("repair", SURFACE_FILE)?)?;
+        let mut s = read_surface(&ctx.path(&super::artifacts::REPAIR_SURFACE)?)?;
         let source = ctx.source();
         let rep = open::open(&mut s, &params).map_err(|e| match e {
             OpenError::NoTubeEnds { .. }

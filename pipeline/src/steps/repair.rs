@@ -1,7 +1,7 @@
 //! repair: `surface.bin` → cleaned `surface.bin`, `surface.stl`,
 //! `surface.vtp` and `repair_report.json`.
 
-use super::{read_surface, write_json, write_stl, write_surface, write_vtp, SURFACE_FILE};
+use super::{read_surface, write_json, write_stl, write_surface, write_vtp};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -45,7 +45,7 @@ impl Stage for Repair {
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let params = repair_params(ctx.params)?;
-        let mut s = read_surface(&ctx.input("ingest", SURFACE_FILE)?)?;
+        let mut s = read_surface(&ctx.path(&super::artifacts::INGEST_SURFACE)?)?;
         let rep =
             repair::repair_with_progress(&mut s, &params, ctx.progress).map_err(|e| match e {
                 RepairError::BadParameter { .. } | RepairError::RemeshTooFine { .. } => {

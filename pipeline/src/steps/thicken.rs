@@ -3,7 +3,7 @@
 //! groups), `wall.stl` (one `solid` per group, the form gmsh reads),
 //! `wall.vtp`, `thicken_report.json`.
 
-use super::{read_surface, write_json, write_stl, write_vtp, SURFACE_FILE};
+use super::{read_surface, write_json, write_stl, write_vtp};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -12,8 +12,6 @@ use stages::open::OpenReport;
 use stages::thicken::{self, Direction, ThickenError, ThickenParams};
 
 pub struct Thicken;
-
-pub const WALL_FILE: &str = "wall.bin";
 
 /// Where the wall thickness came from.
 pub struct Resolved {
@@ -144,17 +142,8 @@ impl Stage for Thicken {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let s = read_surface(&ctx.input("open", SURFACE_FILE)?)?;
-        let ends_path = ctx.input("open", "ends.json")?;
-        let ends: OpenReport = serde_json::from_slice(
-            &std::fs::read(&ends_path).map_err(|e| Error::io("cannot read", &ends_path, e))?,
-        )
-        .map_err(|e| {
-            Error::internal(format!(
-                "cache artifact `{}` is damaged: {e}",
-                ends_path.display()
-            ))
-        })?;
+        let s = read_surface(&ctx.path(&super::artifacts::OPEN_SURFACE)?)?;
+        let ends: OpenReport = ctx.ends()?;
         let Resolved {
             params,
             method,
@@ -180,7 +169,7 @@ impl Stage for Thicken {
                        notes: &mut Vec<String>|
          -> std::result::Result<
             (
-                stages::mesh::Surface,
+                gut_mesh::surface::Surface,
                 stages::thicken::ThickenReport,
                 &'static str,
                 Option<stages::envelope::EnvelopeStats>,
@@ -205,7 +194,8 @@ impl Stage for Thicken {
                     if method == "auto" && params.direction == Direction::Outward =>
                 {
                     let (w, r, st) = by_distance().map_err(|e2| {
-                        let fits = !matches!(e2, ThickenError::Invalid(_));
+                        let fits =
+                            matches!(e2, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
                         (
                             Error::input(format!("{e}; and the distance method failed too: {e2}")),
                             fits || matches!(e, ThickenError::TooThin { .. }),
@@ -217,12 +207,13 @@ impl Stage for Thicken {
                     (w, r, "distance", Some(st))
                 }
                 Some(Err(e)) => {
-                    let fits = matches!(e, ThickenError::TooThin { .. });
+                    let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
                     return Err((thicken_error(e), fits));
                 }
                 None => {
                     let (w, r, st) = by_distance().map_err(|e| {
-                        let fits = matches!(e, ThickenError::TooThin { .. });
+                        let fits =
+                            matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
                         (thicken_error(e), fits)
                     })?;
                     (w, r, "distance", Some(st))
@@ -275,7 +266,7 @@ impl Stage for Thicken {
                 t
             ));
         }
-        let p = ctx.out.join(WALL_FILE);
+        let p = ctx.out.join(super::artifacts::THICKEN_WALL.file);
         std::fs::write(&p, wall.to_bytes()).map_err(|e| Error::io("cannot write", &p, e))?;
         write_stl(ctx.out, "wall.stl", &wall, true)?;
         write_vtp(ctx.out, "wall.vtp", &wall)?;
@@ -323,5 +314,22 @@ impl Stage for Thicken {
             ));
         }
         Ok(StageOutput { report, notes })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wall that does not fit is the user's to fix (exit 2); a wall that
+    /// is no valid solid is ours (exit 1).
+    #[test]
+    fn a_wall_that_does_not_fit_is_bad_input_and_an_invalid_solid_is_ours() {
+        let fit = thicken_error(ThickenError::NoFit("use a thinner wall".into()));
+        assert!(matches!(fit, Error::Input(_)), "{fit}");
+        assert_eq!(fit.exit_code(), 2);
+        let ours = thicken_error(ThickenError::Invalid("3 open edges".into()));
+        assert!(matches!(ours, Error::Internal(_)), "{ours}");
+        assert_eq!(ours.exit_code(), 1);
     }
 }

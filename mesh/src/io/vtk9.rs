@@ -9,7 +9,7 @@
 
 use super::vtk::{assemble, find, Cells, RawPiece};
 use super::{Place, ReadError};
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use std::collections::BTreeMap;
 
 const LEGACY: &str = "legacy VTK";

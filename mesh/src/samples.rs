@@ -6,7 +6,7 @@
 //! triangulation does not twist on curved or non-planar tubes. Ends are
 //! either open or capped by flat discs, as segmentations cap them.
 
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use nalgebra::{Point3, Vector3};
 use std::f64::consts::PI;
 

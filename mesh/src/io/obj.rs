@@ -2,7 +2,7 @@
 //! Meshmixer writes face groups) becomes a group label.
 
 use super::{ReadError, VertexIndexer};
-use crate::mesh::Surface;
+use crate::surface::Surface;
 
 /// OBJ has no signature: look for `v ` and `f ` lines near the start.
 pub fn looks_like_obj(head: &[u8]) -> bool {

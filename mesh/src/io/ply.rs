@@ -3,7 +3,7 @@
 //! list; polygons are split into fans.
 
 use super::{Place, ReadError, VertexIndexer};
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use ply_rs_bw::parser::Parser;
 use ply_rs_bw::ply::{DefaultElement, Property};
 

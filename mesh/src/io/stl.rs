@@ -11,7 +11,7 @@
 //! checking it against the file length.
 
 use super::{Place, ReadError, VertexIndexer};
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use nalgebra::Point3;
 use std::io::Write;
 

@@ -261,11 +261,60 @@ impl VertexNeighbours {
     pub fn of(&self, v: usize) -> &[u32] {
         &self.list[self.starts[v] as usize..self.starts[v + 1] as usize]
     }
+
+    /// The vertices within `rings` edges of `seeds`: the seeds (each once,
+    /// in order), then ring by ring, each in the order it is reached.
+    pub fn rings(&self, seeds: &[u32], rings: usize) -> Vec<u32> {
+        // a set the size of the answer, not of the mesh: this is called
+        // once per vertex on large surfaces
+        let n = self.starts.len().saturating_sub(1);
+        let mut inside: rustc_hash::FxHashSet<u32> = Default::default();
+        let mut out: Vec<u32> = Vec::with_capacity(seeds.len());
+        for &v in seeds {
+            if (v as usize) < n && inside.insert(v) {
+                out.push(v);
+            }
+        }
+        let mut start = 0;
+        for _ in 0..rings {
+            let end = out.len();
+            for i in start..end {
+                for &u in self.of(out[i] as usize) {
+                    if inside.insert(u) {
+                        out.push(u);
+                    }
+                }
+            }
+            start = end;
+        }
+        out
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rings_grow_one_edge_at_a_time() {
+        // a strip of quads: 0-1-2-3-4 over 5-6-7-8-9
+        let mut t = Vec::new();
+        for i in 0..4u32 {
+            t.push([i, i + 1, i + 6]);
+            t.push([i, i + 6, i + 5]);
+        }
+        let nb = VertexNeighbours::build(10, &t);
+        assert_eq!(nb.rings(&[0, 0], 0), vec![0]);
+        let mut r1 = nb.rings(&[0], 1);
+        r1.sort_unstable();
+        assert_eq!(r1, vec![0, 1, 5, 6]);
+        let r2 = nb.rings(&[0], 2);
+        assert_eq!(&r2[..1], &[0]);
+        let mut r2s = r2.clone();
+        r2s.sort_unstable();
+        assert_eq!(r2s, vec![0, 1, 2, 5, 6, 7]);
+        assert_eq!(nb.rings(&[0], 9).len(), 10);
+    }
 
     #[test]
     fn cube_is_closed_and_consistent() {

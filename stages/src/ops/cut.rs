@@ -10,7 +10,7 @@
 //! crossings are left alone, and no side-of-the-plane test is needed.
 
 use crate::mesh::Surface;
-use crate::topology::{boundary_loops, EdgeMap};
+use crate::topology::{boundary_loops, flood_faces, EdgeMap};
 use nalgebra::{Point3, Vector3};
 use std::f64::consts::PI;
 
@@ -405,6 +405,274 @@ fn cut_along(
         .max_by_key(|l| l.len())
         .ok_or(ContourCutError::NoClosedContour)?;
     Ok((ring, added))
+}
+
+/// Why a region cut failed: `why`, at the `end` it was cutting.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("cutting the {end} end failed: {why}")]
+pub struct RegionCutError {
+    pub end: &'static str,
+    pub why: String,
+}
+
+/// Cut `s` with the plane (o, n) within `region` of its axis line and
+/// remove the part that holds `tip`, made of faces whose corners are all
+/// `removable`; returns the new ring and the number of faces added.
+pub fn plane_cut_within(
+    s: &mut Surface,
+    o: Point3<f64>,
+    n: Vector3<f64>,
+    region: f64,
+    tip: u32,
+    end: &'static str,
+    removable: &dyn Fn(&Point3<f64>) -> bool,
+) -> Result<(Vec<u32>, usize), RegionCutError> {
+    let eps = 1e-3 * s.mean_edge_length();
+    let in_region = |p: &Point3<f64>| {
+        let d = p - o;
+        (d - n * d.dot(&n)).norm() < region
+    };
+    // Snap vertices close to the plane onto it: very close ones, and those
+    // where the plane would cut an edge within SNAP of its length from
+    // them (that cut would leave a sliver of a triangle beside the ring).
+    let mut d: Vec<f64> = s.vertices.iter().map(|p| (p - o).dot(&n)).collect();
+    let mut snap: Vec<bool> = d.iter().map(|dv| dv.abs() < eps).collect();
+    for t in &s.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+            let (da, db) = (d[a], d[b]);
+            if da * db < 0.0 {
+                let tpar = da / (da - db);
+                if tpar < SNAP {
+                    snap[a] = true;
+                } else if tpar > 1.0 - SNAP {
+                    snap[b] = true;
+                }
+            }
+        }
+    }
+    // no face may end up lying in the plane: of three snapped corners, the
+    // farthest stays
+    for t in &s.triangles {
+        if t.iter().all(|&v| snap[v as usize]) {
+            if let Some(&far) = t
+                .iter()
+                .max_by(|&&a, &&b| d[a as usize].abs().total_cmp(&d[b as usize].abs()))
+            {
+                if d[far as usize].abs() >= eps {
+                    snap[far as usize] = false;
+                }
+            }
+        }
+    }
+    // boundary vertices stay: one moved onto the plane would pinch the
+    // new ring to an old boundary
+    for lp in boundary_loops(&s.triangles) {
+        for v in lp {
+            if d[v as usize].abs() >= eps {
+                snap[v as usize] = false;
+            }
+        }
+    }
+    for (v, dv) in d.iter_mut().enumerate() {
+        if snap[v] && in_region(&s.vertices[v]) {
+            s.vertices[v] -= n * *dv;
+            *dv = 0.0;
+        }
+    }
+    let mut on_plane = vec![false; s.vertices.len()];
+    for (v, &dv) in d.iter().enumerate() {
+        on_plane[v] = dv == 0.0 && in_region(&s.vertices[v]);
+    }
+    let n_faces = s.triangles.len();
+    // The strip of faces to split: crossing faces near the axis, grown
+    // through the edges that cross the plane. Every crossing edge of the
+    // strip then has both its faces in the strip, so the split is
+    // conforming; another part of the surface that the plane crosses
+    // (a neighbouring limb) is a separate strip and is left alone.
+    let crossing = |t: &[u32; 3], d: &[f64]| {
+        t.iter().any(|&v| d[v as usize] > 0.0) && t.iter().any(|&v| d[v as usize] < 0.0)
+    };
+    let em0 = EdgeMap::build(&s.triangles);
+    let mut in_strip: Vec<bool> = (0..n_faces)
+        .map(|f| {
+            let t = s.triangles[f];
+            crossing(&t, &d) && t.iter().all(|&v| in_region(&s.vertices[v as usize]))
+        })
+        .collect();
+    flood_faces(&em0, &mut in_strip, |e, _| {
+        let [a, b] = em0.edges[e];
+        d[a as usize] * d[b as usize] < 0.0
+    });
+    let mut added = split_crossing_faces(s, &mut d, &mut on_plane, &in_strip);
+    // flood from the tip's faces without crossing edges on the plane
+    let em = EdgeMap::build(&s.triangles);
+    let mut remove: Vec<bool> = (0..s.triangles.len())
+        .map(|f| s.triangles[f].contains(&tip))
+        .collect();
+    if !remove.iter().any(|&r| r) || d[tip as usize] <= 0.0 {
+        return Err(RegionCutError {
+            end,
+            why: "the tip is not beyond the cut plane".into(),
+        });
+    }
+    // faces on the tip's side of the plane (all faces crossing it near the
+    // axis were split above, so the ring is a barrier), near the axis only:
+    // a part of the surface beyond the plane but outside the region (the
+    // next loop of a coiled tube) is never the cap
+    let beyond = |f: usize, d: &[f64]| {
+        let t = s.triangles[f];
+        d[t[0] as usize] + d[t[1] as usize] + d[t[2] as usize] > 0.0
+            && t.iter().all(|&v| {
+                let p = &s.vertices[v as usize];
+                in_region(p) && removable(p)
+            })
+    };
+    flood_faces(&em, &mut remove, |_, g| beyond(g, &d));
+    let removed = remove.iter().filter(|&&r| r).count();
+    if removed * 2 > s.triangles.len() {
+        return Err(RegionCutError {
+            end,
+            why: format!(
+                "the cut did not separate the cap ({removed} of {} faces would go)",
+                s.triangles.len()
+            ),
+        });
+    }
+    let keep: Vec<bool> = remove.iter().map(|r| !r).collect();
+    s.retain_faces(&keep);
+    // the new ring: the boundary loop made of on-plane vertices
+    let ring = boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|l| l.iter().all(|&v| on_plane[v as usize]))
+        .max_by_key(|l| l.len())
+        .ok_or_else(|| RegionCutError {
+            end,
+            why: "the cut left no closed ring".into(),
+        })?;
+    // Where the surface crosses the plane more than once near the axis (a
+    // fold reaching past it), the cut leaves small islands: close them flat.
+    // (small ones only: a cut across two nested walls leaves two rings)
+    let ring_length = crate::ops::holes::loop_perimeter(s, &ring);
+    let islands: Vec<Vec<u32>> = boundary_loops(&s.triangles)
+        .into_iter()
+        .filter(|l| {
+            l.iter().all(|&v| on_plane[v as usize])
+                && !l.contains(&ring[0])
+                && crate::ops::holes::loop_perimeter(s, l) < 0.5 * ring_length
+        })
+        .collect();
+    for lp in &islands {
+        let group = (0..s.triangles.len())
+            .find(|&f| s.triangles[f].contains(&lp[0]))
+            .map_or(0, |f| s.face_group[f]);
+        added += crate::ops::holes::fill_membrane(s, lp, group, true);
+    }
+    let ring = merge_short_ring_edges(s, ring);
+    Ok((ring, added))
+}
+
+/// Ring edges shorter than this fraction of the ring's median are merged.
+const SHORT_RING_EDGE: f64 = 0.25;
+
+/// Merge the ends of ring edges much shorter than the ring's median edge
+/// (a cut through a cluster of short edges leaves them): the pair becomes
+/// one vertex at their midpoint, still on the plane, and the one face on
+/// that edge goes. An edge is kept when merging would pinch the surface
+/// (its ends share another neighbour) or flip a face.
+pub fn merge_short_ring_edges(s: &mut Surface, mut ring: Vec<u32>) -> Vec<u32> {
+    let len =
+        |s: &Surface, a: u32, b: u32| (s.vertices[a as usize] - s.vertices[b as usize]).norm();
+    let mut lens: Vec<f64> = (0..ring.len())
+        .map(|i| len(s, ring[i], ring[(i + 1) % ring.len()]))
+        .collect();
+    lens.sort_by(f64::total_cmp);
+    let Some(&median) = lens.get(lens.len() / 2) else {
+        return ring;
+    };
+    let min_len = SHORT_RING_EDGE * median;
+    let mut faces_of: Vec<Vec<usize>> = vec![Vec::new(); s.vertices.len()];
+    for (f, t) in s.triangles.iter().enumerate() {
+        for &v in t {
+            faces_of[v as usize].push(f);
+        }
+    }
+    let mut dead = vec![false; s.triangles.len()];
+    let mut i = 0;
+    while i < ring.len() && ring.len() > 3 {
+        let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
+        if len(s, a, b) >= min_len {
+            i += 1;
+            continue;
+        }
+        let live = |v: u32, dead: &[bool]| -> Vec<usize> {
+            faces_of[v as usize]
+                .iter()
+                .copied()
+                .filter(|&f| !dead[f])
+                .collect()
+        };
+        let (fa, fb) = (live(a, &dead), live(b, &dead));
+        let shared: Vec<usize> = fa.iter().copied().filter(|f| fb.contains(f)).collect();
+        let nbrs = |fs: &[usize], v: u32| -> Vec<u32> {
+            let mut n: Vec<u32> = fs
+                .iter()
+                .flat_map(|&f| s.triangles[f])
+                .filter(|&u| u != v)
+                .collect();
+            n.sort_unstable();
+            n.dedup();
+            n
+        };
+        let (na, nbv) = (nbrs(&fa, a), nbrs(&fb, b));
+        let common = na.iter().filter(|u| **u != b && nbv.contains(u)).count();
+        let mid = nalgebra::center(&s.vertices[a as usize], &s.vertices[b as usize]);
+        let flips = fa
+            .iter()
+            .chain(&fb)
+            .filter(|f| !shared.contains(f))
+            .any(|&f| {
+                let t = s.triangles[f];
+                let before = s.face_normal_scaled(f);
+                let p: Vec<Point3<f64>> = t
+                    .iter()
+                    .map(|&v| {
+                        if v == a || v == b {
+                            mid
+                        } else {
+                            s.vertices[v as usize]
+                        }
+                    })
+                    .collect();
+                let after = (p[1] - p[0]).cross(&(p[2] - p[0]));
+                after.dot(&before) <= 0.0
+            });
+        if shared.len() != 1 || common != 1 || flips {
+            i += 1;
+            continue;
+        }
+        s.vertices[a as usize] = mid;
+        dead[shared[0]] = true;
+        for &f in &fb {
+            if !dead[f] {
+                for v in s.triangles[f].iter_mut() {
+                    if *v == b {
+                        *v = a;
+                    }
+                }
+                faces_of[a as usize].push(f);
+            }
+        }
+        ring.remove((i + 1) % ring.len());
+        if (i + 1) > ring.len() {
+            i = ring.len().saturating_sub(1);
+        }
+    }
+    if dead.iter().any(|&d| d) {
+        let keep: Vec<bool> = dead.iter().map(|d| !d).collect();
+        s.retain_faces(&keep);
+    }
+    ring
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ pub mod stl;
 pub mod vtk;
 pub mod vtk9;
 
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 use std::fmt;

@@ -24,8 +24,8 @@
 //! [`thicken_by_distance`] joins the lumen, that serosa and two planar
 //! annuli (zipped between the two rings of each end) into the wall solid.
 
+use crate::ends::TubeEnd;
 use crate::mesh::Surface;
-use crate::open::TubeEnd;
 use crate::thicken::{measured_thickness, verify, ThickenError, ThickenReport, WallGroups};
 use crate::topology::{boundary_loops, face_components, EdgeMap};
 use nalgebra::{Point3, Vector3};
@@ -87,7 +87,7 @@ pub fn thicken_by_distance(
                 st.attempts = k + 1;
                 return Ok((w, r, st));
             }
-            Err(e @ ThickenError::Invalid(_)) => {
+            Err(e @ (ThickenError::Invalid(_) | ThickenError::NoFit(_))) => {
                 first_error.get_or_insert(e);
             }
             Err(e) => return Err(e),
@@ -170,7 +170,7 @@ fn cut_caps_by_region(
                 let radial = (d - n * d.dot(&n)).norm();
                 radial <= ring_reach || rim.iter().any(|q| (p - q).norm() < near)
             };
-            match crate::open::plane_cut_within(
+            match crate::ops::cut::plane_cut_within(
                 &mut trial, c, n, region, tip as u32, name, &near_rim,
             ) {
                 Ok(_) => {
@@ -180,7 +180,7 @@ fn cut_caps_by_region(
                 }
                 Err(err) => {
                     if grow == 1.0 {
-                        result = Err(ThickenError::Invalid(format!(
+                        result = Err(ThickenError::NoFit(format!(
                             "cutting the serosa level set at the {name} plane: {err} (is another part of the tube within a wall's thickness of that end? then cut the end further in with `open.cut_planes`)"
                         )));
                     }
@@ -227,24 +227,24 @@ fn attempt(
             by_region?;
         }
     }
-    compact(&mut serosa);
+    serosa.compact_vertices();
     // to the lumen's edge length (the rings stay in their planes: the
     // remesher never moves boundary vertices)
-    crate::repair::remesh(&mut serosa, target, 5);
+    crate::ops::remesh::remesh(&mut serosa, target, 5);
     // the remesher can fold a few faces over at the level set's creases
-    let (left, _, _) = crate::repair::untangle(&mut serosa);
+    let (left, _, _) = crate::ops::untangle::untangle(&mut serosa);
     if let Some(&(f, _)) = left.first() {
         let q = serosa.triangle_points(f)[0];
-        return Err(ThickenError::Invalid(format!(
+        return Err(ThickenError::NoFit(format!(
             "the serosa level set folds over itself near ({:.2}, {:.2}, {:.2}) cm after remeshing; try a finer grid (`--set thicken.grid=`)",
             q.x, q.y, q.z
         )));
     }
-    compact(&mut serosa);
+    serosa.compact_vertices();
     // its two rings, by the end plane they lie in
     let loops = boundary_loops(&serosa.triangles);
     if loops.len() != 2 {
-        return Err(ThickenError::Invalid(format!(
+        return Err(ThickenError::NoFit(format!(
             "the cut serosa level set has {} boundary loops, not two end rings: at an end, the wall meets another part of the tube; use a thinner wall (`--set thicken.thickness=`) or cut that end further in (`open.cut_planes`)",
             loops.len()
         )));
@@ -682,23 +682,6 @@ fn level_set(
     Ok((closed, stats(dropped)))
 }
 
-/// Drop unused vertices; returns old → new ids (u32::MAX for dropped).
-fn compact(s: &mut Surface) -> Vec<u32> {
-    let mut remap = vec![u32::MAX; s.vertices.len()];
-    let mut vertices = Vec::new();
-    for t in s.triangles.iter_mut() {
-        for v in t.iter_mut() {
-            if remap[*v as usize] == u32::MAX {
-                remap[*v as usize] = vertices.len() as u32;
-                vertices.push(s.vertices[*v as usize]);
-            }
-            *v = remap[*v as usize];
-        }
-    }
-    s.vertices = vertices;
-    remap
-}
-
 /// The wall: lumen faces (reversed, facing into the lumen), serosa faces,
 /// and an annulus at each end zipped between the lumen's and the serosa's
 /// rings.
@@ -847,6 +830,30 @@ mod tests {
             ..Shape::Colon.defaults()
         };
         generate(&p).unwrap().surface
+    }
+
+    #[test]
+    fn ends_within_a_wall_of_each_other_do_not_fit_and_say_so() {
+        // the U-loop's two ends lie side by side, their lumens 1 cm apart:
+        // a 0.8 cm wall round both merges across the gap, so no cut at an
+        // end plane leaves two end rings; that is the user's to fix (a
+        // thinner wall, ends cut further in), not an internal failure
+        let p = crate::samples::SampleParams {
+            capped: false,
+            ..crate::samples::Shape::ULoop.defaults()
+        };
+        let mut s = crate::samples::generate(&p).unwrap().surface;
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        match thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.8, 0.0) {
+            Err(ThickenError::NoFit(why)) => assert!(
+                why.contains("thickness") || why.contains("cut_planes") || why.contains("grid"),
+                "{why}"
+            ),
+            Err(e) => panic!("expected a wall that does not fit, got {e}"),
+            Ok(_) => panic!("a wall across the gap between the two ends was built"),
+        }
+        // a wall that fits the gap is built
+        thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.3, 0.0).unwrap();
     }
 
     #[test]

@@ -17,10 +17,13 @@
 //! faces, consistent orientation, positive volume, no two triangles that do
 //! not share a vertex intersecting (parry's BVH and GJK).
 
+/// The distance method: the serosa as the level set at the thickness.
+pub mod envelope;
+
+use crate::ends::TubeEnd;
 use crate::intersect::{first_self_intersection, self_intersections};
 use crate::measure::visible_direction;
 use crate::mesh::Surface;
-use crate::open::TubeEnd;
 use crate::topology::{EdgeMap, VertexNeighbours};
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::math::{Point as PPoint, Vector as PVector};
@@ -135,6 +138,11 @@ pub enum ThickenError {
     SurfaceCrossesItself { x: f64, y: f64, z: f64 },
     #[error("the thickened wall is not a valid solid: {0}")]
     Invalid(String),
+    /// The wall does not fit the tube there, for a reason the user can act
+    /// on (the message says how): a thinner wall, a finer grid, an end cut
+    /// further in.
+    #[error("the wall does not fit the tube: {0}")]
+    NoFit(String),
 }
 
 pub fn thicken(
@@ -325,20 +333,7 @@ fn thicken_once(
         let n = normals[v] * sign;
         let dir = PVector::new(n.x, n.y, n.z);
         let q = s.vertices[v];
-        let mut near: Vec<u32> = vec![v as u32];
-        let mut frontier = vec![v as u32];
-        for _ in 0..LOCAL_RINGS {
-            let mut next = Vec::new();
-            for &x in &frontier {
-                for &y in nb.of(x as usize) {
-                    if !near.contains(&y) {
-                        near.push(y);
-                        next.push(y);
-                    }
-                }
-            }
-            frontier = next;
-        }
+        let near = nb.rings(&[v as u32], LOCAL_RINGS);
         let reach = 4.0 * p.thickness / p.gap_fraction;
         let mut travelled = 0.0;
         let mut origin = PPoint::new(q.x, q.y, q.z) + dir * eps;

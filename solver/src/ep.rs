@@ -17,7 +17,7 @@
 //! Two discretisations of the same equations: a 1-D cable by finite
 //! differences (the reference), and P1 on the wall's tetrahedra.
 
-use crate::fem::{Csc, Factor, FemError, P1};
+use gut_fem::{Csc, Factor, FemError, P1};
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -130,8 +130,8 @@ pub fn point_period(m: &Aliev, eps_i: f64, dt: f64, settle: f64, threshold: f64)
         let prev = s[2];
         s = react(m, dt, eps_i, 1.0, s[0], s[1], s[2], s[3]);
         t += dt;
-        if t > settle && prev < threshold && s[2] >= threshold {
-            crossings.push(t - dt * (s[2] - threshold) / (s[2] - prev));
+        if t > settle {
+            crossings.extend(upward_crossing(t, dt, prev, s[2], threshold));
         }
     }
     if crossings.len() < 3 {
@@ -141,16 +141,19 @@ pub fn point_period(m: &Aliev, eps_i: f64, dt: f64, settle: f64, threshold: f64)
     Some((crossings[k] - crossings[1]) / (k - 1) as f64)
 }
 
+/// When a signal that was `prev` at t − dt and is `now` at t crosses
+/// `threshold` upwards, by linear interpolation (None when it does not):
+/// the one crossing rule of the time loop, the point model and sampled
+/// traces.
+pub fn upward_crossing(t: f64, dt: f64, prev: f64, now: f64, threshold: f64) -> Option<f64> {
+    (prev < threshold && now >= threshold).then(|| t - dt * (now - threshold) / (now - prev))
+}
+
 /// Upward threshold crossings of a sampled signal, interpolated.
 pub fn crossings(t: &[f64], u: &[f64], threshold: f64) -> Vec<f64> {
-    let mut out = Vec::new();
-    for k in 1..u.len().min(t.len()) {
-        if u[k - 1] < threshold && u[k] >= threshold {
-            let f = (threshold - u[k - 1]) / (u[k] - u[k - 1]);
-            out.push(t[k - 1] + f * (t[k] - t[k - 1]));
-        }
-    }
-    out
+    (1..u.len().min(t.len()))
+        .filter_map(|k| upward_crossing(t[k], t[k] - t[k - 1], u[k - 1], u[k], threshold))
+        .collect()
 }
 
 /// Frequency (cycles/min) at time `at` over the window [at − window, at]:

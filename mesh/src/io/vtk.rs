@@ -7,7 +7,7 @@
 //! writes) becomes the group labels.
 
 use super::{Place, ReadError};
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use nalgebra::Point3;
 use vtkio::model::{
     Attribute, Attributes, ByteOrder, DataSet, IOBuffer, Piece, PolyDataPiece, Version,
@@ -527,7 +527,7 @@ pub fn write_vtp(s: &Surface, w: impl std::io::Write) -> Result<(), vtkio::Error
 /// Write a centreline as a `.vtp` polyline with point data `s`, `radius`,
 /// `curvature`, `torsion`, `tangent`, `normal`.
 pub fn write_centreline_vtp(
-    c: &crate::centreline::Curve,
+    c: &crate::curve::Curve,
     w: impl std::io::Write,
 ) -> Result<(), vtkio::Error> {
     let n = c.points.len() as u64;
@@ -569,7 +569,7 @@ pub fn write_centreline_vtp(
 
 /// Write a centreline as CSV: `x,y,z,s,radius,curvature,torsion,t_x,t_y,t_z,n_x,n_y,n_z`.
 pub fn write_centreline_csv(
-    c: &crate::centreline::Curve,
+    c: &crate::curve::Curve,
     mut w: impl std::io::Write,
 ) -> std::io::Result<()> {
     writeln!(

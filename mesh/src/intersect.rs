@@ -2,7 +2,7 @@
 //! intersect other than in the corners they share, found with parry's BVH
 //! and a GJK test.
 
-use crate::mesh::Surface;
+use crate::surface::Surface;
 use nalgebra::Isometry3;
 use parry3d_f64::math::Point as PPoint;
 use parry3d_f64::shape::{Shape, Triangle};
@@ -22,7 +22,7 @@ pub fn first_self_intersection(w: &Surface) -> Option<(usize, usize)> {
 /// corners they share (neighbours folded through each other count).
 pub fn self_intersections(w: &Surface, limit: usize) -> Vec<(usize, usize)> {
     let mut out = Vec::new();
-    let Ok(mesh) = crate::mesh::parry_trimesh(&w.vertices, w.triangles.clone()) else {
+    let Ok(mesh) = crate::surface::parry_trimesh(&w.vertices, w.triangles.clone()) else {
         return out;
     };
     let id = Isometry3::identity();

@@ -127,6 +127,15 @@ impl Surface {
 
     /// Drop vertices that no triangle uses, renumbering the triangles.
     pub fn remove_unused_vertices(&mut self) -> usize {
+        let before = self.vertices.len();
+        self.compact_vertices();
+        before - self.vertices.len()
+    }
+
+    /// Drop vertices that no triangle uses, renumbering the rest in index
+    /// order (their relative order is kept); returns old → new ids
+    /// (`u32::MAX` for a dropped vertex).
+    pub fn compact_vertices(&mut self) -> Vec<u32> {
         let mut used = vec![false; self.vertices.len()];
         for t in &self.triangles {
             for &v in t {
@@ -134,11 +143,6 @@ impl Surface {
             }
         }
         let kept = used.iter().filter(|&&u| u).count();
-        let removed = self.vertices.len() - kept;
-        if removed == 0 {
-            return 0;
-        }
-        // Renumber in index order so relative order is preserved.
         let mut remap = vec![u32::MAX; self.vertices.len()];
         let mut verts = Vec::with_capacity(kept);
         for (old, p) in self.vertices.iter().enumerate() {
@@ -147,13 +151,15 @@ impl Surface {
                 verts.push(*p);
             }
         }
-        for t in &mut self.triangles {
-            for v in t.iter_mut() {
-                *v = remap[*v as usize];
+        if kept < self.vertices.len() {
+            for t in &mut self.triangles {
+                for v in t.iter_mut() {
+                    *v = remap[*v as usize];
+                }
             }
+            self.vertices = verts;
         }
-        self.vertices = verts;
-        removed
+        remap
     }
 
     /// Keep only the faces for which `keep` is true (vertices are kept).

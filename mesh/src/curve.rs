@@ -1,7 +1,9 @@
 //! Polylines in space: arc length, resampling, derivatives by local
-//! polynomial fits, and rotation-minimising frames.
+//! polynomial fits, and rotation-minimising frames; the sampled centreline
+//! ([`Curve`]) the stages exchange.
 
 use nalgebra::{Matrix4, Point3, Vector3, Vector4};
+use serde::Serialize;
 
 /// Cumulative arc length at each vertex (0 at the first).
 pub fn arc_lengths(points: &[Point3<f64>]) -> Vec<f64> {
@@ -256,5 +258,67 @@ mod tests {
             .map(|p| ((p.x * p.x + p.y * p.y).sqrt() - 2.0).abs())
             .fold(0.0, f64::max);
         assert!(worst < 2e-3, "{worst}");
+    }
+}
+
+/// The centreline, sampled at uniform arc length.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, serde::Deserialize)]
+pub struct Curve {
+    pub points: Vec<Point3<f64>>,
+    pub s: Vec<f64>,
+    /// Inscribed-sphere radius.
+    pub radius: Vec<f64>,
+    pub curvature: Vec<f64>,
+    pub torsion: Vec<f64>,
+    pub tangent: Vec<Vector3<f64>>,
+    /// Rotation-minimising frame normal (θ = 0); binormal = tangent × normal.
+    pub normal: Vec<Vector3<f64>>,
+    /// (ζ, s) of the sections, increasing in both: ζ_z → arc length.
+    pub zeta: Vec<f64>,
+    pub zeta_s: Vec<f64>,
+}
+
+impl Curve {
+    pub fn length(&self) -> f64 {
+        self.s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Arc length of the section at longitudinal coordinate ζ.
+    pub fn s_of_zeta(&self, z: f64) -> f64 {
+        interp(&self.zeta, &self.zeta_s, z)
+    }
+
+    /// Point, tangent, normal and binormal at arc length s (interpolated
+    /// between samples, the frame re-orthonormalised).
+    pub fn frame_at(&self, s: f64) -> (Point3<f64>, Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let n = self.s.len();
+        if n == 0 {
+            return (Point3::origin(), Vector3::x(), Vector3::y(), Vector3::z());
+        }
+        let i = self
+            .s
+            .partition_point(|&a| a <= s)
+            .clamp(1, n.max(2) - 1)
+            .min(n - 1);
+        let (a, b) = (i.saturating_sub(1), i);
+        let w = if self.s[b] > self.s[a] {
+            ((s - self.s[a]) / (self.s[b] - self.s[a])).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let p = self.points[a] + (self.points[b] - self.points[a]) * w;
+        let t = (self.tangent[a] * (1.0 - w) + self.tangent[b] * w).normalize();
+        let mut nn = self.normal[a] * (1.0 - w) + self.normal[b] * w;
+        nn -= t * t.dot(&nn);
+        let nn = if nn.norm() > 1e-12 {
+            nn.normalize()
+        } else {
+            any_normal(&t)
+        };
+        (p, t, nn, t.cross(&nn))
+    }
+
+    pub fn radius_at(&self, s: f64) -> f64 {
+        interp(&self.s, &self.radius, s)
     }
 }

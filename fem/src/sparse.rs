@@ -1,0 +1,106 @@
+//! Symmetric sparse matrices in compressed columns.
+
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use rayon::prelude::*;
+
+/// A symmetric sparse matrix, both triangles stored, compressed columns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Csc {
+    pub n: usize,
+    pub col_ptr: Vec<usize>,
+    pub row_idx: Vec<usize>,
+    pub values: Vec<f64>,
+}
+
+impl Csc {
+    pub(crate) fn from_columns(n: usize, columns: Vec<Vec<(u32, f64)>>) -> Csc {
+        let nnz: usize = columns.iter().map(|c| c.len()).sum();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::with_capacity(nnz);
+        let mut values = Vec::with_capacity(nnz);
+        col_ptr.push(0);
+        for c in columns {
+            for (i, v) in c {
+                row_idx.push(i as usize);
+                values.push(v);
+            }
+            col_ptr.push(row_idx.len());
+        }
+        Csc {
+            n,
+            col_ptr,
+            row_idx,
+            values,
+        }
+    }
+
+    pub fn nnz(&self) -> usize {
+        self.values.len()
+    }
+
+    /// self + s · other (same pattern required: both from one mesh).
+    pub fn add_scaled(&self, s: f64, other: &Csc) -> Csc {
+        assert_eq!(self.col_ptr, other.col_ptr, "patterns differ");
+        Csc {
+            values: self
+                .values
+                .iter()
+                .zip(&other.values)
+                .map(|(a, b)| a + s * b)
+                .collect(),
+            ..self.clone()
+        }
+    }
+
+    /// s · self + diag(d), on self's pattern (which holds the diagonal).
+    pub fn scaled_plus_diagonal(&self, s: f64, d: &[f64]) -> Csc {
+        let mut values: Vec<f64> = self.values.iter().map(|v| s * v).collect();
+        for j in 0..self.n {
+            for k in self.col_ptr[j]..self.col_ptr[j + 1] {
+                if self.row_idx[k] == j {
+                    values[k] += d[j];
+                }
+            }
+        }
+        Csc {
+            values,
+            ..self.clone()
+        }
+    }
+
+    /// y = A x (A symmetric: column j of A is row j).
+    pub fn mul_vec(&self, x: &[f64], y: &mut [f64]) {
+        y.par_iter_mut().enumerate().for_each(|(j, yj)| {
+            let r = self.col_ptr[j]..self.col_ptr[j + 1];
+            *yj = self.row_idx[r.clone()]
+                .iter()
+                .zip(&self.values[r])
+                .map(|(&i, &v)| v * x[i])
+                .sum();
+        });
+    }
+
+    pub fn diagonal(&self) -> Vec<f64> {
+        (0..self.n)
+            .map(|j| {
+                let r = self.col_ptr[j]..self.col_ptr[j + 1];
+                self.row_idx[r.clone()]
+                    .iter()
+                    .zip(&self.values[r])
+                    .find(|(&i, _)| i == j)
+                    .map_or(0.0, |(_, &v)| v)
+            })
+            .collect()
+    }
+
+    pub(crate) fn as_faer(&self) -> SparseColMatRef<'_, usize, f64> {
+        let sym = SymbolicSparseColMatRef::new_checked(
+            self.n,
+            self.n,
+            &self.col_ptr,
+            None,
+            &self.row_idx,
+        );
+        SparseColMatRef::new(sym, &self.values)
+    }
+}

@@ -1,0 +1,276 @@
+//! The EP time loop on a tissue, and the analysis of its probe traces:
+//! frequency over a sliding window, entrainment, conduction velocity.
+//!
+//! The loop writes the probe table through `io::Write` and hands frames
+//! and progress to an [`Observer`]; it never opens a file.
+
+use crate::ep::{self, Aliev, State, Tissue};
+use std::io::Write;
+
+/// Threshold of the upstroke that times a slow wave.
+pub const THRESHOLD: f64 = 0.5;
+/// Sliding window of the frequency estimate, s.
+pub const WINDOW: f64 = 60.0;
+/// Entrainment: the probes' frequencies within this relative spread.
+pub const SPREAD: f64 = 0.01;
+/// The physical range of the model's variables: the Aliev potentials stay
+/// within about [-0.3, 1.3] and the recovery variables within [0, 10]; a
+/// value outside these wider bounds means the time step is unstable.
+pub const U_RANGE: (f64, f64) = (-2.0, 3.0);
+pub const V_RANGE: (f64, f64) = (-5.0, 50.0);
+
+/// How long and how often.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunOptions {
+    pub t_end: f64,
+    pub dt: f64,
+    pub output_every: f64,
+    /// Interval of the state frames, s (None: no frames); rounded to a
+    /// multiple of `output_every`, so that frames fall on output times.
+    pub frames_every: Option<f64>,
+}
+
+/// What the loop tells its caller as it goes.
+pub trait Observer {
+    /// The whole state at output time `t` (every `frames_every`, and at 0).
+    fn frame(&mut self, t: f64, state: &State) -> std::io::Result<()>;
+    /// Progress at an output time.
+    fn progress(&mut self, _step: u64, _steps: u64, _t: f64) {}
+    /// Whether to stop after this step (an interrupt).
+    fn stop(&self) -> bool {
+        false
+    }
+}
+
+/// Why the loop stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("the solution became unstable at t = {t:.2} s ({what})")]
+    Unstable { t: f64, what: String },
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// The traces a run leaves: output times, u_s at each probe, and the
+/// upstroke times of both layers at each probe.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Traces {
+    pub steps: u64,
+    /// Steps done (fewer than `steps` when stopped).
+    pub done: u64,
+    pub times: Vec<f64>,
+    pub us: Vec<Vec<f64>>,
+    pub cross_s: Vec<Vec<f64>>,
+    pub cross_i: Vec<Vec<f64>>,
+    pub wall_seconds: f64,
+}
+
+impl Traces {
+    pub fn complete(&self) -> bool {
+        self.done == self.steps
+    }
+}
+
+/// The first variable outside its physical range among the first `n`
+/// nodes, described.
+pub fn out_of_range(st: &State, n: usize) -> Option<String> {
+    let fields = [
+        ("u_s", &st.u_s, U_RANGE),
+        ("u_i", &st.u_i, U_RANGE),
+        ("v_s", &st.v_s, V_RANGE),
+        ("v_i", &st.v_i, V_RANGE),
+    ];
+    for (name, data, (lo, hi)) in fields {
+        if let Some((i, x)) = data
+            .iter()
+            .take(n)
+            .enumerate()
+            .find(|(_, x)| !(**x >= lo && **x <= hi))
+        {
+            return Some(format!(
+                "{name} = {x:.3e} at node {i}, outside its physical range [{lo}, {hi}]"
+            ));
+        }
+    }
+    None
+}
+
+/// Step `tissue` to `o.t_end`, writing the probes' u_s and u_i at every
+/// output time to `probe_csv` (a header `t,us_0,…,ui_0,…` first).
+pub fn run(
+    tissue: &mut Tissue,
+    o: &RunOptions,
+    probe_node: &[usize],
+    probe_csv: &mut dyn Write,
+    obs: &mut dyn Observer,
+) -> Result<Traces, RunError> {
+    let steps = (o.t_end / o.dt).round() as u64;
+    let every = ((o.output_every / o.dt).round() as u64).max(1);
+    let np = probe_node.len();
+    let header: Vec<String> = (0..np)
+        .map(|p| format!("us_{p}"))
+        .chain((0..np).map(|p| format!("ui_{p}")))
+        .collect();
+    writeln!(probe_csv, "t,{}", header.join(","))?;
+    let mut tr = Traces {
+        steps,
+        us: vec![Vec::new(); np],
+        cross_s: vec![Vec::new(); np],
+        cross_i: vec![Vec::new(); np],
+        ..Default::default()
+    };
+    let mut prev_s: Vec<f64> = vec![0.0; np];
+    let mut prev_i: Vec<f64> = vec![0.0; np];
+    let t0 = std::time::Instant::now();
+    let frame_every = o
+        .frames_every
+        .map(|f| ((f / o.output_every).round() as u64).max(1) * every);
+    if frame_every.is_some() {
+        obs.frame(0.0, &tissue.state)?;
+    }
+    for step in 1..=steps {
+        tissue.step();
+        let t = step as f64 * o.dt;
+        for (p, &v) in probe_node.iter().enumerate() {
+            let (us, ui) = (tissue.state.u_s[v], tissue.state.u_i[v]);
+            for (prev, now, list) in [
+                (&mut prev_s[p], us, &mut tr.cross_s[p]),
+                (&mut prev_i[p], ui, &mut tr.cross_i[p]),
+            ] {
+                list.extend(ep::upward_crossing(t, o.dt, *prev, now, THRESHOLD));
+                *prev = now;
+            }
+        }
+        // every step a cheap look at a few nodes, at every output the whole
+        // state: any variable outside its physical range is an unstable step
+        let look = if step % every == 0 { usize::MAX } else { 64 };
+        if let Some(what) = out_of_range(&tissue.state, look) {
+            return Err(RunError::Unstable { t, what });
+        }
+        if step % every == 0 {
+            let row: Vec<String> = probe_node
+                .iter()
+                .map(|&v| format!("{}", tissue.state.u_s[v]))
+                .chain(
+                    probe_node
+                        .iter()
+                        .map(|&v| format!("{}", tissue.state.u_i[v])),
+                )
+                .collect();
+            writeln!(probe_csv, "{t},{}", row.join(","))?;
+            tr.times.push(t);
+            for (p, &v) in probe_node.iter().enumerate() {
+                tr.us[p].push(tissue.state.u_s[v]);
+            }
+            if frame_every.is_some_and(|f| step % f == 0) {
+                obs.frame(t, &tissue.state)?;
+            }
+            obs.progress(step, steps, t);
+        }
+        tr.done = step;
+        if obs.stop() {
+            break;
+        }
+    }
+    probe_csv.flush()?;
+    tr.wall_seconds = t0.elapsed().as_secs_f64();
+    Ok(tr)
+}
+
+/// What the traces say.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Analysis {
+    /// Times of the frequency estimates (output times from one window on).
+    pub ftimes: Vec<f64>,
+    /// `freq[p][k]`: probe p's frequency (cpm) at `ftimes[k]`.
+    pub freq: Vec<Vec<Option<f64>>>,
+    /// First time from which the spread stays below [`SPREAD`].
+    pub entrained_at: Option<f64>,
+    /// Each probe's frequency at the end (when all have one).
+    pub last: Vec<f64>,
+    pub frequency: Option<f64>,
+    pub spread_at_end: Option<f64>,
+    /// The proximal point model's own frequency, cpm.
+    pub proximal_intrinsic: Option<f64>,
+    /// Conduction velocity between probes `cv_probes`, from the last wave.
+    pub cv: Option<f64>,
+    pub cv_probes: [usize; 2],
+}
+
+/// Frequency per probe over a sliding window, entrainment, the proximal
+/// intrinsic frequency (of the highest ε_i) and the conduction velocity
+/// between two interior probes (at arc lengths `probe_s`).
+pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f64) -> Analysis {
+    let np = probe_s.len();
+    let ftimes: Vec<f64> = tr.times.iter().copied().filter(|&t| t >= WINDOW).collect();
+    let freq: Vec<Vec<Option<f64>>> = tr
+        .cross_s
+        .iter()
+        .map(|c| {
+            ftimes
+                .iter()
+                .map(|&t| ep::frequency_at(c, t, WINDOW))
+                .collect()
+        })
+        .collect();
+    let entrained_at = ep::entrained_at(&ftimes, &freq, SPREAD);
+    let last: Vec<f64> = freq
+        .iter()
+        .filter_map(|f| f.last().copied().flatten())
+        .collect();
+    let frequency = (last.len() == np && np > 0).then(|| last.iter().sum::<f64>() / np as f64);
+    let spread_at_end = (last.len() == np && np > 0).then(|| {
+        let (lo, hi) = last
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        (hi - lo) / (last.iter().sum::<f64>() / np as f64)
+    });
+    let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
+    let proximal_intrinsic = ep::point_period(model, eps0, dt, 200.0, THRESHOLD).map(|p| 60.0 / p);
+    let (pa, pb) = (np / 3, (2 * np) / 3);
+    let cv = if pb > pa {
+        let d = probe_s[pb] - probe_s[pa];
+        tr.cross_s[pb].last().and_then(|&t2| {
+            tr.cross_s[pa]
+                .iter()
+                .rev()
+                .find(|&&t1| t1 < t2)
+                .map(|&t1| d / (t2 - t1))
+        })
+    } else {
+        None
+    };
+    Analysis {
+        ftimes,
+        freq,
+        entrained_at,
+        last,
+        frequency,
+        spread_at_end,
+        proximal_intrinsic,
+        cv,
+        cv_probes: [pa, pb],
+    }
+}
+
+/// The frequency table: `t,f_0,…`, one row per estimate, 5 decimals, empty
+/// where a probe has none yet.
+pub fn write_frequency_csv(a: &Analysis, w: &mut dyn Write) -> std::io::Result<()> {
+    let np = a.freq.len();
+    let mut text = format!(
+        "t,{}\n",
+        (0..np)
+            .map(|p| format!("f_{p}"))
+            .collect::<Vec<_>>()
+            .join(",")
+    );
+    for (k, t) in a.ftimes.iter().enumerate() {
+        let row: Vec<String> = a
+            .freq
+            .iter()
+            .map(|f| f[k].map(|x| format!("{x:.5}")).unwrap_or_default())
+            .collect();
+        text.push_str(&format!("{t},{}\n", row.join(",")));
+    }
+    w.write_all(text.as_bytes())
+}

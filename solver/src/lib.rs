@@ -1,0 +1,10 @@
+//! The solvers that run on a case: electrophysiology today (the two-layer
+//! Aliev model of SPEC §4.1, its time loop and the analysis of its probe
+//! traces), then mechanics, contact and manometry.
+//!
+//! Data in, data out: meshes and fields come in as slices, results go out
+//! through `std::io::Write` and callbacks. Nothing here knows about paths,
+//! the cache or the command line.
+
+pub mod ep;
+pub mod ep_run;
