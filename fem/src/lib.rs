@@ -1,20 +1,34 @@
-//! Finite elements for the pipeline's solvers: P1 tetrahedra (element
-//! gradients, stiffness and mass matrices assembled in parallel, gradient
-//! recovery), compressed sparse matrices, Dirichlet conditions by
-//! elimination, and sparse SPD solves (faer Cholesky reused across
-//! right-hand sides, or Jacobi-preconditioned CG). The only crate that
+//! Finite elements for the pipeline's solvers. The only crate that
 //! touches faer.
+//!
+//! - `p1`: P1 tetrahedra (element gradients, stiffness and mass matrices
+//!   assembled in parallel, gradient recovery) — the scalar fields of the
+//!   stages and the EP;
+//! - `element`: Tet4 and Tet10 Lagrange elements, quadrature rules exact to
+//!   degree 1, 2 and 5, isoparametric geometry, Tet10 from Tet4;
+//! - `assemble`: assembly through an element-kernel trait (each cell's
+//!   DOFs, element matrix and vector), and the linear-elastic kernel with
+//!   three components per node — the building block of the mechanics;
+//! - `sparse`, `dirichlet`: compressed-column matrices, Dirichlet
+//!   conditions by elimination;
+//! - `solve`: SPD solves (faer Cholesky reused across right-hand sides, or
+//!   Jacobi CG); `ldlt`: symmetric indefinite LDLᵀ whose symbolic analysis
+//!   is reused by every refactorisation of the same pattern.
 //!
 //! Matrices are symmetric and stored in full (both triangles) in
 //! compressed columns; a column is assembled by the thread that owns it,
 //! from the tetrahedra around its node, so assembly needs no locks.
 
+pub mod assemble;
 pub mod dirichlet;
+pub mod element;
+pub mod ldlt;
 pub mod p1;
 pub mod solve;
 pub mod sparse;
 
 pub use dirichlet::{solve_dirichlet, solve_dirichlet_or_direct};
+pub use ldlt::{Ldlt, SymbolicLdlt};
 pub use p1::{surface_stiffness, P1};
 pub use solve::{cg, deterministic_dot, Factor, SolveStats, Solver};
 pub use sparse::Csc;

@@ -34,6 +34,30 @@ impl Csc {
         }
     }
 
+    /// A symmetric matrix from (row, column, value) entries of both
+    /// triangles, duplicates summed in the order given.
+    pub fn from_triplets(n: usize, entries: &[(usize, usize, f64)]) -> Csc {
+        let mut cols: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
+        for &(i, j, v) in entries {
+            cols[j].push((i as u32, v));
+        }
+        let cols = cols
+            .into_iter()
+            .map(|mut c| {
+                c.sort_by_key(|e| e.0);
+                let mut out: Vec<(u32, f64)> = Vec::with_capacity(c.len());
+                for (i, v) in c {
+                    match out.last_mut() {
+                        Some(last) if last.0 == i => last.1 += v,
+                        _ => out.push((i, v)),
+                    }
+                }
+                out
+            })
+            .collect();
+        Csc::from_columns(n, cols)
+    }
+
     pub fn nnz(&self) -> usize {
         self.values.len()
     }

@@ -1,0 +1,249 @@
+//! Assembly through element kernels: a kernel gives each cell's degrees of
+//! freedom and its element matrix and vector; assembly sums them into one
+//! symmetric sparse matrix and a load vector, element matrices computed in
+//! parallel and summed in cell order (the same bits on every run).
+
+use crate::element::{point_data, Element, ElementError, Quadrature};
+use crate::sparse::Csc;
+use nalgebra::Point3;
+use rayon::prelude::*;
+
+/// What a cell contributes.
+pub trait Kernel: Sync {
+    /// Global degrees of freedom of cell `c`, in the order of its element
+    /// matrix's rows.
+    fn cell_dofs(&self, c: usize) -> Vec<usize>;
+    /// The element matrix (row-major, symmetric) and vector of cell `c`.
+    fn element(&self, c: usize) -> Result<(Vec<f64>, Vec<f64>), ElementError>;
+}
+
+/// Sum the kernel over `n_cells` cells into a matrix of `n_dofs` unknowns
+/// and a load vector.
+pub fn assemble(
+    n_dofs: usize,
+    n_cells: usize,
+    k: &dyn Kernel,
+) -> Result<(Csc, Vec<f64>), ElementError> {
+    let elements: Vec<(Vec<usize>, Vec<f64>, Vec<f64>)> = (0..n_cells)
+        .into_par_iter()
+        .map(|c| k.element(c).map(|(ke, fe)| (k.cell_dofs(c), ke, fe)))
+        .collect::<Result<_, _>>()?;
+    let mut entries = Vec::new();
+    let mut f = vec![0.0; n_dofs];
+    for (dofs, ke, fe) in &elements {
+        let m = dofs.len();
+        for a in 0..m {
+            f[dofs[a]] += fe[a];
+            for b in 0..m {
+                entries.push((dofs[a], dofs[b], ke[a * m + b]));
+            }
+        }
+    }
+    Ok((Csc::from_triplets(n_dofs, &entries), f))
+}
+
+/// Isotropic linear elasticity (Lamé λ, μ) on Lagrange tetrahedra, with a
+/// body force; three displacement components per node, numbered
+/// `3·node + component`. The small-strain building block of the mechanics.
+pub struct Elasticity<'a> {
+    pub nodes: &'a [Point3<f64>],
+    /// Each cell's nodes, `element.nodes()` of them.
+    pub cells: &'a [Vec<u32>],
+    pub element: &'a dyn Element,
+    pub quadrature: Quadrature,
+    pub lambda: f64,
+    pub mu: f64,
+    pub body_force: [f64; 3],
+}
+
+impl Kernel for Elasticity<'_> {
+    fn cell_dofs(&self, c: usize) -> Vec<usize> {
+        self.cells[c]
+            .iter()
+            .flat_map(|&v| (0..3).map(move |i| 3 * v as usize + i))
+            .collect()
+    }
+
+    fn element(&self, c: usize) -> Result<(Vec<f64>, Vec<f64>), ElementError> {
+        let x: Vec<Point3<f64>> = self.cells[c]
+            .iter()
+            .map(|&v| self.nodes[v as usize])
+            .collect();
+        let m = x.len();
+        let nd = 3 * m;
+        let mut ke = vec![0.0; nd * nd];
+        let mut fe = vec![0.0; nd];
+        for p in point_data(self.element, &self.quadrature, c, &x)? {
+            for a in 0..m {
+                for i in 0..3 {
+                    fe[3 * a + i] += p.weight * p.n[a] * self.body_force[i];
+                }
+                for b in 0..m {
+                    let (ga, gb) = (p.grad[a], p.grad[b]);
+                    let dot = ga.dot(&gb);
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            let mut v = self.lambda * ga[i] * gb[j] + self.mu * ga[j] * gb[i];
+                            if i == j {
+                                v += self.mu * dot;
+                            }
+                            ke[(3 * a + i) * nd + 3 * b + j] += p.weight * v;
+                        }
+                    }
+                }
+            }
+        }
+        Ok((ke, fe))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::element::{tet10_from_tet4, Tet10, Tet4, TET10_EDGES};
+    use crate::{solve_dirichlet, Solver};
+    use gut_mesh::samples::annulus_tets;
+    use nalgebra::{Matrix3, Vector3};
+
+    /// Nodes on the boundary: the corners of faces that one tetrahedron
+    /// alone has, and (for Tet10) the midpoints of their edges.
+    fn boundary_nodes(tets: &[[u32; 4]], cells: &[Vec<u32>]) -> Vec<bool> {
+        let n = cells
+            .iter()
+            .flatten()
+            .map(|&v| v as usize + 1)
+            .max()
+            .unwrap_or(0);
+        let mut count: rustc_hash::FxHashMap<[u32; 3], usize> = Default::default();
+        for t in tets {
+            for skip in 0..4 {
+                let mut f: Vec<u32> = (0..4).filter(|&k| k != skip).map(|k| t[k]).collect();
+                f.sort_unstable();
+                *count.entry([f[0], f[1], f[2]]).or_default() += 1;
+            }
+        }
+        let mut on = vec![false; n];
+        for (t, c) in tets.iter().zip(cells) {
+            for skip in 0..4 {
+                let mut f: Vec<u32> = (0..4).filter(|&k| k != skip).map(|k| t[k]).collect();
+                f.sort_unstable();
+                if count[&[f[0], f[1], f[2]]] != 1 {
+                    continue;
+                }
+                for &v in &f {
+                    on[v as usize] = true;
+                }
+                if c.len() == 10 {
+                    for (e, [a, b]) in TET10_EDGES.iter().enumerate() {
+                        if *a != skip && *b != skip {
+                            on[c[4 + e] as usize] = true;
+                        }
+                    }
+                }
+            }
+        }
+        on
+    }
+
+    /// The patch test: a linear displacement imposed on the boundary is
+    /// reproduced exactly inside (no body force), by Tet4 and by Tet10.
+    #[test]
+    fn linear_displacements_pass_the_patch_test_on_tet4_and_tet10() {
+        let m = annulus_tets(1.0, 2.0, 3.0, 2, 8, 3);
+        let (v4, t4) = (m.vertices, m.tets);
+        let a = Matrix3::new(0.01, 0.02, -0.01, 0.00, -0.02, 0.03, 0.015, 0.0, 0.01);
+        let b = Vector3::new(0.1, -0.2, 0.05);
+        let (v10, c10) = tet10_from_tet4(&v4, &t4);
+        let cells4: Vec<Vec<u32>> = t4.iter().map(|t| t.to_vec()).collect();
+        let cells10: Vec<Vec<u32>> = c10.iter().map(|t| t.to_vec()).collect();
+        for (nodes, cells, el) in [
+            (&v4, &cells4, &Tet4 as &dyn Element),
+            (&v10, &cells10, &Tet10 as &dyn Element),
+        ] {
+            let k = Elasticity {
+                nodes,
+                cells,
+                element: el,
+                quadrature: Quadrature::of_degree(2 * (el.nodes() / 10 + 1) - 1),
+                lambda: 3.0,
+                mu: 1.0,
+                body_force: [0.0; 3],
+            };
+            let (mat, f) = assemble(3 * nodes.len(), cells.len(), &k).unwrap();
+            let on = boundary_nodes(&t4, cells);
+            let exact = |p: &Point3<f64>| a * p.coords + b;
+            let mut bc = Vec::new();
+            let mut interior = 0;
+            for (v, p) in nodes.iter().enumerate() {
+                if on[v] {
+                    let u = exact(p);
+                    for i in 0..3 {
+                        bc.push(((3 * v + i) as u32, u[i]));
+                    }
+                } else {
+                    interior += 1;
+                }
+            }
+            assert!(interior > 0, "{} nodes, none inside", nodes.len());
+            let (u, _) = solve_dirichlet(&mat, Some(&f), &bc, Solver::Cholesky).unwrap();
+            for (v, p) in nodes.iter().enumerate() {
+                let want = exact(p);
+                for i in 0..3 {
+                    assert!(
+                        (u[3 * v + i] - want[i]).abs() < 1e-10,
+                        "{} nodes/cell: node {v}: {} vs {}",
+                        el.nodes(),
+                        u[3 * v + i],
+                        want[i]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The element matrix is symmetric, and its null space holds the six
+    /// rigid motions.
+    #[test]
+    fn element_matrices_are_symmetric_with_rigid_motions_free() {
+        let m = annulus_tets(1.0, 2.0, 1.0, 1, 6, 1);
+        let (v4, t4) = (m.vertices, m.tets);
+        let (v10, c10) = tet10_from_tet4(&v4, &t4);
+        let cells: Vec<Vec<u32>> = c10.iter().map(|t| t.to_vec()).collect();
+        let k = Elasticity {
+            nodes: &v10,
+            cells: &cells,
+            element: &Tet10,
+            quadrature: Quadrature::of_degree(2),
+            lambda: 2.0,
+            mu: 0.7,
+            body_force: [0.0; 3],
+        };
+        let (ke, _) = k.element(0).unwrap();
+        let nd = 30;
+        let scale = ke.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+        for r in 0..nd {
+            for c in 0..nd {
+                assert!((ke[r * nd + c] - ke[c * nd + r]).abs() < 1e-12 * scale);
+            }
+        }
+        let x: Vec<Point3<f64>> = cells[0].iter().map(|&v| v10[v as usize]).collect();
+        let rigid: Vec<Box<dyn Fn(&Point3<f64>) -> Vector3<f64>>> = vec![
+            Box::new(|_| Vector3::x()),
+            Box::new(|_| Vector3::y()),
+            Box::new(|_| Vector3::z()),
+            Box::new(|p| Vector3::x().cross(&p.coords)),
+            Box::new(|p| Vector3::y().cross(&p.coords)),
+            Box::new(|p| Vector3::z().cross(&p.coords)),
+        ];
+        for r in &rigid {
+            let u: Vec<f64> = x
+                .iter()
+                .flat_map(|p| r(p).iter().copied().collect::<Vec<_>>())
+                .collect();
+            for row in 0..nd {
+                let s: f64 = (0..nd).map(|c| ke[row * nd + c] * u[c]).sum();
+                assert!(s.abs() < 1e-10 * scale, "row {row}: {s}");
+            }
+        }
+    }
+}

@@ -1,0 +1,192 @@
+//! Symmetric indefinite sparse solves (the mixed u–p saddle point
+//! [K Bᵀ; B −C] of incompressible mechanics): LDLᵀ with a fill-reducing
+//! ordering, the symbolic analysis done once per sparsity pattern and
+//! reused by every numeric refactorisation (Newton iterations, time steps).
+//! Pivots whose sign disagrees with the expected one (+ for displacements,
+//! − for pressures) are regularised, not rejected.
+
+use crate::sparse::Csc;
+use crate::FemError;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LdltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::{Conj, MatMut, Par, Side};
+use std::sync::Arc;
+
+/// The symbolic LDLᵀ of a sparsity pattern (AMD ordering, elimination
+/// tree, column counts), shared by the factorisations of matrices with
+/// that pattern.
+#[derive(Clone)]
+pub struct SymbolicLdlt {
+    sym: Arc<SymbolicCholesky<usize>>,
+    /// The pattern it was made for: column pointers and row indices.
+    pattern: Arc<(Vec<usize>, Vec<usize>)>,
+}
+
+impl SymbolicLdlt {
+    pub fn new(a: &Csc) -> Result<SymbolicLdlt, FemError> {
+        let sym = factorize_symbolic_cholesky(
+            a.as_faer().symbolic(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| FemError::Solver(format!("symbolic LDLᵀ: {e:?}")))?;
+        Ok(SymbolicLdlt {
+            sym: Arc::new(sym),
+            pattern: Arc::new((a.col_ptr.clone(), a.row_idx.clone())),
+        })
+    }
+
+    /// Nonzeros of the factor L.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.sym.len_val()
+    }
+
+    fn fits(&self, a: &Csc) -> bool {
+        self.pattern.0 == a.col_ptr && self.pattern.1 == a.row_idx
+    }
+}
+
+/// A numeric LDLᵀ factorisation.
+pub struct Ldlt {
+    sym: SymbolicLdlt,
+    values: Vec<f64>,
+    n: usize,
+}
+
+impl Ldlt {
+    /// Factor `a` with the analysis `sym` of its pattern. `signs` gives the
+    /// expected sign of each pivot (1 or −1, in the matrix's own order;
+    /// None: no regularisation); a pivot of the wrong sign or smaller than
+    /// `epsilon` becomes ±`delta`.
+    pub fn new(
+        sym: &SymbolicLdlt,
+        a: &Csc,
+        signs: Option<&[i8]>,
+        epsilon: f64,
+        delta: f64,
+    ) -> Result<Ldlt, FemError> {
+        if !sym.fits(a) {
+            return Err(FemError::Solver(
+                "the matrix's sparsity pattern is not the one analysed".into(),
+            ));
+        }
+        if signs.is_some_and(|s| s.len() != a.n) {
+            return Err(FemError::Solver(
+                "one expected sign per unknown is needed".into(),
+            ));
+        }
+        let par = Par::rayon(0);
+        let mut values = vec![0.0; sym.sym.len_val()];
+        let mut mem = MemBuffer::new(
+            sym.sym
+                .factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
+        );
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: signs,
+            dynamic_regularization_delta: delta,
+            dynamic_regularization_epsilon: epsilon,
+        };
+        sym.sym
+            .factorize_numeric_ldlt(
+                &mut values,
+                a.as_faer(),
+                Side::Lower,
+                reg,
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| FemError::Solver(format!("LDLᵀ: {e:?}")))?;
+        Ok(Ldlt {
+            sym: sym.clone(),
+            values,
+            n: a.n,
+        })
+    }
+
+    /// Solve A x = b in place.
+    pub fn solve_in_place(&self, b: &mut [f64]) {
+        let par = Par::rayon(0);
+        let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f64>(1, par));
+        let ldlt = LdltRef::<usize, f64>::new(&self.sym.sym, &self.values);
+        ldlt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(b, self.n, 1),
+            par,
+            MemStack::new(&mut mem),
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Factor, P1};
+    use gut_mesh::samples::annulus_tets;
+
+    /// [K Bᵀ; B −C]: K a P1 stiffness plus mass (SPD), B one constraint
+    /// row per pair of nodes, C small: symmetric and indefinite.
+    fn saddle(scale: f64) -> (Csc, usize, usize) {
+        let m = annulus_tets(1.0, 2.0, 2.0, 2, 8, 2);
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let k = p1.stiffness(None).add_scaled(1.0, &p1.mass());
+        let nu = k.n;
+        let np = nu / 4;
+        let mut e = Vec::new();
+        for j in 0..nu {
+            for idx in k.col_ptr[j]..k.col_ptr[j + 1] {
+                e.push((k.row_idx[idx], j, scale * k.values[idx]));
+            }
+        }
+        for p in 0..np {
+            let (a, b) = (4 * p, 4 * p + 1);
+            for (u, w) in [(a, 1.0), (b, -0.5)] {
+                e.push((nu + p, u, w));
+                e.push((u, nu + p, w));
+            }
+            e.push((nu + p, nu + p, -1e-3));
+        }
+        (Csc::from_triplets(nu + np, &e), nu, np)
+    }
+
+    fn residual(a: &Csc, x: &[f64], b: &[f64]) -> f64 {
+        let mut ax = vec![0.0; a.n];
+        a.mul_vec(x, &mut ax);
+        let r: f64 = ax
+            .iter()
+            .zip(b)
+            .map(|(p, q)| (p - q).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        r / b.iter().map(|q| q * q).sum::<f64>().sqrt()
+    }
+
+    #[test]
+    fn an_indefinite_saddle_point_is_solved_and_refactored_on_one_analysis() {
+        let (a, nu, np) = saddle(1.0);
+        // Cholesky refuses it: it is indefinite
+        assert!(matches!(
+            Factor::new(&a),
+            Err(FemError::NotPositiveDefinite)
+        ));
+        let sym = SymbolicLdlt::new(&a).unwrap();
+        assert!(sym.factor_nonzeros() >= a.nnz() / 2);
+        let signs: Vec<i8> = (0..nu + np).map(|i| if i < nu { 1 } else { -1 }).collect();
+        let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        for scale in [1.0, 3.5] {
+            let (a, _, _) = saddle(scale);
+            let f = Ldlt::new(&sym, &a, Some(&signs), 1e-14, 1e-10).unwrap();
+            let mut x = b.clone();
+            f.solve_in_place(&mut x);
+            let r = residual(&a, &x, &b);
+            assert!(r < 1e-10, "scale {scale}: relative residual {r}");
+        }
+        // another pattern is refused, not solved wrongly
+        let other = Csc::from_triplets(2, &[(0, 0, 1.0), (1, 1, -1.0)]);
+        assert!(Ldlt::new(&sym, &other, None, 0.0, 0.0).is_err());
+    }
+}
