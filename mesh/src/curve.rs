@@ -322,3 +322,16 @@ impl Curve {
         interp(&self.s, &self.radius, s)
     }
 }
+
+/// An angle wrapped to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    let mut x = a % (2.0 * PI);
+    if x > PI {
+        x -= 2.0 * PI;
+    }
+    if x <= -PI {
+        x += 2.0 * PI;
+    }
+    x
+}

@@ -6,16 +6,20 @@
 //!   [`ends::TubeEnd`] (an opened tube's end ring);
 //! - topology: edge maps, boundary loops, components, neighbours;
 //! - spatial queries: the BVH of a surface and its self-intersections;
-//! - the surface file formats (STL, legacy VTK and VTK 9, VTP, OBJ, PLY);
+//! - the surface file formats (STL, legacy VTK and VTK 9, VTP, OBJ, PLY),
+//!   and the case mesh's ([`case::CaseMesh`]: gmsh `.msh`, VTU, XDMF,
+//!   DOLFIN XML);
 //! - idealised sample tubes with analytic centrelines, for the embedded
 //!   cases and the tests.
 //!
 //! Nothing here knows about stages, physics or the command line.
 
+pub mod case;
 pub mod curve;
 pub mod ends;
 pub mod intersect;
 pub mod io;
+pub mod manifest;
 pub mod msh;
 pub mod samples;
 pub mod surface;

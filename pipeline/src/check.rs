@@ -11,119 +11,15 @@
 
 use crate::cache;
 use crate::steps::bundle::{MANIFEST, SCHEMA_VERSION};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// Fibre unit length and frame orthogonality tolerance.
 pub const FIBRE_TOL: f64 = 1e-6;
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)] // fields are read to validate their presence and type
-struct Manifest {
-    schema_version: u32,
-    tool: Tool,
-    units: Units,
-    input: Input,
-    counts: Counts,
-    ordering: String,
-    groups: Vec<GroupEntry>,
-    #[serde(default)]
-    bodies: Vec<BodyEntry>,
-    regions: Vec<serde_json::Value>,
-    fields: Vec<FieldEntry>,
-    files: Vec<FileEntry>,
-    stages: Vec<StageEntry>,
-}
-
-#[derive(Debug, Deserialize)]
-#[allow(dead_code)]
-struct Tool {
-    name: String,
-    version: String,
-}
-
-#[derive(Debug, Deserialize)]
-struct Units {
-    length: String,
-    time: String,
-    stress: String,
-}
-
-#[derive(Debug, Deserialize)]
-#[allow(dead_code)]
-struct Input {
-    file: Option<String>,
-    sha256: Option<String>,
-    template: Option<String>,
-}
-
-#[derive(Debug, Deserialize)]
-struct Counts {
-    nodes: usize,
-    cells: usize,
-    boundary_faces: usize,
-    probes: usize,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct GroupEntry {
-    name: String,
-    dim: u32,
-    id: u32,
-    elements: usize,
-    covers: Vec<String>,
-}
-
-#[derive(Debug, Deserialize)]
-#[allow(dead_code)]
-struct BodyEntry {
-    name: String,
-    counts: BodyCounts,
-    groups: Vec<GroupEntry>,
-    files: Vec<String>,
-}
-
-#[derive(Debug, Deserialize)]
-struct BodyCounts {
-    nodes: usize,
-    cells: usize,
-    boundary_faces: usize,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct FieldEntry {
-    name: String,
-    location: String,
-    components: usize,
-    meaning: String,
-    units: String,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct FileEntry {
-    path: String,
-    bytes: u64,
-    sha256: String,
-    format: String,
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(dead_code)]
-struct StageEntry {
-    name: String,
-    version: u32,
-    key: String,
-    seconds: f64,
-    parameters: serde_json::Value,
-}
+use gut_mesh::case::Group as GroupEntry;
+use gut_mesh::manifest::{Body as BodyEntry, Manifest};
 
 /// What `check` found.
 #[derive(Debug, Serialize)]
@@ -465,11 +361,21 @@ fn check_vtu(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
             man.counts.cells
         ));
     }
-    let point: Vec<_> = piece.data.point.iter().filter_map(vtu_array).collect();
-    let cell: Vec<_> = piece.data.cell.iter().filter_map(vtu_array).collect();
+    let point: Vec<_> = piece
+        .data
+        .point
+        .iter()
+        .filter_map(gut_mesh::case::vtu_array)
+        .collect();
+    let cell: Vec<_> = piece
+        .data
+        .cell
+        .iter()
+        .filter_map(gut_mesh::case::vtu_array)
+        .collect();
     let mut frames: BTreeMap<(&str, String), Vec<f64>> = BTreeMap::new();
     for f in &man.fields {
-        let (arrays, count, loc) = if f.location == "point" {
+        let (arrays, count, loc) = if f.location == gut_mesh::case::Location::Point {
             (&point, np, "point")
         } else {
             (&cell, nc, "cell")
@@ -578,120 +484,24 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
     }
 }
 
-/// A VTK data array as (name, components, values as f64).
-pub fn vtu_array(a: &vtkio::model::Attribute) -> Option<(String, usize, Vec<f64>)> {
-    use vtkio::model::{Attribute, IOBuffer};
-    match a {
-        Attribute::DataArray(d) => {
-            let v: Vec<f64> = match &d.data {
-                IOBuffer::F64(v) => v.clone(),
-                IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
-                _ => return None,
-            };
-            Some((d.name.clone(), d.elem.num_comp() as usize, v))
-        }
-        Attribute::Field { .. } => None,
-    }
-}
-
-/// The case mesh of a bundle, as the previews draw it: `mesh.msh` (nodes,
-/// cells, boundary faces and their groups), the fields of `mesh.vtu`, the
+/// The case mesh of a bundle, as the previews draw it and the solver reads
+/// it: `mesh.msh` (nodes, cells, boundary faces and their groups), the
+/// fields of `mesh.vtu`, the `boundary` tags of `mesh_facets.xdmf`, the
 /// group table of `case.json`.
 pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::CaseMesh> {
     use crate::error::Error;
-    use stages::bundle::{CaseMesh, Field, Group, Location};
-    use vtkio::model::{DataSet, Piece};
-    let m = read_msh(&bundle.join("mesh.msh"))?;
     let man = read_manifest(bundle)?;
-    let p = bundle.join("mesh.vtu");
-    let vtk = vtkio::Vtk::import(&p)
-        .map_err(|e| Error::input(format!("`{}` cannot be read: {e}", p.display())))?;
-    let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
-        return Err(Error::input(format!(
-            "`{}` is not an unstructured grid",
-            p.display()
-        )));
+    let read = |f: &str| {
+        let p = bundle.join(f);
+        std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))
     };
-    let Some(Piece::Inline(piece)) = pieces.into_iter().next() else {
-        return Err(Error::input(format!(
-            "`{}` has no inline piece",
-            p.display()
-        )));
-    };
-    let p = bundle.join("mesh_facets.xdmf");
-    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let face_base = xdmf_ints(&text, "boundary")
-        .filter(|v| v.len() == m.faces.len())
-        .ok_or_else(|| {
-            Error::input(format!(
-                "`{}`: no `boundary` attribute with one tag per boundary triangle of mesh.msh",
-                p.display()
-            ))
-        })?;
-    let mut fields = Vec::new();
-    for (arrays, location) in [
-        (&piece.data.point, Location::Point),
-        (&piece.data.cell, Location::Cell),
-    ] {
-        for (name, components, data) in arrays.iter().filter_map(vtu_array) {
-            fields.push(Field {
-                name,
-                location,
-                components,
-                data,
-            });
-        }
-    }
-    for f in &fields {
-        let count = if f.location == Location::Point {
-            m.vertices.len()
-        } else {
-            m.tets.len()
-        };
-        if f.data.len() != count * f.components {
-            return Err(Error::input(format!(
-                "`{}`: field `{}` has {} values, not {count} × {} (run `pipeline check`)",
-                p.display(),
-                f.name,
-                f.data.len(),
-                f.components
-            )));
-        }
-    }
-    Ok(CaseMesh {
-        vertices: m.vertices,
-        tet_groups: vec![vec![]; m.tets.len()],
-        tets: m.tets,
-        faces: m.faces,
-        face_groups: m.face_tags,
-        groups: man
-            .groups
-            .iter()
-            .map(|g| Group {
-                name: g.name.clone(),
-                dim: g.dim,
-                id: g.id,
-                elements: g.elements,
-                covers: g.covers.clone(),
-            })
-            .collect(),
-        face_base,
-        fields,
-    })
-}
-
-/// The integers of the `<Attribute Name="name">` data item of an XDMF file.
-fn xdmf_ints(text: &str, name: &str) -> Option<Vec<u32>> {
-    let at = text.find(&format!("<Attribute Name=\"{name}\""))?;
-    let rest = &text[at..];
-    let start = rest.find("<DataItem")?;
-    let body = &rest[start..];
-    let open = body.find('>')? + 1;
-    let close = body.find("</DataItem>")?;
-    body[open..close]
-        .split_whitespace()
-        .map(|x| x.parse().ok())
-        .collect()
+    let (msh, vtu, facets) = (
+        read("mesh.msh")?,
+        read("mesh.vtu")?,
+        read("mesh_facets.xdmf")?,
+    );
+    stages::bundle::CaseMesh::from_bundle_files(&msh, &vtu, &facets, man.groups)
+        .map_err(|e| Error::input(format!("`{}`: {}", bundle.join(e.file).display(), e.why)))
 }
 
 /// Centreline points from a bundle's `centreline.csv`.

@@ -36,16 +36,7 @@ pub struct Mesentery {
 }
 
 /// θ − θ₀ wrapped to (−π, π].
-pub fn wrap(a: f64) -> f64 {
-    let mut x = a % (2.0 * PI);
-    if x > PI {
-        x -= 2.0 * PI;
-    }
-    if x <= -PI {
-        x += 2.0 * PI;
-    }
-    x
-}
+pub use crate::curve::wrap_angle as wrap;
 
 impl Mesentery {
     pub fn g(&self, theta: f64) -> f64 {

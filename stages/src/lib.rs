@@ -7,7 +7,6 @@
 //! a report, or a typed error carrying the evidence.
 
 pub mod balloon;
-pub mod bundle;
 pub mod centreline;
 pub mod fibres;
 pub mod fields;
@@ -23,6 +22,7 @@ pub mod thicken;
 
 // The mesh types, topology, spatial queries and file formats live in
 // `gut_mesh`; they are re-exported under their old paths.
+pub use gut_mesh::case as bundle;
 pub use gut_mesh::surface as mesh;
 pub use gut_mesh::{curve, ends, intersect, io, msh, samples, topology};
 // The finite elements and sparse solvers live in `gut_fem`.

@@ -15,7 +15,7 @@
 //! A cell's centroid coordinates are the means of its nodes' (s, r, θ, ζ_r),
 //! θ as a circular mean, so that ±π never averages to 0. Depth from the lumen is ζ_r times the wall thickness.
 
-use crate::fields::wrap;
+use crate::curve::wrap_angle as wrap;
 use crate::msh::TetMesh;
 use nalgebra::Point3;
 use serde::Serialize;

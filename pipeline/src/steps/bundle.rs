@@ -9,6 +9,7 @@ use crate::cache::{self, StageRecord};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::stage::{Stage, StageCtx, StageOutput};
+use gut_mesh::manifest as mf;
 use serde_json::json;
 use stages::bundle::{CaseMesh, Field, Location};
 use std::path::{Path, PathBuf};
@@ -539,15 +540,19 @@ impl Stage for Bundle {
                 body_files.push(file.clone());
                 files.push((file, what));
             }
-            bodies_json.push(json!({
-                "name": "balloon",
-                "counts": {"nodes": body.vertices.len(), "cells": body.tets.len(), "boundary_faces": body.faces.len()},
-                "groups": body.groups,
-                "files": body_files,
-                "geometry": balloon_rep["geometry"],
-                "pressure_kpa": balloon_rep["pressure_kpa"],
-                "ramp_s": balloon_rep["ramp_s"],
-            }));
+            bodies_json.push(mf::Body {
+                name: "balloon".into(),
+                counts: mf::BodyCounts {
+                    nodes: body.vertices.len(),
+                    cells: body.tets.len(),
+                    boundary_faces: body.faces.len(),
+                },
+                groups: body.groups.clone(),
+                files: body_files,
+                geometry: balloon_rep["geometry"].clone(),
+                pressure_kpa: balloon_rep["pressure_kpa"].clone(),
+                ramp_s: balloon_rep["ramp_s"].clone(),
+            });
             bodies.push(body);
         }
         // previews
@@ -602,7 +607,7 @@ impl Stage for Bundle {
         // the manifest, last: it hashes every other file
         ctx.progress.step("case.json", 5, 6);
         let mut stages_json = Vec::new();
-        let mut input_sha = serde_json::Value::Null;
+        let mut input_sha = None;
         for s in self.deps() {
             let dir = ctx
                 .inputs
@@ -611,16 +616,17 @@ impl Stage for Bundle {
             let rec = read_record(dir)?;
             if *s == "ingest" {
                 if let Some(h) = rec.parts.inputs.get("input_sha256") {
-                    input_sha = json!(h);
+                    input_sha = Some(h.to_string());
                 }
             }
-            stages_json.push(json!({
-                "name": s,
-                "version": rec.parts.version,
-                "key": rec.key,
-                "seconds": rec.seconds,
-                "parameters": rec.parts.params,
-            }));
+            stages_json.push(mf::StageEntry {
+                name: s.to_string(),
+                version: rec.parts.version,
+                key: rec.key.clone(),
+                seconds: rec.seconds,
+                parameters: serde_json::to_value(&rec.parts.params)
+                    .map_err(|e| Error::internal(e.to_string()))?,
+            });
         }
         let mut files_json = Vec::new();
         for (f, format) in &files {
@@ -628,41 +634,66 @@ impl Stage for Bundle {
             let bytes = std::fs::metadata(&p)
                 .map_err(|e| Error::io("cannot read", &p, e))?
                 .len();
-            files_json.push(json!({
-                "path": f,
-                "bytes": bytes,
-                "sha256": cache::sha256_file(&p)?,
-                "format": format,
-            }));
+            files_json.push(mf::FileEntry {
+                path: f.clone(),
+                bytes,
+                sha256: cache::sha256_file(&p)?,
+                format: format.clone(),
+            });
         }
-        let fields_json: Vec<serde_json::Value> = FIELDS
+        let fields_json: Vec<mf::FieldEntry> = FIELDS
             .iter()
-            .map(|&(name, location, components, meaning, units)| {
-                json!({"name": name, "location": location, "components": components,
-                       "meaning": meaning, "units": units})
-            })
+            .map(
+                |&(name, location, components, meaning, units)| mf::FieldEntry {
+                    name: name.into(),
+                    location,
+                    components,
+                    meaning: meaning.into(),
+                    units: units.into(),
+                },
+            )
             .collect();
         let probes = std::fs::read_to_string(out.join("probes.csv"))
             .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
             .unwrap_or(0);
-        let manifest = json!({
-            "schema_version": SCHEMA_VERSION,
-            "tool": {"name": "pipeline", "version": env!("CARGO_PKG_VERSION")},
-            "units": {"length": "cm", "time": "s", "stress": "kPa"},
-            "input": {
-                "file": ctx.case.config.input.as_ref().and_then(|p| p.file_name()).map(|f| f.to_string_lossy().to_string()),
-                "sha256": input_sha,
-                "template": ctx.case.config.template,
+        let manifest = mf::Manifest {
+            schema_version: SCHEMA_VERSION,
+            tool: mf::Tool {
+                name: "pipeline".into(),
+                version: env!("CARGO_PKG_VERSION").into(),
             },
-            "counts": {"nodes": n, "cells": nt, "boundary_faces": cm.faces.len(), "probes": probes},
-            "ordering": "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra",
-            "groups": cm.groups,
-            "bodies": bodies_json,
-            "regions": fields_rep["regions"],
-            "fields": fields_json,
-            "files": files_json,
-            "stages": stages_json,
-        });
+            units: mf::Units {
+                length: "cm".into(),
+                time: "s".into(),
+                stress: "kPa".into(),
+            },
+            input: mf::Input {
+                file: ctx
+                    .case
+                    .config
+                    .input
+                    .as_ref()
+                    .and_then(|p| p.file_name())
+                    .map(|f| f.to_string_lossy().to_string()),
+                sha256: input_sha,
+                template: ctx.case.config.template.clone(),
+            },
+            counts: mf::Counts {
+                nodes: n,
+                cells: nt,
+                boundary_faces: cm.faces.len(),
+                probes,
+            },
+            ordering: "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra".into(),
+            groups: cm.groups.clone(),
+            bodies: bodies_json,
+            regions: fields_rep["regions"].as_array().cloned().unwrap_or_default(),
+            fields: fields_json,
+            files: files_json,
+            stages: stages_json,
+        };
+        let manifest =
+            serde_json::to_value(&manifest).map_err(|e| Error::internal(e.to_string()))?;
         super::write_json(out, MANIFEST, &manifest)?;
         let report = json!({
             "nodes": n,

@@ -13,7 +13,7 @@ use nalgebra::Point3;
 use std::io::{self, Write};
 
 /// Where a field lives.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Location {
     Point,
@@ -31,6 +31,7 @@ pub struct Field {
 
 /// A physical group of the case mesh.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Group {
     pub name: String,
     pub dim: u32,
@@ -607,6 +608,123 @@ impl CaseMesh {
     }
 }
 
+/// Why a bundle's case mesh cannot be read back: the file and what is
+/// wrong with it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}: {why}")]
+pub struct ReadError {
+    pub file: &'static str,
+    pub why: String,
+}
+
+impl CaseMesh {
+    /// The case mesh from the bytes of a bundle's `mesh.msh` (nodes, cells,
+    /// boundary faces and their groups), `mesh.vtu` (the fields) and
+    /// `mesh_facets.xdmf` (each boundary face's wall surface), with the
+    /// group table of its manifest.
+    pub fn from_bundle_files(
+        msh: &[u8],
+        vtu: &[u8],
+        facets_xdmf: &[u8],
+        groups: Vec<Group>,
+    ) -> Result<CaseMesh, ReadError> {
+        use vtkio::model::{DataSet, Piece};
+        let bad = |file: &'static str, why: String| ReadError { file, why };
+        let text = std::str::from_utf8(msh).map_err(|e| bad("mesh.msh", e.to_string()))?;
+        let m = crate::msh::parse(text).map_err(|e| bad("mesh.msh", e.to_string()))?;
+        let vtk = vtkio::Vtk::parse_xml(vtu)
+            .map_err(|e| bad("mesh.vtu", format!("cannot be read: {e}")))?;
+        let DataSet::UnstructuredGrid { pieces, .. } = vtk.data else {
+            return Err(bad("mesh.vtu", "not an unstructured grid".into()));
+        };
+        let Some(Piece::Inline(piece)) = pieces.into_iter().next() else {
+            return Err(bad("mesh.vtu", "no inline piece".into()));
+        };
+        let text =
+            std::str::from_utf8(facets_xdmf).map_err(|e| bad("mesh_facets.xdmf", e.to_string()))?;
+        let face_base = xdmf_ints(text, "boundary")
+            .filter(|v| v.len() == m.faces.len())
+            .ok_or_else(|| {
+                bad(
+                    "mesh_facets.xdmf",
+                    "no `boundary` attribute with one tag per boundary triangle of mesh.msh".into(),
+                )
+            })?;
+        let mut fields = Vec::new();
+        for (arrays, location) in [
+            (&piece.data.point, Location::Point),
+            (&piece.data.cell, Location::Cell),
+        ] {
+            for (name, components, data) in arrays.iter().filter_map(vtu_array) {
+                fields.push(Field {
+                    name,
+                    location,
+                    components,
+                    data,
+                });
+            }
+        }
+        for f in &fields {
+            let count = if f.location == Location::Point {
+                m.vertices.len()
+            } else {
+                m.tets.len()
+            };
+            if f.data.len() != count * f.components {
+                return Err(bad(
+                    "mesh.vtu",
+                    format!(
+                        "field `{}` has {} values, not {count} × {} (run `pipeline check`)",
+                        f.name,
+                        f.data.len(),
+                        f.components
+                    ),
+                ));
+            }
+        }
+        Ok(CaseMesh {
+            vertices: m.vertices,
+            tet_groups: vec![vec![]; m.tets.len()],
+            tets: m.tets,
+            faces: m.faces,
+            face_groups: m.face_tags,
+            groups,
+            face_base,
+            fields,
+        })
+    }
+}
+
+/// A VTU data array's name, components and values (as f64).
+pub fn vtu_array(a: &vtkio::model::Attribute) -> Option<(String, usize, Vec<f64>)> {
+    use vtkio::model::{Attribute, IOBuffer};
+    match a {
+        Attribute::DataArray(d) => {
+            let v: Vec<f64> = match &d.data {
+                IOBuffer::F64(v) => v.clone(),
+                IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
+                _ => return None,
+            };
+            Some((d.name.clone(), d.elem.num_comp() as usize, v))
+        }
+        Attribute::Field { .. } => None,
+    }
+}
+
+/// The integers of the `<Attribute Name="name">` data item of an XDMF file.
+fn xdmf_ints(text: &str, name: &str) -> Option<Vec<u32>> {
+    let at = text.find(&format!("<Attribute Name=\"{name}\""))?;
+    let rest = &text[at..];
+    let start = rest.find("<DataItem")?;
+    let body = &rest[start..];
+    let open = body.find('>')? + 1;
+    let close = body.find("</DataItem>")?;
+    body[open..close]
+        .split_whitespace()
+        .map(|x| x.parse().ok())
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -648,6 +766,38 @@ mod tests {
                 },
             ],
         )
+    }
+
+    /// What the bundle writes, read back: the same mesh, groups, faces'
+    /// wall surfaces and fields (tet_groups aside, which the files do not
+    /// carry); missing facet tags are refused with the file named.
+    #[test]
+    fn the_bundle_files_read_back_as_the_case_mesh() {
+        let c = case();
+        let (mut msh, mut vtu, mut xdmf) = (Vec::new(), Vec::new(), Vec::new());
+        c.write_msh(&mut msh).unwrap();
+        c.write_vtu(&mut vtu).unwrap();
+        c.write_xdmf_facets(&mut xdmf).unwrap();
+        let back = CaseMesh::from_bundle_files(&msh, &vtu, &xdmf, c.groups.clone()).unwrap();
+        assert_eq!(back.vertices.len(), c.vertices.len());
+        for (a, b) in back.vertices.iter().zip(&c.vertices) {
+            assert!((a - b).norm() < 1e-12 * (1.0 + b.coords.norm()));
+        }
+        assert_eq!(back.tets, c.tets);
+        assert_eq!(back.faces, c.faces);
+        assert_eq!(back.face_groups, c.face_groups);
+        assert_eq!(back.face_base, c.face_base);
+        assert_eq!(back.groups, c.groups);
+        for f in &c.fields {
+            let g = back.field(&f.name).unwrap();
+            assert_eq!((g.location, g.components), (f.location, f.components));
+            assert_eq!(g.data, f.data, "{}", f.name);
+        }
+        // no facet tags: refused, naming the file
+        assert!(
+            CaseMesh::from_bundle_files(&msh, &vtu, b"", c.groups.clone())
+                .is_err_and(|e| e.file == "mesh_facets.xdmf")
+        );
     }
 
     #[test]
