@@ -2146,6 +2146,11 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
     // the same again: cached
     let r = run(t.path(), &args).ok();
     assert!(r.stderr.contains("cached"), "{}", r.stderr);
+    // the bundle made again (new timings in case.json, nothing else new):
+    // still cached
+    run(t.path(), &["run", "bundle", "c.case", "--force", "-q"]).ok();
+    let r = run(t.path(), &args).ok();
+    assert!(r.stderr.contains("cached"), "{}", r.stderr);
     // frames: a ParaView series of u_s, v_s, u_i, v_i
     run(
         t.path(),

@@ -73,33 +73,11 @@ fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_
             .ok_or_else(|| Error::input(format!("--set {k}: expects a number, got {v}")))?;
         ep.insert(key.to_string(), toml::Value::Float(x));
     }
-    let f = |k: &str| -> Result<f64> {
-        ep.get(k)
-            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .ok_or_else(|| {
-                Error::input(format!(
-                    "`{}`: [ep] {k} is missing or not a number",
-                    p.display()
-                ))
-            })
-    };
-    let m = Aliev {
-        k_s: f("k_s")?,
-        a_s: f("a_s")?,
-        beta_s: f("beta_s")?,
-        lambda_s: f("lambda_s")?,
-        epsilon_s: f("epsilon_s")?,
-        alpha_s: f("alpha_s")?,
-        d_si: f("d_si")?,
-        d_s: f("d_s")?,
-        k_i: f("k_i")?,
-        a_i: f("a_i")?,
-        beta_i: f("beta_i")?,
-        lambda_i: f("lambda_i")?,
-        alpha_i: f("alpha_i")?,
-        d_is: f("d_is")?,
-        d_i: f("d_i")?,
-    };
+    let m: Aliev = toml::Value::Table(ep)
+        .try_into()
+        .map_err(|e: toml::de::Error| {
+            Error::input(format!("`{}`: [ep]: {}", p.display(), e.message()))
+        })?;
     if !(m.d_s > 0.0 && m.d_i > 0.0) {
         return Err(Error::input("[ep] d_s and d_i must be > 0 (cm²/s)"));
     }
@@ -240,9 +218,22 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
         "mass": o.mass, "frames_every": o.frames_every,
     });
+    // the manifest without its timings: a bundle made again with the same
+    // bytes everywhere else keeps its results
+    let mut man: gut_mesh::manifest::Manifest =
+        serde_json::from_slice(&man_bytes).map_err(|e| {
+            Error::input(format!(
+                "`{}` does not follow case.schema.json: {e}",
+                manifest.display()
+            ))
+        })?;
+    for st in &mut man.stages {
+        st.seconds = 0.0;
+    }
+    let man_json = serde_json::to_vec(&man).map_err(|e| Error::internal(e.to_string()))?;
     let key = cache::sha256_bytes(
         serde_json::to_string(&json!({
-            "manifest": cache::sha256_bytes(&man_bytes),
+            "manifest": cache::sha256_bytes(&man_json),
             "model": model_json,
             "options": options_json,
             "tool": env!("CARGO_PKG_VERSION"),
@@ -487,5 +478,43 @@ impl ep_run::Observer for Frames {
 
     fn stop(&self) -> bool {
         self.stop.load(Ordering::SeqCst)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `[ep]` is read typed: integers are numbers, a missing or an unknown
+    /// key is named, and `--set ep.k=v` overrides.
+    #[test]
+    fn the_ep_section_is_read_typed_with_its_overrides() {
+        let t = tempfile::tempdir().unwrap();
+        let m = Aliev::table1();
+        let mut text = String::from("[ep]\n");
+        let j = serde_json::to_value(m).unwrap();
+        for (k, v) in j.as_object().unwrap() {
+            let v = v.as_f64().unwrap();
+            if k == "k_s" {
+                text.push_str(&format!("{k} = {}\n", v as i64));
+            } else {
+                text.push_str(&format!("{k} = {v:?}\n"));
+            }
+        }
+        std::fs::write(t.path().join("parameters.toml"), &text).unwrap();
+        let (got, _) = model(t.path(), &[]).unwrap();
+        assert_eq!(got, m);
+        let (got, _) = model(t.path(), &[("ep.d_s".into(), toml::Value::Float(0.2))]).unwrap();
+        assert_eq!(got.d_s, 0.2);
+        let e = model(t.path(), &[("ep.nope".into(), toml::Value::Float(1.0))]).unwrap_err();
+        assert!(e.to_string().contains("no such parameter"), "{e}");
+        std::fs::write(
+            t.path().join("parameters.toml"),
+            text.replace("d_i = ", "d_x = "),
+        )
+        .unwrap();
+        let e = model(t.path(), &[]).unwrap_err();
+        assert!(matches!(e, Error::Input(_)), "{e}");
+        assert!(e.to_string().contains("d_x"), "{e}");
     }
 }

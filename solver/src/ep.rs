@@ -21,8 +21,9 @@ use gut_fem::{Csc, Factor, FemError, P1};
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// Table 1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+/// Table 1; the `[ep]` section of a bundle's `parameters.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Aliev {
     pub k_s: f64,
     pub a_s: f64,
