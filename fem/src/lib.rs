@@ -11,9 +11,11 @@
 //!   three components per node — the building block of the mechanics;
 //! - `sparse`, `dirichlet`: compressed-column matrices, Dirichlet
 //!   conditions by elimination;
-//! - `solve`: SPD solves (faer Cholesky reused across right-hand sides, or
-//!   Jacobi CG); `ldlt`: symmetric indefinite LDLᵀ whose symbolic analysis
-//!   is reused by every refactorisation of the same pattern.
+//! - `solve`: SPD solves (faer Cholesky reused across right-hand sides and,
+//!   through [`SymbolicFactor`], its analysis across matrices of one
+//!   pattern; or Jacobi CG); `ldlt`: symmetric indefinite LDLᵀ whose
+//!   symbolic analysis is reused the same way; `gmres`: restarted GMRES,
+//!   right-preconditioned (by an earlier factorisation, say).
 //!
 //! Matrices are symmetric and stored in full (both triangles) in
 //! compressed columns; a column is assembled by the thread that owns it,
@@ -22,15 +24,17 @@
 pub mod assemble;
 pub mod dirichlet;
 pub mod element;
+pub mod gmres;
 pub mod ldlt;
 pub mod p1;
 pub mod solve;
 pub mod sparse;
 
 pub use dirichlet::{solve_dirichlet, solve_dirichlet_or_direct};
+pub use gmres::{gmres, GmresStats};
 pub use ldlt::{Ldlt, SymbolicLdlt};
 pub use p1::{surface_stiffness, P1};
-pub use solve::{cg, deterministic_dot, Factor, SolveStats, Solver};
+pub use solve::{cg, deterministic_dot, Factor, SolveStats, Solver, SymbolicFactor};
 pub use sparse::Csc;
 
 #[derive(Debug, thiserror::Error, PartialEq)]

@@ -20,6 +20,29 @@ pub enum Solver {
     },
 }
 
+/// The symbolic Cholesky of a sparsity pattern (fill-reducing ordering,
+/// elimination tree), reused by every [`Factor::with_symbolic`] of a matrix
+/// with that pattern.
+#[derive(Clone)]
+pub struct SymbolicFactor {
+    sym: faer::sparse::linalg::solvers::SymbolicLlt<usize>,
+    pattern: std::sync::Arc<(Vec<usize>, Vec<usize>)>,
+}
+
+impl SymbolicFactor {
+    pub fn new(a: &Csc) -> Result<SymbolicFactor, FemError> {
+        let sym = faer::sparse::linalg::solvers::SymbolicLlt::try_new(
+            a.as_faer().symbolic(),
+            Side::Lower,
+        )
+        .map_err(|e| FemError::Solver(format!("symbolic Cholesky: {e:?}")))?;
+        Ok(SymbolicFactor {
+            sym,
+            pattern: std::sync::Arc::new((a.col_ptr.clone(), a.row_idx.clone())),
+        })
+    }
+}
+
 /// A factorised SPD matrix, for repeated solves with one matrix.
 pub struct Factor {
     llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
@@ -29,6 +52,25 @@ pub struct Factor {
 impl Factor {
     pub fn new(a: &Csc) -> Result<Factor, FemError> {
         let llt = a.as_faer().sp_cholesky(Side::Lower).map_err(|e| match e {
+            faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
+            other => FemError::Solver(format!("{other:?}")),
+        })?;
+        Ok(Factor { llt, n: a.n })
+    }
+
+    /// Factor `a` on the analysis of its pattern, made once.
+    pub fn with_symbolic(sym: &SymbolicFactor, a: &Csc) -> Result<Factor, FemError> {
+        if sym.pattern.0 != a.col_ptr || sym.pattern.1 != a.row_idx {
+            return Err(FemError::Solver(
+                "the matrix's sparsity pattern is not the one analysed".into(),
+            ));
+        }
+        let llt = faer::sparse::linalg::solvers::Llt::try_new_with_symbolic(
+            sym.sym.clone(),
+            a.as_faer(),
+            Side::Lower,
+        )
+        .map_err(|e| match e {
             faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
             other => FemError::Solver(format!("{other:?}")),
         })?;
@@ -124,5 +166,40 @@ pub fn cg(
             iterations: max_iterations,
             residual: res,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::P1;
+    use gut_mesh::samples::annulus_tets;
+
+    /// One analysis, two matrices of its pattern: each solve is that
+    /// matrix's (2A gives half the solution), and another pattern is
+    /// refused.
+    #[test]
+    fn a_symbolic_cholesky_is_reused_across_matrices_of_its_pattern() {
+        let m = annulus_tets(1.0, 2.0, 2.0, 2, 8, 2);
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let a = p1.stiffness(None).add_scaled(1.0, &p1.mass());
+        let sym = SymbolicFactor::new(&a).unwrap();
+        let b: Vec<f64> = (0..a.n).map(|i| (i % 5) as f64 - 2.0).collect();
+        let mut x1 = b.clone();
+        Factor::with_symbolic(&sym, &a)
+            .unwrap()
+            .solve_in_place(&mut x1);
+        let mut x2 = b.clone();
+        Factor::with_symbolic(&sym, &a.add_scaled(1.0, &a))
+            .unwrap()
+            .solve_in_place(&mut x2);
+        let mut direct = b.clone();
+        Factor::new(&a).unwrap().solve_in_place(&mut direct);
+        for i in 0..a.n {
+            assert!((x1[i] - direct[i]).abs() < 1e-10 * (1.0 + direct[i].abs()));
+            assert!((2.0 * x2[i] - x1[i]).abs() < 1e-10 * (1.0 + x1[i].abs()));
+        }
+        let other = Csc::from_triplets(2, &[(0, 0, 1.0), (1, 1, 1.0)]);
+        assert!(Factor::with_symbolic(&sym, &other).is_err());
     }
 }
