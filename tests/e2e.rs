@@ -2151,6 +2151,18 @@ fn solve_ep_on_the_colon_entrains_like_the_cable_reference() {
     run(t.path(), &["run", "bundle", "c.case", "--force", "-q"]).ok();
     let r = run(t.path(), &args).ok();
     assert!(r.stderr.contains("cached"), "{}", r.stderr);
+    // an edited result is not trusted: it is computed again, with the
+    // reason, into the same bytes
+    let good = std::fs::read(res.join("probes.csv")).unwrap();
+    let mut edited = good.clone();
+    let last = edited.len() - 2;
+    edited[last] = if edited[last] == b'1' { b'2' } else { b'1' };
+    std::fs::write(res.join("probes.csv"), &edited).unwrap();
+    let r = run(t.path(), &args).ok();
+    assert!(!r.stderr.contains("cached"), "{}", r.stderr);
+    assert!(r.stderr.contains("do not verify"), "{}", r.stderr);
+    assert!(r.stderr.contains("probes.csv"), "{}", r.stderr);
+    assert_eq!(std::fs::read(res.join("probes.csv")).unwrap(), good);
     // frames: a ParaView series of u_s, v_s, u_i, v_i
     run(
         t.path(),
@@ -3298,7 +3310,8 @@ fn results_digest(res: &Path) -> BTreeMap<String, String> {
             "reaction_seconds",
         ],
     );
-    d.retain(|f, _| !f.starts_with("frames/"));
+    // stage.json: the seal, with the run's time in it
+    d.retain(|f, _| !f.starts_with("frames/") && f != "stage.json");
     d
 }
 

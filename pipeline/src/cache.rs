@@ -252,32 +252,7 @@ impl Store {
     /// The committed record for `stage` at `key` if it verifies (see the
     /// module notes); what is wrong with it if it does not.
     pub fn verify(&self, stage: &str, key: &str) -> Found {
-        let dir = self.dir(stage, key);
-        if !dir.is_dir() {
-            return Found::Missing;
-        }
-        let path = dir.join(RECORD_FILE);
-        let rec: StageRecord = match std::fs::read(&path) {
-            Err(e) => {
-                return Found::Damaged(format!("its record `{RECORD_FILE}` cannot be read ({e})"))
-            }
-            Ok(text) => match serde_json::from_slice(&text) {
-                Ok(r) => r,
-                Err(e) => {
-                    return Found::Damaged(format!("its record `{RECORD_FILE}` is damaged ({e})"))
-                }
-            },
-        };
-        if rec.stage != stage || rec.key != key {
-            return Found::Damaged(format!(
-                "its record `{RECORD_FILE}` describes {} {}",
-                rec.stage, rec.key
-            ));
-        }
-        match verify_outputs(&dir, &rec.outputs) {
-            Ok(()) => Found::Fresh(rec),
-            Err(why) => Found::Damaged(why),
-        }
+        verify_dir(&self.dir(stage, key), stage, key)
     }
 
     /// The committed record for `stage` at `key`, if it verifies.
@@ -342,31 +317,7 @@ impl Store {
             // simulate a hard kill between writing outputs and committing
             std::process::abort();
         }
-        let mut outputs = Vec::new();
-        for (rel, p) in files_under(tmp)? {
-            let meta = p.metadata().map_err(|e| Error::io("cannot read", &p, e))?;
-            outputs.push(OutputFile {
-                file: rel,
-                bytes: meta.len(),
-                sha256: sha256_file(&p)?,
-                modified_ns: modified_ns(&meta),
-            });
-        }
-        let record = StageRecord {
-            stage: stage.clone(),
-            key: key.clone(),
-            parts,
-            outputs,
-            seconds,
-            committed_at: now(),
-            tool_version: env!("CARGO_PKG_VERSION").to_string(),
-            report,
-            upstream,
-        };
-        let rec_path = tmp.join(RECORD_FILE);
-        let text = serde_json::to_vec_pretty(&record)
-            .map_err(|e| Error::internal(format!("cannot encode stage record: {e}")))?;
-        write_synced(&rec_path, &text)?;
+        let record = seal(tmp, parts, seconds, report, upstream)?;
         let target = self.dir(&stage, &key);
         if target.exists() {
             // an identical result is already committed
@@ -400,6 +351,79 @@ impl Store {
         }
         n
     }
+}
+
+/// The record sealed into `dir` if it names `stage` and `key` and the
+/// outputs it lists verify (see the module notes); what is wrong if not.
+pub fn verify_dir(dir: &Path, stage: &str, key: &str) -> Found {
+    if !dir.is_dir() {
+        return Found::Missing;
+    }
+    let path = dir.join(RECORD_FILE);
+    let rec: StageRecord = match std::fs::read(&path) {
+        Err(e) => {
+            return Found::Damaged(format!("its record `{RECORD_FILE}` cannot be read ({e})"))
+        }
+        Ok(text) => match serde_json::from_slice(&text) {
+            Ok(r) => r,
+            Err(e) => {
+                return Found::Damaged(format!("its record `{RECORD_FILE}` is damaged ({e})"))
+            }
+        },
+    };
+    if rec.stage != stage || rec.key != key {
+        return Found::Damaged(format!(
+            "its record `{RECORD_FILE}` describes {} {}",
+            rec.stage, rec.key
+        ));
+    }
+    match verify_outputs(dir, &rec.outputs) {
+        Ok(()) => Found::Fresh(rec),
+        Err(why) => Found::Damaged(why),
+    }
+}
+
+/// Hash every file under `dir` and write the record of them, `stage.json`,
+/// beside them: `dir` then verifies with [`verify_dir`] until a file in it
+/// changes. Returns the record.
+pub fn seal(
+    dir: &Path,
+    parts: KeyParts,
+    seconds: f64,
+    report: serde_json::Value,
+    upstream: BTreeMap<String, String>,
+) -> Result<StageRecord> {
+    let key = parts.key();
+    let stage = parts.stage.clone();
+    let mut outputs = Vec::new();
+    for (rel, p) in files_under(dir)? {
+        if rel == RECORD_FILE {
+            continue;
+        }
+        let meta = p.metadata().map_err(|e| Error::io("cannot read", &p, e))?;
+        outputs.push(OutputFile {
+            file: rel,
+            bytes: meta.len(),
+            sha256: sha256_file(&p)?,
+            modified_ns: modified_ns(&meta),
+        });
+    }
+    let record = StageRecord {
+        stage: stage.clone(),
+        key: key.clone(),
+        parts,
+        outputs,
+        seconds,
+        committed_at: now(),
+        tool_version: env!("CARGO_PKG_VERSION").to_string(),
+        report,
+        upstream,
+    };
+    let rec_path = dir.join(RECORD_FILE);
+    let text = serde_json::to_vec_pretty(&record)
+        .map_err(|e| Error::internal(format!("cannot encode stage record: {e}")))?;
+    write_synced(&rec_path, &text)?;
+    Ok(record)
 }
 
 /// Every file below `dir`, as (`/`-separated relative path, path), sorted.

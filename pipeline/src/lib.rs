@@ -8,6 +8,7 @@ pub mod error;
 pub mod gmsh;
 pub mod params;
 pub mod runner;
+pub mod sections;
 pub mod solve;
 pub mod stage;
 pub mod steps;

@@ -59,7 +59,10 @@ pub struct Template {
 /// The resolved parameters of a case.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
+    /// The flat `section.key → value` map (what the cache hashes).
     pub values: BTreeMap<String, Value>,
+    /// The same values as typed sections (what the stage adapters read).
+    pub typed: crate::sections::Sections,
 }
 
 fn flatten(
@@ -520,7 +523,8 @@ impl Params {
             origin.insert(k.clone(), "--set".to_string());
         }
         check_values(&values, &origin)?;
-        Ok(Params { values })
+        let typed = crate::sections::Sections::from_flat(&values)?;
+        Ok(Params { values, typed })
     }
 
     /// All parameters of one section, as `key → value` with the section
@@ -532,51 +536,6 @@ impl Params {
             .filter(|(k, _)| k.starts_with(&prefix))
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect()
-    }
-
-    fn get(&self, key: &str) -> Result<&Value, Error> {
-        self.values.get(key).ok_or_else(|| {
-            Error::internal(format!(
-                "parameter `{key}` is read but not defined in defaults.toml"
-            ))
-        })
-    }
-
-    pub fn f64(&self, key: &str) -> Result<f64, Error> {
-        match self.get(key)? {
-            Value::Float(f) => Ok(*f),
-            Value::Integer(i) => Ok(*i as f64),
-            v => Err(Error::input(format!("`{key}` expects a number, got {v}"))),
-        }
-    }
-
-    pub fn usize(&self, key: &str) -> Result<usize, Error> {
-        match self.get(key)? {
-            Value::Integer(i) if *i >= 0 => Ok(*i as usize),
-            v => Err(Error::input(format!(
-                "`{key}` expects a non-negative integer, got {v}"
-            ))),
-        }
-    }
-
-    pub fn u64(&self, key: &str) -> Result<u64, Error> {
-        self.usize(key).map(|v| v as u64)
-    }
-
-    pub fn bool(&self, key: &str) -> Result<bool, Error> {
-        match self.get(key)? {
-            Value::Boolean(b) => Ok(*b),
-            v => Err(Error::input(format!(
-                "`{key}` expects true or false, got {v}"
-            ))),
-        }
-    }
-
-    pub fn str(&self, key: &str) -> Result<&str, Error> {
-        match self.get(key)? {
-            Value::String(s) => Ok(s),
-            v => Err(Error::input(format!("`{key}` expects a string, got {v}"))),
-        }
     }
 
     /// The resolved table as TOML text, sections in order.
@@ -619,11 +578,11 @@ mod tests {
     fn overrides_are_typed_and_checked() {
         let (k, v) = parse_set("repair.smooth_iterations=20").unwrap();
         let p = Params::resolve(None, &[(k, v)]).unwrap();
-        assert_eq!(p.usize("repair.smooth_iterations").unwrap(), 20);
+        assert_eq!(p.typed.repair.smooth_iterations, 20);
         let p = Params::resolve(None, &[parse_set("repair.weld_tolerance=1").unwrap()]).unwrap();
-        assert_eq!(p.f64("repair.weld_tolerance").unwrap(), 1.0);
+        assert_eq!(p.typed.repair.weld_tolerance, 1.0);
         let p = Params::resolve(None, &[parse_set("ingest.units=mm").unwrap()]).unwrap();
-        assert_eq!(p.str("ingest.units").unwrap(), "mm");
+        assert_eq!(p.typed.ingest.units, "mm");
         let e = Params::resolve(None, &[parse_set("repair.smooth_iteration=20").unwrap()])
             .unwrap_err()
             .to_string();

@@ -104,6 +104,30 @@ impl StageCtx<'_> {
             Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
         })
     }
+    /// The wall's tetrahedra (`volume`'s `wall.msh`).
+    pub fn volume_mesh(&self) -> Result<gut_mesh::msh::TetMesh> {
+        let path = self.path(&VOLUME_MESH)?;
+        let text =
+            std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+        gut_mesh::msh::parse(&text).map_err(|e| {
+            Error::internal(format!(
+                "cache artifact `{}` is damaged ({e}); run `pipeline run volume` on the case with --force",
+                path.display()
+            ))
+        })
+    }
+
+    /// The centreline curve (`centreline.json`).
+    pub fn curve(&self) -> Result<stages::centreline::Curve> {
+        let path = self.path(&CENTRELINE_CURVE)?;
+        let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+        serde_json::from_slice(&bytes).map_err(|e| {
+            Error::internal(format!(
+                "cache artifact `{}` is damaged ({e}); run `pipeline clean` on the case and retry",
+                path.display()
+            ))
+        })
+    }
 }
 
 #[cfg(test)]

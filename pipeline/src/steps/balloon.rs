@@ -40,7 +40,7 @@ impl Stage for Balloon {
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let p = ctx.params;
-        if !p.bool("balloon.enabled")? {
+        if !p.typed.balloon.enabled {
             let report = json!({"enabled": false});
             write_json(ctx.out, BALLOON_REPORT.file, &report)?;
             return Ok(StageOutput {
@@ -49,13 +49,13 @@ impl Stage for Balloon {
             });
         }
         let bp = BalloonParams {
-            position: p.f64("balloon.position")?,
-            length: p.f64("balloon.length")?,
-            radius_fraction: p.f64("balloon.radius_fraction")?,
-            thickness: p.f64("balloon.thickness")?,
-            edge: p.f64("balloon.edge")?,
+            position: p.typed.balloon.position,
+            length: p.typed.balloon.length,
+            radius_fraction: p.typed.balloon.radius_fraction,
+            thickness: p.typed.balloon.thickness,
+            edge: p.typed.balloon.edge,
         };
-        let curve = super::centreline::read_curve(ctx)?;
+        let curve = ctx.curve()?;
         let (surface, rep) = stages::balloon::balloon(&curve, &bp).map_err(|e| match e {
             BalloonError::Param(m) => Error::input(m),
             e => Error::input(format!(
@@ -94,8 +94,8 @@ impl Stage for Balloon {
             "volume_error": err,
             "physical_surfaces": faces,
             "gmsh_seconds": gmsh_seconds,
-            "pressure_kpa": p.f64("balloon.pressure")?,
-            "ramp_s": p.f64("balloon.ramp")?,
+            "pressure_kpa": p.typed.balloon.pressure,
+            "ramp_s": p.typed.balloon.ramp,
         });
         write_json(ctx.out, BALLOON_REPORT.file, &report)?;
         let notes = vec![format!(

@@ -4,7 +4,7 @@
 //! is documented in `docs/bundle.md`; `case.json` follows
 //! `docs/case.schema.json`, which is copied into every bundle.
 
-use super::centreline::{read_f64, read_mesh};
+use super::read_f64;
 use crate::cache::{self, StageRecord};
 use crate::case::Case;
 use crate::error::{Error, Result};
@@ -401,7 +401,7 @@ impl Stage for Bundle {
         publish(case_dir, entry)
     }
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = read_mesh(ctx)?;
+        let m = ctx.volume_mesh()?;
         let (n, nt) = (m.vertices.len(), m.tets.len());
         let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let fib_n = read_f64(&ctx.path(&super::artifacts::FIBRES_NODES)?, 3 * n, 5)?;
@@ -557,7 +557,7 @@ impl Stage for Bundle {
         }
         // previews
         ctx.progress.step("previews", 4, 6);
-        let curve = super::centreline::read_curve(ctx)?;
+        let curve = ctx.curve()?;
         let body_refs: Vec<&CaseMesh> = bodies.iter().collect();
         let previews = render_previews(
             &cm,

@@ -9,16 +9,15 @@
 //! in `wall.msh` node order (several fields: field after field, as listed
 //! in the `.json` beside them) — `numpy.fromfile(path, "<f8")` reads them.
 
-use super::write_json;
+use super::{centreline_error, read_f64, write_curve, write_f64, write_json};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
 use gut_fem::P1;
-use gut_mesh::msh::{self, TetMesh};
+use gut_mesh::msh::TetMesh;
 use serde_json::json;
-use stages::centreline::{self as cl, CentrelineError, CentrelineParams, Curve, ProbeParams};
-use std::path::Path;
+use stages::centreline::{self as cl, CentrelineParams, ProbeParams};
 
 pub struct Centreline;
 
@@ -27,102 +26,9 @@ const END_MARGIN: f64 = 0.05;
 pub struct Coordinates;
 pub struct Probes;
 
-pub fn read_mesh(ctx: &StageCtx) -> Result<TetMesh> {
-    let path = ctx.path(&super::artifacts::VOLUME_MESH)?;
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
-    msh::parse(&text).map_err(|e| {
-        Error::internal(format!(
-            "cache artifact `{}` is damaged ({e}); run `pipeline run volume` on the case with --force",
-            path.display()
-        ))
-    })
-}
-
 fn p1_of(m: &TetMesh) -> Result<P1> {
     P1::new(&m.vertices, &m.tets)
         .map_err(|e| Error::internal(format!("the wall mesh cannot be used: {e}")))
-}
-
-pub fn write_f64(dir: &Path, name: &str, fields: &[&[f64]]) -> Result<()> {
-    let p = dir.join(name);
-    let mut bytes = Vec::with_capacity(8 * fields.iter().map(|f| f.len()).sum::<usize>());
-    for f in fields {
-        for x in *f {
-            bytes.extend_from_slice(&x.to_le_bytes());
-        }
-    }
-    std::fs::write(&p, bytes).map_err(|e| Error::io("cannot write", &p, e))
-}
-
-pub fn read_f64(path: &Path, n: usize, fields: usize) -> Result<Vec<Vec<f64>>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
-    if bytes.len() != 8 * n * fields {
-        return Err(Error::internal(format!(
-            "cache artifact `{}` has {} bytes, expected {} ({fields} fields × {n} nodes); run `pipeline clean` on the case and retry",
-            path.display(),
-            bytes.len(),
-            8 * n * fields
-        )));
-    }
-    Ok(bytes
-        .chunks_exact(8 * n)
-        .map(|c| {
-            c.chunks_exact(8)
-                .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
-                .collect()
-        })
-        .collect())
-}
-
-pub fn read_curve(ctx: &StageCtx) -> Result<Curve> {
-    let path = ctx.path(&super::artifacts::CENTRELINE_CURVE)?;
-    let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
-    serde_json::from_slice(&bytes).map_err(|e| {
-        Error::internal(format!(
-            "cache artifact `{}` is damaged ({e}); run `pipeline clean` on the case and retry",
-            path.display()
-        ))
-    })
-}
-
-/// `centreline.json`, `centreline.csv` and `centreline.vtp` of a curve.
-pub fn write_curve(out: &Path, curve: &Curve) -> Result<()> {
-    let p = out.join("centreline.json");
-    let text = serde_json::to_vec(curve).map_err(|e| Error::internal(e.to_string()))?;
-    std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
-    let p = out.join("centreline.csv");
-    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    gut_mesh::io::vtk::write_centreline_csv(curve, std::io::BufWriter::new(f))
-        .map_err(|e| Error::io("cannot write", &p, e))?;
-    let p = out.join("centreline.vtp");
-    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    gut_mesh::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
-}
-
-pub fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
-    match e {
-        CentrelineError::BadParameter { .. } | CentrelineError::ProbeBeyondEnd { .. } => {
-            Error::input(e.to_string())
-        }
-        CentrelineError::NoSection { .. } => Error::input(format!("{}: {e}", ctx.source())),
-        _ => Error::internal(e.to_string()),
-    }
-}
-
-pub fn xyz(p: &Params, key: &str) -> Result<[f64; 3]> {
-    let v = p.values.get(key).and_then(|v| v.as_array()).and_then(|a| {
-        let xs: Vec<f64> = a
-            .iter()
-            .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .collect();
-        (xs.len() == 3
-            && a.len() == 3
-            && xs.iter().all(|x| x.is_finite())
-            && xs.iter().any(|&x| x != 0.0))
-        .then(|| [xs[0], xs[1], xs[2]])
-    });
-    v.ok_or_else(|| Error::input(format!("`{key}` must be a non-zero direction [x, y, z]")))
 }
 
 impl Stage for Centreline {
@@ -144,17 +50,17 @@ impl Stage for Centreline {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = read_mesh(ctx)?;
+        let m = ctx.volume_mesh()?;
         let p1 = p1_of(&m)?;
         let params = CentrelineParams {
-            spacing: ctx.params.f64("centreline.spacing")?,
-            smoothing: ctx.params.usize("centreline.smoothing")?,
-            theta_zero: xyz(ctx.params, "coordinates.theta_zero")?,
+            spacing: ctx.params.typed.centreline.spacing,
+            smoothing: ctx.params.typed.centreline.smoothing,
+            theta_zero: ctx.params.typed.coordinates.theta_zero()?,
             solver: cl::default_solver(),
         };
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
-        let zeta_from = ctx.params.str("centreline.zeta")?;
+        let zeta_from = ctx.params.typed.centreline.zeta.as_str();
         let (zeta, stats) = match zeta_from {
             "lumen" => cl::harmonic_from_lumen(&m, &p1, params.solver),
             "wall" => cl::harmonic(&m, &p1, "inlet", "outlet", params.solver),
@@ -225,8 +131,8 @@ impl Stage for Coordinates {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = read_mesh(ctx)?;
-        let curve = read_curve(ctx)?;
+        let m = ctx.volume_mesh()?;
+        let curve = ctx.curve()?;
         let n = m.vertices.len();
         let zeta_z = read_f64(&ctx.path(&super::artifacts::CENTRELINE_ZETA)?, n, 1)?.remove(0);
         let p1 = p1_of(&m)?;
@@ -286,14 +192,14 @@ impl Stage for Probes {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = read_mesh(ctx)?;
-        let curve = read_curve(ctx)?;
-        let want = ctx.params.usize("probes.n")?;
+        let m = ctx.volume_mesh()?;
+        let curve = ctx.curve()?;
+        let want = ctx.params.typed.probes.n;
         let p = ProbeParams {
             n: want,
-            ds: ctx.params.f64("probes.ds")?,
-            s0: ctx.params.f64("probes.s0")?,
-            theta: ctx.params.f64("probes.theta")?,
+            ds: ctx.params.typed.probes.ds,
+            s0: ctx.params.typed.probes.s0,
+            theta: ctx.params.typed.probes.theta,
         };
         let mut notes = Vec::new();
         // as many as fit on the centreline, with a warning for the rest
@@ -403,9 +309,9 @@ impl Stage for Fibres {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = read_mesh(ctx)?;
+        let m = ctx.volume_mesh()?;
         let n = m.vertices.len();
-        let angle = ctx.params.f64("fibres.angle")?;
+        let angle = ctx.params.typed.fibres.angle;
         if !(angle.is_finite() && (0.0..=90.0).contains(&angle)) {
             return Err(Error::input(format!(
                 "`fibres.angle` = {angle}: the diagonal families' angle from the circumferential direction must be in [0, 90] degrees"
@@ -475,14 +381,14 @@ impl Stage for Fields {
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         use stages::fields::{Excitability, Mesentery};
-        let m = read_mesh(ctx)?;
+        let m = ctx.volume_mesh()?;
         let n = m.vertices.len();
         let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let p = ctx.params;
         let ex = Excitability {
-            base: p.f64("excitability.base")?,
-            amplitude: p.f64("excitability.amplitude")?,
-            length: p.f64("excitability.length")?,
+            base: p.typed.excitability.base,
+            amplitude: p.typed.excitability.amplitude,
+            length: p.typed.excitability.length,
         };
         if !(ex.length > 0.0 && ex.length.is_finite()) {
             return Err(Error::input(format!(
@@ -491,12 +397,12 @@ impl Stage for Fields {
             )));
         }
         let me = Mesentery {
-            eta_max: p.f64("mesentery.eta_max")?,
-            eta_min: p.f64("mesentery.eta_min")?,
-            sigma: p.f64("mesentery.sigma")?,
-            beta: p.f64("mesentery.beta")?,
-            gamma: p.f64("mesentery.gamma")?,
-            theta0: p.f64("mesentery.theta0")?,
+            eta_max: p.typed.mesentery.eta_max,
+            eta_min: p.typed.mesentery.eta_min,
+            sigma: p.typed.mesentery.sigma,
+            beta: p.typed.mesentery.beta,
+            gamma: p.typed.mesentery.gamma,
+            theta0: p.typed.mesentery.theta0,
         };
         if !(me.sigma > 0.0) {
             return Err(Error::input(format!(
@@ -547,7 +453,7 @@ impl Stage for Fields {
                 "report": g.report,
             }),
         )?;
-        let max_gap = p.f64("contact.max_gap")?;
+        let max_gap = p.typed.contact.max_gap;
         if !(max_gap >= 0.0 && max_gap.is_finite()) {
             return Err(Error::input(format!(
                 "`contact.max_gap` = {max_gap}: must be a length ≥ 0 in cm (0: no contact pairs)"
@@ -620,20 +526,8 @@ impl Stage for Fields {
     }
 }
 
-fn material(p: &Params, section: &str) -> Result<stages::regions::Material> {
-    let f = |k: &str| p.f64(&format!("{section}.{k}"));
-    let mt = stages::regions::Material {
-        mu: f("mu")?,
-        k1_l: f("k1_l")?,
-        k2_l: f("k2_l")?,
-        k1_c: f("k1_c")?,
-        k2_c: f("k2_c")?,
-        k1_d: f("k1_d")?,
-        k2_d: f("k2_d")?,
-        d_scale: f("d_scale")?,
-        reaction_scale: f("reaction_scale")?,
-        contractility_scale: f("contractility_scale")?,
-    };
+fn material(m: &crate::sections::Material, section: &str) -> Result<stages::regions::Material> {
+    let mt = m.to_stage();
     for (name, v) in stages::regions::Material::FIELDS.iter().zip(mt.values()) {
         if !(v >= 0.0) {
             return Err(Error::input(format!(
@@ -645,7 +539,7 @@ fn material(p: &Params, section: &str) -> Result<stages::regions::Material> {
 }
 
 /// `[from, to]` or a list of them (cm along s).
-fn ranges(p: &Params, key: &str) -> Result<Vec<(f64, f64)>> {
+fn ranges(v: &toml::Value, key: &str) -> Result<Vec<(f64, f64)>> {
     let bad = |v: &toml::Value| {
         Error::input(format!(
             "`{key}` = {v}: expected [from, to] or a list of [from, to] ranges of s in cm, e.g. [[10, 14], [20, 22]]"
@@ -658,11 +552,6 @@ fn ranges(p: &Params, key: &str) -> Result<Vec<(f64, f64)>> {
             [x, y] => Some((num(x)?, num(y)?)),
             _ => None,
         }
-    };
-    let Some(v) = p.values.get(key) else {
-        return Err(Error::internal(format!(
-            "parameter `{key}` is read but not defined"
-        )));
     };
     let toml::Value::Array(items) = v else {
         return Err(bad(v));
@@ -679,12 +568,17 @@ fn ranges(p: &Params, key: &str) -> Result<Vec<(f64, f64)>> {
         .collect()
 }
 
-fn zone(p: &Params, section: &str, theta: f64, half_width: f64) -> Result<stages::regions::Zone> {
+fn zone(
+    z: &crate::sections::Zone,
+    section: &str,
+    theta: f64,
+    half_width: f64,
+) -> Result<stages::regions::Zone> {
     Ok(stages::regions::Zone {
-        ranges: ranges(p, &format!("{section}.s"))?,
+        ranges: ranges(&z.s, &format!("{section}.s"))?,
         theta,
         half_width,
-        material: material(p, section)?,
+        material: material(&z.material(), section)?,
     })
 }
 
@@ -712,15 +606,15 @@ fn wall_thickness(ctx: &StageCtx) -> Result<f64> {
 fn region_spec(p: &Params, thickness: f64) -> Result<stages::regions::RegionSpec> {
     let pi = std::f64::consts::PI;
     let patch = stages::regions::Patch {
-        s: p.f64("patch.s")?,
-        theta: p.f64("patch.theta")?,
-        r_max: p.f64("patch.r_max")?,
-        r_min: p.f64("patch.r_min")?,
-        depth: p.f64("patch.depth")?,
-        mu_scale: p.f64("patch.mu_scale")?,
-        d_scale: p.f64("patch.d_scale")?,
-        reaction_scale: p.f64("patch.reaction_scale")?,
-        contractility_scale: p.f64("patch.contractility_scale")?,
+        s: p.typed.patch.s,
+        theta: p.typed.patch.theta,
+        r_max: p.typed.patch.r_max,
+        r_min: p.typed.patch.r_min,
+        depth: p.typed.patch.depth,
+        mu_scale: p.typed.patch.mu_scale,
+        d_scale: p.typed.patch.d_scale,
+        reaction_scale: p.typed.patch.reaction_scale,
+        contractility_scale: p.typed.patch.contractility_scale,
     };
     for (k, v) in [
         ("r_max", patch.r_max),
@@ -741,23 +635,28 @@ fn region_spec(p: &Params, thickness: f64) -> Result<stages::regions::RegionSpec
             patch.depth
         )));
     }
-    let half_width = p.f64("adhesion.half_width")?;
+    let half_width = p.typed.adhesion.half_width;
     if !(half_width > 0.0) {
         return Err(Error::input(format!(
             "`adhesion.half_width` = {half_width}: half the band's angular width, rad, must be > 0 (π: all round)"
         )));
     }
-    let eta_a = p.f64("adhesion.eta_a")?;
+    let eta_a = p.typed.adhesion.eta_a;
     if !(eta_a >= 0.0) {
         return Err(Error::input(format!(
             "`adhesion.eta_a` = {eta_a}: must be ≥ 0 kPa/cm"
         )));
     }
     Ok(stages::regions::RegionSpec {
-        healthy: material(p, "material")?,
-        pre_strangulation: zone(p, "pre_strangulation", 0.0, pi)?,
-        strangulation: zone(p, "strangulation", 0.0, pi)?,
-        adhesion: zone(p, "adhesion", p.f64("adhesion.theta")?, half_width)?,
+        healthy: material(&p.typed.material, "material")?,
+        pre_strangulation: zone(&p.typed.pre_strangulation, "pre_strangulation", 0.0, pi)?,
+        strangulation: zone(&p.typed.strangulation, "strangulation", 0.0, pi)?,
+        adhesion: zone(
+            &p.typed.adhesion.zone(),
+            "adhesion",
+            p.typed.adhesion.theta,
+            half_width,
+        )?,
         eta_a,
         patch,
         thickness,

@@ -15,7 +15,7 @@ pub struct Ingest;
 
 /// Built-in geometry from the `[geometry]` section.
 pub fn sample_params(p: &Params) -> Result<SampleParams> {
-    let name = p.str("geometry.sample")?;
+    let name = p.typed.geometry.sample.as_str();
     let shape = Shape::from_name(name).ok_or_else(|| {
         Error::input(format!(
             "`geometry.sample` = `{name}` is not a known shape; use one of: {}",
@@ -24,23 +24,23 @@ pub fn sample_params(p: &Params) -> Result<SampleParams> {
     })?;
     Ok(SampleParams {
         shape,
-        radius: p.f64("geometry.radius")?,
-        length: p.f64("geometry.length")?,
-        bend_radius: p.f64("geometry.bend_radius")?,
-        angle_deg: p.f64("geometry.angle_deg")?,
-        gap: p.f64("geometry.gap")?,
-        pitch: p.f64("geometry.pitch")?,
-        turns: p.f64("geometry.turns")?,
-        capped: p.bool("geometry.capped")?,
-        edge: p.f64("geometry.edge")?,
-        noise: p.f64("geometry.noise")?,
-        seed: p.u64("geometry.seed")?,
+        radius: p.typed.geometry.radius,
+        length: p.typed.geometry.length,
+        bend_radius: p.typed.geometry.bend_radius,
+        angle_deg: p.typed.geometry.angle_deg,
+        gap: p.typed.geometry.gap,
+        pitch: p.typed.geometry.pitch,
+        turns: p.typed.geometry.turns,
+        capped: p.typed.geometry.capped,
+        edge: p.typed.geometry.edge,
+        noise: p.typed.geometry.noise,
+        seed: p.typed.geometry.seed,
         bands: 0,
     })
 }
 
 pub fn units_param(p: &Params) -> Result<Option<Units>> {
-    let u = p.str("ingest.units")?;
+    let u = p.typed.ingest.units.as_str();
     if u == "auto" {
         return Ok(None);
     }

@@ -29,7 +29,7 @@ pub fn mesh_discrete(
     &'static str,
     f64,
 )> {
-    let algorithm = match ctx.params.str("volume.algorithm")? {
+    let algorithm = match ctx.params.typed.volume.algorithm.as_str() {
         "hxt" => 10,
         "delaunay" => 1,
         "frontal" => 4,
@@ -39,15 +39,15 @@ pub fn mesh_discrete(
             )))
         }
     };
-    let threads = ctx.params.usize("volume.threads")?.max(1);
-    let max_size = ctx.params.f64("volume.max_size")?;
-    let threshold = ctx.params.f64("volume.optimize_threshold")?;
-    let floor = ctx.params.f64("volume.min_radius_ratio")?;
+    let threads = ctx.params.typed.volume.threads.max(1);
+    let max_size = ctx.params.typed.volume.max_size;
+    let threshold = ctx.params.typed.volume.optimize_threshold;
+    let floor = ctx.params.typed.volume.min_radius_ratio;
     let quality = |threshold: f64| -> Result<String> {
         Ok(format!(
         "Mesh.Optimize = 1;\nMesh.OptimizeThreshold = {threshold};\nMesh.OptimizeNetgen = {};\nMesh.MeshSizeFactor = {};\n{}",
-        ctx.params.bool("volume.netgen")? as u8,
-        ctx.params.f64("volume.size_factor")?,
+        ctx.params.typed.volume.netgen as u8,
+        ctx.params.typed.volume.size_factor,
         if max_size > 0.0 {
             format!("Mesh.MeshSizeMax = {max_size};\n")
         } else {

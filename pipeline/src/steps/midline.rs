@@ -7,7 +7,7 @@
 //! `centreline.csv`, `centreline.vtp`, `centreline.json`,
 //! `midline_report.json`.
 
-use super::centreline::{centreline_error, write_curve, xyz};
+use super::{centreline_error, write_curve};
 use super::{read_surface, write_json};
 use crate::case::Case;
 use crate::error::{Error, Result};
@@ -41,9 +41,9 @@ impl Stage for Midline {
         let centre = |e: &stages::open::TubeEnd| Point3::from(e.centre);
         let (inlet_c, outlet_c) = (centre(&ends.inlet), centre(&ends.outlet));
         let params = CentrelineParams {
-            spacing: ctx.params.f64("centreline.spacing")?,
-            smoothing: ctx.params.usize("centreline.smoothing")?,
-            theta_zero: xyz(ctx.params, "coordinates.theta_zero")?,
+            spacing: ctx.params.typed.centreline.spacing,
+            smoothing: ctx.params.typed.centreline.smoothing,
+            theta_zero: ctx.params.typed.coordinates.theta_zero()?,
             solver: cl::default_solver(),
         };
         ctx.progress.step("ζ_z on the lumen, sections", 0, 1);

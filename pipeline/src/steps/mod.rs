@@ -15,6 +15,8 @@ pub mod thicken;
 pub mod volume;
 
 use crate::error::{Error, Result};
+use crate::stage::StageCtx;
+use stages::centreline::{CentrelineError, Curve};
 use stages::Surface;
 use std::path::Path;
 
@@ -61,6 +63,62 @@ pub fn write_stl(dir: &Path, name: &str, s: &Surface, ascii: bool) -> Result<()>
         gut_mesh::io::stl::write_binary(s, w)
     };
     r.map_err(|e| Error::io("cannot write", &p, e))
+}
+
+pub fn write_f64(dir: &Path, name: &str, fields: &[&[f64]]) -> Result<()> {
+    let p = dir.join(name);
+    let mut bytes = Vec::with_capacity(8 * fields.iter().map(|f| f.len()).sum::<usize>());
+    for f in fields {
+        for x in *f {
+            bytes.extend_from_slice(&x.to_le_bytes());
+        }
+    }
+    std::fs::write(&p, bytes).map_err(|e| Error::io("cannot write", &p, e))
+}
+
+pub fn read_f64(path: &Path, n: usize, fields: usize) -> Result<Vec<Vec<f64>>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
+    if bytes.len() != 8 * n * fields {
+        return Err(Error::internal(format!(
+            "cache artifact `{}` has {} bytes, expected {} ({fields} fields × {n} nodes); run `pipeline clean` on the case and retry",
+            path.display(),
+            bytes.len(),
+            8 * n * fields
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(8 * n)
+        .map(|c| {
+            c.chunks_exact(8)
+                .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+                .collect()
+        })
+        .collect())
+}
+
+/// Write the centreline as `centreline.json`, `.csv` and `.vtp` into `out`.
+pub fn write_curve(out: &Path, curve: &Curve) -> Result<()> {
+    let p = out.join("centreline.json");
+    let text = serde_json::to_vec(curve).map_err(|e| Error::internal(e.to_string()))?;
+    std::fs::write(&p, text).map_err(|e| Error::io("cannot write", &p, e))?;
+    let p = out.join("centreline.csv");
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    gut_mesh::io::vtk::write_centreline_csv(curve, std::io::BufWriter::new(f))
+        .map_err(|e| Error::io("cannot write", &p, e))?;
+    let p = out.join("centreline.vtp");
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    gut_mesh::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+}
+
+pub fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
+    match e {
+        CentrelineError::BadParameter { .. } | CentrelineError::ProbeBeyondEnd { .. } => {
+            Error::input(e.to_string())
+        }
+        CentrelineError::NoSection { .. } => Error::input(format!("{}: {e}", ctx.source())),
+        _ => Error::internal(e.to_string()),
+    }
 }
 
 /// Every stage, in an order where dependencies come first.

@@ -11,8 +11,9 @@ use stages::open::{self, DoubleWallPolicy, OpenError, OpenParams, Proximal};
 pub struct Open;
 
 pub fn open_params(p: &Params) -> Result<OpenParams> {
-    let proximal = match p.values.get("open.proximal") {
-        Some(toml::Value::Array(a)) => {
+    let o = &p.typed.open;
+    let proximal = match &o.proximal {
+        toml::Value::Array(a) => {
             let xyz: Vec<f64> = a
                 .iter()
                 .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
@@ -20,41 +21,35 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
             if xyz.len() != 3 || a.len() != 3 {
                 return Err(Error::input(format!(
                     "`open.proximal` = {}: a point must be [x, y, z] in cm",
-                    toml::Value::Array(a.clone())
+                    o.proximal
                 )));
             }
             Proximal::Near([xyz[0], xyz[1], xyz[2]])
         }
-        _ => {
-            let s = p.str("open.proximal")?;
+        v => {
+            let s = v.as_str().unwrap_or_default();
             Proximal::parse(s).ok_or_else(|| {
                 Error::input(format!(
-                    "`open.proximal` = `{s}`: use auto, min-x, max-x, min-y, max-y, min-z, max-z or [x, y, z]"
+                    "`open.proximal` = {v}: use auto, min-x, max-x, min-y, max-y, min-z, max-z or [x, y, z]"
                 ))
             })?
         }
     };
     let mut cut_planes = Vec::new();
-    if let Some(toml::Value::Array(planes)) = p.values.get("open.cut_planes") {
-        for (i, pl) in planes.iter().enumerate() {
-            let nums: Vec<f64> = pl
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-                        .collect()
-                })
-                .unwrap_or_default();
-            if nums.len() != 6 || !nums.iter().all(|x| x.is_finite()) {
-                return Err(Error::input(format!(
-                    "`open.cut_planes` entry {}: expected [x, y, z, nx, ny, nz] (a point in cm and a normal pointing at the part to remove), got {pl}",
-                    i + 1
-                )));
+    for (i, nums) in o.cut_planes.iter().enumerate() {
+        match nums.as_slice() {
+            &[x, y, z, nx, ny, nz] if nums.iter().all(|x| x.is_finite()) => {
+                cut_planes.push(([x, y, z], [nx, ny, nz]))
             }
-            cut_planes.push(([nums[0], nums[1], nums[2]], [nums[3], nums[4], nums[5]]));
+            _ => {
+                return Err(Error::input(format!(
+                    "`open.cut_planes` entry {}: expected [x, y, z, nx, ny, nz] (a point in cm and a normal pointing at the part to remove), got {nums:?}",
+                    i + 1
+                )))
+            }
         }
     }
-    let dw = p.str("open.double_wall")?;
+    let dw = o.double_wall.as_str();
     let double_wall = DoubleWallPolicy::parse(dw).ok_or_else(|| {
         Error::input(format!(
             "`open.double_wall` = `{dw}`: use inner (keep the lumen wall), outer (keep the serosal wall) or refuse"
@@ -63,8 +58,8 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
     Ok(OpenParams {
         double_wall,
         proximal,
-        cut_depth: p.f64("open.cut_depth")?,
-        opening_fraction: p.f64("open.opening_fraction")?,
+        cut_depth: o.cut_depth,
+        opening_fraction: o.opening_fraction,
         cut_planes,
     })
 }

@@ -12,17 +12,17 @@ pub struct Repair;
 
 pub fn repair_params(p: &Params) -> Result<RepairParams> {
     Ok(RepairParams {
-        weld_tolerance: p.f64("repair.weld_tolerance")?,
-        keep_largest: p.bool("repair.keep_largest")?,
-        fill_holes: p.bool("repair.fill_holes")?,
-        max_hole_edges: p.usize("repair.max_hole_edges")?,
-        opening_fraction: p.f64("repair.opening_fraction")?,
-        smooth_iterations: p.usize("repair.smooth_iterations")?,
-        smooth_lambda: p.f64("repair.smooth_lambda")?,
-        smooth_mu: p.f64("repair.smooth_mu")?,
-        target_edge_length: p.f64("repair.target_edge_length")?,
-        remesh_iterations: p.usize("repair.remesh_iterations")?,
-        feature_angle_deg: p.f64("repair.feature_angle")?,
+        weld_tolerance: p.typed.repair.weld_tolerance,
+        keep_largest: p.typed.repair.keep_largest,
+        fill_holes: p.typed.repair.fill_holes,
+        max_hole_edges: p.typed.repair.max_hole_edges,
+        opening_fraction: p.typed.repair.opening_fraction,
+        smooth_iterations: p.typed.repair.smooth_iterations,
+        smooth_lambda: p.typed.repair.smooth_lambda,
+        smooth_mu: p.typed.repair.smooth_mu,
+        target_edge_length: p.typed.repair.target_edge_length,
+        remesh_iterations: p.typed.repair.remesh_iterations,
+        feature_angle_deg: p.typed.repair.feature_angle,
     })
 }
 

@@ -30,7 +30,7 @@ pub struct Resolved {
 /// two walls is the wall thickness it was segmented with.
 pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
     let kept_outer = ends.double_wall.as_ref().map(|d| d.kept == "outer");
-    let d = p.str("thicken.direction")?;
+    let d = p.typed.thicken.direction.as_str();
     let direction = match d {
         "auto" if kept_outer == Some(true) => Direction::Inward,
         "auto" => Direction::Outward,
@@ -46,8 +46,8 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         .map(|d| d.wall_gap_cm)
         .filter(|g| *g > 0.0 && g.is_finite());
     let (thickness, thickness_source) = match measured {
-        Some(g) if p.bool("thicken.from_segmentation")? => (g, "segmentation"),
-        _ => match p.f64("thicken.thickness")? {
+        Some(g) if p.typed.thicken.from_segmentation => (g, "segmentation"),
+        _ => match p.typed.thicken.thickness {
             // automatic: a colon's wall, or a third of a narrower tube's radius
             t if t == 0.0 => (auto_thickness(ends.tube_radius_cm), "automatic"),
             t => (t, "parameter"),
@@ -64,7 +64,7 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
              for a wall a third of the radius: `--set thicken.thickness={suggest}`"
         )));
     }
-    let m = p.str("thicken.method")?;
+    let m = p.typed.thicken.method.as_str();
     let method = match m {
         "auto" => "auto",
         "offset" => "offset",
@@ -81,7 +81,7 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
             direction.name()
         )));
     }
-    let grid = p.f64("thicken.grid")?;
+    let grid = p.typed.thicken.grid;
     if !(grid >= 0.0 && grid.is_finite()) {
         return Err(Error::input(format!(
             "`thicken.grid` = {grid}: the grid step in cm must be ≥ 0 (0: a third of the thickness)"
@@ -94,9 +94,9 @@ pub fn thicken_params(p: &Params, ends: &OpenReport) -> Result<Resolved> {
         params: ThickenParams {
             thickness,
             direction,
-            normal_smoothing: p.usize("thicken.normal_smoothing")?,
-            gap_fraction: p.f64("thicken.gap_fraction")?,
-            min_fraction: p.f64("thicken.min_fraction")?,
+            normal_smoothing: p.typed.thicken.normal_smoothing,
+            gap_fraction: p.typed.thicken.gap_fraction,
+            min_fraction: p.typed.thicken.min_fraction,
         },
     })
 }
@@ -225,7 +225,7 @@ impl Stage for Thicken {
         // to a third of the asked thickness and not below 0.1 cm, with a
         // warning; `thicken.thinner = false` stops instead.
         let asked = params.thickness;
-        let thinner = ctx.params.bool("thicken.thinner")?;
+        let thinner = ctx.params.typed.thicken.thinner;
         let mut t = asked;
         let built = loop {
             match attempt(t, &mut notes) {

@@ -111,19 +111,19 @@ impl Stage for Volume {
             "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; gmsh {:.2} s",
             q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers, gmsh_seconds
         )];
-        if threshold_used != ctx.params.f64("volume.optimize_threshold")? {
+        if threshold_used != ctx.params.typed.volume.optimize_threshold {
             notes.push(format!(
                 "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
             ));
         }
         notes.push(format!("radius ratio histogram: {}", histogram_text(&q)));
-        if let Some(w) = quality_warning(&q, ctx.params.f64("volume.min_radius_ratio")?) {
+        if let Some(w) = quality_warning(&q, ctx.params.typed.volume.min_radius_ratio) {
             notes.push(w);
         }
-        if used != ctx.params.str("volume.algorithm")? {
+        if used != ctx.params.typed.volume.algorithm.as_str() {
             notes.push(format!(
                 "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
-                ctx.params.str("volume.algorithm")?
+                ctx.params.typed.volume.algorithm.as_str()
             ));
         }
         Ok(StageOutput { report, notes })

@@ -4,9 +4,13 @@
 //! Results go to `<case>/results/<physics>/` (or `--results DIR`), built in
 //! a temporary sibling and renamed into place at the end, also when the
 //! run is interrupted (Ctrl-C): then `summary.json` says `complete: false`
-//! and how far it got. A results directory whose `summary.json` carries the
-//! same key (the bundle's manifest, the model parameters and the solver
-//! options) and `complete: true` is reused, not recomputed.
+//! and how far it got. Before the rename the directory is sealed as a cache
+//! entry is ([`cache::seal`]): `stage.json` records its key (the bundle's
+//! manifest without its timings, the model parameters and the solver
+//! options) and the SHA-256 of every file. A results directory is reused,
+//! not recomputed, only when its record has the same key, says `complete`,
+//! and every file verifies; an edited or damaged one is computed again,
+//! with a note saying why.
 
 use crate::cache;
 use crate::error::{Error, Result};
@@ -22,6 +26,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 pub use gut_solver::ep_run::{SPREAD, THRESHOLD, U_RANGE, V_RANGE, WINDOW};
+/// Bumped when the same bundle and options would give other EP results.
+pub const EP_VERSION: u32 = 1;
 /// Default limit of the number of time steps (`--max-steps`).
 pub const MAX_STEPS: u64 = 5_000_000;
 
@@ -143,6 +149,13 @@ fn results_dir(bundle: &Path, physics: &str, given: &Option<PathBuf>) -> PathBuf
     }
 }
 
+fn read_summary(dir: &Path) -> Result<serde_json::Value> {
+    let p = dir.join("summary.json");
+    let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| Error::internal(format!("`{}` is damaged: {e}", p.display())))
+}
+
 /// What `solve` did.
 pub struct Outcome {
     pub dir: PathBuf,
@@ -231,28 +244,34 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         st.seconds = 0.0;
     }
     let man_json = serde_json::to_vec(&man).map_err(|e| Error::internal(e.to_string()))?;
-    let key = cache::sha256_bytes(
-        serde_json::to_string(&json!({
-            "manifest": cache::sha256_bytes(&man_json),
-            "model": model_json,
-            "options": options_json,
-            "tool": env!("CARGO_PKG_VERSION"),
-        }))
-        .unwrap_or_default()
-        .as_bytes(),
-    );
+    let parts = cache::KeyParts {
+        stage: "solve-ep".into(),
+        version: EP_VERSION,
+        tool: env!("CARGO_PKG_VERSION").into(),
+        params: [
+            ("model".to_string(), model_json.clone()),
+            ("options".to_string(), options_json.clone()),
+        ]
+        .into(),
+        inputs: [("manifest".to_string(), cache::sha256_bytes(&man_json))].into(),
+    };
+    let key = parts.key();
     let out = results_dir(&bundle, "ep", &o.results);
-    if let Ok(b) = std::fs::read(out.join("summary.json")) {
-        if let Ok(s) = serde_json::from_slice::<serde_json::Value>(&b) {
-            if s["key"] == key.as_str() && s["complete"] == true {
-                ui.note(&format!("solve ep: cached ({})", out.display()));
-                return Ok(Outcome {
-                    dir: out,
-                    cached: true,
-                    summary: s,
-                });
-            }
+    match cache::verify_dir(&out, &parts.stage, &key) {
+        cache::Found::Fresh(rec) if rec.report["complete"] == true => {
+            let summary = read_summary(&out)?;
+            ui.note(&format!("solve ep: cached ({})", out.display()));
+            return Ok(Outcome {
+                dir: out,
+                cached: true,
+                summary,
+            });
         }
+        cache::Found::Damaged(why) if out.join(cache::RECORD_FILE).is_file() => ui.note(&format!(
+            "solve ep: the results in {} do not verify ({why}); computing them again",
+            out.display()
+        )),
+        _ => {}
     }
     // the case
     let cm = crate::check::read_case_mesh(&bundle)?;
@@ -409,6 +428,13 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
     });
     crate::steps::write_json(&tmp, "summary.json", &summary)?;
+    cache::seal(
+        &tmp,
+        parts,
+        wall,
+        json!({ "complete": complete }),
+        Default::default(),
+    )?;
     if out.exists() {
         std::fs::remove_dir_all(&out).map_err(|e| Error::io("cannot replace", &out, e))?;
     }

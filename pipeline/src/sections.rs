@@ -1,0 +1,411 @@
+//! The resolved parameters as typed sections, one struct per table of
+//! `templates/defaults.toml`.
+//!
+//! [`Params`](crate::params::Params) keeps the flat `section.key → value`
+//! map: it is what the cache hashes and what `--set` and the templates
+//! write into. After the values are merged and checked against their rules,
+//! they are deserialised once into [`Sections`], and the stage adapters read
+//! fields (`p.typed.repair.smooth_iterations`) instead of string keys. Every
+//! struct refuses unknown fields and every field is required, so a key added
+//! to defaults.toml without its field here (or the other way round) fails
+//! the first resolve, which a test runs.
+//!
+//! Keys whose value may take more than one form stay `toml::Value` and are
+//! read by their stage adapter: `open.proximal` (a name or a point) and the
+//! zones' `s` (one range or a list of them).
+
+use crate::error::Error;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use toml::Value;
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sections {
+    pub geometry: Geometry,
+    pub ingest: Ingest,
+    pub repair: Repair,
+    pub open: Open,
+    pub thicken: Thicken,
+    pub volume: Volume,
+    pub centreline: Centreline,
+    pub coordinates: Coordinates,
+    pub probes: Probes,
+    pub fibres: Fibres,
+    pub excitability: Excitability,
+    pub mesentery: Mesentery,
+    pub contact: Contact,
+    /// Read by the solver from the bundle's parameters.toml (`gut_solver::ep::Aliev`).
+    pub ep: toml::Table,
+    pub activation: Activation,
+    pub material: Material,
+    pub patch: Patch,
+    pub pre_strangulation: Zone,
+    pub strangulation: Zone,
+    pub adhesion: Adhesion,
+    pub balloon: Balloon,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    pub sample: String,
+    pub radius: f64,
+    pub length: f64,
+    pub bend_radius: f64,
+    pub angle_deg: f64,
+    pub gap: f64,
+    pub pitch: f64,
+    pub turns: f64,
+    pub capped: bool,
+    pub edge: f64,
+    pub noise: f64,
+    pub seed: u64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ingest {
+    pub units: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Repair {
+    pub weld_tolerance: f64,
+    pub keep_largest: bool,
+    pub fill_holes: bool,
+    pub max_hole_edges: usize,
+    pub opening_fraction: f64,
+    pub smooth_iterations: usize,
+    pub smooth_lambda: f64,
+    pub smooth_mu: f64,
+    pub feature_angle: f64,
+    pub target_edge_length: f64,
+    pub remesh_iterations: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Open {
+    /// A name (`auto`, `min-x`, …) or a point `[x, y, z]`.
+    pub proximal: Value,
+    pub cut_depth: f64,
+    pub opening_fraction: f64,
+    /// `[x, y, z, nx, ny, nz]` each (the rule checked the length).
+    pub cut_planes: Vec<Vec<f64>>,
+    pub double_wall: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thicken {
+    pub thickness: f64,
+    pub direction: String,
+    pub from_segmentation: bool,
+    pub method: String,
+    pub grid: f64,
+    pub normal_smoothing: usize,
+    pub gap_fraction: f64,
+    pub min_fraction: f64,
+    pub thinner: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Volume {
+    pub algorithm: String,
+    pub threads: usize,
+    pub optimize_threshold: f64,
+    pub netgen: bool,
+    pub size_factor: f64,
+    pub max_size: f64,
+    pub min_radius_ratio: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Centreline {
+    pub spacing: f64,
+    pub smoothing: usize,
+    pub zeta: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Coordinates {
+    pub theta_zero: [f64; 3],
+}
+
+impl Coordinates {
+    /// `theta_zero`, refused unless it is a non-zero, finite direction.
+    pub fn theta_zero(&self) -> Result<[f64; 3], Error> {
+        let v = self.theta_zero;
+        if v.iter().all(|x| x.is_finite()) && v.iter().any(|&x| x != 0.0) {
+            Ok(v)
+        } else {
+            Err(Error::input(format!(
+                "`coordinates.theta_zero` = {v:?} must be a non-zero direction [x, y, z]"
+            )))
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Probes {
+    pub n: usize,
+    pub ds: f64,
+    pub s0: f64,
+    pub theta: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fibres {
+    pub angle: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Excitability {
+    pub base: f64,
+    pub amplitude: f64,
+    pub length: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mesentery {
+    pub eta_max: f64,
+    pub eta_min: f64,
+    pub sigma: f64,
+    pub beta: f64,
+    pub gamma: f64,
+    pub theta0: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Contact {
+    pub max_gap: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Activation {
+    pub alpha_c: f64,
+    pub alpha_l: f64,
+    pub beta_1: f64,
+    pub beta_2: f64,
+    pub v_th: f64,
+}
+
+/// The healthy tissue's constants (`[material]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    pub mu: f64,
+    pub k1_l: f64,
+    pub k2_l: f64,
+    pub k1_c: f64,
+    pub k2_c: f64,
+    pub k1_d: f64,
+    pub k2_d: f64,
+    pub d_scale: f64,
+    pub reaction_scale: f64,
+    pub contractility_scale: f64,
+}
+
+impl Material {
+    pub fn to_stage(&self) -> stages::regions::Material {
+        stages::regions::Material {
+            mu: self.mu,
+            k1_l: self.k1_l,
+            k2_l: self.k2_l,
+            k1_c: self.k1_c,
+            k2_c: self.k2_c,
+            k1_d: self.k1_d,
+            k2_d: self.k2_d,
+            d_scale: self.d_scale,
+            reaction_scale: self.reaction_scale,
+            contractility_scale: self.contractility_scale,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Patch {
+    pub r_max: f64,
+    pub r_min: f64,
+    pub depth: f64,
+    pub s: f64,
+    pub theta: f64,
+    pub mu_scale: f64,
+    pub d_scale: f64,
+    pub contractility_scale: f64,
+    pub reaction_scale: f64,
+}
+
+/// A zone along s with its own material (`[pre_strangulation]`,
+/// `[strangulation]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Zone {
+    /// `[from, to]` or a list of them, cm.
+    pub s: Value,
+    pub mu: f64,
+    pub k1_l: f64,
+    pub k2_l: f64,
+    pub k1_c: f64,
+    pub k2_c: f64,
+    pub k1_d: f64,
+    pub k2_d: f64,
+    pub d_scale: f64,
+    pub reaction_scale: f64,
+    pub contractility_scale: f64,
+}
+
+impl Zone {
+    pub fn material(&self) -> Material {
+        Material {
+            mu: self.mu,
+            k1_l: self.k1_l,
+            k2_l: self.k2_l,
+            k1_c: self.k1_c,
+            k2_c: self.k2_c,
+            k1_d: self.k1_d,
+            k2_d: self.k2_d,
+            d_scale: self.d_scale,
+            reaction_scale: self.reaction_scale,
+            contractility_scale: self.contractility_scale,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Adhesion {
+    pub s: Value,
+    pub theta: f64,
+    pub half_width: f64,
+    pub eta_a: f64,
+    pub mu: f64,
+    pub k1_l: f64,
+    pub k2_l: f64,
+    pub k1_c: f64,
+    pub k2_c: f64,
+    pub k1_d: f64,
+    pub k2_d: f64,
+    pub d_scale: f64,
+    pub reaction_scale: f64,
+    pub contractility_scale: f64,
+}
+
+impl Adhesion {
+    /// The band as a zone (its material and its ranges).
+    pub fn zone(&self) -> Zone {
+        Zone {
+            s: self.s.clone(),
+            mu: self.mu,
+            k1_l: self.k1_l,
+            k2_l: self.k2_l,
+            k1_c: self.k1_c,
+            k2_c: self.k2_c,
+            k1_d: self.k1_d,
+            k2_d: self.k2_d,
+            d_scale: self.d_scale,
+            reaction_scale: self.reaction_scale,
+            contractility_scale: self.contractility_scale,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Balloon {
+    pub enabled: bool,
+    pub position: f64,
+    pub length: f64,
+    pub radius_fraction: f64,
+    pub thickness: f64,
+    pub edge: f64,
+    pub pressure: f64,
+    pub ramp: f64,
+}
+
+/// Integers inside arrays become floats: `[0, 0, 1]` is a direction.
+fn numbers_as_floats(v: &Value) -> Value {
+    match v {
+        Value::Array(a) => Value::Array(
+            a.iter()
+                .map(|x| match x {
+                    Value::Integer(i) => Value::Float(*i as f64),
+                    other => numbers_as_floats(other),
+                })
+                .collect(),
+        ),
+        other => other.clone(),
+    }
+}
+
+impl Sections {
+    /// The flat, checked `section.key → value` map as typed sections.
+    pub fn from_flat(values: &BTreeMap<String, Value>) -> Result<Sections, Error> {
+        let mut root = toml::Table::new();
+        for (k, v) in values {
+            let Some((section, key)) = k.split_once('.') else {
+                return Err(Error::internal(format!("parameter `{k}` has no section")));
+            };
+            let entry = root
+                .entry(section.to_string())
+                .or_insert_with(|| Value::Table(toml::Table::new()));
+            if let Value::Table(t) = entry {
+                t.insert(key.to_string(), numbers_as_floats(v));
+            }
+        }
+        Value::Table(root)
+            .try_into()
+            .map_err(|e: toml::de::Error| Error::input(format!("parameters: {}", e.message())))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_default_has_its_typed_field_and_no_field_lacks_a_default() {
+        let d = crate::params::defaults();
+        let s = Sections::from_flat(&d).expect("defaults.toml deserialises into Sections");
+        assert_eq!(s.repair.smooth_iterations, 10);
+        assert_eq!(s.coordinates.theta_zero, [0.0, 0.0, 1.0]);
+        assert_eq!(s.geometry.seed, 1);
+        // a key the structs do not know is refused …
+        let mut extra = d.clone();
+        extra.insert("repair.no_such_key".into(), Value::Float(1.0));
+        let e = Sections::from_flat(&extra).unwrap_err().to_string();
+        assert!(e.contains("no_such_key"), "{e}");
+        // … and so is a missing one
+        let mut missing = d.clone();
+        missing.remove("volume.threads");
+        let e = Sections::from_flat(&missing).unwrap_err().to_string();
+        assert!(e.contains("threads"), "{e}");
+    }
+
+    #[test]
+    fn integer_points_read_as_floats() {
+        let mut d = crate::params::defaults();
+        d.insert(
+            "coordinates.theta_zero".into(),
+            Value::Array(vec![
+                Value::Integer(1),
+                Value::Integer(0),
+                Value::Integer(0),
+            ]),
+        );
+        let s = Sections::from_flat(&d).expect("integers in a point are numbers");
+        assert_eq!(s.coordinates.theta_zero, [1.0, 0.0, 0.0]);
+    }
+}
