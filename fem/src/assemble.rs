@@ -3,6 +3,7 @@
 //! symmetric sparse matrix and a load vector, element matrices computed in
 //! parallel and summed in cell order (the same bits on every run).
 
+use crate::dofs::Space;
 use crate::element::{point_data, Element, ElementError, Quadrature};
 use crate::sparse::Csc;
 use nalgebra::Point3;
@@ -40,6 +41,89 @@ pub fn assemble(
         }
     }
     Ok((Csc::from_triplets(n_dofs, &entries), f))
+}
+
+/// One term of a residual and its tangent in the full layout of a
+/// [`Space`] (see [`Space::gather`]): a cell (with its pressures) or a
+/// boundary facet (displacements only).
+pub struct Term {
+    pub nodes: Vec<u32>,
+    pub with_pressure: bool,
+    /// The residual's entries.
+    pub r: Vec<f64>,
+    /// The tangent, row-major (∂r_a/∂x_b at `a·len + b`); not necessarily
+    /// symmetric. Empty: the residual only.
+    pub k: Vec<f64>,
+}
+
+/// The sparsity pattern of terms on `space`: every pair of unknowns two
+/// entries of one term's layout depend on, and the `extra` pairs (given
+/// once, both orders are added).
+pub fn pattern(space: &Space, terms: &[(Vec<u32>, bool)], extra: &[(usize, usize)]) -> Csc {
+    let mut entries: Vec<(u32, u32)> = Vec::new();
+    for (nodes, with_p) in terms {
+        let map = space.cell_map(nodes, *with_p);
+        let mut dofs: Vec<u32> = map.iter().flatten().map(|(d, _)| *d as u32).collect();
+        dofs.sort_unstable();
+        dofs.dedup();
+        for &a in &dofs {
+            for &b in &dofs {
+                entries.push((a, b));
+            }
+        }
+    }
+    for &(a, b) in extra {
+        entries.push((a as u32, b as u32));
+        entries.push((b as u32, a as u32));
+    }
+    for d in 0..space.len() as u32 {
+        entries.push((d, d));
+    }
+    Csc::zeros_on(space.len(), &entries)
+}
+
+/// Sum `n` terms into the residual `r` and the tangent `a` (on a pattern
+/// from [`pattern`], stored transposed: see [`Csc::add_transposed`]),
+/// reduced to `space`'s unknowns. Terms are computed in parallel, in
+/// chunks, and summed in their order: the same bits on every run.
+pub fn assemble_terms<E: Send>(
+    space: &Space,
+    a: &mut Csc,
+    r: &mut [f64],
+    n: usize,
+    term: &(dyn Fn(usize) -> Result<Term, E> + Sync),
+) -> Result<(), E> {
+    const CHUNK: usize = 4096;
+    for start in (0..n).step_by(CHUNK) {
+        let chunk: Vec<Term> = (start..(start + CHUNK).min(n))
+            .into_par_iter()
+            .map(term)
+            .collect::<Result<_, _>>()?;
+        for t in &chunk {
+            let map = space.cell_map(&t.nodes, t.with_pressure);
+            let m = map.len();
+            debug_assert_eq!(t.r.len(), m);
+            debug_assert!(t.k.is_empty() || t.k.len() == m * m);
+            for (ka, ma) in map.iter().enumerate() {
+                for &(da, ca) in ma {
+                    r[da] += ca * t.r[ka];
+                    if t.k.is_empty() {
+                        continue;
+                    }
+                    for (kb, mb) in map.iter().enumerate() {
+                        let v = ca * t.k[ka * m + kb];
+                        if v == 0.0 {
+                            continue;
+                        }
+                        for &(db, cb) in mb {
+                            a.add_transposed(da, db, v * cb);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Isotropic linear elasticity (Lamé λ, μ) on Lagrange tetrahedra, with a

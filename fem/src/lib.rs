@@ -9,6 +9,11 @@
 //! - `assemble`: assembly through an element-kernel trait (each cell's
 //!   DOFs, element matrix and vector), and the linear-elastic kernel with
 //!   three components per node — the building block of the mechanics;
+//! - `dofs`: the unknowns of vector and mixed u–p spaces (P1/P1, or a
+//!   pressure on a subset of nodes for P2/P1), with node constraints
+//!   `u·n = g` (sliding, fixed) eliminated and global constraints (rigid
+//!   modes) given multipliers; `assemble::assemble_terms` sums residuals
+//!   and possibly nonsymmetric tangents onto such a space;
 //! - `sparse`, `dirichlet`: compressed-column matrices, Dirichlet
 //!   conditions by elimination;
 //! - `solve`: SPD solves (faer Cholesky reused across right-hand sides and,
@@ -23,6 +28,7 @@
 
 pub mod assemble;
 pub mod dirichlet;
+pub mod dofs;
 pub mod element;
 pub mod gmres;
 pub mod ldlt;
@@ -31,6 +37,7 @@ pub mod solve;
 pub mod sparse;
 
 pub use dirichlet::{solve_dirichlet, solve_dirichlet_or_direct};
+pub use dofs::{DofError, NodeConstraint, Space};
 pub use gmres::{gmres, GmresStats};
 pub use ldlt::{Ldlt, SymbolicLdlt};
 pub use p1::{surface_stiffness, P1};

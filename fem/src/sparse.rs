@@ -58,6 +58,65 @@ impl Csc {
         Csc::from_columns(n, cols)
     }
 
+    /// A matrix of zeros on the pattern of the given entries (row, column;
+    /// duplicates allowed).
+    pub fn zeros_on(n: usize, entries: &[(u32, u32)]) -> Csc {
+        let mut cols: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for &(i, j) in entries {
+            cols[j as usize].push(i);
+        }
+        let cols = cols
+            .into_iter()
+            .map(|mut c| {
+                c.sort_unstable();
+                c.dedup();
+                c.into_iter().map(|i| (i, 0.0)).collect()
+            })
+            .collect();
+        Csc::from_columns(n, cols)
+    }
+
+    /// Add `v` to entry (row `i`, column `j`) of the matrix this one stores
+    /// *transposed*: the entry is kept in column `i`, row `j`, so that
+    /// [`Csc::mul_vec`] multiplies by the matrix itself also when it is not
+    /// symmetric (a follower load's tangent). Returns false when the
+    /// pattern has no such entry.
+    pub fn add_transposed(&mut self, i: usize, j: usize, v: f64) -> bool {
+        let r = self.col_ptr[i]..self.col_ptr[i + 1];
+        match self.row_idx[r.clone()].binary_search(&j) {
+            Ok(k) => {
+                self.values[r.start + k] += v;
+                true
+            }
+            Err(_) => false,
+        }
+    }
+
+    /// Set every value to zero, keeping the pattern.
+    pub fn clear(&mut self) {
+        self.values.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// The symmetric part (A + Aᵀ)/2 on the same pattern (which must be
+    /// symmetric).
+    pub fn symmetric_part(&self) -> Csc {
+        let mut out = self.clone();
+        for j in 0..self.n {
+            for k in self.col_ptr[j]..self.col_ptr[j + 1] {
+                let i = self.row_idx[k];
+                if i > j {
+                    let r = self.col_ptr[i]..self.col_ptr[i + 1];
+                    if let Ok(kk) = self.row_idx[r.clone()].binary_search(&j) {
+                        let m = 0.5 * (self.values[k] + self.values[r.start + kk]);
+                        out.values[k] = m;
+                        out.values[r.start + kk] = m;
+                    }
+                }
+            }
+        }
+        out
+    }
+
     pub fn nnz(&self) -> usize {
         self.values.len()
     }

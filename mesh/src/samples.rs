@@ -830,6 +830,109 @@ pub fn annulus_tets(
     }
 }
 
+/// A box [0, lx] × [0, ly] × [0, lz] of `nx` × `ny` × `nz` hexahedra,
+/// each split into six tetrahedra (Kuhn), with its six sides as tagged
+/// boundary triangles: `x0` (1), `x1` (2), `y0` (3), `y1` (4), `z0` (5),
+/// `z1` (6); the volume is `box` (1). For analytic tests.
+pub fn box_tets(l: [f64; 3], n: [usize; 3]) -> crate::msh::TetMesh {
+    let n = n.map(|k| k.max(1));
+    let id = |i: usize, j: usize, k: usize| ((k * (n[1] + 1) + j) * (n[0] + 1) + i) as u32;
+    let mut vertices = Vec::new();
+    for k in 0..=n[2] {
+        for j in 0..=n[1] {
+            for i in 0..=n[0] {
+                vertices.push(Point3::new(
+                    l[0] * i as f64 / n[0] as f64,
+                    l[1] * j as f64 / n[1] as f64,
+                    l[2] * k as f64 / n[2] as f64,
+                ));
+            }
+        }
+    }
+    let vol = |p: &[u32; 4]| {
+        let q = p.map(|v| vertices[v as usize]);
+        (q[1] - q[0]).cross(&(q[2] - q[0])).dot(&(q[3] - q[0]))
+    };
+    const PATHS: [[usize; 3]; 6] = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
+    let mut tets = Vec::new();
+    for k in 0..n[2] {
+        for j in 0..n[1] {
+            for i in 0..n[0] {
+                for path in PATHS {
+                    let mut b = [0usize; 3];
+                    let mut t = [id(i, j, k), 0, 0, 0];
+                    for (s, &axis) in path.iter().enumerate() {
+                        b[axis] = 1;
+                        t[s + 1] = id(i + b[0], j + b[1], k + b[2]);
+                    }
+                    if vol(&t) < 0.0 {
+                        t.swap(2, 3);
+                    }
+                    tets.push(t);
+                }
+            }
+        }
+    }
+    // boundary triangles: the faces of one tetrahedron only
+    let mut count: std::collections::HashMap<[u32; 3], (usize, [u32; 3])> = Default::default();
+    for t in &tets {
+        for skip in 0..4 {
+            let f: Vec<u32> = (0..4).filter(|&k| k != skip).map(|k| t[k]).collect();
+            let mut key = [f[0], f[1], f[2]];
+            key.sort_unstable();
+            count.entry(key).or_insert((0, [f[0], f[1], f[2]])).0 += 1;
+        }
+    }
+    let mut boundary: Vec<[u32; 3]> = count
+        .into_values()
+        .filter(|(c, _)| *c == 1)
+        .map(|(_, f)| f)
+        .collect();
+    boundary.sort_unstable();
+    let mut faces = Vec::new();
+    let mut face_tags = Vec::new();
+    for f in boundary {
+        let q = f.map(|v| vertices[v as usize]);
+        let side = (0..3).flat_map(|a| [(a, 0usize), (a, 1)]).find(|&(a, hi)| {
+            let at = if hi == 1 { l[a] } else { 0.0 };
+            q.iter().all(|p| (p[a] - at).abs() < 1e-12 * l[a].max(1.0))
+        });
+        if let Some((a, hi)) = side {
+            let mut f = f;
+            let mut out = Vector3::zeros();
+            out[a] = if hi == 1 { 1.0 } else { -1.0 };
+            if (q[1] - q[0]).cross(&(q[2] - q[0])).dot(&out) < 0.0 {
+                f.swap(1, 2);
+            }
+            faces.push(f);
+            face_tags.push(vec![(2 * a + hi + 1) as u32]);
+        }
+    }
+    crate::msh::TetMesh {
+        tet_tag: vec![1; tets.len()],
+        vertices,
+        tets,
+        faces,
+        face_tags,
+        physical: vec![
+            (3, 1, "box".into()),
+            (2, 1, "x0".into()),
+            (2, 2, "x1".into()),
+            (2, 3, "y0".into()),
+            (2, 4, "y1".into()),
+            (2, 5, "z0".into()),
+            (2, 6, "z1".into()),
+        ],
+    }
+}
+
 /// The structured wall mesh of [`annulus_tets`] swept along a sample's
 /// analytic centreline (rotation-minimising frame): a curved tube wall
 /// with known centreline, for tests without gmsh. `nz` cells along it.

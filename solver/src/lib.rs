@@ -8,3 +8,4 @@
 
 pub mod ep;
 pub mod ep_run;
+pub mod mech;

@@ -1,0 +1,386 @@
+//! Degrees of freedom of nodal spaces, with constraints eliminated.
+//!
+//! A [`Space`] numbers the unknowns of a vector field (three displacement
+//! components per node) and, for the mixed u–p formulations, a scalar
+//! pressure on every node (P1/P1) or on a subset of them (the vertices of
+//! P2/P1, Taylor–Hood). A scalar space is the P1 of [`crate::P1`].
+//!
+//! Constraints on a node's displacement, `u · n_k = g_k` for up to three
+//! directions (a sliding end: one direction, the end's normal; a fixed
+//! node: three), are eliminated, not penalised: the node keeps only the
+//! components in the orthogonal complement of the constrained directions,
+//! `u = Σ g_k n_k + T ũ` with `T` an orthonormal basis of the complement.
+//! Element vectors and matrices are given in the full layout (per node the
+//! three Cartesian components, then the pressures) and reduced by `T`, so
+//! the reduced system stays symmetric when the element matrices are.
+//!
+//! Global linear constraints (the rigid modes a problem's boundaries leave
+//! free) take one Lagrange multiplier each, numbered after the field
+//! unknowns.
+//!
+//! Unknowns are numbered node by node (a node's displacement components,
+//! then its pressure), then the multipliers.
+
+use nalgebra::Vector3;
+
+/// A constraint `u · normal = value` on one node's displacement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeConstraint {
+    pub node: u32,
+    pub normal: Vector3<f64>,
+    pub value: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DofError {
+    #[error("constraint on node {node}, which the mesh does not have ({nodes} nodes)")]
+    BadNode { node: u32, nodes: usize },
+    #[error("constraint on node {node} has a zero or non-finite normal")]
+    BadNormal { node: u32 },
+    #[error("the constraints on node {node} contradict each other")]
+    Contradictory { node: u32 },
+}
+
+/// Unknowns of a displacement field with an optional pressure.
+#[derive(Debug, Clone)]
+pub struct Space {
+    n_nodes: usize,
+    /// First unknown of each node's displacement, and how many it has (0–3).
+    u_first: Vec<usize>,
+    u_count: Vec<u8>,
+    /// The first `u_count` columns: an orthonormal basis of the node's free
+    /// displacements.
+    basis: Vec<[Vector3<f64>; 3]>,
+    /// The prescribed part Σ g_k n_k of each node's displacement.
+    offset: Vec<Vector3<f64>>,
+    /// The constrained directions, orthonormalised, and their prescribed
+    /// values.
+    constrained: Vec<Vec<(Vector3<f64>, f64)>>,
+    /// Pressure unknown of each node (`usize::MAX`: none).
+    p_dof: Vec<usize>,
+    n_multipliers: usize,
+    n_field: usize,
+}
+
+const NONE: usize = usize::MAX;
+
+impl Space {
+    /// A displacement field on `n_nodes` nodes with `constraints`, a pressure
+    /// on the nodes `pressure_on` marks (None: no pressure; every entry
+    /// true: P1/P1), and `multipliers` global constraints.
+    pub fn new(
+        n_nodes: usize,
+        constraints: &[NodeConstraint],
+        pressure_on: Option<&[bool]>,
+        multipliers: usize,
+    ) -> Result<Space, DofError> {
+        let mut constrained: Vec<Vec<(Vector3<f64>, f64)>> = vec![Vec::new(); n_nodes];
+        for c in constraints {
+            let v = c.node as usize;
+            if v >= n_nodes {
+                return Err(DofError::BadNode {
+                    node: c.node,
+                    nodes: n_nodes,
+                });
+            }
+            let len = c.normal.norm();
+            if !(len > 0.0 && len.is_finite() && c.value.is_finite()) {
+                return Err(DofError::BadNormal { node: c.node });
+            }
+            // Gram–Schmidt against the node's earlier directions; a direction
+            // they already span must agree with them
+            let (mut n, mut g) = (c.normal / len, c.value / len);
+            for (m, h) in &constrained[v] {
+                let d = n.dot(m);
+                n -= d * m;
+                g -= d * h;
+            }
+            let r = n.norm();
+            if r < 1e-6 {
+                if g.abs() > 1e-9 * (1.0 + c.value.abs()) {
+                    return Err(DofError::Contradictory { node: c.node });
+                }
+                continue;
+            }
+            constrained[v].push((n / r, g / r));
+        }
+        let mut u_first = Vec::with_capacity(n_nodes);
+        let mut u_count = Vec::with_capacity(n_nodes);
+        let mut basis = Vec::with_capacity(n_nodes);
+        let mut offset = Vec::with_capacity(n_nodes);
+        let mut p_dof = Vec::with_capacity(n_nodes);
+        let mut next = 0;
+        for (v, cons) in constrained.iter().enumerate() {
+            let free = complement(cons);
+            u_first.push(next);
+            u_count.push(free.len() as u8);
+            next += free.len();
+            let mut b = [Vector3::zeros(); 3];
+            b[..free.len()].copy_from_slice(&free);
+            basis.push(b);
+            offset.push(cons.iter().map(|(n, g)| n * *g).sum());
+            let has_p = pressure_on.is_some_and(|p| p.get(v).copied().unwrap_or(false));
+            p_dof.push(if has_p {
+                next += 1;
+                next - 1
+            } else {
+                NONE
+            });
+        }
+        Ok(Space {
+            n_nodes,
+            u_first,
+            u_count,
+            basis,
+            offset,
+            constrained,
+            p_dof,
+            n_multipliers: multipliers,
+            n_field: next,
+        })
+    }
+
+    /// All unknowns, multipliers included.
+    pub fn len(&self) -> usize {
+        self.n_field + self.n_multipliers
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn n_nodes(&self) -> usize {
+        self.n_nodes
+    }
+
+    /// The unknown of global constraint `k`.
+    pub fn multiplier(&self, k: usize) -> usize {
+        self.n_field + k
+    }
+
+    pub fn n_multipliers(&self) -> usize {
+        self.n_multipliers
+    }
+
+    pub fn has_pressure(&self, node: usize) -> bool {
+        self.p_dof[node] != NONE
+    }
+
+    /// The pressure unknown of `node`, if it has one.
+    pub fn pressure_dof(&self, node: usize) -> Option<usize> {
+        (self.p_dof[node] != NONE).then_some(self.p_dof[node])
+    }
+
+    /// The unknowns of `node`'s displacement and the directions they move
+    /// it in.
+    pub fn displacement_dofs(
+        &self,
+        node: usize,
+    ) -> impl Iterator<Item = (usize, Vector3<f64>)> + '_ {
+        (0..self.u_count[node] as usize).map(move |k| (self.u_first[node] + k, self.basis[node][k]))
+    }
+
+    /// The directions constrained at `node` with their prescribed values.
+    pub fn constraints(&self, node: usize) -> &[(Vector3<f64>, f64)] {
+        &self.constrained[node]
+    }
+
+    /// Change the prescribed values of `node`'s constraints, in the order
+    /// they are kept (a load step of a prescribed displacement).
+    pub fn set_prescribed(&mut self, node: usize, values: &[f64]) {
+        for (c, &g) in self.constrained[node].iter_mut().zip(values) {
+            c.1 = g;
+        }
+        self.offset[node] = self.constrained[node].iter().map(|(n, g)| n * *g).sum();
+    }
+
+    /// The prescribed part of `node`'s displacement, Σ g_k n_k.
+    pub fn prescribed(&self, node: usize) -> Vector3<f64> {
+        self.offset[node]
+    }
+
+    /// `node`'s displacement for the unknowns `x`.
+    pub fn displacement(&self, x: &[f64], node: usize) -> Vector3<f64> {
+        let mut u = self.offset[node];
+        for (d, t) in self.displacement_dofs(node) {
+            u += t * x[d];
+        }
+        u
+    }
+
+    pub fn pressure(&self, x: &[f64], node: usize) -> f64 {
+        self.pressure_dof(node).map_or(0.0, |d| x[d])
+    }
+
+    /// The expected pivot sign of each unknown: + for displacements, − for
+    /// pressures and multipliers (for [`crate::Ldlt`]).
+    pub fn signs(&self) -> Vec<i8> {
+        let mut s = vec![1i8; self.len()];
+        for &d in self.p_dof.iter().filter(|&&d| d != NONE) {
+            s[d] = -1;
+        }
+        for k in 0..self.n_multipliers {
+            s[self.multiplier(k)] = -1;
+        }
+        s
+    }
+
+    /// Values of a cell in the full layout: the three components of every
+    /// node's displacement, node by node, then the pressure of every node
+    /// that has one.
+    pub fn gather(&self, x: &[f64], nodes: &[u32], with_pressure: bool) -> Vec<f64> {
+        let mut out = Vec::with_capacity(4 * nodes.len());
+        for &v in nodes {
+            let u = self.displacement(x, v as usize);
+            out.extend_from_slice(&[u.x, u.y, u.z]);
+        }
+        for &v in nodes.iter().filter(|_| with_pressure) {
+            if self.has_pressure(v as usize) {
+                out.push(self.pressure(x, v as usize));
+            }
+        }
+        out
+    }
+
+    /// For each entry of a cell's full layout (see [`Space::gather`]), the
+    /// unknowns it depends on and with what coefficient. Without
+    /// `with_pressure` the layout has the displacements only (a boundary
+    /// term's).
+    pub fn cell_map(&self, nodes: &[u32], with_pressure: bool) -> Vec<Vec<(usize, f64)>> {
+        let mut out = Vec::with_capacity(4 * nodes.len());
+        for &v in nodes {
+            for i in 0..3 {
+                out.push(
+                    self.displacement_dofs(v as usize)
+                        .map(|(d, t)| (d, t[i]))
+                        .filter(|(_, c)| *c != 0.0)
+                        .collect(),
+                );
+            }
+        }
+        for &v in nodes.iter().filter(|_| with_pressure) {
+            if let Some(d) = self.pressure_dof(v as usize) {
+                out.push(vec![(d, 1.0)]);
+            }
+        }
+        out
+    }
+}
+
+/// An orthonormal basis of the complement of the orthonormal `cons`.
+fn complement(cons: &[(Vector3<f64>, f64)]) -> Vec<Vector3<f64>> {
+    let mut out: Vec<Vector3<f64>> = Vec::new();
+    for e in [Vector3::x(), Vector3::y(), Vector3::z()] {
+        if out.len() + cons.len() == 3 {
+            break;
+        }
+        let mut v = e;
+        for (n, _) in cons {
+            v -= n * n.dot(&v);
+        }
+        for b in &out {
+            v -= b * b.dot(&v);
+        }
+        let r = v.norm();
+        if r > 0.3 {
+            out.push(v / r);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sliding_node_keeps_two_unknowns_in_its_plane_and_its_prescribed_part() {
+        let n = Vector3::new(1.0, 2.0, 2.0);
+        let s = Space::new(
+            3,
+            &[NodeConstraint {
+                node: 1,
+                normal: n,
+                value: 0.6,
+            }],
+            Some(&[true, true, false]),
+            2,
+        )
+        .unwrap();
+        // node 0: 3 + p; node 1: 2 + p; node 2: 3; two multipliers
+        assert_eq!(s.len(), 4 + 3 + 3 + 2);
+        assert_eq!(s.signs().iter().filter(|&&x| x < 0).count(), 4);
+        let dofs: Vec<_> = s.displacement_dofs(1).collect();
+        assert_eq!(dofs.len(), 2);
+        for (_, t) in &dofs {
+            assert!(t.dot(&n).abs() < 1e-14 && (t.norm() - 1.0).abs() < 1e-14);
+        }
+        assert!(dofs[0].1.dot(&dofs[1].1).abs() < 1e-14);
+        // whatever the unknowns, u · n̂ is the prescribed value
+        let x: Vec<f64> = (0..s.len()).map(|i| (i as f64).sin()).collect();
+        let u = s.displacement(&x, 1);
+        assert!((u.dot(&(n / 3.0)) - 0.6 / 3.0).abs() < 1e-14, "{u}");
+        // gather and cell_map agree
+        let full = s.gather(&x, &[0, 1, 2], true);
+        let map = s.cell_map(&[0, 1, 2], true);
+        assert_eq!(full.len(), 9 + 2);
+        assert_eq!(s.cell_map(&[0, 1, 2], false).len(), 9);
+        assert_eq!(full.len(), map.len());
+        for (k, (f, m)) in full.iter().zip(&map).enumerate() {
+            let lin: f64 = m.iter().map(|(d, c)| c * x[*d]).sum();
+            let off = if (3..6).contains(&k) {
+                s.offset[1][k - 3]
+            } else {
+                0.0
+            };
+            assert!((f - lin - off).abs() < 1e-14, "{k}");
+        }
+    }
+
+    #[test]
+    fn repeated_and_contradictory_constraints() {
+        let c = |n: [f64; 3], g| NodeConstraint {
+            node: 0,
+            normal: Vector3::from(n),
+            value: g,
+        };
+        // the same plane twice is one constraint
+        let s = Space::new(
+            1,
+            &[c([0.0, 0.0, 1.0], 0.1), c([0.0, 0.0, 2.0], 0.2)],
+            None,
+            0,
+        )
+        .unwrap();
+        assert_eq!(s.len(), 2);
+        // three directions fix the node
+        let s = Space::new(
+            1,
+            &[
+                c([1.0, 0.0, 0.0], 0.1),
+                c([1.0, 1.0, 0.0], 0.3),
+                c([0.0, 0.0, 1.0], -0.2),
+            ],
+            None,
+            0,
+        )
+        .unwrap();
+        assert_eq!(s.len(), 0);
+        let u = s.displacement(&[], 0);
+        assert!((u - Vector3::new(0.1, 0.2, -0.2)).norm() < 1e-14, "{u}");
+        assert_eq!(
+            Space::new(
+                1,
+                &[c([0.0, 0.0, 1.0], 0.1), c([0.0, 0.0, 1.0], 0.2)],
+                None,
+                0
+            )
+            .unwrap_err(),
+            DofError::Contradictory { node: 0 }
+        );
+        assert!(matches!(
+            Space::new(1, &[c([0.0, 0.0, 0.0], 0.1)], None, 0),
+            Err(DofError::BadNormal { .. })
+        ));
+    }
+}

@@ -1,0 +1,289 @@
+//! Element residuals and tangents of the mixed u–p mechanics, in the full
+//! layout of `gut_fem::Space` (per node the three displacement components,
+//! then the nodal pressures):
+//!
+//! - a P1/P1 tetrahedron: ∫P:∇δu − ∫(J − 1)δp − ∫ζ∇p·∇δp (the pressure
+//!   equation of eq. 3.26b with its sign changed, so that the tangent
+//!   [K −Bᵀ; −B −C] is symmetric). The integrands are at most linear, so one
+//!   quadrature point is exact;
+//! - a follower pressure p₀ on a lumen triangle (its normal pointing out of
+//!   the wall): the residual gains p₀/3 · a, a the current area vector, per
+//!   node; its tangent is not symmetric;
+//! - Robin springs η on a serosa triangle: ∫η u·δu, consistent mass.
+
+use super::material::{stress, Fibres, Material};
+use nalgebra::{Matrix3, Point3, Vector3};
+
+/// A tetrahedron's reference geometry.
+#[derive(Debug, Clone, Copy)]
+pub struct TetGeom {
+    pub volume: f64,
+    /// ∇N_a in the reference configuration.
+    pub grad: [Vector3<f64>; 4],
+}
+
+impl TetGeom {
+    /// None when the tetrahedron has no volume or is inverted.
+    pub fn new(x: &[Point3<f64>; 4]) -> Option<TetGeom> {
+        let m = Matrix3::from_columns(&[x[1] - x[0], x[2] - x[0], x[3] - x[0]]);
+        let det = m.determinant();
+        if !(det > 0.0) {
+            return None;
+        }
+        let inv_t = m.try_inverse()?.transpose();
+        let g1 = inv_t.column(0).into_owned();
+        let g2 = inv_t.column(1).into_owned();
+        let g3 = inv_t.column(2).into_owned();
+        Some(TetGeom {
+            volume: det / 6.0,
+            grad: [-(g1 + g2 + g3), g1, g2, g3],
+        })
+    }
+
+    /// The deformation gradient for nodal displacements `u` (12 values).
+    pub fn deformation(&self, u: &[f64]) -> Matrix3<f64> {
+        let mut f = Matrix3::identity();
+        for a in 0..4 {
+            let ua = Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2]);
+            f += ua * self.grad[a].transpose();
+        }
+        f
+    }
+
+    /// The edge length of the regular tetrahedron of this volume.
+    pub fn size(&self) -> f64 {
+        (6.0 * std::f64::consts::SQRT_2 * self.volume).cbrt()
+    }
+}
+
+/// What a tetrahedron needs besides its displacements and pressures.
+#[derive(Debug, Clone, Copy)]
+pub struct TetData<'a> {
+    pub geom: &'a TetGeom,
+    pub material: &'a Material,
+    pub fibres: &'a Fibres,
+    pub fa_inv: &'a Matrix3<f64>,
+    /// The pressure stabilisation ζ, cm²/kPa.
+    pub zeta: f64,
+}
+
+/// Residual (16) and, with `tangent`, the tangent (16 × 16, row-major) of a
+/// P1/P1 tetrahedron at the full-layout values `x` (12 displacements, 4
+/// pressures). None when the element is inverted or the stress overflows.
+pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<f64>)> {
+    let g = &d.geom.grad;
+    let v = d.geom.volume;
+    let f = d.geom.deformation(&x[..12]);
+    let j = f.determinant();
+    if !(j > 0.0) {
+        return None;
+    }
+    let p = &x[12..16];
+    let pbar = p.iter().sum::<f64>() / 4.0;
+    let (pk, a4) = stress(d.material, d.fibres, d.fa_inv, &f, pbar, tangent)?;
+    let mut r = vec![0.0; 16];
+    for a in 0..4 {
+        let pg = pk * g[a];
+        for i in 0..3 {
+            r[3 * a + i] = v * pg[i];
+        }
+        let mut lap = 0.0;
+        for (b, pb) in p.iter().enumerate() {
+            lap += g[a].dot(&g[b]) * pb;
+        }
+        r[12 + a] = -v / 4.0 * (j - 1.0) - v * d.zeta * lap;
+    }
+    let Some(a4) = a4 else {
+        return Some((r, Vec::new()));
+    };
+    let mut k = vec![0.0; 256];
+    let f_inv_t = f.try_inverse()?.transpose();
+    for a in 0..4 {
+        for b in 0..4 {
+            for i in 0..3 {
+                for kk in 0..3 {
+                    let mut s = 0.0;
+                    for jj in 0..3 {
+                        for l in 0..3 {
+                            s += a4[3 * i + jj][3 * kk + l] * g[a][jj] * g[b][l];
+                        }
+                    }
+                    k[(3 * a + i) * 16 + 3 * b + kk] = v * s;
+                }
+            }
+        }
+        let jfg = j * f_inv_t * g[a];
+        for q in 0..4 {
+            for i in 0..3 {
+                let c = -v / 4.0 * jfg[i];
+                k[(3 * a + i) * 16 + 12 + q] = c;
+                k[(12 + q) * 16 + 3 * a + i] = c;
+            }
+            k[(12 + a) * 16 + 12 + q] = -v * d.zeta * g[a].dot(&g[q]);
+        }
+    }
+    Some((r, k))
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Follower pressure `p0` on a triangle with reference corners `x0` and
+/// displacements `u` (9 values), oriented with its normal out of the
+/// wall: residual (9) and tangent (9 × 9, row-major).
+pub fn follower_pressure(x0: &[Point3<f64>; 3], u: &[f64], p0: f64) -> (Vec<f64>, Vec<f64>) {
+    let x: Vec<Vector3<f64>> = (0..3)
+        .map(|a| x0[a].coords + Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2]))
+        .collect();
+    let (e1, e2) = (x[1] - x[0], x[2] - x[0]);
+    let area = 0.5 * e1.cross(&e2);
+    let mut r = vec![0.0; 9];
+    for a in 0..3 {
+        for i in 0..3 {
+            r[3 * a + i] = p0 / 3.0 * area[i];
+        }
+    }
+    // ∂area/∂x_b
+    let d = [
+        0.5 * (skew(&e2) - skew(&e1)),
+        -0.5 * skew(&e2),
+        0.5 * skew(&e1),
+    ];
+    let mut k = vec![0.0; 81];
+    for a in 0..3 {
+        for (b, db) in d.iter().enumerate() {
+            for i in 0..3 {
+                for kk in 0..3 {
+                    k[(3 * a + i) * 9 + 3 * b + kk] = p0 / 3.0 * db[(i, kk)];
+                }
+            }
+        }
+    }
+    (r, k)
+}
+
+/// Springs of stiffness `eta` (kPa/cm) towards the reference position on a
+/// triangle with reference corners `x0`: residual and tangent for `u`.
+pub fn springs(x0: &[Point3<f64>; 3], u: &[f64], eta: f64) -> (Vec<f64>, Vec<f64>) {
+    let area = 0.5 * (x0[1] - x0[0]).cross(&(x0[2] - x0[0])).norm();
+    let mut k = vec![0.0; 81];
+    for a in 0..3 {
+        for b in 0..3 {
+            let m = eta * area / 12.0 * if a == b { 2.0 } else { 1.0 };
+            for i in 0..3 {
+                k[(3 * a + i) * 9 + 3 * b + i] = m;
+            }
+        }
+    }
+    let r = (0..9)
+        .map(|row| (0..9).map(|c| k[row * 9 + c] * u[c]).sum())
+        .collect();
+    (r, k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::material::{active_inverse, Activation};
+    use super::*;
+
+    /// Central differences of the residual against the tangent, relative to
+    /// the tangent's largest entry.
+    fn fd_error(n: usize, x: &[f64], f: &dyn Fn(&[f64], bool) -> (Vec<f64>, Vec<f64>)) -> f64 {
+        let (_, k) = f(x, true);
+        let scale = k.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+        let mut worst: f64 = 0.0;
+        for b in 0..n {
+            let h = 1e-6;
+            let mut xp = x.to_vec();
+            xp[b] += h;
+            let mut xm = x.to_vec();
+            xm[b] -= h;
+            let (rp, _) = f(&xp, false);
+            let (rm, _) = f(&xm, false);
+            for a in 0..n {
+                let d = (rp[a] - rm[a]) / (2.0 * h);
+                worst = worst.max((d - k[a * n + b]).abs() / scale);
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn the_tetrahedron_tangent_matches_finite_differences_on_a_distorted_element() {
+        let x0 = [
+            Point3::new(0.1, -0.05, 0.0),
+            Point3::new(1.2, 0.1, 0.15),
+            Point3::new(0.3, 0.9, -0.1),
+            Point3::new(0.2, 0.35, 1.4),
+        ];
+        let geom = TetGeom::new(&x0).unwrap();
+        let l = Vector3::new(0.9, 0.3, 0.1).normalize();
+        let c0 = Vector3::new(-0.2, 1.0, 0.4);
+        let c = (c0 - l * l.dot(&c0)).normalize();
+        let fibres = Fibres::from_frame(l, c, 39.5f64.to_radians());
+        let act = Activation::TABLE_2;
+        let fa_inv = active_inverse(act.gamma(0.85), &act, 1.0, &fibres);
+        let material = Material::HEALTHY;
+        let d = TetData {
+            geom: &geom,
+            material: &material,
+            fibres: &fibres,
+            fa_inv: &fa_inv,
+            zeta: 0.02,
+        };
+        // displacements that stretch every family, and unequal pressures
+        let mut x = vec![
+            0.0, 0.0, 0.0, 0.35, 0.05, -0.02, -0.03, 0.3, 0.04, 0.02, -0.05, 0.25,
+        ];
+        x.extend_from_slice(&[4.0, 5.5, 4.8, 6.1]);
+        let f = geom.deformation(&x[..12]);
+        for n in [fibres.l, fibres.c, fibres.d1, fibres.d2] {
+            assert!((f * fa_inv * n).norm() > 1.0 + 1e-3, "family {n} slack");
+        }
+        let err = fd_error(16, &x, &|x, t| {
+            let (r, k) = tet_p1p1(&d, x, t).unwrap();
+            (r, k)
+        });
+        assert!(err <= 1e-6, "relative error {err:e}");
+        // the tangent is symmetric (a hyperelastic energy with a multiplier)
+        let (_, k) = tet_p1p1(&d, &x, true).unwrap();
+        for a in 0..16 {
+            for b in 0..16 {
+                assert!(
+                    (k[a * 16 + b] - k[b * 16 + a]).abs() < 1e-10 * (1.0 + k[a * 16 + b].abs())
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn the_follower_pressure_and_spring_tangents_match_finite_differences() {
+        let x0 = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.2, 0.1),
+            Point3::new(0.1, 0.8, 0.3),
+        ];
+        let u = [0.1, -0.05, 0.02, 0.0, 0.1, -0.1, 0.05, 0.02, 0.2];
+        let err = fd_error(9, &u, &|u, _| follower_pressure(&x0, u, 1.7));
+        assert!(err <= 1e-6, "pressure: {err:e}");
+        let err = fd_error(9, &u, &|u, _| springs(&x0, u, 0.3));
+        assert!(err <= 1e-6, "springs: {err:e}");
+        // a uniform pressure on a closed surface (a tetrahedron's faces,
+        // outward) gives no net force
+        let t = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+        ];
+        let mut net = Vector3::zeros();
+        for f in [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]] {
+            let (r, _) = follower_pressure(&[t[f[0]], t[f[1]], t[f[2]]], &[0.0; 9], 2.0);
+            for a in 0..3 {
+                net += Vector3::new(r[3 * a], r[3 * a + 1], r[3 * a + 2]);
+            }
+        }
+        assert!(net.norm() < 1e-14, "{net}");
+    }
+}

@@ -1,0 +1,689 @@
+//! A mechanics problem on a tetrahedral wall: the unknowns (P1 displacement
+//! and pressure at every node, constraints eliminated), the assembly of
+//! the residual and tangent, and Newton's method.
+//!
+//! Linear algebra (issue measurements, SPEC §7): the tangent is symmetric
+//! indefinite but for the follower pressure. Its symmetric part is
+//! factorised by LDLᵀ (AMD, pivots regularised by their expected sign) and
+//! the factorisation kept; each Newton correction is found by GMRES on the
+//! true tangent, preconditioned by the kept factorisation, and the
+//! tangent is factorised again only when GMRES needs more than
+//! `refactor_above` iterations. One symbolic analysis serves the whole run.
+
+use super::element::{follower_pressure, springs, tet_p1p1, TetData, TetGeom};
+use super::material::{active_inverse, cauchy, stress, Activation, Fibres, Material};
+use gut_fem::assemble::{assemble_terms, pattern, Term};
+use gut_fem::{Csc, DofError, Ldlt, NodeConstraint, Space, SymbolicLdlt};
+use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
+use rustc_hash::FxHashMap;
+use std::time::Instant;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    #[error("tetrahedron {0} has no volume or is inverted in the reference mesh")]
+    BadTet(usize),
+    #[error("boundary triangle {0:?} is not a face of any tetrahedron")]
+    BadFacet([u32; 3]),
+    #[error("{0}")]
+    Dof(#[from] DofError),
+    #[error("{what}: expected {expected} values, got {got}")]
+    Length {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("the linear solver failed: {0}")]
+    Linear(String),
+    #[error(
+        "Newton did not converge in {iterations} iterations (scaled residual {residual:.3e}); \
+         smaller load or activation steps may help"
+    )]
+    NoConvergence { iterations: usize, residual: f64 },
+    #[error("tetrahedron {0} inverted during the solve")]
+    Inverted(usize),
+}
+
+/// Triangles whose nodes slide in their plane: `u · n = value` with `n` the
+/// area-weighted normal of the group's triangles around each node.
+#[derive(Debug, Clone)]
+pub struct Slide {
+    pub facets: Vec<[u32; 3]>,
+    pub value: f64,
+}
+
+/// Everything a problem is made from.
+#[derive(Debug, Clone)]
+pub struct Setup<'a> {
+    pub nodes: &'a [Point3<f64>],
+    pub tets: &'a [[u32; 4]],
+    /// Per cell.
+    pub materials: Vec<Material>,
+    pub fibres: Vec<Fibres>,
+    /// Multiplies α_c, α_l per cell.
+    pub contractility: Vec<f64>,
+    pub activation: Activation,
+    /// Triangles under the luminal pressure (any orientation).
+    pub lumen: Vec<[u32; 3]>,
+    /// Triangles with Robin springs and their stiffness, kPa/cm.
+    pub springs: Vec<([u32; 3], f64)>,
+    pub slides: Vec<Slide>,
+    /// Pressure stabilisation: ζ = stab · h² / μ per cell.
+    pub stab: f64,
+    /// Remove the rigid motions the constraints leave free by multipliers
+    /// (None: when there are no springs).
+    pub remove_rigid_modes: Option<bool>,
+}
+
+/// Newton's settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Newton {
+    pub max_iterations: usize,
+    /// Converged when the scaled residual falls below `atol` or by `rtol`
+    /// from the first one.
+    pub atol: f64,
+    pub rtol: f64,
+    /// GMRES's relative tolerance for each correction.
+    pub inner_tol: f64,
+    /// Factorise the tangent again when GMRES needs more iterations.
+    pub refactor_above: usize,
+    pub line_search: bool,
+}
+
+impl Default for Newton {
+    fn default() -> Newton {
+        Newton {
+            max_iterations: 25,
+            atol: 1e-10,
+            rtol: 1e-8,
+            inner_tol: 1e-6,
+            refactor_above: 30,
+            line_search: true,
+        }
+    }
+}
+
+/// What one Newton solve did.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NewtonReport {
+    pub iterations: usize,
+    /// Scaled residual norms, from the first.
+    pub residuals: Vec<f64>,
+    /// GMRES iterations of each correction.
+    pub krylov: Vec<usize>,
+    pub factorisations: usize,
+    pub seconds_assembly: f64,
+    pub seconds_factor: f64,
+    pub seconds_solve: f64,
+}
+
+pub struct Problem {
+    nodes: Vec<Point3<f64>>,
+    tets: Vec<[u32; 4]>,
+    geom: Vec<TetGeom>,
+    materials: Vec<Material>,
+    fibres: Vec<Fibres>,
+    contractility: Vec<f64>,
+    activation: Activation,
+    zeta: Vec<f64>,
+    fa_inv: Vec<Matrix3<f64>>,
+    lumen: Vec<[u32; 3]>,
+    springs: Vec<([u32; 3], f64)>,
+    space: Space,
+    /// Each multiplier's constraint: (unknown, coefficient), and the
+    /// constant from prescribed displacements.
+    rigid: Vec<(Vec<(usize, f64)>, f64)>,
+    pattern: Csc,
+    /// Row scales of the residual norm: force for displacements and
+    /// multipliers, volume for pressures.
+    scale: Vec<f64>,
+    symbolic: Option<SymbolicLdlt>,
+    factor: Option<Ldlt>,
+}
+
+/// Each boundary triangle oriented with its normal out of the solid.
+fn orient(
+    tets: &[[u32; 4]],
+    nodes: &[Point3<f64>],
+    facets: &[[u32; 3]],
+) -> Result<Vec<[u32; 3]>, ProblemError> {
+    let mut opposite: FxHashMap<[u32; 3], u32> = FxHashMap::default();
+    for t in tets {
+        for skip in 0..4 {
+            let mut f: Vec<u32> = (0..4).filter(|&k| k != skip).map(|k| t[k]).collect();
+            f.sort_unstable();
+            opposite.insert([f[0], f[1], f[2]], t[skip]);
+        }
+    }
+    facets
+        .iter()
+        .map(|f| {
+            let mut k = *f;
+            k.sort_unstable();
+            let o = *opposite.get(&k).ok_or(ProblemError::BadFacet(*f))?;
+            let [a, b, c] = f.map(|v| nodes[v as usize]);
+            let n = (b - a).cross(&(c - a));
+            Ok(if n.dot(&(nodes[o as usize] - a)) > 0.0 {
+                [f[0], f[2], f[1]]
+            } else {
+                *f
+            })
+        })
+        .collect()
+}
+
+impl Problem {
+    pub fn new(s: Setup) -> Result<Problem, ProblemError> {
+        let (n, nt) = (s.nodes.len(), s.tets.len());
+        for (what, got) in [
+            ("materials", s.materials.len()),
+            ("fibres", s.fibres.len()),
+            ("contractility", s.contractility.len()),
+        ] {
+            if got != nt {
+                return Err(ProblemError::Length {
+                    what,
+                    expected: nt,
+                    got,
+                });
+            }
+        }
+        let geom: Vec<TetGeom> = s
+            .tets
+            .iter()
+            .enumerate()
+            .map(|(c, t)| {
+                TetGeom::new(&t.map(|v| s.nodes[v as usize])).ok_or(ProblemError::BadTet(c))
+            })
+            .collect::<Result<_, _>>()?;
+        let zeta = geom
+            .iter()
+            .zip(&s.materials)
+            .map(|(g, m)| s.stab * g.size().powi(2) / m.mu.max(1e-12))
+            .collect();
+        let lumen = orient(s.tets, s.nodes, &s.lumen)?;
+        let spring_facets: Vec<[u32; 3]> = s.springs.iter().map(|(f, _)| *f).collect();
+        orient(s.tets, s.nodes, &spring_facets)?;
+        // sliding constraints: one per node and group
+        let mut constraints = Vec::new();
+        for g in &s.slides {
+            let oriented = orient(s.tets, s.nodes, &g.facets)?;
+            let mut normal: FxHashMap<u32, Vector3<f64>> = FxHashMap::default();
+            for f in &oriented {
+                let [a, b, c] = f.map(|v| s.nodes[v as usize]);
+                let area = (b - a).cross(&(c - a));
+                for v in f {
+                    *normal.entry(*v).or_insert_with(Vector3::zeros) += area;
+                }
+            }
+            let mut keys: Vec<u32> = normal.keys().copied().collect();
+            keys.sort_unstable();
+            for v in keys {
+                let nv = normal[&v];
+                constraints.push(NodeConstraint {
+                    node: v,
+                    normal: nv / nv.norm(),
+                    value: g.value,
+                });
+            }
+        }
+        let has_springs = s.springs.iter().any(|(_, eta)| *eta > 0.0);
+        let rigid_modes = if s.remove_rigid_modes.unwrap_or(!has_springs) {
+            free_rigid_modes(s.nodes, &constraints)
+        } else {
+            Vec::new()
+        };
+        let space = Space::new(n, &constraints, Some(&vec![true; n]), rigid_modes.len())?;
+        // the multipliers' rows, weighted like a stiffness (μ h)
+        let h = geom.iter().map(|g| g.size()).sum::<f64>() / nt.max(1) as f64;
+        let mu = s
+            .materials
+            .iter()
+            .map(|m| m.mu)
+            .fold(0.0, f64::max)
+            .max(1e-12);
+        let rigid: Vec<(Vec<(usize, f64)>, f64)> = rigid_modes
+            .iter()
+            .map(|mode| {
+                let mut row = Vec::new();
+                let mut constant = 0.0;
+                for v in 0..n {
+                    let r = mode(&s.nodes[v]) * (mu * h);
+                    for (d, t) in space.displacement_dofs(v) {
+                        row.push((d, r.dot(&t)));
+                    }
+                    constant += r.dot(&space.prescribed(v));
+                }
+                (row, constant)
+            })
+            .collect();
+        let mut terms: Vec<(Vec<u32>, bool)> = s.tets.iter().map(|t| (t.to_vec(), true)).collect();
+        terms.extend(lumen.iter().map(|f| (f.to_vec(), false)));
+        terms.extend(s.springs.iter().map(|(f, _)| (f.to_vec(), false)));
+        let mut extra = Vec::new();
+        for (k, (row, _)) in rigid.iter().enumerate() {
+            let m = space.multiplier(k);
+            for (d, _) in row {
+                extra.push((*d, m));
+            }
+        }
+        let pattern = pattern(&space, &terms, &extra);
+        let force = mu * bbox_size(s.nodes).powi(2);
+        let volume: f64 = geom.iter().map(|g| g.volume).sum();
+        let mut scale = vec![force; space.len()];
+        for v in 0..n {
+            if let Some(d) = space.pressure_dof(v) {
+                scale[d] = volume;
+            }
+        }
+        let mut p = Problem {
+            nodes: s.nodes.to_vec(),
+            tets: s.tets.to_vec(),
+            geom,
+            materials: s.materials,
+            fibres: s.fibres,
+            contractility: s.contractility,
+            activation: s.activation,
+            zeta,
+            fa_inv: vec![Matrix3::identity(); nt],
+            lumen,
+            springs: s.springs,
+            space,
+            rigid,
+            pattern,
+            scale,
+            symbolic: None,
+            factor: None,
+        };
+        p.set_gamma(&vec![0.0; nt]);
+        Ok(p)
+    }
+
+    pub fn space(&self) -> &Space {
+        &self.space
+    }
+
+    pub fn n_cells(&self) -> usize {
+        self.tets.len()
+    }
+
+    /// Nonzeros of the tangent.
+    pub fn tangent_nonzeros(&self) -> usize {
+        self.pattern.nnz()
+    }
+
+    /// Activation γ per cell.
+    pub fn set_gamma(&mut self, gamma: &[f64]) {
+        for c in 0..self.tets.len() {
+            self.fa_inv[c] = active_inverse(
+                gamma[c],
+                &self.activation,
+                self.contractility[c],
+                &self.fibres[c],
+            );
+        }
+    }
+
+    /// γ per cell from the SMC potential at the nodes (the mean of its
+    /// four nodes' γ(u_s)).
+    pub fn gamma_of(&self, u_s: &[f64]) -> Vec<f64> {
+        self.tets
+            .iter()
+            .map(|t| {
+                t.iter()
+                    .map(|&v| self.activation.gamma(u_s[v as usize]))
+                    .sum::<f64>()
+                    / 4.0
+            })
+            .collect()
+    }
+
+    /// The reference state: no displacement, p = 2μ (the pressure that
+    /// makes it stress-free), averaged over each node's cells.
+    pub fn initial(&self) -> Vec<f64> {
+        let mut x = vec![0.0; self.space.len()];
+        let mut sum = vec![0.0f64; self.nodes.len()];
+        let mut count = vec![0.0f64; self.nodes.len()];
+        for (t, m) in self.tets.iter().zip(&self.materials) {
+            for &v in t {
+                sum[v as usize] += 2.0 * m.mu;
+                count[v as usize] += 1.0;
+            }
+        }
+        for v in 0..self.nodes.len() {
+            if let Some(d) = self.space.pressure_dof(v) {
+                x[d] = sum[v] / count[v].max(1.0);
+            }
+        }
+        x
+    }
+
+    /// Residual and, with `tangent`, the tangent at `x` under the luminal
+    /// pressure `p0`.
+    pub fn assemble(
+        &self,
+        x: &[f64],
+        p0: f64,
+        tangent: bool,
+    ) -> Result<(Vec<f64>, Option<Csc>), ProblemError> {
+        let nt = self.tets.len();
+        let nl = self.lumen.len();
+        let n_terms = nt + nl + self.springs.len();
+        let mut r = vec![0.0; self.space.len()];
+        let mut a = self.pattern.clone();
+        let term = |i: usize| -> Result<Term, ProblemError> {
+            if i < nt {
+                let t = &self.tets[i];
+                let xe = self.space.gather(x, t, true);
+                let d = TetData {
+                    geom: &self.geom[i],
+                    material: &self.materials[i],
+                    fibres: &self.fibres[i],
+                    fa_inv: &self.fa_inv[i],
+                    zeta: self.zeta[i],
+                };
+                let (r, k) = tet_p1p1(&d, &xe, tangent).ok_or(ProblemError::Inverted(i))?;
+                Ok(Term {
+                    nodes: t.to_vec(),
+                    with_pressure: true,
+                    r,
+                    k,
+                })
+            } else {
+                let (f, kind) = if i < nt + nl {
+                    (self.lumen[i - nt], None)
+                } else {
+                    let (f, eta) = self.springs[i - nt - nl];
+                    (f, Some(eta))
+                };
+                let ue = self.space.gather(x, &f, false);
+                let x0 = f.map(|v| self.nodes[v as usize]);
+                let (r, k) = match kind {
+                    None => follower_pressure(&x0, &ue, p0),
+                    Some(eta) => springs(&x0, &ue, eta),
+                };
+                Ok(Term {
+                    nodes: f.to_vec(),
+                    with_pressure: false,
+                    r,
+                    k: if tangent { k } else { Vec::new() },
+                })
+            }
+        };
+        assemble_terms(&self.space, &mut a, &mut r, n_terms, &term)?;
+        for (k, (row, constant)) in self.rigid.iter().enumerate() {
+            let m = self.space.multiplier(k);
+            let lambda = x[m];
+            let mut g = *constant;
+            for &(d, c) in row {
+                r[d] += c * lambda;
+                g += c * x[d];
+                if tangent {
+                    a.add_transposed(d, m, c);
+                    a.add_transposed(m, d, c);
+                }
+            }
+            r[m] += g;
+        }
+        Ok((r, tangent.then_some(a)))
+    }
+
+    fn scaled_norm(&self, r: &[f64]) -> f64 {
+        r.iter()
+            .zip(&self.scale)
+            .map(|(v, s)| (v / s).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    fn factorise(&mut self, a: &Csc) -> Result<(), ProblemError> {
+        let sym_part = a.symmetric_part();
+        if self.symbolic.is_none() {
+            self.symbolic = Some(
+                SymbolicLdlt::new(&sym_part).map_err(|e| ProblemError::Linear(e.to_string()))?,
+            );
+        }
+        let sym = self
+            .symbolic
+            .as_ref()
+            .ok_or_else(|| ProblemError::Linear("no analysis".into()))?;
+        let big = sym_part
+            .diagonal()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()))
+            .max(1e-300);
+        // pivots are regularised by magnitude only: with the rigid-mode
+        // multipliers the displacement block is singular by design, and
+        // forcing its near-zero pivots to their expected sign breaks the
+        // factorisation down (measured on the inflated tube)
+        self.factor = Some(
+            Ldlt::new(sym, &sym_part, None, 1e-14 * big, 1e-10 * big)
+                .map_err(|e| ProblemError::Linear(e.to_string()))?,
+        );
+        Ok(())
+    }
+
+    /// Newton's method from `x` under the luminal pressure `p0`.
+    pub fn solve(
+        &mut self,
+        x: &mut [f64],
+        p0: f64,
+        o: &Newton,
+    ) -> Result<NewtonReport, ProblemError> {
+        let mut rep = NewtonReport::default();
+        let t = Instant::now();
+        let (mut r, mut a) = self.assemble(x, p0, true)?;
+        rep.seconds_assembly += t.elapsed().as_secs_f64();
+        let r0 = self.scaled_norm(&r);
+        rep.residuals.push(r0);
+        let mut norm = r0;
+        loop {
+            if norm <= o.atol || norm <= o.rtol * r0 {
+                return Ok(rep);
+            }
+            if rep.iterations >= o.max_iterations {
+                return Err(ProblemError::NoConvergence {
+                    iterations: rep.iterations,
+                    residual: norm,
+                });
+            }
+            let Some(k) = a.take() else {
+                return Err(ProblemError::Linear("no tangent".into()));
+            };
+            let b: Vec<f64> = r.iter().map(|v| -v).collect();
+            let mut dx = vec![0.0; b.len()];
+            let mut fresh = false;
+            if self.factor.is_none() {
+                let t = Instant::now();
+                self.factorise(&k)?;
+                rep.factorisations += 1;
+                rep.seconds_factor += t.elapsed().as_secs_f64();
+                fresh = true;
+            }
+            let iterations = loop {
+                let t = Instant::now();
+                let f = self
+                    .factor
+                    .as_ref()
+                    .ok_or_else(|| ProblemError::Linear("no factor".into()))?;
+                let pre = |r: &[f64], z: &mut [f64]| {
+                    z.copy_from_slice(r);
+                    f.solve_in_place(z);
+                };
+                dx.iter_mut().for_each(|v| *v = 0.0);
+                let res = gut_fem::gmres(
+                    &k,
+                    &b,
+                    &mut dx,
+                    &pre,
+                    o.inner_tol,
+                    60,
+                    4 * o.refactor_above.max(10),
+                );
+                rep.seconds_solve += t.elapsed().as_secs_f64();
+                match res {
+                    Ok(st) if fresh || st.iterations <= o.refactor_above => break st.iterations,
+                    Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
+                    _ => {
+                        let t = Instant::now();
+                        self.factorise(&k)?;
+                        rep.factorisations += 1;
+                        rep.seconds_factor += t.elapsed().as_secs_f64();
+                        fresh = true;
+                    }
+                }
+            };
+            rep.krylov.push(iterations);
+            // backtracking on the scaled residual
+            let mut alpha = 1.0;
+            let mut accepted = None;
+            for _ in 0..8 {
+                let trial: Vec<f64> = x.iter().zip(&dx).map(|(xi, di)| xi + alpha * di).collect();
+                let t = Instant::now();
+                let got = self.assemble(&trial, p0, true);
+                rep.seconds_assembly += t.elapsed().as_secs_f64();
+                if let Ok((rt, at)) = got {
+                    let nt = self.scaled_norm(&rt);
+                    if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
+                        accepted = Some((trial, rt, at, nt));
+                        break;
+                    }
+                    if !o.line_search {
+                        break;
+                    }
+                }
+                alpha *= 0.5;
+            }
+            rep.iterations += 1;
+            let Some((trial, rt, at, nt)) = accepted else {
+                return Err(ProblemError::NoConvergence {
+                    iterations: rep.iterations,
+                    residual: norm,
+                });
+            };
+            x.copy_from_slice(&trial);
+            r = rt;
+            a = at;
+            norm = nt;
+            rep.residuals.push(norm);
+        }
+    }
+
+    /// Nodal displacements.
+    pub fn displacements(&self, x: &[f64]) -> Vec<Vector3<f64>> {
+        (0..self.nodes.len())
+            .map(|v| self.space.displacement(x, v))
+            .collect()
+    }
+
+    /// Nodal pressures.
+    pub fn pressures(&self, x: &[f64]) -> Vec<f64> {
+        (0..self.nodes.len())
+            .map(|v| self.space.pressure(x, v))
+            .collect()
+    }
+
+    /// Cell `c`'s deformation gradient.
+    pub fn deformation(&self, x: &[f64], c: usize) -> Matrix3<f64> {
+        self.geom[c].deformation(&self.space.gather(x, &self.tets[c], false))
+    }
+
+    /// Cell `c`'s Cauchy stress (its mean pressure).
+    pub fn cauchy(&self, x: &[f64], c: usize) -> Option<Matrix3<f64>> {
+        let f = self.deformation(x, c);
+        let p = self.tets[c]
+            .iter()
+            .map(|&v| self.space.pressure(x, v as usize))
+            .sum::<f64>()
+            / 4.0;
+        let (pk, _) = stress(
+            &self.materials[c],
+            &self.fibres[c],
+            &self.fa_inv[c],
+            &f,
+            p,
+            false,
+        )?;
+        Some(cauchy(&pk, &f))
+    }
+}
+
+impl From<gut_fem::FemError> for ProblemError {
+    fn from(e: gut_fem::FemError) -> ProblemError {
+        ProblemError::Linear(e.to_string())
+    }
+}
+
+fn bbox_size(nodes: &[Point3<f64>]) -> f64 {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for p in nodes {
+        lo = lo.inf(&p.coords);
+        hi = hi.sup(&p.coords);
+    }
+    (hi - lo).norm().max(1e-12)
+}
+
+type Mode = Box<dyn Fn(&Point3<f64>) -> Vector3<f64>>;
+
+/// The rigid motions a + ω × (x − x̄) that every constraint direction
+/// leaves free (u · n = 0 at each constrained node), as an orthonormal set
+/// of modes.
+fn free_rigid_modes(nodes: &[Point3<f64>], constraints: &[NodeConstraint]) -> Vec<Mode> {
+    let n = nodes.len().max(1) as f64;
+    let centre: Vector3<f64> = nodes.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n;
+    let radius = (nodes
+        .iter()
+        .map(|p| (p.coords - centre).norm_squared())
+        .sum::<f64>()
+        / n)
+        .sqrt()
+        .max(1e-12);
+    // the six modes, rotations scaled to the size of the body
+    let base = |k: usize, p: &Point3<f64>| -> Vector3<f64> {
+        let mut e = Vector3::zeros();
+        e[k % 3] = 1.0;
+        if k < 3 {
+            e
+        } else {
+            e.cross(&(p.coords - centre)) / radius
+        }
+    };
+    let mut c = nalgebra::Matrix6::<f64>::zeros();
+    for nc in constraints {
+        let p = &nodes[nc.node as usize];
+        let v: Vec<f64> = (0..6).map(|k| base(k, p).dot(&nc.normal)).collect();
+        for i in 0..6 {
+            for j in 0..6 {
+                c[(i, j)] += v[i] * v[j];
+            }
+        }
+    }
+    let eig = SymmetricEigen::new(c);
+    let top = eig
+        .eigenvalues
+        .iter()
+        .fold(0.0f64, |m, v| m.max(v.abs()))
+        .max(1.0);
+    let mut modes: Vec<Mode> = Vec::new();
+    for k in 0..6 {
+        if eig.eigenvalues[k].abs() <= 1e-9 * top {
+            let w: Vec<f64> = eig.eigenvectors.column(k).iter().copied().collect();
+            let centre = centre;
+            modes.push(Box::new(move |p: &Point3<f64>| {
+                let mut v = Vector3::zeros();
+                for (i, wi) in w.iter().enumerate() {
+                    let mut e = Vector3::zeros();
+                    e[i % 3] = 1.0;
+                    v += *wi
+                        * if i < 3 {
+                            e
+                        } else {
+                            e.cross(&(p.coords - centre)) / radius
+                        };
+                }
+                v
+            }));
+        }
+    }
+    modes
+}

@@ -1,0 +1,256 @@
+//! Whole-problem checks of the mechanics against closed forms.
+
+use super::problem::{Newton, Problem, Setup, Slide};
+use super::{Activation, Fibres, Material};
+use gut_mesh::msh::TetMesh;
+use gut_mesh::samples::{annulus_tets, box_tets};
+use nalgebra::{Matrix3, Vector3};
+
+fn faces(m: &TetMesh, tag: u32) -> Vec<[u32; 3]> {
+    m.faces
+        .iter()
+        .zip(&m.face_tags)
+        .filter(|(_, t)| t.contains(&tag))
+        .map(|(f, _)| *f)
+        .collect()
+}
+
+fn setup<'a>(m: &'a TetMesh, material: Material, fibres: Fibres) -> Setup<'a> {
+    let nt = m.tets.len();
+    Setup {
+        nodes: &m.vertices,
+        tets: &m.tets,
+        materials: vec![material; nt],
+        fibres: vec![fibres; nt],
+        contractility: vec![1.0; nt],
+        activation: Activation::TABLE_2,
+        lumen: Vec::new(),
+        springs: Vec::new(),
+        slides: Vec::new(),
+        stab: 0.1,
+        remove_rigid_modes: None,
+    }
+}
+
+fn tight() -> Newton {
+    Newton {
+        atol: 1e-13,
+        rtol: 1e-14,
+        inner_tol: 1e-12,
+        ..Newton::default()
+    }
+}
+
+fn axes() -> Fibres {
+    Fibres::from_frame(Vector3::x(), Vector3::y(), 39.5f64.to_radians())
+}
+
+/// A unit cube activated uniformly, with nothing holding it but the
+/// removal of its rigid motions, takes the active deformation itself:
+/// F = F_a and no stress, p = 2μ.
+#[test]
+fn free_activation_gives_the_active_deformation_and_no_stress() {
+    let m = box_tets([1.0; 3], [3, 3, 3]);
+    // fibres along a skew frame, so that F_a is not diagonal
+    let l = Vector3::new(1.0, 0.5, 0.2).normalize();
+    let c0 = Vector3::new(-0.3, 1.0, 0.1);
+    let c = (c0 - l * l.dot(&c0)).normalize();
+    let fib = Fibres::from_frame(l, c, 0.6);
+    let mut p = Problem::new(setup(&m, Material::HEALTHY, fib)).unwrap();
+    assert_eq!(p.space().n_multipliers(), 6);
+    let gamma = Activation::TABLE_2.gamma(0.95);
+    p.set_gamma(&vec![gamma; m.tets.len()]);
+    let mut x = p.initial();
+    let rep = p.solve(&mut x, 0.0, &tight()).unwrap();
+    assert!(rep.iterations >= 2, "{rep:?}");
+    let fa = super::material::active_inverse(gamma, &Activation::TABLE_2, 1.0, &fib)
+        .try_inverse()
+        .unwrap();
+    for c in 0..m.tets.len() {
+        let f = p.deformation(&x, c);
+        assert!((f - fa).norm() < 1e-10, "cell {c}: {f} vs {fa}");
+        let s = p.cauchy(&x, c).unwrap();
+        assert!(s.norm() < 1e-10, "cell {c}: σ = {s}");
+    }
+    for q in p.pressures(&x) {
+        assert!((q - 5.0).abs() < 1e-10, "{q}");
+    }
+}
+
+/// Cauchy stress of Ψ in a homogeneous stretch diag(λ1, λ2, λ3), λ1λ2λ3 = 1,
+/// with fibres l = e1, c = e2 and the diagonal families at ±θ from c.
+fn analytic_uniaxial(m: &Material, theta: f64, l1: f64) -> (f64, f64) {
+    let c = |k1: f64, k2: f64, i4: f64| {
+        let e = (i4 - 1.0).max(0.0);
+        k1 * e * (k2 * e * e).exp()
+    };
+    let (s, co) = theta.sin_cos();
+    let sigma = |l2: f64| {
+        let l3 = 1.0 / (l1 * l2);
+        let p = 2.0 * m.mu * l3 * l3; // σ33 = 0: no family has an e3 part
+        let cl = c(m.k1_l, m.k2_l, l1 * l1);
+        let cc = c(m.k1_c, m.k2_c, l2 * l2);
+        let cd = c(m.k1_d, m.k2_d, co * co * l2 * l2 + s * s * l1 * l1);
+        let s11 = 2.0 * m.mu * l1 * l1 + cl * l1 * l1 + 2.0 * cd * s * s * l1 * l1 - p;
+        let s22 = 2.0 * m.mu * l2 * l2 + cc * l2 * l2 + 2.0 * cd * co * co * l2 * l2 - p;
+        (s11, s22)
+    };
+    // σ22(λ2) = 0 by bisection
+    let (mut lo, mut hi) = (0.2, 1.5);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if sigma(mid).1 > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    let l2 = 0.5 * (lo + hi);
+    (l2, sigma(l2).0)
+}
+
+/// A fibre-reinforced block stretched along its longitudinal fibres, free
+/// to contract sideways (symmetry planes x = 0, y = 0, z = 0), matches the
+/// analytic stress of Ψ.
+#[test]
+fn a_fibre_reinforced_block_in_uniaxial_stretch_matches_the_analytic_stress() {
+    let m = box_tets([1.0, 0.8, 0.6], [3, 2, 2]);
+    let theta = 39.5f64.to_radians();
+    let mut s = setup(&m, Material::HEALTHY, axes());
+    let l1 = 1.3;
+    s.slides = vec![
+        Slide {
+            facets: faces(&m, 1),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 3),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 5),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 2),
+            value: (l1 - 1.0) * 1.0,
+        },
+    ];
+    let mut p = Problem::new(s).unwrap();
+    assert_eq!(
+        p.space().n_multipliers(),
+        0,
+        "the planes hold every rigid motion"
+    );
+    let mut x = p.initial();
+    p.solve(&mut x, 0.0, &tight()).unwrap();
+    let (l2, s11) = analytic_uniaxial(&Material::HEALTHY, theta, l1);
+    assert!(s11 > 10.0, "the fibres carry load: {s11}");
+    for c in 0..m.tets.len() {
+        let f = p.deformation(&x, c);
+        let want = Matrix3::from_diagonal(&Vector3::new(l1, l2, 1.0 / (l1 * l2)));
+        assert!((f - want).norm() < 1e-9, "cell {c}: {f} vs {want}");
+        let sig = p.cauchy(&x, c).unwrap();
+        assert!(
+            (sig[(0, 0)] - s11).abs() < 1e-8 * s11,
+            "σ11 {} vs {s11}",
+            sig[(0, 0)]
+        );
+        let rest = sig - Matrix3::from_diagonal(&Vector3::new(sig[(0, 0)], 0.0, 0.0));
+        assert!(rest.norm() < 1e-8 * s11, "{sig}");
+    }
+}
+
+/// Inner pressure of an incompressible neo-Hookean tube in plane strain
+/// whose inner radius went from `ri` to `a` (outer from `ro`):
+/// P = 2μ [ln(B/A) − ln(b/a) + (c/2)(1/a² − 1/b²)], c = a² − A², b² = B² + c.
+fn tube_pressure(mu: f64, ri: f64, ro: f64, a: f64) -> f64 {
+    let c = a * a - ri * ri;
+    let b = (ro * ro + c).sqrt();
+    2.0 * mu * ((ro / ri).ln() - (b / a).ln() + 0.5 * c * (1.0 / (a * a) - 1.0 / (b * b)))
+}
+
+/// The inner radius the closed form gives at pressure `p`.
+fn tube_radius(mu: f64, ri: f64, ro: f64, p: f64) -> f64 {
+    let (mut lo, mut hi) = (ri, 3.0 * ri);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if tube_pressure(mu, ri, ro, mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Inflate a thick-walled tube (plane strain: its ends slide on their
+/// planes) and measure the relative error of its inner radius.
+fn inflate(nr: usize, nt: usize, p0: f64) -> (f64, usize) {
+    let (ri, ro, mu) = (1.0, 1.5, 1.0);
+    let m = annulus_tets(ri, ro, 0.4, nr, nt, 1);
+    let mut s = setup(&m, Material::neo_hookean(mu), axes());
+    s.lumen = faces(&m, 2);
+    s.slides = vec![
+        Slide {
+            facets: faces(&m, 4),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 5),
+            value: 0.0,
+        },
+    ];
+    let mut p = Problem::new(s).unwrap();
+    // two translations across the axis and the rotation about it
+    assert_eq!(p.space().n_multipliers(), 3);
+    let mut x = p.initial();
+    let steps = 4;
+    let mut newton = 0;
+    for k in 1..=steps {
+        let rep = p
+            .solve(&mut x, p0 * k as f64 / steps as f64, &Newton::default())
+            .unwrap();
+        newton += rep.iterations;
+    }
+    let u = p.displacements(&x);
+    let lumen: Vec<usize> = (0..m.vertices.len())
+        .filter(|&v| ((m.vertices[v].x.hypot(m.vertices[v].y)) - ri).abs() < 1e-9)
+        .collect();
+    let a = lumen
+        .iter()
+        .map(|&v| (m.vertices[v].coords + u[v]).xy().norm())
+        .sum::<f64>()
+        / lumen.len() as f64;
+    let want = tube_radius(mu, ri, ro, p0);
+    assert!(
+        want > 1.2 * ri && want < 2.0 * ri,
+        "a large deformation: {want}"
+    );
+    (((a - want) / (want - ri)).abs(), newton)
+}
+
+/// Measured (stab 0.1): the error in the inner radius's displacement is
+/// 14.5 %, 3.7 % and 0.89 % on (nr, nθ) = (1, 12), (2, 24), (4, 48):
+/// second order. Smaller stabilisation (0.01, 0.001) gives the same on the
+/// fine mesh and worse on the coarse ones.
+#[test]
+fn an_inflated_thick_tube_follows_the_closed_form_and_converges_under_refinement() {
+    // below the limit point 2μ ln(ro/ri) = 0.81 μ, where the tube bursts
+    let p0 = 0.4;
+    let (coarse, _) = inflate(2, 24, p0);
+    let (fine, newton) = inflate(4, 48, p0);
+    assert!(
+        fine < 0.01,
+        "fine mesh: {fine:.4} of the radial displacement"
+    );
+    let order = (coarse / fine).log2();
+    assert!(
+        order > 1.7,
+        "error {coarse:.4} → {fine:.4}: order {order:.2}"
+    );
+    assert!(
+        newton <= 4 * 8,
+        "{newton} Newton iterations for 4 load steps"
+    );
+}
