@@ -94,12 +94,18 @@ Examples:
   pipeline solve colon.case --t-end 200 --no-frames           # probes, maps, summary only
   pipeline solve colon.case --frames-every 1                  # a frame every second
   pipeline solve colon.case --set ep.d_i=0.08 --results d_i_x2/
+  pipeline solve colon.case --physics mech --pressure 1.0     # passive inflation, kPa
 
 Results in colon.case/results/ep/ (or --results): ep.pvd + frames/*.vtu (u_s,
 v_s, u_i, v_i; every 10 s unless --frames-every), probes.csv (every
 --output-every), frequency.csv, summary.json, us_map.png. The same
 bundle with the same parameters and options reuses the results. Ctrl-C stops
-and keeps what was computed (summary.json says complete: false).")]
+and keeps what was computed (summary.json says complete: false).
+
+--physics mech: results in colon.case/results/mech/: mech.pvd + frames (u, p,
+J, sigma_c per load step), probes.csv (per step: p_i, p and radial
+displacement at every probe), summary.json (Newton iterations, seconds,
+max |u|, J range, p per region).")]
     Solve(SolveArgs),
     /// List the case templates, or print one resolved.
     Templates {
@@ -171,8 +177,27 @@ struct SolveArgs {
     /// A case directory (its bundle/) or a bundle directory.
     dir: PathBuf,
     /// The physics to run.
-    #[arg(long, default_value = "ep", value_parser = ["ep"])]
+    #[arg(long, default_value = "ep", value_parser = ["ep", "mech"])]
     physics: String,
+    /// mech: peak luminal pressure, kPa (the wall is inflated to it, passive).
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 1.0,
+        value_name = "KPA"
+    )]
+    pressure: f64,
+    /// mech: equal load steps up to --pressure (a step Newton cannot take
+    /// is halved, up to four times).
+    #[arg(long, default_value_t = 10, value_name = "N")]
+    load_steps: usize,
+    /// mech: no Robin springs on the serosa (the wall held by its sliding
+    /// ends alone).
+    #[arg(long)]
+    no_springs: bool,
+    /// mech: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
+    #[arg(long, default_value_t = 0.1)]
+    stab: f64,
     /// Simulated time, s.
     #[arg(long, allow_negative_numbers = true, default_value_t = 1000.0)]
     t_end: f64,
@@ -804,6 +829,9 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
 }
 
 fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
+    if a.physics == "mech" {
+        return solve_mech(a, ui);
+    }
     let o = pipeline::solve::Options {
         t_end: a.t_end,
         dt: a.dt,
@@ -852,6 +880,52 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
     ui.note(&format!("results: {}", r.dir.display()));
     if s["complete"] != true {
         // interrupted (Ctrl-C): what was computed is kept; 128 + SIGINT
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
+    if !a.set.is_empty() {
+        return Err(Error::input(
+            "--set applies to --physics ep; mech reads the bundle's material",
+        ));
+    }
+    let o = pipeline::solve::MechOptions {
+        pressure: a.pressure,
+        load_steps: a.load_steps,
+        springs: !a.no_springs,
+        stab: a.stab,
+        frames: !a.no_frames,
+        results: a.results,
+    };
+    let r = pipeline::solve::solve_mech(&a.dir, &o, ui)?;
+    let s = &r.summary;
+    if a.json {
+        out!(
+            "{}",
+            serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
+        );
+    }
+    let f = |v: &serde_json::Value, d: usize| {
+        v.as_f64()
+            .map(|x| format!("{x:.d$}"))
+            .unwrap_or_else(|| "—".into())
+    };
+    ui.note(&format!(
+        "mech{}: p₀ = {} kPa in {} load steps, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {})",
+        if r.cached { " (reused: the results of an identical run)" } else { "" },
+        f(&s["pressure_reached_kpa"], 3),
+        s["load_steps"],
+        s["nodes"],
+        f(&s["max_displacement_cm"], 4),
+        f(&s["J_range"][0], 4),
+        f(&s["J_range"][1], 4),
+        f(&s["newton"]["iterations_mean"], 1),
+        s["newton"]["iterations_max"],
+    ));
+    ui.note(&format!("results: {}", r.dir.display()));
+    if s["complete"] != true {
         std::process::exit(130);
     }
     Ok(())

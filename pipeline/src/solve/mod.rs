@@ -163,33 +163,14 @@ pub struct Outcome {
     pub summary: serde_json::Value,
 }
 
-pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
-    // the options first: a bad one is reported before anything is read
-    for (name, v, lo) in [
-        ("--dt", o.dt, 0.0),
-        ("--t-end", o.t_end, 0.0),
-        ("--output-every", o.output_every, 0.0),
-    ] {
-        if !(v > lo && v.is_finite()) {
-            return Err(Error::input(format!(
-                "{name} {v}: must be a positive number of seconds"
-            )));
-        }
-    }
-    let steps_f = (o.t_end / o.dt).round();
-    if steps_f > o.max_steps as f64 {
-        return Err(Error::input(format!(
-            "--t-end {:?} / --dt {:?} is {steps_f:.3e} time steps, more than --max-steps {}; \
-             check the two values, or raise --max-steps to run it on purpose",
-            o.t_end, o.dt, o.max_steps
-        )));
-    }
-    if let Some(r) = &o.results {
+/// Refuse a `--results` that cannot be a directory, before anything runs.
+pub(crate) fn check_results_option(results: &Option<PathBuf>) -> Result<()> {
+    if let Some(r) = results {
         if r.exists() && !r.is_dir() {
             return Err(Error::input(format!(
-                "--results `{}` is a file; give a directory (it is created, or replaced when it holds results)",
-                r.display()
-            )));
+            "--results `{}` is a file; give a directory (it is created, or replaced when it holds results)",
+            r.display()
+        )));
         }
         if let Some(parent) = r.parent().filter(|p| !p.as_os_str().is_empty()) {
             if parent.exists() && !parent.is_dir() {
@@ -201,10 +182,24 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             }
         }
     }
+    Ok(())
+}
+
+/// A bundle opened for a solve: read under a shared lock (a `make` does not
+/// republish it meanwhile; dropping this releases it), with the digest of
+/// its manifest without the stage timings, so that a bundle made again
+/// with the same bytes everywhere else keeps its results.
+pub(crate) struct Opened {
+    pub bundle: PathBuf,
+    pub manifest: String,
+    _lock: Option<crate::case::CaseLock>,
+}
+
+pub(crate) fn open_bundle(dir: &Path, ui: &Ui) -> Result<Opened> {
     let bundle = crate::check::locate(dir);
     // read the bundle under a shared lock: a `make` does not republish it
     // while it is read (the solve itself runs after the lock is released)
-    let reading = crate::case::read_lock(&bundle, |m| ui.note(m))?;
+    let lock = crate::case::read_lock(&bundle, |m| ui.note(m))?;
     let manifest = bundle.join(crate::steps::bundle::MANIFEST);
     let man_bytes = std::fs::read(&manifest).map_err(|_| {
         Error::input(format!(
@@ -212,25 +207,6 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             dir.display()
         ))
     })?;
-    if let Some(f) = o.frames_every {
-        if !(f >= o.output_every && f.is_finite()) {
-            return Err(Error::input(format!(
-                "--frames-every {f}: must be at least --output-every ({})",
-                o.output_every
-            )));
-        }
-    }
-    if o.output_every < o.dt {
-        return Err(Error::input(format!(
-            "--output-every {} is shorter than --dt {}",
-            o.output_every, o.dt
-        )));
-    }
-    let (model, model_json) = model(&bundle, &o.sets)?;
-    let options_json = json!({
-        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
-        "mass": o.mass, "frames_every": o.frames_every,
-    });
     // the manifest without its timings: a bundle made again with the same
     // bytes everywhere else keeps its results
     let mut man: gut_mesh::manifest::Manifest =
@@ -244,43 +220,41 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         st.seconds = 0.0;
     }
     let man_json = serde_json::to_vec(&man).map_err(|e| Error::internal(e.to_string()))?;
-    let parts = cache::KeyParts {
-        stage: "solve-ep".into(),
-        version: EP_VERSION,
-        tool: env!("CARGO_PKG_VERSION").into(),
-        params: [
-            ("model".to_string(), model_json.clone()),
-            ("options".to_string(), options_json.clone()),
-        ]
-        .into(),
-        inputs: [("manifest".to_string(), cache::sha256_bytes(&man_json))].into(),
-    };
-    let key = parts.key();
-    let out = results_dir(&bundle, "ep", &o.results);
-    match cache::verify_dir(&out, &parts.stage, &key) {
+    Ok(Opened {
+        bundle,
+        manifest: cache::sha256_bytes(&man_json),
+        _lock: lock,
+    })
+}
+
+/// The results in `out` if they are sealed with `parts`' key, complete and
+/// verify; a note when a sealed directory does not verify.
+pub(crate) fn lookup(out: &Path, parts: &cache::KeyParts, ui: &Ui) -> Result<Option<Outcome>> {
+    let what = parts.stage.replace('-', " ");
+    match cache::verify_dir(out, &parts.stage, &parts.key()) {
         cache::Found::Fresh(rec) if rec.report["complete"] == true => {
-            let summary = read_summary(&out)?;
-            ui.note(&format!("solve ep: cached ({})", out.display()));
-            return Ok(Outcome {
-                dir: out,
+            let summary = read_summary(out)?;
+            ui.note(&format!("{what}: cached ({})", out.display()));
+            Ok(Some(Outcome {
+                dir: out.to_path_buf(),
                 cached: true,
                 summary,
-            });
+            }))
         }
-        cache::Found::Damaged(why) if out.join(cache::RECORD_FILE).is_file() => ui.note(&format!(
-            "solve ep: the results in {} do not verify ({why}); computing them again",
-            out.display()
-        )),
-        _ => {}
+        cache::Found::Damaged(why) if out.join(cache::RECORD_FILE).is_file() => {
+            ui.note(&format!(
+                "{what}: the results in {} do not verify ({why}); computing them again",
+                out.display()
+            ));
+            Ok(None)
+        }
+        _ => Ok(None),
     }
-    // the case
-    let cm = crate::check::read_case_mesh(&bundle)?;
-    let eps_i = field(&cm, "epsilon_i", Location::Point)?.to_vec();
-    let d_scale = field(&cm, "d_scale", Location::Cell)?;
-    let rho = field(&cm, "reaction_scale", Location::Cell)?;
-    let probes = probes(&bundle)?;
-    drop(reading);
-    let probe_node: Vec<usize> = probes
+}
+
+/// The lumen node nearest each probe.
+pub(crate) fn probe_nodes(cm: &CaseMesh, probes: &[([f64; 3], f64)]) -> Vec<usize> {
+    probes
         .iter()
         .map(|(x, _)| {
             (0..cm.vertices.len())
@@ -293,13 +267,12 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
                 })
                 .unwrap_or(0)
         })
-        .collect();
-    let p1 = P1::new(&cm.vertices, &cm.tets)
-        .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
-    let t_setup = std::time::Instant::now();
-    let mut tissue = Tissue::new(&p1, model, o.dt, o.mass, eps_i.clone(), d_scale, rho)
-        .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
-    let setup_seconds = t_setup.elapsed().as_secs_f64();
+        .collect()
+}
+
+/// The temporary sibling of `out` the results are built in (with the
+/// subdirectories `subdirs`).
+pub(crate) fn begin_results(out: &Path, subdirs: &[&str]) -> Result<PathBuf> {
     // output directory, built beside and renamed into place
     let parent = out.parent().unwrap_or(Path::new(".")).to_path_buf();
     std::fs::create_dir_all(&parent).map_err(|e| Error::io("cannot create", &parent, e))?;
@@ -312,200 +285,66 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     ));
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(tmp.join("frames")).map_err(|e| Error::io("cannot create", &tmp, e))?;
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // a second handler cannot be installed in one process: ignore that
-        let _ = ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst));
+    for d in subdirs {
+        std::fs::create_dir_all(tmp.join(d)).map_err(|e| Error::io("cannot create", &tmp, e))?;
     }
-    let np = probes.len();
-    let pcsv = tmp.join("probes.csv");
-    let mut pw = std::io::BufWriter::new(
-        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
-    );
-    let mut obs = Frames {
-        mesh: CaseMesh {
-            fields: vec![],
-            ..cm.clone()
-        },
-        dir: tmp.clone(),
-        written: Vec::new(),
-        pb: ui.stage_progress("solve ep".into()),
-        stop: stop.clone(),
-        failed: None,
-    };
-    let run = ep_run::RunOptions {
-        t_end: o.t_end,
-        dt: o.dt,
-        output_every: o.output_every,
-        frames_every: o.frames_every,
-    };
-    let traces = ep_run::run(&mut tissue, &run, &probe_node, &mut pw, &mut obs);
-    obs.pb.finish();
-    let traces = match traces {
-        Ok(t) => t,
-        Err(ep_run::RunError::Unstable { t, what }) => {
-            return Err(Error::input(format!(
-                "the solution became unstable at t = {t:.2} s ({what}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
-                o.dt
-            )))
-        }
-        Err(ep_run::RunError::Io(e)) => {
-            return Err(obs
-                .failed
-                .take()
-                .unwrap_or_else(|| Error::io("cannot write", &pcsv, e)))
-        }
-    };
-    drop(pw);
-    let frames = obs.written;
-    let (times, us_trace, cross_s, cross_i) =
-        (&traces.times, &traces.us, &traces.cross_s, &traces.cross_i);
-    let done = traces.done;
-    let wall = traces.wall_seconds;
-    let t_reached = done as f64 * o.dt;
-    let complete = traces.complete();
-    // ParaView time series
+    std::fs::create_dir_all(&tmp).map_err(|e| Error::io("cannot create", &tmp, e))?;
+    Ok(tmp)
+}
+
+/// Seal the results built in `tmp` and move them into place at `out`.
+pub(crate) fn commit_results(
+    tmp: &Path,
+    out: &Path,
+    parts: cache::KeyParts,
+    seconds: f64,
+    complete: bool,
+) -> Result<()> {
+    cache::seal(
+        tmp,
+        parts,
+        seconds,
+        json!({ "complete": complete }),
+        Default::default(),
+    )?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(|e| Error::io("cannot replace", out, e))?;
+    }
+    std::fs::rename(tmp, &out).map_err(|e| Error::io("cannot write", out, e))?;
+    Ok(())
+}
+
+/// Ctrl-C sets the flag (a second handler cannot be installed in one
+/// process: then the first one's flag is the one set).
+pub(crate) fn ctrl_c() -> Arc<AtomicBool> {
+    static STOP: std::sync::OnceLock<Arc<AtomicBool>> = std::sync::OnceLock::new();
+    STOP.get_or_init(|| {
+        let stop = Arc::new(AtomicBool::new(false));
+        let s = stop.clone();
+        let _ = ctrlc::set_handler(move || s.store(true, Ordering::SeqCst));
+        stop
+    })
+    .clone()
+}
+
+/// A ParaView time series of `frames` (time, file relative to it).
+pub(crate) fn write_pvd(path: &Path, frames: &[(f64, String)]) -> Result<()> {
     let mut pvd = String::from(
         "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\">\n<Collection>\n",
     );
-    for (t, f) in &frames {
+    for (t, f) in frames {
         pvd.push_str(&format!(
             "<DataSet timestep=\"{t}\" part=\"0\" file=\"{f}\"/>\n"
         ));
     }
     pvd.push_str("</Collection>\n</VTKFile>\n");
-    std::fs::write(tmp.join("ep.pvd"), pvd)
-        .map_err(|e| Error::io("cannot write", &tmp.join("ep.pvd"), e))?;
-    // frequency per probe over a sliding window, entrainment, CV
-    let probe_s: Vec<f64> = probes.iter().map(|p| p.1).collect();
-    let an = ep_run::analyse(&traces, &probe_s, &model, &eps_i, o.dt);
-    let fpath = tmp.join("frequency.csv");
-    let mut fcsv = Vec::new();
-    ep_run::write_frequency_csv(&an, &mut fcsv)
-        .and_then(|_| std::fs::write(&fpath, fcsv))
-        .map_err(|e| Error::io("cannot write", &fpath, e))?;
-    // space–time map of u_s along the probes
-    let img = stages::preview::space_time_map(
-        "U_S ALONG THE PROBES",
-        us_trace,
-        times,
-        &probe_s,
-        -0.4,
-        1.0,
-    );
-    let png = tmp.join("us_map.png");
-    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
-    img.write_png(std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
-    let summary = json!({
-        "key": key,
-        "complete": complete,
-        "t_reached_s": t_reached,
-        "steps": done,
-        "nodes": cm.vertices.len(),
-        "cells": cm.tets.len(),
-        "probes": np,
-        "options": options_json,
-        "model": model_json,
-        "threshold": THRESHOLD,
-        "frequency_window_s": WINDOW,
-        "entrainment_spread": SPREAD,
-        "entrained_at_s": an.entrained_at,
-        "frequency_cpm": an.frequency,
-        "frequency_spread_at_end": an.spread_at_end,
-        "proximal_intrinsic_cpm": an.proximal_intrinsic,
-        "probe_frequency_cpm_at_end": an.last,
-        "cv_cm_per_s": an.cv,
-        "cv_probes": an.cv_probes,
-        "wall_seconds": wall,
-        "setup_seconds": setup_seconds,
-        "steps_per_second": done as f64 / wall.max(1e-9),
-        "solve_seconds": tissue.solve_seconds,
-        "reaction_seconds": tissue.reaction_seconds,
-        "probe_s": probe_s,
-        "crossings_s": cross_s,
-        "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
-    });
-    crate::steps::write_json(&tmp, "summary.json", &summary)?;
-    cache::seal(
-        &tmp,
-        parts,
-        wall,
-        json!({ "complete": complete }),
-        Default::default(),
-    )?;
-    if out.exists() {
-        std::fs::remove_dir_all(&out).map_err(|e| Error::io("cannot replace", &out, e))?;
-    }
-    std::fs::rename(&tmp, &out).map_err(|e| Error::io("cannot write", &out, e))?;
-    if !complete {
-        ui.note(&format!(
-            "solve ep: interrupted at t = {t_reached:.1} s; what was computed is in {}",
-            out.display()
-        ));
-    }
-    Ok(Outcome {
-        dir: out,
-        cached: false,
-        summary,
-    })
+    std::fs::write(path, pvd).map_err(|e| Error::io("cannot write", path, e))
 }
 
-/// Writes the state frames as VTU files beside the probes, and shows the
-/// loop's progress.
-struct Frames {
-    mesh: CaseMesh,
-    dir: PathBuf,
-    written: Vec<(f64, String)>,
-    pb: crate::ui::StageProgress,
-    stop: Arc<AtomicBool>,
-    /// The error of a frame that could not be written, with its file.
-    failed: Option<Error>,
-}
-
-impl ep_run::Observer for Frames {
-    fn frame(&mut self, t: f64, st: &State) -> std::io::Result<()> {
-        let name = format!("frames/ep_{:06}.vtu", self.written.len());
-        self.mesh.fields = [
-            ("u_s", &st.u_s),
-            ("v_s", &st.v_s),
-            ("u_i", &st.u_i),
-            ("v_i", &st.v_i),
-        ]
-        .iter()
-        .map(|(n, d)| Field {
-            name: n.to_string(),
-            location: Location::Point,
-            components: 1,
-            data: (*d).clone(),
-        })
-        .collect();
-        let p = self.dir.join(&name);
-        let written = std::fs::File::create(&p)
-            .map_err(|e| Error::io("cannot create", &p, e))
-            .and_then(|f| {
-                self.mesh
-                    .write_vtu(std::io::BufWriter::new(f))
-                    .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
-            });
-        if let Err(e) = written {
-            let msg = e.to_string();
-            self.failed = Some(e);
-            return Err(std::io::Error::other(msg));
-        }
-        self.written.push((t, name));
-        Ok(())
-    }
-
-    fn progress(&mut self, step: u64, steps: u64, t: f64) {
-        stages::progress::Progress::step(&self.pb, &format!("t = {t:.1} s"), step, steps);
-    }
-
-    fn stop(&self) -> bool {
-        self.stop.load(Ordering::SeqCst)
-    }
-}
+mod ep;
+mod mech;
+pub use ep::solve_ep;
+pub use mech::{solve_mech, MechOptions};
 
 #[cfg(test)]
 mod tests {

@@ -3,12 +3,14 @@
 //! stabilisation, sliding ends, Robin springs and a follower luminal
 //! pressure, solved by Newton's method with a line search.
 
+pub mod case;
 pub mod element;
+pub mod manometry;
 pub mod material;
 pub mod problem;
 
 pub use material::{Activation, Fibres, Material};
-pub use problem::{Newton, NewtonReport, Problem, ProblemError, Setup};
+pub use problem::{Newton, NewtonReport, Problem, ProblemError, Setup, Slide};
 
 #[cfg(test)]
 mod tests;

@@ -582,6 +582,11 @@ impl Problem {
             .collect()
     }
 
+    /// Cell `c`'s fibres.
+    pub fn fibres(&self, c: usize) -> &Fibres {
+        &self.fibres[c]
+    }
+
     /// Cell `c`'s deformation gradient.
     pub fn deformation(&self, x: &[f64], c: usize) -> Matrix3<f64> {
         self.geom[c].deformation(&self.space.gather(x, &self.tets[c], false))

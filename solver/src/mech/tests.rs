@@ -254,3 +254,66 @@ fn an_inflated_thick_tube_follows_the_closed_form_and_converges_under_refinement
         "{newton} Newton iterations for 4 load steps"
     );
 }
+
+/// At a small inner pressure the sensors' Lamé reading p_i recovers the
+/// applied pressure (the linear-elastic thick cylinder the formula is
+/// exact for), and the wall moves outwards.
+#[test]
+fn the_manometry_of_a_slightly_inflated_tube_reads_the_applied_pressure() {
+    let (ri, ro) = (1.0, 1.5);
+    let m = annulus_tets(ri, ro, 0.4, 6, 48, 1);
+    let mut s = setup(&m, Material::neo_hookean(1.0), axes());
+    // the tube's own frame: longitudinal z, circumferential θ
+    s.fibres = m
+        .tets
+        .iter()
+        .map(|t| {
+            let c: Vector3<f64> = t
+                .iter()
+                .map(|&v| m.vertices[v as usize].coords)
+                .sum::<Vector3<f64>>()
+                / 4.0;
+            let hoop = Vector3::new(-c.y, c.x, 0.0).normalize();
+            Fibres::from_frame(Vector3::z(), hoop, 0.5)
+        })
+        .collect();
+    s.lumen = faces(&m, 2);
+    s.slides = vec![
+        Slide {
+            facets: faces(&m, 4),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 5),
+            value: 0.0,
+        },
+    ];
+    let mut p = Problem::new(s).unwrap();
+    let mut x = p.initial();
+    let p0 = 0.01;
+    p.solve(&mut x, p0, &tight()).unwrap();
+    let r: Vec<f64> = m.vertices.iter().map(|v| v.x.hypot(v.y)).collect();
+    let probes: Vec<usize> = (0..m.vertices.len())
+        .filter(|&v| (r[v] - ri).abs() < 1e-9 && m.vertices[v].z == 0.0)
+        .step_by(6)
+        .collect();
+    let sensors = super::manometry::sensors(
+        &m.vertices,
+        &m.tets,
+        &r,
+        &faces(&m, 2),
+        &faces(&m, 3),
+        &probes,
+    );
+    assert_eq!(sensors.len(), 8);
+    for s in &sensors {
+        assert!((s.r_out - ro).abs() < 1e-9, "{s:?}");
+        let radial = m.vertices[s.node].coords.xy().normalize();
+        assert!((s.radial.xy() - radial).norm() < 0.05, "{s:?}");
+        let got = super::manometry::read(&p, &x, s);
+        assert!(got.u_r > 0.0, "{got:?}");
+        assert!((got.p_i - p0).abs() < 0.1 * p0, "p_i {} vs {p0}", got.p_i);
+        // p ≈ 2μ at rest, lowered by the mean stress
+        assert!((got.p - 2.0).abs() < 0.05, "{got:?}");
+    }
+}

@@ -1,0 +1,247 @@
+//! `pipeline solve --physics ep`: the two-layer slow-wave
+//! electrophysiology (SPEC §4.1) on a bundle.
+
+use super::*;
+
+pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
+    // the options first: a bad one is reported before anything is read
+    for (name, v, lo) in [
+        ("--dt", o.dt, 0.0),
+        ("--t-end", o.t_end, 0.0),
+        ("--output-every", o.output_every, 0.0),
+    ] {
+        if !(v > lo && v.is_finite()) {
+            return Err(Error::input(format!(
+                "{name} {v}: must be a positive number of seconds"
+            )));
+        }
+    }
+    let steps_f = (o.t_end / o.dt).round();
+    if steps_f > o.max_steps as f64 {
+        return Err(Error::input(format!(
+            "--t-end {:?} / --dt {:?} is {steps_f:.3e} time steps, more than --max-steps {}; \
+             check the two values, or raise --max-steps to run it on purpose",
+            o.t_end, o.dt, o.max_steps
+        )));
+    }
+    check_results_option(&o.results)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    if let Some(f) = o.frames_every {
+        if !(f >= o.output_every && f.is_finite()) {
+            return Err(Error::input(format!(
+                "--frames-every {f}: must be at least --output-every ({})",
+                o.output_every
+            )));
+        }
+    }
+    if o.output_every < o.dt {
+        return Err(Error::input(format!(
+            "--output-every {} is shorter than --dt {}",
+            o.output_every, o.dt
+        )));
+    }
+    let (model, model_json) = model(&bundle, &o.sets)?;
+    let options_json = json!({
+        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
+        "mass": o.mass, "frames_every": o.frames_every,
+    });
+    let parts = cache::KeyParts {
+        stage: "solve-ep".into(),
+        version: EP_VERSION,
+        tool: env!("CARGO_PKG_VERSION").into(),
+        params: [
+            ("model".to_string(), model_json.clone()),
+            ("options".to_string(), options_json.clone()),
+        ]
+        .into(),
+        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    };
+    let key = parts.key();
+    let out = results_dir(&bundle, "ep", &o.results);
+    if let Some(done) = lookup(&out, &parts, &ui)? {
+        return Ok(done);
+    }
+    // the case
+    let cm = crate::check::read_case_mesh(&bundle)?;
+    let eps_i = field(&cm, "epsilon_i", Location::Point)?.to_vec();
+    let d_scale = field(&cm, "d_scale", Location::Cell)?;
+    let rho = field(&cm, "reaction_scale", Location::Cell)?;
+    let probes = probes(&bundle)?;
+    drop(opened);
+    let probe_node = probe_nodes(&cm, &probes);
+    let p1 = P1::new(&cm.vertices, &cm.tets)
+        .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
+    let t_setup = std::time::Instant::now();
+    let mut tissue = Tissue::new(&p1, model, o.dt, o.mass, eps_i.clone(), d_scale, rho)
+        .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
+    let setup_seconds = t_setup.elapsed().as_secs_f64();
+    let tmp = begin_results(&out, &["frames"])?;
+    let stop = ctrl_c();
+    let np = probes.len();
+    let pcsv = tmp.join("probes.csv");
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
+    );
+    let mut obs = Frames {
+        mesh: CaseMesh {
+            fields: vec![],
+            ..cm.clone()
+        },
+        dir: tmp.clone(),
+        written: Vec::new(),
+        pb: ui.stage_progress("solve ep".into()),
+        stop: stop.clone(),
+        failed: None,
+    };
+    let run = ep_run::RunOptions {
+        t_end: o.t_end,
+        dt: o.dt,
+        output_every: o.output_every,
+        frames_every: o.frames_every,
+    };
+    let traces = ep_run::run(&mut tissue, &run, &probe_node, &mut pw, &mut obs);
+    obs.pb.finish();
+    let traces = match traces {
+        Ok(t) => t,
+        Err(ep_run::RunError::Unstable { t, what }) => {
+            return Err(Error::input(format!(
+                "the solution became unstable at t = {t:.2} s ({what}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
+                o.dt
+            )))
+        }
+        Err(ep_run::RunError::Io(e)) => {
+            return Err(obs
+                .failed
+                .take()
+                .unwrap_or_else(|| Error::io("cannot write", &pcsv, e)))
+        }
+    };
+    drop(pw);
+    let frames = obs.written;
+    let (times, us_trace, cross_s, cross_i) =
+        (&traces.times, &traces.us, &traces.cross_s, &traces.cross_i);
+    let done = traces.done;
+    let wall = traces.wall_seconds;
+    let t_reached = done as f64 * o.dt;
+    let complete = traces.complete();
+    write_pvd(&tmp.join("ep.pvd"), &frames)?;
+    // frequency per probe over a sliding window, entrainment, CV
+    let probe_s: Vec<f64> = probes.iter().map(|p| p.1).collect();
+    let an = ep_run::analyse(&traces, &probe_s, &model, &eps_i, o.dt);
+    let fpath = tmp.join("frequency.csv");
+    let mut fcsv = Vec::new();
+    ep_run::write_frequency_csv(&an, &mut fcsv)
+        .and_then(|_| std::fs::write(&fpath, fcsv))
+        .map_err(|e| Error::io("cannot write", &fpath, e))?;
+    // space–time map of u_s along the probes
+    let img = stages::preview::space_time_map(
+        "U_S ALONG THE PROBES",
+        us_trace,
+        times,
+        &probe_s,
+        -0.4,
+        1.0,
+    );
+    let png = tmp.join("us_map.png");
+    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+    img.write_png(std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
+    let summary = json!({
+        "key": key,
+        "complete": complete,
+        "t_reached_s": t_reached,
+        "steps": done,
+        "nodes": cm.vertices.len(),
+        "cells": cm.tets.len(),
+        "probes": np,
+        "options": options_json,
+        "model": model_json,
+        "threshold": THRESHOLD,
+        "frequency_window_s": WINDOW,
+        "entrainment_spread": SPREAD,
+        "entrained_at_s": an.entrained_at,
+        "frequency_cpm": an.frequency,
+        "frequency_spread_at_end": an.spread_at_end,
+        "proximal_intrinsic_cpm": an.proximal_intrinsic,
+        "probe_frequency_cpm_at_end": an.last,
+        "cv_cm_per_s": an.cv,
+        "cv_probes": an.cv_probes,
+        "wall_seconds": wall,
+        "setup_seconds": setup_seconds,
+        "steps_per_second": done as f64 / wall.max(1e-9),
+        "solve_seconds": tissue.solve_seconds,
+        "reaction_seconds": tissue.reaction_seconds,
+        "probe_s": probe_s,
+        "crossings_s": cross_s,
+        "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
+    });
+    crate::steps::write_json(&tmp, "summary.json", &summary)?;
+    commit_results(&tmp, &out, parts, wall, complete)?;
+    if !complete {
+        ui.note(&format!(
+            "solve ep: interrupted at t = {t_reached:.1} s; what was computed is in {}",
+            out.display()
+        ));
+    }
+    Ok(Outcome {
+        dir: out,
+        cached: false,
+        summary,
+    })
+}
+
+/// Writes the state frames as VTU files beside the probes, and shows the
+/// loop's progress.
+struct Frames {
+    mesh: CaseMesh,
+    dir: PathBuf,
+    written: Vec<(f64, String)>,
+    pb: crate::ui::StageProgress,
+    stop: Arc<AtomicBool>,
+    /// The error of a frame that could not be written, with its file.
+    failed: Option<Error>,
+}
+
+impl ep_run::Observer for Frames {
+    fn frame(&mut self, t: f64, st: &State) -> std::io::Result<()> {
+        let name = format!("frames/ep_{:06}.vtu", self.written.len());
+        self.mesh.fields = [
+            ("u_s", &st.u_s),
+            ("v_s", &st.v_s),
+            ("u_i", &st.u_i),
+            ("v_i", &st.v_i),
+        ]
+        .iter()
+        .map(|(n, d)| Field {
+            name: n.to_string(),
+            location: Location::Point,
+            components: 1,
+            data: (*d).clone(),
+        })
+        .collect();
+        let p = self.dir.join(&name);
+        let written = std::fs::File::create(&p)
+            .map_err(|e| Error::io("cannot create", &p, e))
+            .and_then(|f| {
+                self.mesh
+                    .write_vtu(std::io::BufWriter::new(f))
+                    .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+            });
+        if let Err(e) = written {
+            let msg = e.to_string();
+            self.failed = Some(e);
+            return Err(std::io::Error::other(msg));
+        }
+        self.written.push((t, name));
+        Ok(())
+    }
+
+    fn progress(&mut self, step: u64, steps: u64, t: f64) {
+        stages::progress::Progress::step(&self.pb, &format!("t = {t:.1} s"), step, steps);
+    }
+
+    fn stop(&self) -> bool {
+        self.stop.load(Ordering::SeqCst)
+    }
+}

@@ -1,0 +1,433 @@
+//! `pipeline solve --physics mech`: the passive wall inflated by a luminal
+//! pressure (SPEC §4.2, no activation), ramped in load steps, with the
+//! simulated manometry at every probe after each step.
+//!
+//! Results in `<case>/results/mech/`: `mech.pvd` with a frame per load step
+//! (u, p at the nodes; J, σ_c and the region per cell), `probes.csv` (per
+//! step: the pressure, then p_i, p and the radial displacement at every
+//! probe), `summary.json`.
+
+use super::*;
+use gut_solver::mech::case::{Boundaries, CellMaterial, Wall};
+use gut_solver::mech::manometry::{self, Sensor};
+use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
+use std::io::Write;
+
+/// Bumped when the same bundle and options would give other results.
+pub const MECH_VERSION: u32 = 1;
+
+#[derive(Debug, Clone)]
+pub struct MechOptions {
+    /// Peak luminal pressure, kPa.
+    pub pressure: f64,
+    /// Equal load steps up to it (each is halved, up to four times, when
+    /// Newton does not converge).
+    pub load_steps: usize,
+    /// Robin springs on the serosa.
+    pub springs: bool,
+    /// Pressure stabilisation ζ = stab · h² / μ.
+    pub stab: f64,
+    pub frames: bool,
+    pub results: Option<PathBuf>,
+}
+
+/// A field with `components` values per node or cell.
+pub(crate) fn field_n<'a>(
+    cm: &'a CaseMesh,
+    name: &str,
+    loc: Location,
+    components: usize,
+) -> Result<&'a [f64]> {
+    cm.fields
+        .iter()
+        .find(|f| f.name == name && f.location == loc && f.components == components)
+        .map(|f| f.data.as_slice())
+        .ok_or_else(|| {
+            Error::input(format!(
+                "the bundle's mesh.vtu has no {loc:?} field `{name}` with {components} components; make the bundle again with this version"
+            ))
+        })
+}
+
+fn faces(cm: &CaseMesh, name: &str) -> Vec<[u32; 3]> {
+    cm.faces_on(name).into_iter().map(|f| cm.faces[f]).collect()
+}
+
+pub(crate) fn problem_error(e: ProblemError) -> Error {
+    match e {
+        ProblemError::NoConvergence { .. } | ProblemError::Inverted(_) => {
+            Error::input(format!("{e}; try more --load-steps or a smaller load"))
+        }
+        ProblemError::BadTet(_)
+        | ProblemError::BadFacet(_)
+        | ProblemError::Dof(_)
+        | ProblemError::Length { .. } => Error::input(format!(
+            "the bundle's mesh cannot be used for mechanics: {e}"
+        )),
+        ProblemError::Linear(_) => Error::internal(e.to_string()),
+    }
+}
+
+/// `[activation]` of the bundle's parameters.
+pub(crate) fn activation(bundle: &Path) -> Result<Activation> {
+    let p = bundle.join("parameters.toml");
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        Error::input(format!("`{}`: {}", p.display(), e.message()))
+    })?;
+    let a = table
+        .get("activation")
+        .cloned()
+        .ok_or_else(|| Error::input(format!("`{}` has no [activation] section", p.display())))?;
+    a.try_into().map_err(|e: toml::de::Error| {
+        Error::input(format!("`{}`: [activation]: {}", p.display(), e.message()))
+    })
+}
+
+/// The wall problem of a bundle, its sensors and the cells' region names.
+pub(crate) struct MechCase {
+    pub cm: CaseMesh,
+    pub problem: Problem,
+    pub sensors: Vec<Sensor>,
+    pub probe_s: Vec<f64>,
+    pub region: Vec<String>,
+}
+
+pub(crate) fn mech_case(
+    bundle: &Path,
+    springs: bool,
+    stab: f64,
+    act: Activation,
+) -> Result<MechCase> {
+    let cm = crate::check::read_case_mesh(bundle)?;
+    let probes = probes(bundle)?;
+    let probe_node = probe_nodes(&cm, &probes);
+    let cell = |n: &str| field(&cm, n, Location::Cell);
+    let cell3 = |n: &str| field_n(&cm, n, Location::Cell, 3);
+    let (lumen, serosa, inlet, outlet) = (
+        faces(&cm, "lumen"),
+        faces(&cm, "serosa"),
+        faces(&cm, "inlet"),
+        faces(&cm, "outlet"),
+    );
+    let wall = Wall {
+        nodes: &cm.vertices,
+        tets: &cm.tets,
+        fibre_l: cell3("fibre_l")?,
+        fibre_c: cell3("fibre_c")?,
+        fibre_d1: cell3("fibre_d1")?,
+        fibre_d2: cell3("fibre_d2")?,
+        material: CellMaterial {
+            mu: cell("mu")?,
+            k1_l: cell("k1_l")?,
+            k2_l: cell("k2_l")?,
+            k1_c: cell("k1_c")?,
+            k2_c: cell("k2_c")?,
+            k1_d: cell("k1_d")?,
+            k2_d: cell("k2_d")?,
+            contractility_scale: cell("contractility_scale")?,
+        },
+        eta: field(&cm, "eta", Location::Point)?,
+        eta_a: field(&cm, "eta_a", Location::Point)?,
+        lumen: &lumen,
+        serosa: &serosa,
+        inlet: &inlet,
+        outlet: &outlet,
+    };
+    let b = Boundaries {
+        springs,
+        sliding_ends: true,
+    };
+    let setup = wall
+        .setup(&b, act, stab)
+        .ok_or_else(|| Error::input("the bundle's fields do not match its mesh"))?;
+    let problem = Problem::new(setup).map_err(problem_error)?;
+    let r = field(&cm, "r", Location::Point)?;
+    let sensors = manometry::sensors(&cm.vertices, &cm.tets, r, &lumen, &serosa, &probe_node);
+    let names: std::collections::BTreeMap<u32, String> = cm
+        .groups
+        .iter()
+        .filter(|g| g.dim == 3)
+        .map(|g| (g.id, g.name.clone()))
+        .collect();
+    let region = cm
+        .tet_groups
+        .iter()
+        .map(|g| {
+            g.first()
+                .and_then(|id| names.get(id).cloned())
+                .unwrap_or_else(|| "wall".into())
+        })
+        .collect();
+    Ok(MechCase {
+        cm,
+        problem,
+        sensors,
+        probe_s: probes.iter().map(|p| p.1).collect(),
+        region,
+    })
+}
+
+/// Per-cell J and σ_c, and nodal u and p, as VTU fields.
+pub(crate) fn frame_fields(c: &MechCase, x: &[f64], extra: Vec<Field>) -> Vec<Field> {
+    let p = &c.problem;
+    let u: Vec<f64> = p
+        .displacements(x)
+        .iter()
+        .flat_map(|u| [u.x, u.y, u.z])
+        .collect();
+    let mut j = Vec::with_capacity(p.n_cells());
+    let mut sc = Vec::with_capacity(p.n_cells());
+    for cell in 0..p.n_cells() {
+        let f = p.deformation(x, cell);
+        j.push(f.determinant());
+        let s = p.cauchy(x, cell).unwrap_or_default();
+        let cdir = (f * p.fibres(cell).c)
+            .try_normalize(1e-300)
+            .unwrap_or_default();
+        sc.push(cdir.dot(&(s * cdir)));
+    }
+    let mut out = vec![
+        Field {
+            name: "u".into(),
+            location: Location::Point,
+            components: 3,
+            data: u,
+        },
+        Field {
+            name: "p".into(),
+            location: Location::Point,
+            components: 1,
+            data: p.pressures(x),
+        },
+        Field {
+            name: "J".into(),
+            location: Location::Cell,
+            components: 1,
+            data: j,
+        },
+        Field {
+            name: "sigma_c".into(),
+            location: Location::Cell,
+            components: 1,
+            data: sc,
+        },
+    ];
+    out.extend(extra);
+    out
+}
+
+/// Ranges of a quantity over the cells of each region.
+pub(crate) fn ranges_by_region(region: &[String], v: &[f64]) -> serde_json::Value {
+    let mut m: std::collections::BTreeMap<&str, (f64, f64)> = Default::default();
+    for (r, x) in region.iter().zip(v) {
+        let e = m.entry(r).or_insert((f64::INFINITY, f64::NEG_INFINITY));
+        e.0 = e.0.min(*x);
+        e.1 = e.1.max(*x);
+    }
+    serde_json::Value::Object(
+        m.into_iter()
+            .map(|(k, (a, b))| (k.to_string(), json!([a, b])))
+            .collect(),
+    )
+}
+
+/// Newton statistics of a run's steps.
+pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
+    let its: Vec<usize> = reports.iter().map(|r| r.iterations).collect();
+    let worst = reports
+        .iter()
+        .max_by_key(|r| r.iterations)
+        .map(|r| r.residuals.clone())
+        .unwrap_or_default();
+    let sum = |f: &dyn Fn(&NewtonReport) -> f64| reports.iter().map(f).sum::<f64>();
+    json!({
+        "iterations_mean": its.iter().sum::<usize>() as f64 / its.len().max(1) as f64,
+        "iterations_max": its.iter().max().copied().unwrap_or(0),
+        "worst_step_residuals": worst,
+        "krylov_iterations_mean": reports.iter().flat_map(|r| r.krylov.iter()).sum::<usize>() as f64
+            / reports.iter().map(|r| r.krylov.len()).sum::<usize>().max(1) as f64,
+        "factorisations": reports.iter().map(|r| r.factorisations).sum::<usize>(),
+        "seconds": {
+            "assembly": sum(&|r| r.seconds_assembly),
+            "factorisation": sum(&|r| r.seconds_factor),
+            "solves": sum(&|r| r.seconds_solve),
+        },
+    })
+}
+
+pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
+    if !(o.pressure.is_finite()) {
+        return Err(Error::input(format!(
+            "--pressure {}: must be a number of kPa",
+            o.pressure
+        )));
+    }
+    if o.load_steps == 0 {
+        return Err(Error::input("--load-steps must be at least 1"));
+    }
+    if !(o.stab > 0.0 && o.stab.is_finite()) {
+        return Err(Error::input(format!("--stab {}: must be > 0", o.stab)));
+    }
+    check_results_option(&o.results)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    let act = activation(&bundle)?;
+    let options_json = json!({
+        "physics": "mech", "pressure_kpa": o.pressure, "load_steps": o.load_steps,
+        "springs": o.springs, "stab": o.stab, "frames": o.frames,
+    });
+    let parts = cache::KeyParts {
+        stage: "solve-mech".into(),
+        version: MECH_VERSION,
+        tool: env!("CARGO_PKG_VERSION").into(),
+        params: [("options".to_string(), options_json.clone())].into(),
+        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    };
+    let out = results_dir(&bundle, "mech", &o.results);
+    if let Some(done) = lookup(&out, &parts, &ui)? {
+        return Ok(done);
+    }
+    let t0 = std::time::Instant::now();
+    let mut case = mech_case(&bundle, o.springs, o.stab, act)?;
+    drop(opened);
+    let setup_seconds = t0.elapsed().as_secs_f64();
+    let tmp = begin_results(&out, &["frames"])?;
+    let stop = ctrl_c();
+    let pcsv = tmp.join("probes.csv");
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
+    );
+    let ns = case.sensors.len();
+    let header: Vec<String> = ["pi", "p", "ur"]
+        .iter()
+        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
+        .collect();
+    let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
+    writeln!(pw, "pressure_kpa,{}", header.join(",")).map_err(io)?;
+    let mut x = case.problem.initial();
+    let mut frames = Vec::new();
+    let write_frame =
+        |case: &MechCase, x: &[f64], t: f64, frames: &mut Vec<(f64, String)>| -> Result<()> {
+            if !o.frames {
+                return Ok(());
+            }
+            let name = format!("frames/mech_{:04}.vtu", frames.len());
+            let mesh = CaseMesh {
+                fields: frame_fields(case, x, vec![]),
+                ..case.cm.clone()
+            };
+            let p = tmp.join(&name);
+            let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+            mesh.write_vtu(std::io::BufWriter::new(f))
+                .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+            frames.push((t, name));
+            Ok(())
+        };
+    write_frame(&case, &x, 0.0, &mut frames)?;
+    let newton = Newton::default();
+    let pb = ui.stage_progress("solve mech".into());
+    let mut reports = Vec::new();
+    let mut reached = 0.0;
+    let full = o.pressure / o.load_steps as f64;
+    let mut step = full;
+    let mut readings = Vec::new();
+    while reached != o.pressure && !stop.load(Ordering::SeqCst) {
+        let target = if (o.pressure - reached).abs() <= step.abs() * (1.0 + 1e-12) {
+            o.pressure
+        } else {
+            reached + step
+        };
+        let mut trial = x.clone();
+        match case.problem.solve(&mut trial, target, &newton) {
+            Ok(rep) => {
+                x = trial;
+                reached = target;
+                reports.push(rep);
+                // grow a halved step back towards the full one
+                step = if step.abs() < full.abs() {
+                    2.0 * step
+                } else {
+                    full
+                };
+                let r: Vec<manometry::Reading> = case
+                    .sensors
+                    .iter()
+                    .map(|s| manometry::read(&case.problem, &x, s))
+                    .collect();
+                let row: Vec<String> = r
+                    .iter()
+                    .map(|q| q.p_i)
+                    .chain(r.iter().map(|q| q.p))
+                    .chain(r.iter().map(|q| q.u_r))
+                    .map(|v| v.to_string())
+                    .collect();
+                writeln!(pw, "{target},{}", row.join(",")).map_err(io)?;
+                readings = r;
+                write_frame(&case, &x, target, &mut frames)?;
+                stages::progress::Progress::step(
+                    &pb,
+                    &format!("p₀ = {target:.3} kPa"),
+                    (reached / o.pressure * 100.0).round() as u64,
+                    100,
+                );
+            }
+            Err(e @ (ProblemError::NoConvergence { .. } | ProblemError::Inverted(_)))
+                if step.abs() > full.abs() / 16.0 * (1.0 + 1e-9) =>
+            {
+                ui.note(&format!(
+                    "solve mech: {e} at p₀ = {target:.4} kPa; halving the load step"
+                ));
+                step /= 2.0;
+            }
+            Err(e) => return Err(problem_error(e)),
+        }
+    }
+    pb.finish();
+    pw.flush().map_err(io)?;
+    drop(pw);
+    write_pvd(&tmp.join("mech.pvd"), &frames)?;
+    let complete = reached == o.pressure;
+    let u = case.problem.displacements(&x);
+    let max_u = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let jac: Vec<f64> = (0..case.problem.n_cells())
+        .map(|c| case.problem.deformation(&x, c).determinant())
+        .collect();
+    let pcell: Vec<f64> = {
+        let pn = case.problem.pressures(&x);
+        case.cm
+            .tets
+            .iter()
+            .map(|t| t.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0)
+            .collect()
+    };
+    let wall = t0.elapsed().as_secs_f64();
+    let summary = json!({
+        "complete": complete,
+        "pressure_reached_kpa": reached,
+        "load_steps": reports.len(),
+        "nodes": case.cm.vertices.len(),
+        "cells": case.cm.tets.len(),
+        "unknowns": case.problem.space().len(),
+        "tangent_nonzeros": case.problem.tangent_nonzeros(),
+        "options": options_json,
+        "newton": newton_summary(&reports),
+        "newton_iterations": reports.iter().map(|r| r.iterations).collect::<Vec<_>>(),
+        "max_displacement_cm": max_u,
+        "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
+        "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
+        "probe_s": case.probe_s,
+        "probe_p_i_kpa": readings.iter().map(|r| r.p_i).collect::<Vec<_>>(),
+        "probe_p_kpa": readings.iter().map(|r| r.p).collect::<Vec<_>>(),
+        "probe_radial_displacement_cm": readings.iter().map(|r| r.u_r).collect::<Vec<_>>(),
+        "setup_seconds": setup_seconds,
+        "wall_seconds": wall,
+    });
+    crate::steps::write_json(&tmp, "summary.json", &summary)?;
+    commit_results(&tmp, &out, parts, wall, complete)?;
+    Ok(Outcome {
+        dir: out,
+        cached: false,
+        summary,
+    })
+}

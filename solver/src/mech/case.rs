@@ -1,0 +1,144 @@
+//! A mechanics problem from a case bundle's arrays: the wall's tetrahedra,
+//! the per-cell fibres and material, the serosa's spring fields and the
+//! four wall surfaces. Slices in, a [`Setup`] out; no files.
+
+use super::problem::{Setup, Slide};
+use super::{Activation, Fibres, Material};
+use nalgebra::{Point3, Vector3};
+
+/// Per-cell material fields, as the bundle's `mesh.vtu` has them.
+#[derive(Debug, Clone, Copy)]
+pub struct CellMaterial<'a> {
+    pub mu: &'a [f64],
+    pub k1_l: &'a [f64],
+    pub k2_l: &'a [f64],
+    pub k1_c: &'a [f64],
+    pub k2_c: &'a [f64],
+    pub k1_d: &'a [f64],
+    pub k2_d: &'a [f64],
+    pub contractility_scale: &'a [f64],
+}
+
+/// The wall as the bundle describes it.
+#[derive(Debug, Clone, Copy)]
+pub struct Wall<'a> {
+    pub nodes: &'a [Point3<f64>],
+    pub tets: &'a [[u32; 4]],
+    /// Cell fibres, three components per cell.
+    pub fibre_l: &'a [f64],
+    pub fibre_c: &'a [f64],
+    pub fibre_d1: &'a [f64],
+    pub fibre_d2: &'a [f64],
+    pub material: CellMaterial<'a>,
+    /// Spring stiffness at the nodes, kPa/cm: the mesentery's η and the
+    /// adhesion band's extra η_a.
+    pub eta: &'a [f64],
+    pub eta_a: &'a [f64],
+    pub lumen: &'a [[u32; 3]],
+    pub serosa: &'a [[u32; 3]],
+    pub inlet: &'a [[u32; 3]],
+    pub outlet: &'a [[u32; 3]],
+}
+
+/// How the wall is held and loaded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Boundaries {
+    /// Robin springs η + η_a on the serosa (eqs. 6.1, 6.5).
+    pub springs: bool,
+    /// u·n = 0 on the inlet and outlet.
+    pub sliding_ends: bool,
+}
+
+fn vec3(a: &[f64], c: usize) -> Vector3<f64> {
+    Vector3::new(a[3 * c], a[3 * c + 1], a[3 * c + 2])
+}
+
+impl<'a> Wall<'a> {
+    /// The problem's setup; None when an array has the wrong length.
+    pub fn setup(&self, b: &Boundaries, activation: Activation, stab: f64) -> Option<Setup<'a>> {
+        let nt = self.tets.len();
+        let n = self.nodes.len();
+        let m = &self.material;
+        let cell_arrays = [
+            m.mu,
+            m.k1_l,
+            m.k2_l,
+            m.k1_c,
+            m.k2_c,
+            m.k1_d,
+            m.k2_d,
+            m.contractility_scale,
+        ];
+        if cell_arrays.iter().any(|a| a.len() != nt)
+            || [self.fibre_l, self.fibre_c, self.fibre_d1, self.fibre_d2]
+                .iter()
+                .any(|a| a.len() != 3 * nt)
+            || self.eta.len() != n
+            || self.eta_a.len() != n
+        {
+            return None;
+        }
+        let materials = (0..nt)
+            .map(|c| Material {
+                mu: m.mu[c],
+                k1_l: m.k1_l[c],
+                k2_l: m.k2_l[c],
+                k1_c: m.k1_c[c],
+                k2_c: m.k2_c[c],
+                k1_d: m.k1_d[c],
+                k2_d: m.k2_d[c],
+            })
+            .collect();
+        let fibres = (0..nt)
+            .map(|c| Fibres {
+                l: vec3(self.fibre_l, c),
+                c: vec3(self.fibre_c, c),
+                d1: vec3(self.fibre_d1, c),
+                d2: vec3(self.fibre_d2, c),
+            })
+            .collect();
+        let springs = if b.springs {
+            self.serosa
+                .iter()
+                .map(|f| {
+                    let k = f
+                        .iter()
+                        .map(|&v| self.eta[v as usize] + self.eta_a[v as usize])
+                        .sum::<f64>()
+                        / 3.0;
+                    (*f, k)
+                })
+                .filter(|(_, k)| *k > 0.0)
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let slides = if b.sliding_ends {
+            vec![
+                Slide {
+                    facets: self.inlet.to_vec(),
+                    value: 0.0,
+                },
+                Slide {
+                    facets: self.outlet.to_vec(),
+                    value: 0.0,
+                },
+            ]
+        } else {
+            Vec::new()
+        };
+        Some(Setup {
+            nodes: self.nodes,
+            tets: self.tets,
+            materials,
+            fibres,
+            contractility: m.contractility_scale.to_vec(),
+            activation,
+            lumen: self.lumen.to_vec(),
+            springs,
+            slides,
+            stab,
+            remove_rigid_modes: None,
+        })
+    }
+}
