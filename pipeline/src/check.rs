@@ -545,7 +545,7 @@ pub fn read_bodies(bundle: &Path) -> crate::error::Result<Vec<stages::bundle::Ca
         .collect()
 }
 
-fn read_manifest(bundle: &Path) -> crate::error::Result<Manifest> {
+pub(crate) fn read_manifest(bundle: &Path) -> crate::error::Result<Manifest> {
     use crate::error::Error;
     let p = bundle.join(MANIFEST);
     let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;

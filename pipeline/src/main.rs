@@ -94,6 +94,8 @@ Examples:
   pipeline solve colon.case --t-end 200 --no-frames           # probes, maps, summary only
   pipeline solve colon.case --frames-every 1                  # a frame every second
   pipeline solve colon.case --set ep.d_i=0.08 --results d_i_x2/
+  pipeline solve colon.case --t-end 600 --checkpoint-every 100  # states in results/ep/checkpoints/
+  pipeline solve colon.case --from colon.case/results/ep --t-start 500 --t-end 700 --results ep700
   pipeline solve colon.case --physics mech --pressure 1.0     # passive inflation, kPa
 
 Results in colon.case/results/ep/ (or --results): ep.pvd + frames/*.vtu (u_s,
@@ -224,6 +226,17 @@ struct SolveArgs {
     /// Do not write VTU frames.
     #[arg(long)]
     no_frames: bool,
+    /// ep: save the state every this many seconds, in the results'
+    /// checkpoints/ (a restart from one gives the bits of an uninterrupted run).
+    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    checkpoint_every: Option<f64>,
+    /// Start from a checkpoint: its file, or a results directory with one at
+    /// --t-start.
+    #[arg(long, value_name = "PATH")]
+    from: Option<PathBuf>,
+    /// The time to start from (the checkpoint's), s.
+    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    t_start: Option<f64>,
     /// Refuse a run of more time steps than this (--t-end / --dt); raise it
     /// to run a longer one on purpose.
     #[arg(long, default_value_t = pipeline::solve::MAX_STEPS, value_name = "N")]
@@ -845,6 +858,9 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
         results: a.results,
         sets: parse_sets(&a.set)?,
         max_steps: a.max_steps,
+        checkpoint_every: a.checkpoint_every,
+        from: a.from,
+        t_start: a.t_start,
     };
     let r = pipeline::solve::solve_ep(&a.dir, &o, ui)?;
     let s = &r.summary;

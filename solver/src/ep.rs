@@ -84,6 +84,87 @@ impl State {
     }
 }
 
+/// A saved state: the step it was taken after and the time step, so that
+/// a run restarted from it continues with the same bits as one that was
+/// never stopped.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    pub step: u64,
+    pub dt: f64,
+    pub state: State,
+}
+
+impl Checkpoint {
+    /// File layout (little-endian): the 8 bytes `GUTEPCK1`, the node count
+    /// and the step (u64 each), the time step (f64), then u_s, v_s, u_i and
+    /// v_i (f64 each, node order).
+    pub const MAGIC: &'static [u8; 8] = b"GUTEPCK1";
+
+    /// The time it was taken at.
+    pub fn t(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+
+    pub fn write(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
+        let n = self.state.u_s.len();
+        let mut b = Vec::with_capacity(32 + 32 * n);
+        b.extend_from_slice(Self::MAGIC);
+        b.extend_from_slice(&(n as u64).to_le_bytes());
+        b.extend_from_slice(&self.step.to_le_bytes());
+        b.extend_from_slice(&self.dt.to_le_bytes());
+        for f in [
+            &self.state.u_s,
+            &self.state.v_s,
+            &self.state.u_i,
+            &self.state.v_i,
+        ] {
+            for x in f {
+                b.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        w.write_all(&b)
+    }
+
+    /// Read one back; `what` is what is wrong when it is not a checkpoint.
+    pub fn read(bytes: &[u8]) -> Result<Checkpoint, String> {
+        let word = |k: usize| -> Result<[u8; 8], String> {
+            bytes
+                .get(8 * k..8 * k + 8)
+                .and_then(|s| s.try_into().ok())
+                .ok_or_else(|| "it is truncated".to_string())
+        };
+        if word(0)? != *Self::MAGIC {
+            return Err("it is not an EP checkpoint (no GUTEPCK1 header)".into());
+        }
+        let n = u64::from_le_bytes(word(1)?) as usize;
+        let step = u64::from_le_bytes(word(2)?);
+        let dt = f64::from_le_bytes(word(3)?);
+        if bytes.len() != 32 + 32 * n {
+            return Err(format!(
+                "it has {} bytes, {} for {n} nodes",
+                bytes.len(),
+                32 + 32 * n
+            ));
+        }
+        let field = |k: usize| -> Vec<f64> {
+            bytes[32 + 8 * k * n..32 + 8 * (k + 1) * n]
+                .chunks_exact(8)
+                .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+                .collect()
+        };
+        Ok(Checkpoint {
+            step,
+            dt,
+            state: State {
+                u_s: field(0),
+                v_s: field(1),
+                u_i: field(2),
+                v_i: field(3),
+            },
+        })
+    }
+}
+
 /// One explicit reaction and coupling update of node values: returns the
 /// right-hand sides u + Δt·(reaction − v + F) for the two u's and the new
 /// v's (each v from the old u and v).

@@ -28,12 +28,21 @@ pub struct RunOptions {
     /// Interval of the state frames, s (None: no frames); rounded to a
     /// multiple of `output_every`, so that frames fall on output times.
     pub frames_every: Option<f64>,
+    /// The step the tissue's state was taken after (0: from rest); the run
+    /// continues with step `start_step + 1`, at t = (start_step + 1)·dt.
+    pub start_step: u64,
+    /// Hand the state to [`Observer::checkpoint`] every this many steps.
+    pub checkpoint_every: Option<u64>,
 }
 
 /// What the loop tells its caller as it goes.
 pub trait Observer {
     /// The whole state at output time `t` (every `frames_every`, and at 0).
     fn frame(&mut self, t: f64, state: &State) -> std::io::Result<()>;
+    /// The state after `step` (every `checkpoint_every` steps).
+    fn checkpoint(&mut self, _step: u64, _state: &State) -> std::io::Result<()> {
+        Ok(())
+    }
     /// Progress at an output time.
     fn progress(&mut self, _step: u64, _steps: u64, _t: f64) {}
     /// Whether to stop after this step (an interrupt).
@@ -119,16 +128,17 @@ pub fn run(
         cross_i: vec![Vec::new(); np],
         ..Default::default()
     };
-    let mut prev_s: Vec<f64> = vec![0.0; np];
-    let mut prev_i: Vec<f64> = vec![0.0; np];
+    let mut prev_s: Vec<f64> = probe_node.iter().map(|&v| tissue.state.u_s[v]).collect();
+    let mut prev_i: Vec<f64> = probe_node.iter().map(|&v| tissue.state.u_i[v]).collect();
     let t0 = std::time::Instant::now();
     let frame_every = o
         .frames_every
         .map(|f| ((f / o.output_every).round() as u64).max(1) * every);
     if frame_every.is_some() {
-        obs.frame(0.0, &tissue.state)?;
+        obs.frame(o.start_step as f64 * o.dt, &tissue.state)?;
     }
-    for step in 1..=steps {
+    tr.done = o.start_step.min(steps);
+    for step in o.start_step + 1..=steps {
         tissue.step();
         let t = step as f64 * o.dt;
         for (p, &v) in probe_node.iter().enumerate() {
@@ -166,6 +176,9 @@ pub fn run(
                 obs.frame(t, &tissue.state)?;
             }
             obs.progress(step, steps, t);
+        }
+        if o.checkpoint_every.is_some_and(|c| c > 0 && step % c == 0) {
+            obs.checkpoint(step, &tissue.state)?;
         }
         tr.done = step;
         if obs.stop() {
@@ -273,4 +286,128 @@ pub fn write_frequency_csv(a: &Analysis, w: &mut dyn Write) -> std::io::Result<(
         text.push_str(&format!("{t},{}\n", row.join(",")));
     }
     w.write_all(text.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ep::{Checkpoint, Mass};
+    use gut_fem::P1;
+    use gut_mesh::samples::annulus_tets;
+
+    #[derive(Default)]
+    struct Keep {
+        checkpoints: Vec<Checkpoint>,
+        dt: f64,
+    }
+
+    impl Observer for Keep {
+        fn frame(&mut self, _t: f64, _s: &State) -> std::io::Result<()> {
+            Ok(())
+        }
+        fn checkpoint(&mut self, step: u64, s: &State) -> std::io::Result<()> {
+            // through the file format, as a restart reads it
+            let mut b = Vec::new();
+            Checkpoint {
+                step,
+                dt: self.dt,
+                state: s.clone(),
+            }
+            .write(&mut b)?;
+            self.checkpoints
+                .push(Checkpoint::read(&b).map_err(std::io::Error::other)?);
+            Ok(())
+        }
+    }
+
+    /// A run restarted from a checkpoint gives the same bits as one that
+    /// was never stopped: the state, the probe rows after the restart and
+    /// the crossing times.
+    #[test]
+    fn a_restart_from_a_checkpoint_gives_the_bits_of_an_uninterrupted_run() {
+        let m = annulus_tets(1.0, 1.4, 6.0, 2, 12, 24);
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let nt = m.tets.len();
+        let eps: Vec<f64> = m
+            .vertices
+            .iter()
+            .map(|p| 0.032 + 0.05 * (-p.z / 68.0).exp())
+            .collect();
+        let dt = 0.1;
+        let tissue = || {
+            let mut t = Tissue::new(
+                &p1,
+                Aliev::table1(),
+                dt,
+                Mass::Consistent,
+                eps.clone(),
+                &vec![1.0; nt],
+                &vec![1.0; nt],
+            )
+            .unwrap();
+            // a kick at one end, so that a wave runs during the test
+            for (v, p) in m.vertices.iter().enumerate() {
+                if p.z < 1.0 {
+                    t.state.u_i[v] = 0.9;
+                }
+            }
+            t
+        };
+        let probes = [0usize, 40, 200, 400];
+        let opts = |start, t_end| RunOptions {
+            t_end,
+            dt,
+            output_every: 0.5,
+            frames_every: None,
+            start_step: start,
+            checkpoint_every: Some(100),
+        };
+        let mut whole = tissue();
+        let mut csv_whole = Vec::new();
+        let mut keep = Keep {
+            dt,
+            ..Default::default()
+        };
+        let tr = run(
+            &mut whole,
+            &opts(0, 30.0),
+            &probes,
+            &mut csv_whole,
+            &mut keep,
+        )
+        .unwrap();
+        assert_eq!(keep.checkpoints.len(), 3);
+        assert!(
+            tr.cross_i.iter().any(|c| !c.is_empty()),
+            "no wave crossed a probe"
+        );
+        let cp = &keep.checkpoints[1];
+        assert_eq!(cp.step, 200);
+        let mut again = tissue();
+        again.state = cp.state.clone();
+        let mut csv_again = Vec::new();
+        let tr2 = run(
+            &mut again,
+            &opts(cp.step, 30.0),
+            &probes,
+            &mut csv_again,
+            &mut Keep::default(),
+        )
+        .unwrap();
+        assert!(tr2.complete());
+        assert_eq!(whole.state, again.state, "the final states differ");
+        let text = |b: &[u8]| String::from_utf8(b.to_vec()).unwrap();
+        let (w, a) = (text(&csv_whole), text(&csv_again));
+        let after: Vec<&str> = w
+            .lines()
+            .skip(1)
+            .filter(|l| l.split(',').next().unwrap().parse::<f64>().unwrap() > cp.t() + 1e-9)
+            .collect();
+        let rows: Vec<&str> = a.lines().skip(1).collect();
+        assert_eq!(after, rows);
+        for (p, c) in tr.cross_i.iter().enumerate() {
+            let late: Vec<f64> = c.iter().copied().filter(|&t| t > cp.t()).collect();
+            assert_eq!(late, tr2.cross_i[p], "probe {p}");
+        }
+    }
 }

@@ -41,11 +41,48 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             o.output_every, o.dt
         )));
     }
+    if let Some(c) = o.checkpoint_every {
+        if !(c >= o.dt && c.is_finite()) {
+            return Err(Error::input(format!(
+                "--checkpoint-every {c}: must be at least --dt ({})",
+                o.dt
+            )));
+        }
+    }
     let (model, model_json) = model(&bundle, &o.sets)?;
-    let options_json = json!({
+    let mut options_json = json!({
         "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
         "mass": o.mass, "frames_every": o.frames_every,
     });
+    // options added later appear only when given: a default run keeps the
+    // summary (and the recorded digests) it always had
+    if let Some(c) = o.checkpoint_every {
+        options_json["checkpoint_every"] = json!(c);
+    }
+    let n_nodes = crate::check::read_manifest(&bundle)
+        .map(|m| m.counts.nodes)
+        .unwrap_or(0);
+    let start = match &o.from {
+        Some(f) => {
+            let (cp, sha) = load_checkpoint(f, o.t_start, o.dt, n_nodes)?;
+            if !(o.t_end > cp.t()) {
+                return Err(Error::input(format!(
+                    "--t-end {} is not after the checkpoint's t = {} s",
+                    o.t_end,
+                    cp.t()
+                )));
+            }
+            options_json["t_start"] = json!(cp.t());
+            options_json["from_checkpoint"] = json!(sha);
+            Some(cp)
+        }
+        None if o.t_start.is_some_and(|t| t != 0.0) => {
+            return Err(Error::input(
+                "--t-start needs --from, the checkpoint (or results directory) to start from",
+            ))
+        }
+        None => None,
+    };
     let parts = cache::KeyParts {
         stage: "solve-ep".into(),
         version: EP_VERSION,
@@ -76,7 +113,11 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let mut tissue = Tissue::new(&p1, model, o.dt, o.mass, eps_i.clone(), d_scale, rho)
         .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
     let setup_seconds = t_setup.elapsed().as_secs_f64();
-    let tmp = begin_results(&out, &["frames"])?;
+    let start_step = start.as_ref().map_or(0, |c| c.step);
+    if let Some(cp) = start {
+        tissue.state = cp.state;
+    }
+    let tmp = begin_results(&out, &["frames", CHECKPOINTS])?;
     let stop = ctrl_c();
     let np = probes.len();
     let pcsv = tmp.join("probes.csv");
@@ -93,12 +134,18 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         pb: ui.stage_progress("solve ep".into()),
         stop: stop.clone(),
         failed: None,
+        dt: o.dt,
+        checkpoints: Vec::new(),
     };
     let run = ep_run::RunOptions {
         t_end: o.t_end,
         dt: o.dt,
         output_every: o.output_every,
         frames_every: o.frames_every,
+        start_step,
+        checkpoint_every: o
+            .checkpoint_every
+            .map(|c| ((c / o.dt).round() as u64).max(1)),
     };
     let traces = ep_run::run(&mut tissue, &run, &probe_node, &mut pw, &mut obs);
     obs.pb.finish();
@@ -176,6 +223,13 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "crossings_s": cross_s,
         "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
     });
+    let mut summary = summary;
+    if start_step > 0 {
+        summary["t_start_s"] = json!(start_step as f64 * o.dt);
+    }
+    if !obs.checkpoints.is_empty() {
+        summary["checkpoints_s"] = json!(obs.checkpoints);
+    }
     crate::steps::write_json(&tmp, "summary.json", &summary)?;
     commit_results(&tmp, &out, parts, wall, complete)?;
     if !complete {
@@ -201,6 +255,9 @@ struct Frames {
     stop: Arc<AtomicBool>,
     /// The error of a frame that could not be written, with its file.
     failed: Option<Error>,
+    dt: f64,
+    /// Times of the checkpoints written.
+    checkpoints: Vec<f64>,
 }
 
 impl ep_run::Observer for Frames {
@@ -234,6 +291,24 @@ impl ep_run::Observer for Frames {
             return Err(std::io::Error::other(msg));
         }
         self.written.push((t, name));
+        Ok(())
+    }
+
+    fn checkpoint(&mut self, step: u64, st: &State) -> std::io::Result<()> {
+        let p = self.dir.join(checkpoint_name(step));
+        let cp = gut_solver::ep::Checkpoint {
+            step,
+            dt: self.dt,
+            state: st.clone(),
+        };
+        let mut b = Vec::new();
+        cp.write(&mut b)?;
+        if let Err(e) = std::fs::write(&p, b) {
+            let msg = format!("cannot write `{}`: {e}", p.display());
+            self.failed = Some(Error::io("cannot write", &p, e));
+            return Err(std::io::Error::other(msg));
+        }
+        self.checkpoints.push(cp.t());
         Ok(())
     }
 

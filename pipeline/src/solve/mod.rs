@@ -45,6 +45,94 @@ pub struct Options {
     pub sets: Vec<(String, toml::Value)>,
     /// Refuse more time steps than this.
     pub max_steps: u64,
+    /// Save the state every this many seconds (in `checkpoints/`).
+    pub checkpoint_every: Option<f64>,
+    /// Start from a checkpoint: a file, or a results directory whose
+    /// `checkpoints/` has one at `t_start`.
+    pub from: Option<PathBuf>,
+    pub t_start: Option<f64>,
+}
+
+/// Where a run's checkpoints go, inside its results.
+pub const CHECKPOINTS: &str = "checkpoints";
+
+/// The checkpoint file of `step` in a results directory.
+pub fn checkpoint_name(step: u64) -> String {
+    format!("{CHECKPOINTS}/ep_{step:08}.bin")
+}
+
+/// The checkpoint to start from: `from` itself, or the one of `t_start`
+/// in `from`'s `checkpoints/`; checked against the run's time step and
+/// node count. Returns it and its SHA-256.
+pub(crate) fn load_checkpoint(
+    from: &Path,
+    t_start: Option<f64>,
+    dt: f64,
+    nodes: usize,
+) -> Result<(gut_solver::ep::Checkpoint, String)> {
+    let path = if from.is_dir() {
+        let Some(t) = t_start else {
+            return Err(Error::input(format!(
+                "--from `{}` is a directory: give --t-start, the time of the checkpoint to start from",
+                from.display()
+            )));
+        };
+        let step = (t / dt).round() as u64;
+        let p = from.join(checkpoint_name(step));
+        if !p.is_file() {
+            let mut have: Vec<String> = std::fs::read_dir(from.join(CHECKPOINTS))
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().to_string();
+                    let step: u64 = n.strip_prefix("ep_")?.strip_suffix(".bin")?.parse().ok()?;
+                    Some(format!("{}", step as f64 * dt))
+                })
+                .collect();
+            have.sort();
+            return Err(Error::input(format!(
+                "`{}` has no checkpoint at t = {t} s (with --dt {dt}); it has {}",
+                from.display(),
+                if have.is_empty() {
+                    "none (run the EP with --checkpoint-every)".to_string()
+                } else {
+                    format!("t = {} s", have.join(", "))
+                }
+            )));
+        }
+        p
+    } else {
+        from.to_path_buf()
+    };
+    let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+    let cp = gut_solver::ep::Checkpoint::read(&bytes)
+        .map_err(|why| Error::input(format!("`{}`: {why}", path.display())))?;
+    if cp.dt != dt {
+        return Err(Error::input(format!(
+            "`{}` was taken with --dt {}, not {dt}: restart with --dt {}",
+            path.display(),
+            cp.dt,
+            cp.dt
+        )));
+    }
+    if cp.state.u_s.len() != nodes {
+        return Err(Error::input(format!(
+            "`{}` holds {} nodes, the bundle's mesh {nodes}: it belongs to another bundle",
+            path.display(),
+            cp.state.u_s.len()
+        )));
+    }
+    if let Some(t) = t_start {
+        if (cp.t() - t).abs() > 0.5 * dt {
+            return Err(Error::input(format!(
+                "`{}` is the state at t = {} s, not --t-start {t}",
+                path.display(),
+                cp.t()
+            )));
+        }
+    }
+    Ok((cp, cache::sha256_bytes(&bytes)))
 }
 
 /// The model parameters: the bundle's `[ep]`, then the overrides.
