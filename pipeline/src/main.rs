@@ -97,6 +97,7 @@ Examples:
   pipeline solve colon.case --t-end 600 --checkpoint-every 100  # states in results/ep/checkpoints/
   pipeline solve colon.case --from colon.case/results/ep --t-start 500 --t-end 700 --results ep700
   pipeline solve colon.case --physics mech --pressure 1.0     # passive inflation, kPa
+  pipeline solve colon.case --physics em --from colon.case/results/ep --t-start 600 --t-end 612
 
 Results in colon.case/results/ep/ (or --results): ep.pvd + frames/*.vtu (u_s,
 v_s, u_i, v_i; every 10 s unless --frames-every), probes.csv (every
@@ -107,7 +108,13 @@ and keeps what was computed (summary.json says complete: false).
 --physics mech: results in colon.case/results/mech/: mech.pvd + frames (u, p,
 J, sigma_c per load step), probes.csv (per step: p_i, p and radial
 displacement at every probe), summary.json (Newton iterations, seconds,
-max |u|, J range, p per region).")]
+max |u|, J range, p per region).
+
+--physics em: an EP step, then Newton on the active-strain mechanics, from an
+EP checkpoint (--from, --t-start; without one the EP runs from rest to
+--t-start first). Results in colon.case/results/em/: em.pvd + frames (u, p,
+u_s, gamma, J, sigma_c), probes.csv (t × probe: p_i, p, radial displacement,
+u_s), manometry.png (space–time maps of p_i and p), summary.json.")]
     Solve(SolveArgs),
     /// List the case templates, or print one resolved.
     Templates {
@@ -179,16 +186,12 @@ struct SolveArgs {
     /// A case directory (its bundle/) or a bundle directory.
     dir: PathBuf,
     /// The physics to run.
-    #[arg(long, default_value = "ep", value_parser = ["ep", "mech"])]
+    #[arg(long, default_value = "ep", value_parser = ["ep", "mech", "em"])]
     physics: String,
-    /// mech: peak luminal pressure, kPa (the wall is inflated to it, passive).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 1.0,
-        value_name = "KPA"
-    )]
-    pressure: f64,
+    /// Luminal pressure, kPa: mech inflates the passive wall to it [default
+    /// 1]; em holds it constant [default 0].
+    #[arg(long, allow_negative_numbers = true, value_name = "KPA")]
+    pressure: Option<f64>,
     /// mech: equal load steps up to --pressure (a step Newton cannot take
     /// is halved, up to four times).
     #[arg(long, default_value_t = 10, value_name = "N")]
@@ -197,32 +200,43 @@ struct SolveArgs {
     /// ends alone).
     #[arg(long)]
     no_springs: bool,
-    /// mech: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
+    /// mech, em: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
     #[arg(long, default_value_t = 0.1)]
     stab: f64,
-    /// Simulated time, s.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 1000.0)]
-    t_end: f64,
+    /// em: solve the mechanics after every N EP steps.
+    #[arg(long, default_value_t = 1, value_name = "N")]
+    mech_every: u64,
+    /// em: ramp the activation up from 0 over this many seconds after
+    /// --t-start.
+    #[arg(
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 1.0,
+        value_name = "SECONDS"
+    )]
+    ramp: f64,
+    /// em: the activation γ(u_s) as the reference prints it, with its jump
+    /// at the threshold, instead of the smooth form.
+    #[arg(long)]
+    literal_gamma: bool,
+    /// Simulated time, s [default: ep 1000; em --t-start + 12].
+    #[arg(long, allow_negative_numbers = true)]
+    t_end: Option<f64>,
     /// Time step, s.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     dt: f64,
-    /// Interval of the probe samples and frames, s.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0)]
-    output_every: f64,
+    /// Interval of the probe samples, s [default: ep 1; em 0.2].
+    #[arg(long, allow_negative_numbers = true)]
+    output_every: Option<f64>,
     /// Mass matrix of the time derivative. Consistent by default: on the
     /// colon its conduction velocity moves 2 % from a 0.8 cm to a 0.3 cm
     /// mesh, the lumped one's 10 % (pipeline/benches/ep.sh).
     #[arg(long, default_value = "consistent", value_parser = ["lumped", "consistent"])]
     mass: String,
     /// Interval of the VTU frames, s (each frame of colon-healthy's default
-    /// mesh is about 8 MB).
-    #[arg(
-        long,
-        allow_negative_numbers = true,
-        default_value_t = 10.0,
-        value_name = "SECONDS"
-    )]
-    frames_every: f64,
+    /// mesh is about 8 MB) [default: ep 10; em 2].
+    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    frames_every: Option<f64>,
     /// Do not write VTU frames.
     #[arg(long)]
     no_frames: bool,
@@ -845,16 +859,19 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
     if a.physics == "mech" {
         return solve_mech(a, ui);
     }
+    if a.physics == "em" {
+        return solve_em(a, ui);
+    }
     let o = pipeline::solve::Options {
-        t_end: a.t_end,
+        t_end: a.t_end.unwrap_or(1000.0),
         dt: a.dt,
-        output_every: a.output_every,
+        output_every: a.output_every.unwrap_or(1.0),
         mass: if a.mass == "consistent" {
             gut_solver::ep::Mass::Consistent
         } else {
             gut_solver::ep::Mass::Lumped
         },
-        frames_every: (!a.no_frames).then_some(a.frames_every),
+        frames_every: (!a.no_frames).then_some(a.frames_every.unwrap_or(10.0)),
         results: a.results,
         sets: parse_sets(&a.set)?,
         max_steps: a.max_steps,
@@ -908,7 +925,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         ));
     }
     let o = pipeline::solve::MechOptions {
-        pressure: a.pressure,
+        pressure: a.pressure.unwrap_or(1.0),
         load_steps: a.load_steps,
         springs: !a.no_springs,
         stab: a.stab,
@@ -939,6 +956,66 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         f(&s["J_range"][1], 4),
         f(&s["newton"]["iterations_mean"], 1),
         s["newton"]["iterations_max"],
+    ));
+    ui.note(&format!("results: {}", r.dir.display()));
+    if s["complete"] != true {
+        std::process::exit(130);
+    }
+    Ok(())
+}
+
+fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
+    if !a.set.is_empty() {
+        return Err(Error::input(
+            "--set applies to --physics ep; em reads the bundle's parameters",
+        ));
+    }
+    let t_start = a.t_start.unwrap_or(0.0);
+    let o = pipeline::solve::EmOptions {
+        t_start,
+        t_end: a.t_end.unwrap_or(t_start + 12.0),
+        dt: a.dt,
+        mass: if a.mass == "consistent" {
+            gut_solver::ep::Mass::Consistent
+        } else {
+            gut_solver::ep::Mass::Lumped
+        },
+        mech_every: a.mech_every,
+        output_every: a.output_every.unwrap_or(0.2),
+        frames_every: (!a.no_frames).then_some(a.frames_every.unwrap_or(2.0)),
+        pressure: a.pressure.unwrap_or(0.0),
+        springs: !a.no_springs,
+        stab: a.stab,
+        ramp: a.ramp,
+        literal_gamma: a.literal_gamma,
+        from: a.from,
+        results: a.results,
+    };
+    let r = pipeline::solve::solve_em(&a.dir, &o, ui)?;
+    let s = &r.summary;
+    if a.json {
+        out!(
+            "{}",
+            serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
+        );
+    }
+    let f = |v: &serde_json::Value, d: usize| {
+        v.as_f64()
+            .map(|x| format!("{x:.d$}"))
+            .unwrap_or_else(|| "—".into())
+    };
+    ui.note(&format!(
+        "em{}: t = {} → {} s, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {}), {} s per coupled step",
+        if r.cached { " (reused: the results of an identical run)" } else { "" },
+        f(&s["t_start_s"], 1),
+        f(&s["t_reached_s"], 1),
+        s["nodes"],
+        f(&s["max_displacement_cm"], 3),
+        f(&s["J_range"][0], 3),
+        f(&s["J_range"][1], 3),
+        f(&s["newton"]["iterations_mean"], 1),
+        s["newton"]["iterations_max"],
+        f(&(s["wall_seconds"].as_f64().unwrap_or(0.0) / s["mechanics_solves"].as_f64().unwrap_or(1.0).max(1.0)).into(), 2),
     ));
     ui.note(&format!("results: {}", r.dir.display()));
     if s["complete"] != true {

@@ -65,7 +65,8 @@ impl Image {
     }
 
     /// Stack images vertically.
-    fn stack(parts: Vec<Image>) -> Image {
+    /// Images one above the other.
+    pub fn stack(parts: Vec<Image>) -> Image {
         let width = parts.iter().map(|p| p.width).max().unwrap_or(1);
         let height = parts.iter().map(|p| p.height).sum::<usize>().max(1);
         let mut out = Image::new(width, height);
@@ -758,7 +759,8 @@ impl Scene<'_> {
 
 /// A space–time map (the view manometry gives): one row per probe (top:
 /// the most proximal), one column per time sample, coloured by value
-/// between `lo` and `hi`; labelled with the probes' s and the time span.
+/// between `lo` and `hi`; labelled with the probes' s (cm) and the time
+/// span (s), above a colour bar labelled with `unit`.
 pub fn space_time_map(
     title: &str,
     values: &[Vec<f64>],
@@ -766,6 +768,7 @@ pub fn space_time_map(
     probe_s: &[f64],
     lo: f64,
     hi: f64,
+    unit: &str,
 ) -> Image {
     let np = values.len().max(1);
     let nt = times.len().max(1);
@@ -791,11 +794,11 @@ pub fn space_time_map(
     }
     let label = |v: f64| format!("{v:.1}");
     if let (Some(a), Some(b)) = (probe_s.first(), probe_s.last()) {
-        img.text(8, top as i64, &format!("S {}", label(*a)), 2, INK);
+        img.text(8, top as i64, &format!("S {} CM", label(*a)), 2, INK);
         img.text(
             8,
             (top + np * rh) as i64 - 10,
-            &format!("S {}", label(*b)),
+            &format!("S {} CM", label(*b)),
             2,
             INK,
         );
@@ -807,7 +810,7 @@ pub fn space_time_map(
         img.text((w - 30) as i64 - 8 * txt.len() as i64, y, &txt, 2, INK);
     }
     let mut bar = Image::new(w, 34);
-    Scene::colour_bar(&mut bar, lo, hi, "");
+    Scene::colour_bar(&mut bar, lo, hi, unit);
     Image::stack(vec![img, bar])
 }
 

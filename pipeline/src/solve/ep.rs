@@ -189,6 +189,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         &probe_s,
         -0.4,
         1.0,
+        "",
     );
     let png = tmp.join("us_map.png");
     let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;

@@ -429,8 +429,10 @@ pub(crate) fn write_pvd(path: &Path, frames: &[(f64, String)]) -> Result<()> {
     std::fs::write(path, pvd).map_err(|e| Error::io("cannot write", path, e))
 }
 
+mod em;
 mod ep;
 mod mech;
+pub use em::{solve_em, EmOptions};
 pub use ep::solve_ep;
 pub use mech::{solve_mech, MechOptions};
 

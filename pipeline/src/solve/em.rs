@@ -1,0 +1,454 @@
+//! `pipeline solve --physics em`: electromechanics, staggered (Algorithm 2
+//! of the reference): an EP step, then Newton on the mechanics with the
+//! active strain γ(u_s) of that step. It continues from an EP checkpoint
+//! (`--from`, `--t-start`); without one the EP runs from rest up to
+//! `--t-start` first.
+//!
+//! Results in `<case>/results/em/`: `em.pvd` with frames (u, p, u_s at the
+//! nodes; γ, J, σ_c per cell) every `--frames-every` seconds,
+//! `probes.csv` (time × probe: p_i, p, radial displacement and u_s),
+//! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
+
+use super::mech::{
+    activation, frame_fields, mech_case, newton_summary, problem_error, ranges_by_region, MechCase,
+};
+use super::*;
+use gut_solver::mech::manometry;
+use gut_solver::mech::{Newton, ProblemError};
+use std::io::Write;
+
+/// Bumped when the same bundle and options would give other results.
+pub const EM_VERSION: u32 = 1;
+
+#[derive(Debug, Clone)]
+pub struct EmOptions {
+    pub t_start: f64,
+    pub t_end: f64,
+    /// The EP time step, s.
+    pub dt: f64,
+    pub mass: Mass,
+    /// The mechanics is solved after every this many EP steps.
+    pub mech_every: u64,
+    /// Probe rows every this many seconds.
+    pub output_every: f64,
+    pub frames_every: Option<f64>,
+    /// Luminal pressure, kPa (constant).
+    pub pressure: f64,
+    pub springs: bool,
+    pub stab: f64,
+    /// The activation is ramped from 0 over this many seconds after the
+    /// start.
+    pub ramp: f64,
+    /// The thesis' printed γ (with its jump at the threshold).
+    pub literal_gamma: bool,
+    pub from: Option<PathBuf>,
+    pub results: Option<PathBuf>,
+}
+
+pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
+    for (name, v) in [("--dt", o.dt), ("--output-every", o.output_every)] {
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(Error::input(format!(
+                "{name} {v}: must be a positive number of seconds"
+            )));
+        }
+    }
+    if !(o.t_start >= 0.0 && o.t_end > o.t_start && o.t_end.is_finite()) {
+        return Err(Error::input(format!(
+            "--t-start {} and --t-end {}: the end must come after the start (≥ 0)",
+            o.t_start, o.t_end
+        )));
+    }
+    if o.mech_every == 0 {
+        return Err(Error::input("--mech-every must be at least 1"));
+    }
+    if !(o.ramp >= 0.0 && o.ramp.is_finite() && o.pressure.is_finite()) {
+        return Err(Error::input(
+            "--ramp must be ≥ 0 s and --pressure a number of kPa",
+        ));
+    }
+    check_results_option(&o.results)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    let (model, model_json) = model(&bundle, &[])?;
+    let mut act = activation(&bundle)?;
+    act.literal = o.literal_gamma;
+    let n_nodes = crate::check::read_manifest(&bundle)
+        .map(|m| m.counts.nodes)
+        .unwrap_or(0);
+    let start_step = (o.t_start / o.dt).round() as u64;
+    let end_step = (o.t_end / o.dt).round() as u64;
+    let start = match &o.from {
+        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes)?),
+        None => None,
+    };
+    let options_json = json!({
+        "physics": "em", "t_start": o.t_start, "t_end": o.t_end, "dt": o.dt, "mass": o.mass,
+        "mech_every": o.mech_every, "output_every": o.output_every,
+        "frames_every": o.frames_every, "pressure_kpa": o.pressure, "springs": o.springs,
+        "stab": o.stab, "ramp_s": o.ramp,
+        "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
+    });
+    let parts = cache::KeyParts {
+        stage: "solve-em".into(),
+        version: EM_VERSION,
+        tool: env!("CARGO_PKG_VERSION").into(),
+        params: [
+            ("model".to_string(), model_json.clone()),
+            (
+                "activation".to_string(),
+                serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?,
+            ),
+            ("options".to_string(), options_json.clone()),
+        ]
+        .into(),
+        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    };
+    let out = results_dir(&bundle, "em", &o.results);
+    if let Some(done) = lookup(&out, &parts, &ui)? {
+        return Ok(done);
+    }
+    let t0 = std::time::Instant::now();
+    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, act)?;
+    drop(opened);
+    let cm = &case.cm;
+    let eps_i = field(cm, "epsilon_i", Location::Point)?.to_vec();
+    let p1 = P1::new(&cm.vertices, &cm.tets)
+        .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
+    let mut tissue = Tissue::new(
+        &p1,
+        model,
+        o.dt,
+        o.mass,
+        eps_i,
+        field(cm, "d_scale", Location::Cell)?,
+        field(cm, "reaction_scale", Location::Cell)?,
+    )
+    .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
+    let stop = ctrl_c();
+    match start {
+        Some((cp, _)) => tissue.state = cp.state,
+        None if start_step > 0 => {
+            ui.note(&format!(
+                "solve em: no EP checkpoint given (--from): running the EP from rest to t = {} s first",
+                o.t_start
+            ));
+            let pb = ui.stage_progress("solve em: EP to the start".into());
+            for k in 1..=start_step {
+                tissue.step();
+                if k % 100 == 0 {
+                    stages::progress::Progress::step(
+                        &pb,
+                        &format!("t = {:.1} s", k as f64 * o.dt),
+                        k,
+                        start_step,
+                    );
+                }
+                if stop.load(Ordering::SeqCst) {
+                    return Err(Error::input("interrupted before the mechanics started"));
+                }
+            }
+            pb.finish();
+            if let Some(what) = ep_run::out_of_range(&tissue.state, usize::MAX) {
+                return Err(Error::input(format!(
+                    "the EP became unstable before t = {} s ({what}); take a smaller --dt",
+                    o.t_start
+                )));
+            }
+        }
+        None => {}
+    }
+    let setup_seconds = t0.elapsed().as_secs_f64();
+    let tmp = begin_results(&out, &["frames"])?;
+    let pcsv = tmp.join("probes.csv");
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
+    );
+    let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
+    let ns = case.sensors.len();
+    let header: Vec<String> = ["pi", "p", "ur", "us"]
+        .iter()
+        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
+        .collect();
+    writeln!(pw, "t,{}", header.join(",")).map_err(io)?;
+    let every = ((o.output_every / o.dt).round() as u64).max(1);
+    let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));
+    let mut frames: Vec<(f64, String)> = Vec::new();
+    let mut x = case.problem.initial();
+    let mut gamma = vec![0.0; case.problem.n_cells()];
+    let newton = Newton::default();
+    let mut reports = Vec::new();
+    let mut ep_seconds = 0.0;
+    let (mut pi_map, mut p_map) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
+    let mut times = Vec::new();
+    let (mut jmin, mut jmax, mut umax) = (f64::INFINITY, 0.0f64, 0.0f64);
+    let mut pcell_range: Vec<(f64, f64)> =
+        vec![(f64::INFINITY, f64::NEG_INFINITY); case.problem.n_cells()];
+    let pb = ui.stage_progress("solve em".into());
+    let mut done = start_step;
+    let write_frame = |case: &MechCase,
+                       x: &[f64],
+                       gamma: &[f64],
+                       us: &[f64],
+                       t: f64,
+                       frames: &mut Vec<(f64, String)>|
+     -> Result<()> {
+        let name = format!("frames/em_{:06}.vtu", frames.len());
+        let extra = vec![
+            Field {
+                name: "u_s".into(),
+                location: Location::Point,
+                components: 1,
+                data: us.to_vec(),
+            },
+            Field {
+                name: "gamma".into(),
+                location: Location::Cell,
+                components: 1,
+                data: gamma.to_vec(),
+            },
+        ];
+        let mesh = CaseMesh {
+            fields: frame_fields(case, x, extra),
+            ..case.cm.clone()
+        };
+        let p = tmp.join(&name);
+        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+        mesh.write_vtu(std::io::BufWriter::new(f))
+            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+        frames.push((t, name));
+        Ok(())
+    };
+    if frame_every.is_some() {
+        write_frame(&case, &x, &gamma, &tissue.state.u_s, o.t_start, &mut frames)?;
+    }
+    for step in start_step + 1..=end_step {
+        let t = step as f64 * o.dt;
+        let te = std::time::Instant::now();
+        tissue.step();
+        ep_seconds += te.elapsed().as_secs_f64();
+        if let Some(what) = ep_run::out_of_range(&tissue.state, 64) {
+            return Err(Error::input(format!(
+                "the EP became unstable at t = {t:.2} s ({what}); take a smaller --dt"
+            )));
+        }
+        if (step - start_step) % o.mech_every == 0 || step == end_step {
+            let ramp = if o.ramp > 0.0 {
+                ((t - o.t_start) / o.ramp).min(1.0)
+            } else {
+                1.0
+            };
+            let target: Vec<f64> = case
+                .problem
+                .gamma_of(&tissue.state.u_s)
+                .iter()
+                .map(|g| g * ramp)
+                .collect();
+            // a change of activation Newton cannot take at once is taken in
+            // halves (up to 16 substeps)
+            let mut from = gamma.clone();
+            let mut frac = 1.0;
+            loop {
+                let g: Vec<f64> = from
+                    .iter()
+                    .zip(&target)
+                    .map(|(a, b)| a + frac * (b - a))
+                    .collect();
+                case.problem.set_gamma(&g);
+                let mut trial = x.clone();
+                match case.problem.solve(&mut trial, o.pressure, &newton) {
+                    Ok(rep) => {
+                        x = trial;
+                        reports.push(rep);
+                        from = g;
+                        if frac == 1.0 {
+                            break;
+                        }
+                        // the rest of the change, from here
+                        frac = 1.0;
+                    }
+                    Err(e @ (ProblemError::NoConvergence { .. } | ProblemError::Inverted(_)))
+                        if frac > 1.0 / 16.0 =>
+                    {
+                        let _ = e;
+                        frac /= 2.0;
+                    }
+                    Err(e) => {
+                        return Err(Error::input(format!(
+                            "the mechanics failed at t = {t:.2} s: {}",
+                            problem_error(e)
+                        )))
+                    }
+                }
+            }
+            gamma = target;
+        }
+        if step % every == 0 || step == end_step {
+            let r: Vec<manometry::Reading> = case
+                .sensors
+                .iter()
+                .map(|s| manometry::read(&case.problem, &x, s))
+                .collect();
+            let us: Vec<f64> = case
+                .sensors
+                .iter()
+                .map(|s| tissue.state.u_s[s.node])
+                .collect();
+            let row: Vec<String> = r
+                .iter()
+                .map(|q| q.p_i)
+                .chain(r.iter().map(|q| q.p))
+                .chain(r.iter().map(|q| q.u_r))
+                .chain(us.iter().copied())
+                .map(|v| v.to_string())
+                .collect();
+            writeln!(pw, "{t},{}", row.join(",")).map_err(io)?;
+            times.push(t);
+            for (k, q) in r.iter().enumerate() {
+                pi_map[k].push(q.p_i);
+                p_map[k].push(q.p);
+            }
+            for c in 0..case.problem.n_cells() {
+                let j = case.problem.deformation(&x, c).determinant();
+                jmin = jmin.min(j);
+                jmax = jmax.max(j);
+            }
+            umax = case
+                .problem
+                .displacements(&x)
+                .iter()
+                .map(|u| u.norm())
+                .fold(umax, f64::max);
+            let pn = case.problem.pressures(&x);
+            for (c, t4) in case.cm.tets.iter().enumerate() {
+                let pc = t4.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0;
+                pcell_range[c].0 = pcell_range[c].0.min(pc);
+                pcell_range[c].1 = pcell_range[c].1.max(pc);
+            }
+            stages::progress::Progress::step(
+                &pb,
+                &format!("t = {t:.1} s"),
+                step - start_step,
+                end_step - start_step,
+            );
+        }
+        if frame_every.is_some_and(|f| (step - start_step) % f == 0) {
+            write_frame(&case, &x, &gamma, &tissue.state.u_s, t, &mut frames)?;
+        }
+        done = step;
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+    }
+    pb.finish();
+    pw.flush().map_err(io)?;
+    drop(pw);
+    write_pvd(&tmp.join("em.pvd"), &frames)?;
+    let complete = done == end_step;
+    // the manometry maps
+    let range = |m: &[Vec<f64>]| {
+        let v = m.iter().flatten().copied().filter(|x| x.is_finite());
+        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
+        if lo < hi {
+            (lo, hi)
+        } else {
+            (lo - 0.5, lo + 0.5)
+        }
+    };
+    let (a, b) = range(&pi_map);
+    let (c, d) = range(&p_map);
+    let img = stages::preview::Image::stack(vec![
+        stages::preview::space_time_map(
+            "P_I: LAME INTRALUMINAL PRESSURE",
+            &pi_map,
+            &times,
+            &case.probe_s,
+            a,
+            b,
+            "KPA",
+        ),
+        stages::preview::space_time_map(
+            "P: HYDROSTATIC PRESSURE",
+            &p_map,
+            &times,
+            &case.probe_s,
+            c,
+            d,
+            "KPA",
+        ),
+    ]);
+    let png = tmp.join("manometry.png");
+    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+    img.write_png(std::io::BufWriter::new(f))
+        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
+    // p_i per region: the region of each sensor's first cell
+    let sensor_region: Vec<String> = case
+        .sensors
+        .iter()
+        .map(|s| {
+            s.cells
+                .first()
+                .map(|&c| case.region[c].clone())
+                .unwrap_or_default()
+        })
+        .collect();
+    let pi_all: Vec<(String, f64)> = sensor_region
+        .iter()
+        .zip(&pi_map)
+        .flat_map(|(r, v)| v.iter().map(move |x| (r.clone(), *x)))
+        .collect();
+    let (pr, pv): (Vec<String>, Vec<f64>) = pi_all.into_iter().unzip();
+    let region2: Vec<String> = case
+        .region
+        .iter()
+        .flat_map(|r| [r.clone(), r.clone()])
+        .collect();
+    let pflat: Vec<f64> = pcell_range.iter().flat_map(|(a, b)| [*a, *b]).collect();
+    let wall = t0.elapsed().as_secs_f64();
+    let coupled = reports.len().max(1) as f64;
+    let newton_json = newton_summary(&reports);
+    let summary = json!({
+        "complete": complete,
+        "t_start_s": o.t_start,
+        "t_reached_s": done as f64 * o.dt,
+        "ep_steps": done - start_step,
+        "mechanics_solves": reports.len(),
+        "nodes": case.cm.vertices.len(),
+        "cells": case.cm.tets.len(),
+        "unknowns": case.problem.space().len(),
+        "options": options_json,
+        "model": model_json,
+        "activation": act,
+        "newton": newton_json,
+        "seconds_per_coupled_step": {
+            "assembly": newton_json["seconds"]["assembly"].as_f64().unwrap_or(0.0) / coupled,
+            "factorisation": newton_json["seconds"]["factorisation"].as_f64().unwrap_or(0.0) / coupled,
+            "solves": newton_json["seconds"]["solves"].as_f64().unwrap_or(0.0) / coupled,
+            "ep": ep_seconds / coupled,
+        },
+        "max_displacement_cm": umax,
+        "J_range": [jmin, jmax],
+        "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
+        "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
+        "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
+        "probe_s": case.probe_s,
+        "setup_seconds": setup_seconds,
+        "wall_seconds": wall,
+    });
+    crate::steps::write_json(&tmp, "summary.json", &summary)?;
+    commit_results(&tmp, &out, parts, wall, complete)?;
+    if !complete {
+        ui.note(&format!(
+            "solve em: interrupted at t = {:.1} s; what was computed is in {}",
+            done as f64 * o.dt,
+            out.display()
+        ));
+    }
+    Ok(Outcome {
+        dir: out,
+        cached: false,
+        summary,
+    })
+}
