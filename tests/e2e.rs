@@ -3392,3 +3392,231 @@ fn same_as_recorded(file: &str, digests: &BTreeMap<String, BTreeMap<String, Stri
         "files differ from the recorded ones (tests/data/{file}): {differ:?}"
     );
 }
+
+/// A coarse colon made for the mechanics tests.
+fn coarse_colon(dir: &Path, edge: &str) {
+    run(
+        dir,
+        &[
+            "make",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "c.case",
+            "--set",
+            &format!("geometry.edge={edge}"),
+            "-q",
+        ],
+    )
+    .ok();
+}
+
+/// Columns of a probes.csv: name → values.
+fn csv_columns(path: &Path) -> BTreeMap<String, Vec<f64>> {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    let mut cols: BTreeMap<String, Vec<f64>> = header.iter().map(|h| (h.clone(), vec![])).collect();
+    for l in lines {
+        for (h, v) in header.iter().zip(l.split(',')) {
+            cols.get_mut(h).unwrap().push(v.parse().unwrap());
+        }
+    }
+    cols
+}
+
+/// Passive inflation of the colon's wall: it moves outwards under the
+/// luminal pressure, less when the serosa's springs hold it; the wall stays
+/// nearly incompressible; the Lamé reading stays below the applied
+/// pressure; a second run is cached; bad options are refused.
+#[test]
+fn solve_mech_inflates_the_colon_and_its_springs_hold_it() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    coarse_colon(t.path(), "0.8");
+    let args = [
+        "solve",
+        "c.case",
+        "--physics",
+        "mech",
+        "--pressure",
+        "0.5",
+        "--load-steps",
+        "3",
+    ];
+    run(t.path(), &args).ok();
+    let res = t.path().join("c.case/results/mech");
+    let s = solve_summary(&res);
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["pressure_reached_kpa"], 0.5);
+    let (jmin, jmax) = (
+        s["J_range"][0].as_f64().unwrap(),
+        s["J_range"][1].as_f64().unwrap(),
+    );
+    assert!(jmin > 0.85 && jmax < 1.15, "J {jmin}…{jmax}");
+    assert!(s["newton"]["iterations_max"].as_u64().unwrap() <= 10, "{s}");
+    let cols = csv_columns(&res.join("probes.csv"));
+    assert_eq!(cols["pressure_kpa"].len(), 3);
+    let n = s["probe_s"].as_array().unwrap().len();
+    for k in 0..n {
+        let ur = *cols[&format!("ur_{k}")].last().unwrap();
+        let pi = *cols[&format!("pi_{k}")].last().unwrap();
+        assert!(ur > 0.0, "probe {k}: u_r {ur}");
+        assert!(pi > 0.0 && pi < 0.5, "probe {k}: p_i {pi}");
+    }
+    let pvd = std::fs::read_to_string(res.join("mech.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), 4, "{pvd}");
+    let mean_ur = |dir: &Path| {
+        let c = csv_columns(&dir.join("probes.csv"));
+        (0..n)
+            .map(|k| *c[&format!("ur_{k}")].last().unwrap())
+            .sum::<f64>()
+            / n as f64
+    };
+    let with_springs = mean_ur(&res);
+    // cached
+    let r = run(t.path(), &args).ok();
+    assert!(r.stderr.contains("cached"), "{}", r.stderr);
+    // without springs: held by the sliding ends and the rigid-mode removal
+    let mut free = args.to_vec();
+    free.extend(["--no-springs", "--no-frames", "--results", "free"]);
+    run(t.path(), &free).ok();
+    let unconfined = mean_ur(&t.path().join("free"));
+    assert!(unconfined > with_springs, "{unconfined} vs {with_springs}");
+    // bad options are bad input
+    for (bad, says) in [
+        (&["--load-steps", "0"][..], "--load-steps"),
+        (&["--stab", "-1"][..], "--stab"),
+        (&["--set", "ep.d_s=1"][..], "--set"),
+    ] {
+        let mut a = args.to_vec();
+        a.extend(bad);
+        let r = run(t.path(), &a);
+        assert_eq!(r.code, 2, "{bad:?}: {}", r.stderr);
+        assert!(r.stderr.contains(says), "{bad:?}: {}", r.stderr);
+    }
+}
+
+/// Electromechanics from an EP checkpoint: where the slow wave has
+/// activated the wall (γ > 0) the lumen narrows; the manometry map is
+/// drawn; without a checkpoint the EP runs from rest first, and says so.
+#[test]
+fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    coarse_colon(t.path(), "0.8");
+    run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--t-end",
+            "100",
+            "--checkpoint-every",
+            "50",
+            "--no-frames",
+            "-q",
+        ],
+    )
+    .ok();
+    let cp = t.path().join("c.case/results/ep/checkpoints");
+    assert!(cp.join("ep_00000500.bin").is_file() && cp.join("ep_00001000.bin").is_file());
+    let args = [
+        "solve",
+        "c.case",
+        "--physics",
+        "em",
+        "--from",
+        "c.case/results/ep",
+        "--t-start",
+        "100",
+        "--t-end",
+        "102",
+        "--mech-every",
+        "2",
+        "--output-every",
+        "0.2",
+        "--frames-every",
+        "1",
+    ];
+    run(t.path(), &args).ok();
+    let res = t.path().join("c.case/results/em");
+    let s = solve_summary(&res);
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["mechanics_solves"], 10, "{s}");
+    let cols = csv_columns(&res.join("probes.csv"));
+    let n = s["probe_s"].as_array().unwrap().len();
+    // at the end: probes in an active band (u_s above the threshold) have
+    // moved inwards more than the resting ones
+    let last = |q: &str, k: usize| *cols[&format!("{q}_{k}")].last().unwrap();
+    let (mut active, mut rest) = (vec![], vec![]);
+    for k in 0..n {
+        if last("us", k) > 0.7 {
+            active.push(last("ur", k));
+        } else if last("us", k) < 0.3 {
+            rest.push(last("ur", k));
+        }
+    }
+    assert!(
+        !active.is_empty() && !rest.is_empty(),
+        "{active:?} {rest:?}"
+    );
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    assert!(
+        mean(&active) < mean(&rest) - 0.01,
+        "active {active:?} rest {rest:?}"
+    );
+    // p ≈ 2μ = 5 kPa at rest (SPEC §4.2), the Lamé p_i a few tenths at most
+    let p = s["p_range_by_region_kpa"]["wall"].as_array().unwrap();
+    assert!(
+        p[0].as_f64().unwrap() > 3.0 && p[1].as_f64().unwrap() < 7.0,
+        "{s}"
+    );
+    let (colours, ink) = png_coverage(&res.join("manometry.png"));
+    assert!(colours > 50 && ink > 0.3, "{colours} {ink}");
+    let pvd = std::fs::read_to_string(res.join("em.pvd")).unwrap();
+    assert_eq!(pvd.matches("<DataSet").count(), 3, "{pvd}");
+    // no checkpoint: the EP from rest first, said
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--physics",
+            "em",
+            "--t-start",
+            "1",
+            "--t-end",
+            "1.2",
+            "--no-frames",
+            "--results",
+            "cold",
+        ],
+    )
+    .ok();
+    assert!(
+        r.stderr.contains("running the EP from rest"),
+        "{}",
+        r.stderr
+    );
+    // a checkpoint that is not there is named, with those that are
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--physics",
+            "em",
+            "--from",
+            "c.case/results/ep",
+            "--t-start",
+            "70",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("t = 50, 100 s"), "{}", r.stderr);
+}

@@ -126,6 +126,124 @@ pub fn assemble_terms<E: Send>(
     Ok(())
 }
 
+/// Where every term's entries go, worked out once for a pattern: each
+/// term's layout entries as (unknown, coefficient) lists, and the position
+/// in the matrix's values of every product of two of them. Assembling
+/// through it does no search and no allocation per term.
+pub struct Scatter {
+    term_first: Vec<usize>,
+    entry_first: Vec<u32>,
+    dof: Vec<u32>,
+    coef: Vec<f64>,
+    slot_first: Vec<usize>,
+    slots: Vec<u32>,
+}
+
+impl Scatter {
+    /// `a` is the pattern (from [`pattern`] with the same terms).
+    pub fn new(space: &Space, terms: &[(Vec<u32>, bool)], a: &Csc) -> Scatter {
+        let mut sc = Scatter {
+            term_first: vec![0],
+            entry_first: vec![0],
+            dof: Vec::new(),
+            coef: Vec::new(),
+            slot_first: vec![0],
+            slots: Vec::new(),
+        };
+        let slot = |i: usize, j: usize| -> u32 {
+            let r = a.col_ptr[i]..a.col_ptr[i + 1];
+            match a.row_idx[r.clone()].binary_search(&j) {
+                Ok(k) => (r.start + k) as u32,
+                Err(_) => u32::MAX,
+            }
+        };
+        for (nodes, with_p) in terms {
+            let map = space.cell_map(nodes, *with_p);
+            for m in &map {
+                for &(d, c) in m {
+                    sc.dof.push(d as u32);
+                    sc.coef.push(c);
+                }
+                sc.entry_first.push(sc.dof.len() as u32);
+            }
+            sc.term_first.push(sc.entry_first.len() - 1);
+            for ma in &map {
+                for &(da, _) in ma {
+                    for mb in &map {
+                        for &(db, _) in mb {
+                            sc.slots.push(slot(da, db));
+                        }
+                    }
+                }
+            }
+            sc.slot_first.push(sc.slots.len());
+        }
+        sc
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        8 * (self.term_first.len() + self.coef.len() + self.slot_first.len())
+            + 4 * (self.entry_first.len() + self.dof.len() + self.slots.len())
+    }
+
+    /// Add term `t`'s residual `re` and tangent `ke` (row-major; empty: the
+    /// residual only) into `r` and the values of `a`.
+    pub fn add(&self, t: usize, re: &[f64], ke: &[f64], a: &mut Csc, r: &mut [f64]) {
+        let (e0, e1) = (self.term_first[t], self.term_first[t + 1]);
+        let m = e1 - e0;
+        let entries = |k: usize| {
+            let (a, b) = (
+                self.entry_first[e0 + k] as usize,
+                self.entry_first[e0 + k + 1] as usize,
+            );
+            (&self.dof[a..b], &self.coef[a..b])
+        };
+        let mut s = self.slot_first[t];
+        for ka in 0..m {
+            let (da, ca) = entries(ka);
+            for (&d, &c) in da.iter().zip(ca) {
+                r[d as usize] += c * re[ka];
+                if ke.is_empty() {
+                    continue;
+                }
+                for kb in 0..m {
+                    let v = c * ke[ka * m + kb];
+                    let (_, cb) = entries(kb);
+                    for &c2 in cb {
+                        let slot = self.slots[s];
+                        s += 1;
+                        if slot != u32::MAX {
+                            a.values[slot as usize] += v * c2;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`assemble_terms`] through a [`Scatter`].
+pub fn assemble_scattered<E: Send>(
+    sc: &Scatter,
+    a: &mut Csc,
+    r: &mut [f64],
+    n: usize,
+    term: &(dyn Fn(usize) -> Result<Term, E> + Sync),
+) -> Result<(), E> {
+    const CHUNK: usize = 8192;
+    for start in (0..n).step_by(CHUNK) {
+        let chunk: Vec<Term> = (start..(start + CHUNK).min(n))
+            .into_par_iter()
+            .map(term)
+            .collect::<Result<_, _>>()?;
+        for (k, t) in chunk.iter().enumerate() {
+            sc.add(start + k, &t.r, &t.k, a, r);
+        }
+    }
+    Ok(())
+}
+
 /// Isotropic linear elasticity (Lamé λ, μ) on Lagrange tetrahedra, with a
 /// body force; three displacement components per node, numbered
 /// `3·node + component`. The small-strain building block of the mechanics.

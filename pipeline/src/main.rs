@@ -201,7 +201,7 @@ struct SolveArgs {
     #[arg(long)]
     no_springs: bool,
     /// mech, em: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     stab: f64,
     /// em: solve the mechanics after every N EP steps.
     #[arg(long, default_value_t = 1, value_name = "N")]

@@ -175,6 +175,9 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));
     let mut frames: Vec<(f64, String)> = Vec::new();
     let mut x = case.problem.initial();
+    // the solution one mechanics solve back: the next solve starts from the
+    // linear extrapolation of the last two
+    let mut x_prev: Option<Vec<f64>> = None;
     let mut gamma = vec![0.0; case.problem.n_cells()];
     let newton = Newton::default();
     let mut reports = Vec::new();
@@ -255,10 +258,21 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                     .map(|(a, b)| a + frac * (b - a))
                     .collect();
                 case.problem.set_gamma(&g);
-                let mut trial = x.clone();
-                match case.problem.solve(&mut trial, o.pressure, &newton) {
+                let mut trial = match (&x_prev, frac == 1.0) {
+                    (Some(xp), true) => x.iter().zip(xp).map(|(a, b)| 2.0 * a - b).collect(),
+                    _ => x.clone(),
+                };
+                let got = match case.problem.solve(&mut trial, o.pressure, &newton) {
+                    Err(_) if x_prev.is_some() && frac == 1.0 => {
+                        // the extrapolation may overshoot: from the last state
+                        trial = x.clone();
+                        case.problem.solve(&mut trial, o.pressure, &newton)
+                    }
+                    r => r,
+                };
+                match got {
                     Ok(rep) => {
-                        x = trial;
+                        x_prev = Some(std::mem::replace(&mut x, trial));
                         reports.push(rep);
                         from = g;
                         if frac == 1.0 {
@@ -267,10 +281,9 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                         // the rest of the change, from here
                         frac = 1.0;
                     }
-                    Err(e @ (ProblemError::NoConvergence { .. } | ProblemError::Inverted(_)))
+                    Err(ProblemError::NoConvergence { .. } | ProblemError::Inverted(_))
                         if frac > 1.0 / 16.0 =>
                     {
-                        let _ = e;
                         frac /= 2.0;
                     }
                     Err(e) => {
@@ -418,6 +431,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "nodes": case.cm.vertices.len(),
         "cells": case.cm.tets.len(),
         "unknowns": case.problem.space().len(),
+        "factor_nonzeros": case.problem.factor_nonzeros(),
         "options": options_json,
         "model": model_json,
         "activation": act,

@@ -409,6 +409,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "nodes": case.cm.vertices.len(),
         "cells": case.cm.tets.len(),
         "unknowns": case.problem.space().len(),
+        "factor_nonzeros": case.problem.factor_nonzeros(),
         "tangent_nonzeros": case.problem.tangent_nonzeros(),
         "options": options_json,
         "newton": newton_summary(&reports),

@@ -80,17 +80,20 @@ pub(crate) fn load_checkpoint(
         let step = (t / dt).round() as u64;
         let p = from.join(checkpoint_name(step));
         if !p.is_file() {
-            let mut have: Vec<String> = std::fs::read_dir(from.join(CHECKPOINTS))
+            let mut steps: Vec<u64> = std::fs::read_dir(from.join(CHECKPOINTS))
                 .into_iter()
                 .flatten()
                 .flatten()
                 .filter_map(|e| {
                     let n = e.file_name().to_string_lossy().to_string();
-                    let step: u64 = n.strip_prefix("ep_")?.strip_suffix(".bin")?.parse().ok()?;
-                    Some(format!("{}", step as f64 * dt))
+                    n.strip_prefix("ep_")?.strip_suffix(".bin")?.parse().ok()
                 })
                 .collect();
-            have.sort();
+            steps.sort_unstable();
+            let have: Vec<String> = steps
+                .iter()
+                .map(|s| format!("{}", *s as f64 * dt))
+                .collect();
             return Err(Error::input(format!(
                 "`{}` has no checkpoint at t = {t} s (with --dt {dt}); it has {}",
                 from.display(),

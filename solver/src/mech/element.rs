@@ -11,7 +11,7 @@
 //!   node; its tangent is not symmetric;
 //! - Robin springs η on a serosa triangle: ∫η u·δu, consistent mass.
 
-use super::material::{stress, Fibres, Material};
+use super::material::{families, stress, Family, Fibres, Material};
 use nalgebra::{Matrix3, Point3, Vector3};
 
 /// A tetrahedron's reference geometry.
@@ -80,7 +80,7 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
     }
     let p = &x[12..16];
     let pbar = p.iter().sum::<f64>() / 4.0;
-    let (pk, a4) = stress(d.material, d.fibres, d.fa_inv, &f, pbar, tangent)?;
+    let (pk, _) = stress(d.material, d.fibres, d.fa_inv, &f, pbar, false)?;
     let mut r = vec![0.0; 16];
     for a in 0..4 {
         let pg = pk * g[a];
@@ -93,26 +93,48 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         }
         r[12 + a] = -v / 4.0 * (j - 1.0) - v * d.zeta * lap;
     }
-    let Some(a4) = a4 else {
+    if !tangent {
         return Some((r, Vec::new()));
-    };
-    let mut k = vec![0.0; 256];
+    }
+    // the tangent in closed form: with G = F_a⁻¹ (symmetric), h_a = F⁻ᵀ∇N_a
+    // and s_a = G n · ∇N_a for each stretched family,
+    // K_ab,ik = V [δ_ik (2μ G∇N_a · G∇N_b + Σ c s_a s_b)
+    //              + Σ 2c' (F_e n)_i (F_e n)_k s_a s_b
+    //              − pJ (h_a,i h_b,k − h_b,i h_a,k)]
+    let fe = f * d.fa_inv;
+    let (fams, nf) = families(d.material, d.fibres, d.fa_inv, &fe);
+    let fams: Vec<Family> = fams[..nf].iter().flatten().copied().collect();
     let f_inv_t = f.try_inverse()?.transpose();
+    let gg: [Vector3<f64>; 4] = std::array::from_fn(|a| d.fa_inv * g[a]);
+    let h: [Vector3<f64>; 4] = std::array::from_fn(|a| f_inv_t * g[a]);
+    let sa: Vec<[f64; 4]> = fams
+        .iter()
+        .map(|fm| std::array::from_fn(|a| fm.g_n.dot(&g[a])))
+        .collect();
+    let two_mu = 2.0 * d.material.mu;
+    let pj = pbar * j;
+    let mut k = vec![0.0; 256];
     for a in 0..4 {
         for b in 0..4 {
+            let mut iso = two_mu * gg[a].dot(&gg[b]);
+            let mut aniso = Matrix3::zeros();
+            for (fm, s) in fams.iter().zip(&sa) {
+                let ss = s[a] * s[b];
+                iso += fm.c * ss;
+                aniso += (2.0 * fm.dc * ss) * fm.fe_n * fm.fe_n.transpose();
+            }
+            let hab = h[a] * h[b].transpose();
             for i in 0..3 {
                 for kk in 0..3 {
-                    let mut s = 0.0;
-                    for jj in 0..3 {
-                        for l in 0..3 {
-                            s += a4[3 * i + jj][3 * kk + l] * g[a][jj] * g[b][l];
-                        }
+                    let mut val = aniso[(i, kk)] - pj * (hab[(i, kk)] - hab[(kk, i)]);
+                    if i == kk {
+                        val += iso;
                     }
-                    k[(3 * a + i) * 16 + 3 * b + kk] = v * s;
+                    k[(3 * a + i) * 16 + 3 * b + kk] = v * val;
                 }
             }
         }
-        let jfg = j * f_inv_t * g[a];
+        let jfg = j * h[a];
         for q in 0..4 {
             for i in 0..3 {
                 let c = -v / 4.0 * jfg[i];

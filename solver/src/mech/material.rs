@@ -143,6 +143,48 @@ pub fn active_inverse(gamma: f64, a: &Activation, contractility: f64, f: &Fibres
     f.l * f.l.transpose() / sl + f.c * f.c.transpose() / sc + n * n.transpose() * (sc * sl)
 }
 
+/// A stretched fibre family at F_e: G n (G = F_a⁻¹), F_e n, the stress
+/// coefficient c = k₁ E e^{k₂E²} and its derivative in I₄,
+/// c' = k₁ e^{k₂E²}(1 + 2k₂E²); families at rest or in compression carry
+/// nothing and are left out.
+#[derive(Debug, Clone, Copy)]
+pub struct Family {
+    pub g_n: Vector3<f64>,
+    pub fe_n: Vector3<f64>,
+    pub c: f64,
+    pub dc: f64,
+}
+
+/// The stretched families of `fib` at F_e = F G.
+pub fn families(
+    m: &Material,
+    fib: &Fibres,
+    fa_inv: &Matrix3<f64>,
+    fe: &Matrix3<f64>,
+) -> ([Option<Family>; 4], usize) {
+    let mut out = [None; 4];
+    let mut k = 0;
+    for (n, (k1, k2)) in fib.all().iter().zip(m.families()) {
+        if k1 == 0.0 {
+            continue;
+        }
+        let fe_n = fe * n;
+        let e = fe_n.norm_squared() - 1.0;
+        if e <= 0.0 {
+            continue;
+        }
+        let x = (k2 * e * e).exp();
+        out[k] = Some(Family {
+            g_n: fa_inv * n,
+            fe_n,
+            c: k1 * e * x,
+            dc: k1 * x * (1.0 + 2.0 * k2 * e * e),
+        });
+        k += 1;
+    }
+    (out, k)
+}
+
 /// P(F, p) and, with `tangent`, ∂P_iJ/∂F_kL at `[3i+J][3k+L]`.
 pub fn stress(
     m: &Material,

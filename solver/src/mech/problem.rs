@@ -12,7 +12,7 @@
 
 use super::element::{follower_pressure, springs, tet_p1p1, TetData, TetGeom};
 use super::material::{active_inverse, cauchy, stress, Activation, Fibres, Material};
-use gut_fem::assemble::{assemble_terms, pattern, Term};
+use gut_fem::assemble::{assemble_scattered, pattern, Scatter, Term};
 use gut_fem::{Csc, DofError, Ldlt, NodeConstraint, Space, SymbolicLdlt};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use rustc_hash::FxHashMap;
@@ -82,7 +82,10 @@ pub struct Newton {
     /// from the first one.
     pub atol: f64,
     pub rtol: f64,
-    /// GMRES's relative tolerance for each correction.
+    /// GMRES's relative tolerance for each correction, at most: near
+    /// convergence it is tightened to what the last iteration needs (a
+    /// tenth of the target over the residual), far from it this loose one
+    /// is enough (inexact Newton).
     pub inner_tol: f64,
     /// Factorise the tangent again when GMRES needs more iterations.
     pub refactor_above: usize,
@@ -93,10 +96,10 @@ impl Default for Newton {
     fn default() -> Newton {
         Newton {
             max_iterations: 25,
-            atol: 1e-10,
-            rtol: 1e-8,
-            inner_tol: 1e-6,
-            refactor_above: 30,
+            atol: 1e-9,
+            rtol: 1e-7,
+            inner_tol: 1e-3,
+            refactor_above: 20,
             line_search: true,
         }
     }
@@ -133,6 +136,7 @@ pub struct Problem {
     /// constant from prescribed displacements.
     rigid: Vec<(Vec<(usize, f64)>, f64)>,
     pattern: Csc,
+    scatter: Scatter,
     /// Row scales of the residual norm: force for displacements and
     /// multipliers, volume for pressures.
     scale: Vec<f64>,
@@ -267,6 +271,7 @@ impl Problem {
             }
         }
         let pattern = pattern(&space, &terms, &extra);
+        let scatter = Scatter::new(&space, &terms, &pattern);
         let force = mu * bbox_size(s.nodes).powi(2);
         let volume: f64 = geom.iter().map(|g| g.volume).sum();
         let mut scale = vec![force; space.len()];
@@ -290,6 +295,7 @@ impl Problem {
             space,
             rigid,
             pattern,
+            scatter,
             scale,
             symbolic: None,
             factor: None,
@@ -304,6 +310,11 @@ impl Problem {
 
     pub fn n_cells(&self) -> usize {
         self.tets.len()
+    }
+
+    /// Nonzeros of the tangent's LDLᵀ factor (once analysed).
+    pub fn factor_nonzeros(&self) -> Option<usize> {
+        self.symbolic.as_ref().map(|s| s.factor_nonzeros())
     }
 
     /// Nonzeros of the tangent.
@@ -409,7 +420,7 @@ impl Problem {
                 })
             }
         };
-        assemble_terms(&self.space, &mut a, &mut r, n_terms, &term)?;
+        assemble_scattered(&self.scatter, &mut a, &mut r, n_terms, &term)?;
         for (k, (row, constant)) in self.rigid.iter().enumerate() {
             let m = self.space.multiplier(k);
             let lambda = x[m];
@@ -477,7 +488,8 @@ impl Problem {
         rep.residuals.push(r0);
         let mut norm = r0;
         loop {
-            if norm <= o.atol || norm <= o.rtol * r0 {
+            let target = o.atol.max(o.rtol * r0);
+            if norm <= target {
                 return Ok(rep);
             }
             if rep.iterations >= o.max_iterations {
@@ -515,7 +527,7 @@ impl Problem {
                     &b,
                     &mut dx,
                     &pre,
-                    o.inner_tol,
+                    (0.1 * target / norm).clamp(1e-12, o.inner_tol),
                     60,
                     4 * o.refactor_above.max(10),
                 );
