@@ -10,7 +10,8 @@
 //! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
 
 use super::mech::{
-    activation, frame_fields, mech_case, newton_summary, problem_error, ranges_by_region, MechCase,
+    activation, displacement_by_region, frame_fields, mech_case, newton_summary, problem_error,
+    ranges_by_region, MechCase,
 };
 use super::*;
 use gut_solver::mech::manometry;
@@ -446,6 +447,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "J_range": [jmin, jmax],
         "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
         "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
+        "displacement_by_region_cm": displacement_by_region(&case, &x),
         "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
         "probe_s": case.probe_s,
         "setup_seconds": setup_seconds,

@@ -232,6 +232,35 @@ pub(crate) fn ranges_by_region(region: &[String], v: &[f64]) -> serde_json::Valu
     )
 }
 
+/// The largest and the mean displacement over each region's cells (a
+/// cell's: the mean of its nodes' |u|), cm.
+pub(crate) fn displacement_by_region(case: &MechCase, x: &[f64]) -> serde_json::Value {
+    let u: Vec<f64> = case
+        .problem
+        .displacements(x)
+        .iter()
+        .map(|v| v.norm())
+        .collect();
+    let mut m: std::collections::BTreeMap<&str, (f64, f64, usize)> = Default::default();
+    for (t, r) in case.cm.tets.iter().zip(&case.region) {
+        let c = t.iter().map(|&v| u[v as usize]).sum::<f64>() / 4.0;
+        let e = m.entry(r).or_insert((0.0, 0.0, 0));
+        e.0 = e.0.max(c);
+        e.1 += c;
+        e.2 += 1;
+    }
+    serde_json::Value::Object(
+        m.into_iter()
+            .map(|(k, (mx, sum, n))| {
+                (
+                    k.to_string(),
+                    json!({"max": mx, "mean": sum / n.max(1) as f64}),
+                )
+            })
+            .collect(),
+    )
+}
+
 /// Newton statistics of a run's steps.
 pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
     let its: Vec<usize> = reports.iter().map(|r| r.iterations).collect();
@@ -417,6 +446,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "max_displacement_cm": max_u,
         "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
         "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
+        "displacement_by_region_cm": displacement_by_region(&case, &x),
         "probe_s": case.probe_s,
         "probe_p_i_kpa": readings.iter().map(|r| r.p_i).collect::<Vec<_>>(),
         "probe_p_kpa": readings.iter().map(|r| r.p).collect::<Vec<_>>(),
