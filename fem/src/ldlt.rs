@@ -50,11 +50,17 @@ impl SymbolicLdlt {
     }
 }
 
-/// A numeric LDLᵀ factorisation.
+/// A numeric LDLᵀ factorisation, in double or (as a preconditioner, half
+/// the memory and bandwidth) single precision.
 pub struct Ldlt {
     sym: SymbolicLdlt,
-    values: Vec<f64>,
+    values: Values,
     n: usize,
+}
+
+enum Values {
+    Double(Vec<f64>),
+    Single(Vec<f32>),
 }
 
 impl Ldlt {
@@ -103,22 +109,96 @@ impl Ldlt {
             .map_err(|e| FemError::Solver(format!("LDLᵀ: {e:?}")))?;
         Ok(Ldlt {
             sym: sym.clone(),
-            values,
+            values: Values::Double(values),
             n: a.n,
         })
     }
 
-    /// Solve A x = b in place.
+    /// The factorisation in single precision (regularised by magnitude:
+    /// pivots within `epsilon` of zero become ±`delta`), for
+    /// preconditioning a double-precision Krylov solve.
+    pub fn new_single(
+        sym: &SymbolicLdlt,
+        a: &Csc,
+        epsilon: f32,
+        delta: f32,
+    ) -> Result<Ldlt, FemError> {
+        if !sym.fits(a) {
+            return Err(FemError::Solver(
+                "the matrix's sparsity pattern is not the one analysed".into(),
+            ));
+        }
+        let par = Par::rayon(0);
+        let a32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
+        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
+            a.n, a.n, &a.col_ptr, None, &a.row_idx,
+        );
+        let a_ref = faer::sparse::SparseColMatRef::new(pattern, &a32);
+        let mut values = vec![0.0f32; sym.sym.len_val()];
+        let mut mem = MemBuffer::new(
+            sym.sym
+                .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
+        );
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: None,
+            dynamic_regularization_delta: delta,
+            dynamic_regularization_epsilon: epsilon,
+        };
+        sym.sym
+            .factorize_numeric_ldlt(
+                &mut values,
+                a_ref,
+                Side::Lower,
+                reg,
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| FemError::Solver(format!("LDLᵀ (single precision): {e:?}")))?;
+        Ok(Ldlt {
+            sym: sym.clone(),
+            values: Values::Single(values),
+            n: a.n,
+        })
+    }
+
+    /// Solve A x = b in place (in the factorisation's precision).
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let par = Par::rayon(0);
-        let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f64>(1, par));
-        let ldlt = LdltRef::<usize, f64>::new(&self.sym.sym, &self.values);
-        ldlt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(b, self.n, 1),
-            par,
-            MemStack::new(&mut mem),
-        );
+        match &self.values {
+            Values::Double(v) => {
+                let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f64>(1, par));
+                let ldlt = LdltRef::<usize, f64>::new(&self.sym.sym, v);
+                ldlt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(b, self.n, 1),
+                    par,
+                    MemStack::new(&mut mem),
+                );
+            }
+            Values::Single(v) => {
+                let mut x: Vec<f32> = b.iter().map(|&q| q as f32).collect();
+                let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f32>(1, par));
+                let ldlt = LdltRef::<usize, f32>::new(&self.sym.sym, v);
+                ldlt.solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut x, self.n, 1),
+                    par,
+                    MemStack::new(&mut mem),
+                );
+                for (q, xi) in b.iter_mut().zip(&x) {
+                    *q = *xi as f64;
+                }
+            }
+        }
+    }
+
+    /// Bytes of the factor's values.
+    pub fn bytes(&self) -> usize {
+        match &self.values {
+            Values::Double(v) => 8 * v.len(),
+            Values::Single(v) => 4 * v.len(),
+        }
     }
 }
 
@@ -185,6 +265,21 @@ mod tests {
             let r = residual(&a, &x, &b);
             assert!(r < 1e-10, "scale {scale}: relative residual {r}");
         }
+        // in single precision it solves to single precision, and as a
+        // preconditioner of GMRES it gives double precision in few steps
+        let f32f = Ldlt::new_single(&sym, &a, 1e-7, 1e-5).unwrap();
+        let mut x = b.clone();
+        f32f.solve_in_place(&mut x);
+        let r = residual(&a, &x, &b);
+        assert!(r < 1e-4 && r > 1e-12, "single: relative residual {r}");
+        let mut x = vec![0.0; a.n];
+        let pre = |r: &[f64], z: &mut [f64]| {
+            z.copy_from_slice(r);
+            f32f.solve_in_place(z);
+        };
+        let st = crate::gmres(&a, &b, &mut x, &pre, 1e-12, 30, 30).unwrap();
+        assert!(st.iterations <= 6, "{st:?}");
+        assert!(residual(&a, &x, &b) < 1e-11);
         // another pattern is refused, not solved wrongly
         let other = Csc::from_triplets(2, &[(0, 0, 1.0), (1, 1, -1.0)]);
         assert!(Ldlt::new(&sym, &other, None, 0.0, 0.0).is_err());

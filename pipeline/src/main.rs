@@ -203,6 +203,10 @@ struct SolveArgs {
     /// mech, em: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     stab: f64,
+    /// mech, em: precision of the tangent's LDLᵀ factorisation, the
+    /// preconditioner of GMRES (whose result is double precision either way).
+    #[arg(long, default_value = "single", value_parser = ["single", "double"])]
+    factor: String,
     /// em: solve the mechanics after every N EP steps.
     #[arg(long, default_value_t = 1, value_name = "N")]
     mech_every: u64,
@@ -931,6 +935,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         stab: a.stab,
         frames: !a.no_frames,
         results: a.results,
+        single_factor: a.factor == "single",
     };
     let r = pipeline::solve::solve_mech(&a.dir, &o, ui)?;
     let s = &r.summary;
@@ -990,6 +995,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         literal_gamma: a.literal_gamma,
         from: a.from,
         results: a.results,
+        single_factor: a.factor == "single",
     };
     let r = pipeline::solve::solve_em(&a.dir, &o, ui)?;
     let s = &r.summary;

@@ -44,6 +44,8 @@ pub struct EmOptions {
     pub literal_gamma: bool,
     pub from: Option<PathBuf>,
     pub results: Option<PathBuf>,
+    /// Factorise the tangent (the GMRES preconditioner) in single precision.
+    pub single_factor: bool,
 }
 
 pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
@@ -89,6 +91,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "frames_every": o.frames_every, "pressure_kpa": o.pressure, "springs": o.springs,
         "stab": o.stab, "ramp_s": o.ramp,
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
+        "factor": if o.single_factor { "single" } else { "double" },
     });
     let parts = cache::KeyParts {
         stage: "solve-em".into(),
@@ -180,7 +183,10 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     // linear extrapolation of the last two
     let mut x_prev: Option<Vec<f64>> = None;
     let mut gamma = vec![0.0; case.problem.n_cells()];
-    let newton = Newton::default();
+    let newton = Newton {
+        single_precision: o.single_factor,
+        ..Newton::default()
+    };
     let mut reports = Vec::new();
     let mut ep_seconds = 0.0;
     let (mut pi_map, mut p_map) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);

@@ -29,6 +29,8 @@ pub struct MechOptions {
     pub stab: f64,
     pub frames: bool,
     pub results: Option<PathBuf>,
+    /// Factorise the tangent (the GMRES preconditioner) in single precision.
+    pub single_factor: bool,
 }
 
 /// A field with `components` values per node or cell.
@@ -150,13 +152,20 @@ pub(crate) fn mech_case(
         .filter(|g| g.dim == 3)
         .map(|g| (g.id, g.name.clone()))
         .collect();
-    let region = cm
-        .tet_groups
+    // the cell field `region` (0: healthy) names its volume group: `wall`,
+    // or the region's own (id 100 + region)
+    let region = field(&cm, "region", Location::Cell)?
         .iter()
-        .map(|g| {
-            g.first()
-                .and_then(|id| names.get(id).cloned())
-                .unwrap_or_else(|| "wall".into())
+        .map(|&r| {
+            let id = if r == 0.0 {
+                gut_mesh::case::WALL_ID
+            } else {
+                gut_mesh::case::REGION_ID0 + r as u32
+            };
+            names
+                .get(&id)
+                .cloned()
+                .unwrap_or_else(|| format!("region {r}"))
         })
         .collect();
     Ok(MechCase {
@@ -305,6 +314,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let options_json = json!({
         "physics": "mech", "pressure_kpa": o.pressure, "load_steps": o.load_steps,
         "springs": o.springs, "stab": o.stab, "frames": o.frames,
+        "factor": if o.single_factor { "single" } else { "double" },
     });
     let parts = cache::KeyParts {
         stage: "solve-mech".into(),
@@ -354,7 +364,10 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
             Ok(())
         };
     write_frame(&case, &x, 0.0, &mut frames)?;
-    let newton = Newton::default();
+    let newton = Newton {
+        single_precision: o.single_factor,
+        ..Newton::default()
+    };
     let pb = ui.stage_progress("solve mech".into());
     let mut reports = Vec::new();
     let mut reached = 0.0;

@@ -79,7 +79,10 @@ pub struct Setup<'a> {
 pub struct Newton {
     pub max_iterations: usize,
     /// Converged when the scaled residual falls below `atol` or by `rtol`
-    /// from the first one.
+    /// from the first one. Rows are scaled: displacements (and the
+    /// multipliers) by μ_max L², L the mesh's bounding-box diagonal,
+    /// pressures by the wall's volume; on the colon atol = 1e-8 leaves a
+    /// displacement error of the order of a micrometre.
     pub atol: f64,
     pub rtol: f64,
     /// GMRES's relative tolerance for each correction, at most: near
@@ -90,17 +93,21 @@ pub struct Newton {
     /// Factorise the tangent again when GMRES needs more iterations.
     pub refactor_above: usize,
     pub line_search: bool,
+    /// Factorise in single precision (the preconditioner only: GMRES
+    /// still converges to `inner_tol` in double).
+    pub single_precision: bool,
 }
 
 impl Default for Newton {
     fn default() -> Newton {
         Newton {
             max_iterations: 25,
-            atol: 1e-9,
-            rtol: 1e-7,
+            atol: 1e-8,
+            rtol: 1e-6,
             inner_tol: 1e-3,
             refactor_above: 20,
             line_search: true,
+            single_precision: true,
         }
     }
 }
@@ -137,6 +144,9 @@ pub struct Problem {
     rigid: Vec<(Vec<(usize, f64)>, f64)>,
     pattern: Csc,
     scatter: Scatter,
+    /// Matrices of the pattern to assemble into (assembly would otherwise
+    /// copy the pattern, 16 bytes per nonzero, every time).
+    pool: std::sync::Mutex<Vec<Csc>>,
     /// Row scales of the residual norm: force for displacements and
     /// multipliers, volume for pressures.
     scale: Vec<f64>,
@@ -296,6 +306,7 @@ impl Problem {
             rigid,
             pattern,
             scatter,
+            pool: std::sync::Mutex::new(Vec::new()),
             scale,
             symbolic: None,
             factor: None,
@@ -380,7 +391,7 @@ impl Problem {
         let nl = self.lumen.len();
         let n_terms = nt + nl + self.springs.len();
         let mut r = vec![0.0; self.space.len()];
-        let mut a = self.pattern.clone();
+        let mut a = self.buffer();
         let term = |i: usize| -> Result<Term, ProblemError> {
             if i < nt {
                 let t = &self.tets[i];
@@ -435,7 +446,33 @@ impl Problem {
             }
             r[m] += g;
         }
-        Ok((r, tangent.then_some(a)))
+        if tangent {
+            Ok((r, Some(a)))
+        } else {
+            self.recycle(a);
+            Ok((r, None))
+        }
+    }
+
+    /// A zeroed matrix of the tangent's pattern.
+    fn buffer(&self) -> Csc {
+        let kept = self.pool.lock().ok().and_then(|mut p| p.pop());
+        match kept {
+            Some(mut c) => {
+                c.clear();
+                c
+            }
+            None => self.pattern.clone(),
+        }
+    }
+
+    /// Give a matrix from [`Problem::assemble`] back for reuse.
+    pub fn recycle(&self, c: Csc) {
+        if let Ok(mut p) = self.pool.lock() {
+            if p.len() < 2 {
+                p.push(c);
+            }
+        }
     }
 
     fn scaled_norm(&self, r: &[f64]) -> f64 {
@@ -446,7 +483,7 @@ impl Problem {
             .sqrt()
     }
 
-    fn factorise(&mut self, a: &Csc) -> Result<(), ProblemError> {
+    fn factorise(&mut self, a: &Csc, single: bool) -> Result<(), ProblemError> {
         let sym_part = a.symmetric_part();
         if self.symbolic.is_none() {
             self.symbolic = Some(
@@ -466,10 +503,12 @@ impl Problem {
         // multipliers the displacement block is singular by design, and
         // forcing its near-zero pivots to their expected sign breaks the
         // factorisation down (measured on the inflated tube)
-        self.factor = Some(
+        let f = if single {
+            Ldlt::new_single(sym, &sym_part, (1e-7 * big) as f32, (1e-5 * big) as f32)
+        } else {
             Ldlt::new(sym, &sym_part, None, 1e-14 * big, 1e-10 * big)
-                .map_err(|e| ProblemError::Linear(e.to_string()))?,
-        );
+        };
+        self.factor = Some(f.map_err(|e| ProblemError::Linear(e.to_string()))?);
         Ok(())
     }
 
@@ -490,6 +529,9 @@ impl Problem {
         loop {
             let target = o.atol.max(o.rtol * r0);
             if norm <= target {
+                if let Some(k) = a.take() {
+                    self.recycle(k);
+                }
                 return Ok(rep);
             }
             if rep.iterations >= o.max_iterations {
@@ -506,7 +548,7 @@ impl Problem {
             let mut fresh = false;
             if self.factor.is_none() {
                 let t = Instant::now();
-                self.factorise(&k)?;
+                self.factorise(&k, o.single_precision)?;
                 rep.factorisations += 1;
                 rep.seconds_factor += t.elapsed().as_secs_f64();
                 fresh = true;
@@ -537,7 +579,7 @@ impl Problem {
                     Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
                     _ => {
                         let t = Instant::now();
-                        self.factorise(&k)?;
+                        self.factorise(&k, o.single_precision)?;
                         rep.factorisations += 1;
                         rep.seconds_factor += t.elapsed().as_secs_f64();
                         fresh = true;
@@ -545,6 +587,7 @@ impl Problem {
                 }
             };
             rep.krylov.push(iterations);
+            self.recycle(k);
             // backtracking on the scaled residual
             let mut alpha = 1.0;
             let mut accepted = None;
@@ -558,6 +601,9 @@ impl Problem {
                     if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
                         accepted = Some((trial, rt, at, nt));
                         break;
+                    }
+                    if let Some(at) = at {
+                        self.recycle(at);
                     }
                     if !o.line_search {
                         break;
