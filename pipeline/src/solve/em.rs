@@ -403,14 +403,19 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
     img.write_png(std::io::BufWriter::new(f))
         .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
-    // p_i per region: the region of each sensor's first cell
+    // p_i per region: a sensor is over a region when one of its cells is
+    // in it (a coarse mesh has one cell through the wall, and a lumen-side
+    // patch's nodes touch healthy cells below it too)
     let sensor_region: Vec<String> = case
         .sensors
         .iter()
         .map(|s| {
             s.cells
-                .first()
-                .map(|&c| case.region[c].clone())
+                .iter()
+                .map(|&c| &case.region[c])
+                .find(|r| r.as_str() != "wall")
+                .or_else(|| s.cells.first().map(|&c| &case.region[c]))
+                .cloned()
                 .unwrap_or_default()
         })
         .collect();
