@@ -223,7 +223,62 @@ impl Scatter {
     }
 }
 
-/// [`assemble_terms`] through a [`Scatter`].
+impl Scatter {
+    /// Like [`Scatter::add`], for the unknowns `lo..hi` only: their residual
+    /// entries (`r` holds `lo..hi`) and their matrix columns (`values` holds
+    /// the values of columns `lo..hi`, from `v0` on).
+    fn add_rows(
+        &self,
+        t: usize,
+        re: &[f64],
+        ke: &[f64],
+        (lo, hi, v0): (usize, usize, usize),
+        values: &mut [f64],
+        r: &mut [f64],
+    ) {
+        let (e0, e1) = (self.term_first[t], self.term_first[t + 1]);
+        let m = e1 - e0;
+        let first = self.entry_first[e0] as usize;
+        let total = self.entry_first[e1] as usize - first;
+        for ka in 0..m {
+            let (a, b) = (
+                self.entry_first[e0 + ka] as usize,
+                self.entry_first[e0 + ka + 1] as usize,
+            );
+            for flat in a..b {
+                let d = self.dof[flat] as usize;
+                if d < lo || d >= hi {
+                    continue;
+                }
+                let c = self.coef[flat];
+                r[d - lo] += c * re[ka];
+                if ke.is_empty() {
+                    continue;
+                }
+                let mut s = self.slot_first[t] + (flat - first) * total;
+                for kb in 0..m {
+                    let v = c * ke[ka * m + kb];
+                    let (ba, bb) = (
+                        self.entry_first[e0 + kb] as usize,
+                        self.entry_first[e0 + kb + 1] as usize,
+                    );
+                    for &c2 in &self.coef[ba..bb] {
+                        let slot = self.slots[s];
+                        s += 1;
+                        if slot != u32::MAX {
+                            values[slot as usize - v0] += v * c2;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`assemble_terms`] through a [`Scatter`]. The terms are computed in
+/// parallel; their sums too, each thread owning a range of unknowns (its
+/// residual entries and matrix columns) and adding into it in term order,
+/// so the bits are those of a sequential sum.
 pub fn assemble_scattered<E: Send>(
     sc: &Scatter,
     a: &mut Csc,
@@ -232,14 +287,34 @@ pub fn assemble_scattered<E: Send>(
     term: &(dyn Fn(usize) -> Result<Term, E> + Sync),
 ) -> Result<(), E> {
     const CHUNK: usize = 8192;
+    let parts = (2 * rayon::current_num_threads()).max(1);
+    let nd = a.n;
+    let bounds: Vec<usize> = (0..=parts).map(|k| k * nd / parts).collect();
     for start in (0..n).step_by(CHUNK) {
         let chunk: Vec<Term> = (start..(start + CHUNK).min(n))
             .into_par_iter()
             .map(term)
             .collect::<Result<_, _>>()?;
-        for (k, t) in chunk.iter().enumerate() {
-            sc.add(start + k, &t.r, &t.k, a, r);
+        // split the values and the residual at the ranges' bounds
+        let mut jobs = Vec::with_capacity(parts);
+        let (mut vals, mut res) = (&mut a.values[..], &mut r[..]);
+        let (mut vdone, mut rdone) = (0usize, 0usize);
+        for k in 0..parts {
+            let (lo, hi) = (bounds[k], bounds[k + 1]);
+            let (v_lo, v_hi) = (a.col_ptr[lo], a.col_ptr[hi]);
+            let (vh, vt) = std::mem::take(&mut vals).split_at_mut(v_hi - vdone);
+            let (rh, rt) = std::mem::take(&mut res).split_at_mut(hi - rdone);
+            vals = vt;
+            res = rt;
+            vdone = v_hi;
+            rdone = hi;
+            jobs.push(((lo, hi, v_lo), vh, rh));
         }
+        jobs.into_par_iter().for_each(|(range, values, rr)| {
+            for (k, t) in chunk.iter().enumerate() {
+                sc.add_rows(start + k, &t.r, &t.k, range, values, rr);
+            }
+        });
     }
     Ok(())
 }
@@ -447,5 +522,49 @@ mod tests {
                 assert!(s.abs() < 1e-10 * scale, "row {row}: {s}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod scatter_tests {
+    use super::*;
+    use crate::dofs::NodeConstraint;
+    use gut_mesh::samples::annulus_tets;
+    use nalgebra::Vector3;
+
+    /// The parallel scattered sum gives the bits of the plain sequential
+    /// one, with constrained nodes (two unknowns) among the terms.
+    #[test]
+    fn the_parallel_scatter_gives_the_bits_of_the_sequential_sum() {
+        let m = annulus_tets(1.0, 1.5, 2.0, 2, 12, 6);
+        let n = m.vertices.len();
+        let cons: Vec<NodeConstraint> = (0..n as u32)
+            .filter(|&v| m.vertices[v as usize].z == 0.0)
+            .map(|v| NodeConstraint {
+                node: v,
+                normal: Vector3::new(0.1, 0.2, 1.0),
+                value: 0.01,
+            })
+            .collect();
+        let space = Space::new(n, &cons, Some(&vec![true; n]), 0).unwrap();
+        let terms: Vec<(Vec<u32>, bool)> = m.tets.iter().map(|t| (t.to_vec(), true)).collect();
+        let pat = pattern(&space, &terms, &[]);
+        let sc = Scatter::new(&space, &terms, &pat);
+        let term = |i: usize| -> Result<Term, ()> {
+            let v = |k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
+            Ok(Term {
+                nodes: terms[i].0.clone(),
+                with_pressure: true,
+                r: (0..16).map(v).collect(),
+                k: (0..256).map(|k| v(k + 16)).collect(),
+            })
+        };
+        let (mut a1, mut r1) = (pat.clone(), vec![0.0; space.len()]);
+        assemble_terms(&space, &mut a1, &mut r1, terms.len(), &term).unwrap();
+        let (mut a2, mut r2) = (pat.clone(), vec![0.0; space.len()]);
+        assemble_scattered(&sc, &mut a2, &mut r2, terms.len(), &term).unwrap();
+        assert!(r1.iter().any(|x| *x != 0.0));
+        assert_eq!(r1, r2);
+        assert_eq!(a1.values, a2.values);
     }
 }
