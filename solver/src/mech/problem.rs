@@ -81,8 +81,9 @@ pub struct Newton {
     /// Converged when the scaled residual falls below `atol` or by `rtol`
     /// from the first one. Rows are scaled: displacements (and the
     /// multipliers) by μ_max L², L the mesh's bounding-box diagonal,
-    /// pressures by the wall's volume; on the colon atol = 1e-8 leaves a
-    /// displacement error of the order of a micrometre.
+    /// pressures by the wall's volume. On the colon (31.5 k nodes) atol =
+    /// 3e-8 is a mean nodal force residual of 1e-6 kPa·cm², a displacement
+    /// error of the order of micrometres.
     pub atol: f64,
     pub rtol: f64,
     /// GMRES's relative tolerance for each correction, at most: near
@@ -102,7 +103,7 @@ impl Default for Newton {
     fn default() -> Newton {
         Newton {
             max_iterations: 25,
-            atol: 1e-8,
+            atol: 3e-8,
             rtol: 1e-6,
             inner_tol: 1e-3,
             refactor_above: 20,
