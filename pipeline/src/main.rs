@@ -905,12 +905,16 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
         None => "— (fewer than two waves at some probe in the last window)".to_string(),
     };
     ui.note(&format!(
-        "ep{}: t = {} s, {} nodes; frequency {frequency} (proximal intrinsic {} cpm), entrained at {} s, CV {} cm/s; {} steps/s",
+        "ep{}: t = {} s, {} nodes; frequency {frequency} (proximal intrinsic {} cpm), entrained at {} s (1 % spread; {} s at 0.1 %), CV {} cm/s; {} steps/s",
         if r.cached { " (reused: the results of an identical run)" } else { "" },
         num("t_reached_s", 1),
         s["nodes"],
         num("proximal_intrinsic_cpm", 3),
         num("entrained_at_s", 0),
+        s["entrainment"]["spread_0.1_percent"]["entrained_at_s"]
+            .as_f64()
+            .map(|x| format!("{x:.0}"))
+            .unwrap_or_else(|| "—".into()),
         num("cv_cm_per_s", 2),
         num("steps_per_second", 1),
     ));

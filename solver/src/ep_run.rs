@@ -11,8 +11,12 @@ use std::io::Write;
 pub const THRESHOLD: f64 = 0.5;
 /// Sliding window of the frequency estimate, s.
 pub const WINDOW: f64 = 60.0;
-/// Entrainment: the probes' frequencies within this relative spread.
+/// Entrainment: the probes' frequencies within this relative spread, and
+/// staying within it to the end of the run.
 pub const SPREAD: f64 = 0.01;
+/// The tighter tolerance, which matches the reference's "constant frequency
+/// from about 550 s" (SPEC §4.1).
+pub const SPREAD_FINE: f64 = 0.001;
 /// The physical range of the model's variables: the Aliev potentials stay
 /// within about [-0.3, 1.3] and the recovery variables within [0, 10]; a
 /// value outside these wider bounds means the time step is unstable.
@@ -199,20 +203,66 @@ pub struct Analysis {
     pub freq: Vec<Vec<Option<f64>>>,
     /// First time from which the spread stays below [`SPREAD`].
     pub entrained_at: Option<f64>,
+    /// The same for [`SPREAD_FINE`].
+    pub entrained_at_fine: Option<f64>,
     /// Each probe's frequency at the end (when all have one).
     pub last: Vec<f64>,
     pub frequency: Option<f64>,
     pub spread_at_end: Option<f64>,
     /// The proximal point model's own frequency, cpm.
     pub proximal_intrinsic: Option<f64>,
-    /// Conduction velocity between probes `cv_probes`, from the last wave.
+    /// Conduction velocity between probes `cv_probes`, from the last wave
+    /// that crossed both, the same wave tracked probe by probe.
     pub cv: Option<f64>,
     pub cv_probes: [usize; 2],
+    /// The distance along s between those probes, cm.
+    pub cv_distance: Option<f64>,
+    /// The conduction velocity between neighbouring probes, (s at the
+    /// midpoint, cm/s), from the last wave tracked along every probe.
+    pub cv_profile: Vec<(f64, f64)>,
+}
+
+/// The crossing times of one wave at the probes `from..=to`, tracked back
+/// from its crossing `t_end` at `to`: at each probe the crossing nearest the
+/// one at its distal neighbour, which must lie within half that probe's
+/// median period of it (neighbouring probes are far closer than a wave
+/// length). None when the wave is lost.
+pub fn track_wave(cross: &[Vec<f64>], from: usize, to: usize, t_end: f64) -> Option<Vec<f64>> {
+    let mut times = vec![t_end];
+    let mut t = t_end;
+    for k in (from..to).rev() {
+        let c = &cross[k];
+        let near = c
+            .iter()
+            .copied()
+            .min_by(|a, b| (a - t).abs().total_cmp(&(b - t).abs()))?;
+        let mut gaps: Vec<f64> = c.windows(2).map(|w| w[1] - w[0]).collect();
+        gaps.sort_by(f64::total_cmp);
+        let period = gaps.get(gaps.len() / 2).copied().unwrap_or(f64::INFINITY);
+        if (near - t).abs() >= 0.5 * period {
+            return None;
+        }
+        times.push(near);
+        t = near;
+    }
+    times.reverse();
+    Some(times)
+}
+
+/// The last wave that reached probe `to` and can be tracked back to
+/// `from`: its crossing times at `from..=to`.
+pub fn last_tracked_wave(cross: &[Vec<f64>], from: usize, to: usize) -> Option<Vec<f64>> {
+    cross
+        .get(to)?
+        .iter()
+        .rev()
+        .find_map(|&t| track_wave(cross, from, to, t))
 }
 
 /// Frequency per probe over a sliding window, entrainment, the proximal
 /// intrinsic frequency (of the highest ε_i) and the conduction velocity
-/// between two interior probes (at arc lengths `probe_s`).
+/// between two interior probes. `probe_s` is the arc length of each probe's
+/// node (its real position, not the nominal one).
 pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f64) -> Analysis {
     let np = probe_s.len();
     let ftimes: Vec<f64> = tr.times.iter().copied().filter(|&t| t >= WINDOW).collect();
@@ -227,6 +277,7 @@ pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f
         })
         .collect();
     let entrained_at = ep::entrained_at(&ftimes, &freq, SPREAD);
+    let entrained_at_fine = ep::entrained_at(&ftimes, &freq, SPREAD_FINE);
     let last: Vec<f64> = freq
         .iter()
         .filter_map(|f| f.last().copied().flatten())
@@ -241,28 +292,42 @@ pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f
     let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
     let proximal_intrinsic = ep::point_period(model, eps0, dt, 200.0, THRESHOLD).map(|p| 60.0 / p);
     let (pa, pb) = (np / 3, (2 * np) / 3);
-    let cv = if pb > pa {
-        let d = probe_s[pb] - probe_s[pa];
-        tr.cross_s[pb].last().and_then(|&t2| {
-            tr.cross_s[pa]
-                .iter()
-                .rev()
-                .find(|&&t1| t1 < t2)
-                .map(|&t1| d / (t2 - t1))
-        })
+    let cv_distance = (pb > pa).then(|| (probe_s[pb] - probe_s[pa]).abs());
+    let cv = cv_distance.and_then(|d| {
+        let w = last_tracked_wave(&tr.cross_s, pa, pb)?;
+        let dt = w[w.len() - 1] - w[0];
+        (dt > 0.0).then(|| d / dt)
+    });
+    let cv_profile = if np >= 2 {
+        last_tracked_wave(&tr.cross_s, 0, np - 1)
+            .map(|w| {
+                (0..np - 1)
+                    .filter(|&k| w[k + 1] > w[k])
+                    .map(|k| {
+                        (
+                            0.5 * (probe_s[k] + probe_s[k + 1]),
+                            (probe_s[k + 1] - probe_s[k]).abs() / (w[k + 1] - w[k]),
+                        )
+                    })
+                    .collect()
+            })
+            .unwrap_or_default()
     } else {
-        None
+        Vec::new()
     };
     Analysis {
         ftimes,
         freq,
         entrained_at,
+        entrained_at_fine,
         last,
         frequency,
         spread_at_end,
         proximal_intrinsic,
         cv,
         cv_probes: [pa, pb],
+        cv_distance,
+        cv_profile,
     }
 }
 
@@ -318,6 +383,52 @@ mod tests {
                 .push(Checkpoint::read(&b).map_err(std::io::Error::other)?);
             Ok(())
         }
+    }
+
+    /// A wave that takes 1.3 periods to cross from one probe to the other
+    /// is paired with itself, not with the later wave that left the
+    /// proximal probe meanwhile (the last-before-the-last pairing gives
+    /// d / (0.3 T)).
+    #[test]
+    fn cv_pairs_the_same_wave_when_it_takes_more_than_a_period_to_cross() {
+        let period = 11.0;
+        let s: Vec<f64> = (0..16).map(|k| 1.0 + k as f64).collect(); // 1 cm apart
+        let travel = 1.3 * period; // from s[0] to s[15]
+        let speed = (s[15] - s[0]) / travel;
+        assert!((speed - 15.0 / 14.3).abs() < 1e-12);
+        let cross: Vec<Vec<f64>> = s
+            .iter()
+            .map(|&x| {
+                (0..12)
+                    .map(|n| 3.0 + n as f64 * period + (x - s[0]) / speed)
+                    .filter(|&t| t < 120.0)
+                    .collect()
+            })
+            .collect();
+        let w = last_tracked_wave(&cross, 0, 15).unwrap();
+        let got = (s[15] - s[0]) / (w[15] - w[0]);
+        assert!((got - speed).abs() < 1e-9, "{got} vs {speed}");
+        // the old pairing: the last distal crossing with the latest
+        // proximal one before it
+        let t2 = *cross[15].last().unwrap();
+        let t1 = cross[0].iter().rev().find(|&&t| t < t2).copied().unwrap();
+        let wrong = (s[15] - s[0]) / (t2 - t1);
+        assert!(wrong > 3.0 * speed, "{wrong}");
+        // the profile is flat at the wave's speed
+        let tr = Traces {
+            steps: 1,
+            done: 1,
+            cross_s: cross.clone(),
+            ..Default::default()
+        };
+        let a = analyse(&tr, &s, &Aliev::table1(), &[0.05], 0.1);
+        assert_eq!(a.cv_profile.len(), 15);
+        for (x, v) in &a.cv_profile {
+            assert!((v - speed).abs() < 1e-9, "at {x}: {v}");
+        }
+        let (pa, pb) = (a.cv_probes[0], a.cv_probes[1]);
+        assert_eq!(a.cv_distance, Some(s[pb] - s[pa]));
+        assert!((a.cv.unwrap() - speed).abs() < 1e-9);
     }
 
     /// A run restarted from a checkpoint gives the same bits as one that

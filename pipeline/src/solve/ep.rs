@@ -175,7 +175,10 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     write_pvd(&tmp.join("ep.pvd"), &frames)?;
     // frequency per probe over a sliding window, entrainment, CV
     let probe_s: Vec<f64> = probes.iter().map(|p| p.1).collect();
-    let an = ep_run::analyse(&traces, &probe_s, &model, &eps_i, o.dt);
+    // distances between probes are those of the nodes sampled, along s
+    let s_field = field(&cm, "s", Location::Point)?;
+    let node_s: Vec<f64> = probe_node.iter().map(|&v| s_field[v]).collect();
+    let an = ep_run::analyse(&traces, &node_s, &model, &eps_i, o.dt);
     let fpath = tmp.join("frequency.csv");
     let mut fcsv = Vec::new();
     ep_run::write_frequency_csv(&an, &mut fcsv)
@@ -209,18 +212,32 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "frequency_window_s": WINDOW,
         "entrainment_spread": SPREAD,
         "entrained_at_s": an.entrained_at,
+        "entrainment": {
+            "definition": format!(
+                "the first output time from which the relative spread (max − min) / mean of \
+                 the probes' frequencies, each over the {WINDOW:.0} s window before it, stays \
+                 below the tolerance to the end of the run"
+            ),
+            "spread_1_percent": { "tolerance": SPREAD, "entrained_at_s": an.entrained_at },
+            "spread_0.1_percent": { "tolerance": SPREAD_FINE, "entrained_at_s": an.entrained_at_fine },
+        },
         "frequency_cpm": an.frequency,
         "frequency_spread_at_end": an.spread_at_end,
         "proximal_intrinsic_cpm": an.proximal_intrinsic,
         "probe_frequency_cpm_at_end": an.last,
         "cv_cm_per_s": an.cv,
         "cv_probes": an.cv_probes,
+        "cv_distance_cm": an.cv_distance,
+        "cv_definition": "distance along s between the probes' nodes over the time the same wave (tracked probe by probe) takes between them; the last wave that crossed both",
+        "cv_profile": an.cv_profile.iter().map(|(s, v)| json!({"s_cm": s, "cv_cm_per_s": v})).collect::<Vec<_>>(),
+        "initial_state": if start_step > 0 { "a checkpoint (--from)" } else { "rest: u = v = 0 at every node" },
         "wall_seconds": wall,
         "setup_seconds": setup_seconds,
         "steps_per_second": done as f64 / wall.max(1e-9),
         "solve_seconds": tissue.solve_seconds,
         "reaction_seconds": tissue.reaction_seconds,
         "probe_s": probe_s,
+        "probe_node_s": node_s,
         "crossings_s": cross_s,
         "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
     });
