@@ -196,6 +196,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         vec![(f64::INFINITY, f64::NEG_INFINITY); case.problem.n_cells()];
     let pb = ui.stage_progress("solve em".into());
     let mut done = start_step;
+    let mut failure: Option<Error> = None;
     let write_frame = |case: &MechCase,
                        x: &[f64],
                        gamma: &[f64],
@@ -294,12 +295,16 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                         frac /= 2.0;
                     }
                     Err(e) => {
-                        return Err(Error::input(format!(
+                        failure = Some(Error::input(format!(
                             "the mechanics failed at t = {t:.2} s: {}",
                             problem_error(e)
-                        )))
+                        )));
+                        break;
                     }
                 }
+            }
+            if failure.is_some() {
+                break;
             }
             gamma = target;
         }
@@ -464,8 +469,20 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
+    let mut summary = summary;
+    if let Some(e) = &failure {
+        summary["stopped_by"] = json!(e.to_string());
+    }
     crate::steps::write_json(&tmp, "summary.json", &summary)?;
     commit_results(&tmp, &out, parts, wall, complete)?;
+    if let Some(e) = failure {
+        ui.note(&format!(
+            "solve em: stopped at t = {:.1} s; what was computed is in {}",
+            done as f64 * o.dt,
+            out.display()
+        ));
+        return Err(e);
+    }
     if !complete {
         ui.note(&format!(
             "solve em: interrupted at t = {:.1} s; what was computed is in {}",

@@ -57,8 +57,9 @@ fn faces(cm: &CaseMesh, name: &str) -> Vec<[u32; 3]> {
 
 pub(crate) fn problem_error(e: ProblemError) -> Error {
     match e {
-        ProblemError::NoConvergence { .. } | ProblemError::Inverted(_) => {
-            Error::input(format!("{e}; try more --load-steps or a smaller load"))
+        ProblemError::NoConvergence { .. } => Error::input(e.to_string()),
+        ProblemError::Inverted(_) => {
+            Error::input(format!("{e}; smaller load or activation steps may help"))
         }
         ProblemError::BadTet(_)
         | ProblemError::BadFacet(_)
@@ -374,6 +375,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let full = o.pressure / o.load_steps as f64;
     let mut step = full;
     let mut readings = Vec::new();
+    let mut failure: Option<Error> = None;
     while reached != o.pressure && !stop.load(Ordering::SeqCst) {
         let target = if (o.pressure - reached).abs() <= step.abs() * (1.0 + 1e-12) {
             o.pressure
@@ -422,7 +424,11 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
                 ));
                 step /= 2.0;
             }
-            Err(e) => return Err(problem_error(e)),
+            Err(e) => {
+                // keep what was computed: the results are sealed incomplete
+                failure = Some(problem_error(e));
+                break;
+            }
         }
     }
     pb.finish();
@@ -467,8 +473,19 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
+    let mut summary = summary;
+    if let Some(e) = &failure {
+        summary["stopped_by"] = json!(e.to_string());
+    }
     crate::steps::write_json(&tmp, "summary.json", &summary)?;
     commit_results(&tmp, &out, parts, wall, complete)?;
+    if let Some(e) = failure {
+        ui.note(&format!(
+            "solve mech: stopped at p₀ = {reached} kPa; what was computed is in {}",
+            out.display()
+        ));
+        return Err(e);
+    }
     Ok(Outcome {
         dir: out,
         cached: false,

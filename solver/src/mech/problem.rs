@@ -93,6 +93,8 @@ pub struct Newton {
     pub inner_tol: f64,
     /// Factorise the tangent again when GMRES needs more iterations.
     pub refactor_above: usize,
+    /// Backtrack on the residual (with `GUT_NEWTON_TRACE` set in the
+    /// environment, every trial step is printed on stderr).
     pub line_search: bool,
     /// Factorise in single precision (the preconditioner only: GMRES
     /// still converges to `inner_tol` in double).
@@ -589,30 +591,61 @@ impl Problem {
             };
             rep.krylov.push(iterations);
             self.recycle(k);
-            // backtracking on the scaled residual
+            // backtracking on the scaled residual: the first step length with
+            // a sufficient decrease; when none has one (a tension-only fibre
+            // switching on or off makes the residual kink), the one with the
+            // least residual if it is any lower
             let mut alpha = 1.0;
             let mut accepted = None;
-            for _ in 0..8 {
+            let mut best: Option<(Vec<f64>, Vec<f64>, Option<Csc>, f64)> = None;
+            let mut inverted = None;
+            for _ in 0..10 {
                 let trial: Vec<f64> = x.iter().zip(&dx).map(|(xi, di)| xi + alpha * di).collect();
                 let t = Instant::now();
                 let got = self.assemble(&trial, p0, true);
                 rep.seconds_assembly += t.elapsed().as_secs_f64();
+                if std::env::var_os("GUT_NEWTON_TRACE").is_some() {
+                    match &got {
+                        Ok((rt, _)) => eprintln!(
+                            "newton {}: α {alpha}: {:.3e} → {:.3e} (GMRES {iterations})",
+                            rep.iterations,
+                            norm,
+                            self.scaled_norm(rt)
+                        ),
+                        Err(e) => eprintln!("newton {}: α {alpha}: {e}", rep.iterations),
+                    }
+                }
+                if let Err(ProblemError::Inverted(c)) = &got {
+                    inverted = Some(*c);
+                }
                 if let Ok((rt, at)) = got {
                     let nt = self.scaled_norm(&rt);
                     if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
                         accepted = Some((trial, rt, at, nt));
                         break;
                     }
-                    if let Some(at) = at {
-                        self.recycle(at);
-                    }
                     if !o.line_search {
                         break;
+                    }
+                    if nt.is_finite() && nt < best.as_ref().map_or(norm, |b| b.3) {
+                        if let Some((_, _, Some(old), _)) = best.take() {
+                            self.recycle(old);
+                        }
+                        best = Some((trial, rt, at, nt));
+                    } else if let Some(at) = at {
+                        self.recycle(at);
                     }
                 }
                 alpha *= 0.5;
             }
+            if accepted.is_none() {
+                accepted = best;
+            }
             rep.iterations += 1;
+            // a step that only ever inverts a cell names it
+            if let (None, Some(c)) = (&accepted, inverted) {
+                return Err(ProblemError::Inverted(c));
+            }
             let Some((trial, rt, at, nt)) = accepted else {
                 return Err(ProblemError::NoConvergence {
                     iterations: rep.iterations,
