@@ -469,30 +469,15 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
-    let mut summary = summary;
-    if let Some(e) = &failure {
-        summary["stopped_by"] = json!(e.to_string());
-    }
-    crate::steps::write_json(&tmp, "summary.json", &summary)?;
-    commit_results(&tmp, &out, parts, wall, complete)?;
-    if let Some(e) = failure {
-        ui.note(&format!(
-            "solve em: stopped at t = {:.1} s; what was computed is in {}",
-            done as f64 * o.dt,
-            out.display()
-        ));
-        return Err(e);
-    }
-    if !complete {
-        ui.note(&format!(
-            "solve em: interrupted at t = {:.1} s; what was computed is in {}",
-            done as f64 * o.dt,
-            out.display()
-        ));
-    }
-    Ok(Outcome {
-        dir: out,
-        cached: false,
+    finish_results(
+        &tmp,
+        &out,
+        parts,
+        wall,
+        complete,
         summary,
-    })
+        failure,
+        &format!("t = {:.1} s", done as f64 * o.dt),
+        &ui,
+    )
 }

@@ -473,22 +473,15 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
-    let mut summary = summary;
-    if let Some(e) = &failure {
-        summary["stopped_by"] = json!(e.to_string());
-    }
-    crate::steps::write_json(&tmp, "summary.json", &summary)?;
-    commit_results(&tmp, &out, parts, wall, complete)?;
-    if let Some(e) = failure {
-        ui.note(&format!(
-            "solve mech: stopped at p₀ = {reached} kPa; what was computed is in {}",
-            out.display()
-        ));
-        return Err(e);
-    }
-    Ok(Outcome {
-        dir: out,
-        cached: false,
+    finish_results(
+        &tmp,
+        &out,
+        parts,
+        wall,
+        complete,
         summary,
-    })
+        failure,
+        &format!("p₀ = {reached} kPa"),
+        &ui,
+    )
 }

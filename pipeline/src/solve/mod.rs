@@ -405,6 +405,49 @@ pub(crate) fn commit_results(
     Ok(())
 }
 
+/// End a run: write `summary` (with what stopped it, if anything), seal
+/// the results and move them into place. What was computed is kept also
+/// when `failure` stopped the run (then it is returned, after a note) or an
+/// interrupt did (`complete` false: a note). `at` says where the run got
+/// to, for the notes.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish_results(
+    tmp: &Path,
+    out: &Path,
+    parts: cache::KeyParts,
+    seconds: f64,
+    complete: bool,
+    mut summary: serde_json::Value,
+    failure: Option<Error>,
+    at: &str,
+    ui: &Ui,
+) -> Result<Outcome> {
+    let what = parts.stage.replace('-', " ");
+    if let Some(e) = &failure {
+        summary["stopped_by"] = json!(e.to_string());
+    }
+    crate::steps::write_json(tmp, "summary.json", &summary)?;
+    commit_results(tmp, out, parts, seconds, complete)?;
+    if let Some(e) = failure {
+        ui.note(&format!(
+            "{what}: stopped at {at}; what was computed is in {}",
+            out.display()
+        ));
+        return Err(e);
+    }
+    if !complete {
+        ui.note(&format!(
+            "{what}: interrupted at {at}; what was computed is in {}",
+            out.display()
+        ));
+    }
+    Ok(Outcome {
+        dir: out.to_path_buf(),
+        cached: false,
+        summary,
+    })
+}
+
 /// Ctrl-C sets the flag (a second handler cannot be installed in one
 /// process: then the first one's flag is the one set).
 pub(crate) fn ctrl_c() -> Arc<AtomicBool> {
