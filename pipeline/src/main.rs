@@ -926,6 +926,22 @@ fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
     Ok(())
 }
 
+/// A summary as JSON on stdout (`--json`).
+fn print_summary(s: &serde_json::Value) -> Result<()> {
+    out!(
+        "{}",
+        serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
+    );
+    Ok(())
+}
+
+/// A summary's number with `d` decimals, or a dash.
+fn fixed(v: &serde_json::Value, d: usize) -> String {
+    v.as_f64()
+        .map(|x| format!("{x:.d$}"))
+        .unwrap_or_else(|| "—".into())
+}
+
 fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
     if !a.set.is_empty() {
         return Err(Error::input(
@@ -944,16 +960,9 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
     let r = pipeline::solve::solve_mech(&a.dir, &o, ui)?;
     let s = &r.summary;
     if a.json {
-        out!(
-            "{}",
-            serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
-        );
+        print_summary(s)?;
     }
-    let f = |v: &serde_json::Value, d: usize| {
-        v.as_f64()
-            .map(|x| format!("{x:.d$}"))
-            .unwrap_or_else(|| "—".into())
-    };
+    let f = fixed;
     ui.note(&format!(
         "mech{}: p₀ = {} kPa in {} load steps, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {})",
         if r.cached { " (reused: the results of an identical run)" } else { "" },
@@ -1004,16 +1013,9 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
     let r = pipeline::solve::solve_em(&a.dir, &o, ui)?;
     let s = &r.summary;
     if a.json {
-        out!(
-            "{}",
-            serde_json::to_string_pretty(s).map_err(|e| Error::internal(e.to_string()))?
-        );
+        print_summary(s)?;
     }
-    let f = |v: &serde_json::Value, d: usize| {
-        v.as_f64()
-            .map(|x| format!("{x:.d$}"))
-            .unwrap_or_else(|| "—".into())
-    };
+    let f = fixed;
     ui.note(&format!(
         "em{}: t = {} → {} s, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {}), {} s per coupled step",
         if r.cached { " (reused: the results of an identical run)" } else { "" },
