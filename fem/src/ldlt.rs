@@ -162,9 +162,57 @@ impl Ldlt {
         })
     }
 
+    /// Factor `a` (of the analysed pattern) again in single precision, into
+    /// this factorisation's memory: a factor of the colon's tangent is
+    /// 200 MB, and fresh memory is paid for page by page as it is first
+    /// written. On an error the factorisation is not usable.
+    pub fn refactor_single(&mut self, a: &Csc, epsilon: f32, delta: f32) -> Result<(), FemError> {
+        if !self.sym.fits(a) {
+            return Err(FemError::Solver(
+                "the matrix's sparsity pattern is not the one analysed".into(),
+            ));
+        }
+        let Values::Single(values) = &mut self.values else {
+            *self = Ldlt::new_single(&self.sym, a, epsilon, delta)?;
+            return Ok(());
+        };
+        let par = Par::rayon(0);
+        let a32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
+        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
+            a.n, a.n, &a.col_ptr, None, &a.row_idx,
+        );
+        let a_ref = faer::sparse::SparseColMatRef::new(pattern, &a32);
+        let mut mem = MemBuffer::new(
+            self.sym
+                .sym
+                .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
+        );
+        let reg = LdltRegularization {
+            dynamic_regularization_signs: None,
+            dynamic_regularization_delta: delta,
+            dynamic_regularization_epsilon: epsilon,
+        };
+        self.sym
+            .sym
+            .factorize_numeric_ldlt(
+                values,
+                a_ref,
+                Side::Lower,
+                reg,
+                par,
+                MemStack::new(&mut mem),
+                Default::default(),
+            )
+            .map_err(|e| FemError::Solver(format!("LDLᵀ (single precision): {e:?}")))?;
+        Ok(())
+    }
+
     /// Solve A x = b in place (in the factorisation's precision).
     pub fn solve_in_place(&self, b: &mut [f64]) {
-        let par = Par::rayon(0);
+        // sequential: the solve is bound by reading the factor, and on two
+        // cores the parallel one's synchronisation costs more than it gains
+        // (measured on the colon's tangent, 4.9e7 nonzeros: 28 % slower)
+        let par = Par::Seq;
         match &self.values {
             Values::Double(v) => {
                 let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f64>(1, par));

@@ -101,6 +101,18 @@ impl Csc {
     /// symmetric).
     pub fn symmetric_part(&self) -> Csc {
         let mut out = self.clone();
+        self.symmetric_part_into(&mut out);
+        out
+    }
+
+    /// [`Csc::symmetric_part`] into `out`, a matrix of the same pattern
+    /// (its values are overwritten; a matrix of another size is replaced).
+    pub fn symmetric_part_into(&self, out: &mut Csc) {
+        if out.n != self.n || out.col_ptr != self.col_ptr || out.row_idx != self.row_idx {
+            *out = self.clone();
+        } else {
+            out.values.copy_from_slice(&self.values);
+        }
         for j in 0..self.n {
             for k in self.col_ptr[j]..self.col_ptr[j + 1] {
                 let i = self.row_idx[k];
@@ -114,7 +126,6 @@ impl Csc {
                 }
             }
         }
-        out
     }
 
     pub fn nnz(&self) -> usize {

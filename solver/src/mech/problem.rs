@@ -86,10 +86,15 @@ pub struct Newton {
     /// error of the order of micrometres.
     pub atol: f64,
     pub rtol: f64,
-    /// GMRES's relative tolerance for each correction, at most: near
-    /// convergence it is tightened to what the last iteration needs (a
-    /// tenth of the target over the residual), far from it this loose one
-    /// is enough (inexact Newton).
+    /// GMRES's relative tolerance for each correction, at most (inexact
+    /// Newton). Within it the forcing term follows Eisenstat and Walker's
+    /// second choice, η = 0.9 (‖R_k‖/‖R_k−1‖)², safeguarded: while Newton
+    /// contracts slowly (a tension-only fibre family switching on or off
+    /// makes the residual kink, and the first iterations of a step only
+    /// gain a factor of 3–10), a correction solved to 1e-5 is solved for
+    /// nothing; as the contraction turns quadratic, η tightens with it.
+    /// Never tighter than the last iteration needs (a tenth of the target
+    /// over the residual).
     pub inner_tol: f64,
     /// Factorise the tangent again when GMRES needs more iterations.
     pub refactor_above: usize,
@@ -107,7 +112,7 @@ impl Default for Newton {
             max_iterations: 25,
             atol: 3e-8,
             rtol: 1e-6,
-            inner_tol: 1e-3,
+            inner_tol: 1e-2,
             refactor_above: 20,
             line_search: true,
             single_precision: true,
@@ -155,6 +160,8 @@ pub struct Problem {
     scale: Vec<f64>,
     symbolic: Option<SymbolicLdlt>,
     factor: Option<Ldlt>,
+    /// The last factorised symmetric part (its memory is reused).
+    sym_part: Option<Csc>,
 }
 
 /// Each boundary triangle oriented with its normal out of the solid.
@@ -313,6 +320,7 @@ impl Problem {
             scale,
             symbolic: None,
             factor: None,
+            sym_part: None,
         };
         p.set_gamma(&vec![0.0; nt]);
         Ok(p)
@@ -487,7 +495,10 @@ impl Problem {
     }
 
     fn factorise(&mut self, a: &Csc, single: bool) -> Result<(), ProblemError> {
-        let sym_part = a.symmetric_part();
+        // the symmetric part and the factor go into the memory of the last
+        // ones (hundreds of MB on the colon, and fresh memory is slow)
+        let mut sym_part = self.sym_part.take().unwrap_or_else(|| a.clone());
+        a.symmetric_part_into(&mut sym_part);
         if self.symbolic.is_none() {
             self.symbolic = Some(
                 SymbolicLdlt::new(&sym_part).map_err(|e| ProblemError::Linear(e.to_string()))?,
@@ -506,11 +517,15 @@ impl Problem {
         // multipliers the displacement block is singular by design, and
         // forcing its near-zero pivots to their expected sign breaks the
         // factorisation down (measured on the inflated tube)
-        let f = if single {
-            Ldlt::new_single(sym, &sym_part, (1e-7 * big) as f32, (1e-5 * big) as f32)
-        } else {
-            Ldlt::new(sym, &sym_part, None, 1e-14 * big, 1e-10 * big)
+        let (eps, delta) = (1e-7 * big, 1e-5 * big);
+        let f = match (single, self.factor.take()) {
+            (true, Some(mut f)) => f
+                .refactor_single(&sym_part, eps as f32, delta as f32)
+                .map(|_| f),
+            (true, None) => Ldlt::new_single(sym, &sym_part, eps as f32, delta as f32),
+            (false, _) => Ldlt::new(sym, &sym_part, None, 1e-14 * big, 1e-10 * big),
         };
+        self.sym_part = Some(sym_part);
         self.factor = Some(f.map_err(|e| ProblemError::Linear(e.to_string()))?);
         Ok(())
     }
@@ -529,6 +544,8 @@ impl Problem {
         let r0 = self.scaled_norm(&r);
         rep.residuals.push(r0);
         let mut norm = r0;
+        // the forcing term of the last correction, and the residual before it
+        let mut eta: Option<(f64, f64)> = None;
         loop {
             let target = o.atol.max(o.rtol * r0);
             if norm <= target {
@@ -545,6 +562,25 @@ impl Problem {
             }
             let Some(k) = a.take() else {
                 return Err(ProblemError::Linear("no tangent".into()));
+            };
+            let forcing = {
+                let need = 0.1 * target / norm;
+                let ew = match eta {
+                    None => o.inner_tol,
+                    Some((last, before)) => {
+                        let e = 0.9 * (norm / before).powi(2);
+                        // safeguard: do not tighten faster than η² would
+                        let g = 0.9 * last * last;
+                        if g > 0.1 {
+                            e.max(g)
+                        } else {
+                            e
+                        }
+                    }
+                };
+                ew.min(o.inner_tol)
+                    .max(need)
+                    .clamp(1e-12, o.inner_tol.max(need))
             };
             let b: Vec<f64> = r.iter().map(|v| -v).collect();
             let mut dx = vec![0.0; b.len()];
@@ -572,7 +608,7 @@ impl Problem {
                     &b,
                     &mut dx,
                     &pre,
-                    (0.1 * target / norm).clamp(1e-12, o.inner_tol),
+                    forcing,
                     60,
                     4 * o.refactor_above.max(10),
                 );
@@ -607,7 +643,7 @@ impl Problem {
                 if std::env::var_os("GUT_NEWTON_TRACE").is_some() {
                     match &got {
                         Ok((rt, _)) => eprintln!(
-                            "newton {}: α {alpha}: {:.3e} → {:.3e} (GMRES {iterations})",
+                            "newton {}: α {alpha}: {:.3e} → {:.3e} (GMRES {iterations} to {forcing:.1e})",
                             rep.iterations,
                             norm,
                             self.scaled_norm(rt)
@@ -655,6 +691,7 @@ impl Problem {
             x.copy_from_slice(&trial);
             r = rt;
             a = at;
+            eta = Some((forcing, norm));
             norm = nt;
             rep.residuals.push(norm);
         }

@@ -317,3 +317,70 @@ fn the_manometry_of_a_slightly_inflated_tube_reads_the_applied_pressure() {
         assert!((got.p - 2.0).abs() < 0.05, "{got:?}");
     }
 }
+
+/// The assembled tangent is the derivative of the assembled residual:
+/// K d against central differences of R along d, on a tube with every
+/// term at once (skew fibres, activation varying by cell, the follower
+/// pressure, the serosa's springs, sliding ends and the rigid-mode
+/// multipliers), at a state away from the reference (displacements and
+/// pressures not small). The element checks do not see the scatter, the
+/// eliminated constraints or the transposed storage of the nonsymmetric
+/// part: this does.
+#[test]
+fn the_assembled_tangent_is_the_derivative_of_the_assembled_residual() {
+    let m = annulus_tets(1.0, 1.4, 0.6, 2, 12, 3);
+    let l = Vector3::new(0.2, 0.3, 1.0).normalize();
+    let c0 = Vector3::new(1.0, 0.0, 0.0);
+    let c = (c0 - l * l.dot(&c0)).normalize();
+    let mut s = setup(&m, Material::HEALTHY, Fibres::from_frame(l, c, 0.6));
+    s.lumen = faces(&m, 2);
+    s.springs = faces(&m, 3).into_iter().map(|f| (f, 0.7)).collect();
+    s.slides = vec![
+        Slide {
+            facets: faces(&m, 4),
+            value: 0.0,
+        },
+        Slide {
+            facets: faces(&m, 5),
+            value: 0.01,
+        },
+    ];
+    s.remove_rigid_modes = Some(true);
+    let mut p = Problem::new(s).unwrap();
+    let gamma: Vec<f64> = (0..p.n_cells())
+        .map(|c| 0.1 * (1.0 + (c as f64 * 0.37).sin()))
+        .collect();
+    p.set_gamma(&gamma);
+    let n = p.space().len();
+    // a state with O(0.05) displacements and pressures near 2μ
+    let x: Vec<f64> = (0..n)
+        .map(|i| 0.05 * ((i as f64 * 1.618).sin() + 0.3 * (i as f64 * 0.211).cos()))
+        .collect();
+    let mut x = x;
+    let x0 = p.initial();
+    for (xi, x0i) in x.iter_mut().zip(&x0) {
+        *xi += x0i;
+    }
+    let d: Vec<f64> = (0..n).map(|i| (i as f64 * 2.399).cos()).collect();
+    let p0 = 0.3;
+    let (_, k) = p.assemble(&x, p0, true).unwrap();
+    let k = k.unwrap();
+    let mut kd = vec![0.0; n];
+    k.mul_vec(&d, &mut kd);
+    let eps = 1e-6;
+    let at = |s: f64| -> Vec<f64> {
+        let y: Vec<f64> = x.iter().zip(&d).map(|(a, b)| a + s * b).collect();
+        p.assemble(&y, p0, false).unwrap().0
+    };
+    let (rp, rm) = (at(eps), at(-eps));
+    let fd: Vec<f64> = rp
+        .iter()
+        .zip(&rm)
+        .map(|(a, b)| (a - b) / (2.0 * eps))
+        .collect();
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let diff: Vec<f64> = kd.iter().zip(&fd).map(|(a, b)| a - b).collect();
+    let rel = norm(&diff) / norm(&fd);
+    assert!(norm(&fd) > 1e-3, "the residual moves along d");
+    assert!(rel < 1e-6, "‖K d − FD‖ / ‖FD‖ = {rel:.3e}");
+}
