@@ -43,19 +43,55 @@ impl SymbolicFactor {
     }
 }
 
+enum Llt {
+    Double(faer::sparse::linalg::solvers::Llt<usize, f64>),
+    Single(faer::sparse::linalg::solvers::Llt<usize, f32>),
+}
+
 /// A factorised SPD matrix, for repeated solves with one matrix.
 pub struct Factor {
-    llt: faer::sparse::linalg::solvers::Llt<usize, f64>,
+    llt: Llt,
     n: usize,
+}
+
+fn llt_error(e: faer::sparse::linalg::LltError) -> FemError {
+    match e {
+        faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
+        other => FemError::Solver(format!("{other:?}")),
+    }
 }
 
 impl Factor {
     pub fn new(a: &Csc) -> Result<Factor, FemError> {
-        let llt = a.as_faer().sp_cholesky(Side::Lower).map_err(|e| match e {
-            faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
-            other => FemError::Solver(format!("{other:?}")),
-        })?;
-        Ok(Factor { llt, n: a.n })
+        let llt = a.as_faer().sp_cholesky(Side::Lower).map_err(llt_error)?;
+        Ok(Factor {
+            llt: Llt::Double(llt),
+            n: a.n,
+        })
+    }
+
+    /// The Cholesky factor in single precision: half the bytes of the
+    /// double one, and so about half the time of a solve, which is bound
+    /// by reading the factor. Its solves are accurate to single precision
+    /// (times the condition number): use it for corrections, whose own
+    /// size makes that error small (see [`crate::solve`]'s users).
+    pub fn new_single(a: &Csc) -> Result<Factor, FemError> {
+        let v32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
+        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
+            a.n, a.n, &a.col_ptr, None, &a.row_idx,
+        );
+        let llt = faer::sparse::SparseColMatRef::new(pattern, &v32)
+            .sp_cholesky(Side::Lower)
+            .map_err(llt_error)?;
+        Ok(Factor {
+            llt: Llt::Single(llt),
+            n: a.n,
+        })
+    }
+
+    /// True for a single-precision factor.
+    pub fn is_single(&self) -> bool {
+        matches!(self.llt, Llt::Single(_))
     }
 
     /// Factor `a` on the analysis of its pattern, made once.
@@ -70,17 +106,25 @@ impl Factor {
             a.as_faer(),
             Side::Lower,
         )
-        .map_err(|e| match e {
-            faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
-            other => FemError::Solver(format!("{other:?}")),
-        })?;
-        Ok(Factor { llt, n: a.n })
+        .map_err(llt_error)?;
+        Ok(Factor {
+            llt: Llt::Double(llt),
+            n: a.n,
+        })
     }
 
-    /// Solve A x = b in place.
+    /// Solve A x = b in place (in the factor's precision).
     pub fn solve_in_place(&self, b: &mut [f64]) {
-        let m = faer::MatMut::from_column_major_slice_mut(b, self.n, 1);
-        self.llt.solve_in_place(m);
+        match &self.llt {
+            Llt::Double(llt) => {
+                llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(b, self.n, 1));
+            }
+            Llt::Single(llt) => {
+                let mut x: Vec<f32> = b.iter().map(|&v| v as f32).collect();
+                llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, self.n, 1));
+                b.iter_mut().zip(&x).for_each(|(b, x)| *b = *x as f64);
+            }
+        }
     }
 }
 

@@ -353,6 +353,23 @@ pub enum Mass {
     Consistent,
 }
 
+/// How each step solves (M + Δt D K) u^{n+1} = M u*, u* the state after
+/// the reaction update.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// Directly, with the double-precision Cholesky factor.
+    Double,
+    /// As the correction from u*: u^{n+1} = u* + A⁻¹(−Δt D K u*), the
+    /// residual of u* exact (a product with K in double precision) and A⁻¹
+    /// applied with a single-precision factor. The correction is the
+    /// step's diffusion, a small part of u, and single precision's
+    /// relative error applies to it alone; reading half the bytes, the
+    /// solve takes about half the time (the step's cost is almost all
+    /// solves, bound by reading the factor).
+    Single,
+}
+
 /// P1 on tetrahedra: (M + Δt D K) u^{n+1} = M r^n for each layer.
 pub struct Tissue {
     pub state: State,
@@ -364,6 +381,9 @@ pub struct Tissue {
     consistent: Option<Csc>,
     fac_s: Factor,
     fac_i: Factor,
+    /// The stiffness K (with `d_scale`), for the residual of a correction.
+    stiffness: Csc,
+    precision: Precision,
     dt: f64,
     model: Aliev,
     /// Seconds spent in the solves and in the reaction updates.
@@ -374,29 +394,35 @@ pub struct Tissue {
 impl Tissue {
     /// `d_scale` per cell; `reaction_scale` per cell (averaged to nodes by
     /// volume); `eps_i` per node.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         p1: &P1,
         model: Aliev,
         dt: f64,
         mass: Mass,
+        precision: Precision,
         eps_i: Vec<f64>,
         d_scale: &[f64],
         reaction_scale: &[f64],
     ) -> Result<Tissue, FemError> {
         let k = p1.stiffness(Some(d_scale));
         let lumped = p1.lumped_mass();
+        let factor = |a: &Csc| match precision {
+            Precision::Double => Factor::new(a),
+            Precision::Single => Factor::new_single(a),
+        };
         let (fac_s, fac_i, consistent) = match mass {
             Mass::Consistent => {
                 let m = p1.mass();
                 (
-                    Factor::new(&m.add_scaled(dt * model.d_s, &k))?,
-                    Factor::new(&m.add_scaled(dt * model.d_i, &k))?,
+                    factor(&m.add_scaled(dt * model.d_s, &k))?,
+                    factor(&m.add_scaled(dt * model.d_i, &k))?,
                     Some(m),
                 )
             }
             Mass::Lumped => (
-                Factor::new(&k.scaled_plus_diagonal(dt * model.d_s, &lumped))?,
-                Factor::new(&k.scaled_plus_diagonal(dt * model.d_i, &lumped))?,
+                factor(&k.scaled_plus_diagonal(dt * model.d_s, &lumped))?,
+                factor(&k.scaled_plus_diagonal(dt * model.d_i, &lumped))?,
                 None,
             ),
         };
@@ -421,6 +447,8 @@ impl Tissue {
             consistent,
             fac_s,
             fac_i,
+            stiffness: k,
+            precision,
             dt,
             model,
             solve_seconds: 0.0,
@@ -452,14 +480,33 @@ impl Tissue {
             &mut self.state,
         );
         let t1 = std::time::Instant::now();
-        let mut us = std::mem::take(&mut self.state.u_s);
-        let mut ui = std::mem::take(&mut self.state.u_i);
-        self.apply_mass(&mut us);
-        self.apply_mass(&mut ui);
-        let (fs, fi) = (&self.fac_s, &self.fac_i);
-        rayon::join(|| fs.solve_in_place(&mut us), || fi.solve_in_place(&mut ui));
-        self.state.u_s = us;
-        self.state.u_i = ui;
+        match self.precision {
+            Precision::Double => {
+                let mut us = std::mem::take(&mut self.state.u_s);
+                let mut ui = std::mem::take(&mut self.state.u_i);
+                self.apply_mass(&mut us);
+                self.apply_mass(&mut ui);
+                let (fs, fi) = (&self.fac_s, &self.fac_i);
+                rayon::join(|| fs.solve_in_place(&mut us), || fi.solve_in_place(&mut ui));
+                self.state.u_s = us;
+                self.state.u_i = ui;
+            }
+            Precision::Single => {
+                // u = u* + A⁻¹ r, r = M u* − A u* = −Δt D K u* (either mass)
+                let k = &self.stiffness;
+                let correct = |f: &Factor, c: f64, u: &mut Vec<f64>| {
+                    let mut r = vec![0.0; u.len()];
+                    k.mul_vec(u, &mut r);
+                    r.iter_mut().for_each(|v| *v *= -c);
+                    f.solve_in_place(&mut r);
+                    u.iter_mut().zip(&r).for_each(|(u, d)| *u += d);
+                };
+                let (cs, ci) = (self.dt * self.model.d_s, self.dt * self.model.d_i);
+                let (fs, fi) = (&self.fac_s, &self.fac_i);
+                let (us, ui) = (&mut self.state.u_s, &mut self.state.u_i);
+                rayon::join(|| correct(fs, cs, us), || correct(fi, ci, ui));
+            }
+        }
         let t2 = std::time::Instant::now();
         self.reaction_seconds += (t1 - t0).as_secs_f64();
         self.solve_seconds += (t2 - t1).as_secs_f64();
@@ -555,5 +602,58 @@ mod tests {
             .map(|&x| Some(if x < 40.0 { 5.0 } else { 6.01 }))
             .collect();
         assert_eq!(entrained_at(&times, &[a, b], 0.01), Some(40.0));
+    }
+
+    /// The single-precision correction stays with the direct double solve:
+    /// over 100 s of waves running down a tube (kicked at one end, the
+    /// excitability graded along it), the largest difference in u_s at any
+    /// node and step is below 1e-6 of the range of u_s.
+    #[test]
+    fn the_single_precision_correction_stays_within_1e_6_of_the_double_solve() {
+        let m = gut_mesh::samples::annulus_tets(1.0, 1.4, 20.0, 2, 12, 60);
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let nt = m.tets.len();
+        let eps: Vec<f64> = m.vertices.iter().map(|p| eps(p.z)).collect();
+        let d_scale: Vec<f64> = (0..nt)
+            .map(|c| 1.0 + 0.5 * (c as f64 * 0.1).sin())
+            .collect();
+        let run = |precision| {
+            let mut t = Tissue::new(
+                &p1,
+                Aliev::table1(),
+                0.1,
+                Mass::Consistent,
+                precision,
+                eps.clone(),
+                &d_scale,
+                &vec![1.0; nt],
+            )
+            .unwrap();
+            for (v, p) in m.vertices.iter().enumerate() {
+                if p.z < 1.0 {
+                    t.state.u_i[v] = 0.9;
+                }
+            }
+            let mut history = Vec::new();
+            for _ in 0..1000 {
+                t.step();
+                history.push(t.state.u_s.clone());
+            }
+            history
+        };
+        let (single, double) = (run(Precision::Single), run(Precision::Double));
+        let (mut worst, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
+        for (a, b) in single.iter().zip(&double) {
+            for (x, y) in a.iter().zip(b) {
+                worst = worst.max((x - y).abs());
+                lo = lo.min(*y);
+                hi = hi.max(*y);
+            }
+        }
+        // waves ran: u_s went through its upstroke
+        assert!(hi - lo > 0.8, "u_s range {lo}…{hi}");
+        assert!(worst < 1e-6 * (hi - lo), "largest difference {worst:.3e}");
+        // and the two are not the same computation
+        assert!(worst > 0.0);
     }
 }

@@ -451,6 +451,7 @@ mod tests {
                 Aliev::table1(),
                 dt,
                 Mass::Consistent,
+                crate::ep::Precision::Double,
                 eps.clone(),
                 &vec![1.0; nt],
                 &vec![1.0; nt],

@@ -19,7 +19,7 @@ use gut_solver::mech::{Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 1;
+pub const EM_VERSION: u32 = 2;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -124,6 +124,11 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         model,
         o.dt,
         o.mass,
+        if o.single_factor {
+            Precision::Single
+        } else {
+            Precision::Double
+        },
         eps_i,
         field(cm, "d_scale", Location::Cell)?,
         field(cm, "reaction_scale", Location::Cell)?,

@@ -52,7 +52,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let (model, model_json) = model(&bundle, &o.sets)?;
     let mut options_json = json!({
         "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
-        "mass": o.mass, "frames_every": o.frames_every,
+        "mass": o.mass, "factor": o.precision, "frames_every": o.frames_every,
     });
     // options added later appear only when given: a default run keeps the
     // summary (and the recorded digests) it always had
@@ -110,8 +110,17 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let p1 = P1::new(&cm.vertices, &cm.tets)
         .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
     let t_setup = std::time::Instant::now();
-    let mut tissue = Tissue::new(&p1, model, o.dt, o.mass, eps_i.clone(), d_scale, rho)
-        .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
+    let mut tissue = Tissue::new(
+        &p1,
+        model,
+        o.dt,
+        o.mass,
+        o.precision,
+        eps_i.clone(),
+        d_scale,
+        rho,
+    )
+    .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
     let setup_seconds = t_setup.elapsed().as_secs_f64();
     let start_step = start.as_ref().map_or(0, |c| c.step);
     if let Some(cp) = start {

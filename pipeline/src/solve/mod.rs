@@ -16,7 +16,7 @@ use crate::cache;
 use crate::error::{Error, Result};
 use crate::ui::Ui;
 use gut_fem::P1;
-use gut_solver::ep::{Aliev, Mass, State, Tissue};
+use gut_solver::ep::{Aliev, Mass, Precision, State, Tissue};
 use gut_solver::ep_run;
 use serde_json::json;
 use stages::bundle::{CaseMesh, Field, Location};
@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 pub use gut_solver::ep_run::{SPREAD, SPREAD_FINE, THRESHOLD, U_RANGE, V_RANGE, WINDOW};
 /// Bumped when the same bundle and options would give other EP results.
-pub const EP_VERSION: u32 = 2;
+pub const EP_VERSION: u32 = 3;
 /// Default limit of the number of time steps (`--max-steps`).
 pub const MAX_STEPS: u64 = 5_000_000;
 
@@ -37,6 +37,8 @@ pub struct Options {
     pub dt: f64,
     pub output_every: f64,
     pub mass: Mass,
+    /// The precision of the diffusion solves' factors.
+    pub precision: Precision,
     /// Interval of the VTU frames, s (None: no frames). A multiple of
     /// `output_every` is kept: frames fall on output times.
     pub frames_every: Option<f64>,
