@@ -137,6 +137,9 @@ pub struct Scatter {
     coef: Vec<f64>,
     slot_first: Vec<usize>,
     slots: Vec<u32>,
+    /// Per term: every entry one unknown with coefficient 1 (no node of it
+    /// constrained), so that its slots are its matrix, row by row.
+    simple: Vec<bool>,
 }
 
 impl Scatter {
@@ -149,6 +152,7 @@ impl Scatter {
             coef: Vec::new(),
             slot_first: vec![0],
             slots: Vec::new(),
+            simple: Vec::with_capacity(terms.len()),
         };
         let slot = |i: usize, j: usize| -> u32 {
             let r = a.col_ptr[i]..a.col_ptr[i + 1];
@@ -167,6 +171,8 @@ impl Scatter {
                 sc.entry_first.push(sc.dof.len() as u32);
             }
             sc.term_first.push(sc.entry_first.len() - 1);
+            sc.simple
+                .push(map.iter().all(|m| m.len() == 1 && m[0].1 == 1.0));
             for ma in &map {
                 for &(da, _) in ma {
                     for mb in &map {
@@ -240,6 +246,28 @@ impl Scatter {
         let m = e1 - e0;
         let first = self.entry_first[e0] as usize;
         let total = self.entry_first[e1] as usize - first;
+        if self.simple[t] {
+            // the common case, without the coefficient lists (the same
+            // sums: every coefficient is 1)
+            let base = self.slot_first[t];
+            for ka in 0..m {
+                let d = self.dof[first + ka] as usize;
+                if d < lo || d >= hi {
+                    continue;
+                }
+                r[d - lo] += re[ka];
+                if ke.is_empty() {
+                    continue;
+                }
+                let slots = &self.slots[base + ka * m..base + (ka + 1) * m];
+                for (&slot, &v) in slots.iter().zip(&ke[ka * m..(ka + 1) * m]) {
+                    if slot != u32::MAX {
+                        values[slot as usize - v0] += v;
+                    }
+                }
+            }
+            return;
+        }
         for ka in 0..m {
             let (a, b) = (
                 self.entry_first[e0 + ka] as usize,
@@ -550,6 +578,8 @@ mod scatter_tests {
         let terms: Vec<(Vec<u32>, bool)> = m.tets.iter().map(|t| (t.to_vec(), true)).collect();
         let pat = pattern(&space, &terms, &[]);
         let sc = Scatter::new(&space, &terms, &pat);
+        // both paths of the scatter are taken: plain terms and constrained
+        assert!(sc.simple.iter().any(|s| *s) && sc.simple.iter().any(|s| !*s));
         let term = |i: usize| -> Result<Term, ()> {
             let v = |k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
             Ok(Term {

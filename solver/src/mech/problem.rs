@@ -96,7 +96,9 @@ pub struct Newton {
     /// Never tighter than the last iteration needs (a tenth of the target
     /// over the residual).
     pub inner_tol: f64,
-    /// Factorise the tangent again when GMRES needs more iterations.
+    /// When GMRES needed more iterations than this, the next correction
+    /// starts with a new factorisation of the tangent; one that does not
+    /// converge in three times as many is solved again with a new one.
     pub refactor_above: usize,
     /// Backtrack on the residual (with `GUT_NEWTON_TRACE` set in the
     /// environment, every trial step is printed on stderr).
@@ -160,6 +162,8 @@ pub struct Problem {
     scale: Vec<f64>,
     symbolic: Option<SymbolicLdlt>,
     factor: Option<Ldlt>,
+    /// The factor preconditioned poorly last time: make a new one first.
+    stale: bool,
     /// The last factorised symmetric part (its memory is reused).
     sym_part: Option<Csc>,
 }
@@ -321,6 +325,7 @@ impl Problem {
             symbolic: None,
             factor: None,
             sym_part: None,
+            stale: false,
         };
         p.set_gamma(&vec![0.0; nt]);
         Ok(p)
@@ -585,7 +590,8 @@ impl Problem {
             let b: Vec<f64> = r.iter().map(|v| -v).collect();
             let mut dx = vec![0.0; b.len()];
             let mut fresh = false;
-            if self.factor.is_none() {
+            if self.factor.is_none() || self.stale {
+                self.stale = false;
                 let t = Instant::now();
                 self.factorise(&k, o.single_precision)?;
                 rep.factorisations += 1;
@@ -610,11 +616,16 @@ impl Problem {
                     &pre,
                     forcing,
                     60,
-                    4 * o.refactor_above.max(10),
+                    3 * o.refactor_above.max(10),
                 );
                 rep.seconds_solve += t.elapsed().as_secs_f64();
                 match res {
-                    Ok(st) if fresh || st.iterations <= o.refactor_above => break st.iterations,
+                    // a converged correction is kept; when it took many
+                    // iterations, the next one starts with a new factor
+                    Ok(st) => {
+                        self.stale = !fresh && st.iterations > o.refactor_above;
+                        break st.iterations;
+                    }
                     Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
                     _ => {
                         let t = Instant::now();
