@@ -1,9 +1,15 @@
 //! Sparse SPD solves: Cholesky reused across right-hand sides, or
 //! Jacobi-preconditioned CG.
 
-use faer::linalg::solvers::Solve;
-use faer::Side;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 use crate::sparse::Csc;
 use crate::FemError;
@@ -25,73 +31,69 @@ pub enum Solver {
 /// with that pattern.
 #[derive(Clone)]
 pub struct SymbolicFactor {
-    sym: faer::sparse::linalg::solvers::SymbolicLlt<usize>,
-    pattern: std::sync::Arc<(Vec<usize>, Vec<usize>)>,
+    sym: Arc<SymbolicCholesky<usize>>,
+    pattern: Arc<(Vec<usize>, Vec<usize>)>,
 }
 
 impl SymbolicFactor {
     pub fn new(a: &Csc) -> Result<SymbolicFactor, FemError> {
-        let sym = faer::sparse::linalg::solvers::SymbolicLlt::try_new(
+        let sym = factorize_symbolic_cholesky(
             a.as_faer().symbolic(),
             Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
         )
         .map_err(|e| FemError::Solver(format!("symbolic Cholesky: {e:?}")))?;
         Ok(SymbolicFactor {
-            sym,
-            pattern: std::sync::Arc::new((a.col_ptr.clone(), a.row_idx.clone())),
+            sym: Arc::new(sym),
+            pattern: Arc::new((a.col_ptr.clone(), a.row_idx.clone())),
         })
+    }
+
+    /// Nonzeros of the factor L.
+    pub fn factor_nonzeros(&self) -> usize {
+        self.sym.len_val()
     }
 }
 
-enum Llt {
-    Double(faer::sparse::linalg::solvers::Llt<usize, f64>),
-    Single(faer::sparse::linalg::solvers::Llt<usize, f32>),
+enum Values {
+    Double(Vec<f64>),
+    Single(Vec<f32>),
 }
 
 /// A factorised SPD matrix, for repeated solves with one matrix.
 pub struct Factor {
-    llt: Llt,
+    sym: Arc<SymbolicCholesky<usize>>,
+    values: Values,
     n: usize,
-}
-
-fn llt_error(e: faer::sparse::linalg::LltError) -> FemError {
-    match e {
-        faer::sparse::linalg::LltError::Numeric(_) => FemError::NotPositiveDefinite,
-        other => FemError::Solver(format!("{other:?}")),
-    }
 }
 
 impl Factor {
     pub fn new(a: &Csc) -> Result<Factor, FemError> {
-        let llt = a.as_faer().sp_cholesky(Side::Lower).map_err(llt_error)?;
-        Ok(Factor {
-            llt: Llt::Double(llt),
-            n: a.n,
-        })
+        Factor::with_symbolic(&SymbolicFactor::new(a)?, a)
     }
 
     /// The Cholesky factor in single precision: half the bytes of the
     /// double one, and so about half the time of a solve, which is bound
     /// by reading the factor. Its solves are accurate to single precision
     /// (times the condition number): use it for corrections, whose own
-    /// size makes that error small (see [`crate::solve`]'s users).
+    /// size makes that error small.
     pub fn new_single(a: &Csc) -> Result<Factor, FemError> {
+        let sym = SymbolicFactor::new(a)?;
         let v32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
-        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
-            a.n, a.n, &a.col_ptr, None, &a.row_idx,
-        );
-        let llt = faer::sparse::SparseColMatRef::new(pattern, &v32)
-            .sp_cholesky(Side::Lower)
-            .map_err(llt_error)?;
+        let pattern = SymbolicSparseColMatRef::new_checked(a.n, a.n, &a.col_ptr, None, &a.row_idx);
+        let mut values = vec![0.0f32; sym.sym.len_val()];
+        numeric(&sym.sym, &mut values, SparseColMatRef::new(pattern, &v32))?;
         Ok(Factor {
-            llt: Llt::Single(llt),
+            sym: sym.sym,
+            values: Values::Single(values),
             n: a.n,
         })
     }
 
     /// True for a single-precision factor.
     pub fn is_single(&self) -> bool {
-        matches!(self.llt, Llt::Single(_))
+        matches!(self.values, Values::Single(_))
     }
 
     /// Factor `a` on the analysis of its pattern, made once.
@@ -101,31 +103,67 @@ impl Factor {
                 "the matrix's sparsity pattern is not the one analysed".into(),
             ));
         }
-        let llt = faer::sparse::linalg::solvers::Llt::try_new_with_symbolic(
-            sym.sym.clone(),
-            a.as_faer(),
-            Side::Lower,
-        )
-        .map_err(llt_error)?;
+        let mut values = vec![0.0f64; sym.sym.len_val()];
+        numeric(&sym.sym, &mut values, a.as_faer())?;
         Ok(Factor {
-            llt: Llt::Double(llt),
+            sym: sym.sym.clone(),
+            values: Values::Double(values),
             n: a.n,
         })
     }
 
-    /// Solve A x = b in place (in the factor's precision).
+    /// Solve A x = b in place (in the factor's precision). Sequential: a
+    /// solve is bound by reading the factor, and faer's parallel one costs
+    /// more than it gains on two cores; callers run independent solves
+    /// side by side instead (the EP's two layers).
     pub fn solve_in_place(&self, b: &mut [f64]) {
-        match &self.llt {
-            Llt::Double(llt) => {
-                llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(b, self.n, 1));
+        let par = Par::Seq;
+        match &self.values {
+            Values::Double(v) => {
+                let mut mem = MemBuffer::new(self.sym.solve_in_place_scratch::<f64>(1, par));
+                LltRef::<usize, f64>::new(&self.sym, v).solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(b, self.n, 1),
+                    par,
+                    MemStack::new(&mut mem),
+                );
             }
-            Llt::Single(llt) => {
-                let mut x: Vec<f32> = b.iter().map(|&v| v as f32).collect();
-                llt.solve_in_place(faer::MatMut::from_column_major_slice_mut(&mut x, self.n, 1));
+            Values::Single(v) => {
+                let mut x: Vec<f32> = b.iter().map(|&q| q as f32).collect();
+                let mut mem = MemBuffer::new(self.sym.solve_in_place_scratch::<f32>(1, par));
+                LltRef::<usize, f32>::new(&self.sym, v).solve_in_place_with_conj(
+                    Conj::No,
+                    MatMut::from_column_major_slice_mut(&mut x, self.n, 1),
+                    par,
+                    MemStack::new(&mut mem),
+                );
                 b.iter_mut().zip(&x).for_each(|(b, x)| *b = *x as f64);
             }
         }
     }
+}
+
+/// The numeric Cholesky of `a` into `values` (no regularisation: a pivot
+/// that is not positive is an error).
+fn numeric<T: faer::traits::ComplexField>(
+    sym: &SymbolicCholesky<usize>,
+    values: &mut [T],
+    a: SparseColMatRef<'_, usize, T>,
+) -> Result<(), FemError> {
+    let par = Par::rayon(0);
+    let mut mem = MemBuffer::new(sym.factorize_numeric_llt_scratch::<T>(par, Default::default()));
+    sym.factorize_numeric_llt(
+        values,
+        a,
+        Side::Lower,
+        LltRegularization::default(),
+        par,
+        MemStack::new(&mut mem),
+        Default::default(),
+    )
+    // the one numeric failure: a pivot that is not positive
+    .map_err(|_| FemError::NotPositiveDefinite)?;
+    Ok(())
 }
 
 /// What a solve did.

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Electrophysiology benchmark and convergence study (not a test):
 # 1. conduction velocity (the same wave tracked at two interior probes) on
-#    colon-healthy at three mesh refinements, 600 s each, with the
+#    colon-healthy at three mesh refinements (about 9 k, 31.6 k and 80 k
+#    nodes), 600 s each, with the
 #    consistent and the lumped mass matrix; ms per step at each size and
 #    the exponent of its growth with the node count;
 # 2. the full 1000 s run at Δt = 0.1 on colon-healthy's default mesh:
@@ -56,7 +57,7 @@ ms_per_step() {
 }
 if [ "${1:-}" != "--quick" ]; then
   : > sizes.txt
-  for edge in 0.8 0.5 0.3; do
+  for edge in 0.45 0.25 0.15; do  # about 9 k, 31.6 k (the default) and 80 k nodes
     "$P" -q make --template colon-healthy --out "c$edge.case" --set "geometry.edge=$edge"
     for mass in consistent lumped; do
       echo "1. colon-healthy, edge $edge cm, 600 s, $mass mass:"

@@ -12,7 +12,7 @@
 set -euo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 cargo build --release --manifest-path "$root/Cargo.toml" -q
-P="$root/target/release/pipeline"
+P="${PIPELINE:-$root/target/release/pipeline}"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 cd "$work"
