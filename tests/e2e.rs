@@ -3485,6 +3485,48 @@ fn solve_mech_inflates_the_colon_and_its_springs_hold_it() {
     run(t.path(), &free).ok();
     let unconfined = mean_ur(&t.path().join("free"));
     assert!(unconfined > with_springs, "{unconfined} vs {with_springs}");
+    // the pressure from the bundle's [lumen] when --pressure is not given
+    run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "p.case",
+            "--set",
+            "geometry.edge=0.8",
+            "--set",
+            "lumen.pressure=0.5",
+            "-q",
+        ],
+    )
+    .ok();
+    run(
+        t.path(),
+        &[
+            "solve",
+            "p.case",
+            "--physics",
+            "mech",
+            "--load-steps",
+            "3",
+            "--no-frames",
+        ],
+    )
+    .ok();
+    let from_bundle = t.path().join("p.case/results/mech");
+    let s = solve_summary(&from_bundle);
+    assert_eq!(s["pressure_reached_kpa"], 0.5, "{s}");
+    assert_eq!(
+        s["options"]["pressure_from"], "parameters.toml [lumen] pressure",
+        "{s}"
+    );
+    let same = mean_ur(&from_bundle);
+    assert!(
+        (same - with_springs).abs() <= 1e-12 * with_springs.abs(),
+        "{same} vs {with_springs}"
+    );
     // bad options are bad input
     for (bad, says) in [
         (&["--load-steps", "0"][..], "--load-steps"),

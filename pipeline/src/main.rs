@@ -188,8 +188,10 @@ struct SolveArgs {
     /// The physics to run.
     #[arg(long, default_value = "ep", value_parser = ["ep", "mech", "em"])]
     physics: String,
-    /// Luminal pressure, kPa: mech inflates the passive wall to it [default
-    /// 1]; em holds it constant [default 0].
+    /// Luminal pressure, kPa: mech inflates the passive wall to it; em
+    /// holds it constant [default: the bundle's `[lumen] pressure` (0 unless
+    /// the template or `make --set lumen.pressure=…` set it); mech inflates
+    /// to 1 when that is 0].
     #[arg(long, allow_negative_numbers = true, value_name = "KPA")]
     pressure: Option<f64>,
     /// mech: equal load steps up to --pressure (a step Newton cannot take
@@ -958,7 +960,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         ));
     }
     let o = pipeline::solve::MechOptions {
-        pressure: a.pressure.unwrap_or(1.0),
+        pressure: a.pressure,
         load_steps: a.load_steps,
         springs: !a.no_springs,
         stab: a.stab,
@@ -1010,7 +1012,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         mech_every: a.mech_every,
         output_every: a.output_every.unwrap_or(0.2),
         frames_every: (!a.no_frames).then_some(a.frames_every.unwrap_or(2.0)),
-        pressure: a.pressure.unwrap_or(0.0),
+        pressure: a.pressure,
         springs: !a.no_springs,
         stab: a.stab,
         ramp: a.ramp,

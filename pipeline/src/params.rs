@@ -354,7 +354,8 @@ fn rule(key: &str) -> Option<Rule> {
         "probes.s0" => NonNeg,
         "probes.theta" | "patch.theta" | "adhesion.theta" | "mesentery.theta0"
         | "mesentery.beta" | "mesentery.gamma" | "excitability.base" | "ep.a_s" | "ep.a_i"
-        | "ep.beta_s" | "ep.beta_i" | "ep.alpha_s" | "ep.alpha_i" | "patch.s" => Any,
+        | "ep.beta_s" | "ep.beta_i" | "ep.alpha_s" | "ep.alpha_i" | "patch.s"
+        | "lumen.pressure" => Any,
         "fibres.angle" => In(0.0, 90.0),
         "excitability.amplitude" => NonNeg,
         "excitability.length" => Pos,

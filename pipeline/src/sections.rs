@@ -38,6 +38,7 @@ pub struct Sections {
     /// Read by the solver from the bundle's parameters.toml (`gut_solver::ep::Aliev`).
     pub ep: toml::Table,
     pub activation: Activation,
+    pub lumen: Lumen,
     pub material: Material,
     pub patch: Patch,
     pub pre_strangulation: Zone,
@@ -320,6 +321,13 @@ impl Adhesion {
             contractility_scale: self.contractility_scale,
         }
     }
+}
+
+/// The luminal pressure, read by the solver from the bundle.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Lumen {
+    pub pressure: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]

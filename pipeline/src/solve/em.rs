@@ -10,8 +10,8 @@
 //! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
 
 use super::mech::{
-    activation, displacement_by_region, frame_fields, mech_case, newton_summary, problem_error,
-    ranges_by_region, MechCase,
+    activation, displacement_by_region, frame_fields, luminal_pressure, mech_case, newton_summary,
+    problem_error, ranges_by_region, MechCase,
 };
 use super::*;
 use gut_solver::mech::manometry;
@@ -33,8 +33,9 @@ pub struct EmOptions {
     /// Probe rows every this many seconds.
     pub output_every: f64,
     pub frames_every: Option<f64>,
-    /// Luminal pressure, kPa (constant).
-    pub pressure: f64,
+    /// Luminal pressure, kPa, constant (None: the bundle's `[lumen]
+    /// pressure`, 0 by default).
+    pub pressure: Option<f64>,
     pub springs: bool,
     pub stab: f64,
     /// The activation is ramped from 0 over this many seconds after the
@@ -65,7 +66,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     if o.mech_every == 0 {
         return Err(Error::input("--mech-every must be at least 1"));
     }
-    if !(o.ramp >= 0.0 && o.ramp.is_finite() && o.pressure.is_finite()) {
+    if !(o.ramp >= 0.0 && o.ramp.is_finite() && o.pressure.is_none_or(|p| p.is_finite())) {
         return Err(Error::input(
             "--ramp must be ≥ 0 s and --pressure a number of kPa",
         ));
@@ -76,6 +77,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let (model, model_json) = model(&bundle, &[])?;
     let mut act = activation(&bundle)?;
     act.literal = o.literal_gamma;
+    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 0.0)?;
     let n_nodes = crate::check::read_manifest(&bundle)
         .map(|m| m.counts.nodes)
         .unwrap_or(0);
@@ -88,7 +90,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let options_json = json!({
         "physics": "em", "t_start": o.t_start, "t_end": o.t_end, "dt": o.dt, "mass": o.mass,
         "mech_every": o.mech_every, "output_every": o.output_every,
-        "frames_every": o.frames_every, "pressure_kpa": o.pressure, "springs": o.springs,
+        "frames_every": o.frames_every, "pressure_kpa": pressure, "pressure_from": pressure_from, "springs": o.springs,
         "stab": o.stab, "ramp_s": o.ramp,
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
         "factor": if o.single_factor { "single" } else { "double" },
@@ -275,11 +277,11 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                     (Some(xp), true) => x.iter().zip(xp).map(|(a, b)| 2.0 * a - b).collect(),
                     _ => x.clone(),
                 };
-                let got = match case.problem.solve(&mut trial, o.pressure, &newton) {
+                let got = match case.problem.solve(&mut trial, pressure, &newton) {
                     Err(_) if x_prev.is_some() && frac == 1.0 => {
                         // the extrapolation may overshoot: from the last state
                         trial = x.clone();
-                        case.problem.solve(&mut trial, o.pressure, &newton)
+                        case.problem.solve(&mut trial, pressure, &newton)
                     }
                     r => r,
                 };

@@ -18,8 +18,9 @@ pub const MECH_VERSION: u32 = 1;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
-    /// Peak luminal pressure, kPa.
-    pub pressure: f64,
+    /// Peak luminal pressure, kPa (None: the bundle's `[lumen] pressure`,
+    /// or 1 kPa when that is 0).
+    pub pressure: Option<f64>,
     /// Equal load steps up to it (each is halved, up to four times, when
     /// Newton does not converge).
     pub load_steps: usize,
@@ -69,6 +70,43 @@ pub(crate) fn problem_error(e: ProblemError) -> Error {
         )),
         ProblemError::Linear(_) => Error::internal(e.to_string()),
     }
+}
+
+/// The luminal pressure of the bundle's parameters (`[lumen] pressure`;
+/// None for a bundle made before the key existed), and where a run's
+/// pressure came from: `--pressure` when given, else the bundle's, else
+/// `fallback`.
+pub(crate) fn luminal_pressure(
+    bundle: &Path,
+    given: Option<f64>,
+    fallback: f64,
+) -> Result<(f64, &'static str)> {
+    if let Some(p) = given {
+        return Ok((p, "--pressure"));
+    }
+    let path = bundle.join("parameters.toml");
+    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        Error::input(format!("`{}`: {}", path.display(), e.message()))
+    })?;
+    let Some(v) = table.get("lumen").and_then(|l| l.get("pressure")) else {
+        return Ok((fallback, "default"));
+    };
+    let p = v
+        .as_float()
+        .or_else(|| v.as_integer().map(|i| i as f64))
+        .filter(|p| p.is_finite())
+        .ok_or_else(|| {
+            Error::input(format!(
+                "`{}`: [lumen] pressure = {v}: must be a number of kPa",
+                path.display()
+            ))
+        })?;
+    Ok(if p == 0.0 && fallback != 0.0 {
+        (fallback, "default")
+    } else {
+        (p, "parameters.toml [lumen] pressure")
+    })
 }
 
 /// `[activation]` of the bundle's parameters.
@@ -296,10 +334,9 @@ pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
 }
 
 pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
-    if !(o.pressure.is_finite()) {
+    if let Some(p) = o.pressure.filter(|p| !p.is_finite()) {
         return Err(Error::input(format!(
-            "--pressure {}: must be a number of kPa",
-            o.pressure
+            "--pressure {p}: must be a number of kPa"
         )));
     }
     if o.load_steps == 0 {
@@ -312,8 +349,11 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let opened = open_bundle(dir, &ui)?;
     let bundle = opened.bundle.clone();
     let act = activation(&bundle)?;
+    // inflation to 1 kPa unless the bundle or the command asks for another
+    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 1.0)?;
     let options_json = json!({
-        "physics": "mech", "pressure_kpa": o.pressure, "load_steps": o.load_steps,
+        "physics": "mech", "pressure_kpa": pressure, "pressure_from": pressure_from,
+        "load_steps": o.load_steps,
         "springs": o.springs, "stab": o.stab, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
@@ -372,13 +412,13 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let pb = ui.stage_progress("solve mech".into());
     let mut reports = Vec::new();
     let mut reached = 0.0;
-    let full = o.pressure / o.load_steps as f64;
+    let full = pressure / o.load_steps as f64;
     let mut step = full;
     let mut readings = Vec::new();
     let mut failure: Option<Error> = None;
-    while reached != o.pressure && !stop.load(Ordering::SeqCst) {
-        let target = if (o.pressure - reached).abs() <= step.abs() * (1.0 + 1e-12) {
-            o.pressure
+    while reached != pressure && !stop.load(Ordering::SeqCst) {
+        let target = if (pressure - reached).abs() <= step.abs() * (1.0 + 1e-12) {
+            pressure
         } else {
             reached + step
         };
@@ -412,7 +452,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
                 stages::progress::Progress::step(
                     &pb,
                     &format!("p₀ = {target:.3} kPa"),
-                    (reached / o.pressure * 100.0).round() as u64,
+                    (reached / pressure * 100.0).round() as u64,
                     100,
                 );
             }
@@ -435,7 +475,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     pw.flush().map_err(io)?;
     drop(pw);
     write_pvd(&tmp.join("mech.pvd"), &frames)?;
-    let complete = reached == o.pressure;
+    let complete = reached == pressure;
     let u = case.problem.displacements(&x);
     let max_u = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
     let jac: Vec<f64> = (0..case.problem.n_cells())
