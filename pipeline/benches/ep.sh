@@ -25,7 +25,9 @@
 #
 # The two triangular solves are the step: nnz(L) = 3.25e6 per layer (AMD,
 # 103 per row: the tube's cross-section is the separator), read twice per
-# solve. The single factor halves the bytes; its error, applied to the
+# solve. A geometric nested dissection (recursive bisection along each
+# part's principal axis, cutting the rings as well) gave 3.17–3.71e6 by its
+# leaf size: within 2 % of AMD at best, so AMD stays. The single factor halves the bytes; its error, applied to the
 # correction alone, is 5e-7 of the range of u_s at worst over 700 s on the
 # coarse colon (the unit test bounds it by 1e-6 over 100 s on a tube).
 #
@@ -57,7 +59,9 @@ ms_per_step() {
 }
 if [ "${1:-}" != "--quick" ]; then
   : > sizes.txt
-  for edge in 0.45 0.25 0.15; do  # about 9 k, 31.6 k (the default) and 80 k nodes
+  # 9.1 k, 31.6 k (the default) and, by the measured growth (edge 0.15 gave
+  # 111 k nodes), about 80 k nodes
+  for edge in 0.45 0.25 0.17; do
     "$P" -q make --template colon-healthy --out "c$edge.case" --set "geometry.edge=$edge"
     for mass in consistent lumped; do
       echo "1. colon-healthy, edge $edge cm, 600 s, $mass mass:"
