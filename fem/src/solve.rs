@@ -84,6 +84,20 @@ impl Factor {
         let pattern = SymbolicSparseColMatRef::new_checked(a.n, a.n, &a.col_ptr, None, &a.row_idx);
         let mut values = vec![0.0f32; sym.sym.len_val()];
         numeric(&sym.sym, &mut values, SparseColMatRef::new(pattern, &v32))?;
+        // The factor of a well-conditioned matrix decays away from the
+        // diagonal; in single precision its far entries (and their products
+        // in a solve) fall to subnormal numbers, which the processor
+        // handles hundreds of times slower. They are zero to any accuracy
+        // a single-precision solve has: flush them (the lumped-mass EP
+        // factor had 4 % subnormals and solved 1.5× slower than it does
+        // without them).
+        let big = values.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let tiny = 1e-24 * big;
+        values.iter_mut().for_each(|v| {
+            if v.abs() < tiny {
+                *v = 0.0;
+            }
+        });
         Ok(Factor {
             sym: sym.sym,
             values: Values::Single(values),

@@ -607,7 +607,8 @@ mod tests {
     /// The single-precision correction stays with the direct double solve:
     /// over 100 s of waves running down a tube (kicked at one end, the
     /// excitability graded along it), the largest difference in u_s at any
-    /// node and step is below 1e-6 of the range of u_s.
+    /// node and step is below 1e-6 of the range of u_s, with either mass
+    /// matrix.
     #[test]
     fn the_single_precision_correction_stays_within_1e_6_of_the_double_solve() {
         let m = gut_mesh::samples::annulus_tets(1.0, 1.4, 20.0, 2, 12, 60);
@@ -617,12 +618,12 @@ mod tests {
         let d_scale: Vec<f64> = (0..nt)
             .map(|c| 1.0 + 0.5 * (c as f64 * 0.1).sin())
             .collect();
-        let run = |precision| {
+        let run = |mass, precision| {
             let mut t = Tissue::new(
                 &p1,
                 Aliev::table1(),
                 0.1,
-                Mass::Consistent,
+                mass,
                 precision,
                 eps.clone(),
                 &d_scale,
@@ -641,19 +642,26 @@ mod tests {
             }
             history
         };
-        let (single, double) = (run(Precision::Single), run(Precision::Double));
-        let (mut worst, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
-        for (a, b) in single.iter().zip(&double) {
-            for (x, y) in a.iter().zip(b) {
-                worst = worst.max((x - y).abs());
-                lo = lo.min(*y);
-                hi = hi.max(*y);
+        // both masses: the lumped one's single factor has its subnormal
+        // entries flushed to zero
+        for mass in [Mass::Consistent, Mass::Lumped] {
+            let (single, double) = (run(mass, Precision::Single), run(mass, Precision::Double));
+            let (mut worst, mut lo, mut hi) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
+            for (a, b) in single.iter().zip(&double) {
+                for (x, y) in a.iter().zip(b) {
+                    worst = worst.max((x - y).abs());
+                    lo = lo.min(*y);
+                    hi = hi.max(*y);
+                }
             }
+            // waves ran: u_s went through its upstroke
+            assert!(hi - lo > 0.8, "{mass:?}: u_s range {lo}…{hi}");
+            assert!(
+                worst < 1e-6 * (hi - lo),
+                "{mass:?}: largest difference {worst:.3e}"
+            );
+            // and the two are not the same computation
+            assert!(worst > 0.0);
         }
-        // waves ran: u_s went through its upstroke
-        assert!(hi - lo > 0.8, "u_s range {lo}…{hi}");
-        assert!(worst < 1e-6 * (hi - lo), "largest difference {worst:.3e}");
-        // and the two are not the same computation
-        assert!(worst > 0.0);
     }
 }
