@@ -123,38 +123,8 @@ impl Ldlt {
         epsilon: f32,
         delta: f32,
     ) -> Result<Ldlt, FemError> {
-        if !sym.fits(a) {
-            return Err(FemError::Solver(
-                "the matrix's sparsity pattern is not the one analysed".into(),
-            ));
-        }
-        let par = Par::rayon(0);
-        let a32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
-        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
-            a.n, a.n, &a.col_ptr, None, &a.row_idx,
-        );
-        let a_ref = faer::sparse::SparseColMatRef::new(pattern, &a32);
         let mut values = vec![0.0f32; sym.sym.len_val()];
-        let mut mem = MemBuffer::new(
-            sym.sym
-                .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
-        );
-        let reg = LdltRegularization {
-            dynamic_regularization_signs: None,
-            dynamic_regularization_delta: delta,
-            dynamic_regularization_epsilon: epsilon,
-        };
-        sym.sym
-            .factorize_numeric_ldlt(
-                &mut values,
-                a_ref,
-                Side::Lower,
-                reg,
-                par,
-                MemStack::new(&mut mem),
-                Default::default(),
-            )
-            .map_err(|e| FemError::Solver(format!("LDLᵀ (single precision): {e:?}")))?;
+        factor_single_into(sym, a, &mut values, epsilon, delta)?;
         Ok(Ldlt {
             sym: sym.clone(),
             values: Values::Single(values),
@@ -167,44 +137,14 @@ impl Ldlt {
     /// 200 MB, and fresh memory is paid for page by page as it is first
     /// written. On an error the factorisation is not usable.
     pub fn refactor_single(&mut self, a: &Csc, epsilon: f32, delta: f32) -> Result<(), FemError> {
-        if !self.sym.fits(a) {
-            return Err(FemError::Solver(
-                "the matrix's sparsity pattern is not the one analysed".into(),
-            ));
+        let Ldlt { sym, values, .. } = self;
+        match values {
+            Values::Single(v) => factor_single_into(sym, a, v, epsilon, delta),
+            Values::Double(_) => {
+                *self = Ldlt::new_single(&self.sym, a, epsilon, delta)?;
+                Ok(())
+            }
         }
-        let Values::Single(values) = &mut self.values else {
-            *self = Ldlt::new_single(&self.sym, a, epsilon, delta)?;
-            return Ok(());
-        };
-        let par = Par::rayon(0);
-        let a32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
-        let pattern = faer::sparse::SymbolicSparseColMatRef::new_checked(
-            a.n, a.n, &a.col_ptr, None, &a.row_idx,
-        );
-        let a_ref = faer::sparse::SparseColMatRef::new(pattern, &a32);
-        let mut mem = MemBuffer::new(
-            self.sym
-                .sym
-                .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
-        );
-        let reg = LdltRegularization {
-            dynamic_regularization_signs: None,
-            dynamic_regularization_delta: delta,
-            dynamic_regularization_epsilon: epsilon,
-        };
-        self.sym
-            .sym
-            .factorize_numeric_ldlt(
-                values,
-                a_ref,
-                Side::Lower,
-                reg,
-                par,
-                MemStack::new(&mut mem),
-                Default::default(),
-            )
-            .map_err(|e| FemError::Solver(format!("LDLᵀ (single precision): {e:?}")))?;
-        Ok(())
     }
 
     /// Solve A x = b in place (in the factorisation's precision).
@@ -248,6 +188,48 @@ impl Ldlt {
             Values::Single(v) => 4 * v.len(),
         }
     }
+}
+
+/// The single-precision numeric LDLᵀ of `a` into `values` (the analysis'
+/// length), pivots regularised by magnitude.
+fn factor_single_into(
+    sym: &SymbolicLdlt,
+    a: &Csc,
+    values: &mut [f32],
+    epsilon: f32,
+    delta: f32,
+) -> Result<(), FemError> {
+    if !sym.fits(a) {
+        return Err(FemError::Solver(
+            "the matrix's sparsity pattern is not the one analysed".into(),
+        ));
+    }
+    let par = Par::rayon(0);
+    let a32: Vec<f32> = a.values.iter().map(|&v| v as f32).collect();
+    let pattern =
+        faer::sparse::SymbolicSparseColMatRef::new_checked(a.n, a.n, &a.col_ptr, None, &a.row_idx);
+    let a_ref = faer::sparse::SparseColMatRef::new(pattern, &a32);
+    let mut mem = MemBuffer::new(
+        sym.sym
+            .factorize_numeric_ldlt_scratch::<f32>(par, Default::default()),
+    );
+    let reg = LdltRegularization {
+        dynamic_regularization_signs: None,
+        dynamic_regularization_delta: delta,
+        dynamic_regularization_epsilon: epsilon,
+    };
+    sym.sym
+        .factorize_numeric_ldlt(
+            values,
+            a_ref,
+            Side::Lower,
+            reg,
+            par,
+            MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .map_err(|e| FemError::Solver(format!("LDLᵀ (single precision): {e:?}")))?;
+    Ok(())
 }
 
 #[cfg(test)]
