@@ -174,6 +174,25 @@ impl Csc {
         });
     }
 
+    /// y1 = A x1 and y2 = A x2 in one pass over A (reading the matrix
+    /// once for both).
+    pub fn mul_vec2(&self, x1: &[f64], x2: &[f64], y1: &mut [f64], y2: &mut [f64]) {
+        y1.par_iter_mut()
+            .zip(y2.par_iter_mut())
+            .enumerate()
+            .with_min_len(1024)
+            .for_each(|(j, (a, b))| {
+                let r = self.col_ptr[j]..self.col_ptr[j + 1];
+                let (mut s1, mut s2) = (0.0, 0.0);
+                for (&i, &v) in self.row_idx[r.clone()].iter().zip(&self.values[r]) {
+                    s1 += v * x1[i];
+                    s2 += v * x2[i];
+                }
+                *a = s1;
+                *b = s2;
+            });
+    }
+
     pub fn diagonal(&self) -> Vec<f64> {
         (0..self.n)
             .map(|j| {
@@ -196,5 +215,28 @@ impl Csc {
             &self.row_idx,
         );
         SparseColMatRef::new(sym, &self.values)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::P1;
+    use gut_mesh::samples::annulus_tets;
+
+    /// The two-vector product gives the bits of two single products.
+    #[test]
+    fn the_product_with_two_vectors_is_two_products() {
+        let m = annulus_tets(1.0, 1.5, 3.0, 2, 12, 8);
+        let k = P1::new(&m.vertices, &m.tets).unwrap().stiffness(None);
+        let x1: Vec<f64> = (0..k.n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let x2: Vec<f64> = (0..k.n).map(|i| (i as f64 * 1.91).cos()).collect();
+        let (mut a1, mut a2) = (vec![0.0; k.n], vec![0.0; k.n]);
+        k.mul_vec(&x1, &mut a1);
+        k.mul_vec(&x2, &mut a2);
+        let (mut b1, mut b2) = (vec![1.0; k.n], vec![1.0; k.n]);
+        k.mul_vec2(&x1, &x2, &mut b1, &mut b2);
+        assert!(a1.iter().any(|v| v.abs() > 1e-3));
+        assert_eq!(a1, b1);
+        assert_eq!(a2, b2);
     }
 }

@@ -492,19 +492,24 @@ impl Tissue {
                 self.state.u_i = ui;
             }
             Precision::Single => {
-                // u = u* + A⁻¹ r, r = M u* − A u* = −Δt D K u* (either mass)
-                let k = &self.stiffness;
-                let correct = |f: &Factor, c: f64, u: &mut Vec<f64>| {
-                    let mut r = vec![0.0; u.len()];
-                    k.mul_vec(u, &mut r);
+                // u = u* + A⁻¹ r, r = M u* − A u* = −Δt D K u* (either mass);
+                // both layers' K u* in one pass over K
+                let n = self.state.u_s.len();
+                let (mut rs, mut ri) = (vec![0.0; n], vec![0.0; n]);
+                self.stiffness
+                    .mul_vec2(&self.state.u_s, &self.state.u_i, &mut rs, &mut ri);
+                let correct = |f: &Factor, c: f64, r: &mut Vec<f64>, u: &mut Vec<f64>| {
                     r.iter_mut().for_each(|v| *v *= -c);
-                    f.solve_in_place(&mut r);
-                    u.iter_mut().zip(&r).for_each(|(u, d)| *u += d);
+                    f.solve_in_place(r);
+                    u.iter_mut().zip(r.iter()).for_each(|(u, d)| *u += d);
                 };
                 let (cs, ci) = (self.dt * self.model.d_s, self.dt * self.model.d_i);
                 let (fs, fi) = (&self.fac_s, &self.fac_i);
                 let (us, ui) = (&mut self.state.u_s, &mut self.state.u_i);
-                rayon::join(|| correct(fs, cs, us), || correct(fi, ci, ui));
+                rayon::join(
+                    || correct(fs, cs, &mut rs, us),
+                    || correct(fi, ci, &mut ri, ui),
+                );
             }
         }
         let t2 = std::time::Instant::now();
