@@ -15,6 +15,8 @@ use faer::sparse::linalg::cholesky::{
 use faer::{Conj, MatMut, Par, Side};
 use std::sync::Arc;
 
+use crate::solve::{in_single, Values};
+
 /// The symbolic LDLᵀ of a sparsity pattern (AMD ordering, elimination
 /// tree, column counts), shared by the factorisations of matrices with
 /// that pattern.
@@ -56,11 +58,6 @@ pub struct Ldlt {
     sym: SymbolicLdlt,
     values: Values,
     n: usize,
-}
-
-enum Values {
-    Double(Vec<f64>),
-    Single(Vec<f32>),
 }
 
 impl Ldlt {
@@ -164,20 +161,15 @@ impl Ldlt {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => {
-                let mut x: Vec<f32> = b.iter().map(|&q| q as f32).collect();
+            Values::Single(v) => in_single(b, |x| {
                 let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f32>(1, par));
-                let ldlt = LdltRef::<usize, f32>::new(&self.sym.sym, v);
-                ldlt.solve_in_place_with_conj(
+                LdltRef::<usize, f32>::new(&self.sym.sym, v).solve_in_place_with_conj(
                     Conj::No,
-                    MatMut::from_column_major_slice_mut(&mut x, self.n, 1),
+                    MatMut::from_column_major_slice_mut(x, self.n, 1),
                     par,
                     MemStack::new(&mut mem),
                 );
-                for (q, xi) in b.iter_mut().zip(&x) {
-                    *q = *xi as f64;
-                }
-            }
+            }),
         }
     }
 

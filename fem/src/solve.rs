@@ -56,9 +56,19 @@ impl SymbolicFactor {
     }
 }
 
-enum Values {
+/// A factor's values, in double or single precision (shared by the
+/// Cholesky and LDLᵀ factorisations).
+pub(crate) enum Values {
     Double(Vec<f64>),
     Single(Vec<f32>),
+}
+
+/// Run a single-precision solve `f` on `b`: `b` rounded to single, solved
+/// in place, and widened back.
+pub(crate) fn in_single(b: &mut [f64], f: impl FnOnce(&mut [f32])) {
+    let mut x: Vec<f32> = b.iter().map(|&q| q as f32).collect();
+    f(&mut x);
+    b.iter_mut().zip(&x).for_each(|(b, x)| *b = *x as f64);
 }
 
 /// A factorised SPD matrix, for repeated solves with one matrix.
@@ -142,17 +152,15 @@ impl Factor {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => {
-                let mut x: Vec<f32> = b.iter().map(|&q| q as f32).collect();
+            Values::Single(v) => in_single(b, |x| {
                 let mut mem = MemBuffer::new(self.sym.solve_in_place_scratch::<f32>(1, par));
                 LltRef::<usize, f32>::new(&self.sym, v).solve_in_place_with_conj(
                     Conj::No,
-                    MatMut::from_column_major_slice_mut(&mut x, self.n, 1),
+                    MatMut::from_column_major_slice_mut(x, self.n, 1),
                     par,
                     MemStack::new(&mut mem),
                 );
-                b.iter_mut().zip(&x).for_each(|(b, x)| *b = *x as f64);
-            }
+            }),
         }
     }
 }
