@@ -1622,6 +1622,11 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         } else {
             args.extend(["--set", "geometry.edge=0.35"]);
         }
+        // one bundle keeps the XDMF arrays inline (the fallback without HDF5)
+        let inline = name == "hernia-moderate";
+        if inline {
+            args.extend(["--set", "bundle.heavy_data=inline"]);
+        }
         run(t.path(), &args).ok();
         let dir = t.path().join(&case);
         let bundle = dir.join("bundle");
@@ -1823,6 +1828,14 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                 let id = group(w).unwrap()["id"].to_string();
                 assert_eq!(f["tags"]["boundary"][&id].as_u64(), Some(*n), "{name} {w}");
             }
+            // boundary.vtu: the same faces and tags, as Int32, over every node
+            let bv = &got["boundary_vtu"];
+            assert_eq!(bv["points"], n, "{name}");
+            assert_eq!(bv["triangles"], man["counts"]["boundary_faces"], "{name}");
+            assert_eq!(bv["tags"]["boundary"], f["tags"]["boundary"], "{name}");
+            assert_eq!(bv["tags"]["group"], f["tags"]["groups"], "{name}");
+            assert_eq!(bv["dtypes"]["group"], "int32", "{name}");
+            assert_eq!(got["region_dtype"]["vtu"], "int32", "{name}");
         }
         // gmsh reads mesh.msh and writes it back with the same groups
         let again = bundle.join("..").join("reread.msh");
@@ -1873,20 +1886,29 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                     "{name}: dolfinx gmshio {g}"
                 );
             }
+            assert_eq!(
+                d["xdmf"]["encoding"],
+                if inline { "ascii" } else { "hdf5" },
+                "{name}"
+            );
+            assert_eq!(bundle.join("mesh.h5").exists(), !inline, "{name}");
             for r in man["regions"].as_array().unwrap() {
+                for tags in [&d["xdmf"]["regions"], &d["xdmf"]["tags"]["regions"]] {
+                    assert_eq!(tags[r["id"].to_string()], r["cells"], "{name}: dolfinx {r}");
+                }
+            }
+            for g in groups.iter().filter(|g| g["dim"] == 2) {
                 assert_eq!(
-                    d["xdmf"]["regions"][r["id"].to_string()],
-                    r["cells"],
-                    "{name}: dolfinx {r}"
+                    d["xdmf"]["tags"]["groups"][g["id"].to_string()],
+                    g["elements"],
+                    "{name}: dolfinx read_meshtags(groups) {g}"
                 );
             }
             for (w, n) in &wall_surface_faces {
                 let id = group(w).unwrap()["id"].to_string();
-                assert_eq!(
-                    d["xdmf"]["boundary"][&id].as_u64(),
-                    Some(*n),
-                    "{name}: dolfinx {w}"
-                );
+                for tags in [&d["xdmf"]["boundary"], &d["xdmf"]["tags"]["boundary"]] {
+                    assert_eq!(tags[&id].as_u64(), Some(*n), "{name}: dolfinx {w}");
+                }
             }
         }
         if let Some(py) = &dolfin {

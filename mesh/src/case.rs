@@ -1,7 +1,8 @@
 //! bundle: the case mesh as other tools read it (SPEC §3) — gmsh 4.1
-//! `.msh` with physical groups, VTK XML `.vtu` with every field, XDMF with
-//! inline XML data for dolfinx and meshio, and legacy DOLFIN XML with mesh
-//! value collections for the boundary and region tags.
+//! `.msh` with physical groups, VTK XML `.vtu` with every field and of the
+//! tagged boundary triangles, XDMF (in `crate::xdmf`) for dolfinx and
+//! meshio, and legacy DOLFIN XML with mesh value collections for the
+//! boundary and region tags.
 //!
 //! One cell order and one node order hold in every file: nodes as in the
 //! wall mesh, cells grouped by region (stable within a region), boundary
@@ -334,7 +335,14 @@ impl CaseMesh {
         use vtkio::model::*;
         let nt = self.tets.len() as u64;
         let attr = |f: &Field| {
-            if f.components == 1 {
+            if crate::xdmf::INTEGER_FIELDS.contains(&f.name.as_str()) {
+                Attribute::scalars(f.name.as_str(), f.components as u32).with_data(
+                    f.data
+                        .iter()
+                        .map(|&x| x.round() as i32)
+                        .collect::<Vec<i32>>(),
+                )
+            } else if f.components == 1 {
                 Attribute::scalars(f.name.as_str(), 1).with_data(f.data.clone())
             } else {
                 Attribute::DataArray(DataArray {
@@ -381,115 +389,115 @@ impl CaseMesh {
         vtk.write_xml(w)
     }
 
-    /// The XDMF geometry's data item (after its `<Geometry>` tag) and close.
-    fn write_xdmf_points(&self, w: &mut impl Write) -> io::Result<()> {
-        let n = self.vertices.len();
-        writeln!(
-            w,
-            "<DataItem Dimensions=\"{n} 3\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
-        )?;
-        for p in &self.vertices {
-            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
-        }
-        writeln!(w, "</DataItem>\n</Geometry>")
-    }
-
-    /// XDMF 3 with inline XML data: one grid `mesh` with the tetrahedra and
-    /// every field (meshio and dolfinx read it; `region` is the first cell
-    /// attribute, so dolfinx's `read_meshtags(mesh, "mesh")` gives it).
-    pub fn write_xdmf(&self, mut w: impl Write) -> io::Result<()> {
-        let nt = self.tets.len();
-        writeln!(
-            w,
-            "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\" xmlns:xi=\"http://www.w3.org/2001/XInclude\">\n<Domain>\n<Grid Name=\"mesh\" GridType=\"Uniform\">"
-        )?;
-        writeln!(w, "<Topology TopologyType=\"Tetrahedron\" NumberOfElements=\"{nt}\" NodesPerElement=\"4\">")?;
-        writeln!(
-            w,
-            "<DataItem Dimensions=\"{nt} 4\" NumberType=\"Int\" Format=\"XML\">"
-        )?;
-        for t in &self.tets {
-            writeln!(w, "{} {} {} {}", t[0], t[1], t[2], t[3])?;
-        }
-        writeln!(
-            w,
-            "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
-        )?;
-        self.write_xdmf_points(&mut w)?;
-        let mut order: Vec<&Field> = self.fields.iter().collect();
-        order.sort_by_key(|f| (f.location == Location::Point, f.name != "region"));
-        for f in order {
-            let count = f.data.len() / f.components.max(1);
-            let (kind, dims) = match f.components {
-                1 => ("Scalar", format!("{count}")),
-                3 => ("Vector", format!("{count} 3")),
-                k => ("Matrix", format!("{count} {k}")),
-            };
-            let center = if f.location == Location::Point {
-                "Node"
-            } else {
-                "Cell"
-            };
-            writeln!(
-                w,
-                "<Attribute Name=\"{}\" AttributeType=\"{kind}\" Center=\"{center}\">",
-                f.name
-            )?;
-            writeln!(
-                w,
-                "<DataItem Dimensions=\"{dims}\" NumberType=\"Float\" Precision=\"8\" Format=\"XML\">"
-            )?;
-            for row in f.data.chunks(f.components.max(1)) {
-                let line: Vec<String> = row.iter().map(|x| x.to_string()).collect();
-                writeln!(w, "{}", line.join(" "))?;
+    /// VTK XML unstructured grid of boundary triangles, with Int32 cell
+    /// data `boundary` (each face's wall surface id) and `group` (its
+    /// physical group id). All faces over all the mesh's nodes (point *i* is
+    /// node *i*), or the faces `subset` over only the nodes they use, with
+    /// the Int64 point data `node` giving each point's node index.
+    pub fn write_boundary_vtu(
+        &self,
+        subset: Option<&[usize]>,
+        w: impl Write,
+    ) -> Result<(), vtkio::Error> {
+        use vtkio::model::*;
+        let all: Vec<usize>;
+        let faces = match subset {
+            Some(s) => s,
+            None => {
+                all = (0..self.faces.len()).collect();
+                &all
             }
-            writeln!(w, "</DataItem>\n</Attribute>")?;
-        }
-        writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
-    }
-
-    /// XDMF of the boundary triangles with two tag attributes: `boundary`
-    /// (each face's wall surface: lumen, serosa, inlet, outlet) and `groups`
-    /// (each face's own physical group, as in `mesh.msh`).
-    pub fn write_xdmf_facets(&self, mut w: impl Write) -> io::Result<()> {
-        let nf = self.faces.len();
-        writeln!(
-            w,
-            "<?xml version=\"1.0\"?>\n<Xdmf Version=\"3.0\">\n<Domain>\n<Grid Name=\"facets\" GridType=\"Uniform\">"
-        )?;
-        writeln!(
-            w,
-            "<Topology TopologyType=\"Triangle\" NumberOfElements=\"{nf}\" NodesPerElement=\"3\">"
-        )?;
-        writeln!(
-            w,
-            "<DataItem Dimensions=\"{nf} 3\" NumberType=\"Int\" Format=\"XML\">"
-        )?;
-        for f in &self.faces {
-            writeln!(w, "{} {} {}", f[0], f[1], f[2])?;
-        }
-        writeln!(
-            w,
-            "</DataItem>\n</Topology>\n<Geometry GeometryType=\"XYZ\">"
-        )?;
-        self.write_xdmf_points(&mut w)?;
-        let mut attr = |name: &str, values: Vec<u32>| -> io::Result<()> {
-            writeln!(
-                w,
-                "<Attribute Name=\"{name}\" AttributeType=\"Scalar\" Center=\"Cell\">"
-            )?;
-            writeln!(
-                w,
-                "<DataItem Dimensions=\"{nf}\" NumberType=\"Int\" Format=\"XML\">"
-            )?;
-            for v in values {
-                writeln!(w, "{v}")?;
-            }
-            writeln!(w, "</DataItem>\n</Attribute>")
         };
-        attr("boundary", self.boundary_tags())?;
-        attr("groups", self.group_tags())?;
-        writeln!(w, "</Grid>\n</Domain>\n</Xdmf>")
+        let (base, own) = (self.boundary_tags(), self.group_tags());
+        let mut point_of = vec![u32::MAX; self.vertices.len()];
+        let mut nodes: Vec<u32> = Vec::new();
+        if subset.is_none() {
+            nodes = (0..self.vertices.len() as u32).collect();
+            point_of = nodes.clone();
+        } else {
+            for &f in faces {
+                for &v in &self.faces[f] {
+                    if point_of[v as usize] == u32::MAX {
+                        point_of[v as usize] = nodes.len() as u32;
+                        nodes.push(v);
+                    }
+                }
+            }
+        }
+        let nf = faces.len() as u64;
+        let mut point = Vec::new();
+        if subset.is_some() {
+            point.push(
+                Attribute::scalars("node", 1)
+                    .with_data(nodes.iter().map(|&v| v as i64).collect::<Vec<i64>>()),
+            );
+        }
+        let tag = |name: &str, t: &[u32]| {
+            Attribute::scalars(name, 1)
+                .with_data(faces.iter().map(|&f| t[f] as i32).collect::<Vec<i32>>())
+        };
+        let vtk = Vtk {
+            version: Version::new((1, 0)),
+            title: "boundary triangles written by pipeline (units: cm)".into(),
+            byte_order: ByteOrder::LittleEndian,
+            file_path: None,
+            data: DataSet::inline(UnstructuredGridPiece {
+                points: IOBuffer::F64(
+                    nodes
+                        .iter()
+                        .flat_map(|&v| {
+                            let p = self.vertices[v as usize];
+                            [p.x, p.y, p.z]
+                        })
+                        .collect(),
+                ),
+                cells: Cells {
+                    cell_verts: VertexNumbers::XML {
+                        connectivity: faces
+                            .iter()
+                            .flat_map(|&f| self.faces[f].map(|v| point_of[v as usize] as u64))
+                            .collect(),
+                        offsets: (1..=nf).map(|k| 3 * k).collect(),
+                    },
+                    types: vec![CellType::Triangle; faces.len()],
+                },
+                data: Attributes {
+                    point,
+                    cell: vec![tag("boundary", &base), tag("group", &own)],
+                },
+            }),
+        };
+        vtk.write_xml(w)
+    }
+
+    /// The surface groups with faces, each with its faces' indices, in
+    /// group order: the blocks of `boundary.vtm`.
+    pub fn surface_blocks(&self) -> Vec<(&Group, Vec<usize>)> {
+        let own = self.group_tags();
+        self.groups
+            .iter()
+            .filter(|g| g.dim == 2)
+            .map(|g| (g, (0..own.len()).filter(|&f| own[f] == g.id).collect()))
+            .filter(|(_, f): &(&Group, Vec<usize>)| !f.is_empty())
+            .collect()
+    }
+
+    /// A VTK multiblock file naming one block per surface group, the block
+    /// of group *g* being the file `<dir>/<g>.vtu` (written with
+    /// [`CaseMesh::write_boundary_vtu`] over the group's faces).
+    pub fn write_boundary_vtm(&self, dir: &str, mut w: impl Write) -> io::Result<()> {
+        writeln!(
+            w,
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"vtkMultiBlockDataSet\" version=\"1.0\" byte_order=\"LittleEndian\">\n  <vtkMultiBlockDataSet>"
+        )?;
+        for (k, (g, _)) in self.surface_blocks().iter().enumerate() {
+            writeln!(
+                w,
+                "    <DataSet index=\"{k}\" name=\"{}\" file=\"{dir}/{}.vtu\"/>",
+                g.name, g.name
+            )?;
+        }
+        writeln!(w, "  </vtkMultiBlockDataSet>\n</VTKFile>")
     }
 
     /// Each face's wall surface tag (lumen, serosa, inlet or outlet; 0 if none).
@@ -620,12 +628,12 @@ pub struct ReadError {
 impl CaseMesh {
     /// The case mesh from the bytes of a bundle's `mesh.msh` (nodes, cells,
     /// boundary faces and their groups), `mesh.vtu` (the fields) and
-    /// `mesh_facets.xdmf` (each boundary face's wall surface), with the
-    /// group table of its manifest.
+    /// `boundary.vtu` (each boundary face's wall surface), with the group
+    /// table of its manifest.
     pub fn from_bundle_files(
         msh: &[u8],
         vtu: &[u8],
-        facets_xdmf: &[u8],
+        boundary_vtu: &[u8],
         groups: Vec<Group>,
     ) -> Result<CaseMesh, ReadError> {
         use vtkio::model::{DataSet, Piece};
@@ -640,16 +648,28 @@ impl CaseMesh {
         let Some(Piece::Inline(piece)) = pieces.into_iter().next() else {
             return Err(bad("mesh.vtu", "no inline piece".into()));
         };
-        let text =
-            std::str::from_utf8(facets_xdmf).map_err(|e| bad("mesh_facets.xdmf", e.to_string()))?;
-        let face_base = xdmf_ints(text, "boundary")
-            .filter(|v| v.len() == m.faces.len())
-            .ok_or_else(|| {
-                bad(
-                    "mesh_facets.xdmf",
-                    "no `boundary` attribute with one tag per boundary triangle of mesh.msh".into(),
-                )
-            })?;
+        let bvtk = vtkio::Vtk::parse_xml(boundary_vtu)
+            .map_err(|e| bad("boundary.vtu", format!("cannot be read: {e}")))?;
+        let face_base = match bvtk.data {
+            DataSet::UnstructuredGrid { pieces, .. } => match pieces.into_iter().next() {
+                Some(Piece::Inline(p)) => p
+                    .data
+                    .cell
+                    .iter()
+                    .filter_map(vtu_array)
+                    .find(|(name, k, _)| name == "boundary" && *k == 1)
+                    .map(|(_, _, v)| v.iter().map(|&x| x as u32).collect::<Vec<u32>>()),
+                _ => None,
+            },
+            _ => None,
+        }
+        .filter(|v| v.len() == m.faces.len())
+        .ok_or_else(|| {
+            bad(
+                "boundary.vtu",
+                "no `boundary` cell array with one tag per boundary triangle of mesh.msh".into(),
+            )
+        })?;
         let mut fields = Vec::new();
         for (arrays, location) in [
             (&piece.data.point, Location::Point),
@@ -703,26 +723,16 @@ pub fn vtu_array(a: &vtkio::model::Attribute) -> Option<(String, usize, Vec<f64>
             let v: Vec<f64> = match &d.data {
                 IOBuffer::F64(v) => v.clone(),
                 IOBuffer::F32(v) => v.iter().map(|&x| x as f64).collect(),
+                IOBuffer::I32(v) => v.iter().map(|&x| x as f64).collect(),
+                IOBuffer::I64(v) => v.iter().map(|&x| x as f64).collect(),
+                IOBuffer::U8(v) => v.iter().map(|&x| x as f64).collect(),
+                IOBuffer::U32(v) => v.iter().map(|&x| x as f64).collect(),
                 _ => return None,
             };
             Some((d.name.clone(), d.elem.num_comp() as usize, v))
         }
         Attribute::Field { .. } => None,
     }
-}
-
-/// The integers of the `<Attribute Name="name">` data item of an XDMF file.
-fn xdmf_ints(text: &str, name: &str) -> Option<Vec<u32>> {
-    let at = text.find(&format!("<Attribute Name=\"{name}\""))?;
-    let rest = &text[at..];
-    let start = rest.find("<DataItem")?;
-    let body = &rest[start..];
-    let open = body.find('>')? + 1;
-    let close = body.find("</DataItem>")?;
-    body[open..close]
-        .split_whitespace()
-        .map(|x| x.parse().ok())
-        .collect()
 }
 
 #[cfg(test)]
@@ -764,6 +774,12 @@ mod tests {
                     components: 1,
                     data: cell_id,
                 },
+                Field {
+                    name: "region".into(),
+                    location: Location::Cell,
+                    components: 1,
+                    data: region.iter().map(|&r| r as f64).collect(),
+                },
             ],
         )
     }
@@ -777,7 +793,7 @@ mod tests {
         let (mut msh, mut vtu, mut xdmf) = (Vec::new(), Vec::new(), Vec::new());
         c.write_msh(&mut msh).unwrap();
         c.write_vtu(&mut vtu).unwrap();
-        c.write_xdmf_facets(&mut xdmf).unwrap();
+        c.write_boundary_vtu(None, &mut xdmf).unwrap();
         let back = CaseMesh::from_bundle_files(&msh, &vtu, &xdmf, c.groups.clone()).unwrap();
         assert_eq!(back.vertices.len(), c.vertices.len());
         for (a, b) in back.vertices.iter().zip(&c.vertices) {
@@ -796,8 +812,68 @@ mod tests {
         // no facet tags: refused, naming the file
         assert!(
             CaseMesh::from_bundle_files(&msh, &vtu, b"", c.groups.clone())
-                .is_err_and(|e| e.file == "mesh_facets.xdmf")
+                .is_err_and(|e| e.file == "boundary.vtu")
         );
+    }
+
+    /// The multiblock's blocks are the surface groups, they hold every
+    /// boundary face once, and a block's points map back to the mesh's
+    /// nodes through `node`.
+    #[test]
+    fn boundary_blocks_partition_the_faces_and_name_their_nodes() {
+        use vtkio::model::{DataSet, Piece};
+        let c = case();
+        let blocks = c.surface_blocks();
+        let mut seen = vec![0; c.faces.len()];
+        for (g, faces) in &blocks {
+            assert_eq!(faces.len(), g.elements, "{}", g.name);
+            for &f in faces {
+                seen[f] += 1;
+            }
+        }
+        assert!(seen.iter().all(|&k| k == 1));
+        let mut vtm = Vec::new();
+        c.write_boundary_vtm("boundary", &mut vtm).unwrap();
+        let vtm = String::from_utf8(vtm).unwrap();
+        for (g, _) in &blocks {
+            assert!(vtm.contains(&format!("name=\"{0}\" file=\"boundary/{0}.vtu\"", g.name)));
+        }
+        let (g, faces) = &blocks[1];
+        let mut out = Vec::new();
+        c.write_boundary_vtu(Some(faces), &mut out).unwrap();
+        let DataSet::UnstructuredGrid { pieces, .. } =
+            vtkio::Vtk::parse_xml(&out[..]).unwrap().data
+        else {
+            panic!()
+        };
+        let Some(Piece::Inline(p)) = pieces.into_iter().next() else {
+            panic!()
+        };
+        let node = p
+            .data
+            .point
+            .iter()
+            .filter_map(vtu_array)
+            .find(|a| a.0 == "node")
+            .unwrap()
+            .2;
+        let group = p
+            .data
+            .cell
+            .iter()
+            .filter_map(vtu_array)
+            .find(|a| a.0 == "group")
+            .unwrap()
+            .2;
+        assert!(group.iter().all(|&x| x as u32 == g.id));
+        let pts = p.points.into_vec::<f64>().unwrap();
+        for (k, &v) in node.iter().enumerate() {
+            let q = c.vertices[v as usize];
+            assert_eq!(
+                [pts[3 * k], pts[3 * k + 1], pts[3 * k + 2]],
+                [q.x, q.y, q.z]
+            );
+        }
     }
 
     #[test]

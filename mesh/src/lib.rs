@@ -24,5 +24,6 @@ pub mod msh;
 pub mod samples;
 pub mod surface;
 pub mod topology;
+pub mod xdmf;
 
 pub use surface::Surface;

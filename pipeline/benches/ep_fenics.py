@@ -10,7 +10,7 @@ The same model and discretisation as ours:
   the consistent mass matrix, for each layer;
 - the reaction multiplier per node is the volume-weighted mean of the cells'
   reaction_scale; ε_i per node; both fields, and d_scale, read from
-  mesh.xdmf (inline XML data);
+  mesh.xdmf (its arrays in mesh.h5, or inline XML data);
 - the initial state is rest (every u and v zero), the probes' nodes the
   nearest to probes.csv's points.
 
@@ -42,12 +42,18 @@ with open(os.path.join(bundle, "parameters.toml"), "rb") as f:
 
 
 def xdmf_fields(path):
-    """(name, centre) → values of mesh.xdmf's attributes (inline XML)."""
+    """(name, centre) → values of mesh.xdmf's attributes (HDF5 or inline XML)."""
     fields = {}
     for a in ET.parse(path).getroot().iter("Attribute"):
         item = a.find("DataItem")
         dims = [int(d) for d in item.get("Dimensions").split()]
-        v = np.array(item.text.split(), dtype=float).reshape(dims)
+        if item.get("Format") == "HDF":
+            import h5py  # Debian: python3-h5py
+            file, name = item.text.strip().split(":")
+            with h5py.File(os.path.join(os.path.dirname(path), file), "r") as h:
+                v = np.asarray(h[name], dtype=float).reshape(dims)
+        else:
+            v = np.array(item.text.split(), dtype=float).reshape(dims)
         fields[(a.get("Name"), a.get("Center"))] = v
     return fields
 

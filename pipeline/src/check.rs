@@ -447,6 +447,40 @@ fn declared(text: &str, after: &str, attr: &str) -> Option<usize> {
     rest[s..].split(['"', ' ']).next()?.parse().ok()
 }
 
+/// Every `Format="HDF"` data item of the XDMF files the manifest lists
+/// names a dataset of its HDF5 file with the declared dimensions, and the
+/// floating-point ones are finite.
+fn check_hdf_references(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
+    let mut checked = std::collections::BTreeSet::new();
+    for f in man.files.iter().filter(|f| f.path.ends_with(".xdmf")) {
+        let Ok(t) = std::fs::read_to_string(bundle.join(&f.path)) else {
+            continue;
+        };
+        for (file, path, dims) in gut_mesh::xdmf::hdf_references(&t) {
+            if !checked.insert((file.clone(), path.clone())) {
+                continue;
+            }
+            let h5 = bundle.join(&file);
+            if !h5.exists() {
+                problems.push(format!("{}: refers to {file}, which is missing", f.path));
+                continue;
+            }
+            match crate::h5::shape(&h5, &path) {
+                Ok(shape) if shape != dims => problems.push(format!(
+                    "{file}:{path}: shape {shape:?}, {} declares {dims:?}",
+                    f.path
+                )),
+                Err(e) => problems.push(format!("{file}:{path} ({}): {e}", f.path)),
+                Ok(_) => {
+                    if crate::h5::all_finite(&h5, &path) == Ok(false) {
+                        problems.push(format!("{file}:{path}: holds NaN or infinite values"));
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     let (n, nt) = (man.counts.nodes, man.counts.cells);
     if let Ok(t) = std::fs::read_to_string(bundle.join("mesh.xdmf")) {
@@ -464,6 +498,7 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
             problems.push("mesh.xdmf: holds NaN or infinite values".into());
         }
     }
+    check_hdf_references(bundle, man, problems);
     if let Ok(t) = std::fs::read_to_string(bundle.join("mesh.xml")) {
         if declared(&t, "<vertices", "size") != Some(n)
             || declared(&t, "<cells", "size") != Some(nt)
@@ -486,8 +521,8 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
 
 /// The case mesh of a bundle, as the previews draw it and the solver reads
 /// it: `mesh.msh` (nodes, cells, boundary faces and their groups), the
-/// fields of `mesh.vtu`, the `boundary` tags of `mesh_facets.xdmf`, the
-/// group table of `case.json`.
+/// fields of `mesh.vtu`, the `boundary` tags of `boundary.vtu`, the group
+/// table of `case.json`.
 pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::CaseMesh> {
     use crate::error::Error;
     let man = read_manifest(bundle)?;
@@ -495,11 +530,7 @@ pub fn read_case_mesh(bundle: &Path) -> crate::error::Result<stages::bundle::Cas
         let p = bundle.join(f);
         std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))
     };
-    let (msh, vtu, facets) = (
-        read("mesh.msh")?,
-        read("mesh.vtu")?,
-        read("mesh_facets.xdmf")?,
-    );
+    let (msh, vtu, facets) = (read("mesh.msh")?, read("mesh.vtu")?, read("boundary.vtu")?);
     stages::bundle::CaseMesh::from_bundle_files(&msh, &vtu, &facets, man.groups)
         .map_err(|e| Error::input(format!("`{}`: {}", bundle.join(e.file).display(), e.why)))
 }

@@ -6,6 +6,7 @@ pub mod case;
 pub mod check;
 pub mod error;
 pub mod gmsh;
+pub mod h5;
 pub mod params;
 pub mod runner;
 pub mod sections;

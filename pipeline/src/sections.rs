@@ -45,6 +45,7 @@ pub struct Sections {
     pub strangulation: Zone,
     pub adhesion: Adhesion,
     pub balloon: Balloon,
+    pub bundle: BundleFiles,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -341,6 +342,13 @@ pub struct Balloon {
     pub edge: f64,
     pub pressure: f64,
     pub ramp: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BundleFiles {
+    /// `hdf5` or `inline`.
+    pub heavy_data: String,
 }
 
 /// Integers inside arrays become floats: `[0, 0, 1]` is a direction.

@@ -51,6 +51,20 @@ out["facets"] = {
         for k, v in f.cell_data.items()
     },
 }
+# the tagged boundary triangles over the mesh's nodes, Int32 tags
+bv = meshio.read(f"{b}/boundary.vtu")
+out["boundary_vtu"] = {
+    "points": int(len(bv.points)),
+    "triangles": int(sum(len(c.data) for c in bv.cells if c.type == "triangle")),
+    "dtypes": {k: str(v[0].dtype) for k, v in bv.cell_data.items()},
+    "tags": {
+        k: {str(int(t)): int(n) for t, n in zip(*np.unique(v[0], return_counts=True))}
+        for k, v in bv.cell_data.items()
+    },
+}
+out["region_dtype"] = {
+    "vtu": str(meshio.read(f"{b}/mesh.vtu").cell_data["region"][0].dtype),
+}
 # second bodies (a balloon)
 with open(f"{b}/case.json") as g:
     bodies = json.load(g).get("bodies", [])

@@ -286,12 +286,12 @@ pub const FILES: &[(&str, &str)] = &[
     ),
     ("mesh.vtu", "VTK XML unstructured grid with every field"),
     (
-        "mesh.xdmf",
-        "XDMF 3, inline XML data: tetrahedra with every field",
+        "boundary.vtu",
+        "VTK XML unstructured grid: the boundary triangles with their wall surface (`boundary`) and physical group (`group`), Int32",
     ),
     (
-        "mesh_facets.xdmf",
-        "XDMF 3, inline XML data: boundary triangles with their wall surface (`boundary`) and physical group (`groups`)",
+        "boundary.vtm",
+        "VTK multiblock: one block per surface group, named as the group (files in boundary/)",
     ),
     ("mesh.xml", "legacy DOLFIN XML mesh"),
     (
@@ -369,10 +369,10 @@ impl Stage for Bundle {
         STAGE
     }
     fn version(&self) -> u32 {
-        4
+        5
     }
     fn describe(&self) -> &'static str {
-        "the case bundle: mesh.msh, mesh.vtu, mesh.xdmf, mesh.xml, centreline, probes, parameters, case.json"
+        "the case bundle: mesh.msh, mesh.vtu, boundary.vtu, mesh.xdmf + mesh.h5, mesh.xml, centreline, probes, parameters, case.json"
     }
     fn deps(&self) -> &'static [&'static str] {
         &[
@@ -463,13 +463,10 @@ impl Stage for Bundle {
                 out.join("mesh.vtu").display()
             ))
         })?;
+        let boundary_files = write_boundary(out, "boundary", &cm)?;
         ctx.progress.step("mesh.xdmf", 2, 6);
-        written(out, "mesh.xdmf", cm.write_xdmf(create(out, "mesh.xdmf")?))?;
-        written(
-            out,
-            "mesh_facets.xdmf",
-            cm.write_xdmf_facets(create(out, "mesh_facets.xdmf")?),
-        )?;
+        let hdf5 = ctx.params.typed.bundle.heavy_data == "hdf5";
+        let xdmf_files = write_xdmf_set(out, "mesh", &cm, hdf5)?;
         ctx.progress.step("mesh.xml", 3, 6);
         written(
             out,
@@ -524,6 +521,8 @@ impl Stage for Bundle {
             .iter()
             .map(|(f, d)| (f.to_string(), d.to_string()))
             .collect();
+        files.extend(boundary_files);
+        files.extend(xdmf_files);
         // second bodies
         let mut bodies_json = Vec::new();
         let mut bodies = Vec::new();
@@ -536,7 +535,7 @@ impl Stage for Bundle {
             })?;
             let body = body_mesh(&bm, "balloon");
             let mut body_files = Vec::new();
-            for (file, what) in write_body(out, "balloon", &body)? {
+            for (file, what) in write_body(out, "balloon", &body, hdf5)? {
                 body_files.push(file.clone());
                 files.push((file, what));
             }
@@ -774,22 +773,114 @@ pub fn body_mesh(m: &gut_mesh::msh::TetMesh, name: &str) -> CaseMesh {
     b
 }
 
-/// `<name>.msh`, `<name>.vtu`, `<name>.xdmf`, `<name>_facets.xdmf`; returns (file, format).
-pub fn write_body(out: &Path, name: &str, b: &CaseMesh) -> Result<Vec<(String, String)>> {
+/// `<name>.msh`, `<name>.vtu` and the XDMF set of a second body; returns
+/// (file, format).
+pub fn write_body(
+    out: &Path,
+    name: &str,
+    b: &CaseMesh,
+    hdf5: bool,
+) -> Result<Vec<(String, String)>> {
     let msh = format!("{name}.msh");
     written(out, &msh, b.write_msh(create(out, &msh)?))?;
     let vtu = format!("{name}.vtu");
     b.write_vtu(create(out, &vtu)?).map_err(|e| {
         Error::internal(format!("cannot write `{}`: {e}", out.join(&vtu).display()))
     })?;
-    let xdmf = format!("{name}.xdmf");
-    written(out, &xdmf, b.write_xdmf(create(out, &xdmf)?))?;
-    let facets = format!("{name}_facets.xdmf");
-    written(out, &facets, b.write_xdmf_facets(create(out, &facets)?))?;
-    Ok(vec![
-        (msh, format!("gmsh 4.1 ASCII: the {name} (second body) with its physical groups")),
+    let mut files = vec![
+        (
+            msh,
+            format!("gmsh 4.1 ASCII: the {name} (second body) with its physical groups"),
+        ),
         (vtu, format!("VTK XML unstructured grid: the {name}")),
-        (xdmf, format!("XDMF 3, inline XML data: the {name}'s tetrahedra")),
-        (facets, format!("XDMF 3, inline XML data: the {name}'s boundary triangles with their physical group (`groups`)")),
-    ])
+    ];
+    files.extend(write_xdmf_set(out, name, b, hdf5)?);
+    Ok(files)
+}
+
+/// `<name>.xdmf`, `<name>_facets.xdmf` and `<name>_tags.xdmf`, each with
+/// its arrays in the HDF5 file of the same stem (`hdf5`: dolfinx 0.5 reads
+/// an XDMF file's heavy data from `<stem>.h5`, whatever file its data items
+/// name) or inline; returns (file, format).
+pub fn write_xdmf_set(
+    out: &Path,
+    name: &str,
+    m: &CaseMesh,
+    hdf5: bool,
+) -> Result<Vec<(String, String)>> {
+    use gut_mesh::xdmf::Heavy;
+    type Writer =
+        fn(&CaseMesh, &mut std::io::BufWriter<std::fs::File>, &mut Heavy) -> std::io::Result<()>;
+    let set: [(String, &str, Writer); 3] = [
+        (
+            name.to_string(),
+            "grid `mesh`, the tetrahedra with every field (`region` first)",
+            |m, w, h| m.write_xdmf(w, h),
+        ),
+        (
+            format!("{name}_facets"),
+            "grid `facets`, the boundary triangles with their wall surface (`boundary`) and physical group (`groups`)",
+            |m, w, h| m.write_xdmf_facets(w, h),
+        ),
+        (
+            format!("{name}_tags"),
+            "one grid per tag (`regions`, `boundary`, `groups`), for dolfinx's read_meshtags",
+            |m, w, h| m.write_xdmf_tags(w, h),
+        ),
+    ];
+    let mut files = Vec::new();
+    for (stem, what, write) in set {
+        let (x, h5) = (format!("{stem}.xdmf"), format!("{stem}.h5"));
+        let mut heavy = if hdf5 {
+            Heavy::hdf5(&h5)
+        } else {
+            Heavy::inline()
+        };
+        let mut w = create(out, &x)?;
+        written(
+            out,
+            &x,
+            write(m, &mut w, &mut heavy).and_then(|_| std::io::Write::flush(&mut w)),
+        )?;
+        if hdf5 {
+            crate::h5::write(&out.join(&h5), heavy.datasets())?;
+            let paths: Vec<&str> = heavy.datasets().iter().map(|d| d.path.as_str()).collect();
+            files.push((x, format!("XDMF 3, data in {h5}: {what}")));
+            files.push((
+                h5,
+                format!("HDF5: the arrays of {stem}.xdmf ({})", paths.join(", ")),
+            ));
+        } else {
+            files.push((x, format!("XDMF 3, inline XML data: {what}")));
+        }
+    }
+    Ok(files)
+}
+
+/// `<name>.vtu` (every boundary triangle, tagged) and `<name>.vtm`, one
+/// block per surface group in `<name>/<group>.vtu`; returns (file, format).
+pub fn write_boundary(out: &Path, name: &str, m: &CaseMesh) -> Result<Vec<(String, String)>> {
+    let vtk_err =
+        |p: &Path, e: vtkio::Error| Error::internal(format!("cannot write `{}`: {e}", p.display()));
+    let all = out.join(format!("{name}.vtu"));
+    m.write_boundary_vtu(None, create(out, &format!("{name}.vtu"))?)
+        .map_err(|e| vtk_err(&all, e))?;
+    let dir = out.join(name);
+    std::fs::create_dir_all(&dir).map_err(|e| Error::io("cannot create", &dir, e))?;
+    let vtm = format!("{name}.vtm");
+    written(out, &vtm, m.write_boundary_vtm(name, create(out, &vtm)?))?;
+    let mut files = Vec::new();
+    for (g, faces) in m.surface_blocks() {
+        let file = format!("{name}/{}.vtu", g.name);
+        m.write_boundary_vtu(Some(&faces), create(out, &file)?)
+            .map_err(|e| vtk_err(&out.join(&file), e))?;
+        files.push((
+            file,
+            format!(
+                "VTK XML unstructured grid: the faces of group `{}` (a block of {vtm}); point data `node` is the mesh node",
+                g.name
+            ),
+        ));
+    }
+    Ok(files)
 }
