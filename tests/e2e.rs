@@ -3684,3 +3684,186 @@ fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("t = 50, 100 s"), "{}", r.stderr);
 }
+
+/// `mpirun` for the tests, allowed to run as root (CI runs as root).
+fn mpirun(n: usize, py: &str, script: &Path, args: &[&str], dir: &Path) -> Output {
+    Command::new("mpirun")
+        .args(["-n", &n.to_string(), "--oversubscribe"])
+        .arg(py)
+        .arg(script)
+        .args(args)
+        .current_dir(dir)
+        .env("OMPI_ALLOW_RUN_AS_ROOT", "1")
+        .env("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
+        .output()
+        .expect("run mpirun")
+}
+
+/// The exported dolfinx script runs 120 s of EP on a coarse colon on two
+/// MPI ranks, and `pipeline compare` finds the same per-probe frequency
+/// (within 1 %) and first-wave arrival (within 2 %) as ours on the same
+/// bundle; one rank and two give the same results to solver tolerance.
+/// dolfinx also reads the HDF5 XDMF files in parallel with every tag.
+#[test]
+fn the_dolfinx_export_runs_on_two_ranks_and_compares_with_ours() {
+    if !gmsh_available() {
+        return;
+    }
+    let Some(py) = consumer_python(
+        "PIPELINE_DOLFINX_PYTHON",
+        "/usr/bin/python3",
+        "dolfinx.fem.petsc, h5py",
+    ) else {
+        return;
+    };
+    let t = tempfile::tempdir().unwrap();
+    let dir = t.path();
+    run(
+        dir,
+        &[
+            "make",
+            "-q",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "colon.case",
+            "--set",
+            "geometry.length=16",
+            "--set",
+            "geometry.edge=0.6",
+            "--set",
+            "probes.n=12",
+        ],
+    )
+    .ok();
+    // dolfinx reads the HDF5 XDMF files on two ranks, every tag by name
+    let bundle = dir.join("colon.case/bundle");
+    let out = mpirun(
+        2,
+        &py,
+        &repo().join("tests/consumers/read_dolfinx.py"),
+        &[bundle.to_str().unwrap()],
+        dir,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let d: Value = serde_json::from_str(text.lines().last().unwrap_or("")).unwrap();
+    let man: Value =
+        serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
+    assert_eq!(d["xdmf"]["ranks"], 2);
+    assert_eq!(d["xdmf"]["cells"], man["counts"]["cells"]);
+    assert_eq!(d["xdmf"]["nodes"], man["counts"]["nodes"]);
+    for g in man["groups"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|g| g["dim"] == 2)
+    {
+        assert_eq!(
+            d["xdmf"]["tags"]["groups"][g["id"].to_string()],
+            g["elements"],
+            "{g}"
+        );
+    }
+    // ours, then the export
+    run(
+        dir,
+        &["solve", "-q", "colon.case", "--t-end", "120", "--no-frames"],
+    )
+    .ok();
+    let r = run(dir, &["export", "dolfinx", "colon.case"]).ok();
+    assert!(r.stdout.contains("colon.dolfinx"), "{}", r.stdout);
+    let ex = dir.join("colon.dolfinx");
+    let record: Value =
+        serde_json::from_slice(&std::fs::read(ex.join("export.json")).unwrap()).unwrap();
+    assert_eq!(record["bundle"], "../colon.case/bundle");
+    assert_eq!(record["probe_nodes"].as_array().unwrap().len(), 12);
+    let script = ex.join("solve_ep.py");
+    for (n, res) in [(2, "results/ep"), (1, "results/ep1")] {
+        let out = mpirun(n, &py, &script, &["--t-end", "120", "--out", res], &ex);
+        assert!(
+            out.status.success(),
+            "solve_ep.py on {n} rank(s):\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let cmp = |a: &str, b: &str| -> Value { run(dir, &["compare", a, b, "--json"]).ok().json() };
+    let c = cmp("colon.case/results/ep", "colon.dolfinx/results/ep");
+    assert_eq!(c["common_output_times"], 120, "{c}");
+    let probes = c["probes"].as_array().unwrap();
+    assert_eq!(probes.len(), 12);
+    for p in probes {
+        let waves = &p["waves"];
+        assert!(
+            waves[0].as_u64().unwrap() >= 10 && waves[0] == waves[1],
+            "{p}"
+        );
+        assert!(p["frequency_rel_diff"].as_f64().unwrap() < 0.01, "{p}");
+        assert!(p["first_arrival_rel_diff"].as_f64().unwrap() < 0.02, "{p}");
+    }
+    assert!(c["cv_rel_diff"].as_f64().unwrap() < 0.01, "{c}");
+    // partitioning is harmless: one rank and two agree to solver tolerance
+    let c = cmp("colon.dolfinx/results/ep1", "colon.dolfinx/results/ep");
+    assert!(c["max_abs_diff_us"].as_f64().unwrap() < 1e-6, "{c}");
+    assert!(
+        c["max_first_arrival_rel_diff"].as_f64().unwrap() < 1e-6,
+        "{c}"
+    );
+    let s1: Value =
+        serde_json::from_slice(&std::fs::read(ex.join("results/ep1/summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s1["ranks"], 1);
+    // the table for people
+    let table = run(
+        dir,
+        &[
+            "compare",
+            "colon.case/results/ep",
+            "colon.dolfinx/results/ep",
+        ],
+    )
+    .ok();
+    assert!(
+        table.stdout.contains("largest differences"),
+        "{}",
+        table.stdout
+    );
+    // a script the user changed is kept unless --force
+    std::fs::write(&script, "# mine\n").unwrap();
+    let r = run(dir, &["export", "dolfinx", "colon.case"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("--force"), "{}", r.stderr);
+    assert_eq!(std::fs::read_to_string(&script).unwrap(), "# mine\n");
+    run(dir, &["export", "dolfinx", "colon.case", "--force"]).ok();
+    assert_ne!(std::fs::read_to_string(&script).unwrap(), "# mine\n");
+    // compare refuses what is not EP results, naming it
+    let r = run(dir, &["compare", "colon.case", "colon.dolfinx/results/ep"]);
+    assert_eq!(r.code, 2);
+    assert!(r.stderr.contains("no summary.json"), "{}", r.stderr);
+    // a bundle with inline XDMF arrays cannot be exported: it says how to make one
+    run(
+        dir,
+        &[
+            "make",
+            "-q",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "inline.case",
+            "--set",
+            "geometry.length=8",
+            "--set",
+            "geometry.edge=0.6",
+            "--set",
+            "bundle.heavy_data=inline",
+        ],
+    )
+    .ok();
+    let r = run(dir, &["export", "dolfinx", "inline.case"]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("bundle.heavy_data=hdf5"), "{}", r.stderr);
+}

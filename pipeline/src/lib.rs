@@ -4,7 +4,9 @@
 pub mod cache;
 pub mod case;
 pub mod check;
+pub mod compare;
 pub mod error;
+pub mod export;
 pub mod gmsh;
 pub mod h5;
 pub mod params;

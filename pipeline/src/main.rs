@@ -21,6 +21,8 @@ Examples:
   pipeline status patient.case
   pipeline run repair patient.case --set repair.smooth_iterations=20
   pipeline sample c-loop --out c.stl
+  pipeline solve patient.case --physics ep --t-end 600
+  pipeline export dolfinx patient.case && mpirun -n 4 python3 patient.dolfinx/solve_ep.py
   pipeline clean patient.case";
 
 #[derive(Parser)]
@@ -116,11 +118,63 @@ EP checkpoint (--from, --t-start; without one the EP runs from rest to
 u_s, gamma, J, sigma_c), probes.csv (t × probe: p_i, p, radial displacement,
 u_s), manometry.png (space–time maps of p_i and p), summary.json.")]
     Solve(SolveArgs),
+    /// Write scripts that run a case on another engine (dolfinx with MPI).
+    #[command(after_help = "\
+Examples:
+  pipeline export dolfinx colon.case                         # scripts in colon.dolfinx/
+  pipeline export dolfinx colon.case --out runs/colon.dolfinx
+  mpirun -n 4 python3 colon.dolfinx/solve_ep.py --t-end 1000
+  pipeline compare colon.case/results/ep colon.dolfinx/results/ep")]
+    Export {
+        #[command(subcommand)]
+        what: ExportCmd,
+    },
+    /// Compare two EP results directories probe by probe (ours, dolfinx's, or two runs).
+    #[command(after_help = "\
+Examples:
+  pipeline compare colon.case/results/ep colon.dolfinx/results/ep
+  pipeline compare run1/ run2/ --json > diff.json
+
+Per probe: the frequency over the last 60 s (from the upstroke crossings of
+u_s = 0.5), the first wave's arrival, their relative differences, and the
+largest |u_s difference| at the output times both have; then entrainment
+(1 % and 0.1 % spread) and the conduction velocity of each. Both sides are
+analysed by the same code, from their summary.json and probes.csv.")]
+    Compare(CompareArgs),
     /// List the case templates, or print one resolved.
     Templates {
         #[command(subcommand)]
         what: Option<TemplatesCmd>,
     },
+}
+
+#[derive(Subcommand)]
+enum ExportCmd {
+    /// dolfinx (FEniCSx) scripts that run the case from its bundle on any number of MPI ranks.
+    Dolfinx(ExportDolfinxArgs),
+}
+
+#[derive(Args)]
+struct ExportDolfinxArgs {
+    /// A case directory, or a bundle directory.
+    case: PathBuf,
+    /// Where to write the scripts [default: <case>.dolfinx beside the case].
+    #[arg(short, long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Overwrite scripts there that were changed since they were exported.
+    #[arg(long)]
+    force: bool,
+}
+
+#[derive(Args)]
+struct CompareArgs {
+    /// The first EP results directory (e.g. colon.case/results/ep).
+    a: PathBuf,
+    /// The second.
+    b: PathBuf,
+    /// Print the comparison as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Subcommand)]
@@ -414,6 +468,10 @@ fn run(cli: Cli, ui: Ui) -> Result<()> {
         Cmd::Check(a) => check(a, ui),
         Cmd::Preview(a) => preview(a, ui),
         Cmd::Solve(a) => solve(a, ui),
+        Cmd::Export {
+            what: ExportCmd::Dolfinx(a),
+        } => export_dolfinx(a, ui),
+        Cmd::Compare(a) => compare(a),
     }
 }
 
@@ -832,6 +890,58 @@ fn check(a: CheckArgs, ui: Ui) -> Result<()> {
             r.problems.join("\n  ")
         )))
     }
+}
+
+fn export_dolfinx(a: ExportDolfinxArgs, ui: Ui) -> Result<()> {
+    let bundle = pipeline::check::locate(&a.case);
+    let out = a.out.unwrap_or_else(|| {
+        // <case>.dolfinx beside the case (or beside a bare bundle)
+        let case_dir = match bundle.parent() {
+            Some(p) if bundle.file_name().is_some_and(|n| n == "bundle") => p.to_path_buf(),
+            _ => bundle.clone(),
+        };
+        let name = case_dir
+            .file_name()
+            .map(|n| n.to_string_lossy().trim_end_matches(".case").to_string())
+            .unwrap_or_else(|| "case".into());
+        case_dir
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(format!("{name}.dolfinx"))
+    });
+    let reading = case::read_lock(&bundle, |m| ui.note(m))?;
+    let done = pipeline::export::dolfinx(&a.case, &out, a.force)?;
+    drop(reading);
+    for f in &done.files {
+        ui.note(&format!("wrote {}", done.dir.join(f).display()));
+    }
+    out!(
+        "dolfinx scripts for {} in {}
+run: mpirun -n 2 python3 {} --t-end 120
+then: pipeline compare <ours: pipeline solve's results/ep> {}",
+        done.bundle.display(),
+        done.dir.display(),
+        done.dir.join("solve_ep.py").display(),
+        done.dir.join("results").join("ep").display()
+    );
+    Ok(())
+}
+
+fn compare(a: CompareArgs) -> Result<()> {
+    let (x, y) = (
+        pipeline::compare::read(&a.a)?,
+        pipeline::compare::read(&a.b)?,
+    );
+    let c = pipeline::compare::compare(&x, &y)?;
+    if a.json {
+        out!(
+            "{}",
+            serde_json::to_string_pretty(&c).map_err(|e| Error::internal(e.to_string()))?
+        );
+    } else {
+        out!("{}", pipeline::compare::table(&c).trim_end());
+    }
+    Ok(())
 }
 
 fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {

@@ -264,6 +264,17 @@ pub fn last_tracked_wave(cross: &[Vec<f64>], from: usize, to: usize) -> Option<V
 /// between two interior probes. `probe_s` is the arc length of each probe's
 /// node (its real position, not the nominal one).
 pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f64) -> Analysis {
+    let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
+    Analysis {
+        proximal_intrinsic: ep::point_period(model, eps0, dt, 200.0, THRESHOLD).map(|p| 60.0 / p),
+        ..analyse_traces(tr, probe_s)
+    }
+}
+
+/// What the probes' traces alone say (everything of [`analyse`] but the
+/// proximal intrinsic frequency, which needs the model): `tr.times` and
+/// `tr.cross_s` are read, whoever computed them.
+pub fn analyse_traces(tr: &Traces, probe_s: &[f64]) -> Analysis {
     let np = probe_s.len();
     let ftimes: Vec<f64> = tr.times.iter().copied().filter(|&t| t >= WINDOW).collect();
     let freq: Vec<Vec<Option<f64>>> = tr
@@ -289,8 +300,6 @@ pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f
             .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
         (hi - lo) / (last.iter().sum::<f64>() / np as f64)
     });
-    let eps0 = eps_i.iter().copied().fold(f64::MIN, f64::max);
-    let proximal_intrinsic = ep::point_period(model, eps0, dt, 200.0, THRESHOLD).map(|p| 60.0 / p);
     let (pa, pb) = (np / 3, (2 * np) / 3);
     let cv_distance = (pb > pa).then(|| (probe_s[pb] - probe_s[pa]).abs());
     let cv = cv_distance.and_then(|d| {
@@ -323,7 +332,7 @@ pub fn analyse(tr: &Traces, probe_s: &[f64], model: &Aliev, eps_i: &[f64], dt: f
         last,
         frequency,
         spread_at_end,
-        proximal_intrinsic,
+        proximal_intrinsic: None,
         cv,
         cv_probes: [pa, pb],
         cv_distance,

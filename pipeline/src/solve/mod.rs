@@ -197,7 +197,7 @@ fn field<'a>(cm: &'a CaseMesh, name: &str, loc: Location) -> Result<&'a [f64]> {
 }
 
 /// Probe positions and s from `probes.csv`.
-fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
+pub(crate) fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
     let p = bundle.join("probes.csv");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
     let mut out = Vec::new();
