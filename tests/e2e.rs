@@ -1587,6 +1587,7 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         "meshio, h5py, jsonschema",
     );
     let dolfin = consumer_python("PIPELINE_DOLFIN_PYTHON", "/usr/bin/python3", "dolfin");
+    let paraview = consumer_python("PIPELINE_PARAVIEW_PYTHON", "pvpython", "paraview.simple");
     let dolfinx = consumer_python(
         "PIPELINE_DOLFINX_PYTHON",
         "/usr/bin/python3",
@@ -1836,6 +1837,55 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
             assert_eq!(bv["tags"]["group"], f["tags"]["groups"], "{name}");
             assert_eq!(bv["dtypes"]["group"], "int32", "{name}");
             assert_eq!(got["region_dtype"]["vtu"], "int32", "{name}");
+        }
+        // ParaView: both XDMF readers, HDF5 or inline, and the multiblock
+        // of the boundary with one named block per surface group
+        if let Some(py) = &paraview {
+            let got = consumer(py, "read_paraview.py", &bundle);
+            for reader in ["xdmf3", "xdmf2"] {
+                let m = &got[reader]["mesh"];
+                assert_eq!(
+                    (&m["points"], &m["cells"]),
+                    (&serde_json::json!(n), &serde_json::json!(nt)),
+                    "{name} {reader}"
+                );
+                close(
+                    m["sum_s"].as_f64().unwrap(),
+                    s_sum,
+                    &format!("{name} {reader} Σs"),
+                );
+                for f in man["fields"].as_array().unwrap() {
+                    let key = if f["location"] == "point" {
+                        "point_arrays"
+                    } else {
+                        "cell_arrays"
+                    };
+                    assert!(
+                        m[key].as_array().unwrap().contains(&f["name"]),
+                        "{name} {reader}: no {key} {}",
+                        f["name"]
+                    );
+                }
+                let f = &got[reader]["facets"];
+                assert_eq!(
+                    f["cells"], man["counts"]["boundary_faces"],
+                    "{name} {reader}"
+                );
+                for g in groups.iter().filter(|g| g["dim"] == 2) {
+                    assert_eq!(
+                        f["tags"]["groups"][g["id"].to_string()],
+                        g["elements"],
+                        "{name} {reader}: {g}"
+                    );
+                }
+            }
+            for g in groups.iter().filter(|g| g["dim"] == 2) {
+                assert_eq!(
+                    got["vtm_blocks"][g["name"].as_str().unwrap()],
+                    g["elements"],
+                    "{name}: boundary.vtm block {g}"
+                );
+            }
         }
         // gmsh reads mesh.msh and writes it back with the same groups
         let again = bundle.join("..").join("reread.msh");
