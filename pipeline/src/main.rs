@@ -912,9 +912,6 @@ fn export_dolfinx(a: ExportDolfinxArgs, ui: Ui) -> Result<()> {
     let reading = case::read_lock(&bundle, |m| ui.note(m))?;
     let done = pipeline::export::dolfinx(&a.case, &out, a.force)?;
     drop(reading);
-    for f in &done.files {
-        ui.note(&format!("wrote {}", done.dir.join(f).display()));
-    }
     out!(
         "dolfinx scripts for {} in {}
 run: mpirun -n 2 python3 {} --t-end 120
@@ -924,6 +921,7 @@ then: pipeline compare <ours: pipeline solve's results/ep> {}",
         done.dir.join("solve_ep.py").display(),
         done.dir.join("results").join("ep").display()
     );
+    ui.note(&format!("wrote {}", done.files.join(", ")));
     Ok(())
 }
 
