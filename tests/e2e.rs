@@ -3735,6 +3735,15 @@ fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
     assert!(r.stderr.contains("t = 50, 100 s"), "{}", r.stderr);
 }
 
+/// A coarse colon-healthy case (0.6 cm edges) with more `--set` values.
+fn make_colon(dir: &Path, out: &str, sets: &[&str]) {
+    let mut args = vec!["make", "-q", "--template", "colon-healthy", "--out", out];
+    for s in std::iter::once(&"geometry.edge=0.6").chain(sets) {
+        args.extend(["--set", s]);
+    }
+    run(dir, &args).ok();
+}
+
 /// `mpirun` for the tests, allowed to run as root (CI runs as root).
 fn mpirun(n: usize, py: &str, script: &Path, args: &[&str], dir: &Path) -> Output {
     Command::new("mpirun")
@@ -3768,24 +3777,7 @@ fn the_dolfinx_export_runs_on_two_ranks_and_compares_with_ours() {
     };
     let t = tempfile::tempdir().unwrap();
     let dir = t.path();
-    run(
-        dir,
-        &[
-            "make",
-            "-q",
-            "--template",
-            "colon-healthy",
-            "--out",
-            "colon.case",
-            "--set",
-            "geometry.length=16",
-            "--set",
-            "geometry.edge=0.6",
-            "--set",
-            "probes.n=12",
-        ],
-    )
-    .ok();
+    make_colon(dir, "colon.case", &["geometry.length=16", "probes.n=12"]);
     // dolfinx reads the HDF5 XDMF files on two ranks, every tag by name
     let bundle = dir.join("colon.case/bundle");
     let out = mpirun(
@@ -3895,24 +3887,11 @@ fn the_dolfinx_export_runs_on_two_ranks_and_compares_with_ours() {
     assert_eq!(r.code, 2);
     assert!(r.stderr.contains("no summary.json"), "{}", r.stderr);
     // a bundle with inline XDMF arrays cannot be exported: it says how to make one
-    run(
+    make_colon(
         dir,
-        &[
-            "make",
-            "-q",
-            "--template",
-            "colon-healthy",
-            "--out",
-            "inline.case",
-            "--set",
-            "geometry.length=8",
-            "--set",
-            "geometry.edge=0.6",
-            "--set",
-            "bundle.heavy_data=inline",
-        ],
-    )
-    .ok();
+        "inline.case",
+        &["geometry.length=8", "bundle.heavy_data=inline"],
+    );
     let r = run(dir, &["export", "dolfinx", "inline.case"]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("bundle.heavy_data=hdf5"), "{}", r.stderr);
