@@ -3833,6 +3833,10 @@ fn the_dolfinx_export_runs_on_two_ranks_and_compares_with_ours() {
             String::from_utf8_lossy(&out.stderr)
         );
     }
+    // frames for ParaView: u_s and u_i every 10 s, written in parallel
+    let frames = std::fs::read_to_string(ex.join("results/ep/ep.xdmf")).unwrap();
+    assert_eq!(frames.matches("<Time Value").count(), 2 * 12, "{frames}");
+    assert!(ex.join("results/ep/ep.h5").exists());
     let cmp = |a: &str, b: &str| -> Value { run(dir, &["compare", a, b, "--json"]).ok().json() };
     let c = cmp("colon.case/results/ep", "colon.dolfinx/results/ep");
     assert_eq!(c["common_output_times"], 120, "{c}");

@@ -32,7 +32,7 @@ for edge in "${edges[@]}"; do
   echo "$name: $(echo "$ours" | cut -d' ' -f2) nodes"
   echo "  ours (pipeline solve, 2 threads): $(echo "$ours" | cut -d' ' -f1) ms per step (wall / steps)"
   for n in 1 2; do
-    /usr/bin/time -f "%M" -o "rss_$n" mpirun -n "$n" "$py" "$name.dolfinx/solve_ep.py" --t-end "$t_end" \
+    /usr/bin/time -f "%M" -o "rss_$n" mpirun -n "$n" "$py" "$name.dolfinx/solve_ep.py" --t-end "$t_end" --frames-every 0 \
       --out "$name.dolfinx/results/ep_n$n" > /dev/null 2> "log_$n" || { cat "log_$n"; exit 1; }
     "$py" - "$name.dolfinx/results/ep_n$n/summary.json" "$n" "$(cat "rss_$n")" <<'PY'
 import json, sys

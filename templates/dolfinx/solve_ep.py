@@ -19,6 +19,7 @@ The linear solves are PETSc's CG with hypre's BoomerAMG, warm-started from u*.
 
 Output, in the layout of ours so that `pipeline compare` reads both:
 - <out>/probes.csv: t, us_0…, ui_0… at every output time;
+- <out>/ep.xdmf (+ ep.h5): u_s and u_i every --frames-every seconds, for ParaView;
 - <out>/summary.json: the run (ranks, seconds per step, options, model) and each
   probe's upstroke crossings of u_s = 0.5 (`crossings_s`), from which `pipeline
   compare` works out frequency, entrainment and conduction velocity as it does for ours.
@@ -62,6 +63,8 @@ cli.add_argument("--t-end", type=float, default=120.0, help="end time, s (defaul
 cli.add_argument("--dt", type=float, default=0.1, help="time step, s (default: %(default)s)")
 cli.add_argument("--output-every", type=float, default=1.0,
                  help="probe sampling interval, s (default: %(default)s)")
+cli.add_argument("--frames-every", type=float, default=10.0,
+                 help="u_s and u_i into <out>/ep.xdmf every so many s; 0: none (default: %(default)s)")
 cli.add_argument("--rtol", type=float, default=1e-10, help="CG relative tolerance (default: %(default)s)")
 cli.add_argument("--out", default=os.path.join(HERE, "results", "ep"),
                  help="results directory (default: %(default)s)")
@@ -193,6 +196,15 @@ probe_dof = [(p, local_dof[int(v)]) for p, v in enumerate(probe_node) if int(v) 
 us_f, ui_f = fem.Function(V), fem.Function(V)
 b_s, b_i = M.createVecRight(), M.createVecRight()
 us, vs, ui, vi = (np.zeros(len(node_of_dof)) for _ in range(4))
+us_f.name, ui_f.name = "u_s", "u_i"
+frame_every = int(round(args.frames_every / dt)) if args.frames_every > 0 else 0
+frames = None
+if frame_every:
+    if comm.rank == 0:
+        os.makedirs(args.out, exist_ok=True)
+    comm.barrier()
+    frames = io.XDMFFile(comm, os.path.join(args.out, "ep.xdmf"), "w")  # + ep.h5
+    frames.write_mesh(mesh)
 m = ep
 steps = int(round(args.t_end / dt))
 every = max(1, int(round(args.output_every / dt)))
@@ -218,6 +230,9 @@ for step in range(1, steps + 1):
         f.x.scatter_forward()
         x[:] = f.x.array
     t = step * dt
+    if frames is not None and step % frame_every == 0:
+        frames.write_function(us_f, t)
+        frames.write_function(ui_f, t)
     for p, k in probe_dof:                 # the crossing rule of ours
         now = us[k]
         if prev[p] < THRESHOLD <= now:
@@ -233,6 +248,8 @@ for step in range(1, steps + 1):
             if step % (every * 100) == 0 or step == steps:
                 say(f"solve_ep: t = {t:.1f} of {args.t_end:.1f} s")
 wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+if frames is not None:
+    frames.close()
 all_crossings = {}
 for part in comm.gather(crossings, root=0) or []:
     all_crossings.update(part)
@@ -259,7 +276,8 @@ if comm.rank == 0:
         "cells": int(mesh.topology.index_map(3).size_global),
         "probes": n_probes,
         "options": {"physics": "ep", "t_end": args.t_end, "dt": dt,
-                    "output_every": args.output_every, "mass": "consistent", "rtol": args.rtol},
+                    "output_every": args.output_every, "frames_every": args.frames_every,
+                    "mass": "consistent", "rtol": args.rtol},
         "model": ep,
         "threshold": THRESHOLD,
         "initial_state": "rest: u = v = 0 at every node",
