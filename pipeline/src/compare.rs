@@ -116,7 +116,7 @@ fn rel(a: Option<f64>, b: Option<f64>) -> Option<f64> {
 /// The comparison of `a` and `b` as JSON: per probe (frequency at the end,
 /// first-wave arrival, their relative differences, max |Δu_s| at the common
 /// output times), and the whole (entrainment at 1 % and 0.1 %, the CV, the
-/// largest differences).
+/// largest differences); both up to the end of the shorter run.
 pub fn compare(a: &Results, b: &Results) -> Result<Value> {
     let np = a.node_s.len();
     if b.node_s.len() != np {
@@ -136,21 +136,45 @@ pub fn compare(a: &Results, b: &Results) -> Result<Value> {
             b.dir.display()
         )));
     }
+    // both over the time they share: runs of different lengths are compared
+    // over the shorter one
+    let end = |r: &Results| r.traces.times.last().copied().unwrap_or(0.0);
+    let span = end(a).min(end(b));
+    let clip = |r: &Results| -> Traces {
+        let keep = r.traces.times.iter().filter(|&&t| t <= span + 1e-9).count();
+        Traces {
+            times: r.traces.times[..keep].to_vec(),
+            us: r
+                .traces
+                .us
+                .iter()
+                .map(|u| u[..keep.min(u.len())].to_vec())
+                .collect(),
+            cross_s: r
+                .traces
+                .cross_s
+                .iter()
+                .map(|c| c.iter().copied().filter(|&t| t <= span + 1e-9).collect())
+                .collect(),
+            ..Default::default()
+        }
+    };
+    let (ta_, tb_) = (clip(a), clip(b));
     let (aa, ab) = (
-        ep_run::analyse_traces(&a.traces, &a.node_s),
-        ep_run::analyse_traces(&b.traces, &b.node_s),
+        ep_run::analyse_traces(&ta_, &a.node_s),
+        ep_run::analyse_traces(&tb_, &b.node_s),
     );
     // u_s at the output times both have (matched to a thousandth of the
     // smaller sampling interval)
     let step = |t: &[f64]| t.windows(2).map(|w| w[1] - w[0]).fold(f64::MAX, f64::min);
-    let tol = 1e-3 * step(&a.traces.times).min(step(&b.traces.times)).min(1.0);
+    let tol = 1e-3 * step(&ta_.times).min(step(&tb_.times)).min(1.0);
     let mut pairs = Vec::new();
     let mut j = 0;
-    for (i, &t) in a.traces.times.iter().enumerate() {
-        while j < b.traces.times.len() && b.traces.times[j] < t - tol {
+    for (i, &t) in ta_.times.iter().enumerate() {
+        while j < tb_.times.len() && tb_.times[j] < t - tol {
             j += 1;
         }
-        if j < b.traces.times.len() && (b.traces.times[j] - t).abs() <= tol {
+        if j < tb_.times.len() && (tb_.times[j] - t).abs() <= tol {
             pairs.push((i, j));
         }
     }
@@ -164,12 +188,12 @@ pub fn compare(a: &Results, b: &Results) -> Result<Value> {
     for p in 0..np {
         let (fa, fb) = (last_f(&aa, p), last_f(&ab, p));
         let (ta, tb) = (
-            a.traces.cross_s[p].first().copied(),
-            b.traces.cross_s[p].first().copied(),
+            ta_.cross_s[p].first().copied(),
+            tb_.cross_s[p].first().copied(),
         );
         let du = pairs
             .iter()
-            .map(|&(i, j)| (a.traces.us[p][i] - b.traces.us[p][j]).abs())
+            .map(|&(i, j)| (ta_.us[p][i] - tb_.us[p][j]).abs())
             .fold(0.0, f64::max);
         let (rf, rt) = (rel(fa, fb), rel(ta, tb));
         worst_f = max_opt(worst_f, rf);
@@ -182,7 +206,7 @@ pub fn compare(a: &Results, b: &Results) -> Result<Value> {
             "frequency_rel_diff": rf,
             "first_arrival_s": [ta, tb],
             "first_arrival_rel_diff": rt,
-            "waves": [a.traces.cross_s[p].len(), b.traces.cross_s[p].len()],
+            "waves": [ta_.cross_s[p].len(), tb_.cross_s[p].len()],
             "max_abs_diff_us": du,
         }));
     }
@@ -190,6 +214,7 @@ pub fn compare(a: &Results, b: &Results) -> Result<Value> {
         "a": {"dir": a.dir, "solver": a.solver, "seconds_per_step": a.seconds_per_step},
         "b": {"dir": b.dir, "solver": b.solver, "seconds_per_step": b.seconds_per_step},
         "common_output_times": pairs.len(),
+        "compared_until_s": span,
         "frequency_definition": format!(
             "each probe's upstroke crossings of u_s = {} over the {:.0} s before the last output time both have",
             ep_run::THRESHOLD, ep_run::WINDOW
@@ -335,6 +360,18 @@ mod tests {
             "{c}"
         );
         assert!(table(&c).contains("largest differences"));
+        // a shorter run: both are analysed up to its end (60 s here)
+        let short = t.path().join("short");
+        results(&short, 60.0 / 6.06, 10.1, 0.5, 0.01);
+        let text = std::fs::read_to_string(short.join("probes.csv")).unwrap();
+        let cut: Vec<&str> = text.lines().take(61).collect();
+        std::fs::write(short.join("probes.csv"), cut.join("\n")).unwrap();
+        let c2 = compare(&read(&a).unwrap(), &read(&short).unwrap()).unwrap();
+        assert_eq!(c2["compared_until_s"], 60.0);
+        assert_eq!(c2["common_output_times"], 60);
+        let w = &c2["probes"][0]["waves"];
+        assert_eq!(w[0], 6, "{c2}");
+        assert!((c2["probes"][0]["frequency_cpm"][0].as_f64().unwrap() - 6.0).abs() < 1e-9);
         // a results directory of another bundle is refused
         let d = t.path().join("d");
         results(&d, 10.0, 10.0, 0.5, 0.0);

@@ -52,6 +52,12 @@ fn relative(path: &Path, base: &Path) -> PathBuf {
 /// written (a script the user changed) is kept unless `force`.
 pub fn dolfinx(case: &Path, out: &Path, force: bool) -> Result<Exported> {
     let bundle = crate::check::locate(case);
+    if !bundle.join(crate::steps::bundle::MANIFEST).exists() {
+        return Err(Error::input(format!(
+            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
+            case.display()
+        )));
+    }
     let man = crate::check::read_manifest(&bundle)?;
     if !bundle.join("mesh.h5").exists() {
         return Err(Error::input(format!(
