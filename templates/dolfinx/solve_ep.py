@@ -20,7 +20,8 @@ The linear solves are PETSc's CG with hypre's BoomerAMG, warm-started from u*.
 Output, in the layout of ours so that `pipeline compare` reads both:
 - <out>/probes.csv: t, us_0…, ui_0… at every output time;
 - <out>/ep.xdmf (+ ep.h5): u_s and u_i every --frames-every seconds, for ParaView;
-- <out>/summary.json: the run (ranks, seconds per step, options, model) and each
+- <out>/summary.json: the run (ranks, seconds per step, options, model, `complete`: both
+  files are rewritten every 100 outputs, so a run stopped early keeps them) and each
   probe's upstroke crossings of u_s = 0.5 (`crossings_s`), from which `pipeline
   compare` works out frequency, entrainment and conduction velocity as it does for ours.
 
@@ -210,6 +211,60 @@ steps = int(round(args.t_end / dt))
 every = max(1, int(round(args.output_every / dt)))
 rows, crossings, iters = [], {p: [] for p, _ in probe_dof}, [0, 0]
 prev = {p: 0.0 for p, _ in probe_dof}
+with h5py.File(os.path.join(bundle, "mesh.h5"), "r") as h5:
+    s_field = h5["/mesh/point/s"]
+    node_s = [float(s_field[int(v)]) for v in probe_node]
+probe_s = np.loadtxt(os.path.join(bundle, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)[:, 4]
+wall_so_far = [0.0]
+
+
+def write_results(step, complete):
+    """probes.csv and summary.json of the steps so far (collective: every rank calls it)."""
+    wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+    wall_so_far[0] = wall
+    all_crossings = {}
+    for part in comm.gather(crossings, root=0) or []:
+        all_crossings.update(part)
+    if comm.rank != 0:
+        return
+    os.makedirs(args.out, exist_ok=True)
+    header = "t," + ",".join(f"us_{j}" for j in range(n_probes)) + "," + \
+        ",".join(f"ui_{j}" for j in range(n_probes))
+    summary = {
+        "complete": complete,
+        "solver": f"dolfinx {dolfinx.__version__}, PETSc {'.'.join(map(str, PETSc.Sys.getVersion()))} CG + hypre BoomerAMG",
+        "ranks": comm.size,
+        "t_reached_s": step * dt,
+        "steps": step,
+        "nodes": int(mesh.geometry.index_map().size_global),
+        "cells": int(mesh.topology.index_map(3).size_global),
+        "probes": n_probes,
+        "options": {"physics": "ep", "t_end": args.t_end, "dt": dt,
+                    "output_every": args.output_every, "frames_every": args.frames_every,
+                    "mass": "consistent", "rtol": args.rtol},
+        "model": ep,
+        "threshold": THRESHOLD,
+        "initial_state": "rest: u = v = 0 at every node",
+        "wall_seconds": wall,
+        "setup_seconds": setup_seconds,
+        "seconds_per_step": wall / step,
+        "cg_iterations_per_step": {"smc": iters[0] / step, "icc": iters[1] / step},
+        "probe_s": [float(s) for s in probe_s],
+        "probe_node": [int(v) for v in probe_node],
+        "probe_node_s": node_s,
+        "crossings_s": [all_crossings.get(p, []) for p in range(n_probes)],
+    }
+    for name, write in [
+        ("probes.csv", lambda f: f.write(header + "\n" + "".join(
+            ",".join(repr(float(v)) for v in r) + "\n" for r in rows))),
+        ("summary.json", lambda f: json.dump(summary, f, indent=1)),
+    ]:
+        path = os.path.join(args.out, name)
+        with open(path + ".tmp", "w") as f:
+            write(f)
+        os.replace(path + ".tmp", path)  # never half a file
+
+
 t0 = time.perf_counter()
 for step in range(1, steps + 1):
     fs = m["alpha_s"] * m["d_si"] * (us - ui)
@@ -245,52 +300,12 @@ for step in range(1, steps + 1):
         row = comm.reduce(local, op=MPI.SUM, root=0)
         if comm.rank == 0:
             rows.append([t] + list(row))
-            if step % (every * 100) == 0 or step == steps:
-                say(f"solve_ep: t = {t:.1f} of {args.t_end:.1f} s")
-wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+        # every 100 outputs the results so far (complete: false), so that a run
+        # stopped early keeps what it computed; at the end, complete
+        if step % (every * 100) == 0 or step == steps:
+            write_results(step, step == steps)
+            say(f"solve_ep: t = {t:.1f} of {args.t_end:.1f} s")
 if frames is not None:
     frames.close()
-all_crossings = {}
-for part in comm.gather(crossings, root=0) or []:
-    all_crossings.update(part)
-
-if comm.rank == 0:
-    os.makedirs(args.out, exist_ok=True)
-    header = "t," + ",".join(f"us_{j}" for j in range(n_probes)) + "," + \
-        ",".join(f"ui_{j}" for j in range(n_probes))
-    with open(os.path.join(args.out, "probes.csv"), "w") as f:
-        f.write(header + "\n")
-        for r in rows:
-            f.write(",".join(repr(float(v)) for v in r) + "\n")
-    with h5py.File(os.path.join(bundle, "mesh.h5"), "r") as h5:
-        s_field = h5["/mesh/point/s"]
-        node_s = [float(s_field[int(v)]) for v in probe_node]
-    probe_s = np.loadtxt(os.path.join(bundle, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)[:, 4]
-    summary = {
-        "complete": True,
-        "solver": f"dolfinx {dolfinx.__version__}, PETSc {'.'.join(map(str, PETSc.Sys.getVersion()))} CG + hypre BoomerAMG",
-        "ranks": comm.size,
-        "t_reached_s": steps * dt,
-        "steps": steps,
-        "nodes": int(mesh.geometry.index_map().size_global),
-        "cells": int(mesh.topology.index_map(3).size_global),
-        "probes": n_probes,
-        "options": {"physics": "ep", "t_end": args.t_end, "dt": dt,
-                    "output_every": args.output_every, "frames_every": args.frames_every,
-                    "mass": "consistent", "rtol": args.rtol},
-        "model": ep,
-        "threshold": THRESHOLD,
-        "initial_state": "rest: u = v = 0 at every node",
-        "wall_seconds": wall,
-        "setup_seconds": setup_seconds,
-        "seconds_per_step": wall / steps,
-        "cg_iterations_per_step": {"smc": iters[0] / steps, "icc": iters[1] / steps},
-        "probe_s": [float(s) for s in probe_s],
-        "probe_node": [int(v) for v in probe_node],
-        "probe_node_s": node_s,
-        "crossings_s": [all_crossings.get(p, []) for p in range(n_probes)],
-    }
-    with open(os.path.join(args.out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
-    say(f"solve_ep: {steps} steps on {comm.size} rank(s), {1e3 * wall / steps:.2f} ms per step; "
-        f"results in {args.out}")
+say(f"solve_ep: {steps} steps on {comm.size} rank(s), {1e3 * wall_so_far[0] / steps:.2f} ms per step; "
+    f"results in {args.out}")
