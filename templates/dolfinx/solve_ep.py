@@ -180,7 +180,9 @@ setup_seconds = comm.allreduce(time.perf_counter() - t_setup, op=MPI.MAX)
 owned = V.dofmap.index_map.size_local
 pts = np.loadtxt(os.path.join(bundle, "probes.csv"), delimiter=",", skiprows=1, ndmin=2)[:, 1:4]
 n_probes = len(pts)
-if EXPORT.get("probe_nodes") and len(EXPORT["probe_nodes"]) == n_probes:
+same_bundle = os.path.exists(BUNDLE) and os.path.samefile(bundle, BUNDLE) and \
+    EXPORT.get("bundle_nodes") == mesh.geometry.index_map().size_global
+if same_bundle and len(EXPORT.get("probe_nodes", [])) == n_probes:
     probe_node = np.asarray(EXPORT["probe_nodes"], dtype=np.int64)
 else:
     xyz = V.tabulate_dof_coordinates()[:owned]
