@@ -10,7 +10,7 @@ use crate::FemError;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, LdltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, LdltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::{Conj, MatMut, Par, Side};
 use std::sync::Arc;
@@ -161,16 +161,28 @@ impl Ldlt {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => in_single(b, |x| {
-                let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f32>(1, par));
-                LdltRef::<usize, f32>::new(&self.sym.sym, v).solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(x, self.n, 1),
-                    par,
-                    MemStack::new(&mut mem),
-                );
-            }),
+            Values::Single(v) => match self.sym.sym.raw() {
+                SymbolicCholeskyRaw::Supernodal(sn) => {
+                    crate::solve::supernodal_solve_single::<true>(sn, self.sym.sym.perm(), v, b)
+                }
+                SymbolicCholeskyRaw::Simplicial(_) => self.solve_single_faer(v, b),
+            },
         }
+    }
+
+    /// The single-precision solve by faer's own code (the reference of the
+    /// one-column supernodal solve; used for simplicial factors).
+    fn solve_single_faer(&self, v: &[f32], b: &mut [f64]) {
+        let par = Par::Seq;
+        in_single(b, |x| {
+            let mut mem = MemBuffer::new(self.sym.sym.solve_in_place_scratch::<f32>(1, par));
+            LdltRef::<usize, f32>::new(&self.sym.sym, v).solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(x, self.n, 1),
+                par,
+                MemStack::new(&mut mem),
+            );
+        })
     }
 
     /// Bytes of the factor's values.
@@ -233,7 +245,10 @@ mod tests {
     /// [K Bᵀ; B −C]: K a P1 stiffness plus mass (SPD), B one constraint
     /// row per pair of nodes, C small: symmetric and indefinite.
     fn saddle(scale: f64) -> (Csc, usize, usize) {
-        let m = annulus_tets(1.0, 2.0, 2.0, 2, 8, 2);
+        saddle_on(&annulus_tets(1.0, 2.0, 2.0, 2, 8, 2), scale)
+    }
+
+    fn saddle_on(m: &gut_mesh::msh::TetMesh, scale: f64) -> (Csc, usize, usize) {
         let p1 = P1::new(&m.vertices, &m.tets).unwrap();
         let k = p1.stiffness(None).add_scaled(1.0, &p1.mass());
         let nu = k.n;
@@ -305,5 +320,37 @@ mod tests {
         // another pattern is refused, not solved wrongly
         let other = Csc::from_triplets(2, &[(0, 0, 1.0), (1, 1, -1.0)]);
         assert!(Ldlt::new(&sym, &other, None, 0.0, 0.0).is_err());
+    }
+
+    /// The one-column supernodal LDLᵀ solve (unit L, D on the diagonal)
+    /// gives faer's single-precision solution to single-precision rounding,
+    /// on an indefinite saddle matrix whose factor is supernodal.
+    #[test]
+    fn the_single_column_ldlt_solve_matches_faers() {
+        let (a, _, _) = saddle_on(&annulus_tets(1.0, 1.4, 12.0, 3, 24, 60), 1.0);
+        let sym = SymbolicLdlt::new(&a).unwrap();
+        let f = Ldlt::new_single(&sym, &a, 1e-6, 1e-3).unwrap();
+        assert!(
+            matches!(sym.sym.raw(), SymbolicCholeskyRaw::Supernodal(sn) if sn.n_supernodes() > 100)
+        );
+        let Values::Single(v) = &f.values else {
+            panic!()
+        };
+        let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let (mut ours, mut faer) = (b.clone(), b.clone());
+        f.solve_in_place(&mut ours);
+        f.solve_single_faer(v, &mut faer);
+        let scale = faer.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let diff = ours
+            .iter()
+            .zip(&faer)
+            .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()))
+            / scale;
+        assert!(diff < 1e-4 && diff > 0.0, "{diff}");
+        assert!(
+            residual(&a, &ours, &b) < 1e-3,
+            "{}",
+            residual(&a, &ours, &b)
+        );
     }
 }

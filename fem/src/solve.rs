@@ -4,7 +4,7 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
 };
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
@@ -152,17 +152,183 @@ impl Factor {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => in_single(b, |x| {
-                let mut mem = MemBuffer::new(self.sym.solve_in_place_scratch::<f32>(1, par));
-                LltRef::<usize, f32>::new(&self.sym, v).solve_in_place_with_conj(
-                    Conj::No,
-                    MatMut::from_column_major_slice_mut(x, self.n, 1),
-                    par,
-                    MemStack::new(&mut mem),
-                );
-            }),
+            Values::Single(v) => match self.sym.raw() {
+                SymbolicCholeskyRaw::Supernodal(sn) => {
+                    supernodal_solve_single::<false>(sn, self.sym.perm(), v, b)
+                }
+                SymbolicCholeskyRaw::Simplicial(_) => self.solve_single_faer(v, b),
+            },
         }
     }
+
+    /// The single-precision solve by faer's own supernodal code (the
+    /// reference of [`supernodal_solve_single`]; used for simplicial factors).
+    fn solve_single_faer(&self, v: &[f32], b: &mut [f64]) {
+        let par = Par::Seq;
+        in_single(b, |x| {
+            let mut mem = MemBuffer::new(self.sym.solve_in_place_scratch::<f32>(1, par));
+            LltRef::<usize, f32>::new(&self.sym, v).solve_in_place_with_conj(
+                Conj::No,
+                MatMut::from_column_major_slice_mut(x, self.n, 1),
+                par,
+                MemStack::new(&mut mem),
+            );
+        })
+    }
+}
+
+/// A x = b with a single-precision supernodal Cholesky factor L Lᵀ (or,
+/// with `LDLT`, L D Lᵀ with unit L and D on its diagonal) of the permuted
+/// matrix, for one right-hand side: the same arithmetic as faer's
+/// solve, written for one column. faer's goes through its general
+/// matrix-product kernels for every supernode, and a tube's factor has
+/// thousands of small supernodes; here each supernode is a column sweep
+/// over its contiguous block (the products with the rows below gathered
+/// into and scattered from a short buffer), in 8-lane sums the compiler
+/// vectorises.
+///
+/// The same code is compiled twice on x86-64, once for AVX2 (picked at run
+/// time when the processor has it): the arithmetic and its order are the
+/// same in both, so are the results, bit for bit.
+pub(crate) fn supernodal_solve_single<const LDLT: bool>(
+    sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
+    perm: Option<faer::perm::PermRef<'_, usize>>,
+    values: &[f32],
+    b: &mut [f64],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[target_feature(enable = "avx2")]
+        unsafe fn avx2<const LDLT: bool>(
+            sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
+            perm: Option<faer::perm::PermRef<'_, usize>>,
+            values: &[f32],
+            b: &mut [f64],
+        ) {
+            solve_body::<LDLT>(sym, perm, values, b)
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the processor has AVX2 (checked just above)
+            return unsafe { avx2::<LDLT>(sym, perm, values, b) };
+        }
+    }
+    solve_body::<LDLT>(sym, perm, values, b)
+}
+
+#[inline(always)]
+fn solve_body<const LDLT: bool>(
+    sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
+    perm: Option<faer::perm::PermRef<'_, usize>>,
+    values: &[f32],
+    b: &mut [f64],
+) {
+    let n = b.len();
+    let mut x: Vec<f32> = match perm {
+        Some(p) => p.arrays().0.iter().map(|&f| b[f] as f32).collect(),
+        None => b.iter().map(|&q| q as f32).collect(),
+    };
+    let begin = sym.supernode_begin();
+    let end = sym.supernode_end();
+    let (rptr, vptr, rows) = (
+        sym.col_ptr_for_row_idx(),
+        sym.col_ptr_for_val(),
+        sym.row_idx(),
+    );
+    let mut tmp: Vec<f32> = Vec::new();
+    let block = |s: usize| {
+        let (c0, nc) = (begin[s], end[s] - begin[s]);
+        let pattern = &rows[rptr[s]..rptr[s + 1]];
+        let l = &values[vptr[s]..vptr[s + 1]];
+        (c0, nc, pattern, l, nc + pattern.len())
+    };
+    // forward: L y = b
+    for s in 0..begin.len() {
+        let (c0, nc, pattern, l, ld) = block(s);
+        let top = &mut x[c0..c0 + nc];
+        for j in 0..nc {
+            let col = &l[j * ld..j * ld + nc];
+            let xj = if LDLT { top[j] } else { top[j] / col[j] };
+            top[j] = xj;
+            for i in j + 1..nc {
+                top[i] -= col[i] * xj;
+            }
+        }
+        tmp.clear();
+        tmp.resize(pattern.len(), 0.0);
+        // two columns per sweep of tmp
+        let mut j = 0;
+        while j + 1 < nc {
+            let (x0, x1) = (x[c0 + j], x[c0 + j + 1]);
+            let b0 = &l[j * ld + nc..(j + 1) * ld];
+            let b1 = &l[(j + 1) * ld + nc..(j + 2) * ld];
+            tmp.iter_mut()
+                .zip(b0.iter().zip(b1))
+                .for_each(|(t, (&v0, &v1))| *t += v0 * x0 + v1 * x1);
+            j += 2;
+        }
+        if j < nc {
+            let xj = x[c0 + j];
+            let below = &l[j * ld + nc..(j + 1) * ld];
+            tmp.iter_mut().zip(below).for_each(|(t, &v)| *t += v * xj);
+        }
+        for (&r, &t) in pattern.iter().zip(&tmp) {
+            x[r] -= t;
+        }
+    }
+    // LDLᵀ: D z = y, D on the diagonal of each supernode's block
+    if LDLT {
+        for s in 0..begin.len() {
+            let (c0, nc, _, l, ld) = block(s);
+            for j in 0..nc {
+                x[c0 + j] /= l[j * ld + j];
+            }
+        }
+    }
+    // backward: Lᵀ x = y (or z)
+    for s in (0..begin.len()).rev() {
+        let (c0, nc, pattern, l, ld) = block(s);
+        tmp.clear();
+        tmp.extend(pattern.iter().map(|&r| x[r]));
+        for j in 0..nc {
+            let below = &l[j * ld + nc..(j + 1) * ld];
+            x[c0 + j] -= dot8(below, &tmp);
+        }
+        let top = &mut x[c0..c0 + nc];
+        for j in (0..nc).rev() {
+            let col = &l[j * ld..j * ld + nc];
+            let (head, tail) = top.split_at_mut(j + 1);
+            let v = head[j] - dot8(&col[j + 1..], tail);
+            head[j] = if LDLT { v } else { v / col[j] };
+        }
+    }
+    match perm {
+        Some(p) => p
+            .arrays()
+            .1
+            .iter()
+            .zip(b.iter_mut())
+            .for_each(|(&k, bi)| *bi = x[k] as f64),
+        None => b.iter_mut().zip(&x).for_each(|(bi, &v)| *bi = v as f64),
+    }
+    debug_assert_eq!(x.len(), n);
+}
+
+/// Σ a_i b_i in eight running sums (so that the compiler may vectorise it).
+#[inline(always)]
+fn dot8(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut s: f32 = acc.iter().sum();
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// The numeric Cholesky of `a` into `values` (no regularisation: a pivot
@@ -305,5 +471,42 @@ mod tests {
         }
         let other = Csc::from_triplets(2, &[(0, 0, 1.0), (1, 1, 1.0)]);
         assert!(Factor::with_symbolic(&sym, &other).is_err());
+    }
+
+    /// The one-column supernodal solve gives faer's single-precision
+    /// solution (to single-precision rounding) and the double solve's to
+    /// the accuracy of single precision, on a tube whose factor is
+    /// supernodal, with the fill-reducing permutation applied.
+    #[test]
+    fn the_single_column_supernodal_solve_matches_faers() {
+        let m = annulus_tets(1.0, 1.4, 12.0, 3, 24, 60);
+        let p1 = P1::new(&m.vertices, &m.tets).unwrap();
+        let a = p1.mass().add_scaled(0.05, &p1.stiffness(None));
+        let f = Factor::new_single(&a).unwrap();
+        let SymbolicCholeskyRaw::Supernodal(sn) = f.sym.raw() else {
+            panic!("the test factor is not supernodal")
+        };
+        assert!(sn.n_supernodes() > 100 && f.sym.perm().is_some());
+        let Values::Single(v) = &f.values else {
+            panic!()
+        };
+        let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        let (mut ours, mut faer, mut exact) = (b.clone(), b.clone(), b.clone());
+        supernodal_solve_single::<false>(sn, f.sym.perm(), v, &mut ours);
+        f.solve_single_faer(v, &mut faer);
+        Factor::new(&a).unwrap().solve_in_place(&mut exact);
+        let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let diff = |x: &[f64], y: &[f64]| {
+            x.iter()
+                .zip(y)
+                .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()))
+                / scale
+        };
+        assert!(diff(&ours, &faer) < 1e-5, "{}", diff(&ours, &faer));
+        assert!(diff(&ours, &exact) < 1e-5, "{}", diff(&ours, &exact));
+        // solve_in_place takes this path
+        let mut again = b.clone();
+        f.solve_in_place(&mut again);
+        assert_eq!(again, ours);
     }
 }
