@@ -22,6 +22,12 @@
 # | Jacobi-CG from u*, tol 1e-10 (56 + 29 iterations)               | 62      |
 # | Cholesky f32 of the correction, residual −Δt D K u* in f64      | 4.1     |
 # | the same, faer's parallel solve in place of one solve per core  | slower  |
+# | the same, our one-column supernodal solve (SSE2)                | 3.5–3.7 |
+# | the same, compiled for AVX2 as well (picked at run time)        | 3.0–3.1 |
+# | the same, also AVX-512                                          | 3.1–3.3 |
+# | the same, u32 row indices of the supernodes                     | 3.0–3.4 |
+# (the last four interleaved with faer's solve at 3.8–4.8 ms in the same
+# runs; AVX-512 and u32 indices gained nothing and were dropped)
 #
 # The two triangular solves are the step: nnz(L) = 3.25e6 per layer (AMD,
 # 103 per row: the tube's cross-section is the separator), read twice per
