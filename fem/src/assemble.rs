@@ -140,6 +140,9 @@ pub struct Scatter {
     /// Per term: every entry one unknown with coefficient 1 (no node of it
     /// constrained), so that its slots are its matrix, row by row.
     simple: Vec<bool>,
+    /// Per term: the least unknown it touches and one past the greatest,
+    /// so that a range of rows skips the terms outside it at once.
+    span: Vec<(u32, u32)>,
 }
 
 impl Scatter {
@@ -153,6 +156,7 @@ impl Scatter {
             slot_first: vec![0],
             slots: Vec::new(),
             simple: Vec::with_capacity(terms.len()),
+            span: Vec::with_capacity(terms.len()),
         };
         let slot = |i: usize, j: usize| -> u32 {
             let r = a.col_ptr[i]..a.col_ptr[i + 1];
@@ -171,6 +175,9 @@ impl Scatter {
                 sc.entry_first.push(sc.dof.len() as u32);
             }
             sc.term_first.push(sc.entry_first.len() - 1);
+            let ds = map.iter().flatten().map(|&(d, _)| d as u32);
+            sc.span
+                .push(ds.fold((u32::MAX, 0), |(lo, hi), d| (lo.min(d), hi.max(d + 1))));
             sc.simple
                 .push(map.iter().all(|m| m.len() == 1 && m[0].1 == 1.0));
             for ma in &map {
@@ -189,7 +196,7 @@ impl Scatter {
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        8 * (self.term_first.len() + self.coef.len() + self.slot_first.len())
+        8 * (self.term_first.len() + self.coef.len() + self.slot_first.len() + self.span.len())
             + 4 * (self.entry_first.len() + self.dof.len() + self.slots.len())
     }
 
@@ -242,6 +249,10 @@ impl Scatter {
         values: &mut [f64],
         r: &mut [f64],
     ) {
+        let (s0, s1) = self.span[t];
+        if s1 as usize <= lo || s0 as usize >= hi {
+            return;
+        }
         let (e0, e1) = (self.term_first[t], self.term_first[t + 1]);
         let m = e1 - e0;
         let first = self.entry_first[e0] as usize;
