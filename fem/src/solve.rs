@@ -161,8 +161,8 @@ impl Factor {
         }
     }
 
-    /// The single-precision solve by faer's own supernodal code (the
-    /// reference of [`supernodal_solve_single`]; used for simplicial factors).
+    /// The single-precision solve by faer's own code (the reference of
+    /// [`supernodal_solve_single`] in the tests; used for simplicial factors).
     fn solve_single_faer(&self, v: &[f32], b: &mut [f64]) {
         let par = Par::Seq;
         in_single(b, |x| {
@@ -179,8 +179,8 @@ impl Factor {
 
 /// A x = b with a single-precision supernodal Cholesky factor L Lᵀ (or,
 /// with `LDLT`, L D Lᵀ with unit L and D on its diagonal) of the permuted
-/// matrix, for one right-hand side: the same arithmetic as faer's
-/// solve, written for one column. faer's goes through its general
+/// matrix, for one right-hand side: faer's algorithm (its sums in another
+/// order), written for one column. faer's goes through its general
 /// matrix-product kernels for every supernode, and a tube's factor has
 /// thousands of small supernodes; here each supernode is a column sweep
 /// over its contiguous block (the products with the rows below gathered
