@@ -167,30 +167,33 @@ impl CaseMesh {
         writeln!(w, "</Geometry>")
     }
 
-    fn xdmf_tets(&self, w: &mut impl Write, heavy: &mut Heavy) -> io::Result<()> {
-        let nt = self.tets.len();
+    /// A `<Topology>` of `cells` (`k` nodes each) at `path`, then the geometry.
+    fn xdmf_cells<const K: usize>(
+        &self,
+        w: &mut impl Write,
+        heavy: &mut Heavy,
+        kind: &str,
+        path: &str,
+        cells: &[[u32; K]],
+    ) -> io::Result<()> {
+        let n = cells.len();
         writeln!(
             w,
-            "<Topology TopologyType=\"Tetrahedron\" NumberOfElements=\"{nt}\" NodesPerElement=\"4\">"
+            "<Topology TopologyType=\"{kind}\" NumberOfElements=\"{n}\" NodesPerElement=\"{K}\">"
         )?;
-        heavy.item(w, "/mesh/topology", &[nt, 4], || {
-            Values::I64(self.tets.iter().flatten().map(|&v| v as i64).collect())
+        heavy.item(w, path, &[n, K], || {
+            Values::I64(cells.iter().flatten().map(|&v| v as i64).collect())
         })?;
         writeln!(w, "</Topology>")?;
         self.xdmf_geometry(w, heavy)
     }
 
+    fn xdmf_tets(&self, w: &mut impl Write, heavy: &mut Heavy) -> io::Result<()> {
+        self.xdmf_cells(w, heavy, "Tetrahedron", "/mesh/topology", &self.tets)
+    }
+
     fn xdmf_triangles(&self, w: &mut impl Write, heavy: &mut Heavy) -> io::Result<()> {
-        let nf = self.faces.len();
-        writeln!(
-            w,
-            "<Topology TopologyType=\"Triangle\" NumberOfElements=\"{nf}\" NodesPerElement=\"3\">"
-        )?;
-        heavy.item(w, "/facets/topology", &[nf, 3], || {
-            Values::I64(self.faces.iter().flatten().map(|&v| v as i64).collect())
-        })?;
-        writeln!(w, "</Topology>")?;
-        self.xdmf_geometry(w, heavy)
+        self.xdmf_cells(w, heavy, "Triangle", "/facets/topology", &self.faces)
     }
 
     fn xdmf_field(&self, w: &mut impl Write, heavy: &mut Heavy, f: &Field) -> io::Result<()> {
