@@ -16,6 +16,7 @@ use faer::{Conj, MatMut, Par, Side};
 use std::sync::Arc;
 
 use crate::solve::{in_single, Values};
+use crate::supernodal::Packed;
 
 /// The symbolic LDLᵀ of a sparsity pattern (AMD ordering, elimination
 /// tree, column counts), shared by the factorisations of matrices with
@@ -57,8 +58,20 @@ impl SymbolicLdlt {
 pub struct Ldlt {
     sym: SymbolicLdlt,
     values: Values,
+    /// A single-precision supernodal factor in its solve's layout.
+    packed: Option<Packed>,
     n: usize,
 }
+
+/// The drop tolerance of a single-precision factor's packing (see
+/// [`crate::supernodal`]): none. The factor preconditions a Krylov solve,
+/// which needs little accuracy, but how much dropping costs depends on the
+/// matrix. On the colon's tangent (126 k unknowns, 1 s of electromechanics
+/// from 600 s) GMRES took 7.44 iterations a correction with every row kept,
+/// 7.47 with 1e-3 and 7.66 with 1e-2 (the solves 1.24, 1.05 and 0.86 s a
+/// step), 15.2 with 3e-2, and failed with 1e-1; on the saddle matrix of the
+/// tests it took 6 with every row, 7 with 1e-6 and 16 with 1e-3.
+const DROP: f32 = 0.0;
 
 impl Ldlt {
     /// Factor `a` with the analysis `sym` of its pattern. `signs` gives the
@@ -107,6 +120,7 @@ impl Ldlt {
         Ok(Ldlt {
             sym: sym.clone(),
             values: Values::Double(values),
+            packed: None,
             n: a.n,
         })
     }
@@ -122,11 +136,26 @@ impl Ldlt {
     ) -> Result<Ldlt, FemError> {
         let mut values = vec![0.0f32; sym.sym.len_val()];
         factor_single_into(sym, a, &mut values, epsilon, delta)?;
-        Ok(Ldlt {
+        let mut f = Ldlt {
             sym: sym.clone(),
             values: Values::Single(values),
+            packed: None,
             n: a.n,
-        })
+        };
+        f.repack();
+        Ok(f)
+    }
+
+    /// Copy a single-precision supernodal factor into its solve's layout
+    /// (into the memory of the last copy).
+    fn repack(&mut self) {
+        if let (Values::Single(v), SymbolicCholeskyRaw::Supernodal(sn)) =
+            (&self.values, self.sym.sym.raw())
+        {
+            self.packed
+                .get_or_insert_with(Packed::default)
+                .pack::<true>(sn, self.sym.sym.perm(), v, DROP);
+        }
     }
 
     /// Factor `a` (of the analysed pattern) again in single precision, into
@@ -136,7 +165,11 @@ impl Ldlt {
     pub fn refactor_single(&mut self, a: &Csc, epsilon: f32, delta: f32) -> Result<(), FemError> {
         let Ldlt { sym, values, .. } = self;
         match values {
-            Values::Single(v) => factor_single_into(sym, a, v, epsilon, delta),
+            Values::Single(v) => {
+                factor_single_into(sym, a, v, epsilon, delta)?;
+                self.repack();
+                Ok(())
+            }
             Values::Double(_) => {
                 *self = Ldlt::new_single(&self.sym, a, epsilon, delta)?;
                 Ok(())
@@ -161,11 +194,9 @@ impl Ldlt {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => match self.sym.sym.raw() {
-                SymbolicCholeskyRaw::Supernodal(sn) => {
-                    crate::solve::supernodal_solve_single::<true>(sn, self.sym.sym.perm(), v, b)
-                }
-                SymbolicCholeskyRaw::Simplicial(_) => self.solve_single_faer(v, b),
+            Values::Single(v) => match &self.packed {
+                Some(p) => p.solve::<true>(b),
+                None => self.solve_single_faer(v, b),
             },
         }
     }
@@ -189,7 +220,7 @@ impl Ldlt {
     pub fn bytes(&self) -> usize {
         match &self.values {
             Values::Double(v) => 8 * v.len(),
-            Values::Single(v) => 4 * v.len(),
+            Values::Single(v) => 4 * v.len() + self.packed.as_ref().map_or(0, Packed::bytes),
         }
     }
 }
@@ -324,18 +355,27 @@ mod tests {
 
     /// The one-column supernodal LDLᵀ solve (unit L, D on the diagonal)
     /// gives faer's single-precision solution to single-precision rounding,
-    /// on an indefinite saddle matrix whose factor is supernodal.
+    /// on an indefinite saddle matrix whose factor is supernodal, and its
+    /// packing leaves out only the upper halves of the diagonal blocks.
     #[test]
     fn the_single_column_ldlt_solve_matches_faers() {
         let (a, _, _) = saddle_on(&annulus_tets(1.0, 1.4, 12.0, 3, 24, 60), 1.0);
         let sym = SymbolicLdlt::new(&a).unwrap();
         let f = Ldlt::new_single(&sym, &a, 1e-6, 1e-3).unwrap();
-        assert!(
-            matches!(sym.sym.raw(), SymbolicCholeskyRaw::Supernodal(sn) if sn.n_supernodes() > 100)
-        );
+        let SymbolicCholeskyRaw::Supernodal(sn) = sym.sym.raw() else {
+            panic!("the test factor is not supernodal")
+        };
+        assert!(sn.n_supernodes() > 100);
         let Values::Single(v) = &f.values else {
             panic!()
         };
+        let upper: usize = (0..sn.n_supernodes())
+            .map(|s| {
+                let nc = sn.supernode_end()[s] - sn.supernode_begin()[s];
+                nc * (nc - 1) / 2
+            })
+            .sum();
+        assert_eq!(f.packed.as_ref().unwrap().left_out, upper);
         let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
         let (mut ours, mut faer) = (b.clone(), b.clone());
         f.solve_in_place(&mut ours);

@@ -20,7 +20,10 @@
 //!   through [`SymbolicFactor`], its analysis across matrices of one
 //!   pattern; or Jacobi CG); `ldlt`: symmetric indefinite LDLᵀ whose
 //!   symbolic analysis is reused the same way; `gmres`: restarted GMRES,
-//!   right-preconditioned (by an earlier factorisation, say).
+//!   right-preconditioned (by an earlier factorisation, say);
+//!   `supernodal`: single-precision factors of either kind copied into the
+//!   layout of our one-column solve (packed diagonal blocks, negligible
+//!   rows dropped), and that solve.
 //!
 //! Matrices are symmetric and stored in full (both triangles) in
 //! compressed columns; a column is assembled by the thread that owns it,
@@ -35,6 +38,7 @@ pub mod ldlt;
 pub mod p1;
 pub mod solve;
 pub mod sparse;
+mod supernodal;
 
 pub use dirichlet::{solve_dirichlet, solve_dirichlet_or_direct};
 pub use dofs::{DofError, NodeConstraint, Space};

@@ -12,7 +12,12 @@ use rayon::prelude::*;
 use std::sync::Arc;
 
 use crate::sparse::Csc;
+use crate::supernodal::Packed;
 use crate::FemError;
+
+/// The drop tolerance of a single-precision Cholesky factor's packing
+/// (see [`crate::supernodal`]): below single precision's rounding.
+const DROP: f32 = 1e-8;
 
 /// Which linear solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +80,8 @@ pub(crate) fn in_single(b: &mut [f64], f: impl FnOnce(&mut [f32])) {
 pub struct Factor {
     sym: Arc<SymbolicCholesky<usize>>,
     values: Values,
+    /// A single-precision supernodal factor in its solve's layout.
+    packed: Option<Packed>,
     n: usize,
 }
 
@@ -108,9 +115,18 @@ impl Factor {
                 *v = 0.0;
             }
         });
+        let packed = match sym.sym.raw() {
+            SymbolicCholeskyRaw::Supernodal(sn) => {
+                let mut p = Packed::default();
+                p.pack::<false>(sn, sym.sym.perm(), &values, DROP);
+                Some(p)
+            }
+            SymbolicCholeskyRaw::Simplicial(_) => None,
+        };
         Ok(Factor {
             sym: sym.sym,
             values: Values::Single(values),
+            packed,
             n: a.n,
         })
     }
@@ -132,6 +148,7 @@ impl Factor {
         Ok(Factor {
             sym: sym.sym.clone(),
             values: Values::Double(values),
+            packed: None,
             n: a.n,
         })
     }
@@ -152,17 +169,15 @@ impl Factor {
                     MemStack::new(&mut mem),
                 );
             }
-            Values::Single(v) => match self.sym.raw() {
-                SymbolicCholeskyRaw::Supernodal(sn) => {
-                    supernodal_solve_single::<false>(sn, self.sym.perm(), v, b)
-                }
-                SymbolicCholeskyRaw::Simplicial(_) => self.solve_single_faer(v, b),
+            Values::Single(v) => match &self.packed {
+                Some(p) => p.solve::<false>(b),
+                None => self.solve_single_faer(v, b),
             },
         }
     }
 
     /// The single-precision solve by faer's own code (the reference of
-    /// [`supernodal_solve_single`] in the tests; used for simplicial factors).
+    /// the one-column solve in the tests; used for simplicial factors).
     fn solve_single_faer(&self, v: &[f32], b: &mut [f64]) {
         let par = Par::Seq;
         in_single(b, |x| {
@@ -175,160 +190,6 @@ impl Factor {
             );
         })
     }
-}
-
-/// A x = b with a single-precision supernodal Cholesky factor L Lᵀ (or,
-/// with `LDLT`, L D Lᵀ with unit L and D on its diagonal) of the permuted
-/// matrix, for one right-hand side: faer's algorithm (its sums in another
-/// order), written for one column. faer's goes through its general
-/// matrix-product kernels for every supernode, and a tube's factor has
-/// thousands of small supernodes; here each supernode is a column sweep
-/// over its contiguous block (the products with the rows below gathered
-/// into and scattered from a short buffer), in 8-lane sums the compiler
-/// vectorises.
-///
-/// The same code is compiled twice on x86-64, once for AVX2 (picked at run
-/// time when the processor has it): the arithmetic and its order are the
-/// same in both, so are the results, bit for bit.
-pub(crate) fn supernodal_solve_single<const LDLT: bool>(
-    sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
-    perm: Option<faer::perm::PermRef<'_, usize>>,
-    values: &[f32],
-    b: &mut [f64],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        #[target_feature(enable = "avx2")]
-        unsafe fn avx2<const LDLT: bool>(
-            sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
-            perm: Option<faer::perm::PermRef<'_, usize>>,
-            values: &[f32],
-            b: &mut [f64],
-        ) {
-            solve_body::<LDLT>(sym, perm, values, b)
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the processor has AVX2 (checked just above)
-            return unsafe { avx2::<LDLT>(sym, perm, values, b) };
-        }
-    }
-    solve_body::<LDLT>(sym, perm, values, b)
-}
-
-#[inline(always)]
-fn solve_body<const LDLT: bool>(
-    sym: &faer::sparse::linalg::cholesky::supernodal::SymbolicSupernodalCholesky<usize>,
-    perm: Option<faer::perm::PermRef<'_, usize>>,
-    values: &[f32],
-    b: &mut [f64],
-) {
-    let n = b.len();
-    let mut x: Vec<f32> = match perm {
-        Some(p) => p.arrays().0.iter().map(|&f| b[f] as f32).collect(),
-        None => b.iter().map(|&q| q as f32).collect(),
-    };
-    let begin = sym.supernode_begin();
-    let end = sym.supernode_end();
-    let (rptr, vptr, rows) = (
-        sym.col_ptr_for_row_idx(),
-        sym.col_ptr_for_val(),
-        sym.row_idx(),
-    );
-    let mut tmp: Vec<f32> = Vec::new();
-    let block = |s: usize| {
-        let (c0, nc) = (begin[s], end[s] - begin[s]);
-        let pattern = &rows[rptr[s]..rptr[s + 1]];
-        let l = &values[vptr[s]..vptr[s + 1]];
-        (c0, nc, pattern, l, nc + pattern.len())
-    };
-    // forward: L y = b
-    for s in 0..begin.len() {
-        let (c0, nc, pattern, l, ld) = block(s);
-        let top = &mut x[c0..c0 + nc];
-        for j in 0..nc {
-            let col = &l[j * ld..j * ld + nc];
-            let xj = if LDLT { top[j] } else { top[j] / col[j] };
-            top[j] = xj;
-            for i in j + 1..nc {
-                top[i] -= col[i] * xj;
-            }
-        }
-        tmp.clear();
-        tmp.resize(pattern.len(), 0.0);
-        // two columns per sweep of tmp
-        let mut j = 0;
-        while j + 1 < nc {
-            let (x0, x1) = (x[c0 + j], x[c0 + j + 1]);
-            let b0 = &l[j * ld + nc..(j + 1) * ld];
-            let b1 = &l[(j + 1) * ld + nc..(j + 2) * ld];
-            tmp.iter_mut()
-                .zip(b0.iter().zip(b1))
-                .for_each(|(t, (&v0, &v1))| *t += v0 * x0 + v1 * x1);
-            j += 2;
-        }
-        if j < nc {
-            let xj = x[c0 + j];
-            let below = &l[j * ld + nc..(j + 1) * ld];
-            tmp.iter_mut().zip(below).for_each(|(t, &v)| *t += v * xj);
-        }
-        for (&r, &t) in pattern.iter().zip(&tmp) {
-            x[r] -= t;
-        }
-    }
-    // LDLᵀ: D z = y, D on the diagonal of each supernode's block
-    if LDLT {
-        for s in 0..begin.len() {
-            let (c0, nc, _, l, ld) = block(s);
-            for j in 0..nc {
-                x[c0 + j] /= l[j * ld + j];
-            }
-        }
-    }
-    // backward: Lᵀ x = y (or z)
-    for s in (0..begin.len()).rev() {
-        let (c0, nc, pattern, l, ld) = block(s);
-        tmp.clear();
-        tmp.extend(pattern.iter().map(|&r| x[r]));
-        for j in 0..nc {
-            let below = &l[j * ld + nc..(j + 1) * ld];
-            x[c0 + j] -= dot8(below, &tmp);
-        }
-        let top = &mut x[c0..c0 + nc];
-        for j in (0..nc).rev() {
-            let col = &l[j * ld..j * ld + nc];
-            let (head, tail) = top.split_at_mut(j + 1);
-            let v = head[j] - dot8(&col[j + 1..], tail);
-            head[j] = if LDLT { v } else { v / col[j] };
-        }
-    }
-    match perm {
-        Some(p) => p
-            .arrays()
-            .1
-            .iter()
-            .zip(b.iter_mut())
-            .for_each(|(&k, bi)| *bi = x[k] as f64),
-        None => b.iter_mut().zip(&x).for_each(|(bi, &v)| *bi = v as f64),
-    }
-    debug_assert_eq!(x.len(), n);
-}
-
-/// Σ a_i b_i in eight running sums (so that the compiler may vectorise it).
-#[inline(always)]
-fn dot8(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
-    }
-    let mut s: f32 = acc.iter().sum();
-    for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
-    }
-    s
 }
 
 /// The numeric Cholesky of `a` into `values` (no regularisation: a pivot
@@ -476,7 +337,9 @@ mod tests {
     /// The one-column supernodal solve gives faer's single-precision
     /// solution (to single-precision rounding) and the double solve's to
     /// the accuracy of single precision, on a tube whose factor is
-    /// supernodal, with the fill-reducing permutation applied.
+    /// supernodal, with the fill-reducing permutation applied; dropping the
+    /// negligible rows of the factor (as `new_single` does) leaves some out
+    /// and changes the solution by less than single precision's rounding.
     #[test]
     fn the_single_column_supernodal_solve_matches_faers() {
         let m = annulus_tets(1.0, 1.4, 12.0, 3, 24, 60);
@@ -490,9 +353,20 @@ mod tests {
         let Values::Single(v) = &f.values else {
             panic!()
         };
+        let mut all = Packed::default();
+        all.pack::<false>(sn, f.sym.perm(), v, 0.0);
+        let upper: usize = (0..sn.n_supernodes())
+            .map(|s| {
+                let nc = sn.supernode_end()[s] - sn.supernode_begin()[s];
+                nc * (nc - 1) / 2
+            })
+            .sum();
+        assert_eq!(all.left_out, upper);
+        let dropped = f.packed.as_ref().unwrap().left_out - upper;
+        assert!(dropped > v.len() / 100, "{dropped} of {}", v.len());
         let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
         let (mut ours, mut faer, mut exact) = (b.clone(), b.clone(), b.clone());
-        supernodal_solve_single::<false>(sn, f.sym.perm(), v, &mut ours);
+        all.solve::<false>(&mut ours);
         f.solve_single_faer(v, &mut faer);
         Factor::new(&a).unwrap().solve_in_place(&mut exact);
         let scale = exact.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -504,9 +378,13 @@ mod tests {
         };
         assert!(diff(&ours, &faer) < 1e-5, "{}", diff(&ours, &faer));
         assert!(diff(&ours, &exact) < 1e-5, "{}", diff(&ours, &exact));
-        // solve_in_place takes this path
+        // solve_in_place takes the path with the rows dropped
         let mut again = b.clone();
         f.solve_in_place(&mut again);
-        assert_eq!(again, ours);
+        assert!(diff(&again, &ours) < 1e-6, "{}", diff(&again, &ours));
+        assert!(diff(&again, &exact) < 1e-5, "{}", diff(&again, &exact));
+        let mut packed = b.clone();
+        f.packed.as_ref().unwrap().solve::<false>(&mut packed);
+        assert_eq!(again, packed);
     }
 }

@@ -27,7 +27,7 @@ use std::sync::Arc;
 
 pub use gut_solver::ep_run::{SPREAD, SPREAD_FINE, THRESHOLD, U_RANGE, V_RANGE, WINDOW};
 /// Bumped when the same bundle and options would give other EP results.
-pub const EP_VERSION: u32 = 4;
+pub const EP_VERSION: u32 = 5;
 /// Default limit of the number of time steps (`--max-steps`).
 pub const MAX_STEPS: u64 = 5_000_000;
 
