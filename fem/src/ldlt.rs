@@ -154,7 +154,7 @@ impl Ldlt {
         {
             self.packed
                 .get_or_insert_with(Packed::default)
-                .pack::<true>(sn, self.sym.sym.perm(), v, DROP);
+                .pack::<true>(sn, self.sym.sym.perm(), v, DROP, true);
         }
     }
 
@@ -355,8 +355,9 @@ mod tests {
 
     /// The one-column supernodal LDLᵀ solve (unit L, D on the diagonal)
     /// gives faer's single-precision solution to single-precision rounding,
-    /// on an indefinite saddle matrix whose factor is supernodal, and its
-    /// packing leaves out only the upper halves of the diagonal blocks.
+    /// on an indefinite saddle matrix whose factor is supernodal, on two
+    /// threads (the same bits every time) as on one; its packing leaves out
+    /// only the upper halves of the diagonal blocks.
     #[test]
     fn the_single_column_ldlt_solve_matches_faers() {
         let (a, _, _) = saddle_on(&annulus_tets(1.0, 1.4, 12.0, 3, 24, 60), 1.0);
@@ -377,9 +378,17 @@ mod tests {
             .sum();
         assert_eq!(f.packed.as_ref().unwrap().left_out, upper);
         let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
-        let (mut ours, mut faer) = (b.clone(), b.clone());
+        let (mut ours, mut faer, mut serial) = (b.clone(), b.clone(), b.clone());
         f.solve_in_place(&mut ours);
         f.solve_single_faer(v, &mut faer);
+        // on two threads (the factor's plan), and on one
+        assert!(f.packed.as_ref().unwrap().split.is_some());
+        let mut one = Packed::default();
+        one.pack::<true>(sn, sym.sym.perm(), v, 0.0, false);
+        one.solve::<true>(&mut serial);
+        let mut again = b.clone();
+        f.solve_in_place(&mut again);
+        assert_eq!(again, ours);
         let scale = faer.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         let diff = ours
             .iter()
@@ -387,6 +396,12 @@ mod tests {
             .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()))
             / scale;
         assert!(diff < 1e-4 && diff > 0.0, "{diff}");
+        let split = ours
+            .iter()
+            .zip(&serial)
+            .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()))
+            / scale;
+        assert!(split < 1e-4 && split > 0.0, "{split}");
         assert!(
             residual(&a, &ours, &b) < 1e-3,
             "{}",

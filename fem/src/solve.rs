@@ -118,7 +118,7 @@ impl Factor {
         let packed = match sym.sym.raw() {
             SymbolicCholeskyRaw::Supernodal(sn) => {
                 let mut p = Packed::default();
-                p.pack::<false>(sn, sym.sym.perm(), &values, DROP);
+                p.pack::<false>(sn, sym.sym.perm(), &values, DROP, false);
                 Some(p)
             }
             SymbolicCholeskyRaw::Simplicial(_) => None,
@@ -354,7 +354,7 @@ mod tests {
             panic!()
         };
         let mut all = Packed::default();
-        all.pack::<false>(sn, f.sym.perm(), v, 0.0);
+        all.pack::<false>(sn, f.sym.perm(), v, 0.0, false);
         let upper: usize = (0..sn.n_supernodes())
             .map(|s| {
                 let nc = sn.supernode_end()[s] - sn.supernode_begin()[s];

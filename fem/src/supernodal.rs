@@ -41,6 +41,19 @@ pub(crate) struct Packed {
     /// Values faer stores that are not kept here (upper halves of the
     /// diagonal blocks, dropped rows).
     pub(crate) left_out: usize,
+    /// The plan of a solve on two threads.
+    pub(crate) split: Option<Split>,
+}
+
+/// Supernodes for a solve on two threads: two sets of whole subtrees of
+/// the elimination tree (each thread's in ascending order), and the rest,
+/// their ancestors (ascending).
+#[derive(Debug, Default, Clone)]
+pub(crate) struct Split {
+    parts: [Vec<u32>; 2],
+    rest: Vec<u32>,
+    /// Whether each column belongs to the rest.
+    rest_col: Vec<bool>,
 }
 
 impl Packed {
@@ -52,6 +65,7 @@ impl Packed {
         perm: Option<PermRef<'_, usize>>,
         values: &[f32],
         drop: f32,
+        two_threads: bool,
     ) {
         let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
         let (rptr, vptr, rows) = (
@@ -125,6 +139,120 @@ impl Packed {
         }
         self.begin.push(n as u32);
         self.left_out = out;
+        self.split = if two_threads {
+            self.plan_split(sym)
+        } else {
+            None
+        };
+    }
+
+    /// Split the supernodes for two threads: whole subtrees of the
+    /// elimination tree in two sets of about equal work, and the rest
+    /// (their ancestors), which one thread does. Starting from the roots,
+    /// the subtree with the most work is replaced by its children (its root
+    /// joining the rest) for as long as that may help; the subtrees are
+    /// dealt to the two threads largest first, each to the one with less,
+    /// and the best cut seen (the rest's work plus the larger thread's) is
+    /// kept. None when it would not gain a tenth.
+    fn plan_split(&self, sym: &SymbolicSupernodalCholesky<usize>) -> Option<Split> {
+        let ns = self.begin.len() - 1;
+        let n = self.diag.len();
+        let (rptr, rows) = (sym.col_ptr_for_row_idx(), sym.row_idx());
+        let mut sn_of = vec![0u32; n];
+        for s in 0..ns {
+            sn_of[self.cols(s)].iter_mut().for_each(|v| *v = s as u32);
+        }
+        // a supernode's parent: the one holding its first row below
+        let parent: Vec<Option<usize>> = (0..ns)
+            .map(|s| {
+                rows[rptr[s]..rptr[s + 1]]
+                    .first()
+                    .map(|&r| sn_of[r] as usize)
+            })
+            .collect();
+        let work: Vec<f64> = (0..ns)
+            .map(|s| (self.val_ptr[s + 1] - self.val_ptr[s]) as f64 + 8.0)
+            .collect();
+        let mut sub = work.clone();
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); ns];
+        for s in 0..ns {
+            if let Some(p) = parent[s] {
+                if p <= s {
+                    return None;
+                }
+                sub[p] += sub[s];
+                children[p].push(s);
+            }
+        }
+        let total: f64 = work.iter().sum();
+        let makespan = |cut: &[usize]| {
+            let mut c: Vec<f64> = cut.iter().map(|&s| sub[s]).collect();
+            c.sort_by(|a, b| b.total_cmp(a));
+            let mut bins = [0.0f64; 2];
+            for w in c {
+                let k = if bins[0] <= bins[1] { 0 } else { 1 };
+                bins[k] += w;
+            }
+            bins[0].max(bins[1])
+        };
+        let mut cut: Vec<usize> = (0..ns).filter(|&s| parent[s].is_none()).collect();
+        let mut rest_work = 0.0;
+        let mut best = (total, Vec::new());
+        for _ in 0..1024 {
+            let cost = rest_work + makespan(&cut);
+            if cost < best.0 {
+                best = (cost, cut.clone());
+            }
+            let Some((k, _)) = cut
+                .iter()
+                .enumerate()
+                .filter(|(_, &s)| !children[s].is_empty())
+                .max_by(|a, b| sub[*a.1].total_cmp(&sub[*b.1]))
+            else {
+                break;
+            };
+            let s = cut.swap_remove(k);
+            rest_work += work[s];
+            cut.extend(&children[s]);
+            if rest_work > best.0 {
+                break;
+            }
+        }
+        if best.0 > 0.9 * total {
+            return None;
+        }
+        let mut cut = best.1;
+        cut.sort_by(|a, b| sub[*b].total_cmp(&sub[*a]));
+        let (mut parts, mut load) = ([Vec::new(), Vec::new()], [0.0f64; 2]);
+        for s in cut {
+            let k = if load[0] <= load[1] { 0 } else { 1 };
+            load[k] += sub[s];
+            parts[k].push(s);
+        }
+        let mut in_part = vec![false; ns];
+        let parts = parts.map(|roots| {
+            let mut v: Vec<u32> = Vec::new();
+            let mut stack = roots;
+            while let Some(s) = stack.pop() {
+                v.push(s as u32);
+                stack.extend(&children[s]);
+            }
+            v.sort_unstable();
+            v.iter().for_each(|&s| in_part[s as usize] = true);
+            v
+        });
+        let rest: Vec<u32> = (0..ns as u32).filter(|&s| !in_part[s as usize]).collect();
+        let mut rest_col = vec![false; n];
+        for &s in &rest {
+            rest_col[self.cols(s as usize)]
+                .iter_mut()
+                .for_each(|v| *v = true);
+        }
+        Some(Split {
+            parts,
+            rest,
+            rest_col,
+        })
     }
 
     /// Bytes held.
@@ -135,58 +263,153 @@ impl Packed {
     }
 
     /// Solve A x = b in place: b is rounded to single precision, solved,
-    /// and widened back. The same code is compiled twice on x86-64, once
+    /// and widened back. With a plan from [`Packed::plan_split`] the solve
+    /// runs on two threads (other bits than the one-thread solve's, the
+    /// same on every run). The same code is compiled twice on x86-64, once
     /// for AVX2 (picked at run time when the processor has it): the
     /// arithmetic and its order are the same in both, so are the results,
     /// bit for bit.
     pub(crate) fn solve<const LDLT: bool>(&self, b: &mut [f64]) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            #[target_feature(enable = "avx2")]
-            unsafe fn avx2<const LDLT: bool>(p: &Packed, b: &mut [f64]) {
-                p.solve_body::<LDLT>(b)
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the processor has AVX2 (checked just above)
-                return unsafe { avx2::<LDLT>(self, b) };
-            }
-        }
-        self.solve_body::<LDLT>(b)
-    }
-
-    /// faer's algorithm for one column (its sums in another order): each
-    /// supernode is a column sweep over its contiguous values, the products
-    /// with the rows below gathered into and scattered from a short
-    /// buffer, in 8-lane sums the compiler vectorises. (faer's own solve
-    /// goes through its general matrix-product kernels for every
-    /// supernode, and a tube's factor has thousands of small ones.)
-    #[inline(always)]
-    fn solve_body<const LDLT: bool>(&self, b: &mut [f64]) {
         let mut x: Vec<f32> = if self.fwd.is_empty() {
             b.iter().map(|&q| q as f32).collect()
         } else {
             self.fwd.iter().map(|&f| b[f as usize] as f32).collect()
         };
-        let ns = self.begin.len() - 1;
-        let block = |s: usize| {
-            let (c0, nc) = (
-                self.begin[s] as usize,
-                (self.begin[s + 1] - self.begin[s]) as usize,
-            );
-            let rows = &self.rows[self.row_ptr[s]..self.row_ptr[s + 1]];
-            let v = &self.vals[self.val_ptr[s]..self.val_ptr[s + 1]];
-            let (tri, below) = v.split_at(nc * (nc - 1) / 2);
-            (c0, nc, rows, tri, below)
+        match &self.split {
+            Some(split) => self.solve_split::<LDLT>(split, &mut x),
+            None => {
+                let mut all: Vec<u32> = (0..self.begin.len() as u32 - 1).collect();
+                self.forward::<LDLT>(&all, &mut x);
+                if LDLT {
+                    x.iter_mut().zip(&self.diag).for_each(|(x, d)| *x /= d);
+                }
+                all.reverse();
+                self.backward::<LDLT>(&all, &mut x);
+            }
+        }
+        if self.inv.is_empty() {
+            b.iter_mut().zip(&x).for_each(|(bi, &v)| *bi = v as f64);
+        } else {
+            self.inv
+                .iter()
+                .zip(b.iter_mut())
+                .for_each(|(&k, bi)| *bi = x[k as usize] as f64);
+        }
+    }
+
+    /// The solve on two threads. Forward, each thread sweeps its subtrees
+    /// on its own copy of x: their updates to the columns of the rest (their
+    /// ancestors) are summed into x after both, and the rest is swept last.
+    /// Backward, the rest first, then each thread its subtrees, which read
+    /// only their ancestors' values.
+    fn solve_split<const LDLT: bool>(&self, split: &Split, x: &mut [f32]) {
+        let own = |part: &[u32], x: &[f32]| {
+            let mut c = vec![0.0f32; x.len()];
+            for &s in part {
+                let cols = self.cols(s as usize);
+                c[cols.clone()].copy_from_slice(&x[cols]);
+            }
+            c
         };
-        // column j of a packed strict lower triangle of order nc
-        let tcol = |nc: usize, j: usize| -> (usize, usize) {
-            let o = j * (nc - 1) - j * j.saturating_sub(1) / 2;
-            (o, o + nc - 1 - j)
+        let (c0, c1) = rayon::join(
+            || {
+                let mut c = own(&split.parts[0], x);
+                self.forward::<LDLT>(&split.parts[0], &mut c);
+                c
+            },
+            || {
+                let mut c = own(&split.parts[1], x);
+                self.forward::<LDLT>(&split.parts[1], &mut c);
+                c
+            },
+        );
+        for (i, x) in x.iter_mut().enumerate() {
+            let base = if split.rest_col[i] { *x } else { 0.0 };
+            *x = base + c0[i] + c1[i];
+        }
+        self.forward::<LDLT>(&split.rest, x);
+        if LDLT {
+            x.iter_mut().zip(&self.diag).for_each(|(x, d)| *x /= d);
+        }
+        let rev: Vec<u32> = split.rest.iter().rev().copied().collect();
+        self.backward::<LDLT>(&rev, x);
+        let back = |part: &[u32]| {
+            let mut c = x.to_vec();
+            let rev: Vec<u32> = part.iter().rev().copied().collect();
+            self.backward::<LDLT>(&rev, &mut c);
+            c
         };
+        let (c0, c1) = rayon::join(|| back(&split.parts[0]), || back(&split.parts[1]));
+        for (part, c) in split.parts.iter().zip([&c0, &c1]) {
+            for &s in part {
+                let cols = self.cols(s as usize);
+                x[cols.clone()].copy_from_slice(&c[cols]);
+            }
+        }
+    }
+
+    /// The columns of supernode s.
+    fn cols(&self, s: usize) -> std::ops::Range<usize> {
+        self.begin[s] as usize..self.begin[s + 1] as usize
+    }
+
+    /// Supernode s: its first column, columns, rows below, packed strict
+    /// lower triangle and values below.
+    #[inline(always)]
+    fn block(&self, s: usize) -> (usize, usize, &[u32], &[f32], &[f32]) {
+        let (c0, nc) = (
+            self.begin[s] as usize,
+            (self.begin[s + 1] - self.begin[s]) as usize,
+        );
+        let rows = &self.rows[self.row_ptr[s]..self.row_ptr[s + 1]];
+        let v = &self.vals[self.val_ptr[s]..self.val_ptr[s + 1]];
+        let (tri, below) = v.split_at(nc * (nc - 1) / 2);
+        (c0, nc, rows, tri, below)
+    }
+
+    /// L y = b over the supernodes `order` (children before parents), in
+    /// place: faer's algorithm for one column (its sums in another order).
+    /// Each supernode is a column sweep over its contiguous values, the
+    /// products with the rows below gathered into and scattered from a
+    /// short buffer, in 8-lane sums the compiler vectorises. (faer's own
+    /// solve goes through its general matrix-product kernels for every
+    /// supernode, and a tube's factor has thousands of small ones.)
+    fn forward<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2<const LDLT: bool>(p: &Packed, order: &[u32], x: &mut [f32]) {
+                p.forward_body::<LDLT>(order, x)
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor has AVX2 (checked just above)
+                return unsafe { avx2::<LDLT>(self, order, x) };
+            }
+        }
+        self.forward_body::<LDLT>(order, x)
+    }
+
+    /// Lᵀ x = y over the supernodes `order` (parents before children).
+    fn backward<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            unsafe fn avx2<const LDLT: bool>(p: &Packed, order: &[u32], x: &mut [f32]) {
+                p.backward_body::<LDLT>(order, x)
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor has AVX2 (checked just above)
+                return unsafe { avx2::<LDLT>(self, order, x) };
+            }
+        }
+        self.backward_body::<LDLT>(order, x)
+    }
+
+    #[inline(always)]
+    fn forward_body<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
         let mut tmp: Vec<f32> = Vec::new();
-        // forward: L y = b
-        for s in 0..ns {
-            let (c0, nc, rows, tri, below) = block(s);
+        for &s in order {
+            let (c0, nc, rows, tri, below) = self.block(s as usize);
             let np = rows.len();
             let top = &mut x[c0..c0 + nc];
             for j in 0..nc {
@@ -228,13 +451,13 @@ impl Packed {
                 x[r as usize] -= t;
             }
         }
-        // LDLᵀ: D z = y
-        if LDLT {
-            x.iter_mut().zip(&self.diag).for_each(|(x, d)| *x /= d);
-        }
-        // backward: Lᵀ x = y (or z)
-        for s in (0..ns).rev() {
-            let (c0, nc, rows, tri, below) = block(s);
+    }
+
+    #[inline(always)]
+    fn backward_body<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+        let mut tmp: Vec<f32> = Vec::new();
+        for &s in order {
+            let (c0, nc, rows, tri, below) = self.block(s as usize);
             let np = rows.len();
             if np > 0 {
                 tmp.clear();
@@ -251,15 +474,14 @@ impl Packed {
                 head[j] = if LDLT { v } else { v / self.diag[c0 + j] };
             }
         }
-        if self.inv.is_empty() {
-            b.iter_mut().zip(&x).for_each(|(bi, &v)| *bi = v as f64);
-        } else {
-            self.inv
-                .iter()
-                .zip(b.iter_mut())
-                .for_each(|(&k, bi)| *bi = x[k as usize] as f64);
-        }
     }
+}
+
+/// Column j of a packed strict lower triangle of order nc: its range.
+#[inline(always)]
+fn tcol(nc: usize, j: usize) -> (usize, usize) {
+    let o = j * (nc - 1) - j * j.saturating_sub(1) / 2;
+    (o, o + nc - 1 - j)
 }
 
 /// Σ a_i b_i in eight running sums (so that the compiler may vectorise it).

@@ -26,12 +26,23 @@
 # | the same, compiled for AVX2 as well (picked at run time)        | 3.0–3.1 |
 # | the same, also AVX-512                                          | 3.1–3.3 |
 # | the same, u32 row indices of the supernodes                     | 3.0–3.4 |
-# (the last four interleaved with faer's solve at 3.8–4.8 ms in the same
-# runs; AVX-512 and u32 indices gained nothing and were dropped)
+# | the same, the factor packed (each diagonal block's strict lower  | 2.4–2.6 |
+# |   triangle only) and its rows below 1e-8 of their own size dropped |       |
+# | the same, rows below 1e-7 dropped (1e-6)                        | 2.4–2.6 (2.4–2.5) |
+# | the same, K with u32 indices for the residual                   | 2.5–2.6 |
+# (rows 4–7 interleaved with faer's solve at 3.8–4.8 ms in the same
+# runs, the last four with the AVX2 solve at 2.9–3.0; AVX-512, u32 indices
+# and K's u32 indices gained nothing and were dropped, and so was a drop
+# tolerance above 1e-8: the probes' largest difference from the double
+# solve over 100 s is 3.3e-8 without dropping, 3.4e-8 at 1e-8, 3.5e-8 at
+# 1e-7 and 1.2e-7 at 1e-6, of a range of 1.56)
 #
 # The two triangular solves are the step: nnz(L) = 3.25e6 per layer (AMD,
 # 103 per row: the tube's cross-section is the separator), read twice per
-# solve. A geometric nested dissection (recursive bisection along each
+# solve. faer stores each supernode's diagonal block as a full square (the
+# upper halves are 0.39e6 of those values), and the factor decays away
+# from the diagonal: packed, with the rows below 1e-8 of their own size
+# dropped, 2.37e6 values remain for the SMC layer and 2.11e6 for the ICC. A geometric nested dissection (recursive bisection along each
 # part's principal axis, cutting the rings as well) gave 3.17–3.71e6 by its
 # leaf size: within 2 % of AMD at best, so AMD stays. The single factor halves the bytes; its error, applied to the
 # correction alone, is 5e-7 of the range of u_s at worst over 700 s on the
