@@ -19,7 +19,8 @@
 //! unknowns.
 //!
 //! Unknowns are numbered node by node (a node's displacement components,
-//! then its pressure), then the multipliers.
+//! then its pressure; the nodes in their order or in one given), then the
+//! multipliers.
 
 use nalgebra::Vector3;
 
@@ -39,6 +40,8 @@ pub enum DofError {
     BadNormal { node: u32 },
     #[error("the constraints on node {node} contradict each other")]
     Contradictory { node: u32 },
+    #[error("the order of the nodes is not a permutation of them")]
+    BadOrder,
 }
 
 /// Unknowns of a displacement field with an optional pressure.
@@ -64,6 +67,41 @@ pub struct Space {
 
 const NONE: usize = usize::MAX;
 
+/// An order of points (a mesh's nodes, the centres of its cells) that
+/// keeps near ones together: by their Morton code, the bits of the three
+/// coordinates (21 each, scaled to the bounding box) interleaved. Ties
+/// keep the given order. (A bundle's tetrahedron spans half the node
+/// numbers in the median: gmsh's numbering is not local.)
+pub fn spatial_order(points: &[nalgebra::Point3<f64>]) -> Vec<u32> {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for p in points {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    // 21 bits, each moved to every third place
+    let spread = |v: u64| {
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f_0000_0000_ffff;
+        x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+        x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+        x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+        (x | x << 2) & 0x1249_2492_4924_9249
+    };
+    let key = |p: &nalgebra::Point3<f64>| {
+        (0..3).fold(0u64, |acc, k| {
+            let w = (hi[k] - lo[k]).max(f64::MIN_POSITIVE);
+            let q = ((p[k] - lo[k]) / w * 2_097_151.0).clamp(0.0, 2_097_151.0) as u64;
+            acc | spread(q) << k
+        })
+    };
+    let keys: Vec<u64> = points.iter().map(key).collect();
+    let mut order: Vec<u32> = (0..points.len() as u32).collect();
+    order.sort_by_key(|&i| keys[i as usize]);
+    order
+}
+
 impl Space {
     /// A displacement field on `n_nodes` nodes with `constraints`, a pressure
     /// on the nodes `pressure_on` marks (None: no pressure; every entry
@@ -74,6 +112,39 @@ impl Space {
         pressure_on: Option<&[bool]>,
         multipliers: usize,
     ) -> Result<Space, DofError> {
+        Space::ordered(n_nodes, constraints, pressure_on, multipliers, None)
+    }
+
+    /// [`Space::new`] with the nodes' unknowns numbered in `order` (a
+    /// permutation of the nodes; None: node by node), the multipliers
+    /// after them. A mesh's own numbering need not be local; numbered in
+    /// a [`spatial_order`], the unknowns of a cell are near each other,
+    /// and so are the matrix columns that assembly and products touch one
+    /// after another.
+    pub fn ordered(
+        n_nodes: usize,
+        constraints: &[NodeConstraint],
+        pressure_on: Option<&[bool]>,
+        multipliers: usize,
+        order: Option<&[u32]>,
+    ) -> Result<Space, DofError> {
+        if let Some(o) = order {
+            let mut seen = vec![false; n_nodes];
+            for &v in o {
+                match seen.get_mut(v as usize) {
+                    Some(s) if !*s => *s = true,
+                    _ => {
+                        return Err(DofError::BadNode {
+                            node: v,
+                            nodes: n_nodes,
+                        })
+                    }
+                }
+            }
+            if o.len() != n_nodes {
+                return Err(DofError::BadOrder);
+            }
+        }
         let mut constrained: Vec<Vec<(Vector3<f64>, f64)>> = vec![Vec::new(); n_nodes];
         for c in constraints {
             let v = c.node as usize;
@@ -104,28 +175,26 @@ impl Space {
             }
             constrained[v].push((n / r, g / r));
         }
-        let mut u_first = Vec::with_capacity(n_nodes);
-        let mut u_count = Vec::with_capacity(n_nodes);
-        let mut basis = Vec::with_capacity(n_nodes);
-        let mut offset = Vec::with_capacity(n_nodes);
-        let mut p_dof = Vec::with_capacity(n_nodes);
+        let mut u_first = vec![0; n_nodes];
+        let mut u_count = vec![0; n_nodes];
+        let mut basis = vec![[Vector3::zeros(); 3]; n_nodes];
+        let mut offset = vec![Vector3::zeros(); n_nodes];
+        let mut p_dof = vec![NONE; n_nodes];
         let mut next = 0;
-        for (v, cons) in constrained.iter().enumerate() {
+        for k in 0..n_nodes {
+            let v = order.map_or(k, |o| o[k] as usize);
+            let cons = &constrained[v];
             let free = complement(cons);
-            u_first.push(next);
-            u_count.push(free.len() as u8);
+            u_first[v] = next;
+            u_count[v] = free.len() as u8;
             next += free.len();
-            let mut b = [Vector3::zeros(); 3];
-            b[..free.len()].copy_from_slice(&free);
-            basis.push(b);
-            offset.push(cons.iter().map(|(n, g)| n * *g).sum());
+            basis[v][..free.len()].copy_from_slice(&free);
+            offset[v] = cons.iter().map(|(n, g)| n * *g).sum();
             let has_p = pressure_on.is_some_and(|p| p.get(v).copied().unwrap_or(false));
-            p_dof.push(if has_p {
+            if has_p {
+                p_dof[v] = next;
                 next += 1;
-                next - 1
-            } else {
-                NONE
-            });
+            }
         }
         Ok(Space {
             n_nodes,
@@ -292,6 +361,61 @@ fn complement(cons: &[(Vector3<f64>, f64)]) -> Vec<Vector3<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Numbered in a given order: each node's unknowns (displacements,
+    /// then pressure) in its place in the order, the multipliers last;
+    /// an order that is not a permutation of the nodes is refused.
+    #[test]
+    fn nodes_are_numbered_in_the_order_given() {
+        let cons = [NodeConstraint {
+            node: 1,
+            normal: Vector3::x(),
+            value: 0.5,
+        }];
+        let s = Space::ordered(3, &cons, Some(&[true; 3]), 1, Some(&[2, 0, 1])).unwrap();
+        let u = |v: usize| s.displacement_dofs(v).map(|d| d.0).collect::<Vec<_>>();
+        assert_eq!((u(2), s.pressure_dof(2)), (vec![0, 1, 2], Some(3)));
+        assert_eq!((u(0), s.pressure_dof(0)), (vec![4, 5, 6], Some(7)));
+        assert_eq!((u(1), s.pressure_dof(1)), (vec![8, 9], Some(10)));
+        assert_eq!((s.multiplier(0), s.len()), (11, 12));
+        assert_eq!(s.prescribed(1), Vector3::new(0.5, 0.0, 0.0));
+        let minus: Vec<usize> = (0..s.len()).filter(|&d| s.signs()[d] < 0).collect();
+        assert_eq!(minus, vec![3, 7, 10, 11]);
+        for bad in [&[0u32, 0, 1][..], &[0, 1], &[0, 1, 3]] {
+            assert!(
+                Space::ordered(3, &[], None, 0, Some(bad)).is_err(),
+                "{bad:?}"
+            );
+        }
+    }
+
+    /// Points on a line, shuffled, come back in their order along it; near
+    /// points of a grid stay near.
+    #[test]
+    fn a_spatial_order_keeps_near_points_together() {
+        let xs = [3.0, 0.5, 2.0, 9.0, 4.5, 1.0];
+        let line: Vec<nalgebra::Point3<f64>> = xs
+            .iter()
+            .map(|&x| nalgebra::Point3::new(x, 1.0, -2.0))
+            .collect();
+        assert_eq!(spatial_order(&line), vec![1, 5, 2, 0, 4, 3]);
+        let grid: Vec<nalgebra::Point3<f64>> = (0..16 * 16 * 16)
+            .map(|k| nalgebra::Point3::new((k % 16) as f64, (k / 16 % 16) as f64, (k / 256) as f64))
+            .collect();
+        let o = spatial_order(&grid);
+        let jump = |o: &[u32]| -> f64 {
+            o.windows(2)
+                .map(|w| (grid[w[0] as usize] - grid[w[1] as usize]).norm())
+                .sum::<f64>()
+                / (o.len() - 1) as f64
+        };
+        let mut sorted = o.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..4096).collect::<Vec<u32>>());
+        // each step of the Morton order is short on average (1.46 cells
+        // here; row by row, about 1.9; in a random order, about 10)
+        assert!(jump(&o) < 2.0, "{}", jump(&o));
+    }
 
     #[test]
     fn a_sliding_node_keeps_two_unknowns_in_its_plane_and_its_prescribed_part() {

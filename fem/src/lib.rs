@@ -41,7 +41,7 @@ pub mod sparse;
 mod supernodal;
 
 pub use dirichlet::{solve_dirichlet, solve_dirichlet_or_direct};
-pub use dofs::{DofError, NodeConstraint, Space};
+pub use dofs::{spatial_order, DofError, NodeConstraint, Space};
 pub use gmres::{gmres, GmresStats};
 pub use ldlt::{Ldlt, SymbolicLdlt};
 pub use p1::{surface_stiffness, P1};

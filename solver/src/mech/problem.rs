@@ -13,7 +13,7 @@
 use super::element::{follower_pressure, springs, tet_p1p1, TetData, TetGeom};
 use super::material::{active_inverse, cauchy, stress, Activation, Fibres, Material};
 use gut_fem::assemble::{assemble_scattered, pattern, Scatter, Term};
-use gut_fem::{Csc, DofError, Ldlt, NodeConstraint, Space, SymbolicLdlt};
+use gut_fem::{spatial_order, Csc, DofError, Ldlt, NodeConstraint, Space, SymbolicLdlt};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use rustc_hash::FxHashMap;
 use std::time::Instant;
@@ -260,7 +260,16 @@ impl Problem {
         } else {
             Vec::new()
         };
-        let space = Space::new(n, &constraints, Some(&vec![true; n]), rigid_modes.len())?;
+        // unknowns numbered in a spatial order of the nodes (see
+        // spatial_order)
+        let order = spatial_order(s.nodes);
+        let space = Space::ordered(
+            n,
+            &constraints,
+            Some(&vec![true; n]),
+            rigid_modes.len(),
+            Some(&order),
+        )?;
         // the multipliers' rows, weighted like a stiffness (μ h)
         let h = geom.iter().map(|g| g.size()).sum::<f64>() / nt.max(1) as f64;
         let mu = s
