@@ -99,6 +99,9 @@ impl Packed {
         self.rows.clear();
         self.val_ptr.clear();
         self.vals.clear();
+        // at most what faer stores (growing by doubling would copy it)
+        self.rows.reserve(rows.len());
+        self.vals.reserve(values.len());
         self.row_ptr.push(0);
         self.val_ptr.push(0);
         for s in 0..begin.len() {
@@ -133,7 +136,11 @@ impl Packed {
             }
             for j in 0..nc {
                 let col = &l[j * ld + nc..(j + 1) * ld];
-                self.vals.extend(kept.iter().map(|&r| col[r]));
+                if kept.len() == col.len() {
+                    self.vals.extend_from_slice(col);
+                } else {
+                    self.vals.extend(kept.iter().map(|&r| col[r]));
+                }
             }
             self.val_ptr.push(self.vals.len());
         }
