@@ -237,6 +237,24 @@ impl Scatter {
 }
 
 impl Scatter {
+    /// The first `n` terms by the range of unknowns (of `bounds`) that
+    /// holds every unknown they touch, and the rest, each in term order.
+    fn owners(&self, n: usize, bounds: &[usize]) -> (Vec<Vec<u32>>, Vec<u32>) {
+        let mut own = vec![Vec::new(); bounds.len() - 1];
+        let mut shared = Vec::new();
+        for t in 0..n {
+            let (s0, s1) = (self.span[t].0 as usize, self.span[t].1 as usize);
+            // the range holding s0: the last bound at or below it
+            let k = bounds.partition_point(|&b| b <= s0).saturating_sub(1);
+            if k < own.len() && s1 <= bounds[k + 1] {
+                own[k].push(t as u32);
+            } else {
+                shared.push(t as u32);
+            }
+        }
+        (own, shared)
+    }
+
     /// Like [`Scatter::add`], for the unknowns `lo..hi` only: their residual
     /// entries (`r` holds `lo..hi`) and their matrix columns (`values` holds
     /// the values of columns `lo..hi`, from `v0` on).
@@ -314,10 +332,18 @@ impl Scatter {
     }
 }
 
-/// [`assemble_terms`] through a [`Scatter`]. The terms are computed in
-/// parallel; their sums too, each thread owning a range of unknowns (its
-/// residual entries and matrix columns) and adding into it in term order,
-/// so the bits are those of a sequential sum.
+/// [`assemble_terms`] through a [`Scatter`], in parallel: each of a few
+/// jobs owns a range of unknowns (its residual entries and matrix
+/// columns).
+/// - A term whose unknowns all lie in one job's range is computed by that
+///   job and added at once, while it is in cache (with unknowns numbered in
+///   a spatial order, most terms; see [`crate::spatial_order`]).
+/// - The others are computed in parallel, a chunk at a time, and every job
+///   adds their entries in its range.
+///
+/// Each sum is taken in a fixed order (a job's own terms, then the shared
+/// ones, each in term order), so the bits are the same on every run; they
+/// are those of the sequential sum when no term is a job's own.
 pub fn assemble_scattered<E: Send>(
     sc: &Scatter,
     a: &mut Csc,
@@ -325,37 +351,66 @@ pub fn assemble_scattered<E: Send>(
     n: usize,
     term: &(dyn Fn(usize) -> Result<Term, E> + Sync),
 ) -> Result<(), E> {
-    const CHUNK: usize = 8192;
     let parts = (2 * rayon::current_num_threads()).max(1);
     let nd = a.n;
     let bounds: Vec<usize> = (0..=parts).map(|k| k * nd / parts).collect();
-    for start in (0..n).step_by(CHUNK) {
-        let chunk: Vec<Term> = (start..(start + CHUNK).min(n))
-            .into_par_iter()
-            .map(term)
-            .collect::<Result<_, _>>()?;
-        // split the values and the residual at the ranges' bounds
-        let mut jobs = Vec::with_capacity(parts);
-        let (mut vals, mut res) = (&mut a.values[..], &mut r[..]);
-        let (mut vdone, mut rdone) = (0usize, 0usize);
-        for k in 0..parts {
-            let (lo, hi) = (bounds[k], bounds[k + 1]);
-            let (v_lo, v_hi) = (a.col_ptr[lo], a.col_ptr[hi]);
-            let (vh, vt) = std::mem::take(&mut vals).split_at_mut(v_hi - vdone);
-            let (rh, rt) = std::mem::take(&mut res).split_at_mut(hi - rdone);
-            vals = vt;
-            res = rt;
-            vdone = v_hi;
-            rdone = hi;
-            jobs.push(((lo, hi, v_lo), vh, rh));
-        }
-        jobs.into_par_iter().for_each(|(range, values, rr)| {
-            for (k, t) in chunk.iter().enumerate() {
-                sc.add_rows(start + k, &t.r, &t.k, range, values, rr);
+    let (own, shared) = sc.owners(n, &bounds);
+    let jobs = split_by_bounds(a, r, &bounds);
+    // the terms that are a job's own, computed and added by it
+    let failed: Vec<E> = jobs
+        .into_par_iter()
+        .zip(own.par_iter())
+        .filter_map(|((range, values, rr), mine)| {
+            for &t in mine {
+                match term(t as usize) {
+                    Ok(e) => sc.add_rows(t as usize, &e.r, &e.k, range, values, rr),
+                    Err(e) => return Some(e),
+                }
             }
-        });
+            None
+        })
+        .collect();
+    if let Some(e) = failed.into_iter().next() {
+        return Err(e);
+    }
+    const CHUNK: usize = 8192;
+    for ids in shared.chunks(CHUNK) {
+        let chunk: Vec<Term> = ids
+            .par_iter()
+            .map(|&t| term(t as usize))
+            .collect::<Result<_, _>>()?;
+        split_by_bounds(a, r, &bounds)
+            .into_par_iter()
+            .for_each(|(range, values, rr)| {
+                for (&t, e) in ids.iter().zip(&chunk) {
+                    sc.add_rows(t as usize, &e.r, &e.k, range, values, rr);
+                }
+            });
     }
     Ok(())
+}
+
+/// A job's range of unknowns (first, one past the last, and the first
+/// value of its columns) with its share of the matrix values and residual.
+type Job<'a> = ((usize, usize, usize), &'a mut [f64], &'a mut [f64]);
+
+/// The values and the residual split at the ranges' bounds.
+fn split_by_bounds<'a>(a: &'a mut Csc, r: &'a mut [f64], bounds: &[usize]) -> Vec<Job<'a>> {
+    let mut jobs = Vec::with_capacity(bounds.len() - 1);
+    let (mut vals, mut res) = (&mut a.values[..], r);
+    let (mut vdone, mut rdone) = (0usize, 0usize);
+    for w in bounds.windows(2) {
+        let (lo, hi) = (w[0], w[1]);
+        let (v_lo, v_hi) = (a.col_ptr[lo], a.col_ptr[hi]);
+        let (vh, vt) = std::mem::take(&mut vals).split_at_mut(v_hi - vdone);
+        let (rh, rt) = std::mem::take(&mut res).split_at_mut(hi - rdone);
+        vals = vt;
+        res = rt;
+        vdone = v_hi;
+        rdone = hi;
+        jobs.push(((lo, hi, v_lo), vh, rh));
+    }
+    jobs
 }
 
 /// Isotropic linear elasticity (Lamé λ, μ) on Lagrange tetrahedra, with a
@@ -571,10 +626,12 @@ mod scatter_tests {
     use gut_mesh::samples::annulus_tets;
     use nalgebra::Vector3;
 
-    /// The parallel scattered sum gives the bits of the plain sequential
-    /// one, with constrained nodes (two unknowns) among the terms.
+    /// The parallel scattered sum gives the plain sequential one (to
+    /// rounding; its bits when no term is one job's own), the same bits
+    /// every time, with constrained nodes (two unknowns) among the terms;
+    /// numbered in a spatial order, most terms are one job's own.
     #[test]
-    fn the_parallel_scatter_gives_the_bits_of_the_sequential_sum() {
+    fn the_parallel_scatter_gives_the_sequential_sum() {
         let m = annulus_tets(1.0, 1.5, 2.0, 2, 12, 6);
         let n = m.vertices.len();
         let cons: Vec<NodeConstraint> = (0..n as u32)
@@ -585,27 +642,60 @@ mod scatter_tests {
                 value: 0.01,
             })
             .collect();
-        let space = Space::new(n, &cons, Some(&vec![true; n]), 0).unwrap();
-        let terms: Vec<(Vec<u32>, bool)> = m.tets.iter().map(|t| (t.to_vec(), true)).collect();
-        let pat = pattern(&space, &terms, &[]);
-        let sc = Scatter::new(&space, &terms, &pat);
-        // both paths of the scatter are taken: plain terms and constrained
-        assert!(sc.simple.iter().any(|s| *s) && sc.simple.iter().any(|s| !*s));
-        let term = |i: usize| -> Result<Term, ()> {
-            let v = |k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
-            Ok(Term {
-                nodes: terms[i].0.clone(),
-                with_pressure: true,
-                r: (0..16).map(v).collect(),
-                k: (0..256).map(|k| v(k + 16)).collect(),
-            })
-        };
-        let (mut a1, mut r1) = (pat.clone(), vec![0.0; space.len()]);
-        assemble_terms(&space, &mut a1, &mut r1, terms.len(), &term).unwrap();
-        let (mut a2, mut r2) = (pat.clone(), vec![0.0; space.len()]);
-        assemble_scattered(&sc, &mut a2, &mut r2, terms.len(), &term).unwrap();
-        assert!(r1.iter().any(|x| *x != 0.0));
-        assert_eq!(r1, r2);
-        assert_eq!(a1.values, a2.values);
+        let order = crate::spatial_order(&m.vertices);
+        for ordered in [false, true] {
+            let space = Space::ordered(
+                n,
+                &cons,
+                Some(&vec![true; n]),
+                0,
+                ordered.then_some(&order[..]),
+            )
+            .unwrap();
+            let terms: Vec<(Vec<u32>, bool)> = m.tets.iter().map(|t| (t.to_vec(), true)).collect();
+            let pat = pattern(&space, &terms, &[]);
+            let sc = Scatter::new(&space, &terms, &pat);
+            // both paths of the scatter are taken: plain terms and constrained
+            assert!(sc.simple.iter().any(|s| *s) && sc.simple.iter().any(|s| !*s));
+            let parts = (2 * rayon::current_num_threads()).max(1);
+            let bounds: Vec<usize> = (0..=parts).map(|k| k * pat.n / parts).collect();
+            let (own, shared) = sc.owners(terms.len(), &bounds);
+            let owned: usize = own.iter().map(Vec::len).sum();
+            assert_eq!(owned + shared.len(), terms.len());
+            let term = |i: usize| -> Result<Term, ()> {
+                let v = |k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
+                Ok(Term {
+                    nodes: terms[i].0.clone(),
+                    with_pressure: true,
+                    r: (0..16).map(v).collect(),
+                    k: (0..256).map(|k| v(k + 16)).collect(),
+                })
+            };
+            let (mut a1, mut r1) = (pat.clone(), vec![0.0; space.len()]);
+            assemble_terms(&space, &mut a1, &mut r1, terms.len(), &term).unwrap();
+            let run = || {
+                let (mut a2, mut r2) = (pat.clone(), vec![0.0; space.len()]);
+                assemble_scattered(&sc, &mut a2, &mut r2, terms.len(), &term).unwrap();
+                (a2, r2)
+            };
+            let (a2, r2) = run();
+            assert!(r1.iter().any(|x| *x != 0.0));
+            let close = |x: &[f64], y: &[f64]| {
+                x.iter()
+                    .zip(y)
+                    .all(|(p, q)| (p - q).abs() <= 1e-12 * (1.0 + p.abs()))
+            };
+            assert!(close(&r1, &r2) && close(&a1.values, &a2.values));
+            if owned == 0 {
+                assert_eq!(r1, r2);
+                assert_eq!(a1.values, a2.values);
+            }
+            if ordered && parts > 1 {
+                assert!(owned > terms.len() / 2, "{owned} of {}", terms.len());
+                assert!(!shared.is_empty());
+            }
+            let (a3, r3) = run();
+            assert_eq!((a2.values, r2), (a3.values, r3));
+        }
     }
 }
