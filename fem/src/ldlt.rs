@@ -16,7 +16,7 @@ use faer::{Conj, MatMut, Par, Side};
 use std::sync::Arc;
 
 use crate::solve::{in_single, Values};
-use crate::supernodal::Packed;
+use crate::supernodal::{Packed, Storage};
 
 /// The symbolic LDLᵀ of a sparsity pattern (AMD ordering, elimination
 /// tree, column counts), shared by the factorisations of matrices with
@@ -58,8 +58,10 @@ impl SymbolicLdlt {
 pub struct Ldlt {
     sym: SymbolicLdlt,
     values: Values,
-    /// A single-precision supernodal factor in its solve's layout.
+    /// A single-precision supernodal factor in its solve's layout, and
+    /// how its values are stored there.
     packed: Option<Packed>,
+    storage: Storage,
     n: usize,
 }
 
@@ -72,6 +74,13 @@ pub struct Ldlt {
 /// step), 15.2 with 3e-2, and failed with 1e-1; on the saddle matrix of the
 /// tests it took 6 with every row, 7 with 1e-6 and 16 with 1e-3.
 const DROP: f32 = 0.0;
+
+/// How a single-precision factor's values are stored for its solves:
+/// bfloat16, half the bytes of single precision (the solve reads them
+/// twice and is bound by reading them). On the colon's tangent GMRES took
+/// 7.47 iterations a correction with values rounded to bfloat16's 8 bits,
+/// 7.44 with single precision's 24.
+const STORAGE: Storage = Storage::Bf16;
 
 impl Ldlt {
     /// Factor `a` with the analysis `sym` of its pattern. `signs` gives the
@@ -121,6 +130,7 @@ impl Ldlt {
             sym: sym.clone(),
             values: Values::Double(values),
             packed: None,
+            storage: STORAGE,
             n: a.n,
         })
     }
@@ -140,10 +150,30 @@ impl Ldlt {
             sym: sym.clone(),
             values: Values::Single(values),
             packed: None,
+            storage: STORAGE,
             n: a.n,
         };
         f.repack();
         Ok(f)
+    }
+
+    /// Whether a single-precision factor's solves read its values in
+    /// bfloat16 (the default) or in single precision. How much bfloat16's
+    /// rounding costs a preconditioner depends on the matrix: on the colon's
+    /// tangent nothing (7.47 GMRES iterations a correction against 7.44),
+    /// on the saddle matrix of the tests 17 against 6; a caller whose
+    /// fresh factor preconditions poorly turns it off.
+    pub fn set_bfloat16(&mut self, on: bool) {
+        let storage = if on { Storage::Bf16 } else { Storage::F32 };
+        if storage != self.storage {
+            self.storage = storage;
+            self.repack();
+        }
+    }
+
+    /// True when the solves read bfloat16 values.
+    pub fn is_bfloat16(&self) -> bool {
+        self.storage == Storage::Bf16 && self.packed.is_some()
     }
 
     /// Copy a single-precision supernodal factor into its solve's layout
@@ -154,7 +184,7 @@ impl Ldlt {
         {
             self.packed
                 .get_or_insert_with(Packed::default)
-                .pack::<true>(sn, self.sym.sym.perm(), v, DROP, true);
+                .pack::<true>(sn, self.sym.sym.perm(), v, DROP, true, self.storage);
         }
     }
 
@@ -357,16 +387,38 @@ mod tests {
     /// gives faer's single-precision solution to single-precision rounding,
     /// on an indefinite saddle matrix whose factor is supernodal, on two
     /// threads (the same bits every time) as on one; its packing leaves out
-    /// only the upper halves of the diagonal blocks.
+    /// only the upper halves of the diagonal blocks. Read in bfloat16 it
+    /// still preconditions GMRES to 1e-12, in more iterations.
     #[test]
     fn the_single_column_ldlt_solve_matches_faers() {
         let (a, _, _) = saddle_on(&annulus_tets(1.0, 1.4, 12.0, 3, 24, 60), 1.0);
         let sym = SymbolicLdlt::new(&a).unwrap();
-        let f = Ldlt::new_single(&sym, &a, 1e-6, 1e-3).unwrap();
+        let mut f = Ldlt::new_single(&sym, &a, 1e-6, 1e-3).unwrap();
         let SymbolicCholeskyRaw::Supernodal(sn) = sym.sym.raw() else {
             panic!("the test factor is not supernodal")
         };
         assert!(sn.n_supernodes() > 100);
+        let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
+        // as a preconditioner: bfloat16 values (the default), then single
+        let its = |f: &Ldlt| {
+            let mut x = vec![0.0; a.n];
+            let pre = |r: &[f64], z: &mut [f64]| {
+                z.copy_from_slice(r);
+                f.solve_in_place(z);
+            };
+            let st = crate::gmres(&a, &b, &mut x, &pre, 1e-12, 60, 60).unwrap();
+            assert!(residual(&a, &x, &b) < 1e-11);
+            st.iterations
+        };
+        assert!(f.is_bfloat16());
+        let half = its(&f);
+        f.set_bfloat16(false);
+        assert!(!f.is_bfloat16());
+        let single = its(&f);
+        assert!(
+            single <= 8 && half > single,
+            "{single} iterations, {half} in bfloat16"
+        );
         let Values::Single(v) = &f.values else {
             panic!()
         };
@@ -377,14 +429,13 @@ mod tests {
             })
             .sum();
         assert_eq!(f.packed.as_ref().unwrap().left_out, upper);
-        let b: Vec<f64> = (0..a.n).map(|i| ((i * 7919) % 13) as f64 - 6.0).collect();
         let (mut ours, mut faer, mut serial) = (b.clone(), b.clone(), b.clone());
         f.solve_in_place(&mut ours);
         f.solve_single_faer(v, &mut faer);
         // on two threads (the factor's plan), and on one
         assert!(f.packed.as_ref().unwrap().split.is_some());
         let mut one = Packed::default();
-        one.pack::<true>(sn, sym.sym.perm(), v, 0.0, false);
+        one.pack::<true>(sn, sym.sym.perm(), v, 0.0, false, Storage::F32);
         one.solve::<true>(&mut serial);
         let mut again = b.clone();
         f.solve_in_place(&mut again);

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use std::sync::Arc;
 
 use crate::sparse::Csc;
-use crate::supernodal::Packed;
+use crate::supernodal::{Packed, Storage};
 use crate::FemError;
 
 /// The drop tolerance of a single-precision Cholesky factor's packing
@@ -118,7 +118,7 @@ impl Factor {
         let packed = match sym.sym.raw() {
             SymbolicCholeskyRaw::Supernodal(sn) => {
                 let mut p = Packed::default();
-                p.pack::<false>(sn, sym.sym.perm(), &values, DROP, false);
+                p.pack::<false>(sn, sym.sym.perm(), &values, DROP, false, Storage::F32);
                 Some(p)
             }
             SymbolicCholeskyRaw::Simplicial(_) => None,
@@ -354,7 +354,7 @@ mod tests {
             panic!()
         };
         let mut all = Packed::default();
-        all.pack::<false>(sn, f.sym.perm(), v, 0.0, false);
+        all.pack::<false>(sn, f.sym.perm(), v, 0.0, false, Storage::F32);
         let upper: usize = (0..sn.n_supernodes())
             .map(|s| {
                 let nc = sn.supernode_end()[s] - sn.supernode_begin()[s];

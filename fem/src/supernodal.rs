@@ -35,7 +35,7 @@ pub(crate) struct Packed {
     row_ptr: Vec<usize>,
     rows: Vec<u32>,
     val_ptr: Vec<usize>,
-    vals: Vec<f32>,
+    vals: Vals,
     /// L_jj (Cholesky) or D_j (LDLᵀ), by permuted column.
     diag: Vec<f32>,
     /// Values faer stores that are not kept here (upper halves of the
@@ -56,6 +56,76 @@ pub(crate) struct Split {
     rest_col: Vec<bool>,
 }
 
+/// How the values below the diagonal are stored: single precision, or
+/// bfloat16 (single precision's exponent, 8 bits of mantissa: half the
+/// bytes, a relative rounding of 4e-3) for a factor that only
+/// preconditions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Storage {
+    F32,
+    Bf16,
+}
+
+#[derive(Debug, Clone)]
+enum Vals {
+    F32(Vec<f32>),
+    Bf16(Vec<Bf16>),
+}
+
+impl Default for Vals {
+    fn default() -> Vals {
+        Vals::F32(Vec::new())
+    }
+}
+
+impl Vals {
+    fn len(&self) -> usize {
+        match self {
+            Vals::F32(v) => v.len(),
+            Vals::Bf16(v) => v.len(),
+        }
+    }
+
+    fn extend(&mut self, it: impl Iterator<Item = f32>) {
+        match self {
+            Vals::F32(v) => v.extend(it),
+            Vals::Bf16(v) => v.extend(it.map(Bf16::from)),
+        }
+    }
+}
+
+/// A bfloat16: the upper half of an f32.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(transparent)]
+struct Bf16(u16);
+
+impl From<f32> for Bf16 {
+    /// Rounded to nearest, ties to even.
+    fn from(x: f32) -> Bf16 {
+        let b = x.to_bits();
+        Bf16((b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16)
+    }
+}
+
+/// A stored value, read as an f32.
+trait Val: Copy {
+    fn f(self) -> f32;
+}
+
+impl Val for f32 {
+    #[inline(always)]
+    fn f(self) -> f32 {
+        self
+    }
+}
+
+impl Val for Bf16 {
+    #[inline(always)]
+    fn f(self) -> f32 {
+        f32::from_bits((self.0 as u32) << 16)
+    }
+}
+
 impl Packed {
     /// Pack faer's supernodal `values` (of `sym`, with fill-reducing
     /// permutation `perm`) into `self`, reusing its memory.
@@ -66,6 +136,7 @@ impl Packed {
         values: &[f32],
         drop: f32,
         two_threads: bool,
+        storage: Storage,
     ) {
         let (begin, end) = (sym.supernode_begin(), sym.supernode_end());
         let (rptr, vptr, rows) = (
@@ -98,10 +169,20 @@ impl Packed {
         self.row_ptr.clear();
         self.rows.clear();
         self.val_ptr.clear();
-        self.vals.clear();
-        // at most what faer stores (growing by doubling would copy it)
+        // at most what faer stores (growing by doubling would copy it);
+        // the memory of the last packing is reused
         self.rows.reserve(rows.len());
-        self.vals.reserve(values.len());
+        let mut vals = std::mem::take(&mut self.vals);
+        match (&mut vals, storage) {
+            (Vals::F32(v), Storage::F32) => v.clear(),
+            (Vals::Bf16(v), Storage::Bf16) => v.clear(),
+            (_, Storage::F32) => vals = Vals::F32(Vec::new()),
+            (_, Storage::Bf16) => vals = Vals::Bf16(Vec::new()),
+        }
+        match &mut vals {
+            Vals::F32(v) => v.reserve(values.len()),
+            Vals::Bf16(v) => v.reserve(values.len()),
+        }
         self.row_ptr.push(0);
         self.val_ptr.push(0);
         for s in 0..begin.len() {
@@ -132,18 +213,19 @@ impl Packed {
             self.rows.extend(kept.iter().map(|&r| pattern[r] as u32));
             self.row_ptr.push(self.rows.len());
             for j in 0..nc {
-                self.vals.extend_from_slice(&l[j * ld + j + 1..j * ld + nc]);
+                vals.extend(l[j * ld + j + 1..j * ld + nc].iter().copied());
             }
             for j in 0..nc {
                 let col = &l[j * ld + nc..(j + 1) * ld];
                 if kept.len() == col.len() {
-                    self.vals.extend_from_slice(col);
+                    vals.extend(col.iter().copied());
                 } else {
-                    self.vals.extend(kept.iter().map(|&r| col[r]));
+                    vals.extend(kept.iter().map(|&r| col[r]));
                 }
             }
-            self.val_ptr.push(self.vals.len());
+            self.val_ptr.push(vals.len());
         }
+        self.vals = vals;
         self.begin.push(n as u32);
         self.left_out = out;
         self.split = if two_threads {
@@ -265,7 +347,11 @@ impl Packed {
     /// Bytes held.
     pub(crate) fn bytes(&self) -> usize {
         4 * (self.fwd.len() + self.inv.len() + self.begin.len() + self.rows.len())
-            + 4 * (self.vals.len() + self.diag.len())
+            + 4 * self.diag.len()
+            + match &self.vals {
+                Vals::F32(v) => 4 * v.len(),
+                Vals::Bf16(v) => 2 * v.len(),
+            }
             + 8 * (self.row_ptr.len() + self.val_ptr.len())
     }
 
@@ -363,13 +449,17 @@ impl Packed {
     /// Supernode s: its first column, columns, rows below, packed strict
     /// lower triangle and values below.
     #[inline(always)]
-    fn block(&self, s: usize) -> (usize, usize, &[u32], &[f32], &[f32]) {
+    fn block<'a, V>(
+        &'a self,
+        vals: &'a [V],
+        s: usize,
+    ) -> (usize, usize, &'a [u32], &'a [V], &'a [V]) {
         let (c0, nc) = (
             self.begin[s] as usize,
             (self.begin[s + 1] - self.begin[s]) as usize,
         );
         let rows = &self.rows[self.row_ptr[s]..self.row_ptr[s + 1]];
-        let v = &self.vals[self.val_ptr[s]..self.val_ptr[s + 1]];
+        let v = &vals[self.val_ptr[s]..self.val_ptr[s + 1]];
         let (tri, below) = v.split_at(nc * (nc - 1) / 2);
         (c0, nc, rows, tri, below)
     }
@@ -386,14 +476,22 @@ impl Packed {
         {
             #[target_feature(enable = "avx2")]
             unsafe fn avx2<const LDLT: bool>(p: &Packed, order: &[u32], x: &mut [f32]) {
-                p.forward_body::<LDLT>(order, x)
+                p.forward_any::<LDLT>(order, x)
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the processor has AVX2 (checked just above)
                 return unsafe { avx2::<LDLT>(self, order, x) };
             }
         }
-        self.forward_body::<LDLT>(order, x)
+        self.forward_any::<LDLT>(order, x)
+    }
+
+    #[inline(always)]
+    fn forward_any<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+        match &self.vals {
+            Vals::F32(v) => self.forward_body::<LDLT, f32>(v, order, x),
+            Vals::Bf16(v) => self.forward_body::<LDLT, Bf16>(v, order, x),
+        }
     }
 
     /// Lᵀ x = y over the supernodes `order` (parents before children).
@@ -402,21 +500,29 @@ impl Packed {
         {
             #[target_feature(enable = "avx2")]
             unsafe fn avx2<const LDLT: bool>(p: &Packed, order: &[u32], x: &mut [f32]) {
-                p.backward_body::<LDLT>(order, x)
+                p.backward_any::<LDLT>(order, x)
             }
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the processor has AVX2 (checked just above)
                 return unsafe { avx2::<LDLT>(self, order, x) };
             }
         }
-        self.backward_body::<LDLT>(order, x)
+        self.backward_any::<LDLT>(order, x)
     }
 
     #[inline(always)]
-    fn forward_body<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+    fn backward_any<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+        match &self.vals {
+            Vals::F32(v) => self.backward_body::<LDLT, f32>(v, order, x),
+            Vals::Bf16(v) => self.backward_body::<LDLT, Bf16>(v, order, x),
+        }
+    }
+
+    #[inline(always)]
+    fn forward_body<const LDLT: bool, V: Val>(&self, vals: &[V], order: &[u32], x: &mut [f32]) {
         let mut tmp: Vec<f32> = Vec::new();
         for &s in order {
-            let (c0, nc, rows, tri, below) = self.block(s as usize);
+            let (c0, nc, rows, tri, below) = self.block(vals, s as usize);
             let np = rows.len();
             let top = &mut x[c0..c0 + nc];
             for j in 0..nc {
@@ -430,7 +536,7 @@ impl Packed {
                 top[j + 1..]
                     .iter_mut()
                     .zip(&tri[a..e])
-                    .for_each(|(t, &v)| *t -= v * xj);
+                    .for_each(|(t, &v)| *t -= v.f() * xj);
             }
             if np == 0 {
                 continue;
@@ -445,14 +551,14 @@ impl Packed {
                 let b1 = &below[(j + 1) * np..(j + 2) * np];
                 tmp.iter_mut()
                     .zip(b0.iter().zip(b1))
-                    .for_each(|(t, (&v0, &v1))| *t += v0 * x0 + v1 * x1);
+                    .for_each(|(t, (&v0, &v1))| *t += v0.f() * x0 + v1.f() * x1);
                 j += 2;
             }
             if j < nc {
                 let xj = x[c0 + j];
                 tmp.iter_mut()
                     .zip(&below[j * np..(j + 1) * np])
-                    .for_each(|(t, &v)| *t += v * xj);
+                    .for_each(|(t, &v)| *t += v.f() * xj);
             }
             for (&r, &t) in rows.iter().zip(&tmp) {
                 x[r as usize] -= t;
@@ -461,10 +567,10 @@ impl Packed {
     }
 
     #[inline(always)]
-    fn backward_body<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
+    fn backward_body<const LDLT: bool, V: Val>(&self, vals: &[V], order: &[u32], x: &mut [f32]) {
         let mut tmp: Vec<f32> = Vec::new();
         for &s in order {
-            let (c0, nc, rows, tri, below) = self.block(s as usize);
+            let (c0, nc, rows, tri, below) = self.block(vals, s as usize);
             let np = rows.len();
             if np > 0 {
                 tmp.clear();
@@ -493,18 +599,18 @@ fn tcol(nc: usize, j: usize) -> (usize, usize) {
 
 /// Σ a_i b_i in eight running sums (so that the compiler may vectorise it).
 #[inline(always)]
-fn dot8(a: &[f32], b: &[f32]) -> f32 {
+fn dot8<V: Val>(a: &[V], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
     let (ra, rb) = (ca.remainder(), cb.remainder());
     for (x, y) in ca.zip(cb) {
         for k in 0..8 {
-            acc[k] += x[k] * y[k];
+            acc[k] += x[k].f() * y[k];
         }
     }
     let mut s: f32 = acc.iter().sum();
     for (x, y) in ra.iter().zip(rb) {
-        s += x * y;
+        s += x.f() * y;
     }
     s
 }

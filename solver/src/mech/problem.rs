@@ -164,6 +164,9 @@ pub struct Problem {
     factor: Option<Ldlt>,
     /// The factor preconditioned poorly last time: make a new one first.
     stale: bool,
+    /// Single-precision factors are read in bfloat16 (half the bytes)
+    /// until a fresh one preconditions poorly; then in single precision.
+    bfloat16: bool,
     /// The last factorised symmetric part (its memory is reused).
     sym_part: Option<Csc>,
 }
@@ -335,6 +338,7 @@ impl Problem {
             factor: None,
             sym_part: None,
             stale: false,
+            bfloat16: true,
         };
         p.set_gamma(&vec![0.0; nt]);
         Ok(p)
@@ -540,8 +544,19 @@ impl Problem {
             (false, _) => Ldlt::new(sym, &sym_part, None, 1e-14 * big, 1e-10 * big),
         };
         self.sym_part = Some(sym_part);
-        self.factor = Some(f.map_err(|e| ProblemError::Linear(e.to_string()))?);
+        let mut f = f.map_err(|e| ProblemError::Linear(e.to_string()))?;
+        f.set_bfloat16(self.bfloat16);
+        self.factor = Some(f);
         Ok(())
+    }
+
+    /// Read the factors' values in single precision from now on (see
+    /// `bfloat16`).
+    fn single_values(&mut self) {
+        self.bfloat16 = false;
+        if let Some(f) = self.factor.as_mut() {
+            f.set_bfloat16(false);
+        }
     }
 
     /// Newton's method from `x` under the luminal pressure `p0`.
@@ -632,9 +647,15 @@ impl Problem {
                     // a converged correction is kept; when it took many
                     // iterations, the next one starts with a new factor
                     Ok(st) => {
+                        if fresh && st.iterations > o.refactor_above {
+                            self.single_values();
+                        }
                         self.stale = !fresh && st.iterations > o.refactor_above;
                         break st.iterations;
                     }
+                    // a fresh factor read in bfloat16 that does not do: the
+                    // same factor in single precision, from now on
+                    Err(_) if fresh && self.bfloat16 => self.single_values(),
                     Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
                     _ => {
                         let t = Instant::now();
