@@ -3529,6 +3529,10 @@ fn solve_mech_inflates_the_colon_and_its_springs_hold_it() {
     );
     assert!(jmin > 0.85 && jmax < 1.15, "J {jmin}…{jmax}");
     assert!(s["newton"]["iterations_max"].as_u64().unwrap() <= 10, "{s}");
+    // how the preconditioner's values were read: bfloat16 for a supernodal
+    // factor that preconditioned well, single precision otherwise
+    let values = s["factor_values"].as_str().unwrap_or("");
+    assert!(["bfloat16", "single"].contains(&values), "{s}");
     let cols = csv_columns(&res.join("probes.csv"));
     assert_eq!(cols["pressure_kpa"].len(), 3);
     let n = s["probe_s"].as_array().unwrap().len();

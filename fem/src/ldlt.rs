@@ -171,6 +171,11 @@ impl Ldlt {
         }
     }
 
+    /// True for a single-precision factorisation.
+    pub fn is_single(&self) -> bool {
+        matches!(self.values, Values::Single(_))
+    }
+
     /// True when the solves read bfloat16 values.
     pub fn is_bfloat16(&self) -> bool {
         self.storage == Storage::Bf16 && self.packed.is_some()

@@ -19,7 +19,7 @@ use gut_solver::mech::{Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 7;
+pub const EM_VERSION: u32 = 8;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -456,6 +456,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "cells": case.cm.tets.len(),
         "unknowns": case.problem.space().len(),
         "factor_nonzeros": case.problem.factor_nonzeros(),
+        "factor_values": case.problem.factor_values(),
         "options": options_json,
         "model": model_json,
         "activation": act,

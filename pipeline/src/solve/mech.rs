@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 6;
+pub const MECH_VERSION: u32 = 7;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
@@ -498,6 +498,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "cells": case.cm.tets.len(),
         "unknowns": case.problem.space().len(),
         "factor_nonzeros": case.problem.factor_nonzeros(),
+        "factor_values": case.problem.factor_values(),
         "tangent_nonzeros": case.problem.tangent_nonzeros(),
         "options": options_json,
         "newton": newton_summary(&reports),

@@ -353,6 +353,20 @@ impl Problem {
     }
 
     /// Nonzeros of the tangent's LDLᵀ factor (once analysed).
+    /// How the last factor's values were read in its solves: "bfloat16",
+    /// "single" or "double" (None before the first factorisation).
+    pub fn factor_values(&self) -> Option<&'static str> {
+        self.factor.as_ref().map(|f| {
+            if f.is_bfloat16() {
+                "bfloat16"
+            } else if f.is_single() {
+                "single"
+            } else {
+                "double"
+            }
+        })
+    }
+
     pub fn factor_nonzeros(&self) -> Option<usize> {
         self.symbolic.as_ref().map(|s| s.factor_nonzeros())
     }
