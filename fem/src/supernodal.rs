@@ -32,6 +32,8 @@ pub(crate) struct Packed {
     fwd: Vec<u32>,
     inv: Vec<u32>,
     begin: Vec<u32>,
+    /// Every supernode, in order (the one-thread solve's sweep).
+    all: Vec<u32>,
     row_ptr: Vec<usize>,
     rows: Vec<u32>,
     val_ptr: Vec<usize>,
@@ -227,6 +229,7 @@ impl Packed {
         }
         self.vals = vals;
         self.begin.push(n as u32);
+        self.all = (0..begin.len() as u32).collect();
         self.left_out = out;
         self.split = if two_threads {
             self.plan_split(sym)
@@ -371,13 +374,11 @@ impl Packed {
         match &self.split {
             Some(split) => self.solve_split::<LDLT>(split, &mut x),
             None => {
-                let mut all: Vec<u32> = (0..self.begin.len() as u32 - 1).collect();
-                self.forward::<LDLT>(&all, &mut x);
+                self.forward::<LDLT>(&self.all, &mut x);
                 if LDLT {
                     x.iter_mut().zip(&self.diag).for_each(|(x, d)| *x /= d);
                 }
-                all.reverse();
-                self.backward::<LDLT>(&all, &mut x);
+                self.backward::<LDLT>(&self.all, &mut x);
             }
         }
         if self.inv.is_empty() {
@@ -424,12 +425,10 @@ impl Packed {
         if LDLT {
             x.iter_mut().zip(&self.diag).for_each(|(x, d)| *x /= d);
         }
-        let rev: Vec<u32> = split.rest.iter().rev().copied().collect();
-        self.backward::<LDLT>(&rev, x);
+        self.backward::<LDLT>(&split.rest, x);
         let back = |part: &[u32]| {
             let mut c = x.to_vec();
-            let rev: Vec<u32> = part.iter().rev().copied().collect();
-            self.backward::<LDLT>(&rev, &mut c);
+            self.backward::<LDLT>(part, &mut c);
             c
         };
         let (c0, c1) = rayon::join(|| back(&split.parts[0]), || back(&split.parts[1]));
@@ -494,7 +493,8 @@ impl Packed {
         }
     }
 
-    /// Lᵀ x = y over the supernodes `order` (parents before children).
+    /// Lᵀ x = y over the supernodes `order` (children before parents, as
+    /// for [`Packed::forward`]), walked from the last.
     fn backward<const LDLT: bool>(&self, order: &[u32], x: &mut [f32]) {
         #[cfg(target_arch = "x86_64")]
         {
@@ -569,7 +569,7 @@ impl Packed {
     #[inline(always)]
     fn backward_body<const LDLT: bool, V: Val>(&self, vals: &[V], order: &[u32], x: &mut [f32]) {
         let mut tmp: Vec<f32> = Vec::new();
-        for &s in order {
+        for &s in order.iter().rev() {
             let (c0, nc, rows, tri, below) = self.block(vals, s as usize);
             let np = rows.len();
             if np > 0 {
