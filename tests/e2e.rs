@@ -963,6 +963,9 @@ fn real_surfaces_are_opened() {
     }
 }
 
+#[path = "trust.rs"]
+mod trust;
+
 /// gmsh is Debian's package: tests that need it skip when it is absent,
 /// unless REQUIRE_GMSH=1 (as in CI), where its absence is a failure.
 fn gmsh_available() -> bool {
@@ -1160,8 +1163,17 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
     assert_eq!(r.code, 1, "{}", r.stderr);
     assert!(r.stderr.contains("gmsh failed"), "{}", r.stderr);
     assert!(r.stderr.contains("to reproduce: cd "), "{}", r.stderr);
+    // its 3-D meshing failed: Delaunay was tried after HXT, and both are said
     assert!(
-        r.stderr.contains("-3 wall.geo -o wall.msh -format msh41"),
+        r.stderr.contains(
+            "gmsh's hxt mesher could not mesh the wall (see gmsh.hxt.log), and its delaunay mesher failed too"
+        ),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        r.stderr
+            .contains("-3 wall.delaunay.geo -o wall.delaunay.msh -format msh41"),
         "{}",
         r.stderr
     );
@@ -1170,17 +1182,19 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
         "{}",
         r.stderr
     );
-    // the failed attempt's log is kept where the message says
+    // the failed attempts' logs are kept where the message says
     assert!(
         r.stderr
-            .contains("(full log: c.case/.cache/volume/failed/gmsh.log)"),
+            .contains("(full log: c.case/.cache/volume/failed/gmsh.delaunay.log)"),
         "{}",
         r.stderr
     );
-    let log = t.path().join("c.case/.cache/volume/failed/gmsh.log");
-    assert!(std::fs::read_to_string(&log)
-        .unwrap()
-        .contains("No elements"));
+    for log in ["gmsh.hxt.log", "gmsh.delaunay.log"] {
+        let log = t.path().join("c.case/.cache/volume/failed").join(log);
+        assert!(std::fs::read_to_string(&log)
+            .unwrap()
+            .contains("No elements"));
+    }
     // the stages before it are kept
     let st = run(t.path(), &["status", "c.case", "--json"]).ok().json();
     assert_eq!(stage(&st, "thicken")["state"], "fresh");

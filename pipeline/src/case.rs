@@ -242,11 +242,14 @@ impl CaseLock {
 /// (or the case folder); a bundle that is not inside a case (copied
 /// elsewhere, read-only) has no lock to take and gets `None`.
 pub fn read_lock(bundle: &Path, on_wait: impl FnOnce(&str)) -> Result<Option<CaseLock>> {
-    let case_dir = if bundle.join(CONFIG_FILE).is_file() {
+    // a case folder has its config, or (while its first make is starting)
+    // only its lock
+    let is_case = |d: &Path| d.join(CONFIG_FILE).is_file() || d.join(LOCK_FILE).is_file();
+    let case_dir = if is_case(bundle) {
         bundle.to_path_buf()
     } else {
         match bundle.parent() {
-            Some(p) if p.join(CONFIG_FILE).is_file() => p.to_path_buf(),
+            Some(p) if is_case(p) => p.to_path_buf(),
             _ => return Ok(None),
         }
     };

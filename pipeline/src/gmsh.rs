@@ -39,6 +39,8 @@ pub fn locate() -> Result<PathBuf> {
 pub fn version(exe: &Path) -> Result<String> {
     let out = Command::new(exe)
         .arg("--version")
+        .env_clear()
+        .envs(environment())
         .output()
         .map_err(|e| Error::internal(format!("cannot run `{}`: {e}", exe.display())))?;
     let text = format!(
@@ -61,55 +63,176 @@ pub fn version(exe: &Path) -> Result<String> {
     Ok(v)
 }
 
-/// Run gmsh in `dir` with `args`, writing its output to `gmsh.log` there.
-/// Fails (exit status 1) with the command, the status and the log's tail.
-pub fn run(exe: &Path, dir: &Path, args: &[&str], expect: &Path) -> Result<String> {
-    let out = Command::new(exe)
+/// How a run of gmsh failed. Only [`Failure::Mesher`] is a failure of the
+/// 3-D mesher on this input (another algorithm may succeed); a gmsh that
+/// was killed or could not be started is a failure of the run itself.
+#[derive(Debug)]
+pub enum FailureKind {
+    /// gmsh could not be started.
+    Spawn(String),
+    /// gmsh was ended by a signal (killed, out of memory, a crash).
+    Signal(i32),
+    /// gmsh finished, and reported that its 3-D mesher failed (an `Error`
+    /// line while meshing in 3-D, e.g. a boundary it could not recover).
+    Mesher,
+    /// gmsh finished otherwise unsuccessfully: a non-zero exit status, an
+    /// `Error` line outside the 3-D meshing, or no mesh written.
+    Other,
+}
+
+/// A failed run of gmsh: what happened, with the command to reproduce it
+/// and the log's tail.
+#[derive(Debug)]
+pub struct Failure {
+    pub kind: FailureKind,
+    pub message: String,
+}
+
+impl From<Failure> for Error {
+    fn from(f: Failure) -> Error {
+        Error::internal(f.message)
+    }
+}
+
+/// Whether an `Error` line of gmsh's log is its 3-D mesher's: it follows
+/// gmsh's "Meshing 3D" line, or names the 3-D mesh or boundary recovery.
+fn mesher_errors(log: &str) -> bool {
+    let mut in_3d = false;
+    for l in log.lines() {
+        if l.contains("Meshing 3D") {
+            in_3d = true;
+        }
+        if l.starts_with("Error") && !l.contains("0 errors") {
+            let lower = l.to_ascii_lowercase();
+            if in_3d || lower.contains("3d") || lower.contains("recover") {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// The environment gmsh runs in: fixed, so that its mesh is a function of
+/// its input files and options alone. gmsh reads options at startup from
+/// `$HOME/.gmshrc` and `$HOME/.gmsh-options` (the GUI's "save options as
+/// default" writes the latter: a saved `Mesh.ElementOrder = 2` makes every
+/// later mesh second-order), and it reads `GMSH_HOME`, the `OMP_*` and
+/// `GOMP_*` variables, OpenCascade's `MMGT_*`, `PATH` and the locale's
+/// variables. So HOME names no folder, numbers are formatted in the C
+/// locale, OpenMP takes its thread count from the command line (`-nt`)
+/// alone, and nothing else of the caller's environment reaches it. A gmsh
+/// of one's own build keeps the libraries it was pointed to
+/// (`LD_LIBRARY_PATH`): which libraries run is part of which gmsh runs.
+pub fn environment() -> Vec<(&'static str, std::ffi::OsString)> {
+    let mut env: Vec<(&'static str, std::ffi::OsString)> = vec![
+        ("PATH", "/usr/local/bin:/usr/bin:/bin".into()),
+        ("HOME", "/nonexistent".into()),
+        ("LC_ALL", "C".into()),
+    ];
+    if let Some(v) = std::env::var_os("LD_LIBRARY_PATH").filter(|v| !v.is_empty()) {
+        env.push(("LD_LIBRARY_PATH", v));
+    }
+    env
+}
+
+/// Run gmsh in `dir` with `args`, writing its output to `log` there.
+/// Succeeds when gmsh exits 0, logs no `Error` and `expect` exists.
+pub fn run(
+    exe: &Path,
+    dir: &Path,
+    args: &[&str],
+    expect: &Path,
+    log: &str,
+) -> std::result::Result<String, Failure> {
+    let cmd = format!(
+        "cd {} && {} {}",
+        dir.display(),
+        exe.display(),
+        args.join(" ")
+    );
+    let mut command = Command::new(exe);
+    command
         .current_dir(dir)
         .args(args)
-        .output()
-        .map_err(|e| Error::internal(format!("cannot run `{}`: {e}", exe.display())))?;
-    let log = format!(
+        .env_clear()
+        .envs(environment());
+    let out = command.output().map_err(|e| Failure {
+        kind: FailureKind::Spawn(e.to_string()),
+        message: format!("cannot run `{}`: {e}", exe.display()),
+    })?;
+    let text = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),
         String::from_utf8_lossy(&out.stderr)
     );
-    let log_path = dir.join("gmsh.log");
-    std::fs::write(&log_path, &log).map_err(|e| Error::io("cannot write", &log_path, e))?;
-    let errors: Vec<&str> = log
+    let log_path = dir.join(log);
+    if let Err(e) = std::fs::write(&log_path, &text) {
+        return Err(Failure {
+            kind: FailureKind::Other,
+            message: format!("cannot write `{}`: {e}", log_path.display()),
+        });
+    }
+    let errors = text
         .lines()
-        .filter(|l| l.starts_with("Error") && !l.contains("0 errors"))
+        .any(|l| l.starts_with("Error") && !l.contains("0 errors"));
+    let written = expect.is_file();
+    if out.status.success() && !errors && written {
+        return Ok(text);
+    }
+    #[cfg(unix)]
+    let signal = {
+        use std::os::unix::process::ExitStatusExt;
+        out.status.signal()
+    };
+    #[cfg(not(unix))]
+    let signal: Option<i32> = None;
+    let kind = match signal {
+        Some(s) => FailureKind::Signal(s),
+        None if mesher_errors(&text) => FailureKind::Mesher,
+        None => FailureKind::Other,
+    };
+    let tail: Vec<&str> = text
+        .lines()
+        .rev()
+        .take(15)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
         .collect();
-    if !out.status.success() || !errors.is_empty() || !expect.is_file() {
-        let tail: Vec<&str> = log
-            .lines()
-            .rev()
-            .take(15)
-            .collect::<Vec<_>>()
-            .into_iter()
-            .rev()
-            .collect();
-        let cmd = format!(
-            "cd {} && {} {}",
-            dir.display(),
-            exe.display(),
-            args.join(" ")
-        );
-        return Err(Error::internal(format!(
-            "gmsh failed ({}{}); to reproduce: {cmd}\n{}\n{}\n{}\n(full log: {})",
+    let what = match &kind {
+        FailureKind::Signal(s) => format!(
+            "gmsh was ended by signal {s}{} before it finished: nothing was kept; run again \
+             (if memory ran out, mesh coarser: `--set volume.size_factor=` above 1)",
+            signal_name(*s).map(|n| format!(" ({n})")).unwrap_or_default()
+        ),
+        _ => format!(
+            "gmsh failed ({}{})",
             out.status,
-            if expect.is_file() {
-                ""
-            } else {
-                ", no mesh written"
-            },
+            if written { "" } else { ", no mesh written" }
+        ),
+    };
+    Err(Failure {
+        kind,
+        message: format!(
+            "{what}; to reproduce: {cmd}\n{}\n{}\n{}\n(full log: {})",
             "-".repeat(60),
             tail.join("\n"),
             "-".repeat(60),
             log_path.display()
-        )));
-    }
-    Ok(log)
+        ),
+    })
+}
+
+fn signal_name(s: i32) -> Option<&'static str> {
+    Some(match s {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        9 => "SIGKILL: killed, or out of memory",
+        11 => "SIGSEGV: gmsh crashed",
+        15 => "SIGTERM",
+        _ => return None,
+    })
 }
 
 /// [`version`], remembered in `cache_file` while the executable's path,

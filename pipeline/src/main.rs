@@ -973,7 +973,74 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
     Ok(())
 }
 
+/// The options a physics does not read are refused, not ignored, and the
+/// luminal pressure is checked against its range, before the bundle is
+/// opened.
+fn check_solve_args(a: &SolveArgs) -> Result<()> {
+    let given: [(&str, bool); 8] = [
+        ("--t-end", a.t_end.is_some()),
+        ("--t-start", a.t_start.is_some()),
+        ("--output-every", a.output_every.is_some()),
+        ("--frames-every", a.frames_every.is_some()),
+        ("--checkpoint-every", a.checkpoint_every.is_some()),
+        ("--from", a.from.is_some()),
+        ("--pressure", a.pressure.is_some()),
+        ("--literal-gamma", a.literal_gamma),
+    ];
+    // what each physics reads of the options above
+    let reads: &[&str] = match a.physics.as_str() {
+        "mech" => &["--pressure"],
+        "em" => &[
+            "--t-end",
+            "--t-start",
+            "--output-every",
+            "--frames-every",
+            "--from",
+            "--pressure",
+            "--literal-gamma",
+        ],
+        _ => &[
+            "--t-end",
+            "--t-start",
+            "--output-every",
+            "--frames-every",
+            "--checkpoint-every",
+            "--from",
+        ],
+    };
+    let stray: Vec<&str> = given
+        .iter()
+        .filter(|(name, on)| *on && !reads.contains(name))
+        .map(|(name, _)| *name)
+        .collect();
+    if !stray.is_empty() {
+        let what = match a.physics.as_str() {
+            "mech" => "a static inflation in load steps (--pressure, --load-steps), with no time",
+            "em" => "the coupled run from an EP state",
+            _ => "the electrophysiology alone",
+        };
+        return Err(Error::input(format!(
+            "{} do{} not apply to --physics {}: it is {what}",
+            stray.join(", "),
+            if stray.len() == 1 { "es" } else { "" },
+            a.physics
+        )));
+    }
+    if let Some(p) = a.pressure {
+        if !p.is_finite() {
+            return Err(Error::input(format!("--pressure {p}: must be a number of kPa")));
+        }
+        if let Some(why) = pipeline::params::problem("lumen.pressure", &toml::Value::Float(p)) {
+            return Err(Error::input(format!(
+                "--pressure {p}: {why} kPa (a luminal pressure; `lumen.pressure` has the same range)"
+            )));
+        }
+    }
+    Ok(())
+}
+
 fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
+    check_solve_args(&a)?;
     if a.physics == "mech" {
         return solve_mech(a, ui);
     }

@@ -346,7 +346,8 @@ fn rule(key: &str) -> Option<Rule> {
         "volume.size_factor" => Above(0.0, 100.0),
         "volume.max_size" => NonNeg,
         "volume.min_radius_ratio" => In(0.0, 1.0),
-        "centreline.spacing" => Pos,
+        // from 10 µm to 2 cm; the stage also wants ten points along the tube
+        "centreline.spacing" => In(0.001, 2.0),
         "centreline.smoothing" => IntIn(0, 10_000),
         "centreline.zeta" => OneOf(&["lumen", "wall"]),
         "coordinates.theta_zero" => Direction,
@@ -354,17 +355,29 @@ fn rule(key: &str) -> Option<Rule> {
         "probes.ds" => Pos,
         "probes.s0" => NonNeg,
         "probes.theta" | "patch.theta" | "adhesion.theta" | "mesentery.theta0"
-        | "mesentery.beta" | "mesentery.gamma" | "excitability.base" | "ep.a_s" | "ep.a_i"
-        | "ep.beta_s" | "ep.beta_i" | "ep.alpha_s" | "ep.alpha_i" | "patch.s"
-        | "lumen.pressure" => Any,
+        | "mesentery.beta" | "mesentery.gamma" | "patch.s" => Any,
+        // ε_i(s) > 0 everywhere: a rate, positive in the model
+        "excitability.base" => Above(0.0, 1.0),
+        "excitability.amplitude" => In(0.0, 1.0),
+        // kPa: luminal pressures measured in the gut stay below about 27 kPa
+        // (200 mmHg); a negative one would collapse the lumen, which needs
+        // contact
+        "lumen.pressure" => In(0.0, LUMEN_PRESSURE_MAX),
+        // the Aliev model's thresholds and rest offsets, in its units
+        "ep.a_s" | "ep.a_i" => In(0.0, 1.0),
+        "ep.beta_s" | "ep.beta_i" => In(-1.0, 1.0),
+        "ep.alpha_s" | "ep.alpha_i" => In(-10.0, 10.0),
         "fibres.angle" => In(0.0, 90.0),
-        "excitability.amplitude" => NonNeg,
         "excitability.length" => Pos,
         "mesentery.eta_max" | "mesentery.eta_min" => NonNeg,
         "mesentery.sigma" => Pos,
         "contact.max_gap" => NonNeg,
-        "ep.k_s" | "ep.k_i" | "ep.lambda_s" | "ep.lambda_i" | "ep.epsilon_s" => Pos,
-        "ep.d_si" | "ep.d_s" | "ep.d_is" | "ep.d_i" => NonNeg,
+        // up to ten times Table 1's values: beyond them the model is not a
+        // gut's slow wave
+        "ep.k_s" | "ep.k_i" | "ep.lambda_s" | "ep.lambda_i" => Above(0.0, 100.0),
+        "ep.epsilon_s" => Above(0.0, 1.0),
+        // cm²/s
+        "ep.d_si" | "ep.d_is" | "ep.d_s" | "ep.d_i" => In(0.0, 10.0),
         "activation.alpha_c" | "activation.alpha_l" => In(0.0, 1.0),
         "activation.beta_1" | "activation.beta_2" => Pos,
         "activation.v_th" => In(0.0, 1.0),
@@ -380,6 +393,17 @@ fn rule(key: &str) -> Option<Rule> {
         "balloon.pressure" | "balloon.ramp" => NonNeg,
         _ => return None,
     })
+}
+
+/// The largest luminal pressure accepted, kPa (`lumen.pressure`, and the
+/// solver's `--pressure`): well above any pressure measured in the gut.
+pub const LUMEN_PRESSURE_MAX: f64 = 50.0;
+
+/// What is wrong with `v` as the value of `key` by the rule `make` checks it
+/// with, for the solver's own overrides (`solve --set ep.k=…`,
+/// `--pressure`); `None` when it obeys it (or the key has no rule).
+pub fn problem(key: &str, v: &Value) -> Option<String> {
+    rule(key).and_then(|r| violates(r, v))
 }
 
 fn number(v: &Value) -> Option<f64> {

@@ -134,7 +134,7 @@ pub fn execute(
         let dir = store.dir(name, &p.key);
         let forced = force.contains(&name);
         let upstream = upstream_of(p, &digests);
-        match store.verify(name, &p.key) {
+        match verify(&store, p.stage, &p.key) {
             Found::Fresh(rec) if !forced && upstream_differs(&rec, &upstream).is_none() => {
                 ui.note(&format!("[{n}/{total}] {name}: cached ({})", short(&p.key)));
                 dirs.insert(name, dir.clone());
@@ -181,7 +181,23 @@ pub fn execute(
             out: &tmp,
             progress: &pb,
         };
-        let result = p.stage.run(&ctx);
+        let result = p.stage.run(&ctx).and_then(|o| {
+            let missing: Vec<String> = p
+                .stage
+                .outputs()
+                .into_iter()
+                .filter(|f| !tmp.join(f).is_file())
+                .map(|f| format!("`{f}`"))
+                .collect();
+            if missing.is_empty() {
+                Ok(o)
+            } else {
+                Err(Error::internal(format!(
+                    "stage `{name}` finished without writing {}, which every result of it holds: nothing was kept; please report this",
+                    missing.join(", ")
+                )))
+            }
+        });
         pb.finish();
         let out = match result {
             Ok(o) => o,
@@ -229,6 +245,24 @@ pub fn execute(
         });
     }
     Ok(runs)
+}
+
+/// The stage's committed result at `key` if it verifies and its record
+/// lists every file the stage always writes (a record sealed without one
+/// would be trusted and then fail the stage that reads it).
+fn verify(store: &Store, stage: &dyn Stage, key: &str) -> Found {
+    match store.verify(stage.name(), key) {
+        Found::Fresh(rec) => {
+            let listed = |f: &str| rec.outputs.iter().any(|o| o.file == f);
+            match stage.outputs().into_iter().find(|f| !listed(f)) {
+                Some(f) => Found::Damaged(format!(
+                    "`{f}` is missing (its record does not list it)"
+                )),
+                None => Found::Fresh(rec),
+            }
+        }
+        other => other,
+    }
 }
 
 /// The digests of the current results of the stages `p` reads.
@@ -350,7 +384,7 @@ pub fn status(case: &Case, plan: &[Planned]) -> Vec<StageStatus> {
         .map(|p| {
             let name = p.stage.name();
             let dir = store.dir(name, &p.key);
-            match store.verify(name, &p.key) {
+            match verify(&store, p.stage, &p.key) {
                 Found::Fresh(rec) => {
                     let upstream = upstream_of(p, &digests);
                     digests.insert(name, outputs_digest(&rec.outputs));

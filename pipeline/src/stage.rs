@@ -62,6 +62,12 @@ pub trait Stage: Sync {
         Ok(BTreeMap::new())
     }
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput>;
+    /// The files every result of this stage holds: a run that did not
+    /// write one of them is a failure, never a result, and a record that
+    /// does not list one of them does not verify.
+    fn outputs(&self) -> Vec<&'static str> {
+        crate::steps::artifacts::always_written_by(self.name())
+    }
     /// Where the stage's result is also published, as a copy, in the case
     /// directory (None: nowhere). The copy is made again whenever it does
     /// not verify against the cached result.

@@ -95,10 +95,16 @@ pub struct Checkpoint {
 }
 
 impl Checkpoint {
-    /// File layout (little-endian): the 8 bytes `GUTEPCK1`, the node count
-    /// and the step (u64 each), the time step (f64), then u_s, v_s, u_i and
-    /// v_i (f64 each, node order).
-    pub const MAGIC: &'static [u8; 8] = b"GUTEPCK1";
+    /// File layout (little-endian), version 2: the 8 bytes `GUTEPCK2`, the
+    /// node count and the step (u64 each), the time step (f64), then u_s,
+    /// v_s, u_i and v_i (f64 each, node order), and last the SHA-256 of
+    /// every byte before it (32 bytes). Version 1 (`GUTEPCK1`) is the same
+    /// without the checksum; it is still read, and said to be unverified.
+    pub const MAGIC: &'static [u8; 8] = b"GUTEPCK2";
+    /// The first version's header (no checksum).
+    pub const MAGIC_V1: &'static [u8; 8] = b"GUTEPCK1";
+    /// The checksum's length in bytes.
+    pub const CHECKSUM: usize = 32;
 
     /// The time it was taken at.
     pub fn t(&self) -> f64 {
@@ -106,8 +112,9 @@ impl Checkpoint {
     }
 
     pub fn write(&self, w: &mut dyn std::io::Write) -> std::io::Result<()> {
+        use sha2::Digest;
         let n = self.state.u_s.len();
-        let mut b = Vec::with_capacity(32 + 32 * n);
+        let mut b = Vec::with_capacity(32 + 32 * n + Self::CHECKSUM);
         b.extend_from_slice(Self::MAGIC);
         b.extend_from_slice(&(n as u64).to_le_bytes());
         b.extend_from_slice(&self.step.to_le_bytes());
@@ -122,46 +129,88 @@ impl Checkpoint {
                 b.extend_from_slice(&x.to_le_bytes());
             }
         }
+        let sum = sha2::Sha256::digest(&b);
+        b.extend_from_slice(&sum);
         w.write_all(&b)
     }
 
-    /// Read one back; `what` is what is wrong when it is not a checkpoint.
-    pub fn read(bytes: &[u8]) -> Result<Checkpoint, String> {
+    /// Read one back: the checkpoint and whether its checksum was verified
+    /// (`false` for version 1, which has none). `Err` says what is wrong
+    /// when it is not a sound checkpoint: not one at all, truncated, a
+    /// checksum that does not match (a damaged file), or a value that is
+    /// not a number.
+    pub fn read(bytes: &[u8]) -> Result<(Checkpoint, bool), String> {
+        use sha2::Digest;
         let word = |k: usize| -> Result<[u8; 8], String> {
             bytes
                 .get(8 * k..8 * k + 8)
                 .and_then(|s| s.try_into().ok())
                 .ok_or_else(|| "it is truncated".to_string())
         };
-        if word(0)? != *Self::MAGIC {
-            return Err("it is not an EP checkpoint (no GUTEPCK1 header)".into());
-        }
-        let n = u64::from_le_bytes(word(1)?) as usize;
+        let head = word(0)?;
+        let verified = if head == *Self::MAGIC {
+            true
+        } else if head == *Self::MAGIC_V1 {
+            false
+        } else {
+            return Err("it is not an EP checkpoint (no GUTEPCK2 or GUTEPCK1 header)".into());
+        };
+        let n = u64::from_le_bytes(word(1)?);
         let step = u64::from_le_bytes(word(2)?);
         let dt = f64::from_le_bytes(word(3)?);
-        if bytes.len() != 32 + 32 * n {
+        let trailer = if verified { Self::CHECKSUM as u64 } else { 0 };
+        let want = n
+            .checked_mul(32)
+            .and_then(|b| b.checked_add(32 + trailer))
+            .filter(|&b| b == bytes.len() as u64);
+        let Some(_) = want else {
             return Err(format!(
-                "it has {} bytes, {} for {n} nodes",
+                "it has {} bytes, which is not the size of a checkpoint of {n} nodes ({}): it is truncated or damaged",
                 bytes.len(),
-                32 + 32 * n
+                n.saturating_mul(32).saturating_add(32 + trailer)
             ));
+        };
+        let n = n as usize;
+        if verified {
+            let (body, sum) = bytes.split_at(bytes.len() - Self::CHECKSUM);
+            if sha2::Sha256::digest(body).as_slice() != sum {
+                return Err(
+                    "its checksum does not match its contents: the file is damaged (a changed byte); \
+                     restart from another checkpoint, or from rest"
+                        .into(),
+                );
+            }
         }
-        let field = |k: usize| -> Vec<f64> {
-            bytes[32 + 8 * k * n..32 + 8 * (k + 1) * n]
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(format!("its time step is {dt}, not a positive number"));
+        }
+        let names = ["u_s", "v_s", "u_i", "v_i"];
+        let mut fields = Vec::with_capacity(4);
+        for (k, name) in names.iter().enumerate() {
+            let f: Vec<f64> = bytes[32 + 8 * k * n..32 + 8 * (k + 1) * n]
                 .chunks_exact(8)
                 .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-                .collect()
-        };
-        Ok(Checkpoint {
-            step,
-            dt,
-            state: State {
-                u_s: field(0),
-                v_s: field(1),
-                u_i: field(2),
-                v_i: field(3),
+                .collect();
+            if let Some(i) = f.iter().position(|x| !x.is_finite()) {
+                return Err(format!(
+                    "it holds {} in {name} at node {i}: not a state to start from",
+                    f[i]
+                ));
+            }
+            fields.push(f);
+        }
+        let v_i = fields.pop().unwrap_or_default();
+        let u_i = fields.pop().unwrap_or_default();
+        let v_s = fields.pop().unwrap_or_default();
+        let u_s = fields.pop().unwrap_or_default();
+        Ok((
+            Checkpoint {
+                step,
+                dt,
+                state: State { u_s, v_s, u_i, v_i },
             },
-        })
+            verified,
+        ))
     }
 }
 
@@ -521,6 +570,76 @@ impl Tissue {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn a_checkpoint() -> Checkpoint {
+        let n = 7;
+        let f = |k: f64| (0..n).map(|i| k + 0.125 * i as f64).collect::<Vec<f64>>();
+        Checkpoint {
+            step: 1234,
+            dt: 0.1,
+            state: State {
+                u_s: f(0.0),
+                v_s: f(1.0),
+                u_i: f(2.0),
+                v_i: f(3.0),
+            },
+        }
+    }
+
+    #[test]
+    fn a_checkpoint_reads_back_verified_and_every_flipped_bit_is_refused() {
+        let cp = a_checkpoint();
+        let mut b = Vec::new();
+        cp.write(&mut b).unwrap();
+        assert_eq!(&b[..8], Checkpoint::MAGIC);
+        assert_eq!(b.len(), 32 + 32 * 7 + Checkpoint::CHECKSUM);
+        let (back, verified) = Checkpoint::read(&b).unwrap();
+        assert_eq!(back, cp);
+        assert!(verified);
+        // one flipped bit anywhere, header, payload or checksum: refused
+        for byte in 0..b.len() {
+            for bit in [0u8, 3, 7] {
+                let mut d = b.clone();
+                d[byte] ^= 1 << bit;
+                assert!(
+                    Checkpoint::read(&d).is_err(),
+                    "bit {bit} of byte {byte} flipped and read back"
+                );
+            }
+        }
+        let mut d = b.clone();
+        d[40] ^= 1;
+        let why = Checkpoint::read(&d).unwrap_err();
+        assert!(why.contains("checksum does not match"), "{why}");
+        // truncated, or a node count that lies
+        assert!(Checkpoint::read(&b[..b.len() - 1]).unwrap_err().contains("truncated"));
+        let mut d = b.clone();
+        d[8..16].copy_from_slice(&u64::MAX.to_le_bytes());
+        assert!(Checkpoint::read(&d).is_err());
+    }
+
+    #[test]
+    fn a_first_version_checkpoint_is_read_unverified_and_a_nan_is_named() {
+        let cp = a_checkpoint();
+        let mut b = Vec::new();
+        cp.write(&mut b).unwrap();
+        // version 1: the same bytes, its own header and no checksum
+        let mut v1 = b[..b.len() - Checkpoint::CHECKSUM].to_vec();
+        v1[..8].copy_from_slice(Checkpoint::MAGIC_V1);
+        let (back, verified) = Checkpoint::read(&v1).unwrap();
+        assert_eq!(back, cp);
+        assert!(!verified);
+        // a NaN in the state, with a sound checksum: named, with its node
+        let mut bad = cp.clone();
+        bad.state.u_i[4] = f64::NAN;
+        let mut b = Vec::new();
+        bad.write(&mut b).unwrap();
+        let why = Checkpoint::read(&b).unwrap_err();
+        assert!(why.contains("NaN in u_i at node 4"), "{why}");
+        assert!(Checkpoint::read(b"GUTEPCK3xxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx")
+            .unwrap_err()
+            .contains("not an EP checkpoint"));
+    }
 
     fn eps(z: f64) -> f64 {
         0.032 + 0.05 * (-z / 68.0).exp()

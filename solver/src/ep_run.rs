@@ -389,7 +389,7 @@ mod tests {
             }
             .write(&mut b)?;
             self.checkpoints
-                .push(Checkpoint::read(&b).map_err(std::io::Error::other)?);
+                .push(Checkpoint::read(&b).map_err(std::io::Error::other)?.0);
             Ok(())
         }
     }
@@ -512,7 +512,10 @@ mod tests {
             &opts(cp.step, 30.0),
             &probes,
             &mut csv_again,
-            &mut Keep::default(),
+            &mut Keep {
+                dt,
+                ..Default::default()
+            },
         )
         .unwrap();
         assert!(tr2.complete());

@@ -417,6 +417,20 @@ pub fn centreline_of(
     curve::smooth(&mut points, p.smoothing);
     let zeta_s = curve::arc_lengths(&points);
     let length = zeta_s.last().copied().unwrap_or(0.0);
+    // a curve of a few points has no tangent, curvature or frame worth
+    // the name: the spacing must leave at least this many along the tube
+    const MIN_POINTS: f64 = 10.0;
+    if length / p.spacing < MIN_POINTS - 1.0 {
+        return Err(CentrelineError::BadParameter {
+            name: "centreline.spacing",
+            why: format!(
+                "{} cm leaves {} points on the {length:.2} cm centreline, and at least {MIN_POINTS} are needed: use at most {:.3}",
+                p.spacing,
+                ((length / p.spacing).floor() as usize) + 1,
+                length / (MIN_POINTS - 1.0)
+            ),
+        });
+    }
     let count = ((length / p.spacing).ceil() as usize).max(2) + 1;
     let samples = curve::resample(&points, count);
     let s_out = curve::arc_lengths(&samples);

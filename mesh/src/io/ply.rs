@@ -38,7 +38,7 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
     let mut r = bytes;
     let ply = parser.read_ply(&mut r).map_err(|e| ReadError::Format {
         format: "PLY",
-        msg: e.to_string(),
+        msg: plain_message(&e.to_string()),
     })?;
     let fmt_err = |msg: String| ReadError::Format { format: "PLY", msg };
     let verts = ply
@@ -96,9 +96,148 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
     Ok(s)
 }
 
+/// The PLY parser's message for a person: the line, the column, what was
+/// expected and what the line says, on one line, e.g. `line 3, column 16:
+/// expected a digit or a space; the line reads "element vertex x"`. The
+/// parser's own message nests its grammar's debug dump (`ParseError {
+/// location: LineCol … }`); anything it says that is not recognised is
+/// kept, flattened to one line.
+pub fn plain_message(raw: &str) -> String {
+    let one_line = |s: &str| s.split_whitespace().collect::<Vec<_>>().join(" ");
+    let line = raw
+        .strip_prefix("Line ")
+        .and_then(|r| r.split(':').next())
+        .and_then(|n| n.trim().parse::<usize>().ok());
+    // the line's text, as the parser quotes it: `\n\tString: '<text>\n'\n\t…`
+    let text = raw
+        .find("String: '")
+        .map(|i| &raw[i + 9..])
+        .and_then(|r| r.split("'\n").next())
+        .map(|t| t.trim().to_string());
+    // the column: `column: C` in the grammar's dump, or `error at L:C`
+    let column = raw
+        .find("column: ")
+        .and_then(|i| raw[i + 8..].split(|c: char| !c.is_ascii_digit()).next())
+        .or_else(|| {
+            raw.rfind("error at ")
+                .and_then(|i| raw[i + 9..].split(':').nth(1))
+                .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+        })
+        .and_then(|c| c.parse::<usize>().ok());
+    // what was expected: the set in the dump, or the list after `expected
+    // one of`
+    let set = raw
+        .rfind("expected: {")
+        .map(|i| {
+            let r = &raw[i + 11..];
+            &r[..r.find('}').unwrap_or(r.len())]
+        })
+        .or_else(|| raw.rfind("expected one of ").map(|i| &raw[i + 16..]));
+    let Some(line) = line else {
+        return one_line(raw);
+    };
+    let mut out = format!("line {line}");
+    if let Some(c) = column {
+        out.push_str(&format!(", column {c}"));
+    }
+    match set.map(expected_words) {
+        Some(words) if !words.is_empty() => {
+            out.push_str(&format!(": expected {}", words.join(" or ")))
+        }
+        _ => {
+            // the reason without the nesting: the first sentence
+            let why = raw
+                .split_once(':')
+                .map(|(_, r)| r)
+                .unwrap_or(raw)
+                .split('\n')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .trim_end_matches('.');
+            out.push_str(&format!(": {}", why.to_lowercase()));
+        }
+    }
+    if let Some(t) = text.filter(|t| !t.is_empty()) {
+        let t: String = t.chars().take(60).collect();
+        out.push_str(&format!("; the line reads \"{}\"", one_line(&t)));
+    }
+    out
+}
+
+/// The grammar's alternatives in words: quoted keywords as they are,
+/// character classes as what they stand for.
+fn expected_words(set: &str) -> Vec<String> {
+    let mut words: Vec<String> = Vec::new();
+    let mut push = |w: String| {
+        if !words.contains(&w) {
+            words.push(w);
+        }
+    };
+    for item in set.split(", ") {
+        let item = item.trim();
+        let word: String = item.chars().filter(|&c| c != '\\' && c != '"').collect();
+        let w = if item.contains("'0'..='9'") {
+            "a digit".to_string()
+        } else if item.contains("'-'|'+'") {
+            "a sign".to_string()
+        } else if item.contains("' '|") {
+            "a space".to_string()
+        } else if item.contains("\\n") || item.contains("\\r") || word == "EOF" {
+            "the end of the line".to_string()
+        } else if !word.is_empty() && word.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            format!("`{word}`")
+        } else {
+            continue;
+        };
+        push(w);
+    }
+    // the parser's set has no order of its own
+    words.sort();
+    words
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A malformed header or element line is one plain line: where, what
+    /// was expected, what the line says; never the grammar's dump.
+    #[test]
+    fn parse_errors_say_the_line_and_what_was_expected_in_words() {
+        let cases: [(&[u8], &str, &str); 4] = [
+            (
+                b"ply\nformat ascii 1.0\nelement vertex x\nend_header\n",
+                "line 3, column 16: expected a digit or a space",
+                "element vertex x",
+            ),
+            (
+                b"ply\nformat asci 1.0\nend_header\n",
+                "line 2, column 8: expected `ascii` or `binary_big_endian` or `binary_little_endian`",
+                "format asci 1.0",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1e\n",
+                "line 6, column 3: expected a digit or a sign",
+                "1e",
+            ),
+            (
+                b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0\n",
+                "line 11",
+                "1 0",
+            ),
+        ];
+        for (bytes, says, reads) in cases {
+            let Err(ReadError::Format { msg, .. }) = read(bytes) else {
+                panic!("{says}: read")
+            };
+            assert!(msg.starts_with(says), "{msg}");
+            assert!(msg.contains(&format!("the line reads \"{reads}\"")), "{msg}");
+            for dump in ["ParseError", "LineCol", "ExpectedSet", "offset", "'\\t'", "\n"] {
+                assert!(!msg.contains(dump), "{dump} in {msg}");
+            }
+        }
+    }
 
     #[test]
     fn ascii_ply_with_a_quad() {

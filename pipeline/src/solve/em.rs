@@ -84,7 +84,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let start_step = (o.t_start / o.dt).round() as u64;
     let end_step = (o.t_end / o.dt).round() as u64;
     let start = match &o.from {
-        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes)?),
+        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes, &ui)?),
         None => None,
     };
     let options_json = json!({
@@ -233,7 +233,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         let p = tmp.join(&name);
         let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
         mesh.write_vtu(std::io::BufWriter::new(f))
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+            .map_err(|e| Error::writing(&p, &e))?;
         frames.push((t, name));
         Ok(())
     };
@@ -414,7 +414,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let png = tmp.join("manometry.png");
     let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
     img.write_png(std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
+        .map_err(|e| Error::writing(&png, &e))?;
     // p_i per region: a sensor is over a region when one of its cells is
     // in it (a coarse mesh has one cell through the wall, and a lumen-side
     // patch's nodes touch healthy cells below it too)

@@ -64,7 +64,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         .unwrap_or(0);
     let start = match &o.from {
         Some(f) => {
-            let (cp, sha) = load_checkpoint(f, o.t_start, o.dt, n_nodes)?;
+            let (cp, sha) = load_checkpoint(f, o.t_start, o.dt, n_nodes, &ui)?;
             if !(o.t_end > cp.t()) {
                 return Err(Error::input(format!(
                     "--t-end {} is not after the checkpoint's t = {} s",
@@ -206,7 +206,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let png = tmp.join("us_map.png");
     let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
     img.write_png(std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", png.display())))?;
+        .map_err(|e| Error::writing(&png, &e))?;
     let summary = json!({
         "key": key,
         "complete": complete,
@@ -310,7 +310,7 @@ impl ep_run::Observer for Frames {
             .and_then(|f| {
                 self.mesh
                     .write_vtu(std::io::BufWriter::new(f))
-                    .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+                    .map_err(|e| Error::writing(&p, &e))
             });
         if let Err(e) = written {
             let msg = e.to_string();

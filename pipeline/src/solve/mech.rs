@@ -102,6 +102,12 @@ pub(crate) fn luminal_pressure(
                 path.display()
             ))
         })?;
+    if let Some(why) = crate::params::problem("lumen.pressure", &toml::Value::Float(p)) {
+        return Err(Error::input(format!(
+            "`{}`: [lumen] pressure = {p}: {why} kPa; give --pressure, or make the bundle again with a `lumen.pressure` in range",
+            path.display()
+        )));
+    }
     Ok(if p == 0.0 && fallback != 0.0 {
         (fallback, "default")
     } else {
@@ -400,7 +406,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
             let p = tmp.join(&name);
             let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
             mesh.write_vtu(std::io::BufWriter::new(f))
-                .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+                .map_err(|e| Error::writing(&p, &e))?;
             frames.push((t, name));
             Ok(())
         };

@@ -71,7 +71,14 @@ pub(crate) fn load_checkpoint(
     t_start: Option<f64>,
     dt: f64,
     nodes: usize,
+    ui: &Ui,
 ) -> Result<(gut_solver::ep::Checkpoint, String)> {
+    if !from.exists() {
+        return Err(Error::input(format!(
+            "--from `{}` does not exist: give a checkpoint file, or a results directory (such as CASE/results/ep) that has checkpoints",
+            from.display()
+        )));
+    }
     let path = if from.is_dir() {
         let Some(t) = t_start else {
             return Err(Error::input(format!(
@@ -111,8 +118,14 @@ pub(crate) fn load_checkpoint(
         from.to_path_buf()
     };
     let bytes = std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?;
-    let cp = gut_solver::ep::Checkpoint::read(&bytes)
+    let (cp, verified) = gut_solver::ep::Checkpoint::read(&bytes)
         .map_err(|why| Error::input(format!("`{}`: {why}", path.display())))?;
+    if !verified {
+        ui.note(&format!(
+            "`{}` is a checkpoint of the first format, which has no checksum: it could not be verified",
+            path.display()
+        ));
+    }
     if cp.dt != dt {
         return Err(Error::input(format!(
             "`{}` was taken with --dt {}, not {dt}: restart with --dt {}",
@@ -170,6 +183,9 @@ fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_
             .or_else(|| v.as_integer().map(|i| i as f64))
             .filter(|x| x.is_finite())
             .ok_or_else(|| Error::input(format!("--set {k}: expects a number, got {v}")))?;
+        if let Some(why) = crate::params::problem(k, &toml::Value::Float(x)) {
+            return Err(Error::input(format!("--set {k}={x}: {why}")));
+        }
         ep.insert(key.to_string(), toml::Value::Float(x));
     }
     let m: Aliev = toml::Value::Table(ep)
@@ -289,17 +305,14 @@ pub(crate) struct Opened {
 }
 
 pub(crate) fn open_bundle(dir: &Path, ui: &Ui) -> Result<Opened> {
-    let bundle = crate::check::locate(dir);
     // read the bundle under a shared lock: a `make` does not republish it
-    // while it is read (the solve itself runs after the lock is released)
-    let lock = crate::case::read_lock(&bundle, |m| ui.note(m))?;
+    // while it is read (the solve itself runs after the lock is released),
+    // and a `make` that is building the case is waited for; the bundle is
+    // looked for once the lock is held, since that `make` may publish it
+    let lock = crate::case::read_lock(&crate::check::locate(dir), |m| ui.note(m))?;
+    let bundle = crate::check::locate(dir);
     let manifest = bundle.join(crate::steps::bundle::MANIFEST);
-    let man_bytes = std::fs::read(&manifest).map_err(|_| {
-        Error::input(format!(
-            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
-            dir.display()
-        ))
-    })?;
+    let man_bytes = std::fs::read(&manifest).map_err(|_| no_bundle(dir))?;
     // the manifest without its timings: a bundle made again with the same
     // bytes everywhere else keeps its results
     let mut man: gut_mesh::manifest::Manifest =
@@ -320,13 +333,59 @@ pub(crate) fn open_bundle(dir: &Path, ui: &Ui) -> Result<Opened> {
     })
 }
 
+/// Why `dir` has no bundle to solve, for a person: not a case at all, a
+/// case whose last make stopped before its bundle, or one whose bundle was
+/// made but could not be published (a full disk, say).
+fn no_bundle(dir: &Path) -> Error {
+    let case_dir = if dir.join(crate::case::CONFIG_FILE).is_file() {
+        Some(dir)
+    } else {
+        dir.parent()
+            .filter(|p| p.join(crate::case::CONFIG_FILE).is_file())
+    };
+    let Some(case_dir) = case_dir else {
+        return Error::input(format!(
+            "`{}` is not a case bundle (no case.json); make one with `pipeline make`",
+            dir.display()
+        ));
+    };
+    let made = !cache::Store::new(case_dir)
+        .records(crate::steps::bundle::STAGE)
+        .is_empty();
+    let d = case_dir.display();
+    Error::input(if made {
+        format!(
+            "the bundle of `{d}` is missing: the last make failed while publishing it; \
+             run `pipeline make` on the case again (`pipeline status {d}` says what it will do)"
+        )
+    } else {
+        format!(
+            "`{d}` has no bundle yet: its last make stopped before the bundle stage; \
+             `pipeline status {d}` says where, and `pipeline make` on the case goes on from there"
+        )
+    })
+}
+
 /// The results in `out` if they are sealed with `parts`' key, complete and
 /// verify; a note when a sealed directory does not verify.
 pub(crate) fn lookup(out: &Path, parts: &cache::KeyParts, ui: &Ui) -> Result<Option<Outcome>> {
     let what = parts.stage.replace('-', " ");
     match cache::verify_dir(out, &parts.stage, &parts.key()) {
         cache::Found::Fresh(rec) if rec.report["complete"] == true => {
-            let summary = read_summary(out)?;
+            // its size and time can be the recorded ones while its bytes
+            // are not (the record rehashes only a file whose time changed):
+            // a summary that does not parse is damaged results, computed
+            // again like any other
+            let summary = match read_summary(out) {
+                Ok(s) => s,
+                Err(e) => {
+                    ui.note(&format!(
+                        "{what}: the results in {} do not verify ({e}); computing them again",
+                        out.display()
+                    ));
+                    return Ok(None);
+                }
+            };
             ui.note(&format!("{what}: cached ({})", out.display()));
             Ok(Some(Outcome {
                 dir: out.to_path_buf(),

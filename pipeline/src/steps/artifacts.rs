@@ -15,10 +15,36 @@ pub struct Artifact {
     pub stage: &'static str,
     /// Its name in that stage's directory.
     pub file: &'static str,
+    /// Whether every result of the stage has it (a result without it is
+    /// never committed, and a record that does not list it does not
+    /// verify); `false` for a file written only in some cases.
+    pub always: bool,
 }
 
 const fn at(stage: &'static str, file: &'static str) -> Artifact {
-    Artifact { stage, file }
+    Artifact {
+        stage,
+        file,
+        always: true,
+    }
+}
+
+/// An artifact written only in some cases (the balloon's mesh, when there
+/// is a balloon).
+const fn sometimes(stage: &'static str, file: &'static str) -> Artifact {
+    Artifact {
+        stage,
+        file,
+        always: false,
+    }
+}
+
+/// The files every result of `stage` must hold.
+pub fn always_written_by(stage: &str) -> Vec<&'static str> {
+    ALL.iter()
+        .filter(|a| a.stage == stage && a.always)
+        .map(|a| a.file)
+        .collect()
 }
 
 /// The surface as read, in cm (`Surface`'s binary codec).
@@ -58,7 +84,7 @@ pub const FIELDS_REGIONS_JSON: Artifact = at("fields", "regions.json");
 pub const FIELDS_CONTACT: Artifact = at("fields", "contact.json");
 /// The balloon's report and mesh (the second body).
 pub const BALLOON_REPORT: Artifact = at("balloon", "balloon.json");
-pub const BALLOON_MESH: Artifact = at("balloon", "balloon.msh");
+pub const BALLOON_MESH: Artifact = sometimes("balloon", "balloon.msh");
 
 /// Every artifact above, for the tests.
 pub const ALL: &[Artifact] = &[

@@ -56,7 +56,7 @@ pub fn render_previews(
         let p = dir.join(name);
         let tmp = format!(".{name}.tmp-{}", std::process::id());
         img.write_png(create(dir, &tmp)?)
-            .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))?;
+            .map_err(|e| Error::writing(&p, &e))?;
         std::fs::rename(dir.join(&tmp), &p).map_err(|e| Error::io("cannot write", &p, e))?;
         out.push((name.to_string(), preview_meaning(name).to_string()));
     }
@@ -457,12 +457,8 @@ impl Stage for Bundle {
         ctx.progress.step("mesh.msh", 0, 6);
         written(out, "mesh.msh", cm.write_msh(create(out, "mesh.msh")?))?;
         ctx.progress.step("mesh.vtu", 1, 6);
-        cm.write_vtu(create(out, "mesh.vtu")?).map_err(|e| {
-            Error::internal(format!(
-                "cannot write `{}`: {e}",
-                out.join("mesh.vtu").display()
-            ))
-        })?;
+        cm.write_vtu(create(out, "mesh.vtu")?)
+            .map_err(|e| Error::writing(&out.join("mesh.vtu"), &e))?;
         let boundary_files = write_boundary(out, "boundary", &cm)?;
         ctx.progress.step("mesh.xdmf", 2, 6);
         let hdf5 = ctx.params.typed.bundle.heavy_data == "hdf5";
@@ -784,9 +780,8 @@ pub fn write_body(
     let msh = format!("{name}.msh");
     written(out, &msh, b.write_msh(create(out, &msh)?))?;
     let vtu = format!("{name}.vtu");
-    b.write_vtu(create(out, &vtu)?).map_err(|e| {
-        Error::internal(format!("cannot write `{}`: {e}", out.join(&vtu).display()))
-    })?;
+    b.write_vtu(create(out, &vtu)?)
+        .map_err(|e| Error::writing(&out.join(&vtu), &e))?;
     let mut files = vec![
         (
             msh,
@@ -860,8 +855,7 @@ pub fn write_xdmf_set(
 /// `<name>.vtu` (every boundary triangle, tagged) and `<name>.vtm`, one
 /// block per surface group in `<name>/<group>.vtu`; returns (file, format).
 pub fn write_boundary(out: &Path, name: &str, m: &CaseMesh) -> Result<Vec<(String, String)>> {
-    let vtk_err =
-        |p: &Path, e: vtkio::Error| Error::internal(format!("cannot write `{}`: {e}", p.display()));
+    let vtk_err = |p: &Path, e: vtkio::Error| Error::writing(p, &e);
     let all = out.join(format!("{name}.vtu"));
     m.write_boundary_vtu(None, create(out, &format!("{name}.vtu"))?)
         .map_err(|e| vtk_err(&all, e))?;

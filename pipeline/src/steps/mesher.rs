@@ -80,46 +80,52 @@ pub fn mesh_discrete(
             list.join(", ")
         ));
     }
-    let geo_name = format!("{stem}.geo");
-    let geo_path = ctx.out.join(&geo_name);
-    let msh_name = format!("{stem}.msh");
-    let msh_path = ctx.out.join(&msh_name);
     let nt = threads.to_string();
     let t0 = std::time::Instant::now();
-    // one run of gmsh with 3-D algorithm `alg`, read back and checked
-    let attempt = |alg: i32, threshold: f64| -> Result<(msh::TetMesh, msh::Quality)> {
+    // One run of gmsh with 3-D algorithm `alg` and optimisation threshold
+    // `threshold`, in files of its own (`<stem>.<label>.geo`, `.msh` and
+    // `gmsh.<label>.log`): no run overwrites or moves another's, and the
+    // files that are kept are the chosen run's (see `keep`).
+    let attempt = |alg: i32, threshold: f64| -> std::result::Result<Run, Failed> {
+        let label = run_label(alg, threshold, ctx.params.typed.volume.optimize_threshold);
+        let files = RunFiles::new(stem, &label);
         let text = format!(
             "{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n{}",
-            quality(threshold)?
+            quality(threshold).map_err(Failed::Error)?
         );
-        std::fs::write(&geo_path, &text).map_err(|e| Error::io("cannot write", &geo_path, e))?;
-        let _ = std::fs::remove_file(&msh_path);
+        let geo_path = ctx.out.join(&files.geo);
+        let msh_path = ctx.out.join(&files.msh);
+        std::fs::write(&geo_path, &text)
+            .map_err(|e| Failed::Error(Error::io("cannot write", &geo_path, e)))?;
         gmsh::run(
             &exe,
             ctx.out,
             &[
-                "-3", &geo_name, "-o", &msh_name, "-format", "msh41", "-nt", &nt,
+                "-3", &files.geo, "-o", &files.msh, "-format", "msh41", "-nt", &nt,
             ],
             &msh_path,
-        )?;
+            &files.log,
+        )
+        .map_err(Failed::Gmsh)?;
         let text = std::fs::read_to_string(&msh_path)
-            .map_err(|e| Error::io("cannot read", &msh_path, e))?;
+            .map_err(|e| Failed::Error(Error::io("cannot read", &msh_path, e)))?;
         let mesh = msh::parse(&text).map_err(|e| {
-            Error::internal(format!(
+            Failed::Error(Error::internal(format!(
                 "gmsh wrote an unreadable `{}`: {e}",
                 msh_path.display()
-            ))
+            )))
         })?;
         let q = msh::quality(&mesh);
         if q.tets == 0 {
-            return Err(Error::internal(
-                "gmsh produced no tetrahedra (see gmsh.log)",
-            ));
+            return Err(Failed::Unusable(format!(
+                "gmsh produced no tetrahedra (see {})",
+                files.log
+            )));
         }
         if q.inverted > 0 {
-            return Err(Error::internal(format!(
-                "gmsh produced {} inverted tetrahedra (see gmsh.log)",
-                q.inverted
+            return Err(Failed::Unusable(format!(
+                "gmsh produced {} inverted tetrahedra (see {})",
+                q.inverted, files.log
             )));
         }
         // a boundary it did not fully recover (gmsh can say nothing):
@@ -138,34 +144,45 @@ pub fn mesh_discrete(
         }
         let orphans = used_node.iter().filter(|u| !**u).count();
         if loose > 0 || orphans > 0 {
-            return Err(Error::internal(format!(
+            return Err(Failed::Unusable(format!(
                 "gmsh's volume mesh does not fill the wall's boundary: {loose} boundary faces are no tetrahedron's face and {orphans} nodes belong to no tetrahedron"
             )));
         }
-        Ok((mesh, q))
+        Ok(Run {
+            alg,
+            threshold,
+            files,
+            mesh,
+            q,
+        })
     };
     // HXT cannot always recover a boundary with near-contacts that the
-    // Delaunay mesher (TetGen's recovery) still takes: try it before
-    // giving up
-    let fallback: &[i32] = if algorithm == 10 {
-        &[10, 1]
-    } else {
-        &[algorithm]
-    };
-    let mut result = None;
-    for (k, &alg) in fallback.iter().enumerate() {
-        match attempt(alg, threshold) {
-            Ok(r) => {
-                result = Some((alg, r));
-                break;
+    // Delaunay mesher (TetGen's recovery) still takes: when HXT's 3-D
+    // meshing fails on this input, and only then, try Delaunay. A gmsh
+    // that was killed, crashed or could not run is a failure of the run:
+    // it is reported, and nothing is kept.
+    let mut first = match attempt(algorithm, threshold) {
+        Ok(r) => r,
+        Err(f) if algorithm == 10 && f.is_mesher_failure() => {
+            // HXT's log stays beside the mesh, for the warning's reader
+            let hxt = RunFiles::new(stem, &run_label(10, threshold, threshold));
+            for f in [&hxt.geo, &hxt.msh] {
+                let _ = std::fs::remove_file(ctx.out.join(f));
             }
-            Err(_) if k + 1 < fallback.len() => {}
-            Err(e) => return Err(e),
+            attempt(1, threshold).map_err(|second| {
+                let why = match f {
+                    Failed::Unusable(m) => m,
+                    _ => format!("see {}", hxt.log),
+                };
+                match second.into_error() {
+                    Error::Internal(m) => Error::internal(format!(
+                        "gmsh's hxt mesher could not mesh the wall ({why}), and its delaunay mesher failed too: {m}"
+                    )),
+                    other => other,
+                }
+            })?
         }
-    }
-    let mut threshold_used = threshold;
-    let Some((used, (mut mesh, mut q))) = result else {
-        return Err(Error::internal("gmsh was not run"));
+        Err(f) => return Err(f.into_error()),
     };
     // tets below the floor, and few tets for a stronger optimisation to
     // work on (at most 5 % below 0.5, where its cost goes): mesh once more
@@ -173,40 +190,28 @@ pub fn mesh_discrete(
     // one tet thick on long triangles) it costs several times the meshing
     // and rarely helps; the warning then gives the fix.
     const STRONG: f64 = 0.5;
+    let q = &first.q;
     if q.below(floor) > 0 && threshold < STRONG && q.below(STRONG) * 20 <= q.tets {
-        // the first run's files are kept aside and put back unless the
-        // second mesh is better: the stage's .geo, .msh and log stay one run's
-        let files: Vec<std::path::PathBuf> = [&geo_name, &msh_name, &"gmsh.log".to_string()]
-            .iter()
-            .map(|f| ctx.out.join(f))
-            .collect();
-        let aside = |p: &std::path::Path| p.with_extension("first");
-        for f in &files {
-            if f.exists() {
-                std::fs::rename(f, aside(f)).map_err(|e| Error::io("cannot move", f, e))?;
+        match attempt(first.alg, STRONG) {
+            Ok(second) if second.q.min_radius_ratio > first.q.min_radius_ratio => {
+                first.files.remove(ctx.out);
+                first = second;
             }
-        }
-        let better = match attempt(used, STRONG) {
-            Ok((m2, q2)) if q2.min_radius_ratio > q.min_radius_ratio => Some((m2, q2)),
-            _ => None,
-        };
-        for f in &files {
-            let a = aside(f);
-            if !a.exists() {
-                continue;
-            }
-            if better.is_some() {
-                let _ = std::fs::remove_file(&a);
-            } else {
-                std::fs::rename(&a, f).map_err(|e| Error::io("cannot move", &a, e))?;
-            }
-        }
-        if let Some((m2, q2)) = better {
-            mesh = m2;
-            q = q2;
-            threshold_used = STRONG;
+            Ok(second) => second.files.remove(ctx.out),
+            // a stronger optimisation that gmsh cannot finish leaves the
+            // first mesh standing; a gmsh that dies is a failure
+            Err(f) if f.is_run_failure() => return Err(f.into_error()),
+            Err(_) => RunFiles::new(stem, &run_label(first.alg, STRONG, threshold)).remove(ctx.out),
         }
     }
+    first.files.keep(ctx.out, stem)?;
+    let Run {
+        alg: used,
+        threshold: threshold_used,
+        mesh,
+        q,
+        ..
+    } = first;
     let gmsh_seconds = t0.elapsed().as_secs_f64();
     let used = match used {
         10 => "hxt",
@@ -214,4 +219,113 @@ pub fn mesh_discrete(
         _ => "frontal",
     };
     Ok((exe, mesh, q, gmsh_seconds, used, threshold_used))
+}
+
+/// One successful run of gmsh.
+struct Run {
+    alg: i32,
+    threshold: f64,
+    files: RunFiles,
+    mesh: msh::TetMesh,
+    q: msh::Quality,
+}
+
+/// Why a run of gmsh gave no usable mesh.
+enum Failed {
+    /// gmsh itself failed.
+    Gmsh(gmsh::Failure),
+    /// gmsh finished, but its mesh cannot be used (no tetrahedra, inverted
+    /// ones, a boundary it did not recover).
+    Unusable(String),
+    /// Writing or reading its files failed.
+    Error(Error),
+}
+
+impl Failed {
+    /// A failure of the 3-D mesher on this input, which another mesher
+    /// may not have.
+    fn is_mesher_failure(&self) -> bool {
+        matches!(
+            self,
+            Failed::Unusable(_)
+                | Failed::Gmsh(gmsh::Failure {
+                    kind: gmsh::FailureKind::Mesher,
+                    ..
+                })
+        )
+    }
+    /// A failure of the run itself (gmsh killed or not started, a file
+    /// that cannot be written): never read as the mesher's.
+    fn is_run_failure(&self) -> bool {
+        matches!(
+            self,
+            Failed::Error(_)
+                | Failed::Gmsh(gmsh::Failure {
+                    kind: gmsh::FailureKind::Signal(_) | gmsh::FailureKind::Spawn(_),
+                    ..
+                })
+        )
+    }
+    fn into_error(self) -> Error {
+        match self {
+            Failed::Gmsh(f) => f.into(),
+            Failed::Unusable(m) => Error::internal(m),
+            Failed::Error(e) => e,
+        }
+    }
+}
+
+/// `hxt`, `delaunay` or `frontal`, with `-strong` for the stronger
+/// optimisation than the one asked for.
+fn run_label(alg: i32, threshold: f64, asked: f64) -> String {
+    let name = match alg {
+        10 => "hxt",
+        1 => "delaunay",
+        _ => "frontal",
+    };
+    if threshold != asked {
+        format!("{name}-strong")
+    } else {
+        name.to_string()
+    }
+}
+
+/// The files of one run of gmsh, by name in the stage's directory.
+struct RunFiles {
+    geo: String,
+    msh: String,
+    log: String,
+}
+
+impl RunFiles {
+    fn new(stem: &str, label: &str) -> RunFiles {
+        RunFiles {
+            geo: format!("{stem}.{label}.geo"),
+            msh: format!("{stem}.{label}.msh"),
+            log: format!("gmsh.{label}.log"),
+        }
+    }
+
+    /// Remove a rejected run's files.
+    fn remove(&self, dir: &std::path::Path) {
+        for f in [&self.geo, &self.msh, &self.log] {
+            let _ = std::fs::remove_file(dir.join(f));
+        }
+    }
+
+    /// The chosen run's files under the stage's names, `<stem>.geo`,
+    /// `<stem>.msh` and `gmsh.log` (the `.geo` reads the same `.stl`, so
+    /// `gmsh -3 <stem>.geo` there makes the same mesh again); every other
+    /// run's files are gone by then.
+    fn keep(&self, dir: &std::path::Path, stem: &str) -> Result<()> {
+        for (from, to) in [
+            (&self.geo, format!("{stem}.geo")),
+            (&self.msh, format!("{stem}.msh")),
+            (&self.log, "gmsh.log".to_string()),
+        ] {
+            let (a, b) = (dir.join(from), dir.join(&to));
+            std::fs::rename(&a, &b).map_err(|e| Error::io("cannot move", &a, e))?;
+        }
+        Ok(())
+    }
 }

@@ -48,7 +48,7 @@ pub fn write_vtp(dir: &Path, name: &str, s: &Surface) -> Result<()> {
     let p = dir.join(name);
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
     gut_mesh::io::vtk::write_vtp(s, std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+        .map_err(|e| Error::writing(&p, &e))
 }
 
 /// Write `s` as STL into `dir/name`: ASCII with one `solid` per group, or
@@ -108,7 +108,7 @@ pub fn write_curve(out: &Path, curve: &Curve) -> Result<()> {
     let p = out.join("centreline.vtp");
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
     gut_mesh::io::vtk::write_centreline_vtp(curve, std::io::BufWriter::new(f))
-        .map_err(|e| Error::internal(format!("cannot write `{}`: {e}", p.display())))
+        .map_err(|e| Error::writing(&p, &e))
 }
 
 pub fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
