@@ -23,7 +23,8 @@ impl Stage for Balloon {
         "balloon"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: meshed as the volume is since its version 4
+        2
     }
     fn describe(&self) -> &'static str {
         "a distension balloon as a second body, from the centreline (when balloon.enabled)"

@@ -55,7 +55,9 @@ impl Stage for Volume {
         "volume"
     }
     fn version(&self) -> u32 {
-        3
+        // 4: the kept run's files always (not a rejected re-mesh's), gmsh
+        // in a fixed environment
+        4
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall with gmsh and tag its boundary"
