@@ -507,3 +507,25 @@ fn damaged_checkpoints_and_results_are_named_or_computed_again() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("has no bundle yet"), "{}", r.stderr);
 }
+
+/// A lumen whose offset folds at a spot whatever the wall (a fin), and
+/// that the distance method cannot build either, is refused at the asked
+/// thickness: no thinner walls are tried, each of which would be a finer,
+/// slower grid for the distance method.
+#[test]
+fn a_fin_that_no_wall_fits_is_refused_without_trying_thinner_walls() {
+    let t = tempfile::tempdir().unwrap();
+    let src = repo().join("tests/data/fuzz/folded_colon.stl");
+    let f = t.path().join("folded_colon.stl");
+    std::fs::copy(&src, &f).unwrap();
+    let r = run(
+        t.path(),
+        &["make", "folded_colon.stl", "--out", "f.case", "--until", "thicken"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("the offset surface still folds"), "{}", r.stderr);
+    assert!(r.stderr.contains("the distance method failed too"), "{}", r.stderr);
+    assert!(!r.stderr.contains("tried walls from"), "{}", r.stderr);
+    assert!(!r.stderr.contains("does not fit this tube"), "{}", r.stderr);
+    assert_eq!(r.stderr.trim().lines().filter(|l| l.starts_with("error")).count(), 1);
+}

@@ -2,7 +2,7 @@
 """Mutation campaign of `pipeline make` over the surface formats (not a test).
 
 Usage: pipeline/benches/fuzz.py [--mutants N] [--jobs J] [--seed S] [--limit SECONDS]
-                                [--pipeline BIN] [--keep DIR]
+                                [--until STAGE] [--pipeline BIN] [--keep DIR]
 
 Seeds are small surfaces written by `pipeline sample` (colon, c-loop, u-loop, helix; open and
 capped) in every format ingest reads: binary and ASCII STL, OBJ, ASCII and binary PLY, legacy
@@ -12,6 +12,8 @@ tail, swapped or repeated lines, and for the text formats a number changed (nega
 1e-3..1e6, 0, NaN, inf, a huge value: fins, spikes and tiny tubes), a whole file rescaled, or a
 header count changed. Every mutant runs `pipeline make MUTANT --out CASE -q` (in parallel, J at
 a time) with a hard limit of 2 × SECONDS; a run is *slow* past SECONDS (60 by default).
+`--until STAGE` stops each make after that stage (`make --until`): the geometry stages, where
+malformed input does its damage, at a fraction of the cost of whole cases.
 
 Prints the distribution of exit statuses, the stages that stopped the runs, the slowest runs,
 and every panic (a Rust panic message, status 101, or a signal); each such mutant is kept in
@@ -247,12 +249,12 @@ def stage_of(stderr):
     return STAGES[i + 1] if 0 <= i < len(STAGES) - 1 else "after bundle"
 
 
-def run_one(pipeline, work, k, path, limit):
+def run_one(pipeline, work, k, path, limit, until):
     case = os.path.join(work, "case%d" % k)
     t0 = time.time()
     try:
         r = subprocess.run(
-            [pipeline, "make", path, "--out", case],
+            [pipeline, "make", path, "--out", case] + (["--until", until] if until else []),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             timeout=2 * limit,
@@ -278,6 +280,7 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--limit", type=float, default=60.0)
+    ap.add_argument("--until", default=None)
     ap.add_argument("--pipeline", default=os.path.join(ROOT, "target", "release", "pipeline"))
     ap.add_argument("--keep", default=None)
     a = ap.parse_args()
@@ -308,7 +311,7 @@ def main():
     t0 = time.time()
     with cf.ThreadPoolExecutor(a.jobs) as ex:
         futs = {
-            ex.submit(run_one, a.pipeline, work, k, p, a.limit): (k, p, s, o)
+            ex.submit(run_one, a.pipeline, work, k, p, a.limit, a.until): (k, p, s, o)
             for (k, p, s, o) in mutants
         }
         for n, f in enumerate(cf.as_completed(futs), 1):
@@ -327,7 +330,8 @@ def main():
         for r in rows:
             f.write("\t".join(str(x) for x in r) + "\n")
     codes = collections.Counter(str(r[3]) for r in rows)
-    print("%d mutants in %.0f s (%d at a time), seed %d" % (len(rows), time.time() - t0, a.jobs, a.seed))
+    print("%d mutants in %.0f s (%d at a time), seed %d%s" % (len(rows), time.time() - t0, a.jobs, a.seed,
+          ", make --until %s" % a.until if a.until else ", whole makes"))
     print("exit status: " + ", ".join("%s: %d" % kv for kv in sorted(codes.items())))
     stops = collections.Counter(r[6] for r in rows if r[3] != 0)
     built = sum(1 for r in rows if r[3] == 0)

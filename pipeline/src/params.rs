@@ -406,6 +406,28 @@ pub fn problem(key: &str, v: &Value) -> Option<String> {
     rule(key).and_then(|r| violates(r, v))
 }
 
+#[cfg(test)]
+impl Rule {
+    /// The range of a bounded rule as defaults.toml's comments write it:
+    /// `[lo, hi]`, `(lo, hi]`, or `0 or [lo, hi]` (π as `π`).
+    fn interval(self) -> Option<String> {
+        let f = |x: f64| {
+            if x == std::f64::consts::PI {
+                "π".to_string()
+            } else {
+                format!("{x}")
+            }
+        };
+        Some(match self {
+            Rule::In(lo, hi) => format!("[{}, {}]", f(lo), f(hi)),
+            Rule::Above(lo, hi) => format!("({}, {}]", f(lo), f(hi)),
+            Rule::AutoOrIn(lo, hi) => format!("0 or [{}, {}]", f(lo), f(hi)),
+            Rule::IntIn(lo, hi) => format!("[{lo}, {hi}]"),
+            _ => return None,
+        })
+    }
+}
+
 fn number(v: &Value) -> Option<f64> {
     v.as_float()
         .or_else(|| v.as_integer().map(|i| i as f64))
@@ -590,6 +612,67 @@ pub fn template_path(name_or_path: &str) -> Option<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The comment that documents `key` in defaults.toml: the text after
+    /// `#` on its own line and the comment lines right above it.
+    fn comment_of(text: &str, section: &str, name: &str) -> Option<String> {
+        let mut current = "";
+        let mut above: Vec<&str> = Vec::new();
+        for line in text.lines() {
+            let t = line.trim();
+            if let Some(s) = t.strip_prefix('[').and_then(|r| r.strip_suffix(']')) {
+                current = s;
+                above.clear();
+                continue;
+            }
+            if let Some(c) = t.strip_prefix('#') {
+                above.push(c);
+                continue;
+            }
+            if t.is_empty() {
+                above.clear();
+                continue;
+            }
+            let key = t.split('=').next().unwrap_or("").trim();
+            if current == section && key == name {
+                let own = t.split_once('#').map(|(_, c)| c).unwrap_or("");
+                return Some(format!("{} {own}", above.join(" ")));
+            }
+            above.clear();
+        }
+        None
+    }
+
+    /// Every bounded range that `make` checks is stated in defaults.toml,
+    /// beside the key, as the check has it.
+    #[test]
+    fn every_checked_range_is_stated_in_defaults_toml() {
+        let text = include_str!("../../templates/defaults.toml");
+        let mut missing = Vec::new();
+        for key in defaults().keys() {
+            let Some(range) = rule(key).and_then(Rule::interval) else {
+                continue;
+            };
+            let (section, name) = key.split_once('.').unwrap();
+            let comment = comment_of(text, section, name).unwrap_or_default();
+            if !comment.contains(&range) {
+                missing.push(format!("{key}: {range}"));
+            }
+        }
+        assert!(missing.is_empty(), "not stated in defaults.toml:\n{}", missing.join("\n"));
+    }
+
+    #[test]
+    fn a_nan_or_infinite_value_is_named_as_such() {
+        let e = Params::resolve(None, &[parse_set("ep.k_s=nan").unwrap()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`ep.k_s` must be a finite number, got NaN"), "{e}");
+        let e = Params::resolve(None, &[parse_set("lumen.pressure=-inf").unwrap()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`lumen.pressure` must be a finite number, got -inf"), "{e}");
+    }
 
     #[test]
     fn defaults_parse_and_builtin_templates_resolve() {

@@ -163,6 +163,24 @@ impl Stage for Thicken {
                 }
             ));
         }
+        // The thinnest wall the loop below may try. An offset that folds
+        // at a spot unless the wall there is `min` thick (a fin, a crease:
+        // the surface's own geometry, whatever the wall) cannot fit a
+        // thinner wall either when `min` is below the least fraction of
+        // that one: then only the distance method's own failure says
+        // whether thinner walls are worth building (each is a finer grid).
+        let asked = params.thickness;
+        let thinnest = {
+            let mut t = asked;
+            while t * 0.6 >= asked / 3.0 - 1e-12 && t * 0.6 >= 0.1 {
+                t *= 0.6;
+            }
+            t
+        };
+        let offset_may_fit = |e: &ThickenError| match e {
+            ThickenError::TooThin { min, fraction, .. } => *min >= fraction * thinnest,
+            _ => false,
+        };
         // one attempt at a given thickness: the offset, and the distance
         // method where the offset cannot make the wall (`auto`)
         let attempt = |t: f64,
@@ -198,7 +216,7 @@ impl Stage for Thicken {
                             matches!(e2, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
                         (
                             Error::input(format!("{e}; and the distance method failed too: {e2}")),
-                            fits || matches!(e, ThickenError::TooThin { .. }),
+                            fits || offset_may_fit(&e),
                         )
                     })?;
                     notes.push(format!(
@@ -207,7 +225,7 @@ impl Stage for Thicken {
                     (w, r, "distance", Some(st))
                 }
                 Some(Err(e)) => {
-                    let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                    let fits = matches!(e, ThickenError::NoFit(_)) || offset_may_fit(&e);
                     return Err((thicken_error(e), fits));
                 }
                 None => {
@@ -224,7 +242,6 @@ impl Stage for Thicken {
         // the wall allows, or folds) is built thinner, in steps of 0.6×, down
         // to a third of the asked thickness and not below 0.1 cm, with a
         // warning; `thicken.thinner = false` stops instead.
-        let asked = params.thickness;
         let thinner = ctx.params.typed.thicken.thinner;
         let mut t = asked;
         let built = loop {

@@ -80,8 +80,22 @@ pub fn thicken_by_distance(
     } else {
         SCHEDULE.iter().map(|f| f * thickness).collect()
     };
+    // the steps after the first are tried while all of them together stay
+    // within two thirds of the largest grid's nodes: each is a finer grid,
+    // and a surface the first could not build rarely needs a grid many
+    // times its size
+    let closing = CLOSING * s.mean_edge_length();
+    let mut spent = 0.0;
     let mut first_error = None;
     for (k, &h) in steps.iter().enumerate() {
+        let nodes = s
+            .bounding_box()
+            .map(|bb| grid_nodes(bb.max - bb.min, thickness, closing, h))
+            .unwrap_or(0.0);
+        spent += nodes.min(MAX_NODES as f64);
+        if k > 0 && spent > (2 * MAX_NODES / 3) as f64 {
+            break;
+        }
         match attempt(s, inlet, outlet, thickness, h) {
             Ok((w, r, mut st)) => {
                 st.attempts = k + 1;
@@ -94,6 +108,18 @@ pub fn thicken_by_distance(
         }
     }
     Err(first_error.unwrap_or(ThickenError::Invalid("no grid step to try".into())))
+}
+
+/// The nodes of the grid [`level_set`] lays over a surface of extent `ext`
+/// for a wall `t` thick, closing radius `r` and step `h` (before any
+/// coarsening).
+fn grid_nodes(ext: Vector3<f64>, t: f64, r: f64, h: f64) -> f64 {
+    let margin = t + r + 3.0 * h;
+    let e = ext + Vector3::repeat(2.0 * margin);
+    [e.x, e.y, e.z]
+        .iter()
+        .map(|&x| ((x / h).ceil() + 1.0).max(1.0))
+        .product()
 }
 
 /// The vertex of the serosa level set's cap round end `e`: the farthest
@@ -525,8 +551,31 @@ fn level_set(
             (ext.z / h).ceil() as usize + 1,
         ]
     };
-    while dims(h).iter().product::<usize>() > MAX_NODES {
+    // a grid step above half the wall does not resolve the wall: a surface
+    // whose extent needs more nodes than that (a spike or a stray part far
+    // from the tube, or a wall very thin against the organ) is refused at
+    // once, before any node is computed
+    let nodes = |h: f64| dims(h).iter().map(|&d| d as f64).product::<f64>();
+    if nodes(h0.max(0.5 * t)) > MAX_NODES as f64 {
+        return Err(ThickenError::NoFit(format!(
+            "the distance method cannot build this wall: the surface spans {:.1} × {:.1} × {:.1} cm, and a grid fine \
+             enough for a {t:.3} cm wall (a step of at most {:.3} cm) would need {:.0} M nodes, more than the {} M it may use. \
+             A spike or a part far from the tube (repair's report lists what it kept), or a wall very thin for so large \
+             an organ (`--set thicken.thickness=`)",
+            ext.x,
+            ext.y,
+            ext.z,
+            0.5 * t,
+            nodes(0.5 * t) / 1e6,
+            MAX_NODES / 1_000_000
+        )));
+    }
+    while nodes(h) > MAX_NODES as f64 {
         h *= 1.25;
+    }
+    if h > 0.5 * t && h0 <= 0.5 * t {
+        // coarsened past half the wall, which fits (checked above)
+        h = 0.5 * t;
     }
     let grid = Grid {
         lo,
@@ -854,6 +903,31 @@ mod tests {
         }
         // a wall that fits the gap is built
         thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.3, 0.0).unwrap();
+    }
+
+    /// A surface far larger than the wall can be sampled on (a spike, or a
+    /// stray part 80 cm off) is refused before any grid node is computed,
+    /// with the extent and the nodes it would need; the same tube without
+    /// it is built.
+    #[test]
+    fn a_surface_too_large_for_the_walls_grid_is_refused_at_once() {
+        let mut s = straight(0.3);
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let mut spiked = s.clone();
+        let n = spiked.vertices.len() as u32;
+        for p in [[80.0, 0.0, 0.0], [80.0, 0.1, 0.0], [80.0, 0.0, 0.1]] {
+            spiked.vertices.push(Point3::new(p[0], p[1], p[2]));
+        }
+        spiked.triangles.push([n, n + 1, n + 2]);
+        spiked.face_group.push(0);
+        match thicken_by_distance(&spiked, &ends.inlet, &ends.outlet, 0.05, 0.0) {
+            Err(ThickenError::NoFit(why)) => {
+                assert!(why.contains("M nodes") && why.contains("spans 80."), "{why}")
+            }
+            Err(e) => panic!("expected a refusal for the grid's size, got {e}"),
+            Ok(_) => panic!("built"),
+        }
+        thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.5, 0.0).unwrap();
     }
 
     #[test]
