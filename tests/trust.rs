@@ -508,12 +508,12 @@ fn damaged_checkpoints_and_results_are_named_or_computed_again() {
     assert!(r.stderr.contains("has no bundle yet"), "{}", r.stderr);
 }
 
-/// A lumen whose offset folds at a spot whatever the wall (a fin), and
-/// that the distance method cannot build either, is refused at the asked
-/// thickness: no thinner walls are tried, each of which would be a finer,
-/// slower grid for the distance method.
+/// A lumen whose offset folds (a fin) and on which the distance method
+/// builds an invalid solid: the thinner walls are tried by the offset alone
+/// (each would be a finer, slower grid round the same geometry), and the
+/// refusal says so.
 #[test]
-fn a_fin_that_no_wall_fits_is_refused_without_trying_thinner_walls() {
+fn a_surface_the_distance_method_cannot_build_is_not_tried_again_thinner() {
     let t = tempfile::tempdir().unwrap();
     let src = repo().join("tests/data/fuzz/folded_colon.stl");
     let f = t.path().join("folded_colon.stl");
@@ -523,9 +523,12 @@ fn a_fin_that_no_wall_fits_is_refused_without_trying_thinner_walls() {
         &["make", "folded_colon.stl", "--out", "f.case", "--until", "thicken"],
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
-    assert!(r.stderr.contains("the offset surface still folds"), "{}", r.stderr);
-    assert!(r.stderr.contains("the distance method failed too"), "{}", r.stderr);
-    assert!(!r.stderr.contains("tried walls from"), "{}", r.stderr);
-    assert!(!r.stderr.contains("does not fit this tube"), "{}", r.stderr);
-    assert_eq!(r.stderr.trim().lines().filter(|l| l.starts_with("error")).count(), 1);
+    let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();
+    assert!(err.contains("the offset surface still folds"), "{err}");
+    assert!(err.contains("tried walls from"), "{err}");
+    assert!(
+        err.contains("the distance method, which built no valid wall at 0.31"),
+        "{err}"
+    );
+    assert!(err.contains("was not tried again"), "{err}");
 }

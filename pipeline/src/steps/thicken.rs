@@ -163,24 +163,11 @@ impl Stage for Thicken {
                 }
             ));
         }
-        // The thinnest wall the loop below may try. An offset that folds
-        // at a spot unless the wall there is `min` thick (a fin, a crease:
-        // the surface's own geometry, whatever the wall) cannot fit a
-        // thinner wall either when `min` is below the least fraction of
-        // that one: then only the distance method's own failure says
-        // whether thinner walls are worth building (each is a finer grid).
-        let asked = params.thickness;
-        let thinnest = {
-            let mut t = asked;
-            while t * 0.6 >= asked / 3.0 - 1e-12 && t * 0.6 >= 0.1 {
-                t *= 0.6;
-            }
-            t
-        };
-        let offset_may_fit = |e: &ThickenError| match e {
-            ThickenError::TooThin { min, fraction, .. } => *min >= fraction * thinnest,
-            _ => false,
-        };
+        // The distance method's verdict on this surface, once it built an
+        // invalid solid (not a wall that does not fit): a thinner wall is a
+        // finer grid round the same geometry, slower and no more valid, so
+        // the thinner attempts use the offset alone.
+        let distance_broken: std::cell::RefCell<Option<String>> = std::cell::RefCell::new(None);
         // one attempt at a given thickness: the offset, and the distance
         // method where the offset cannot make the wall (`auto`)
         let attempt = |t: f64,
@@ -209,14 +196,19 @@ impl Stage for Thicken {
             Ok(match offset {
                 Some(Ok((w, r))) => (w, r, "offset", None),
                 Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
-                    if method == "auto" && params.direction == Direction::Outward =>
+                    if method == "auto"
+                        && params.direction == Direction::Outward
+                        && distance_broken.borrow().is_none() =>
                 {
                     let (w, r, st) = by_distance().map_err(|e2| {
                         let fits =
                             matches!(e2, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                        if matches!(e2, ThickenError::Invalid(_)) {
+                            *distance_broken.borrow_mut() = Some(format!("{t:.3} cm: {e2}"));
+                        }
                         (
                             Error::input(format!("{e}; and the distance method failed too: {e2}")),
-                            fits || offset_may_fit(&e),
+                            fits || matches!(e, ThickenError::TooThin { .. }),
                         )
                     })?;
                     notes.push(format!(
@@ -225,8 +217,14 @@ impl Stage for Thicken {
                     (w, r, "distance", Some(st))
                 }
                 Some(Err(e)) => {
-                    let fits = matches!(e, ThickenError::NoFit(_)) || offset_may_fit(&e);
-                    return Err((thicken_error(e), fits));
+                    let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                    let e = match (thicken_error(e), distance_broken.borrow().as_ref()) {
+                        (Error::Input(m), Some(d)) => Error::Input(format!(
+                            "{m}; the distance method, which built no valid wall at {d}, was not tried again"
+                        )),
+                        (e, _) => e,
+                    };
+                    return Err((e, fits));
                 }
                 None => {
                     let (w, r, st) = by_distance().map_err(|e| {
@@ -242,6 +240,7 @@ impl Stage for Thicken {
         // the wall allows, or folds) is built thinner, in steps of 0.6×, down
         // to a third of the asked thickness and not below 0.1 cm, with a
         // warning; `thicken.thinner = false` stops instead.
+        let asked = params.thickness;
         let thinner = ctx.params.typed.thicken.thinner;
         let mut t = asked;
         let built = loop {
