@@ -27,6 +27,7 @@ import os
 import random
 import re
 import shutil
+import signal
 import struct
 import subprocess
 import sys
@@ -309,11 +310,14 @@ def main():
         mutants.append((k, p, os.path.basename(seed), "+".join(ops)))
     rows = []
     t0 = time.time()
-    with cf.ThreadPoolExecutor(a.jobs) as ex:
-        futs = {
-            ex.submit(run_one, a.pipeline, work, k, p, a.limit, a.until): (k, p, s, o)
-            for (k, p, s, o) in mutants
-        }
+    # SIGTERM (or Ctrl-C) stops the campaign: what ran is reported
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    ex = cf.ThreadPoolExecutor(a.jobs)
+    futs = {
+        ex.submit(run_one, a.pipeline, work, k, p, a.limit, a.until): (k, p, s, o)
+        for (k, p, s, o) in mutants
+    }
+    try:
         for n, f in enumerate(cf.as_completed(futs), 1):
             k, p, s, o = futs[f]
             code, dt, panic, stage, last = f.result()
@@ -324,6 +328,9 @@ def main():
                 os.remove(p)
             if n % 500 == 0:
                 print("%d/%d mutants, %.0f s" % (n, len(mutants), time.time() - t0), file=sys.stderr)
+    except KeyboardInterrupt:
+        print("stopped after %d of %d mutants" % (len(rows), len(mutants)))
+    ex.shutdown(wait=False, cancel_futures=True)
     rows.sort()
     with open(os.path.join(keep, "runs.tsv"), "w") as f:
         f.write("mutant\tseed\tops\texit\tseconds\tpanic\tstage\tlast line\n")
