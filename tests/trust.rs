@@ -301,12 +301,13 @@ fn solve_waits_for_a_make_that_is_building_a_new_case() {
         ])
         .spawn()
         .unwrap();
-    let lock = t.path().join("n.case/.lock");
+    // its config is written under the lock: the make holds it from then on
+    let config = t.path().join("n.case/pipeline.toml");
     let t0 = std::time::Instant::now();
-    while !lock.exists() && t0.elapsed().as_secs() < 30 {
+    while !config.exists() && t0.elapsed().as_secs() < 30 {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
-    assert!(lock.exists(), "make did not start");
+    assert!(config.exists(), "make did not start");
     let r = run(
         t.path(),
         &["solve", "n.case", "--t-end", "2", "--no-frames"],
