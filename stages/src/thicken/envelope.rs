@@ -39,6 +39,12 @@ use std::collections::VecDeque;
 /// Grid nodes allowed at most (memory: about 13 bytes each).
 const MAX_NODES: usize = 60_000_000;
 
+/// The nodes the automatic grid steps may use, all attempts together
+/// (some 6–8 µs a node on two cores, cuts and all: half a minute): the
+/// real segments of the corpus that need the distance method take 4.8 M. A `thicken.grid` given by the user may use
+/// up to [`MAX_NODES`].
+const AUTO_NODES: usize = 5_000_000;
+
 /// What the level-set build measured.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct EnvelopeStats {
@@ -81,22 +87,23 @@ pub fn thicken_by_distance(
         SCHEDULE.iter().map(|f| f * thickness).collect()
     };
     // the steps after the first are tried while all of them together stay
-    // within two thirds of the largest grid's nodes: each is a finer grid,
-    // and a surface the first could not build rarely needs a grid many
-    // times its size
+    // within the nodes the grid may use: each is a finer grid, and a
+    // surface the first could not build rarely needs a grid many times its
+    // size
     let closing = CLOSING * s.mean_edge_length();
     let mut spent = 0.0;
+    let limit = if spacing > 0.0 { MAX_NODES } else { AUTO_NODES };
     let mut first_error = None;
     for (k, &h) in steps.iter().enumerate() {
         let nodes = s
             .bounding_box()
             .map(|bb| grid_nodes(bb.max - bb.min, thickness, closing, h))
             .unwrap_or(0.0);
-        spent += nodes.min(MAX_NODES as f64);
-        if k > 0 && spent > (2 * MAX_NODES / 3) as f64 {
+        spent += nodes.min(limit as f64);
+        if k > 0 && spent > limit as f64 {
             break;
         }
-        match attempt(s, inlet, outlet, thickness, h) {
+        match attempt(s, inlet, outlet, thickness, h, limit) {
             Ok((w, r, mut st)) => {
                 st.attempts = k + 1;
                 return Ok((w, r, st));
@@ -224,9 +231,11 @@ fn attempt(
     outlet: &TubeEnd,
     thickness: f64,
     h: f64,
+    limit: usize,
 ) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
     let target = s.mean_edge_length();
-    let (mut serosa, mut stats) = level_set(s, inlet, outlet, thickness, h, CLOSING * target)?;
+    let (mut serosa, mut stats) =
+        level_set(s, inlet, outlet, thickness, h, CLOSING * target, limit)?;
     let uncut = serosa.clone();
     let by_region = cut_caps_by_region(&mut serosa, s, inlet, outlet, thickness, target, h);
     // Where the region cut fails, or leaves the serosa crossing an end plane
@@ -535,6 +544,7 @@ fn level_set(
     t: f64,
     h0: f64,
     r: f64,
+    limit: usize,
 ) -> Result<(Surface, EnvelopeStats), ThickenError> {
     let bb = s
         .bounding_box()
@@ -556,21 +566,23 @@ fn level_set(
     // from the tube, or a wall very thin against the organ) is refused at
     // once, before any node is computed
     let nodes = |h: f64| dims(h).iter().map(|&d| d as f64).product::<f64>();
-    if nodes(h0.max(0.5 * t)) > MAX_NODES as f64 {
+    if nodes(h0.max(0.5 * t)) > limit as f64 {
         return Err(ThickenError::NoFit(format!(
             "the distance method cannot build this wall: the surface spans {:.1} × {:.1} × {:.1} cm, and a grid fine \
              enough for a {t:.3} cm wall (a step of at most {:.3} cm) would need {:.0} M nodes, more than the {} M it may use. \
              A spike or a part far from the tube (repair's report lists what it kept), or a wall very thin for so large \
-             an organ (`--set thicken.thickness=`)",
+             an organ (`--set thicken.thickness=`); `--set thicken.grid={:.3}` allows a grid of up to {} M nodes (minutes)",
             ext.x,
             ext.y,
             ext.z,
             0.5 * t,
-            nodes(0.5 * t) / 1e6,
+            nodes(h0.max(0.5 * t)) / 1e6,
+            limit / 1_000_000,
+            0.5 * t,
             MAX_NODES / 1_000_000
         )));
     }
-    while nodes(h) > MAX_NODES as f64 {
+    while nodes(h) > limit as f64 {
         h *= 1.25;
     }
     if h > 0.5 * t && h0 <= 0.5 * t {
