@@ -70,7 +70,11 @@ fn the_bundle_carries_the_mesh_the_volume_stage_kept_when_the_stronger_remesh_is
         ],
     )
     .ok();
-    assert!(!r.stderr.contains("meshed again with gmsh's optimiser"), "{}", r.stderr);
+    assert!(
+        !r.stderr.contains("meshed again with gmsh's optimiser"),
+        "{}",
+        r.stderr
+    );
     let case = t.path().join("c.case");
     let rep = read_report(&case, "volume", "volume_report.json");
     assert_eq!(rep["optimize_threshold"], 0.3, "{rep}");
@@ -78,13 +82,20 @@ fn the_bundle_carries_the_mesh_the_volume_stage_kept_when_the_stronger_remesh_is
     let stage_dir = case.join("stages/volume");
     assert_eq!(msh_of(&stage_dir.join("wall.msh")).tets.len(), tets);
     let bundle = msh_of(&case.join("bundle/mesh.msh"));
-    assert_eq!(bundle.tets.len(), tets, "the bundle's mesh is not the reported one");
+    assert_eq!(
+        bundle.tets.len(),
+        tets,
+        "the bundle's mesh is not the reported one"
+    );
     // the .geo is the kept run's, and the log is its log
     let geo = std::fs::read_to_string(stage_dir.join("wall.geo")).unwrap();
     assert!(geo.starts_with("// written by pipeline"), "{geo}");
     assert!(geo.contains("Mesh.OptimizeThreshold = 0.3;"), "{geo}");
     let log = std::fs::read_to_string(stage_dir.join("gmsh.log")).unwrap();
-    assert!(log.contains("wall.hxt.geo") && !log.contains("strong"), "{log}");
+    assert!(
+        log.contains("wall.hxt.geo") && !log.contains("strong"),
+        "{log}"
+    );
     // nothing of the rejected run is left
     let mut names: Vec<String> = std::fs::read_dir(&stage_dir)
         .unwrap()
@@ -268,10 +279,12 @@ fn the_mesh_is_a_function_of_the_key_alone_not_of_the_environment() {
     for f in ["stages/volume/wall.msh", "bundle/mesh.msh"] {
         assert!(msh("a.case", f) == msh(long, f), "{f} differs");
     }
-    assert!(msh_of(&t.path().join("a.case/stages/volume/wall.msh"))
-        .tets
-        .len()
-        > 1000);
+    assert!(
+        msh_of(&t.path().join("a.case/stages/volume/wall.msh"))
+            .tets
+            .len()
+            > 1000
+    );
 }
 
 /// `solve` on a case that a `make` is still building waits for it, as it
@@ -315,7 +328,11 @@ fn solve_waits_for_a_make_that_is_building_a_new_case() {
     let made = make.wait().unwrap();
     assert!(made.success());
     assert_eq!(r.code, 0, "{}", r.stderr);
-    assert!(r.stderr.contains("waiting for it to finish"), "{}", r.stderr);
+    assert!(
+        r.stderr.contains("waiting for it to finish"),
+        "{}",
+        r.stderr
+    );
     assert_eq!(
         solve_summary(&t.path().join("n.case/results/ep"))["complete"],
         true
@@ -356,8 +373,14 @@ fn values_out_of_range_are_refused_before_anything_runs() {
             &["--physics", "mech", "--t-end", "-1"][..],
             "--t-end does not apply to --physics mech",
         ),
-        (&["--physics", "mech", "--pressure", "-50"][..], "between 0 and 50"),
-        (&["--physics", "mech", "--pressure", "1e9"][..], "between 0 and 50"),
+        (
+            &["--physics", "mech", "--pressure", "-50"][..],
+            "between 0 and 50",
+        ),
+        (
+            &["--physics", "mech", "--pressure", "1e9"][..],
+            "between 0 and 50",
+        ),
         (&["--physics", "em", "--pressure", "nan"][..], "--pressure"),
         (
             &["--physics", "ep", "--pressure", "1"][..],
@@ -418,7 +441,9 @@ fn damaged_checkpoints_and_results_are_named_or_computed_again() {
         "--no-frames",
     ];
     run(t.path(), &args).ok();
-    let cp = t.path().join("c.case/results/ep/checkpoints/ep_00000010.bin");
+    let cp = t
+        .path()
+        .join("c.case/results/ep/checkpoints/ep_00000010.bin");
     let good = std::fs::read(&cp).unwrap();
     assert_eq!(&good[..8], b"GUTEPCK2");
     let restart = |file: &Path, results: &str| {
@@ -521,7 +546,14 @@ fn a_surface_the_distance_method_cannot_build_is_not_tried_again_thinner() {
     std::fs::copy(&src, &f).unwrap();
     let r = run(
         t.path(),
-        &["make", "folded_colon.stl", "--out", "f.case", "--until", "thicken"],
+        &[
+            "make",
+            "folded_colon.stl",
+            "--out",
+            "f.case",
+            "--until",
+            "thicken",
+        ],
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
     let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();

@@ -106,13 +106,22 @@ mod tests {
         // chained through source()
         let e = vtkio::Error::IO(std::io::Error::from_raw_os_error(28));
         let msg = Error::writing(p, &e).to_string();
-        assert!(msg.starts_with("cannot write `case/bundle/mesh.vtu`: No space left on device"), "{msg}");
+        assert!(
+            msg.starts_with("cannot write `case/bundle/mesh.vtu`: No space left on device"),
+            "{msg}"
+        );
         // only in the debug dump, as vtkio's XML writer nests it
         let e = Nested("Deserialization error: Xml(Io(Os { code: 28, kind: StorageFull, message: \"No space left on device\" }))".into());
         let err = Error::writing(p, &e);
         let msg = err.to_string();
-        assert!(msg.contains("No space left on device (os error 28)"), "{msg}");
-        assert!(!msg.contains("Deserialization") && !msg.contains("Os {"), "{msg}");
+        assert!(
+            msg.contains("No space left on device (os error 28)"),
+            "{msg}"
+        );
+        assert!(
+            !msg.contains("Deserialization") && !msg.contains("Os {"),
+            "{msg}"
+        );
         assert_eq!(err.exit_code(), 1);
         // no I/O cause: the writer's own words
         let e = Nested("bad element".into());

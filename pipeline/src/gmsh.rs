@@ -203,7 +203,9 @@ pub fn run(
         FailureKind::Signal(s) => format!(
             "gmsh was ended by signal {s}{} before it finished: nothing was kept; run again \
              (if memory ran out, mesh coarser: `--set volume.size_factor=` above 1)",
-            signal_name(*s).map(|n| format!(" ({n})")).unwrap_or_default()
+            signal_name(*s)
+                .map(|n| format!(" ({n})"))
+                .unwrap_or_default()
         ),
         _ => format!(
             "gmsh failed ({}{})",

@@ -1028,7 +1028,9 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
     }
     if let Some(p) = a.pressure {
         if !p.is_finite() {
-            return Err(Error::input(format!("--pressure {p}: must be a number of kPa")));
+            return Err(Error::input(format!(
+                "--pressure {p}: must be a number of kPa"
+            )));
         }
         if let Some(why) = pipeline::params::problem("lumen.pressure", &toml::Value::Float(p)) {
             return Err(Error::input(format!(

@@ -659,7 +659,11 @@ mod tests {
                 missing.push(format!("{key}: {range}"));
             }
         }
-        assert!(missing.is_empty(), "not stated in defaults.toml:\n{}", missing.join("\n"));
+        assert!(
+            missing.is_empty(),
+            "not stated in defaults.toml:\n{}",
+            missing.join("\n")
+        );
     }
 
     #[test]
@@ -667,11 +671,17 @@ mod tests {
         let e = Params::resolve(None, &[parse_set("ep.k_s=nan").unwrap()])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("`ep.k_s` must be a finite number, got NaN"), "{e}");
+        assert!(
+            e.contains("`ep.k_s` must be a finite number, got NaN"),
+            "{e}"
+        );
         let e = Params::resolve(None, &[parse_set("lumen.pressure=-inf").unwrap()])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("`lumen.pressure` must be a finite number, got -inf"), "{e}");
+        assert!(
+            e.contains("`lumen.pressure` must be a finite number, got -inf"),
+            "{e}"
+        );
     }
 
     #[test]

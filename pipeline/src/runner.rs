@@ -255,9 +255,9 @@ fn verify(store: &Store, stage: &dyn Stage, key: &str) -> Found {
         Found::Fresh(rec) => {
             let listed = |f: &str| rec.outputs.iter().any(|o| o.file == f);
             match stage.outputs().into_iter().find(|f| !listed(f)) {
-                Some(f) => Found::Damaged(format!(
-                    "`{f}` is missing (its record does not list it)"
-                )),
+                Some(f) => {
+                    Found::Damaged(format!("`{f}` is missing (its record does not list it)"))
+                }
                 None => Found::Fresh(rec),
             }
         }

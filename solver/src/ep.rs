@@ -612,7 +612,9 @@ mod tests {
         let why = Checkpoint::read(&d).unwrap_err();
         assert!(why.contains("checksum does not match"), "{why}");
         // truncated, or a node count that lies
-        assert!(Checkpoint::read(&b[..b.len() - 1]).unwrap_err().contains("truncated"));
+        assert!(Checkpoint::read(&b[..b.len() - 1])
+            .unwrap_err()
+            .contains("truncated"));
         let mut d = b.clone();
         d[8..16].copy_from_slice(&u64::MAX.to_le_bytes());
         assert!(Checkpoint::read(&d).is_err());

@@ -232,8 +232,18 @@ mod tests {
                 panic!("{says}: read")
             };
             assert!(msg.starts_with(says), "{msg}");
-            assert!(msg.contains(&format!("the line reads \"{reads}\"")), "{msg}");
-            for dump in ["ParseError", "LineCol", "ExpectedSet", "offset", "'\\t'", "\n"] {
+            assert!(
+                msg.contains(&format!("the line reads \"{reads}\"")),
+                "{msg}"
+            );
+            for dump in [
+                "ParseError",
+                "LineCol",
+                "ExpectedSet",
+                "offset",
+                "'\\t'",
+                "\n",
+            ] {
                 assert!(!msg.contains(dump), "{dump} in {msg}");
             }
         }

@@ -47,8 +47,7 @@ pub fn write_json(dir: &Path, name: &str, v: &serde_json::Value) -> Result<()> {
 pub fn write_vtp(dir: &Path, name: &str, s: &Surface) -> Result<()> {
     let p = dir.join(name);
     let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-    gut_mesh::io::vtk::write_vtp(s, std::io::BufWriter::new(f))
-        .map_err(|e| Error::writing(&p, &e))
+    gut_mesh::io::vtk::write_vtp(s, std::io::BufWriter::new(f)).map_err(|e| Error::writing(&p, &e))
 }
 
 /// Write `s` as STL into `dir/name`: ASCII with one `solid` per group, or

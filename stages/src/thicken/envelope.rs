@@ -934,7 +934,10 @@ mod tests {
         spiked.face_group.push(0);
         match thicken_by_distance(&spiked, &ends.inlet, &ends.outlet, 0.05, 0.0) {
             Err(ThickenError::NoFit(why)) => {
-                assert!(why.contains("M nodes") && why.contains("spans 80."), "{why}")
+                assert!(
+                    why.contains("M nodes") && why.contains("spans 80."),
+                    "{why}"
+                )
             }
             Err(e) => panic!("expected a refusal for the grid's size, got {e}"),
             Ok(_) => panic!("built"),
