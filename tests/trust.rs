@@ -565,3 +565,87 @@ fn a_surface_the_distance_method_cannot_build_is_not_tried_again_thinner() {
     );
     assert!(err.contains("was not tried again"), "{err}");
 }
+
+/// The mutants the last campaign found panicking (a ring left pointing at
+/// removed vertices; subnormal coordinates that broke a BVH build) or slow
+/// (fins no wall fits, tried at many grids and thicknesses): each is now
+/// refused with one line that names the file, or built, and the stage that
+/// stopped says so.
+#[test]
+fn mutants_of_the_campaign_are_refused_or_built_without_a_panic() {
+    let t = tempfile::tempdir().unwrap();
+    let cases: [(&str, Option<&str>); 8] = [
+        (
+            "m02755.stl",
+            Some("the cuts left no opening where the end ring"),
+        ),
+        (
+            "m03675.stl",
+            Some("the cuts left no opening where the end ring"),
+        ),
+        (
+            "m08993.stl",
+            Some("the cuts left no opening where the end ring"),
+        ),
+        ("m05693.vtp", None),
+        ("m07560.vtp", None),
+        ("m07848.vtp", None),
+        (
+            "m01769.stl",
+            Some("tried walls from 0.300 cm down to 0.108 cm"),
+        ),
+        (
+            "m07640.obj",
+            Some("tried walls from 0.310 cm down to 0.112 cm"),
+        ),
+    ];
+    for (name, refusal) in cases {
+        let f = t.path().join(name);
+        std::fs::copy(repo().join("tests/data/fuzz").join(name), &f).unwrap();
+        let out = format!("{name}.case");
+        let r = run(
+            t.path(),
+            &["make", name, "--out", &out, "--until", "thicken"],
+        );
+        assert!(
+            !r.stderr.contains("panicked") && (r.code == 0 || r.code == 2),
+            "{name}: exit {}\n{}",
+            r.code,
+            r.stderr
+        );
+        match refusal {
+            Some(why) => {
+                assert_eq!(r.code, 2, "{name}: {}", r.stderr);
+                let errors: Vec<&str> = r
+                    .stderr
+                    .lines()
+                    .filter(|l| l.starts_with("error"))
+                    .collect();
+                assert_eq!(errors.len(), 1, "{name}: {}", r.stderr);
+                assert!(errors[0].contains(name), "{}", errors[0]);
+                assert!(errors[0].contains(why), "{name}: {}", errors[0]);
+                assert!(
+                    r.stderr.lines().any(|l| l.contains(": failed after ")),
+                    "{name}: the stage that stopped is not named\n{}",
+                    r.stderr
+                );
+            }
+            // a surface the fuzzer damaged only in its smallest coordinates
+            // may build or be refused; either way its wall, when made, is
+            // in the case
+            None => {
+                if r.code == 0 {
+                    let case = t.path().join(&out);
+                    assert!(
+                        results_of(&case, "thicken").iter().any(|k| case
+                            .join(".cache/thicken")
+                            .join(k)
+                            .join("wall.stl")
+                            .is_file()),
+                        "{name}: no wall.stl"
+                    );
+                }
+            }
+        }
+    }
+}

@@ -194,9 +194,13 @@ pub fn parry_trimesh(
     vertices: &[Point3<f64>],
     triangles: Vec<[u32; 3]>,
 ) -> Result<parry3d_f64::shape::TriMesh, String> {
+    // parry's BVH divides by the spread of the triangles' centres: a spread
+    // near the smallest normal number overflows to infinity and the build
+    // indexes out of bounds. Coordinates that small are zero to any mesh.
+    let flush = |c: f64| if c.abs() < 1e-200 { 0.0 } else { c };
     let v: Vec<parry3d_f64::math::Point<f64>> = vertices
         .iter()
-        .map(|p| parry3d_f64::math::Point::new(p.x, p.y, p.z))
+        .map(|p| parry3d_f64::math::Point::new(flush(p.x), flush(p.y), flush(p.z)))
         .collect();
     parry3d_f64::shape::TriMesh::new(v, triangles).map_err(|e| format!("{e:?}"))
 }
@@ -356,6 +360,25 @@ mod tests {
             Surface::from_bytes(&b[..b.len() - 1]),
             Err(SurfaceCodecError::Truncated) | Err(SurfaceCodecError::Inconsistent(_))
         ));
+    }
+
+    /// Triangles whose centres spread over less than the smallest normal
+    /// number along an axis: parry's BVH build divided by that spread and
+    /// indexed out of bounds; the index flushes such values to zero.
+    #[test]
+    fn a_bvh_over_subnormal_coordinates_builds() {
+        let mut vertices = Vec::new();
+        let mut triangles = Vec::new();
+        for k in 0..40u32 {
+            let x = 2.5e-313 * (1.0 + k as f64 / 40.0);
+            // the centres differ along x alone, by subnormal amounts
+            vertices.push(Point3::new(x, 0.0, 0.0));
+            vertices.push(Point3::new(x, 1.0, 0.0));
+            vertices.push(Point3::new(x, 0.0, 1.0));
+            triangles.push([3 * k, 3 * k + 1, 3 * k + 2]);
+        }
+        let m = parry_trimesh(&vertices, triangles).unwrap();
+        assert_eq!(m.num_triangles(), 40);
     }
 
     #[test]

@@ -241,13 +241,39 @@ STAGES = ["ingest", "repair", "open", "midline", "thicken", "volume", "centrelin
           "coordinates", "probes", "fibres", "fields", "balloon", "bundle"]
 
 
-def stage_of(stderr):
-    """The stage a run stopped in: the one after the last that finished."""
+# what each stage needs (mirrors `Stage::deps` in pipeline/src/steps)
+DEPS = {"ingest": [], "repair": ["ingest"], "open": ["repair"], "midline": ["open"],
+        "thicken": ["open"], "volume": ["thicken"], "centreline": ["volume"],
+        "coordinates": ["volume", "centreline"], "probes": ["volume", "centreline"],
+        "fibres": ["volume", "coordinates"], "fields": ["volume", "coordinates", "thicken"],
+        "balloon": ["centreline"],
+        "bundle": ["ingest", "repair", "open", "thicken", "volume", "centreline",
+                   "coordinates", "probes", "fibres", "fields", "balloon"]}
+
+
+def executed(until):
+    """The stages a make runs, in order, when it stops after `until`."""
+    need, todo = set(), [until or "bundle"]
+    while todo:
+        st = todo.pop()
+        if st not in need:
+            need.add(st)
+            todo.extend(DEPS.get(st, []))
+    return [st for st in STAGES if st in need]
+
+
+def stage_of(stderr, until=None):
+    """The stage a run stopped in: the one the runner says failed, else the
+    one after the last that finished (a panic or a kill says nothing)."""
+    failed = re.findall(r"\[\d+/\d+\] (\w+): failed after", stderr)
+    if failed:
+        return failed[-1]
     done = re.findall(r"\[\d+/\d+\] (\w+): (?:done|cached)", stderr)
+    order = executed(until)
     if not done:
-        return STAGES[0]
-    i = STAGES.index(done[-1]) if done[-1] in STAGES else -1
-    return STAGES[i + 1] if 0 <= i < len(STAGES) - 1 else "after bundle"
+        return order[0]
+    i = order.index(done[-1]) if done[-1] in order else -1
+    return order[i + 1] if 0 <= i < len(order) - 1 else "after " + order[-1]
 
 
 def run_one(pipeline, work, k, path, limit, until):
@@ -272,7 +298,7 @@ def run_one(pipeline, work, k, path, limit, until):
         or "RUST_BACKTRACE" in err
     )
     last = [l for l in err.strip().split("\n") if l.strip()]
-    return code, dt, panic, stage_of(err), (last[-1] if last else "")[:200]
+    return code, dt, panic, stage_of(err, until), (last[-1] if last else "")[:200]
 
 
 def main():

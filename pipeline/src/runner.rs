@@ -202,6 +202,10 @@ pub fn execute(
         let out = match result {
             Ok(o) => o,
             Err(e) => {
+                ui.note(&format!(
+                    "[{n}/{total}] {name}: failed after {:.2} s",
+                    t0.elapsed().as_secs_f64()
+                ));
                 // keep what the failed attempt wrote (logs) for inspection,
                 // under a name no lookup takes for a result
                 let failed = store.root().join(name).join("failed");

@@ -216,6 +216,29 @@ pub fn unit_cues(s: &Surface) -> Option<UnitCues> {
     })
 }
 
+/// Coordinates smaller than this fraction of the surface's extent are
+/// rounding noise (a CAD export's 1e-17 for 0, a damaged file's subnormal
+/// numbers) and are set to zero. No segmentation resolves them, and
+/// values far below any spacing the surface has break the ranges that
+/// spatial indexes divide by.
+const TINY_COORDINATE: f64 = 1e-12;
+
+fn snap_tiny_coordinates(s: &mut Surface) {
+    let extent = s
+        .vertices
+        .iter()
+        .flat_map(|p| p.iter().map(|c| c.abs()))
+        .fold(0.0f64, f64::max);
+    let tiny = TINY_COORDINATE * extent;
+    for p in &mut s.vertices {
+        for c in p.iter_mut() {
+            if c.abs() < tiny || c.abs() < f64::MIN_POSITIVE {
+                *c = 0.0;
+            }
+        }
+    }
+}
+
 /// Read a surface from bytes and convert it to cm.
 pub fn ingest(
     bytes: &[u8],
@@ -232,6 +255,7 @@ pub fn ingest(
     {
         return Err(IngestError::HugeCoordinate { vertex, value });
     }
+    snap_tiny_coordinates(&mut surface);
     let cues = unit_cues(&surface);
     let raw_radius = cues.map(|c| c.radius);
     let (units, inferred, alternatives) = match units {
@@ -369,6 +393,28 @@ mod tests {
             matches!(e, IngestError::HugeCoordinate { value, .. } if value > 1e85),
             "{e}"
         );
+    }
+
+    /// Subnormal coordinates (a damaged file's) and rounding noise are zero
+    /// after ingest, and the rest of the surface is as it was: a spatial
+    /// index over the surface then builds (parry's BVH overflowed on a
+    /// spread of 1e-313).
+    #[test]
+    fn coordinates_far_below_the_surfaces_size_are_set_to_zero() {
+        let p = Shape::Colon.defaults();
+        let mut s = generate(&p).unwrap().surface;
+        for (k, v) in s.vertices.iter_mut().enumerate().take(40) {
+            v.x = 2.7e-313 * (1.0 + k as f64 / 100.0);
+        }
+        s.vertices[50].y = -1e-17;
+        let keep = s.vertices[60];
+        let mut bytes = Vec::new();
+        crate::io::vtk::write_vtp(&s, &mut bytes).unwrap();
+        let (cm, _) = ingest(&bytes, Some("vtp"), Some(Units::Cm)).unwrap();
+        assert!(cm.vertices[..40].iter().all(|v| v.x == 0.0));
+        assert_eq!(cm.vertices[50].y, 0.0);
+        assert_eq!(cm.vertices[60], keep);
+        crate::mesh::parry_trimesh(&cm.vertices, cm.triangles.clone()).unwrap();
     }
 
     #[test]

@@ -602,14 +602,28 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             }
         }
     }
-    // renumber vertices after removing the caps, keeping the rings valid
+    // renumber vertices after removing the caps, keeping the rings valid;
+    // a ring vertex no face uses any more (a cut took its faces) leaves the
+    // ring, and settling finds the boundary loop that holds the rest
     let remap = s.compact_vertices();
     for e in &mut ends {
-        for v in &mut e.ring {
-            *v = remap[*v as usize];
-        }
+        e.ring = e
+            .ring
+            .iter()
+            .map(|&v| remap[v as usize])
+            .filter(|&v| v != u32::MAX)
+            .collect();
     }
-    let (holes_closed, faces_added) = settle_rings(s, &mut ends);
+    let (holes_closed, faces_added) = settle_rings(s, &mut ends).map_err(|i| {
+        let e = &ends[i];
+        OpenError::CutFailed {
+            end: if i == 0 { "first" } else { "second" },
+            why: format!(
+                "the cuts left no opening where the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) was",
+                e.centre[0], e.centre[1], e.centre[2], e.radius
+            ),
+        }
+    })?;
     added += faces_added;
     let mut ends: [TubeEnd; 2] = [ends.remove(0), ends.remove(0)];
     let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
@@ -639,18 +653,24 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
 /// Make each end ring the boundary loop that holds it now (a later cut that
 /// met a ragged rim may have split its edges), and close every other
 /// boundary loop (a small hole, a loop pinched off a ring), which would
-/// leave the wall open. Returns the loops closed and the faces added.
-fn settle_rings(s: &mut Surface, ends: &mut [TubeEnd]) -> (usize, usize) {
+/// leave the wall open. Returns the loops closed and the faces added, or
+/// the index of an end that no boundary loop holds any more.
+fn settle_rings(s: &mut Surface, ends: &mut [TubeEnd]) -> Result<(usize, usize), usize> {
     let em = EdgeMap::build(&s.triangles);
     let mut loops = boundary_loops(&s.triangles);
-    for e in ends.iter_mut() {
+    for (i, e) in ends.iter_mut().enumerate() {
         let ring: std::collections::HashSet<u32> = e.ring.iter().copied().collect();
         let best =
             (0..loops.len()).max_by_key(|&k| loops[k].iter().filter(|v| ring.contains(v)).count());
-        let Some(k) = best else { continue };
-        if !loops[k].iter().any(|v| ring.contains(v)) {
+        let found = best.filter(|&k| loops[k].iter().any(|v| ring.contains(v)));
+        let Some(k) = found else {
+            // the two tube ends must have an opening; any further entry
+            // is dropped by the caller
+            if i < 2 {
+                return Err(i);
+            }
             continue;
-        }
+        };
         let lp = loops.remove(k);
         if lp.len() != e.ring.len() || lp.iter().any(|v| !ring.contains(v)) {
             let kind = e.kind.clone();
@@ -666,7 +686,7 @@ fn settle_rings(s: &mut Surface, ends: &mut [TubeEnd]) -> (usize, usize) {
         added += crate::ops::holes::fill_membrane(s, &lp, g, false);
         closed += 1;
     }
-    (closed, added)
+    Ok((closed, added))
 }
 
 /// Whether an end ring that strays far from a plane (more than a quarter of
@@ -1914,7 +1934,7 @@ mod tests {
             .collect();
         s.retain_faces(&keep);
         assert_eq!(boundary_loops(&s.triangles).len(), 3);
-        let (closed, added) = settle_rings(&mut s, &mut ends);
+        let (closed, added) = settle_rings(&mut s, &mut ends).expect("both ends have openings");
         assert_eq!(closed, 1);
         assert!(added >= 2);
         assert!(

@@ -168,6 +168,8 @@ impl Stage for Thicken {
         // finer grid round the same geometry, slower and no more valid, so
         // the thinner attempts use the offset alone.
         let distance_broken: std::cell::RefCell<Option<String>> = std::cell::RefCell::new(None);
+        // the grid nodes all the distance attempts below may visit together
+        let budget = std::cell::RefCell::new(stages::envelope::NodeBudget::default());
         // one attempt at a given thickness: the offset, and the distance
         // method where the offset cannot make the wall (`auto`)
         let attempt = |t: f64,
@@ -186,8 +188,16 @@ impl Stage for Thicken {
                 thickness: t,
                 ..params.clone()
             };
-            let by_distance =
-                || stages::envelope::thicken_by_distance(&s, &ends.inlet, &ends.outlet, t, grid);
+            let by_distance = || {
+                stages::envelope::thicken_by_distance_within(
+                    &s,
+                    &ends.inlet,
+                    &ends.outlet,
+                    t,
+                    grid,
+                    &mut budget.borrow_mut(),
+                )
+            };
             let offset = if method == "distance" {
                 None
             } else {
@@ -251,7 +261,7 @@ impl Stage for Thicken {
                     if !thinner || next < asked / 3.0 - 1e-12 || next < 0.1 {
                         let why = if t < asked {
                             format!(
-                                "{why} (tried walls from {asked} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
+                                "{why} (tried walls from {asked:.3} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
                             )
                         } else {
                             why
@@ -278,7 +288,7 @@ impl Stage for Thicken {
         };
         if t < asked {
             notes.push(format!(
-                "warning: built the wall {t:.3} cm thick instead of the {asked} cm asked: the thicker wall does not fit this tube. `--set thicken.thickness={:.3}` asks for it directly; `--set thicken.thinner=false` stops instead",
+                "warning: built the wall {t:.3} cm thick instead of the {asked:.3} cm asked: the thicker wall does not fit this tube. `--set thicken.thickness={:.3}` asks for it directly; `--set thicken.thinner=false` stops instead",
                 t
             ));
         }

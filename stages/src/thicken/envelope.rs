@@ -67,6 +67,29 @@ const CLOSING: f64 = 0.5;
 /// grid usually clears a near-contact that a remeshed face would cross.
 const SCHEDULE: [f64; 4] = [1.0 / 3.0, 1.0 / 3.1, 1.0 / 4.0, 1.0 / 5.0];
 
+/// Grid nodes the automatic grid steps may still visit: one budget for all
+/// the attempts of a stage (each grid step and each thinner wall), so that
+/// a surface no grid builds is refused in bounded time.
+#[derive(Debug, Clone, Copy)]
+pub struct NodeBudget {
+    left: f64,
+}
+
+impl Default for NodeBudget {
+    fn default() -> Self {
+        NodeBudget {
+            left: AUTO_NODES as f64,
+        }
+    }
+}
+
+impl NodeBudget {
+    /// The nodes left, in millions.
+    pub fn left_millions(&self) -> f64 {
+        self.left / 1e6
+    }
+}
+
 /// The wall solid between the lumen `s` and the surface at distance
 /// `thickness` outside it; `spacing` is the grid step (0: a third of the
 /// thickness, then finer ones if that fails). Groups as
@@ -78,6 +101,28 @@ pub fn thicken_by_distance(
     thickness: f64,
     spacing: f64,
 ) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
+    thicken_by_distance_within(
+        s,
+        inlet,
+        outlet,
+        thickness,
+        spacing,
+        &mut NodeBudget::default(),
+    )
+}
+
+/// [`thicken_by_distance`], the automatic grid steps drawing on `budget`
+/// (shared with the caller's other attempts). The first step is tried
+/// whenever the budget still covers it; a user's `spacing` is bounded by
+/// [`MAX_NODES`] alone.
+pub fn thicken_by_distance_within(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    thickness: f64,
+    spacing: f64,
+    budget: &mut NodeBudget,
+) -> Result<(Surface, ThickenReport, EnvelopeStats), ThickenError> {
     if !(thickness > 0.0 && thickness.is_finite()) {
         return Err(ThickenError::BadThickness(thickness));
     }
@@ -86,22 +131,37 @@ pub fn thicken_by_distance(
     } else {
         SCHEDULE.iter().map(|f| f * thickness).collect()
     };
-    // the steps after the first are tried while all of them together stay
-    // within the nodes the grid may use: each is a finer grid, and a
-    // surface the first could not build rarely needs a grid many times its
-    // size
+    // each step after the first is a finer grid, and a surface the first
+    // could not build rarely needs a grid many times its size: the steps
+    // are tried while the budget covers them
     let closing = CLOSING * s.mean_edge_length();
-    let mut spent = 0.0;
     let limit = if spacing > 0.0 { MAX_NODES } else { AUTO_NODES };
     let mut first_error = None;
     for (k, &h) in steps.iter().enumerate() {
         let nodes = s
             .bounding_box()
             .map(|bb| grid_nodes(bb.max - bb.min, thickness, closing, h))
-            .unwrap_or(0.0);
-        spent += nodes.min(limit as f64);
-        if k > 0 && spent > limit as f64 {
-            break;
+            .unwrap_or(0.0)
+            .min(limit as f64);
+        if spacing <= 0.0 {
+            if nodes > budget.left {
+                if k == 0 && budget.left < AUTO_NODES as f64 {
+                    // earlier attempts spent it: say so rather than
+                    // blame the grid this wall would need
+                    return Err(ThickenError::NoFit(format!(
+                        "the distance method's grid budget ({} M nodes for all attempts) is spent: a {thickness:.3} cm wall would need {:.1} M more, with {:.1} M left. \
+                         `--set thicken.grid=` chooses the step and allows a grid of up to {} M nodes (minutes)",
+                        AUTO_NODES / 1_000_000,
+                        nodes / 1e6,
+                        budget.left / 1e6,
+                        MAX_NODES / 1_000_000
+                    )));
+                }
+                if k > 0 {
+                    break;
+                }
+            }
+            budget.left = (budget.left - nodes).max(0.0);
         }
         match attempt(s, inlet, outlet, thickness, h, limit) {
             Ok((w, r, mut st)) => {
@@ -915,6 +975,33 @@ mod tests {
         }
         // a wall that fits the gap is built
         thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.3, 0.0).unwrap();
+    }
+
+    /// The automatic grids of all attempts share one budget: with it spent,
+    /// the next wall is refused at once and the refusal says why; a fresh
+    /// budget builds the same wall.
+    #[test]
+    fn attempts_sharing_a_spent_node_budget_are_refused_at_once() {
+        let mut s = straight(0.3);
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let mut budget = NodeBudget::default();
+        thicken_by_distance_within(&s, &ends.inlet, &ends.outlet, 0.5, 0.0, &mut budget).unwrap();
+        let spent = AUTO_NODES as f64 / 1e6 - budget.left_millions();
+        assert!(spent > 0.0 && budget.left_millions() > 0.0, "{budget:?}");
+        // what is left does not cover a grid for a wall four times thinner
+        budget.left = 1000.0;
+        match thicken_by_distance_within(&s, &ends.inlet, &ends.outlet, 0.125, 0.0, &mut budget) {
+            Err(ThickenError::NoFit(why)) => {
+                assert!(
+                    why.contains("grid budget") && why.contains("thicken.grid"),
+                    "{why}"
+                )
+            }
+            Err(e) => panic!("expected the spent budget to refuse, got {e}"),
+            Ok(_) => panic!("built a wall with the budget spent"),
+        }
+        assert_eq!(budget.left, 1000.0, "a refused attempt spends nothing");
+        thicken_by_distance(&s, &ends.inlet, &ends.outlet, 0.5, 0.0).unwrap();
     }
 
     /// A surface far larger than the wall can be sampled on (a spike, or a

@@ -108,7 +108,7 @@ pub enum ThickenError {
     BadThickness(f64),
     #[error(
         "the wall would have to be {min:.3} cm thin near ({x:.2}, {y:.2}, {z:.2}) cm, under \
-         {fraction} of the {target} cm asked for: {why}; use a thinner wall (`--set thicken.thickness=`)"
+         {fraction} of the {target:.3} cm asked for: {why}; use a thinner wall (`--set thicken.thickness=`)"
     )]
     TooThin {
         min: f64,
