@@ -2134,6 +2134,26 @@ fn check_catches_corrupted_bundles() {
     }
     std::fs::write(d.join("mesh.msh"), lines.join("\n") + "\n").unwrap();
     expect(&d, "physical group `contact_1` is empty");
+    // files that agree but no case of a segment: no probes, and a
+    // centreline shorter than the tube's radius
+    let d = copy("no_probes");
+    std::fs::write(d.join("probes.csv"), "id,x,y,z,s\n").unwrap();
+    expect(&d, "probes.csv: no probes");
+    let d = copy("stub");
+    let text = std::fs::read_to_string(d.join("centreline.csv")).unwrap();
+    let mut lines = text.lines();
+    let head = lines.next().unwrap();
+    let first = lines.next().unwrap();
+    // the first point twice, 0.1 cm further along s
+    let mut second: Vec<String> = first.split(',').map(String::from).collect();
+    let s0: f64 = second[3].parse().unwrap();
+    second[3] = format!("{}", s0 + 0.1);
+    std::fs::write(
+        d.join("centreline.csv"),
+        format!("{head}\n{first}\n{}\n", second.join(",")),
+    )
+    .unwrap();
+    expect(&d, "shorter than the tube's median radius");
     // not a bundle at all
     expect(t.path(), "cannot read the manifest");
 }
@@ -2912,6 +2932,39 @@ fn readers_wait_for_a_writer_and_do_not_block_each_other() {
     );
 }
 
+/// A case on which no probe fits has no manometry, and so short a
+/// centreline is seldom the segment: the probes stage refuses it with a
+/// `--set` that places them, which works when pasted.
+#[test]
+fn a_case_on_which_no_probe_fits_is_refused() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    copy_sample(t.path(), "colon_short.stl");
+    let make = |s0: &str| {
+        run(
+            t.path(),
+            &[
+                "make",
+                "colon_short.stl",
+                "--out",
+                "c.case",
+                "--until",
+                "probes",
+                "--set",
+                &format!("probes.s0={s0}"),
+            ],
+        )
+    };
+    let r = make("500");
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("no probe fits on the"), "{}", r.stderr);
+    assert!(r.stderr.contains("probes: failed after"), "{}", r.stderr);
+    assert!(r.stderr.contains("`--set probes.s0=0`"), "{}", r.stderr);
+    make("0").ok();
+}
+
 #[test]
 fn parameters_are_checked_before_any_stage_runs() {
     let t = tempfile::tempdir().unwrap();
@@ -3210,6 +3263,44 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
     );
     assert!(a > -0.01 && a < 2.0 && b > 10.0 && b < 12.01, "{e}");
     run(t.path(), &["check", "domed.case"]).ok();
+    // the report says how much of the surface the tube keeps: the domes
+    // (a hemisphere each) and one radius of tube inside each go
+    let kept = e["kept_area_fraction"].as_f64().unwrap();
+    let (r, l) = (1.5, 12.0);
+    let pi = std::f64::consts::PI;
+    let want = (2.0 * pi * r * (l - 2.0 * r)) / (2.0 * pi * r * l + 4.0 * pi * r * r);
+    assert!(
+        (kept - want).abs() < 0.03,
+        "kept {kept}, want about {want}: {e}"
+    );
+    // ends cut so deep that most of the surface goes stop the case, with
+    // a `--set` that accepts it when pasted
+    let input = data.join("domed.stl");
+    let deep = |extra: &[&str]| {
+        let mut args = vec![
+            "make",
+            input.to_str().unwrap(),
+            "--out",
+            "deep.case",
+            "--until",
+            "open",
+            "--set",
+            "open.cut_depth=3",
+        ];
+        args.extend_from_slice(extra);
+        run(t.path(), &args)
+    };
+    let r = deep(&[]);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();
+    assert!(err.contains("of the surface's area"), "{err}");
+    assert!(err.contains("open.cut_planes"), "{err}");
+    let fix = err
+        .split('`')
+        .find(|p| p.starts_with("--set open.min_kept_area="))
+        .unwrap_or_else(|| panic!("no pasteable fix in: {err}"));
+    let value = fix.trim_start_matches("--set ");
+    deep(&["--set", value]).ok();
     // three openings: the two farthest apart are the ends, the side one is
     // capped and said
     let r = make("side_opening").ok();

@@ -17,7 +17,9 @@
 # lie from the lumen's section centres, over the median radius.
 # The organ's path is the `*path*.jsn`/`*path*.csv` file in the surface's folder (coordinates of
 # the surface file) nearest to our centreline, clipped between the path points nearest the
-# centreline's two ends. The last rows give the yield.
+# centreline's two ends. Last column: how much of its segment the case covers, by the authors'
+# data (`segment_coverage.py` in the tools folder beside the corpus, or COVERAGE_PY=...; numpy).
+# The last rows give the yield.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
 dir=${1:-$root/../shared/data/corpus}
@@ -48,7 +50,7 @@ while IFS= read -r f; do
     "$P" -q check "$case_dir" > /dev/null 2>> "$work/err$n.txt"
     check_rc=$?
   fi
-  BENCHES="$root/pipeline/benches" python3 - "$f" "$case_dir" "$rc" "$check_rc" "$t0" "$t1" "$work/err$n.txt" "$P" >> "$rows" <<'PY'
+  BENCHES="$root/pipeline/benches" COVERAGE_PY="${COVERAGE_PY:-$dir/../../tools/segment_coverage.py}" python3 - "$f" "$case_dir" "$rc" "$check_rc" "$t0" "$t1" "$work/err$n.txt" "$P" >> "$rows" <<'PY'
 import glob, json, math, os, subprocess, sys
 f, case, rc, check_rc, t0, t1, errf, P = sys.argv[1:9]
 rc = int(rc)
@@ -128,12 +130,26 @@ if rc == 0 and ing and os.path.exists(cl):
                 ours_off, path_off = out
         except Exception:
             pass
+# how much of its segment the case covers, by the authors' data (segment_coverage.py beside the
+# corpus, with numpy): our centreline's stretch of the organ's path over the segment's
+cover = "-"
+cov_py = os.environ.get("COVERAGE_PY", "")
+if rc == 0 and os.path.exists(cl) and os.path.exists(cov_py):
+    py = os.environ.get("CENTRED_PYTHON") or (
+        "/usr/bin/python3" if os.path.exists("/usr/bin/python3") else "python3")
+    try:
+        c = json.loads(subprocess.run([py, cov_py, f, cl], capture_output=True, text=True,
+                                      timeout=600).stdout).get("coverage")
+        if c is not None:
+            cover = f"{c:.2f}"
+    except Exception:
+        pass
 name = os.path.relpath(f, os.path.dirname(os.path.dirname(f)))
 msg = msg.replace("\t", " ")
 if len(msg) > 160:
     msg = msg[:157] + "..."
 units = ing["units"] if ing else "-"
-print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else ""])))
+print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else "", cover])))
 PY
   tail -n 1 "$rows" >&2
 done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.stl' -o -iname '*.obj' -o -iname '*.ply' \) | sort)
@@ -142,11 +158,11 @@ python3 - "$rows" <<'PY'
 import sys
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
 hdr = ["surface", "exit", "s", "stopped at", "units", "tets", "min rr", "dist/r",
-       "off-centre/r ours", "off-centre/r path", "message"]
+       "off-centre/r ours", "off-centre/r path", "message", "coverage"]
 print("| " + " | ".join(hdr) + " |")
 print("|" + "|".join("---" for _ in hdr) + "|")
 for r in rows:
-    print("| " + " | ".join(r[:11]) + " |")
+    print("| " + " | ".join(r[:12]) + " |")
 def num(x):
     try:
         return float(x)
@@ -159,7 +175,12 @@ off_path = [r for r in built if r not in close and None not in (num(r[8]), num(r
             and num(r[9]) > 0.25 and num(r[8]) < num(r[9])]
 panics = sum(1 for r in rows if r[1] == "101")
 ones = sum(1 for r in rows if r[1] == "1")
+covered = [r for r in built if len(r) > 11 and num(r[11]) is not None]
+short = [r for r in covered if num(r[11]) < 2 / 3]
 print()
+if covered:
+    print(f"coverage (the authors' stretch of the path our centreline spans): measured on {len(covered)} built cases; "
+          f"{len(short)} cover less than two thirds" + (": " + ", ".join(f"{r[0]} ({r[11]})" for r in short) if short else ""))
 print(f"yield: {len(built)} of {len(rows)} built a bundle that `pipeline check` accepts; "
       f"{len(close)} of them within 0.25 median radii of the path; exit 1: {ones}; panics: {panics}")
 if off_path:

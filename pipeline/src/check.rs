@@ -184,6 +184,7 @@ pub fn check(dir: &Path) -> Report {
     }
     check_vtu(&bundle, &man, &mut problems);
     check_declared_counts(&bundle, &man, &mut problems);
+    check_usable(&bundle, &man, &mut problems);
     summary.insert("nodes".into(), man.counts.nodes.into());
     summary.insert("cells".into(), man.counts.cells.into());
     summary.insert("boundary_faces".into(), man.counts.boundary_faces.into());
@@ -516,6 +517,56 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
                 man.counts.probes
             ));
         }
+    }
+}
+
+/// A bundle whose files agree can still be no case of a segment: one with
+/// no probes has no manometry to give, and a centreline shorter than the
+/// tube's radius is a ring or a stub, not the tube the surface was (the
+/// ends removed most of it, or the input was a valve's rim).
+fn check_usable(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
+    let probes = std::fs::read_to_string(bundle.join("probes.csv"))
+        .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
+        .unwrap_or(man.counts.probes);
+    if probes == 0 {
+        problems.push(
+            "probes.csv: no probes. A case has manometry sensors along its centreline; make places them              from `probes.s0` at `probes.ds` apart and refuses a case where none fits"
+                .into(),
+        );
+    }
+    let Ok(text) = std::fs::read_to_string(bundle.join("centreline.csv")) else {
+        return;
+    };
+    let mut lines = text.lines();
+    let head: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let (Some(si), Some(ri)) = (
+        head.iter().position(|h| h.trim() == "s"),
+        head.iter().position(|h| h.trim() == "radius"),
+    ) else {
+        return;
+    };
+    let rows: Vec<(f64, f64)> = lines
+        .filter_map(|l| {
+            let v: Vec<&str> = l.split(',').collect();
+            Some((
+                v.get(si)?.trim().parse().ok()?,
+                v.get(ri)?.trim().parse().ok()?,
+            ))
+        })
+        .collect();
+    if rows.len() < 2 {
+        return;
+    }
+    let length = rows[rows.len() - 1].0 - rows[0].0;
+    let mut radii: Vec<f64> = rows.iter().map(|r| r.1).filter(|r| r.is_finite()).collect();
+    radii.sort_by(f64::total_cmp);
+    let Some(&median) = radii.get(radii.len() / 2) else {
+        return;
+    };
+    if length < median {
+        problems.push(format!(
+            "centreline.csv: the centreline is {length:.2} cm long, shorter than the tube's median radius              {median:.2} cm: not a tube segment (a ring, a valve's rim, or a case whose ends removed most of the surface)"
+        ));
     }
 }
 

@@ -97,6 +97,8 @@ pub struct Open {
     /// `[x, y, z, nx, ny, nz]` each (the rule checked the length).
     pub cut_planes: Vec<Vec<f64>>,
     pub double_wall: String,
+    /// The least fraction of the surface's area the opened tube keeps.
+    pub min_kept_area: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -115,6 +115,9 @@ pub struct DoubleWall {
     /// the wall thickness the segmentation had.
     pub wall_gap_cm: f64,
     pub faces_dropped: usize,
+    /// Area of the kept wall's side before the cut across the fold, cm².
+    #[serde(default)]
+    pub kept_wall_area_cm2: f64,
 }
 
 impl Default for OpenParams {
@@ -148,6 +151,16 @@ pub struct OpenReport {
     /// off an end ring by a cut) closed at the end.
     #[serde(default)]
     pub holes_closed: usize,
+    /// Area of the input the ends were found on, cm²: the surface after
+    /// the explicit cuts (`open.cut_planes`, the user's choice), or the
+    /// kept wall's side of a double wall, without the flat caps (lids a
+    /// segmentation tool put on, not the organ's wall).
+    #[serde(default)]
+    pub input_area_cm2: f64,
+    /// Area of the opened tube over that input's (membranes over side
+    /// openings included; at most 1).
+    #[serde(default)]
+    pub kept_area_fraction: f64,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -230,6 +243,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         cut_faces_added += added;
         s.compact_vertices();
     }
+    let mut input_area_cm2 = s.area();
     // A closed surface shaped as a ring (a torus: Euler characteristic 0 or
     // less, no boundary), such as a sphincter or a valve's rim, is not a
     // tube segment: no pair of ends makes it one.
@@ -310,6 +324,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         }
         .into();
         dw.rim_gap_cm = gap;
+        input_area_cm2 = dw.kept_wall_area_cm2;
         double_wall = Some(dw);
         radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
             why: "no cross-section of the kept wall could be measured".into(),
@@ -451,6 +466,9 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         for cap in caps.iter().take(2 - ends.len()) {
             for &f in cap {
                 remove[f] = true;
+                // a segmentation tool's lid, not the organ's wall: not
+                // input the tube could have kept
+                input_area_cm2 -= s.face_normal_scaled(f).norm() / 2.0;
             }
             taken += 1;
         }
@@ -647,6 +665,12 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         double_wall,
         capped,
         holes_closed,
+        kept_area_fraction: if input_area_cm2 > 0.0 {
+            (s.area() / input_area_cm2).min(1.0)
+        } else {
+            1.0
+        },
+        input_area_cm2,
     })
 }
 
@@ -822,6 +846,11 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
         gaps.sort_by(f64::total_cmp);
     }
     let wall_gap_cm = gaps.get(gaps.len() / 2).copied().unwrap_or(0.0);
+    // the input the kept wall stands for: its side of the fold
+    let kept_wall_area_cm2: f64 = (0..s.triangles.len())
+        .filter(|&f| s.triangles[f].iter().all(|&v| side(v as usize)))
+        .map(|f| s.face_normal_scaled(f).norm() / 2.0)
+        .sum();
     let pts: Vec<Point3<f64>> = fold.iter().map(|&v| s.vertices[v as usize]).collect();
     let (c, mut n) = plane_fit(&pts);
     if (s.centroid() - c).dot(&n) > 0.0 {
@@ -873,6 +902,7 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
         rim_gap_cm: 0.0,
         wall_gap_cm,
         faces_dropped: faces_before - kept,
+        kept_wall_area_cm2,
     })
 }
 
@@ -1492,6 +1522,18 @@ mod tests {
             // exactly the two discs went: an open grid tube is left
             let side = 2 * s.vertices.len() - r.inlet.ring.len() - r.outlet.ring.len();
             assert_eq!(s.triangles.len(), side, "{shape:?}");
+            // the flat caps are lids, not input the tube could keep: the
+            // input's area is the side's, and all of it is kept
+            let whole = sample.surface.area();
+            let discs = 2.0 * std::f64::consts::PI * p.radius * p.radius;
+            assert!(
+                (r.input_area_cm2 - (whole - discs)).abs() < 0.01 * discs,
+                "{shape:?}: input {} cm², side {}",
+                r.input_area_cm2,
+                whole - discs
+            );
+            assert!((r.input_area_cm2 - s.area()).abs() < 1e-9 * whole);
+            assert!(r.kept_area_fraction > 1.0 - 1e-9, "{shape:?}");
         }
     }
 
@@ -1951,6 +1993,8 @@ mod tests {
             double_wall: None,
             capped: Vec::new(),
             holes_closed: closed,
+            input_area_cm2: 0.0,
+            kept_area_fraction: 1.0,
         };
         assert_eq!(boundary_loops(&s.triangles).len(), 2);
         check_rings(&s, &r);

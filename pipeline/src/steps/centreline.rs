@@ -210,6 +210,14 @@ impl Stage for Probes {
         } else {
             0
         };
+        if fit == 0 && want > 0 {
+            return Err(Error::input(format!(
+                "{}: no probe fits on the {:.2} cm centreline from s0 = {} cm: a case without manometry sensors,                  and a centreline this short is seldom the whole segment (see what open removed, in its notes).                  `--set probes.s0=0` places the first at the inlet",
+                ctx.source(),
+                curve.length(),
+                p.s0
+            )));
+        }
         if fit < want {
             notes.push(format!(
                 "warning: only {fit} of {want} probes fit on the {:.2} cm centreline from s0 = {} cm at ds = {} cm; placed {fit} (set `probes.n`, `probes.ds` or `probes.s0`)",

@@ -54,7 +54,8 @@ impl Stage for Ingest {
         "ingest"
     }
     fn version(&self) -> u32 {
-        3
+        // 4: coordinates below 1e-12 of the extent set to zero
+        4
     }
     fn describe(&self) -> &'static str {
         "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"

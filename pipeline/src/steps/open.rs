@@ -69,7 +69,8 @@ impl Stage for Open {
         "open"
     }
     fn version(&self) -> u32 {
-        11
+        // 12: the area kept; an end ring whose vertices a cut removed
+        12
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -95,6 +96,34 @@ impl Stage for Open {
                  the normal pointing at the part to remove) or check the surface near that end"
             )),
         })?;
+        // A case built from a small part of the input looks right and is
+        // wrong: ends that removed most of the surface stop it.
+        let min_kept = ctx.params.typed.open.min_kept_area;
+        if rep.kept_area_fraction < min_kept {
+            let end = |name: &str, e: &open::TubeEnd| {
+                format!(
+                    "the {name} ({}) at ({:.2}, {:.2}, {:.2}) cm",
+                    if e.kind == "cap" {
+                        "a cap cut off"
+                    } else {
+                        "an opening"
+                    },
+                    e.centre[0],
+                    e.centre[1],
+                    e.centre[2]
+                )
+            };
+            return Err(Error::input(format!(
+                "{source}: the ends found remove {:.0} % of the surface's area (the tube keeps {:.1} of {:.1} cm²{}): {} and {};                  a case built from the rest would model a small part of the segment.                  Where the ends belong elsewhere, give their planes with `--set 'open.cut_planes=[[x, y, z, nx, ny, nz], …]'`                  (a point and the normal towards the part to remove); where the segment is mostly cap,                  `--set open.min_kept_area={:.2}` accepts it",
+                100.0 * (1.0 - rep.kept_area_fraction),
+                rep.kept_area_fraction * rep.input_area_cm2,
+                rep.input_area_cm2,
+                if rep.double_wall.is_some() { ", its kept wall's side" } else { "" },
+                end("inlet", &rep.inlet),
+                end("outlet", &rep.outlet),
+                (rep.kept_area_fraction - 0.005).max(0.0)
+            )));
+        }
         write_surface(ctx.out, &s)?;
         write_vtp(ctx.out, "surface.vtp", &s)?;
         let report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
@@ -145,6 +174,17 @@ impl Stage for Open {
         }
         notes.push(describe("inlet", &rep.inlet));
         notes.push(describe("outlet", &rep.outlet));
+        notes.push(format!(
+            "kept {:.0} % of the surface's area ({:.1} of {:.1} cm²{})",
+            100.0 * rep.kept_area_fraction,
+            rep.kept_area_fraction * rep.input_area_cm2,
+            rep.input_area_cm2,
+            if rep.double_wall.is_some() {
+                ", the kept wall's side"
+            } else {
+                ""
+            }
+        ));
         for (name, e) in [("inlet", &rep.inlet), ("outlet", &rep.outlet)] {
             if e.kind == "ragged" {
                 notes.push(format!(

@@ -129,7 +129,8 @@ impl Stage for Thicken {
         "thicken"
     }
     fn version(&self) -> u32 {
-        10
+        // 11: one grid budget for all the distance method's attempts
+        11
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
