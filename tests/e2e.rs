@@ -202,9 +202,12 @@ fn changing_a_parameter_reruns_exactly_that_stage_and_its_dependants() {
             "c.case",
             "--set",
             "ingest.units=mm",
-            // the tube is then 0.25 cm across: a wall that fits it
+            // the tube is then 0.25 cm across and 1 cm long: a wall that
+            // fits it, and probes from its inlet
             "--set",
             "thicken.thickness=0.05",
+            "--set",
+            "probes.s0=0",
             "--json",
         ],
     )
@@ -2658,7 +2661,15 @@ fn errors_are_one_line_and_negative_options_are_checked() {
             &["make", f.to_str().unwrap(), "--out", "x.case"],
         );
         assert_eq!(r.code, 2, "{i}: {}", r.stderr);
-        assert_eq!(r.stderr.trim().lines().count(), 1, "{i}: {}", r.stderr);
+        // one line besides the progress (`[1/13] ingest: failed after …`)
+        let said: Vec<&str> = r
+            .stderr
+            .trim()
+            .lines()
+            .filter(|l| !l.starts_with('['))
+            .collect();
+        assert_eq!(said.len(), 1, "{i}: {}", r.stderr);
+        assert!(said[0].starts_with("error: "), "{i}: {}", r.stderr);
         assert!(
             r.stderr.contains(&format!("bad{i}.ply")),
             "{i}: {}",

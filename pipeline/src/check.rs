@@ -530,7 +530,7 @@ fn check_usable(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
         .unwrap_or(man.counts.probes);
     if probes == 0 {
         problems.push(
-            "probes.csv: no probes. A case has manometry sensors along its centreline; make places them              from `probes.s0` at `probes.ds` apart and refuses a case where none fits"
+            "probes.csv: no probes. A case has manometry sensors along its centreline; make places them from `probes.s0` at `probes.ds` apart and refuses a case where none fits"
                 .into(),
         );
     }
@@ -565,7 +565,7 @@ fn check_usable(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     };
     if length < median {
         problems.push(format!(
-            "centreline.csv: the centreline is {length:.2} cm long, shorter than the tube's median radius              {median:.2} cm: not a tube segment (a ring, a valve's rim, or a case whose ends removed most of the surface)"
+            "centreline.csv: the centreline is {length:.2} cm long, shorter than the tube's median radius {median:.2} cm: not a tube segment (a ring, a valve's rim, or a case whose ends removed most of the surface)"
         ));
     }
 }

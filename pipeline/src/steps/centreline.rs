@@ -212,7 +212,7 @@ impl Stage for Probes {
         };
         if fit == 0 && want > 0 {
             return Err(Error::input(format!(
-                "{}: no probe fits on the {:.2} cm centreline from s0 = {} cm: a case without manometry sensors,                  and a centreline this short is seldom the whole segment (see what open removed, in its notes).                  `--set probes.s0=0` places the first at the inlet",
+                "{}: no probe fits on the {:.2} cm centreline from s0 = {} cm: a case without manometry sensors, and a centreline this short is seldom the whole segment (see what open removed, in its notes). `--set probes.s0=0` places the first at the inlet",
                 ctx.source(),
                 curve.length(),
                 p.s0

@@ -114,7 +114,7 @@ impl Stage for Open {
                 )
             };
             return Err(Error::input(format!(
-                "{source}: the ends found remove {:.0} % of the surface's area (the tube keeps {:.1} of {:.1} cm²{}): {} and {};                  a case built from the rest would model a small part of the segment.                  Where the ends belong elsewhere, give their planes with `--set 'open.cut_planes=[[x, y, z, nx, ny, nz], …]'`                  (a point and the normal towards the part to remove); where the segment is mostly cap,                  `--set open.min_kept_area={:.2}` accepts it",
+                "{source}: the ends found remove {:.0} % of the surface's area (the tube keeps {:.1} of {:.1} cm²{}): {} and {}; a case built from the rest would model a small part of the segment. Where the ends belong elsewhere, give their planes with `--set 'open.cut_planes=[[x, y, z, nx, ny, nz], …]'` (a point and the normal towards the part to remove); where the segment is mostly cap, `--set open.min_kept_area={:.2}` accepts it",
                 100.0 * (1.0 - rep.kept_area_fraction),
                 rep.kept_area_fraction * rep.input_area_cm2,
                 rep.input_area_cm2,
