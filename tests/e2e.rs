@@ -3644,6 +3644,13 @@ fn solve_mech_inflates_the_colon_and_its_springs_hold_it() {
         s["J_range"][1].as_f64().unwrap(),
     );
     assert!(jmin > 0.85 && jmax < 1.15, "J {jmin}…{jmax}");
+    // the bulk of the cells: inside the range, and nearer 1
+    let (j01, j99) = (
+        s["J_percentiles_1_99"][0].as_f64().unwrap(),
+        s["J_percentiles_1_99"][1].as_f64().unwrap(),
+    );
+    assert!(jmin <= j01 && j01 <= j99 && j99 <= jmax, "{s}");
+    assert!(j01 > 0.9 && j99 < 1.1, "J percentiles {j01}…{j99}");
     assert!(s["newton"]["iterations_max"].as_u64().unwrap() <= 10, "{s}");
     // how the preconditioner's values were read: bfloat16 for a supernodal
     // factor that preconditioned well, single precision otherwise

@@ -14,7 +14,7 @@
 # Per case: `solve --physics mech --pressure $PRESSURE`, `solve --t-end $EP_END
 # --checkpoint-every $EP_END`, and `solve --physics em --from … --t-start $EP_END` for
 # $EM_SPAN s. For each solve: the exit status (ok when 0), Newton iterations per step, the
-# range of J (det F) over the cells, max |u| in cm, and, for em, seconds per coupled step. The
+# 1st-99th percentiles of J (det F) over the cells (em: the extremes of those over time), max |u| in cm, and, for em, seconds per coupled step. The
 # last lines give how many built cases complete each physics, and how many keep J in 0.9–1.1.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
@@ -80,7 +80,8 @@ def cols(physics, rc, secs):
     if rc != "0":
         return [f"exit {rc}" if rc != "-" else "not run", "-", "-", "-", f"{secs:.0f}", err(physics)]
     n = s.get("newton", {})
-    j = s.get("J_range") or ["-", "-"]
+    # the 1st-99th percentile of J over the cells where the solver gives it, else its range
+    j = s.get("J_percentiles_1_99") or s.get("J_range") or ["-", "-"]
     fmt = lambda x: f"{x:.3f}" if isinstance(x, float) else str(x)
     sec = s.get("seconds_per_coupled_step")
     per = f"{sum(sec.values()):.2f}" if isinstance(sec, dict) else f"{secs:.0f}"

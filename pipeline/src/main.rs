@@ -1152,7 +1152,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
     }
     let f = fixed;
     ui.note(&format!(
-        "mech{}: p₀ = {} kPa in {} load steps, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {})",
+        "mech{}: p₀ = {} kPa in {} load steps, {} nodes; max |u| {} cm, J {}…{} (1st–99th percentile of the cells {}…{}), Newton {} iterations per step (max {})",
         if r.cached { " (reused: the results of an identical run)" } else { "" },
         f(&s["pressure_reached_kpa"], 3),
         s["load_steps"],
@@ -1160,6 +1160,8 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         f(&s["max_displacement_cm"], 4),
         f(&s["J_range"][0], 4),
         f(&s["J_range"][1], 4),
+        f(&s["J_percentiles_1_99"][0], 4),
+        f(&s["J_percentiles_1_99"][1], 4),
         f(&s["newton"]["iterations_mean"], 1),
         s["newton"]["iterations_max"],
     ));
@@ -1205,7 +1207,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
     }
     let f = fixed;
     ui.note(&format!(
-        "em{}: t = {} → {} s, {} nodes; max |u| {} cm, J {}…{}, Newton {} iterations per step (max {}), {} s per coupled step",
+        "em{}: t = {} → {} s, {} nodes; max |u| {} cm, J {}…{} (1st–99th percentile of the cells {}…{}), Newton {} iterations per step (max {}), {} s per coupled step",
         if r.cached { " (reused: the results of an identical run)" } else { "" },
         f(&s["t_start_s"], 1),
         f(&s["t_reached_s"], 1),
@@ -1213,6 +1215,8 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         f(&s["max_displacement_cm"], 3),
         f(&s["J_range"][0], 3),
         f(&s["J_range"][1], 3),
+        f(&s["J_percentiles_1_99"][0], 3),
+        f(&s["J_percentiles_1_99"][1], 3),
         f(&s["newton"]["iterations_mean"], 1),
         s["newton"]["iterations_max"],
         f(&(s["wall_seconds"].as_f64().unwrap_or(0.0) / s["mechanics_solves"].as_f64().unwrap_or(1.0).max(1.0)).into(), 2),

@@ -199,6 +199,8 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let (mut pi_map, mut p_map) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
     let mut times = Vec::new();
     let (mut jmin, mut jmax, mut umax) = (f64::INFINITY, 0.0f64, 0.0f64);
+    // the 1st percentile's least and the 99th's greatest over the samples
+    let (mut j01, mut j99) = (f64::INFINITY, f64::NEG_INFINITY);
     let mut pcell_range: Vec<(f64, f64)> =
         vec![(f64::INFINITY, f64::NEG_INFINITY); case.problem.n_cells()];
     let pb = ui.stage_progress("solve em".into());
@@ -340,11 +342,16 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 pi_map[k].push(q.p_i);
                 p_map[k].push(q.p);
             }
-            for c in 0..case.problem.n_cells() {
-                let j = case.problem.deformation(&x, c).determinant();
+            let jac: Vec<f64> = (0..case.problem.n_cells())
+                .map(|c| case.problem.deformation(&x, c).determinant())
+                .collect();
+            for &j in &jac {
                 jmin = jmin.min(j);
                 jmax = jmax.max(j);
             }
+            let [lo, hi] = super::mech::j_percentiles(&jac);
+            j01 = j01.min(lo);
+            j99 = j99.max(hi);
             umax = case
                 .problem
                 .displacements(&x)
@@ -469,6 +476,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         },
         "max_displacement_cm": umax,
         "J_range": [jmin, jmax],
+        "J_percentiles_1_99": [j01, j99],
         "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
         "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
         "displacement_by_region_cm": displacement_by_region(&case, &x),

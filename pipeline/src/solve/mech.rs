@@ -315,6 +315,18 @@ pub(crate) fn displacement_by_region(case: &MechCase, x: &[f64]) -> serde_json::
     )
 }
 
+/// The 1st and 99th percentiles of J over the cells (nearest rank): where
+/// the bulk of the wall is, unlike the range, which one sliver can set.
+pub(crate) fn j_percentiles(jac: &[f64]) -> [f64; 2] {
+    let mut v: Vec<f64> = jac.iter().copied().filter(|j| j.is_finite()).collect();
+    if v.is_empty() {
+        return [f64::NAN, f64::NAN];
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((q * (v.len() - 1) as f64).round() as usize).min(v.len() - 1)];
+    [at(0.01), at(0.99)]
+}
+
 /// Newton statistics of a run's steps.
 pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
     let its: Vec<usize> = reports.iter().map(|r| r.iterations).collect();
@@ -511,6 +523,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "newton_iterations": reports.iter().map(|r| r.iterations).collect::<Vec<_>>(),
         "max_displacement_cm": max_u,
         "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
+        "J_percentiles_1_99": j_percentiles(&jac),
         "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
         "displacement_by_region_cm": displacement_by_region(&case, &x),
         "probe_s": case.probe_s,
@@ -531,4 +544,24 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         &format!("p₀ = {reached} kPa"),
         &ui,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    /// One sliver sets the range; the percentiles give the bulk.
+    #[test]
+    fn j_percentiles_see_past_a_few_cells() {
+        let mut jac = vec![1.0; 1000];
+        jac[3] = 0.1;
+        jac[500] = 9.0;
+        jac[7] = f64::NAN;
+        assert_eq!(super::j_percentiles(&jac), [1.0, 1.0]);
+        let ramp: Vec<f64> = (0..=100).map(|k| 0.5 + k as f64 / 100.0).collect();
+        let [lo, hi] = super::j_percentiles(&ramp);
+        assert!(
+            (lo - 0.51).abs() < 1e-12 && (hi - 1.49).abs() < 1e-12,
+            "{lo} {hi}"
+        );
+        assert!(super::j_percentiles(&[]).iter().all(|j| j.is_nan()));
+    }
 }
