@@ -59,6 +59,7 @@ pub fn gmres(
         }
         if iterations >= max_iterations {
             return Err(FemError::NoConvergence {
+                method: "GMRES",
                 iterations,
                 residual: beta / bnorm,
             });
@@ -196,7 +197,11 @@ mod tests {
         // too few iterations: an error that says how far it got
         let mut z = vec![0.0; a.n];
         match gmres(&a, &b, &mut z, &|r, z| z.copy_from_slice(r), 1e-12, 5, 5) {
-            Err(FemError::NoConvergence { iterations, .. }) => assert_eq!(iterations, 5),
+            Err(e @ FemError::NoConvergence { iterations, .. }) => {
+                assert_eq!(iterations, 5);
+                // it names the method that stopped, not another
+                assert!(e.to_string().starts_with("GMRES did not converge"), "{e}");
+            }
             other => panic!("{other:?}"),
         }
     }

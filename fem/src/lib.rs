@@ -59,9 +59,14 @@ pub enum FemError {
     #[error("the system is not positive definite (is every part of the mesh connected to a Dirichlet node?)")]
     NotPositiveDefinite,
     #[error(
-        "conjugate gradients did not converge in {iterations} iterations (residual {residual:e})"
+        "{method} did not converge in {iterations} iterations (relative residual {residual:.3e})"
     )]
-    NoConvergence { iterations: usize, residual: f64 },
+    NoConvergence {
+        /// The iterative method: "conjugate gradients" or "GMRES".
+        method: &'static str,
+        iterations: usize,
+        residual: f64,
+    },
     #[error("the sparse solver failed: {0}")]
     Solver(String),
 }

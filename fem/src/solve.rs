@@ -294,6 +294,7 @@ pub fn cg(
         Ok(max_iterations)
     } else {
         Err(FemError::NoConvergence {
+            method: "conjugate gradients",
             iterations: max_iterations,
             residual: res,
         })
