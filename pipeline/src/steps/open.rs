@@ -103,11 +103,7 @@ impl Stage for Open {
             let end = |name: &str, e: &open::TubeEnd| {
                 format!(
                     "the {name} ({}) at ({:.2}, {:.2}, {:.2}) cm",
-                    if e.kind == "cap" {
-                        "a cap cut off"
-                    } else {
-                        "an opening"
-                    },
+                    kind_words(&e.kind),
                     e.centre[0],
                     e.centre[1],
                     e.centre[2]
@@ -131,13 +127,7 @@ impl Stage for Open {
         let describe = |name: &str, e: &open::TubeEnd| {
             format!(
                 "{name} ({}) at ({:.2}, {:.2}, {:.2}) cm, radius {:.2} cm, normal ({:.2}, {:.2}, {:.2})",
-                match e.kind.as_str() {
-                    "cap" => "cut open",
-                    "squared" => "ragged, squared off",
-                    "ragged" => "ragged, kept as it is: no plane across the tube squares it off",
-                    "fold" => "cut across the fold of the double wall",
-                    _ => "open",
-                },
+                kind_words(&e.kind),
                 e.centre[0], e.centre[1], e.centre[2], e.radius, e.normal[0], e.normal[1], e.normal[2]
             )
         };
@@ -194,5 +184,16 @@ impl Stage for Open {
             }
         }
         Ok(StageOutput { report, notes })
+    }
+}
+
+/// How an end of each kind came to be, in the stage's words.
+fn kind_words(kind: &str) -> &'static str {
+    match kind {
+        "cap" => "cut open",
+        "squared" => "ragged, squared off",
+        "ragged" => "ragged, kept as it is: no plane across the tube squares it off",
+        "fold" => "cut across the fold of the double wall",
+        _ => "open",
     }
 }
