@@ -95,6 +95,115 @@ impl TetMesh {
     }
 }
 
+impl TetMesh {
+    /// gmsh 4.1 ASCII, as gmsh writes a discrete mesh: one surface entity
+    /// per set of physical tags (in order of first use; faces with the same
+    /// set are written together, so [`parse`] gives them back grouped that
+    /// way), one volume entity per volume tag, every node in one block on
+    /// the first volume.
+    pub fn write_msh(&self, mut w: impl std::io::Write) -> std::io::Result<()> {
+        writeln!(w, "$MeshFormat\n4.1 0 8\n$EndMeshFormat")?;
+        writeln!(w, "$PhysicalNames\n{}", self.physical.len())?;
+        // in gmsh's own order: by dimension, then tag
+        let mut physical: Vec<&(u32, u32, String)> = self.physical.iter().collect();
+        physical.sort_by_key(|(dim, tag, _)| (*dim, *tag));
+        for (dim, tag, name) in physical {
+            writeln!(w, "{dim} {tag} \"{name}\"")?;
+        }
+        writeln!(w, "$EndPhysicalNames")?;
+        // (tag set, members) in order of first use
+        fn sets<T: Clone + PartialEq>(keys: impl Iterator<Item = T>) -> Vec<(T, Vec<usize>)> {
+            let mut out: Vec<(T, Vec<usize>)> = Vec::new();
+            for (i, k) in keys.enumerate() {
+                match out.iter_mut().find(|(s, _)| *s == k) {
+                    Some((_, m)) => m.push(i),
+                    None => out.push((k, vec![i])),
+                }
+            }
+            out
+        }
+        let sur = sets(self.face_tags.iter().cloned());
+        let vol = sets((0..self.tets.len()).map(|c| self.tet_tag.get(c).copied().unwrap_or(0)));
+        let bbox = |nodes: &mut dyn Iterator<Item = u32>| {
+            let mut b = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::INFINITY,
+                -f64::INFINITY,
+                -f64::INFINITY,
+                -f64::INFINITY,
+            ];
+            for v in nodes {
+                let p = self.vertices[v as usize];
+                for k in 0..3 {
+                    b[k] = b[k].min(p[k]);
+                    b[k + 3] = b[k + 3].max(p[k]);
+                }
+            }
+            format!("{} {} {} {} {} {}", b[0], b[1], b[2], b[3], b[4], b[5])
+        };
+        writeln!(w, "$Entities\n0 0 {} {}", sur.len(), vol.len())?;
+        for (k, (tags, members)) in sur.iter().enumerate() {
+            let b = bbox(&mut members.iter().flat_map(|&f| self.faces[f]));
+            let t: String = tags.iter().map(|x| format!(" {x}")).collect();
+            writeln!(w, "{} {b} {}{t} 0", k + 1, tags.len())?;
+        }
+        let bounding: String = (1..=sur.len()).map(|s| format!(" {s}")).collect();
+        for (k, (tag, members)) in vol.iter().enumerate() {
+            let b = bbox(&mut members.iter().flat_map(|&c| self.tets[c]));
+            let t = if *tag > 0 {
+                format!("1 {tag}")
+            } else {
+                "0".to_string()
+            };
+            writeln!(w, "{} {b} {t} {}{bounding}", k + 1, sur.len())?;
+        }
+        writeln!(w, "$EndEntities")?;
+        let n = self.vertices.len();
+        writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
+        for i in 1..=n {
+            writeln!(w, "{i}")?;
+        }
+        for p in &self.vertices {
+            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+        }
+        writeln!(w, "$EndNodes")?;
+        let (nt, nf) = (self.tets.len(), self.faces.len());
+        writeln!(
+            w,
+            "$Elements\n{} {} 1 {}",
+            vol.len() + sur.len(),
+            nt + nf,
+            nt + nf
+        )?;
+        let mut id = 0usize;
+        for (k, (_, members)) in vol.iter().enumerate() {
+            writeln!(w, "3 {} 4 {}", k + 1, members.len())?;
+            for &c in members {
+                id += 1;
+                let t = self.tets[c];
+                writeln!(
+                    w,
+                    "{id} {} {} {} {}",
+                    t[0] + 1,
+                    t[1] + 1,
+                    t[2] + 1,
+                    t[3] + 1
+                )?;
+            }
+        }
+        for (k, (_, members)) in sur.iter().enumerate() {
+            writeln!(w, "2 {} 2 {}", k + 1, members.len())?;
+            for &f in members {
+                id += 1;
+                let t = self.faces[f];
+                writeln!(w, "{id} {} {} {}", t[0] + 1, t[1] + 1, t[2] + 1)?;
+            }
+        }
+        writeln!(w, "$EndElements")
+    }
+}
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MshError {
     #[error("line {line}: {msg}")]
@@ -449,6 +558,47 @@ mod tests {
         assert_eq!(q.below(0.001), 1);
         assert_eq!(q.histogram.last().map(|b| b.1), Some(1)); // the regular tet
         assert!(q.min_radius_ratio < 1e-3);
+    }
+
+    #[test]
+    fn a_written_mesh_reads_back_the_same() {
+        let p = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::new(0.0, 1.0, 0.0),
+            Point3::new(0.0, 0.0, 1.0),
+            Point3::new(1.0, 1.0, 1.0),
+        ];
+        let m = TetMesh {
+            vertices: p.to_vec(),
+            tets: vec![[0, 1, 2, 3], [1, 2, 3, 4]],
+            tet_tag: vec![1, 1],
+            faces: vec![[0, 2, 1], [0, 1, 3], [1, 4, 3], [0, 3, 2]],
+            face_tags: vec![vec![2], vec![3, 5], vec![2], vec![3, 5]],
+            physical: vec![
+                (3, 1, "wall".into()),
+                (2, 2, "lumen".into()),
+                (2, 3, "serosa".into()),
+                (2, 5, "group_patch".into()),
+            ],
+        };
+        let mut text = Vec::new();
+        m.write_msh(&mut text).unwrap();
+        let back = parse(std::str::from_utf8(&text).unwrap()).unwrap();
+        assert_eq!(back.vertices, m.vertices);
+        assert_eq!(back.tets, m.tets);
+        assert_eq!(back.tet_tag, m.tet_tag);
+        // the names in gmsh's order (dimension, then tag)
+        let mut names = m.physical.clone();
+        names.rotate_left(1);
+        assert_eq!(back.physical, names);
+        // grouped by tag set, in order of first use
+        assert_eq!(back.faces, vec![[0, 2, 1], [1, 4, 3], [0, 1, 3], [0, 3, 2]]);
+        assert_eq!(
+            back.face_tags,
+            vec![vec![2], vec![2], vec![3, 5], vec![3, 5]]
+        );
+        assert_eq!(back.group_nodes("group_patch"), vec![0, 1, 2, 3]);
     }
 
     #[test]
