@@ -1,0 +1,696 @@
+//! A wall of prisms, layered through its thickness and split into
+//! tetrahedra conformingly.
+//!
+//! The offset wall (thicken's `build`) gives every lumen vertex `i` its
+//! serosa partner `i + n`: over each tube triangle the wall is a prism.
+//! Its `layers` layers are the prisms between the lumen, `layers − 1`
+//! surfaces interpolated between each vertex and its partner, and the
+//! serosa. Each prism is split into three tetrahedra by the rule of the
+//! global vertex order: with the triangle's vertices sorted, `v0 < v1 <
+//! v2`, the tetrahedra are `[B0 B1 B2 T0]`, `[B1 B2 T0 T1]`, `[B2 T0 T1
+//! T2]` (B bottom, T top), so that the side quad over an edge `i < j` is
+//! always cut from the bottom of `j` to the top of `i`. Two prisms that
+//! share an edge cut their common quad the same way: the mesh is
+//! conforming without any search.
+//!
+//! The ends stay planar (the layers' ring vertices lie on the segment
+//! between two points of the end plane), every lumen and serosa triangle
+//! is kept as a boundary face with its group, and the side quads over the
+//! end rings are the inlet and outlet.
+
+use crate::mesh::Surface;
+use nalgebra::Point3;
+use rustc_hash::FxHashMap;
+
+/// Why a wall is not a wall of prisms (it is then meshed another way).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LayersError {
+    /// The wall has no lumen-to-serosa partner for every vertex (the
+    /// distance method's walls, or a wall of another origin).
+    #[error("the wall has no serosa partner for every lumen vertex ({0})")]
+    NoPartners(String),
+    /// Some prisms are twisted or flattened so much that their tetrahedra
+    /// invert.
+    #[error(
+        "{count} of the layered wall's {total} tetrahedra would be inverted or flat (the first near ({:.2}, {:.2}, {:.2}) cm)",
+        at[0], at[1], at[2]
+    )]
+    Inverted {
+        count: usize,
+        total: usize,
+        at: [f64; 3],
+    },
+}
+
+/// The prisms of an offset wall: `n` lumen vertices (`0..n`) and their
+/// serosa partners (`n..2n`).
+#[derive(Debug, Clone)]
+pub struct Prisms<'a> {
+    wall: &'a Surface,
+    n: usize,
+    /// Tube triangles (normal from the lumen towards the serosa), their
+    /// lumen face's and serosa face's group.
+    tube: Vec<([u32; 3], u32, u32)>,
+    /// End-ring edges `x → y` (lumen indices) in the outward cycle of
+    /// their end face, and the end's group.
+    ends: Vec<([u32; 2], u32)>,
+}
+
+fn group_name(w: &Surface, f: usize) -> &str {
+    w.groups
+        .get(w.face_group[f] as usize)
+        .map(|s| s.as_str())
+        .unwrap_or("")
+}
+
+fn side_is(name: &str, side: &str) -> bool {
+    name == side || name.strip_prefix(side).is_some_and(|r| r.starts_with('/'))
+}
+
+/// Recognise the layout thicken's offset writes: vertices `0..n` on the
+/// lumen and `n..2n` their partners; faces `2f` (lumen, `[a c b]`) and
+/// `2f + 1` (serosa, `[a+n b+n c+n]`) for each tube triangle `[a b c]`;
+/// then the end annuli, quads between a ring edge and its partner.
+pub fn prisms(wall: &Surface) -> Result<Prisms<'_>, LayersError> {
+    let nv = wall.vertices.len();
+    let no = |why: &str| Err(LayersError::NoPartners(why.to_string()));
+    if nv == 0 || nv % 2 != 0 {
+        return no("an odd number of vertices");
+    }
+    let n = nv / 2;
+    let nf = wall.triangles.len();
+    let mut tube = Vec::new();
+    let mut f = 0;
+    while f + 1 < nf && side_is(group_name(wall, f), "lumen") {
+        let l = wall.triangles[f];
+        let s = wall.triangles[f + 1];
+        if !side_is(group_name(wall, f + 1), "serosa") {
+            return no("a lumen face without its serosa face");
+        }
+        let [a, c, b] = l;
+        let m = n as u32;
+        if a >= m || b >= m || c >= m || s != [a + m, b + m, c + m] {
+            return no("a serosa face that is not its lumen face's partner");
+        }
+        tube.push(([a, b, c], wall.face_group[f], wall.face_group[f + 1]));
+        f += 2;
+    }
+    if tube.is_empty() {
+        return no("no lumen faces first");
+    }
+    let mut ends = Vec::new();
+    let mut seen: FxHashMap<[u32; 2], usize> = FxHashMap::default();
+    for (k, t) in wall.triangles.iter().enumerate().skip(f) {
+        let name = group_name(wall, k);
+        if name != "inlet" && name != "outlet" {
+            return no("a face after the lumen and serosa that is not on an end");
+        }
+        for i in 0..3 {
+            let (x, y) = (t[i], t[(i + 1) % 3]);
+            if (x as usize) < n && (y as usize) < n {
+                let key = if x < y { [x, y] } else { [y, x] };
+                if seen.insert(key, ends.len()).is_none() {
+                    ends.push(([x, y], wall.face_group[k]));
+                }
+            }
+        }
+    }
+    // every lumen vertex has a partner on the serosa faces
+    let mut on_tube = vec![false; n];
+    for (t, _, _) in &tube {
+        for &v in t {
+            on_tube[v as usize] = true;
+        }
+    }
+    if on_tube.iter().any(|u| !u) {
+        return no("a vertex on no tube triangle");
+    }
+    Ok(Prisms {
+        wall,
+        n,
+        tube,
+        ends,
+    })
+}
+
+/// A layered wall: tetrahedra, and its boundary faces (oriented out of the
+/// wall) with the wall surface's group of each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layered {
+    pub vertices: Vec<Point3<f64>>,
+    pub tets: Vec<[u32; 4]>,
+    pub faces: Vec<[u32; 3]>,
+    pub face_group: Vec<u32>,
+    pub layers: usize,
+    /// Nodes inside the wall that untangling moved.
+    pub moved: usize,
+}
+
+impl<'a> Prisms<'a> {
+    /// Lumen vertices.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Tube triangles.
+    pub fn prisms(&self) -> usize {
+        self.tube.len()
+    }
+
+    /// Median wall thickness (vertex to partner) and median lumen edge.
+    pub fn median_thickness_and_edge(&self) -> (f64, f64) {
+        let p = &self.wall.vertices;
+        let mut t: Vec<f64> = (0..self.n).map(|i| (p[i + self.n] - p[i]).norm()).collect();
+        let mut e: Vec<f64> = self
+            .tube
+            .iter()
+            .flat_map(|(tri, _, _)| {
+                (0..3).map(move |k| (p[tri[k] as usize] - p[tri[(k + 1) % 3] as usize]).norm())
+            })
+            .collect();
+        (median(&mut t), median(&mut e))
+    }
+
+    /// The number of layers for the wall's thickness: about one per lumen
+    /// edge length of thickness, at least 3 (a lumen, a middle and a
+    /// serosal layer of cells) and at most 6.
+    pub fn automatic_layers(&self) -> usize {
+        let (t, e) = self.median_thickness_and_edge();
+        if !(e > 0.0) {
+            return 3;
+        }
+        ((t / e).ceil() as usize).clamp(3, 6)
+    }
+
+    /// The wall in `layers` layers of prisms, three tetrahedra each. Where
+    /// the offset twists a prism (at creases, and beside end rings whose
+    /// offsets keep to the end plane) some of its tetrahedra come out flat
+    /// or inverted; the nodes inside the wall are then moved until every
+    /// tetrahedron has at least a tenth of its volume in a right prism
+    /// ([`untangle`]). The lumen and the serosa never move, and nodes on an
+    /// end move only in its plane.
+    pub fn layered(&self, layers: usize) -> Result<Layered, LayersError> {
+        let layers = layers.max(1);
+        let n = self.n;
+        let p = &self.wall.vertices;
+        let mut vertices = Vec::with_capacity(n * (layers + 1));
+        for k in 0..=layers {
+            let s = k as f64 / layers as f64;
+            for i in 0..n {
+                vertices.push(Point3::from(p[i].coords * (1.0 - s) + p[i + n].coords * s));
+            }
+        }
+        let id = |k: usize, v: u32| (k * n) as u32 + v;
+        let mut tets = Vec::with_capacity(3 * layers * self.tube.len());
+        // a tenth of each tetrahedron's volume in the right prism over its
+        // lumen triangle
+        let mut floor = Vec::with_capacity(tets.capacity());
+        for (t, _, _) in &self.tube {
+            let mut v = *t;
+            v.sort_unstable();
+            // an odd permutation of the tube triangle flips every tetrahedron
+            let odd = !(v == *t || v == [t[1], t[2], t[0]] || v == [t[2], t[0], t[1]]);
+            let [a, b, c] = t.map(|x| p[x as usize]);
+            let area = 0.5 * (b - a).cross(&(c - a)).norm();
+            let thick = t
+                .iter()
+                .map(|&x| (p[x as usize + n] - p[x as usize]).norm())
+                .sum::<f64>()
+                / 3.0;
+            let ideal = area * thick / layers as f64 / 3.0;
+            for k in 0..layers {
+                let (b, u) = (v.map(|x| id(k, x)), v.map(|x| id(k + 1, x)));
+                for mut tet in [
+                    [b[0], b[1], b[2], u[0]],
+                    [b[1], b[2], u[0], u[1]],
+                    [b[2], u[0], u[1], u[2]],
+                ] {
+                    if odd {
+                        tet.swap(0, 1);
+                    }
+                    tets.push(tet);
+                    floor.push(0.1 * ideal);
+                }
+            }
+        }
+        let mut faces = Vec::with_capacity(2 * self.tube.len() + 2 * layers * self.ends.len());
+        let mut face_group = Vec::with_capacity(faces.capacity());
+        for &([a, b, c], gl, _) in &self.tube {
+            faces.push([a, c, b]);
+            face_group.push(gl);
+        }
+        for &([a, b, c], _, gs) in &self.tube {
+            faces.push([id(layers, a), id(layers, b), id(layers, c)]);
+            face_group.push(gs);
+        }
+        for &([x, y], g) in &self.ends {
+            let (lo, hi) = (x.min(y), x.max(y));
+            for k in 0..layers {
+                // the outward cycle x_k → y_k → y_k+1 → x_k+1, cut from
+                // the bottom of `hi` to the top of `lo`
+                let cycle = [id(k, x), id(k, y), id(k + 1, y), id(k + 1, x)];
+                for tri in [
+                    [id(k, lo), id(k, hi), id(k + 1, lo)],
+                    [id(k, hi), id(k + 1, hi), id(k + 1, lo)],
+                ] {
+                    let in_cycle: Vec<u32> =
+                        cycle.iter().copied().filter(|c| tri.contains(c)).collect();
+                    faces.push([in_cycle[0], in_cycle[1], in_cycle[2]]);
+                    face_group.push(g);
+                }
+            }
+        }
+        // what may move: nodes inside the wall freely, nodes inside an end
+        // in its plane (the area-weighted normal of its faces)
+        let mut motion = vec![Motion::Fixed; vertices.len()];
+        for m in motion.iter_mut().take(layers * n).skip(n) {
+            *m = Motion::Free;
+        }
+        let mut end_normal: FxHashMap<u32, nalgebra::Vector3<f64>> = FxHashMap::default();
+        for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
+            let [a, b, c] = f.map(|v| vertices[v as usize]);
+            *end_normal.entry(g).or_insert_with(nalgebra::Vector3::zeros) +=
+                (b - a).cross(&(c - a));
+        }
+        for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
+            let nrm = end_normal[&g];
+            for &v in f {
+                if motion[v as usize] == Motion::Free && nrm.norm() > 0.0 {
+                    motion[v as usize] = Motion::InPlane(nrm.normalize());
+                }
+            }
+        }
+        let mut moved = untangle(&mut vertices, &tets, &floor, &motion);
+        // Twisted beside an end ring, a prism's outer tetrahedron can have
+        // three serosa corners and one on the end: then the serosa gives
+        // way too, each of its nodes within its tangent plane (along the
+        // ring, on an end), as little as untangling needs.
+        let inverted = |x: &[Point3<f64>]| {
+            tets.iter()
+                .any(|t| !(crate::msh::signed_volume(&t.map(|v| x[v as usize])) > 0.0))
+        };
+        if inverted(&vertices) {
+            let mut normal = vec![nalgebra::Vector3::zeros(); vertices.len()];
+            for f in &faces[self.tube.len()..2 * self.tube.len()] {
+                let [a, b, c] = f.map(|v| vertices[v as usize]);
+                let nf = (b - a).cross(&(c - a));
+                for &v in f {
+                    normal[v as usize] += nf;
+                }
+            }
+            let mut outer = motion.clone();
+            for v in layers * n..vertices.len() {
+                if normal[v].norm() > 0.0 {
+                    outer[v] = Motion::InPlane(normal[v].normalize());
+                }
+            }
+            for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
+                let e = end_normal[&g];
+                for &v in f {
+                    if (v as usize) >= layers * n {
+                        let along = normal[v as usize].cross(&e);
+                        outer[v as usize] = if along.norm() > 0.0 {
+                            Motion::Along(along.normalize())
+                        } else {
+                            Motion::Fixed
+                        };
+                    }
+                }
+            }
+            moved += untangle(&mut vertices, &tets, &floor, &outer);
+        }
+        let mut bad = 0;
+        let mut first_bad = None;
+        // Positive tetrahedra do not make a wall if the serosa has been
+        // folded through the lumen: every column must still run from the
+        // lumen towards the serosa side.
+        let mut lumen_normal = vec![nalgebra::Vector3::zeros(); n];
+        for (t, _, _) in &self.tube {
+            let [a, b, c] = t.map(|v| vertices[v as usize]);
+            let nf = (b - a).cross(&(c - a));
+            for &v in t {
+                lumen_normal[v as usize] += nf;
+            }
+        }
+        for (v, nrm) in lumen_normal.iter().enumerate() {
+            let column = vertices[v + layers * n] - vertices[v];
+            if nrm.norm() > 0.0 && !(column.dot(nrm) > 0.0) {
+                bad += 1;
+                first_bad.get_or_insert(vertices[v]);
+            }
+        }
+        for t in &tets {
+            let q = t.map(|x| vertices[x as usize]);
+            if !(crate::msh::signed_volume(&q) > 0.0) {
+                bad += 1;
+                first_bad.get_or_insert(q[0]);
+            }
+        }
+        if let Some(at) = first_bad {
+            return Err(LayersError::Inverted {
+                count: bad,
+                total: tets.len(),
+                at: [at.x, at.y, at.z],
+            });
+        }
+        Ok(Layered {
+            vertices,
+            tets,
+            faces,
+            face_group,
+            layers,
+            moved,
+        })
+    }
+}
+
+/// How a node of the layered wall may move when it is untangled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Motion {
+    Fixed,
+    Free,
+    /// Within the plane of this normal.
+    InPlane(nalgebra::Vector3<f64>),
+    /// Along this direction.
+    Along(nalgebra::Vector3<f64>),
+}
+
+/// Move the nodes that may move until every tetrahedron's signed volume is
+/// at least its `floor`, or no move helps: Gauss–Seidel sweeps over the
+/// nodes of the tetrahedra below their floor, each node stepping down the
+/// gradient of Σ max(0, floor − V)² / floor² over its tetrahedra (the
+/// signed volume is linear in each corner), the step halved until that sum
+/// falls. Returns the nodes moved.
+pub fn untangle(
+    vertices: &mut [Point3<f64>],
+    tets: &[[u32; 4]],
+    floor: &[f64],
+    motion: &[Motion],
+) -> usize {
+    use nalgebra::Vector3;
+    let nv = vertices.len();
+    let (start, cells) = crate::topology::vertex_elements(nv, tets);
+    let volume =
+        |x: &[Point3<f64>], t: &[u32; 4]| crate::msh::signed_volume(&t.map(|v| x[v as usize]));
+    let penalty = |x: &[Point3<f64>], c: usize| -> f64 {
+        let d = (floor[c] - volume(x, &tets[c])) / floor[c];
+        if d > 0.0 {
+            d * d
+        } else {
+            0.0
+        }
+    };
+    let mut moved = vec![false; nv];
+    for _sweep in 0..200 {
+        let below: Vec<usize> = (0..tets.len())
+            .filter(|&c| volume(vertices, &tets[c]) < floor[c])
+            .collect();
+        let mut active: Vec<u32> = below
+            .iter()
+            .flat_map(|&c| tets[c])
+            .filter(|&v| motion[v as usize] != Motion::Fixed)
+            .collect();
+        active.sort_unstable();
+        active.dedup();
+        if active.is_empty() {
+            break;
+        }
+        let mut any = false;
+        for &v in &active {
+            let vi = v as usize;
+            let around = &cells[start[vi] as usize..start[vi + 1] as usize];
+            let local =
+                |x: &[Point3<f64>]| around.iter().map(|&c| penalty(x, c as usize)).sum::<f64>();
+            let before = local(vertices);
+            if before == 0.0 {
+                continue;
+            }
+            // gradient of the local penalty, and the shortest incident edge
+            let mut g = Vector3::zeros();
+            let mut h = f64::INFINITY;
+            for &c in around {
+                let c = c as usize;
+                let t = tets[c];
+                let k = t.iter().position(|&x| x == v).unwrap_or(0);
+                let q = t.map(|x| vertices[x as usize]);
+                for (j, o) in q.iter().enumerate() {
+                    if j != k {
+                        h = h.min((o - q[k]).norm());
+                    }
+                }
+                let d = (floor[c] - crate::msh::signed_volume(&q)) / floor[c];
+                if d <= 0.0 {
+                    continue;
+                }
+                let dv = volume_gradient(&q, k);
+                g += dv * (-2.0 * d / floor[c]);
+            }
+            match motion[vi] {
+                Motion::InPlane(nrm) => g -= nrm * g.dot(&nrm),
+                Motion::Along(d) => g = d * g.dot(&d),
+                _ => {}
+            }
+            if !(g.norm() > 0.0) || !h.is_finite() {
+                continue;
+            }
+            let dir = -g / g.norm();
+            let x0 = vertices[vi];
+            let mut step = 0.5 * h;
+            let mut accepted = false;
+            for _ in 0..10 {
+                vertices[vi] = x0 + dir * step;
+                if local(vertices) < before {
+                    accepted = true;
+                    break;
+                }
+                step *= 0.5;
+            }
+            if accepted {
+                moved[vi] = true;
+                any = true;
+            } else {
+                vertices[vi] = x0;
+            }
+        }
+        if !any {
+            break;
+        }
+    }
+    moved.iter().filter(|m| **m).count()
+}
+
+/// ∂V/∂q_k of the signed volume V = (q1−q0)·((q2−q0)×(q3−q0))/6.
+fn volume_gradient(q: &[Point3<f64>; 4], k: usize) -> nalgebra::Vector3<f64> {
+    let (a, b, c) = (q[1] - q[0], q[2] - q[0], q[3] - q[0]);
+    let g1 = b.cross(&c) / 6.0;
+    let g2 = c.cross(&a) / 6.0;
+    let g3 = a.cross(&b) / 6.0;
+    match k {
+        1 => g1,
+        2 => g2,
+        3 => g3,
+        _ => -(g1 + g2 + g3),
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = v.len() / 2;
+    v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    v[k]
+}
+
+/// The fraction of tetrahedra whose four corners all lie on boundary
+/// faces, over the tetrahedra with no corner on `exclude` (the ends).
+pub fn surface_corner_fraction(
+    vertices: usize,
+    tets: &[[u32; 4]],
+    faces: &[[u32; 3]],
+    exclude: &[bool],
+) -> f64 {
+    let mut on = vec![false; vertices];
+    for f in faces {
+        for &v in f {
+            on[v as usize] = true;
+        }
+    }
+    let mut counted = 0usize;
+    let mut all_on = 0usize;
+    for t in tets {
+        if t.iter().any(|&v| exclude.get(v as usize) == Some(&true)) {
+            continue;
+        }
+        counted += 1;
+        all_on += t.iter().all(|&v| on[v as usize]) as usize;
+    }
+    all_on as f64 / counted.max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::topology::EdgeMap;
+
+    /// The offset wall of a straight tube along x (ends at x = 0 and x =
+    /// the length).
+    fn offset_wall(layers_check: usize) -> (Surface, Layered) {
+        use crate::samples::{generate, SampleParams, Shape};
+        let p = SampleParams {
+            length: 6.0,
+            edge: 0.5,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let ends = crate::open::open(&mut s, &crate::open::OpenParams::default()).unwrap();
+        let (w, _) = crate::thicken::thicken(
+            &s,
+            &ends.inlet,
+            &ends.outlet,
+            &crate::thicken::ThickenParams::default(),
+        )
+        .unwrap();
+        let p = prisms(&w).expect("an offset wall is a wall of prisms");
+        let l = p.layered(layers_check).unwrap();
+        (w, l)
+    }
+
+    #[test]
+    fn the_layered_wall_is_closed_conforming_positive_and_fills_the_solid() {
+        for layers in [1, 3] {
+            let (w, l) = offset_wall(layers);
+            // every tetrahedron positive, and their volume is the solid's
+            let vol: f64 = l
+                .tets
+                .iter()
+                .map(|t| crate::msh::signed_volume(&t.map(|v| l.vertices[v as usize])))
+                .sum();
+            assert!(l
+                .tets
+                .iter()
+                .all(|t| crate::msh::signed_volume(&t.map(|v| l.vertices[v as usize])) > 0.0));
+            assert!((vol - w.signed_volume()).abs() < 1e-9 * vol, "{vol}");
+            // conforming: every tetrahedron face is shared by two
+            // tetrahedra or is one of the boundary faces, once
+            let mut count: FxHashMap<[u32; 3], usize> = FxHashMap::default();
+            for t in &l.tets {
+                for skip in 0..4 {
+                    let mut f: Vec<u32> = (0..4).filter(|&k| k != skip).map(|k| t[k]).collect();
+                    f.sort_unstable();
+                    *count.entry([f[0], f[1], f[2]]).or_default() += 1;
+                }
+            }
+            let boundary: Vec<[u32; 3]> = count
+                .iter()
+                .filter(|(_, &c)| c == 1)
+                .map(|(f, _)| *f)
+                .collect();
+            assert!(count.values().all(|&c| c <= 2));
+            assert_eq!(boundary.len(), l.faces.len());
+            for f in &l.faces {
+                let mut k = *f;
+                k.sort_unstable();
+                assert_eq!(count.get(&k), Some(&1), "{f:?}");
+            }
+            // the boundary is closed and oriented out of the wall: its
+            // enclosed volume is the solid's
+            let em = EdgeMap::build(&l.faces);
+            assert!((0..em.len()).all(|e| em.valence(e) == 2));
+            let bs = Surface::new(l.vertices.clone(), l.faces.clone());
+            assert!((bs.signed_volume() - vol).abs() < 1e-9 * vol);
+            // the lumen and serosa keep their triangles, the ends get two
+            // per ring edge and layer
+            let names: Vec<&str> = l
+                .face_group
+                .iter()
+                .map(|&g| w.groups[g as usize].as_str())
+                .collect();
+            let lumen = names.iter().filter(|&&g| g == "lumen").count();
+            let ends = names
+                .iter()
+                .filter(|&&g| g == "inlet" || g == "outlet")
+                .count();
+            let wall_ends = w
+                .face_group
+                .iter()
+                .filter(|&&g| w.groups[g as usize] == "inlet" || w.groups[g as usize] == "outlet")
+                .count();
+            assert_eq!(lumen * 2, w.triangles.len() - wall_ends);
+            assert_eq!(ends, wall_ends * layers);
+        }
+    }
+
+    #[test]
+    fn three_layers_leave_no_cell_with_every_corner_on_the_surface_away_from_the_ends() {
+        let (w, l) = offset_wall(3);
+        let mut end = vec![false; l.vertices.len()];
+        for (f, &g) in l.faces.iter().zip(&l.face_group) {
+            if w.groups[g as usize] == "inlet" || w.groups[g as usize] == "outlet" {
+                for &v in f {
+                    end[v as usize] = true;
+                }
+            }
+        }
+        let three = surface_corner_fraction(l.vertices.len(), &l.tets, &l.faces, &end);
+        assert_eq!(three, 0.0);
+        let (_, one) = offset_wall(1);
+        let all = surface_corner_fraction(one.vertices.len(), &one.tets, &one.faces, &[]);
+        assert_eq!(all, 1.0);
+    }
+
+    #[test]
+    fn the_ends_stay_planar() {
+        let (w, l) = offset_wall(4);
+        for name in ["inlet", "outlet"] {
+            let g = w.groups.iter().position(|x| x == name).unwrap() as u32;
+            let pts: Vec<Point3<f64>> = l
+                .faces
+                .iter()
+                .zip(&l.face_group)
+                .filter(|(_, &fg)| fg == g)
+                .flat_map(|(f, _)| f.map(|v| l.vertices[v as usize]))
+                .collect();
+            // each end is a plane: every point within 1e-9 of the plane
+            // through three of them
+            let (a, b, c) = (pts[0], pts[1], pts[2]);
+            let nrm = (b - a).cross(&(c - a)).normalize();
+            assert!(pts.iter().all(|p| (p - a).dot(&nrm).abs() < 1e-9), "{name}");
+            assert!(pts.len() > 12 * 4 * 2);
+        }
+    }
+
+    #[test]
+    fn a_wall_without_partners_is_recognised() {
+        let (w, _) = offset_wall(1);
+        let mut odd = w.clone();
+        odd.triangles.swap(0, 1);
+        assert!(matches!(prisms(&odd), Err(LayersError::NoPartners(_))));
+        let mut shifted = w.clone();
+        shifted.triangles[1] = [
+            shifted.triangles[1][1],
+            shifted.triangles[1][2],
+            shifted.triangles[1][0],
+        ];
+        assert!(matches!(prisms(&shifted), Err(LayersError::NoPartners(_))));
+    }
+
+    #[test]
+    fn a_twisted_prism_is_reported_not_meshed() {
+        let (mut w, _) = offset_wall(1);
+        let p = prisms(&w).unwrap();
+        let n = p.n();
+        // push one serosa vertex, midway between the ends, back through the
+        // lumen (x runs along the tube)
+        let v = (0..n)
+            .min_by(|&a, &b| {
+                let (xa, xb) = ((w.vertices[a].x - 3.0).abs(), (w.vertices[b].x - 3.0).abs());
+                xa.total_cmp(&xb)
+            })
+            .unwrap();
+        let d = w.vertices[v + n] - w.vertices[v];
+        w.vertices[v + n] = w.vertices[v] - d * 2.0;
+        let p = prisms(&w).unwrap();
+        assert!(matches!(p.layered(3), Err(LayersError::Inverted { .. })));
+    }
+}
