@@ -35,11 +35,29 @@ pub fn remesh(s: &mut Surface, target: f64, iterations: usize) -> RemeshReport {
     remesh_with_progress(s, target, iterations, &crate::progress::NoProgress)
 }
 
+/// [`remesh`], where the short edges of a boundary loop also collapse
+/// along it (to their midpoints: a planar ring stays in its plane, and
+/// keeps its outline within a short edge's length). Vertices on a group
+/// border still never move.
+pub fn remesh_with_boundary(s: &mut Surface, target: f64, iterations: usize) -> RemeshReport {
+    remesh_impl(s, target, iterations, true, &crate::progress::NoProgress)
+}
+
 /// [`remesh`], reporting one step per iteration.
 pub fn remesh_with_progress(
     s: &mut Surface,
     target: f64,
     iterations: usize,
+    progress: &dyn crate::progress::Progress,
+) -> RemeshReport {
+    remesh_impl(s, target, iterations, false, progress)
+}
+
+fn remesh_impl(
+    s: &mut Surface,
+    target: f64,
+    iterations: usize,
+    boundary: bool,
     progress: &dyn crate::progress::Progress,
 ) -> RemeshReport {
     let mut r = RemeshReport {
@@ -65,7 +83,7 @@ pub fn remesh_with_progress(
             }
         }
         for _ in 0..12 {
-            let n = collapse_pass(s, lo, hi);
+            let n = collapse_pass(s, lo, hi, boundary);
             r.collapses += n;
             if n == 0 {
                 break;
@@ -100,7 +118,15 @@ pub fn remesh_with_progress(
 /// Vertices that must stay: on boundary or non-manifold edges, or on a
 /// border between groups.
 fn fixed_vertices(s: &Surface, em: &EdgeMap) -> Vec<bool> {
+    fixed_and_boundary(s, em).0
+}
+
+/// The fixed vertices, and those of them fixed only by lying on one
+/// boundary loop (on exactly two boundary edges, no other feature edge).
+fn fixed_and_boundary(s: &Surface, em: &EdgeMap) -> (Vec<bool>, Vec<bool>) {
     let mut fixed = vec![false; s.vertices.len()];
+    let mut open_edges = vec![0u8; s.vertices.len()];
+    let mut other = vec![false; s.vertices.len()];
     for e in 0..em.len() {
         let h = em.half_edges(e);
         let border =
@@ -108,10 +134,18 @@ fn fixed_vertices(s: &Surface, em: &EdgeMap) -> Vec<bool> {
         if border {
             for &v in &em.edges[e] {
                 fixed[v as usize] = true;
+                if h.len() == 1 {
+                    open_edges[v as usize] = open_edges[v as usize].saturating_add(1);
+                } else {
+                    other[v as usize] = true;
+                }
             }
         }
     }
-    fixed
+    let on_loop = (0..s.vertices.len())
+        .map(|v| open_edges[v] == 2 && !other[v])
+        .collect();
+    (fixed, on_loop)
 }
 
 fn corner(s: &Surface, h: u32, k: usize) -> u32 {
@@ -163,16 +197,20 @@ fn face_normal(p: &[Point3<f64>], t: [u32; 3]) -> Vector3<f64> {
     (b - a).cross(&(c - a))
 }
 
-fn collapse_pass(s: &mut Surface, lo: f64, hi: f64) -> usize {
+fn collapse_pass(s: &mut Surface, lo: f64, hi: f64, boundary: bool) -> usize {
     let em = EdgeMap::build(&s.triangles);
-    let fixed = fixed_vertices(s, &em);
+    let (fixed, on_loop) = fixed_and_boundary(s, &em);
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
     let (vf_start, vf) = crate::topology::vertex_elements(s.vertices.len(), &s.triangles);
     let mut short: Vec<(f64, usize)> = (0..em.len())
-        .filter(|&e| em.valence(e) == 2)
         .filter(|&e| {
             let [a, b] = em.edges[e];
-            !fixed[a as usize] && !fixed[b as usize]
+            match em.valence(e) {
+                2 => !fixed[a as usize] && !fixed[b as usize],
+                // an edge of a boundary loop, both ends on that loop alone
+                1 => boundary && on_loop[a as usize] && on_loop[b as usize],
+                _ => false,
+            }
         })
         .map(|e| {
             let [a, b] = em.edges[e];
@@ -192,15 +230,24 @@ fn collapse_pass(s: &mut Surface, lo: f64, hi: f64) -> usize {
         }
         let hs = em.half_edges(e);
         let c = corner(s, hs[0], 2);
-        let d = corner(s, hs[1], 2);
-        // link condition: a and b share exactly the neighbours c and d
+        let d = if hs.len() == 2 {
+            corner(s, hs[1], 2)
+        } else {
+            c
+        };
+        // link condition: a and b share exactly the neighbours c and d (c
+        // alone on a boundary edge)
         let na = nb.of(a as usize);
         let nbb = nb.of(b as usize);
         let common = na.iter().filter(|x| nbb.binary_search(x).is_ok()).count();
-        if common != 2 || c == d {
+        if common != hs.len() || (hs.len() == 2 && c == d) {
             continue;
         }
         if nb.of(c as usize).len() <= 3 || nb.of(d as usize).len() <= 3 {
+            continue;
+        }
+        // a boundary vertex opposite a boundary edge would pinch the loop
+        if hs.len() == 1 && fixed[c as usize] {
             continue;
         }
         let p = Point3::from((s.vertices[a as usize].coords + s.vertices[b as usize].coords) * 0.5);
@@ -212,7 +259,8 @@ fn collapse_pass(s: &mut Surface, lo: f64, hi: f64) -> usize {
             continue;
         }
         // no face around a or b may flip or collapse
-        let (f1, f2) = ((hs[0] / 3) as usize, (hs[1] / 3) as usize);
+        let f1 = (hs[0] / 3) as usize;
+        let f2 = hs.get(1).map_or(f1, |h| (h / 3) as usize);
         let mut ok = true;
         for &v in &[a, b] {
             for &f in &vf[vf_start[v as usize] as usize..vf_start[v as usize + 1] as usize] {
