@@ -19,6 +19,7 @@
 
 /// The distance method: the serosa as the level set at the thickness.
 pub mod envelope;
+pub mod regular;
 
 use crate::ends::TubeEnd;
 use crate::intersect::{first_self_intersection, self_intersections};
@@ -279,6 +280,8 @@ fn thicken_once(
             *n = n.normalize();
         }
     }
+    // the surface's own normals, before the ends and smoothing tilt them
+    let raw = normals.clone();
     let nb = VertexNeighbours::build(nv, &s.triangles);
     let mut ring_plane: Vec<Option<Vector3<f64>>> = vec![None; nv];
     for e in [inlet, outlet] {
@@ -425,8 +428,26 @@ fn thicken_once(
             f64::INFINITY
         }
     };
-    let mut t_out = vec![out_amount; nv];
-    let mut t_in = vec![in_amount; nv];
+    // An offset tilted from the surface's normal (in an end's plane at its
+    // ring, by smoothing elsewhere) is lengthened so that its normal
+    // component is the thickness: the serosa stays parallel to the lumen.
+    // Where an end cuts the tube obliquely, an untilted ring offset would
+    // pull the serosa down to the lumen there, and with its neighbours'
+    // full offsets leave a knife edge between the serosa and the end (a
+    // wedge of cells that the solver crushes first). At most 2× (a tilt of
+    // 60°).
+    let lean: Vec<f64> = (0..nv)
+        .map(|v| {
+            let c = normals[v].dot(&raw[v]);
+            if c.is_finite() && c > 0.0 {
+                1.0 / c.max(0.5)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let mut t_out: Vec<f64> = lean.iter().map(|l| out_amount * l).collect();
+    let mut t_in: Vec<f64> = lean.iter().map(|l| in_amount * l).collect();
     let mut limited = 0;
     let mut limited_flag = vec![false; nv];
     let mut worst: Option<(f64, usize, &'static str)> = None;
@@ -448,7 +469,7 @@ fn thicken_once(
         }
         if out_amount > 0.0 {
             let fc = FOCAL_FRACTION * focal(v, 1.0);
-            if fc < out_amount {
+            if fc < t_out[v] {
                 t_out[v] = fc;
                 lim = true;
                 if worst.is_none_or(|w| fc / out_amount < w.0) {
@@ -501,7 +522,14 @@ fn thicken_once(
         limited += lim as usize;
         limited_flag[v] = lim;
     }
-    // smooth the limits so the offset surface has no steps (never raising them)
+    // smooth the limits so the offset surface has no steps (never raising
+    // them): on the thickness along the surface's normal, so that the
+    // lengthening of tilted offsets is not taken for a step
+    for t in [&mut t_out, &mut t_in] {
+        for (x, l) in t.iter_mut().zip(&lean) {
+            *x /= l;
+        }
+    }
     for _ in 0..3 {
         for t in [&mut t_out, &mut t_in] {
             let prev = t.clone();
@@ -515,13 +543,20 @@ fn thicken_once(
             }
         }
     }
+    for t in [&mut t_out, &mut t_in] {
+        for (x, l) in t.iter_mut().zip(&lean) {
+            *x *= l;
+        }
+    }
     // A few vertices thinner than `min_fraction` (where two parts of the
     // tube touch, or a crease) do not stop the case: the wall there is as
     // thin as it must be to stay valid, and said. Many are an error.
     let few = few_vertices(nv);
     let thin_now = |t_in: &[f64], t_out: &[f64]| {
         (0..nv)
-            .filter(|&v| (t_in[v] + t_out[v]) < p.min_fraction * (out_amount + in_amount))
+            .filter(|&v| {
+                (t_in[v] + t_out[v]) / lean[v] < p.min_fraction * (out_amount + in_amount)
+            })
             .count()
     };
     if let Some((frac, v, why)) = worst {
@@ -604,13 +639,13 @@ fn thicken_once(
     verify(&wall)?;
     for v in 0..nv {
         let want = out_amount + in_amount;
-        if t_in[v] + t_out[v] < want - 1e-12 && !limited_flag[v] {
+        if (t_in[v] + t_out[v]) / lean[v] < want - 1e-12 && !limited_flag[v] {
             limited_flag[v] = true;
             limited += 1;
         }
     }
     let worst_now = (0..nv)
-        .map(|v| ((t_in[v] + t_out[v]) / (out_amount + in_amount), v))
+        .map(|v| ((t_in[v] + t_out[v]) / lean[v] / (out_amount + in_amount), v))
         .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
     let below = thin_now(&t_in, &t_out);
     if worst_now.0 < p.min_fraction && below > few {
@@ -631,7 +666,8 @@ fn thicken_once(
             },
         });
     }
-    let thick: Vec<f64> = (0..nv).map(|v| t_in[v] + t_out[v]).collect();
+    // the thickness along the surface's normal
+    let thick: Vec<f64> = (0..nv).map(|v| (t_in[v] + t_out[v]) / lean[v]).collect();
     let report = ThickenReport {
         target_thickness_cm: p.thickness,
         min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
@@ -716,6 +752,53 @@ const FOCAL_FRACTION: f64 = 0.9;
 /// Most thinning rounds before giving up.
 const MAX_SHRINK_ROUNDS: usize = 8;
 
+/// Where an end cuts the tube obliquely, the offsets near its ring on the
+/// acute side point out through the end's plane: the serosa there would
+/// have to fold back to meet the ring, leaving a knife edge between the
+/// serosa and the end (cells the solver crushes first). Within twice the
+/// wall's thickness of an end, the offset `a` of vertex `v` is sheared
+/// along the surface, away from the end, until the copy lies at least half
+/// as deep inside the end's plane as the vertex itself: the prisms there
+/// lean, and the serosa meets the end at the lumen's own angle.
+fn end_shear(
+    s: &Surface,
+    v: usize,
+    a: &Vector3<f64>,
+    thickness: f64,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+) -> Vector3<f64> {
+    let mut shear = Vector3::zeros();
+    if !(thickness > 0.0) || a.norm() == 0.0 {
+        return shear;
+    }
+    let reach = 2.0 * thickness;
+    let q = s.vertices[v];
+    for e in [inlet, outlet] {
+        let axis = Vector3::from(e.normal);
+        let rel = q - Point3::from(e.centre);
+        let depth = -rel.dot(&axis);
+        // near this end: within reach of its plane, and of its ring
+        if !(0.0..reach).contains(&depth) || (rel + axis * depth).norm() > 1.5 * e.radius + reach {
+            continue;
+        }
+        let allowed = thickness * depth / reach;
+        let out = (a + shear).dot(&axis);
+        if out <= allowed {
+            continue;
+        }
+        // along the surface away from the end
+        let n = a.normalize();
+        let w = -axis + n * n.dot(&axis);
+        let towards = w.dot(&axis);
+        if w.norm() < 1e-6 || towards >= -1e-9 {
+            continue;
+        }
+        shear += w * ((allowed - out) / towards);
+    }
+    shear
+}
+
 /// The wall solid for given offsets (lumen copy, serosa copy, end annuli).
 fn build(
     s: &Surface,
@@ -729,10 +812,12 @@ fn build(
     // build the solid: inner copy (lumen) then outer copy (serosa)
     let mut vertices = Vec::with_capacity(2 * nv);
     for v in 0..nv {
-        vertices.push(s.vertices[v] - normals[v] * t_in[v]);
+        let a = -normals[v] * t_in[v];
+        vertices.push(s.vertices[v] + a + end_shear(s, v, &a, t_in[v] + t_out[v], inlet, outlet));
     }
     for v in 0..nv {
-        vertices.push(s.vertices[v] + normals[v] * t_out[v]);
+        let a = normals[v] * t_out[v];
+        vertices.push(s.vertices[v] + a + end_shear(s, v, &a, t_in[v] + t_out[v], inlet, outlet));
     }
     let mut groups = WallGroups::of(s);
     let mut triangles =
@@ -1079,6 +1164,58 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(e, ThickenError::ThickerThanRadius { .. }), "{e}");
+    }
+
+    /// A cylinder cut by oblique planes (its ends at 31° to the cross
+    /// section): the serosa must meet each end at about the lumen's own
+    /// angle, not fold down onto the end plane beside the ring.
+    #[test]
+    fn an_oblique_end_leaves_no_knife_edge_between_the_serosa_and_the_end() {
+        let p = SampleParams {
+            length: 10.0,
+            edge: 0.35,
+            capped: false,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        for v in s.vertices.iter_mut() {
+            v.x += 0.85 * v.y;
+        }
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let (w, _) = thicken(&s, &ends.inlet, &ends.outlet, &ThickenParams::default()).unwrap();
+        let n = w.vertices.len() / 2;
+        // (the end is cut at 40° to the axis) the smallest angle, over the
+        // edges from a ring vertex inwards,
+        // between the serosa edge and the end plane, against the lumen edge's
+        let mut worst = f64::INFINITY;
+        for e in [&ends.inlet, &ends.outlet] {
+            let axis = Vector3::from(e.normal);
+            let ring: std::collections::HashSet<u32> = e.ring.iter().copied().collect();
+            for t in &s.triangles {
+                for k in 0..3 {
+                    let (a, b) = (t[k], t[(k + 1) % 3]);
+                    if !ring.contains(&a) || ring.contains(&b) {
+                        continue;
+                    }
+                    let angle = |x: Vector3<f64>| (x.dot(&axis).abs() / x.norm()).asin();
+                    let lumen = w.vertices[b as usize] - w.vertices[a as usize];
+                    let serosa = w.vertices[b as usize + n] - w.vertices[a as usize + n];
+                    worst = worst.min(angle(serosa) / angle(lumen));
+                }
+            }
+        }
+        assert!(worst > 0.4, "serosa edge at {worst:.2} of the lumen edge's angle to the end");
+        // and the layered wall on it needs no untangling
+        let prisms = crate::layers::prisms(&w).unwrap();
+        let l = prisms.layered(3).unwrap();
+        assert_eq!(l.moved, 0);
+        let min_ratio = l
+            .tets
+            .iter()
+            .map(|t| crate::msh::radius_ratio(&t.map(|v| l.vertices[v as usize])))
+            .fold(f64::INFINITY, f64::min);
+        // cells in the acute corner between a 40° end and the wall are wedges
+        assert!(min_ratio > 0.05, "{min_ratio}");
     }
 
     #[test]
