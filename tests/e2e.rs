@@ -1040,19 +1040,27 @@ fn wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh() {
         let q = &rep["quality"];
         assert_eq!(q["inverted"], 0, "{shape}");
         assert!(q["tets"].as_u64().unwrap() > 1000, "{shape}");
-        // HXT with the boundary kept leaves a few slivers against it (on a
-        // 0.02 cm noisy surface one came out at radius ratio 3e-4)
-        let floor = if name.ends_with("noisy") { 1e-4 } else { 0.005 };
+        // an offset wall is layered: at least three cells through the
+        // wall, none with every corner on the surface away from the ends
+        assert_eq!(rep["mesher"], "layers", "{shape}: {rep}");
+        assert!(rep["layers"].as_u64().unwrap() >= 3, "{shape}: {rep}");
+        assert_eq!(rep["surface_corner_fraction"], 0.0, "{shape}: {rep}");
+        // a right prism's three tetrahedra have radius ratios near 0.4–0.5;
+        // noise and the bends make some flatter. Where two limbs nearly
+        // touch (the U-loop's 0.4 cm gap) the wall is thinned to a third of
+        // its thickness, and cells there are flat against their 0.4 cm
+        // triangles: a handful of slivers (< 0.1) in one in 2,000 cells,
+        // none flatter than 0.05
         assert!(
-            q["min_radius_ratio"].as_f64().unwrap() > floor,
+            q["min_radius_ratio"].as_f64().unwrap() > 0.05,
             "{shape}: {q}"
         );
         assert!(
-            q["slivers"].as_u64().unwrap() * 1000 < q["tets"].as_u64().unwrap(),
+            q["slivers"].as_u64().unwrap() * 2000 <= q["tets"].as_u64().unwrap(),
             "{shape}: {q}"
         );
         assert!(
-            q["mean_radius_ratio"].as_f64().unwrap() > 0.5,
+            q["mean_radius_ratio"].as_f64().unwrap() > 0.3,
             "{shape}: {q}"
         );
         assert!(
@@ -1132,6 +1140,8 @@ fn missing_gmsh_is_a_clear_error_with_exit_status_1() {
             "c.case",
             "--gmsh",
             "/nonexistent/gmsh",
+            "--set",
+            "volume.mesher=gmsh",
         ],
     );
     assert_eq!(r.code, 1, "{}", r.stderr);
@@ -3091,8 +3101,19 @@ fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
     }
     let t = tempfile::tempdir().unwrap();
     copy_sample(t.path(), "colon_short.stl");
-    let a = run(t.path(), &["make", "colon_short.stl", "--out", "a.case"]).ok();
-    run(t.path(), &["make", "colon_short.stl", "--out", "b.case"]).ok();
+    // gmsh's mesh (the layered one is checked in
+    // `wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh`)
+    let gm = ["--set", "volume.mesher=gmsh"];
+    let a = run(
+        t.path(),
+        &[&["make", "colon_short.stl", "--out", "a.case"][..], &gm].concat(),
+    )
+    .ok();
+    run(
+        t.path(),
+        &[&["make", "colon_short.stl", "--out", "b.case"][..], &gm].concat(),
+    )
+    .ok();
     // every file of the bundle but its manifest, which records the stages' timings
     let files: Vec<String> = std::fs::read_dir(t.path().join("a.case").join("bundle"))
         .unwrap()

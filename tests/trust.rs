@@ -67,6 +67,8 @@ fn the_bundle_carries_the_mesh_the_volume_stage_kept_when_the_stronger_remesh_is
             "c.case",
             "--gmsh",
             fake.to_str().unwrap(),
+            "--set",
+            "volume.mesher=gmsh",
         ],
     )
     .ok();
@@ -148,6 +150,8 @@ fn a_gmsh_killed_by_a_signal_is_a_failure_not_a_fallback() {
                 "c.case",
                 "--gmsh",
                 fake.to_str().unwrap(),
+                "--set",
+                "volume.mesher=gmsh",
             ],
         );
         assert_eq!(r.code, 1, "{}", r.stderr);
@@ -165,7 +169,15 @@ fn a_gmsh_killed_by_a_signal_is_a_failure_not_a_fallback() {
     // the next run meshes again, with HXT, and the case is whole
     let r = run(
         t.path(),
-        &["make", "colon_short.stl", "--out", "c.case", "--json"],
+        &[
+            "make",
+            "colon_short.stl",
+            "--out",
+            "c.case",
+            "--json",
+            "--set",
+            "volume.mesher=gmsh",
+        ],
     )
     .ok();
     assert_eq!(stage(&r.json(), "volume")["cached"], false);

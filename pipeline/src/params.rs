@@ -341,6 +341,8 @@ fn rule(key: &str) -> Option<Rule> {
         "thicken.normal_smoothing" => IntIn(0, 1000),
         "thicken.gap_fraction" => Above(0.0, 1.0),
         "thicken.min_fraction" => In(0.0, 1.0),
+        "volume.mesher" => OneOf(&["auto", "layers", "gmsh"]),
+        "volume.layers" => IntIn(0, 50),
         "volume.algorithm" => OneOf(&["hxt", "delaunay", "frontal"]),
         "volume.threads" => IntIn(1, 1024),
         "volume.optimize_threshold" => In(0.0, 1.0),

@@ -113,11 +113,14 @@ pub struct Thicken {
     pub gap_fraction: f64,
     pub min_fraction: f64,
     pub thinner: bool,
+    pub regularise: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Volume {
+    pub mesher: String,
+    pub layers: usize,
     pub algorithm: String,
     pub threads: usize,
     pub optimize_threshold: f64,

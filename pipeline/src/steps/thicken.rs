@@ -124,13 +124,156 @@ fn thicken_error(e: ThickenError) -> Error {
     }
 }
 
+/// What one wall build gave: the wall, its report, the method used, the
+/// distance method's grid statistics, and the thickness built.
+type Built = (
+    gut_mesh::surface::Surface,
+    stages::thicken::ThickenReport,
+    &'static str,
+    Option<stages::envelope::EnvelopeStats>,
+    f64,
+);
+
+/// The wall on tube `s` with ends `ends`: the offset, the distance method
+/// where the offset cannot make it (`auto`), thinner walls where neither
+/// fits (`thicken.thinner`).
+fn build_wall(
+    ctx: &StageCtx,
+    s: &gut_mesh::surface::Surface,
+    ends: &OpenReport,
+    params: &ThickenParams,
+    method: &'static str,
+    grid: f64,
+    notes: &mut Vec<String>,
+) -> Result<Built> {
+    // The distance method's verdict on this surface, once it built an
+    // invalid solid (not a wall that does not fit): a thinner wall is a
+    // finer grid round the same geometry, slower and no more valid, so
+    // the thinner attempts use the offset alone.
+    let distance_broken: std::cell::RefCell<Option<String>> = std::cell::RefCell::new(None);
+    // the grid nodes all the distance attempts below may visit together
+    let budget = std::cell::RefCell::new(stages::envelope::NodeBudget::default());
+    // one attempt at a given thickness: the offset, and the distance
+    // method where the offset cannot make the wall (`auto`)
+    let attempt = |t: f64,
+                   notes: &mut Vec<String>|
+     -> std::result::Result<
+        (
+            gut_mesh::surface::Surface,
+            stages::thicken::ThickenReport,
+            &'static str,
+            Option<stages::envelope::EnvelopeStats>,
+        ),
+        // the error, and whether a thinner wall may fit
+        (Error, bool),
+    > {
+        let params = ThickenParams {
+            thickness: t,
+            ..params.clone()
+        };
+        let by_distance = || {
+            stages::envelope::thicken_by_distance_within(
+                &s,
+                &ends.inlet,
+                &ends.outlet,
+                t,
+                grid,
+                &mut budget.borrow_mut(),
+            )
+        };
+        let offset = if method == "distance" {
+            None
+        } else {
+            Some(thicken::thicken(&s, &ends.inlet, &ends.outlet, &params))
+        };
+        Ok(match offset {
+            Some(Ok((w, r))) => (w, r, "offset", None),
+            Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
+                if method == "auto"
+                    && params.direction == Direction::Outward
+                    && distance_broken.borrow().is_none() =>
+            {
+                let (w, r, st) = by_distance().map_err(|e2| {
+                    let fits = matches!(e2, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                    if matches!(e2, ThickenError::Invalid(_)) {
+                        *distance_broken.borrow_mut() = Some(format!("{t:.3} cm: {e2}"));
+                    }
+                    (
+                        Error::input(format!("{e}; and the distance method failed too: {e2}")),
+                        fits || matches!(e, ThickenError::TooThin { .. }),
+                    )
+                })?;
+                notes.push(format!(
+                    "the normal offset cannot make this wall ({e}); built the serosa as the surface at {t:.3} cm from the lumen instead (`thicken.method = \"distance\"`)"
+                ));
+                (w, r, "distance", Some(st))
+            }
+            Some(Err(e)) => {
+                let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                let e = match (thicken_error(e), distance_broken.borrow().as_ref()) {
+                    (Error::Input(m), Some(d)) => Error::Input(format!(
+                        "{m}; the distance method, which built no valid wall at {d}, was not tried again"
+                    )),
+                    (e, _) => e,
+                };
+                return Err((e, fits));
+            }
+            None => {
+                let (w, r, st) = by_distance().map_err(|e| {
+                    let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
+                    (thicken_error(e), fits)
+                })?;
+                (w, r, "distance", Some(st))
+            }
+        })
+    };
+    // A wall that does not fit the tube (it comes closer to itself than
+    // the wall allows, or folds) is built thinner, in steps of 0.6×, down
+    // to a third of the asked thickness and not below 0.1 cm, with a
+    // warning; `thicken.thinner = false` stops instead.
+    let asked = params.thickness;
+    let thinner = ctx.params.typed.thicken.thinner;
+    let mut t = asked;
+    let built = loop {
+        match attempt(t, notes) {
+            Ok(b) => break b,
+            Err((Error::Input(why), true)) => {
+                let next = t * 0.6;
+                if !thinner || next < asked / 3.0 - 1e-12 || next < 0.1 {
+                    let why = if t < asked {
+                        format!(
+                            "{why} (tried walls from {asked:.3} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
+                        )
+                    } else {
+                        why
+                    };
+                    return Err(Error::Input(format!("{}: {why}", ctx.source())));
+                }
+                notes.retain(|n| !n.starts_with("the normal offset cannot make this wall"));
+                notes.push(format!(
+                    "warning: a {t:.3} cm wall does not fit this tube ({}); trying {next:.3} cm",
+                    why.split(';').next().unwrap_or(&why)
+                ));
+                t = next;
+            }
+            Err((Error::Input(why), _)) => {
+                return Err(Error::Input(format!("{}: {why}", ctx.source())))
+            }
+            Err((e, _)) => return Err(e),
+        }
+    };
+    let (wall, rep, used, grid_stats) = built;
+    Ok((wall, rep, used, grid_stats, t))
+}
+
 impl Stage for Thicken {
     fn name(&self) -> &'static str {
         "thicken"
     }
     fn version(&self) -> u32 {
-        // 11: one grid budget for all the distance method's attempts
-        11
+        // 11: one grid budget for all the distance method's attempts; 12:
+        // a tube with needles or caps remeshed first
+        12
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"
@@ -143,8 +286,16 @@ impl Stage for Thicken {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let s = read_surface(&ctx.path(&super::artifacts::OPEN_SURFACE)?)?;
-        let ends: OpenReport = ctx.ends()?;
+        let mut s = read_surface(&ctx.path(&super::artifacts::OPEN_SURFACE)?)?;
+        let mut ends: OpenReport = ctx.ends()?;
+        // needles and caps of triangles become cells with no volume
+        let before = (s.clone(), ends.clone());
+        let mut regular = if ctx.params.typed.thicken.regularise {
+            stages::thicken::regular::regularise(&mut s, &mut ends.inlet, &mut ends.outlet)
+        } else {
+            None
+        };
+        let original = regular.as_ref().map(|_| before);
         let Resolved {
             params,
             method,
@@ -152,6 +303,19 @@ impl Stage for Thicken {
             thickness_source,
         } = thicken_params(ctx.params, &ends)?;
         let mut notes = Vec::new();
+        if let Some(r) = &regular {
+            notes.push(format!(
+                "{} of the tube's {} triangles were needles or caps (quality below {}, or an edge under {} of the median): remeshed it at its median edge, {:.3} cm ({} triangles, {} such left, within {:.3} cm of the tube as it was; `--set thicken.regularise=false` keeps it as it is)",
+                r.bad_before,
+                r.triangles_before,
+                stages::thicken::regular::BAD_QUALITY,
+                stages::thicken::regular::SHORT_EDGE,
+                r.target_edge_cm,
+                r.triangles_after,
+                r.bad_after,
+                r.max_deviation_cm
+            ));
+        }
         // said first: the attempts below may build it thinner
         if thickness_source == "automatic" {
             notes.push(format!(
@@ -164,125 +328,23 @@ impl Stage for Thicken {
                 }
             ));
         }
-        // The distance method's verdict on this surface, once it built an
-        // invalid solid (not a wall that does not fit): a thinner wall is a
-        // finer grid round the same geometry, slower and no more valid, so
-        // the thinner attempts use the offset alone.
-        let distance_broken: std::cell::RefCell<Option<String>> = std::cell::RefCell::new(None);
-        // the grid nodes all the distance attempts below may visit together
-        let budget = std::cell::RefCell::new(stages::envelope::NodeBudget::default());
-        // one attempt at a given thickness: the offset, and the distance
-        // method where the offset cannot make the wall (`auto`)
-        let attempt = |t: f64,
-                       notes: &mut Vec<String>|
-         -> std::result::Result<
-            (
-                gut_mesh::surface::Surface,
-                stages::thicken::ThickenReport,
-                &'static str,
-                Option<stages::envelope::EnvelopeStats>,
-            ),
-            // the error, and whether a thinner wall may fit
-            (Error, bool),
-        > {
-            let params = ThickenParams {
-                thickness: t,
-                ..params.clone()
-            };
-            let by_distance = || {
-                stages::envelope::thicken_by_distance_within(
-                    &s,
-                    &ends.inlet,
-                    &ends.outlet,
-                    t,
-                    grid,
-                    &mut budget.borrow_mut(),
-                )
-            };
-            let offset = if method == "distance" {
-                None
-            } else {
-                Some(thicken::thicken(&s, &ends.inlet, &ends.outlet, &params))
-            };
-            Ok(match offset {
-                Some(Ok((w, r))) => (w, r, "offset", None),
-                Some(Err(e @ (ThickenError::TooThin { .. } | ThickenError::Invalid(_))))
-                    if method == "auto"
-                        && params.direction == Direction::Outward
-                        && distance_broken.borrow().is_none() =>
-                {
-                    let (w, r, st) = by_distance().map_err(|e2| {
-                        let fits =
-                            matches!(e2, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
-                        if matches!(e2, ThickenError::Invalid(_)) {
-                            *distance_broken.borrow_mut() = Some(format!("{t:.3} cm: {e2}"));
-                        }
-                        (
-                            Error::input(format!("{e}; and the distance method failed too: {e2}")),
-                            fits || matches!(e, ThickenError::TooThin { .. }),
-                        )
-                    })?;
-                    notes.push(format!(
-                        "the normal offset cannot make this wall ({e}); built the serosa as the surface at {t:.3} cm from the lumen instead (`thicken.method = \"distance\"`)"
-                    ));
-                    (w, r, "distance", Some(st))
-                }
-                Some(Err(e)) => {
-                    let fits = matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
-                    let e = match (thicken_error(e), distance_broken.borrow().as_ref()) {
-                        (Error::Input(m), Some(d)) => Error::Input(format!(
-                            "{m}; the distance method, which built no valid wall at {d}, was not tried again"
-                        )),
-                        (e, _) => e,
-                    };
-                    return Err((e, fits));
-                }
-                None => {
-                    let (w, r, st) = by_distance().map_err(|e| {
-                        let fits =
-                            matches!(e, ThickenError::TooThin { .. } | ThickenError::NoFit(_));
-                        (thicken_error(e), fits)
-                    })?;
-                    (w, r, "distance", Some(st))
-                }
-            })
-        };
-        // A wall that does not fit the tube (it comes closer to itself than
-        // the wall allows, or folds) is built thinner, in steps of 0.6×, down
-        // to a third of the asked thickness and not below 0.1 cm, with a
-        // warning; `thicken.thinner = false` stops instead.
-        let asked = params.thickness;
-        let thinner = ctx.params.typed.thicken.thinner;
-        let mut t = asked;
-        let built = loop {
-            match attempt(t, &mut notes) {
-                Ok(b) => break b,
-                Err((Error::Input(why), true)) => {
-                    let next = t * 0.6;
-                    if !thinner || next < asked / 3.0 - 1e-12 || next < 0.1 {
-                        let why = if t < asked {
-                            format!(
-                                "{why} (tried walls from {asked:.3} cm down to {t:.3} cm); the tube comes too close to itself for a wall: cut that part away with `open.cut_planes`, or smooth the surface (`--set repair.smooth_iterations=30`)"
-                            )
-                        } else {
-                            why
-                        };
-                        return Err(Error::Input(format!("{}: {why}", ctx.source())));
-                    }
-                    notes.retain(|n| !n.starts_with("the normal offset cannot make this wall"));
-                    notes.push(format!(
-                        "warning: a {t:.3} cm wall does not fit this tube ({}); trying {next:.3} cm",
-                        why.split(';').next().unwrap_or(&why)
-                    ));
-                    t = next;
-                }
-                Err((Error::Input(why), _)) => {
-                    return Err(Error::Input(format!("{}: {why}", ctx.source())))
-                }
-                Err((e, _)) => return Err(e),
+        let built = build_wall(ctx, &s, &ends, &params, method, grid, &mut notes);
+        // a regularised tube whose wall cannot be built (the remesh moved
+        // vertices near a close contact or a crease): the tube as it was
+        let built = match (built, original) {
+            (Err(Error::Input(why)), Some((s0, ends0))) => {
+                notes.retain(|n| !n.contains("were needles or caps"));
+                notes.push(format!(
+                    "warning: no wall fits the regularised tube ({}); built it on the tube as open left it, needles and caps included",
+                    why.split(';').next().unwrap_or(&why)
+                ));
+                regular = None;
+                build_wall(ctx, &s0, &ends0, &params, method, grid, &mut notes)?
             }
+            (built, _) => built?,
         };
-        let (wall, rep, used, grid_stats) = built;
+        let (wall, rep, used, grid_stats, t) = built;
+        let asked = params.thickness;
         let params = ThickenParams {
             thickness: t,
             ..params
@@ -301,6 +363,8 @@ impl Stage for Thicken {
         report["direction"] = serde_json::json!(params.direction.name());
         report["thickness_source"] = serde_json::json!(thickness_source);
         report["method"] = serde_json::json!(used);
+        report["regularised"] =
+            serde_json::to_value(&regular).map_err(|e| Error::internal(e.to_string()))?;
         if let Some(st) = &grid_stats {
             report["grid"] =
                 serde_json::to_value(st).map_err(|e| Error::internal(e.to_string()))?;

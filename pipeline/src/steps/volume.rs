@@ -1,8 +1,10 @@
-//! volume: wall solid → tetrahedral mesh by gmsh, with physical groups
-//! `wall` (volume), `lumen`, `serosa`, `inlet`, `outlet` and `group_<name>`
-//! for painted groups. Keeps the input triangulation as the boundary
-//! (discrete surfaces, one per `solid` block). Outputs `wall.msh` (4.1),
-//! `wall.geo`, `wall.stl`, `gmsh.log`, `volume_report.json`.
+//! volume: wall solid → tetrahedral mesh, with physical groups `wall`
+//! (volume), `lumen`, `serosa`, `inlet`, `outlet` and `group_<name>` for
+//! painted groups. Keeps the input triangulation as the boundary. An offset
+//! wall (every lumen vertex with its serosa partner) is meshed in layers of
+//! prisms (`stages::layers`); other walls by gmsh, from their discrete
+//! surfaces (one per `solid` block). Outputs `wall.msh` (4.1) and
+//! `volume_report.json`, and for gmsh `wall.geo`, `wall.stl`, `gmsh.log`.
 
 use super::write_json;
 use crate::case::Case;
@@ -56,11 +58,11 @@ impl Stage for Volume {
     }
     fn version(&self) -> u32 {
         // 4: the kept run's files always (not a rejected re-mesh's), gmsh
-        // in a fixed environment
-        4
+        // in a fixed environment; 5: layered walls
+        5
     }
     fn describe(&self) -> &'static str {
-        "tetrahedralise the wall with gmsh and tag its boundary"
+        "tetrahedralise the wall (layers of prisms, or gmsh) and tag its boundary"
     }
     fn deps(&self) -> &'static [&'static str] {
         &["thicken"]
@@ -76,60 +78,209 @@ impl Stage for Volume {
         let wall_path = ctx.path(&super::artifacts::THICKEN_WALL)?;
         let wall = super::read_surface(&wall_path)?;
         let phys = physical_surfaces(&wall);
-        let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-        let (exe, mesh, q, gmsh_seconds, used, threshold_used) = super::mesher::mesh_discrete(
-            ctx,
-            "wall",
-            &wall,
-            &[(1..=n_entities).collect()],
-            "the wall's discrete surfaces, meshed as one volume",
-            &phys,
-        )?;
+        let v = &ctx.params.typed.volume;
+        let mut notes = Vec::new();
+        // the layered wall where thicken gave every lumen vertex a partner
+        let layered = match (v.mesher.as_str(), stages::layers::prisms(&wall)) {
+            ("gmsh", _) => None,
+            (asked, Ok(prisms)) => {
+                let n = if v.layers == 0 {
+                    prisms.automatic_layers()
+                } else {
+                    v.layers
+                };
+                match prisms.layered(n) {
+                    Ok(l) => Some(l),
+                    Err(e) if asked == "auto" => {
+                        notes.push(format!(
+                            "warning: {e}; the wall is meshed by gmsh instead, one or two cells thick (`volume.mesher`)"
+                        ));
+                        None
+                    }
+                    Err(e) => {
+                        return Err(Error::input(format!(
+                            "`volume.mesher` = layers: {e}. Set `volume.mesher=gmsh`, or `thicken.normal_smoothing` higher so that the offset does not twist"
+                        )))
+                    }
+                }
+            }
+            ("layers", Err(e)) => {
+                return Err(Error::input(format!(
+                    "`volume.mesher` = layers: {e} (thicken's distance method builds such walls); use `volume.mesher=auto` or `thicken.method=offset`"
+                )))
+            }
+            (_, Err(_)) => None,
+        };
+        let (report, mesh, q) = match layered {
+            Some(l) => {
+                let t0 = std::time::Instant::now();
+                let mesh = layered_mesh(&wall, &phys, &l, ctx)?;
+                let q = msh::quality(&mesh);
+                let seconds = t0.elapsed().as_secs_f64();
+                (
+                    json!({
+                        "mesher": "layers",
+                        "layers": l.layers,
+                        "untangled_nodes": l.moved,
+                        "seconds": seconds,
+                    }),
+                    mesh,
+                    q,
+                )
+            }
+            None => {
+                let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
+                let (exe, mesh, q, gmsh_seconds, used, threshold_used) =
+                    super::mesher::mesh_discrete(
+                        ctx,
+                        "wall",
+                        &wall,
+                        &[(1..=n_entities).collect()],
+                        "the wall's discrete surfaces, meshed as one volume",
+                        &phys,
+                    )?;
+                if threshold_used != v.optimize_threshold {
+                    notes.push(format!(
+                        "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
+                    ));
+                }
+                if used != v.algorithm.as_str() {
+                    notes.push(format!(
+                        "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
+                        v.algorithm.as_str()
+                    ));
+                }
+                (
+                    json!({
+                        "mesher": "gmsh",
+                        "layers": serde_json::Value::Null,
+                        "gmsh": gmsh::version(&exe).unwrap_or_default(),
+                        "gmsh_seconds": gmsh_seconds,
+                        "algorithm": used,
+                        "optimize_threshold": threshold_used,
+                    }),
+                    mesh,
+                    q,
+                )
+            }
+        };
         let mut group_faces = Vec::new();
         for (i, (name, _)) in phys.iter().enumerate() {
             let tag = (i + 2) as u32;
             let n = mesh.face_tags.iter().filter(|t| t.contains(&tag)).count();
             if n == 0 {
                 return Err(Error::internal(format!(
-                    "physical surface `{name}` came back empty from gmsh"
+                    "physical surface `{name}` came back empty from the mesher"
                 )));
             }
             group_faces.push(json!({"name": name, "tag": tag, "faces": n}));
         }
+        let surface_corners = surface_corner_fraction(&mesh);
         let expected = wall.signed_volume();
-        let report = json!({
-            "gmsh": gmsh::version(&exe).unwrap_or_default(),
-            "gmsh_seconds": gmsh_seconds,
-            "algorithm": used,
-            "optimize_threshold": threshold_used,
+        let mut report = report;
+        let extra = json!({
             "quality": q,
             "wall_volume_cm3": expected,
             "volume_error": (q.volume_cm3 - expected).abs() / expected.abs().max(1e-300),
+            "surface_corner_fraction": surface_corners,
             "physical_volumes": [{"name": "wall", "tag": 1, "tets": q.tets}],
             "physical_surfaces": group_faces,
         });
+        if let (Some(r), Some(e)) = (report.as_object_mut(), extra.as_object()) {
+            r.extend(e.clone());
+        }
         write_json(ctx.out, "volume_report.json", &report)?;
-        let mut notes = vec![format!(
-            "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; gmsh {:.2} s",
-            q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers, gmsh_seconds
-        )];
-        if threshold_used != ctx.params.typed.volume.optimize_threshold {
-            notes.push(format!(
-                "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
-            ));
-        }
+        let how = match report["layers"].as_u64() {
+            Some(n) => format!(
+                "{n} layers of prisms through the wall, 3 tetrahedra each ({} nodes inside the wall moved to untangle twisted prisms)",
+                report["untangled_nodes"].as_u64().unwrap_or(0)
+            ),
+            None => format!(
+                "gmsh {:.2} s",
+                report["gmsh_seconds"].as_f64().unwrap_or_default()
+            ),
+        };
+        notes.insert(
+            0,
+            format!(
+                "{} tetrahedra, {} nodes, {:.2} cm³; radius ratio min {:.3} mean {:.3}, {} slivers (< 0.1); 0 inverted; {how}",
+                q.tets, q.nodes, q.volume_cm3, q.min_radius_ratio, q.mean_radius_ratio, q.slivers
+            ),
+        );
         notes.push(format!("radius ratio histogram: {}", histogram_text(&q)));
-        if let Some(w) = quality_warning(&q, ctx.params.typed.volume.min_radius_ratio) {
+        notes.push(format!(
+            "{:.1} % of the cells away from the ends have all four corners on the wall's surface",
+            100.0 * surface_corners
+        ));
+        if let Some(w) = quality_warning(&q, v.min_radius_ratio, report["layers"].is_u64()) {
             notes.push(w);
-        }
-        if used != ctx.params.typed.volume.algorithm.as_str() {
-            notes.push(format!(
-                "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
-                ctx.params.typed.volume.algorithm.as_str()
-            ));
         }
         Ok(StageOutput { report, notes })
     }
+}
+
+/// The layered wall as a mesh with the physical groups gmsh would give it
+/// (volume `wall` tag 1, the surfaces of `phys` tags 2, 3, …), written to
+/// `wall.msh` and read back from it.
+fn layered_mesh(
+    wall: &Surface,
+    phys: &[(String, Vec<usize>)],
+    l: &stages::layers::Layered,
+    ctx: &StageCtx,
+) -> Result<msh::TetMesh> {
+    // entity of each wall group (1-based among the non-empty groups, as
+    // `physical_surfaces` numbers them), and its physical tags
+    let counts = wall.group_face_counts();
+    let mut entity = vec![0usize; wall.groups.len()];
+    let mut e = 0;
+    for (g, &c) in counts.iter().enumerate() {
+        if c > 0 {
+            e += 1;
+            entity[g] = e;
+        }
+    }
+    let tags_of = |g: u32| -> Vec<u32> {
+        phys.iter()
+            .enumerate()
+            .filter(|(_, (_, ents))| ents.contains(&entity[g as usize]))
+            .map(|(i, _)| (i + 2) as u32)
+            .collect()
+    };
+    let mut physical = vec![(3, 1, "wall".to_string())];
+    physical.extend(
+        phys.iter()
+            .enumerate()
+            .map(|(i, (name, _))| (2, (i + 2) as u32, name.clone())),
+    );
+    let mesh = msh::TetMesh {
+        vertices: l.vertices.clone(),
+        tets: l.tets.clone(),
+        tet_tag: vec![1; l.tets.len()],
+        faces: l.faces.clone(),
+        face_tags: l.face_group.iter().map(|&g| tags_of(g)).collect(),
+        physical,
+    };
+    let mut text = Vec::new();
+    mesh.write_msh(&mut text)
+        .map_err(|e| Error::internal(format!("cannot format the layered mesh: {e}")))?;
+    let path = ctx.out.join("wall.msh");
+    std::fs::write(&path, &text).map_err(|e| Error::io("cannot write", &path, e))?;
+    let text = String::from_utf8(text)
+        .map_err(|e| Error::internal(format!("the layered mesh is not text: {e}")))?;
+    msh::parse(&text)
+        .map_err(|e| Error::internal(format!("the layered mesh does not read back: {e}")))
+}
+
+/// The fraction of cells whose four corners all lie on the wall's surface,
+/// over the cells with no corner on an end (`inlet`, `outlet`).
+fn surface_corner_fraction(m: &msh::TetMesh) -> f64 {
+    let mut end = vec![false; m.vertices.len()];
+    for name in ["inlet", "outlet"] {
+        for v in m.group_nodes(name) {
+            end[v as usize] = true;
+        }
+    }
+    stages::layers::surface_corner_fraction(m.vertices.len(), &m.tets, &m.faces, &end)
 }
 
 /// `<0.001: 1, 0.001-0.01: 0, …` (bins with no tets left out).
@@ -159,12 +310,18 @@ pub fn histogram_text(q: &msh::Quality) -> String {
 /// from the surface triangulation (or a wall thin against its triangles),
 /// which only a finer, more regular surface mends; others are the volume
 /// mesher's, which a stronger optimisation mends.
-pub fn quality_warning(q: &msh::Quality, floor: f64) -> Option<String> {
+pub fn quality_warning(q: &msh::Quality, floor: f64, layered: bool) -> Option<String> {
     let bad = q.below(floor);
     if bad == 0 || q.tets == 0 {
         return None;
     }
-    let cause = if q.boundary_slivers * 2 >= q.slivers.max(1) {
+    let cause = if layered {
+        "In a layered wall every cell is a third of a prism over a lumen triangle: the cause is the \
+         surface (needle or flat triangles, or triangles long against a layer's thickness). What can help: \
+         a regular surface, `--set repair.target_edge_length=E` with E about the wall thickness, or fewer \
+         `volume.layers`"
+            .to_string()
+    } else if q.boundary_slivers * 2 >= q.slivers.max(1) {
         format!(
             "{} of the {} slivers (< 0.1) have all four corners on the wall's surface: the cause is the surface \
              (triangles long against the wall's thickness, or badly shaped). What can help: a finer, regular \
