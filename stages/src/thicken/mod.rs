@@ -794,7 +794,15 @@ fn end_shear(
         if w.norm() < 1e-6 || towards >= -1e-9 {
             continue;
         }
-        shear += w * ((allowed - out) / towards);
+        // where the wall runs nearly along the end's plane, w is short and
+        // the shear that would reach `allowed` long: at most half the
+        // thickness (a lean of 27°), so that no prism is sheared flat
+        let mut step = w * ((allowed - out) / towards);
+        let cap = 0.5 * thickness;
+        if step.norm() > cap {
+            step *= cap / step.norm();
+        }
+        shear += step;
     }
     shear
 }
