@@ -259,6 +259,13 @@ struct SolveArgs {
     /// mech, em: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
     stab: f64,
+    /// mech, em: each cell's volumetric penalty κ = bulk · μ, κ/2 (J − 1)²
+    /// added to the strain energy. It vanishes where the wall keeps its
+    /// volume; without it (0) one cell of a real wall can collapse while its
+    /// neighbours swell, the nodal pressures holding the volume only on
+    /// average, and the solve stops at an inverted tetrahedron.
+    #[arg(long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
+    bulk: f64,
     /// Precision of the factorisations. ep (and em's EP steps): single
     /// solves each step's diffusion as a correction of the reaction's state
     /// through a single-precision Cholesky factor, its residual exact (within
@@ -1141,6 +1148,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         load_steps: a.load_steps,
         springs: !a.no_springs,
         stab: a.stab,
+        bulk: a.bulk,
         frames: !a.no_frames,
         results: a.results,
         single_factor: a.factor == "single",
@@ -1194,6 +1202,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         pressure: a.pressure,
         springs: !a.no_springs,
         stab: a.stab,
+        bulk: a.bulk,
         ramp: a.ramp,
         literal_gamma: a.literal_gamma,
         from: a.from,

@@ -19,7 +19,7 @@ use gut_solver::mech::{Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 8;
+pub const EM_VERSION: u32 = 9;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -38,6 +38,8 @@ pub struct EmOptions {
     pub pressure: Option<f64>,
     pub springs: bool,
     pub stab: f64,
+    /// Each cell's volumetric penalty κ = bulk · μ.
+    pub bulk: f64,
     /// The activation is ramped from 0 over this many seconds after the
     /// start.
     pub ramp: f64,
@@ -71,6 +73,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             "--ramp must be ≥ 0 s and --pressure a number of kPa",
         ));
     }
+    super::mech::check_bulk(o.bulk)?;
     check_results_option(&o.results)?;
     let opened = open_bundle(dir, &ui)?;
     let bundle = opened.bundle.clone();
@@ -91,7 +94,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "physics": "em", "t_start": o.t_start, "t_end": o.t_end, "dt": o.dt, "mass": o.mass,
         "mech_every": o.mech_every, "output_every": o.output_every,
         "frames_every": o.frames_every, "pressure_kpa": pressure, "pressure_from": pressure_from, "springs": o.springs,
-        "stab": o.stab, "ramp_s": o.ramp,
+        "stab": o.stab, "bulk": o.bulk, "ramp_s": o.ramp,
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
         "factor": if o.single_factor { "single" } else { "double" },
     });
@@ -115,7 +118,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         return Ok(done);
     }
     let t0 = std::time::Instant::now();
-    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, act)?;
+    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
     drop(opened);
     let cm = &case.cm;
     let eps_i = field(cm, "epsilon_i", Location::Point)?.to_vec();

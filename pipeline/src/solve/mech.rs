@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 7;
+pub const MECH_VERSION: u32 = 8;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
@@ -28,6 +28,8 @@ pub struct MechOptions {
     pub springs: bool,
     /// Pressure stabilisation ζ = stab · h² / μ.
     pub stab: f64,
+    /// Each cell's volumetric penalty κ = bulk · μ.
+    pub bulk: f64,
     pub frames: bool,
     pub results: Option<PathBuf>,
     /// Factorise the tangent (the GMRES preconditioner) in single precision.
@@ -140,10 +142,22 @@ pub(crate) struct MechCase {
     pub region: Vec<String>,
 }
 
+/// `--bulk`: finite and not negative.
+pub(crate) fn check_bulk(bulk: f64) -> Result<()> {
+    if !(bulk >= 0.0 && bulk.is_finite()) {
+        return Err(Error::input(format!(
+            "--bulk {bulk}: must be ≥ 0 (the cells' volumetric penalty over μ; {} by default, 0 for none)",
+            gut_solver::mech::problem::DEFAULT_BULK
+        )));
+    }
+    Ok(())
+}
+
 pub(crate) fn mech_case(
     bundle: &Path,
     springs: bool,
     stab: f64,
+    bulk: f64,
     act: Activation,
 ) -> Result<MechCase> {
     let cm = crate::check::read_case_mesh(bundle)?;
@@ -186,7 +200,7 @@ pub(crate) fn mech_case(
         sliding_ends: true,
     };
     let setup = wall
-        .setup(&b, act, stab)
+        .setup(&b, act, stab, bulk)
         .ok_or_else(|| Error::input("the bundle's fields do not match its mesh"))?;
     let problem = Problem::new(setup).map_err(problem_error)?;
     let r = field(&cm, "r", Location::Point)?;
@@ -363,6 +377,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     if !(o.stab > 0.0 && o.stab.is_finite()) {
         return Err(Error::input(format!("--stab {}: must be > 0", o.stab)));
     }
+    check_bulk(o.bulk)?;
     check_results_option(&o.results)?;
     let opened = open_bundle(dir, &ui)?;
     let bundle = opened.bundle.clone();
@@ -372,7 +387,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let options_json = json!({
         "physics": "mech", "pressure_kpa": pressure, "pressure_from": pressure_from,
         "load_steps": o.load_steps,
-        "springs": o.springs, "stab": o.stab, "frames": o.frames,
+        "springs": o.springs, "stab": o.stab, "bulk": o.bulk, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
     let parts = cache::KeyParts {
@@ -387,7 +402,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         return Ok(done);
     }
     let t0 = std::time::Instant::now();
-    let mut case = mech_case(&bundle, o.springs, o.stab, act)?;
+    let mut case = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
     drop(opened);
     let setup_seconds = t0.elapsed().as_secs_f64();
     let tmp = begin_results(&out, &["frames"])?;

@@ -55,7 +55,13 @@ fn vec3(a: &[f64], c: usize) -> Vector3<f64> {
 
 impl<'a> Wall<'a> {
     /// The problem's setup; None when an array has the wrong length.
-    pub fn setup(&self, b: &Boundaries, activation: Activation, stab: f64) -> Option<Setup<'a>> {
+    pub fn setup(
+        &self,
+        b: &Boundaries,
+        activation: Activation,
+        stab: f64,
+        bulk: f64,
+    ) -> Option<Setup<'a>> {
         let nt = self.tets.len();
         let n = self.nodes.len();
         let m = &self.material;
@@ -138,6 +144,7 @@ impl<'a> Wall<'a> {
             springs,
             slides,
             stab,
+            bulk,
             remove_rigid_modes: None,
         })
     }

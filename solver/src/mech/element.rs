@@ -65,6 +65,8 @@ pub struct TetData<'a> {
     pub fa_inv: &'a Matrix3<f64>,
     /// The pressure stabilisation ζ, cm²/kPa.
     pub zeta: f64,
+    /// The cell's volumetric penalty κ, kPa: κ/2 (J − 1)² added to Ψ.
+    pub bulk: f64,
 }
 
 /// Residual (16) and, with `tangent`, the tangent (16 × 16, row-major) of a
@@ -79,7 +81,8 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         return None;
     }
     let p = &x[12..16];
-    let pbar = p.iter().sum::<f64>() / 4.0;
+    // the penalty's stress κ(J − 1) J F⁻ᵀ acts as a pressure −κ(J − 1)
+    let pbar = p.iter().sum::<f64>() / 4.0 - d.bulk * (j - 1.0);
     let (pk, _) = stress(d.material, d.fibres, d.fa_inv, &f, pbar, false)?;
     let mut r = vec![0.0; 16];
     for a in 0..4 {
@@ -100,7 +103,8 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
     // and s_a = G n · ∇N_a for each stretched family,
     // K_ab,ik = V [δ_ik (2μ G∇N_a · G∇N_b + Σ c s_a s_b)
     //              + Σ 2c' (F_e n)_i (F_e n)_k s_a s_b
-    //              − pJ (h_a,i h_b,k − h_b,i h_a,k)]
+    //              − pJ (h_a,i h_b,k − h_b,i h_a,k) + κJ² h_a,i h_b,k]
+    // (p including the penalty's −κ(J − 1))
     let fe = f * d.fa_inv;
     let (fams, nf) = families(d.material, d.fibres, d.fa_inv, &fe);
     let fams: Vec<Family> = fams[..nf].iter().flatten().copied().collect();
@@ -126,7 +130,8 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
             let hab = h[a] * h[b].transpose();
             for i in 0..3 {
                 for kk in 0..3 {
-                    let mut val = aniso[(i, kk)] - pj * (hab[(i, kk)] - hab[(kk, i)]);
+                    let mut val = aniso[(i, kk)] - pj * (hab[(i, kk)] - hab[(kk, i)])
+                        + d.bulk * j * j * hab[(i, kk)];
                     if i == kk {
                         val += iso;
                     }
@@ -253,6 +258,7 @@ mod tests {
             fibres: &fibres,
             fa_inv: &fa_inv,
             zeta: 0.02,
+            bulk: 7.5,
         };
         // displacements that stretch every family, and unequal pressures
         let mut x = vec![

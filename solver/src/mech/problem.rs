@@ -69,10 +69,19 @@ pub struct Setup<'a> {
     pub slides: Vec<Slide>,
     /// Pressure stabilisation: ζ = stab · h² / μ per cell.
     pub stab: f64,
+    /// Each cell's volumetric penalty κ = bulk · μ (κ/2 (J − 1)² in Ψ): it
+    /// vanishes where the wall keeps its volume, and holds every cell's J
+    /// where the nodal pressures alone do not (with equal-order P1/P1 one
+    /// cell can collapse while its neighbours swell, the nodal pressure
+    /// constraint met on average). 0 for none.
+    pub bulk: f64,
     /// Remove the rigid motions the constraints leave free by multipliers
     /// (None: when there are no springs).
     pub remove_rigid_modes: Option<bool>,
 }
+
+/// The cells' volumetric penalty by default, κ = 10 μ (`Setup::bulk`).
+pub const DEFAULT_BULK: f64 = 10.0;
 
 /// Newton's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -145,6 +154,7 @@ pub struct Problem {
     contractility: Vec<f64>,
     activation: Activation,
     zeta: Vec<f64>,
+    bulk: Vec<f64>,
     fa_inv: Vec<Matrix3<f64>>,
     lumen: Vec<[u32; 3]>,
     springs: Vec<([u32; 3], f64)>,
@@ -167,6 +177,9 @@ pub struct Problem {
     /// Single-precision factors are read in bfloat16 (half the bytes)
     /// until a fresh one preconditions poorly; then in single precision.
     bfloat16: bool,
+    /// A fresh single-precision factor preconditioned GMRES to no
+    /// convergence: factors in double precision from now on.
+    double: bool,
     /// The last factorised symmetric part (its memory is reused).
     sym_part: Option<Csc>,
 }
@@ -231,6 +244,7 @@ impl Problem {
             .zip(&s.materials)
             .map(|(g, m)| s.stab * g.size().powi(2) / m.mu.max(1e-12))
             .collect();
+        let bulk = s.materials.iter().map(|m| s.bulk * m.mu).collect();
         let lumen = orient(s.tets, s.nodes, &s.lumen)?;
         let spring_facets: Vec<[u32; 3]> = s.springs.iter().map(|(f, _)| *f).collect();
         orient(s.tets, s.nodes, &spring_facets)?;
@@ -325,6 +339,7 @@ impl Problem {
             contractility: s.contractility,
             activation: s.activation,
             zeta,
+            bulk,
             fa_inv: vec![Matrix3::identity(); nt],
             lumen,
             springs: s.springs,
@@ -339,6 +354,7 @@ impl Problem {
             sym_part: None,
             stale: false,
             bfloat16: true,
+            double: false,
         };
         p.set_gamma(&vec![0.0; nt]);
         Ok(p)
@@ -445,6 +461,7 @@ impl Problem {
                     fibres: &self.fibres[i],
                     fa_inv: &self.fa_inv[i],
                     zeta: self.zeta[i],
+                    bulk: self.bulk[i],
                 };
                 let (r, k) = tet_p1p1(&d, &xe, tangent).ok_or(ProblemError::Inverted(i))?;
                 Ok(Term {
@@ -550,7 +567,7 @@ impl Problem {
         // forcing its near-zero pivots to their expected sign breaks the
         // factorisation down (measured on the inflated tube)
         let (eps, delta) = (1e-7 * big, 1e-5 * big);
-        let f = match (single, self.factor.take()) {
+        let f = match (single && !self.double, self.factor.take()) {
             (true, Some(mut f)) => f
                 .refactor_single(&sym_part, eps as f32, delta as f32)
                 .map(|_| f),
@@ -670,6 +687,15 @@ impl Problem {
                     // a fresh factor read in bfloat16 that does not do: the
                     // same factor in single precision, from now on
                     Err(_) if fresh && self.bfloat16 => self.single_values(),
+                    // then in double precision (a stiff, badly shaped cell
+                    // can leave single precision's pivots too coarse)
+                    Err(_) if fresh && o.single_precision && !self.double => {
+                        self.double = true;
+                        let t = Instant::now();
+                        self.factorise(&k, false)?;
+                        rep.factorisations += 1;
+                        rep.seconds_factor += t.elapsed().as_secs_f64();
+                    }
                     Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
                     _ => {
                         let t = Instant::now();

@@ -28,6 +28,7 @@ fn setup<'a>(m: &'a TetMesh, material: Material, fibres: Fibres) -> Setup<'a> {
         springs: Vec::new(),
         slides: Vec::new(),
         stab: 0.1,
+        bulk: super::problem::DEFAULT_BULK,
         remove_rigid_modes: None,
     }
 }
@@ -187,9 +188,16 @@ fn tube_radius(mu: f64, ri: f64, ro: f64, p: f64) -> f64 {
 /// Inflate a thick-walled tube (plane strain: its ends slide on their
 /// planes) and measure the relative error of its inner radius.
 fn inflate(nr: usize, nt: usize, p0: f64) -> (f64, usize) {
+    inflate_with(nr, nt, p0, None)
+}
+
+fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize) {
     let (ri, ro, mu) = (1.0, 1.5, 1.0);
     let m = annulus_tets(ri, ro, 0.4, nr, nt, 1);
     let mut s = setup(&m, Material::neo_hookean(mu), axes());
+    if let Some(b) = bulk {
+        s.bulk = b;
+    }
     s.lumen = faces(&m, 2);
     s.slides = vec![
         Slide {
@@ -231,17 +239,26 @@ fn inflate(nr: usize, nt: usize, p0: f64) -> (f64, usize) {
 }
 
 /// Measured (stab 0.1): the error in the inner radius's displacement is
-/// 14.5 %, 3.7 % and 0.89 % on (nr, nθ) = (1, 12), (2, 24), (4, 48):
-/// second order. Smaller stabilisation (0.01, 0.001) gives the same on the
-/// fine mesh and worse on the coarse ones.
+/// 14.5 %, 3.7 %, 0.89 % and 0.20 % on (nr, nθ) = (1, 12), (2, 24), (4, 48),
+/// (8, 96) without the cells' volumetric penalty: second order. Smaller
+/// stabilisation (0.01, 0.001) gives the same on the fine mesh and worse on
+/// the coarse ones. The penalty at its default (κ = 10 μ) stiffens the
+/// coarse meshes and keeps the order: 22.5 %, 7.2 %, 1.9 %, 0.49 % (3 μ:
+/// 17.8 %, 4.9 %, 1.2 %, 0.30 %; 100 μ: 32 %, 18 %, 7.9 %, 2.4 %).
 #[test]
 fn an_inflated_thick_tube_follows_the_closed_form_and_converges_under_refinement() {
     // below the limit point 2μ ln(ro/ri) = 0.81 μ, where the tube bursts
     let p0 = 0.4;
+    // the mixed P1/P1 form alone
+    let (fine, _) = inflate_with(4, 48, p0, Some(0.0));
+    assert!(
+        fine < 0.01,
+        "fine mesh without the penalty: {fine:.4} of the radial displacement"
+    );
     let (coarse, _) = inflate(2, 24, p0);
     let (fine, newton) = inflate(4, 48, p0);
     assert!(
-        fine < 0.01,
+        fine < 0.025,
         "fine mesh: {fine:.4} of the radial displacement"
     );
     let order = (coarse / fine).log2();
@@ -383,4 +400,52 @@ fn the_assembled_tangent_is_the_derivative_of_the_assembled_residual() {
     let rel = norm(&diff) / norm(&fd);
     assert!(norm(&fd) > 1e-3, "the residual moves along d");
     assert!(rel < 1e-6, "‖K d − FD‖ / ‖FD‖ = {rel:.3e}");
+}
+
+/// A real layered wall (tests/data/mech): inflated to 1 kPa, equal-order
+/// P1/P1 lets one cell collapse (J → 0) while its neighbours swell, since
+/// the nodal pressures hold the volume only on average over their patches,
+/// and Newton stops at an inverted cell before 1 kPa. The cells' own
+/// volumetric penalty carries it to 1 kPa with J near 1 in the cells.
+#[test]
+fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
+    let text = include_str!("../../../tests/data/mech/duodenum_ascending_00080_wall.msh");
+    let m = gut_mesh::msh::parse(text).unwrap();
+    let inflate = |bulk: f64| {
+        let mut s = setup(&m, Material::HEALTHY, axes());
+        s.bulk = bulk;
+        s.lumen = faces(&m, 2);
+        s.springs = faces(&m, 3).into_iter().map(|f| (f, 0.4)).collect();
+        s.slides = vec![
+            Slide {
+                facets: faces(&m, 4),
+                value: 0.0,
+            },
+            Slide {
+                facets: faces(&m, 5),
+                value: 0.0,
+            },
+        ];
+        let mut p = Problem::new(s).unwrap();
+        let mut x = p.initial();
+        let mut reached = 0.0;
+        for k in 1..=10 {
+            let p0 = k as f64 / 10.0;
+            if p.solve(&mut x, p0, &Newton::default()).is_err() {
+                break;
+            }
+            reached = p0;
+        }
+        let mut js: Vec<f64> = (0..p.n_cells())
+            .map(|c| p.deformation(&x, c).determinant())
+            .collect();
+        js.sort_by(f64::total_cmp);
+        let at = |q: f64| js[((js.len() - 1) as f64 * q).round() as usize];
+        (reached, at(0.01), at(0.99), js[0])
+    };
+    let (reached, _, _, j_min) = inflate(0.0);
+    assert!(reached < 1.0, "P1/P1 alone reached {reached} kPa (J min {j_min:.3})");
+    let (reached, j1, j99, _) = inflate(super::problem::DEFAULT_BULK);
+    assert_eq!(reached, 1.0);
+    assert!(j1 > 0.9 && j99 < 1.1, "J 1st–99th percentiles {j1:.3}–{j99:.3}");
 }
