@@ -283,23 +283,13 @@ impl CaseMesh {
             )?;
         }
         writeln!(w, "$EndEntities")?;
-        let n = self.vertices.len();
-        writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
-        for i in 1..=n {
-            writeln!(w, "{i}")?;
-        }
-        for p in &self.vertices {
-            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
-        }
-        writeln!(w, "$EndNodes")?;
-        let (nt, nf) = (self.tets.len(), self.faces.len());
-        writeln!(
-            w,
-            "$Elements\n{} {} 1 {}",
+        crate::msh::write_nodes_and_elements_header(
+            &mut w,
+            &self.vertices,
             vol.len() + sur.len(),
-            nt + nf,
-            nt + nf
+            self.tets.len() + self.faces.len(),
         )?;
+        let nt = self.tets.len();
         for (k, (a, b, _)) in vol.iter().enumerate() {
             writeln!(w, "3 {} 4 {}", k + 1, b - a)?;
             for (i, t) in self.tets[*a..*b].iter().enumerate() {

@@ -19,6 +19,27 @@ pub struct TetMesh {
     pub physical: Vec<(u32, u32, String)>,
 }
 
+/// gmsh 4.1's `$Nodes` section (one block, tags 1…n, in the volume
+/// entity 1) and the head of `$Elements` for `blocks` blocks of
+/// `elements` elements in all (tags 1…elements).
+pub(crate) fn write_nodes_and_elements_header(
+    mut w: impl std::io::Write,
+    vertices: &[Point3<f64>],
+    blocks: usize,
+    elements: usize,
+) -> std::io::Result<()> {
+    let n = vertices.len();
+    writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
+    for i in 1..=n {
+        writeln!(w, "{i}")?;
+    }
+    for p in vertices {
+        writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
+    }
+    writeln!(w, "$EndNodes")?;
+    writeln!(w, "$Elements\n{blocks} {elements} 1 {elements}")
+}
+
 impl TetMesh {
     /// Every node on a boundary face, sorted.
     pub fn boundary_nodes(&self) -> Vec<u32> {
@@ -159,22 +180,11 @@ impl TetMesh {
             writeln!(w, "{} {b} {t} {}{bounding}", k + 1, sur.len())?;
         }
         writeln!(w, "$EndEntities")?;
-        let n = self.vertices.len();
-        writeln!(w, "$Nodes\n1 {n} 1 {n}\n3 1 0 {n}")?;
-        for i in 1..=n {
-            writeln!(w, "{i}")?;
-        }
-        for p in &self.vertices {
-            writeln!(w, "{} {} {}", p.x, p.y, p.z)?;
-        }
-        writeln!(w, "$EndNodes")?;
-        let (nt, nf) = (self.tets.len(), self.faces.len());
-        writeln!(
-            w,
-            "$Elements\n{} {} 1 {}",
+        crate::msh::write_nodes_and_elements_header(
+            &mut w,
+            &self.vertices,
             vol.len() + sur.len(),
-            nt + nf,
-            nt + nf
+            self.tets.len() + self.faces.len(),
         )?;
         let mut id = 0usize;
         for (k, (_, members)) in vol.iter().enumerate() {
