@@ -107,7 +107,7 @@ pub fn prisms(wall: &Surface) -> Result<Prisms<'_>, LayersError> {
         }
         for i in 0..3 {
             let (x, y) = (t[i], t[(i + 1) % 3]);
-            if (x as usize) < n && (y as usize) < n {
+            if x != y && (x as usize) < n && (y as usize) < n {
                 let key = if x < y { [x, y] } else { [y, x] };
                 if seen.insert(key, ends.len()).is_none() {
                     ends.push(([x, y], wall.face_group[k]));
@@ -255,8 +255,11 @@ impl<'a> Prisms<'a> {
                 ] {
                     let in_cycle: Vec<u32> =
                         cycle.iter().copied().filter(|c| tri.contains(c)).collect();
-                    faces.push([in_cycle[0], in_cycle[1], in_cycle[2]]);
-                    face_group.push(g);
+                    // (always three: a ring edge joins two vertices)
+                    if let [p, q, r] = in_cycle[..] {
+                        faces.push([p, q, r]);
+                        face_group.push(g);
+                    }
                 }
             }
         }
