@@ -444,8 +444,14 @@ fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
         (reached, at(0.01), at(0.99), js[0])
     };
     let (reached, _, _, j_min) = inflate(0.0);
-    assert!(reached < 1.0, "P1/P1 alone reached {reached} kPa (J min {j_min:.3})");
+    assert!(
+        reached < 1.0,
+        "P1/P1 alone reached {reached} kPa (J min {j_min:.3})"
+    );
     let (reached, j1, j99, _) = inflate(super::problem::DEFAULT_BULK);
     assert_eq!(reached, 1.0);
-    assert!(j1 > 0.9 && j99 < 1.1, "J 1st–99th percentiles {j1:.3}–{j99:.3}");
+    assert!(
+        j1 > 0.9 && j99 < 1.1,
+        "J 1st–99th percentiles {j1:.3}–{j99:.3}"
+    );
 }

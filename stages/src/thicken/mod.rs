@@ -554,9 +554,7 @@ fn thicken_once(
     let few = few_vertices(nv);
     let thin_now = |t_in: &[f64], t_out: &[f64]| {
         (0..nv)
-            .filter(|&v| {
-                (t_in[v] + t_out[v]) / lean[v] < p.min_fraction * (out_amount + in_amount)
-            })
+            .filter(|&v| (t_in[v] + t_out[v]) / lean[v] < p.min_fraction * (out_amount + in_amount))
             .count()
     };
     if let Some((frac, v, why)) = worst {
@@ -1212,7 +1210,10 @@ mod tests {
                 }
             }
         }
-        assert!(worst > 0.4, "serosa edge at {worst:.2} of the lumen edge's angle to the end");
+        assert!(
+            worst > 0.4,
+            "serosa edge at {worst:.2} of the lumen edge's angle to the end"
+        );
         // and the layered wall on it needs no untangling
         let prisms = crate::layers::prisms(&w).unwrap();
         let l = prisms.layered(3).unwrap();
