@@ -15,6 +15,16 @@ fn faces(m: &TetMesh, tag: u32) -> Vec<[u32; 3]> {
         .collect()
 }
 
+/// Both ends (tags 4 and 5) sliding on their planes.
+fn sliding_ends(m: &TetMesh) -> Vec<Slide> {
+    [4, 5]
+        .map(|tag| Slide {
+            facets: faces(m, tag),
+            value: 0.0,
+        })
+        .to_vec()
+}
+
 fn setup<'a>(m: &'a TetMesh, material: Material, fibres: Fibres) -> Setup<'a> {
     let nt = m.tets.len();
     Setup {
@@ -199,16 +209,7 @@ fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize
         s.bulk = b;
     }
     s.lumen = faces(&m, 2);
-    s.slides = vec![
-        Slide {
-            facets: faces(&m, 4),
-            value: 0.0,
-        },
-        Slide {
-            facets: faces(&m, 5),
-            value: 0.0,
-        },
-    ];
+    s.slides = sliding_ends(&m);
     let mut p = Problem::new(s).unwrap();
     // two translations across the axis and the rotation about it
     assert_eq!(p.space().n_multipliers(), 3);
@@ -295,16 +296,7 @@ fn the_manometry_of_a_slightly_inflated_tube_reads_the_applied_pressure() {
         })
         .collect();
     s.lumen = faces(&m, 2);
-    s.slides = vec![
-        Slide {
-            facets: faces(&m, 4),
-            value: 0.0,
-        },
-        Slide {
-            facets: faces(&m, 5),
-            value: 0.0,
-        },
-    ];
+    s.slides = sliding_ends(&m);
     let mut p = Problem::new(s).unwrap();
     let mut x = p.initial();
     let p0 = 0.01;
@@ -416,16 +408,7 @@ fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
         s.bulk = bulk;
         s.lumen = faces(&m, 2);
         s.springs = faces(&m, 3).into_iter().map(|f| (f, 0.4)).collect();
-        s.slides = vec![
-            Slide {
-                facets: faces(&m, 4),
-                value: 0.0,
-            },
-            Slide {
-                facets: faces(&m, 5),
-                value: 0.0,
-            },
-        ];
+        s.slides = sliding_ends(&m);
         let mut p = Problem::new(s).unwrap();
         let mut x = p.initial();
         let mut reached = 0.0;
