@@ -856,6 +856,14 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
     if (s.centroid() - c).dot(&n) > 0.0 {
         n = -n;
     }
+    // A segmentation's fold is seldom a clean ring (an oblique end, a wall
+    // that thins there): a plane fitted to it can lie along the tube and cut
+    // it lengthwise. The cut stands square to the tube's axis near the fold
+    // instead: the centres of two bands of the kept wall, at one and two and
+    // a half rim radii (along the wall) short of the fold.
+    if let Some(axis) = axis_before_fold(s, &nb, &dk, &fold, keep, &side) {
+        n = axis;
+    }
     let (deepest, tip) = fold
         .iter()
         .map(|&v| ((s.vertices[v as usize] - c).dot(&n), v))
@@ -904,6 +912,71 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
         faces_dropped: faces_before - kept,
         kept_wall_area_cm2,
     })
+}
+
+/// The kept wall's axis just before the fold of a double wall, pointing at
+/// the fold: from the centre of the band of the kept wall's vertices at
+/// geodesic distance d − 2.5 r from its rim to that of the band at d − r,
+/// where d is the fold's nearest distance and r the rim's radius. None when
+/// the wall is too short for both bands or a band has too few vertices.
+fn axis_before_fold(
+    s: &Surface,
+    nb: &VertexNeighbours,
+    dk: &[f64],
+    fold: &[u32],
+    keep: &[u32],
+    side: &dyn Fn(usize) -> bool,
+) -> Option<Vector3<f64>> {
+    let d_fold = fold
+        .iter()
+        .map(|&v| dk[v as usize])
+        .filter(|d| d.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    let rim: Vec<Point3<f64>> = keep.iter().map(|&v| s.vertices[v as usize]).collect();
+    if rim.is_empty() || !d_fold.is_finite() {
+        return None;
+    }
+    let rc =
+        Point3::from(rim.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / rim.len() as f64);
+    let r = rim.iter().map(|p| (p - rc).norm()).sum::<f64>() / rim.len() as f64;
+    let w = s.mean_edge_length().max(0.1 * r);
+    let band = |l: f64| -> Option<Point3<f64>> {
+        if l <= w {
+            return None;
+        }
+        let pts: Vec<Vector3<f64>> = (0..s.vertices.len())
+            .filter(|&v| side(v) && (dk[v] - l).abs() < w && !nb.of(v).is_empty())
+            .map(|v| s.vertices[v].coords)
+            .collect();
+        (pts.len() >= 6).then(|| {
+            Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p) / pts.len() as f64)
+        })
+    };
+    let (a, b) = (band(d_fold - r)?, band(d_fold - 2.5 * r)?);
+    let mut n = (a - b).try_normalize(1e-12)?;
+    // A band leans where the wall bends or stretches; the centres of two
+    // plane sections either side stand the axis square, as for a level cut
+    // (the nearest contour of a section is one wall's: both are round the
+    // same axis).
+    let mut m = nalgebra::center(&a, &b);
+    for _ in 0..4 {
+        let h = 0.75 * r;
+        let (Some((p, _)), Some((q, _))) = (
+            crate::cut::section_centre(s, m + n * h, n),
+            crate::cut::section_centre(s, m - n * h, n),
+        ) else {
+            break;
+        };
+        let Some(axis) = (p - q).try_normalize(1e-12) else {
+            break;
+        };
+        if axis.dot(&n) < 0.5 {
+            break;
+        }
+        n = axis;
+        m = nalgebra::center(&p, &q);
+    }
+    Some(n)
 }
 
 fn is_second_proximal(ends: &[TubeEnd; 2], p: &Proximal) -> bool {
@@ -1848,6 +1921,42 @@ mod tests {
         // inner wall faces the axis, outer wall faces away: the material
         // lies between them
         crate::samples::revolve_z(&profile, 48, None, true)
+    }
+
+    #[test]
+    fn a_double_wall_with_an_oblique_fold_is_cut_square_to_its_axis() {
+        // the far end sheared to 50° from square (the axis stays z: each
+        // section's centre keeps its height), as a segmentation's oblique
+        // end; a plane fitted to the fold lies at 50° to the axis
+        let (r1, r2, len, k) = (1.0, 1.2, 10.0, 1.2);
+        let mut s = folded_tube(r1, r2, len);
+        for q in &mut s.vertices {
+            let ramp = ((q.z - (len - 4.0)) / 4.0).clamp(0.0, 1.0);
+            q.z += k * q.x * ramp;
+        }
+        let p = OpenParams {
+            proximal: Proximal::Min(2),
+            ..Default::default()
+        };
+        let r = open(&mut s, &p).unwrap();
+        check_open(&s, &r);
+        assert!(r.double_wall.is_some());
+        let fold_end = [&r.inlet, &r.outlet]
+            .into_iter()
+            .find(|e| e.kind == "fold")
+            .expect("one end is the cut across the fold");
+        let tilt = fold_end.normal[2].abs().acos().to_degrees();
+        assert!(
+            tilt < 5.0,
+            "the cut leans {tilt:.1}° from square: {fold_end:?}"
+        );
+        // it is made near the fold's lowest part (the inner wall ends at
+        // z = 8.8 where the shear lowers it most), not along the tube
+        assert!(
+            fold_end.centre[2] > 7.5 && fold_end.centre[2] < 8.8,
+            "{fold_end:?}"
+        );
+        assert!(r.kept_area_fraction > 0.75, "{}", r.kept_area_fraction);
     }
 
     #[test]

@@ -70,7 +70,8 @@ impl Stage for Open {
     }
     fn version(&self) -> u32 {
         // 12: the area kept; an end ring whose vertices a cut removed
-        12
+        // 13: the cut across a double wall's fold square to the axis
+        13
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
