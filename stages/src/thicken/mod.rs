@@ -544,6 +544,7 @@ fn thicken_once(
         }
     }
     for t in [&mut t_out, &mut t_in] {
+        limit_slope(s, &nb, t, MAX_SLOPE);
         for (x, l) in t.iter_mut().zip(&lean) {
             *x *= l;
         }
@@ -632,6 +633,15 @@ fn thicken_once(
                 t_in[v] *= 0.6;
             }
         }
+        for t in [&mut t_out, &mut t_in] {
+            for (x, l) in t.iter_mut().zip(&lean) {
+                *x /= l;
+            }
+            limit_slope(s, &nb, t, MAX_SLOPE);
+            for (x, l) in t.iter_mut().zip(&lean) {
+                *x *= l;
+            }
+        }
         wall = build(s, &normals, &t_in, &t_out, inlet, outlet);
     }
     verify(&wall)?;
@@ -691,6 +701,41 @@ fn thicken_once(
             .collect(),
     };
     Ok((wall, report))
+}
+
+/// How fast the wall's thickness may change along the surface where it
+/// was thinned: by at most this much per unit length (a serosa tilted at
+/// most 27° from the lumen). A thin spot beside full-thickness columns
+/// shears the prisms between them into slivers, the cells the solver
+/// crushes first.
+pub const MAX_SLOPE: f64 = 0.5;
+
+/// Thin `t` (a thickness along the normal at each vertex) wherever it
+/// rises faster than `slope` along the surface's edges, never raising it:
+/// the largest field at most `t` with t_u ≤ t_v + slope·|x_u − x_v| on
+/// every edge, a distance transform from the thin places (Dijkstra).
+fn limit_slope(s: &Surface, nb: &VertexNeighbours, t: &mut [f64], slope: f64) {
+    use std::cmp::Reverse;
+    use std::collections::BinaryHeap;
+    // non-negative floats order as their bits
+    let key = |x: f64| x.max(0.0).to_bits();
+    let mut heap: BinaryHeap<Reverse<(u64, usize)>> =
+        (0..t.len()).map(|v| Reverse((key(t[v]), v))).collect();
+    let mut done = vec![false; t.len()];
+    while let Some(Reverse((k, v))) = heap.pop() {
+        if done[v] || k != key(t[v]) {
+            continue;
+        }
+        done[v] = true;
+        for &u in nb.of(v) {
+            let u = u as usize;
+            let cap = t[v] + slope * (s.vertices[u] - s.vertices[v]).norm();
+            if !done[u] && cap < t[u] {
+                t[u] = cap;
+                heap.push(Reverse((key(cap), u)));
+            }
+        }
+    }
 }
 
 /// How many vertices may be thinner than `min_fraction` of the target
@@ -980,6 +1025,53 @@ mod tests {
     use super::*;
     use crate::open::{open, OpenParams};
     use crate::samples::{generate, SampleParams, Shape};
+
+    #[test]
+    fn a_thin_spot_is_graded_into_the_wall_at_most_at_the_slope() {
+        // an open tube; one vertex's thickness near zero, the rest 0.5
+        let profile: Vec<(f64, f64)> = (0..=40).map(|i| (2.0, 0.25 * i as f64)).collect();
+        let s = crate::samples::revolve_z(&profile, 32, None, false);
+        let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+        let full = 0.5;
+        let mut t = vec![full; s.vertices.len()];
+        let spot = 20 * 32 + 5;
+        t[spot] = 0.01;
+        let before = t.clone();
+        limit_slope(&s, &nb, &mut t, MAX_SLOPE);
+        // never raised; the spot stays; every edge within the slope
+        assert!(t.iter().zip(&before).all(|(a, b)| a <= b));
+        assert_eq!(t[spot], 0.01);
+        for v in 0..t.len() {
+            for &u in nb.of(v) {
+                let e = (s.vertices[u as usize] - s.vertices[v]).norm();
+                assert!(t[u as usize] <= t[v] + MAX_SLOPE * e + 1e-12, "{v}-{u}");
+            }
+        }
+        // the largest such field: a vertex is as thick as the slope allows
+        // along the mesh's edges from the spot (a distance transform), and
+        // at full thickness once the spot is (0.5 − 0.01)/0.5 ≈ 1 cm away
+        let mut d = vec![f64::INFINITY; t.len()];
+        d[spot] = 0.0;
+        let mut changed = true;
+        while changed {
+            changed = false;
+            for v in 0..t.len() {
+                for &u in nb.of(v) {
+                    let via = d[u as usize] + (s.vertices[u as usize] - s.vertices[v]).norm();
+                    if via < d[v] - 1e-15 {
+                        d[v] = via;
+                        changed = true;
+                    }
+                }
+            }
+        }
+        for v in 0..t.len() {
+            let want = (0.01 + MAX_SLOPE * d[v]).min(full);
+            assert!((t[v] - want).abs() < 1e-12, "{v}: {} vs {want}", t[v]);
+        }
+        let thinned = t.iter().filter(|&&x| x < full).count();
+        assert!(thinned > 1 && thinned < t.len() / 10, "{thinned}");
+    }
 
     fn wall_of(
         p: &SampleParams,
