@@ -2147,11 +2147,12 @@ fn check_catches_corrupted_bundles() {
     }
     std::fs::write(d.join("mesh.msh"), lines.join("\n") + "\n").unwrap();
     expect(&d, "physical group `contact_1` is empty");
-    // files that agree but no case of a segment: no probes, and a
-    // centreline shorter than the tube's radius
+    // probes taken out of a bundle that lists them
     let d = copy("no_probes");
     std::fs::write(d.join("probes.csv"), "id,x,y,z,s\n").unwrap();
-    expect(&d, "probes.csv: no probes");
+    expect(&d, "probes.csv: 0 probes, the manifest says");
+    // files that agree but no case of a segment: a centreline shorter
+    // than the tube's radius
     let d = copy("stub");
     let text = std::fs::read_to_string(d.join("centreline.csv")).unwrap();
     let mut lines = text.lines();
@@ -3764,6 +3765,111 @@ fn solve_mech_inflates_the_colon_and_its_springs_hold_it() {
 /// Electromechanics from an EP checkpoint: where the slow wave has
 /// activated the wall (γ > 0) the lumen narrows; the manometry map is
 /// drawn; without a checkpoint the EP runs from rest first, and says so.
+#[test]
+fn a_case_without_probes_solves_and_says_how_to_place_them() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            "--template",
+            "colon-healthy",
+            "--out",
+            "c.case",
+            "--set",
+            "geometry.edge=0.8",
+            "--set",
+            "probes.n=0",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("no probes (`probes.n = 0`)"),
+        "{}",
+        r.stderr
+    );
+    let b = t.path().join("c.case/bundle");
+    let rows = std::fs::read_to_string(b.join("probes.csv")).unwrap();
+    assert_eq!(rows.trim(), "id,x,y,z,s");
+    let r = run(t.path(), &["check", "c.case"]);
+    assert_eq!(
+        r.code, 0,
+        "a case without probes is a valid bundle: {}",
+        r.stderr
+    );
+    let placing = "pipeline run probes";
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--t-end",
+            "10",
+            "--checkpoint-every",
+            "10",
+            "--no-frames",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("the case has no probes") && r.stderr.contains(placing),
+        "{}",
+        r.stderr
+    );
+    let ep = t.path().join("c.case/results/ep");
+    assert_eq!(solve_summary(&ep)["probes"], 0);
+    assert!(!ep.join("us_map.png").exists());
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--physics",
+            "mech",
+            "--pressure",
+            "0.5",
+            "--load-steps",
+            "2",
+            "--no-frames",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains(placing), "{}", r.stderr);
+    let mech = t.path().join("c.case/results/mech");
+    let s = solve_summary(&mech);
+    assert_eq!(s["complete"], true, "{s}");
+    assert!(s["max_displacement_cm"].as_f64().unwrap() > 0.0, "{s}");
+    let cols = csv_columns(&mech.join("probes.csv"));
+    assert_eq!(cols.len(), 1, "only the pressure column: {cols:?}");
+    assert_eq!(cols["pressure_kpa"].len(), 2);
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "c.case",
+            "--physics",
+            "em",
+            "--from",
+            "c.case/results/ep",
+            "--t-start",
+            "10",
+            "--t-end",
+            "10.5",
+            "--no-frames",
+        ],
+    );
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stderr.contains(placing), "{}", r.stderr);
+    let em = t.path().join("c.case/results/em");
+    assert_eq!(solve_summary(&em)["complete"], true);
+    assert!(!em.join("manometry.png").exists());
+    let cols = csv_columns(&em.join("probes.csv"));
+    assert_eq!(cols.len(), 1, "only the time column: {cols:?}");
+}
+
 #[test]
 fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
     if !gmsh_available() {

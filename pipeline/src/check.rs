@@ -184,7 +184,7 @@ pub fn check(dir: &Path) -> Report {
     }
     check_vtu(&bundle, &man, &mut problems);
     check_declared_counts(&bundle, &man, &mut problems);
-    check_usable(&bundle, &man, &mut problems);
+    check_usable(&bundle, &mut problems);
     summary.insert("nodes".into(), man.counts.nodes.into());
     summary.insert("cells".into(), man.counts.cells.into());
     summary.insert("boundary_faces".into(), man.counts.boundary_faces.into());
@@ -520,20 +520,12 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
     }
 }
 
-/// A bundle whose files agree can still be no case of a segment: one with
-/// no probes has no manometry to give, and a centreline shorter than the
-/// tube's radius is a ring or a stub, not the tube the surface was (the
-/// ends removed most of it, or the input was a valve's rim).
-fn check_usable(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
-    let probes = std::fs::read_to_string(bundle.join("probes.csv"))
-        .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
-        .unwrap_or(man.counts.probes);
-    if probes == 0 {
-        problems.push(
-            "probes.csv: no probes. A case has manometry sensors along its centreline; make places them from `probes.s0` at `probes.ds` apart and refuses a case where none fits"
-                .into(),
-        );
-    }
+/// A bundle whose files agree can still be no case of a segment: a
+/// centreline shorter than the tube's radius is a ring or a stub, not the
+/// tube the surface was (the ends removed most of it, or the input was a
+/// valve's rim). A bundle without probes is a case (`probes.n = 0`, or no
+/// ray found the lumen): solve skips its manometry.
+fn check_usable(bundle: &Path, problems: &mut Vec<String>) {
     let Ok(text) = std::fs::read_to_string(bundle.join("centreline.csv")) else {
         return;
     };

@@ -354,7 +354,7 @@ fn rule(key: &str) -> Option<Rule> {
         "centreline.smoothing" => IntIn(0, 10_000),
         "centreline.zeta" => OneOf(&["lumen", "wall"]),
         "coordinates.theta_zero" => Direction,
-        "probes.n" => IntIn(1, 10_000),
+        "probes.n" => IntIn(0, 10_000),
         "probes.ds" => Pos,
         "probes.s0" => NonNeg,
         "probes.theta" | "patch.theta" | "adhesion.theta" | "mesentery.theta0"
@@ -730,7 +730,7 @@ mod tests {
             "contact.max_gap=-1",
             "thicken.thickness=1e-9",
             "thicken.thickness=10",
-            "probes.n=0",
+            "probes.n=-1",
             "coordinates.theta_zero=[0, 0, 0]",
             "volume.threads=0",
             "open.cut_planes=[[0, 0, 0, 0, 0, 0]]",
@@ -759,7 +759,7 @@ mod tests {
         let e = Params::resolve(
             None,
             &[
-                parse_set("probes.n=0").unwrap(),
+                parse_set("probes.n=-1").unwrap(),
                 parse_set("contact.max_gap=-1").unwrap(),
             ],
         )

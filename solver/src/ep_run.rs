@@ -124,7 +124,7 @@ pub fn run(
         .map(|p| format!("us_{p}"))
         .chain((0..np).map(|p| format!("ui_{p}")))
         .collect();
-    writeln!(probe_csv, "t,{}", header.join(","))?;
+    writeln!(probe_csv, "{}", csv_line("t", &header))?;
     let mut tr = Traces {
         steps,
         us: vec![Vec::new(); np],
@@ -171,7 +171,7 @@ pub fn run(
                         .map(|&v| format!("{}", tissue.state.u_i[v])),
                 )
                 .collect();
-            writeln!(probe_csv, "{t},{}", row.join(","))?;
+            writeln!(probe_csv, "{}", csv_line(t, &row))?;
             tr.times.push(t);
             for (p, &v) in probe_node.iter().enumerate() {
                 tr.us[p].push(tissue.state.u_s[v]);
@@ -340,24 +340,29 @@ pub fn analyse_traces(tr: &Traces, probe_s: &[f64]) -> Analysis {
     }
 }
 
+/// One CSV line: `first`, then the cells (no trailing comma without any).
+pub fn csv_line(first: impl std::fmt::Display, cells: &[String]) -> String {
+    let mut line = first.to_string();
+    for c in cells {
+        line.push(',');
+        line.push_str(c);
+    }
+    line
+}
+
 /// The frequency table: `t,f_0,…`, one row per estimate, 5 decimals, empty
 /// where a probe has none yet.
 pub fn write_frequency_csv(a: &Analysis, w: &mut dyn Write) -> std::io::Result<()> {
     let np = a.freq.len();
-    let mut text = format!(
-        "t,{}\n",
-        (0..np)
-            .map(|p| format!("f_{p}"))
-            .collect::<Vec<_>>()
-            .join(",")
-    );
+    let names: Vec<String> = (0..np).map(|p| format!("f_{p}")).collect();
+    let mut text = format!("{}\n", csv_line("t", &names));
     for (k, t) in a.ftimes.iter().enumerate() {
         let row: Vec<String> = a
             .freq
             .iter()
             .map(|f| f[k].map(|x| format!("{x:.5}")).unwrap_or_default())
             .collect();
-        text.push_str(&format!("{t},{}\n", row.join(",")));
+        text.push_str(&format!("{}\n", csv_line(t, &row)));
     }
     w.write_all(text.as_bytes())
 }

@@ -120,6 +120,14 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let t0 = std::time::Instant::now();
     let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
     drop(opened);
+    if case.sensors.is_empty() {
+        note_no_probes(
+            &ui,
+            &bundle,
+            "em",
+            "the manometry traces and maps (p_i, p at the probes)",
+        );
+    }
     let cm = &case.cm;
     let eps_i = field(cm, "epsilon_i", Location::Point)?.to_vec();
     let p1 = P1::new(&cm.vertices, &cm.tets)
@@ -184,7 +192,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         .iter()
         .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
         .collect();
-    writeln!(pw, "t,{}", header.join(",")).map_err(io)?;
+    writeln!(pw, "{}", ep_run::csv_line("t", &header)).map_err(io)?;
     let every = ((o.output_every / o.dt).round() as u64).max(1);
     let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));
     let mut frames: Vec<(f64, String)> = Vec::new();
@@ -339,7 +347,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 .chain(us.iter().copied())
                 .map(|v| v.to_string())
                 .collect();
-            writeln!(pw, "{t},{}", row.join(",")).map_err(io)?;
+            writeln!(pw, "{}", ep_run::csv_line(t, &row)).map_err(io)?;
             times.push(t);
             for (k, q) in r.iter().enumerate() {
                 pi_map[k].push(q.p_i);
@@ -421,10 +429,13 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             "KPA",
         ),
     ]);
-    let png = tmp.join("manometry.png");
-    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
-    img.write_png(std::io::BufWriter::new(f))
-        .map_err(|e| Error::writing(&png, &e))?;
+    // (no maps without probes)
+    if ns > 0 {
+        let png = tmp.join("manometry.png");
+        let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+        img.write_png(std::io::BufWriter::new(f))
+            .map_err(|e| Error::writing(&png, &e))?;
+    }
     // p_i per region: a sensor is over a region when one of its cells is
     // in it (a coarse mesh has one cell through the wall, and a lumen-side
     // patch's nodes touch healthy cells below it too)

@@ -106,6 +106,14 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let rho = field(&cm, "reaction_scale", Location::Cell)?;
     let probes = probes(&bundle)?;
     drop(opened);
+    if probes.is_empty() {
+        note_no_probes(
+            &ui,
+            &bundle,
+            "ep",
+            "the probe traces, frequencies, entrainment and CV",
+        );
+    }
     let probe_node = probe_nodes(&cm, &probes);
     let p1 = P1::new(&cm.vertices, &cm.tets)
         .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
@@ -193,20 +201,22 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     ep_run::write_frequency_csv(&an, &mut fcsv)
         .and_then(|_| std::fs::write(&fpath, fcsv))
         .map_err(|e| Error::io("cannot write", &fpath, e))?;
-    // space–time map of u_s along the probes
-    let img = stages::preview::space_time_map(
-        "U_S ALONG THE PROBES",
-        us_trace,
-        times,
-        &probe_s,
-        -0.4,
-        1.0,
-        "",
-    );
-    let png = tmp.join("us_map.png");
-    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
-    img.write_png(std::io::BufWriter::new(f))
-        .map_err(|e| Error::writing(&png, &e))?;
+    // space–time map of u_s along the probes (none without probes)
+    if np > 0 {
+        let img = stages::preview::space_time_map(
+            "U_S ALONG THE PROBES",
+            us_trace,
+            times,
+            &probe_s,
+            -0.4,
+            1.0,
+            "",
+        );
+        let png = tmp.join("us_map.png");
+        let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+        img.write_png(std::io::BufWriter::new(f))
+            .map_err(|e| Error::writing(&png, &e))?;
+    }
     let summary = json!({
         "key": key,
         "complete": complete,

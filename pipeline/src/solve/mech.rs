@@ -404,6 +404,14 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let t0 = std::time::Instant::now();
     let mut case = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
     drop(opened);
+    if case.sensors.is_empty() {
+        note_no_probes(
+            &ui,
+            &bundle,
+            "mech",
+            "the manometry readings (p_i, p at the probes)",
+        );
+    }
     let setup_seconds = t0.elapsed().as_secs_f64();
     let tmp = begin_results(&out, &["frames"])?;
     let stop = ctrl_c();
@@ -417,7 +425,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
         .collect();
     let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
-    writeln!(pw, "pressure_kpa,{}", header.join(",")).map_err(io)?;
+    writeln!(pw, "{}", ep_run::csv_line("pressure_kpa", &header)).map_err(io)?;
     let mut x = case.problem.initial();
     let mut frames = Vec::new();
     let write_frame =
@@ -479,7 +487,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
                     .chain(r.iter().map(|q| q.u_r))
                     .map(|v| v.to_string())
                     .collect();
-                writeln!(pw, "{target},{}", row.join(",")).map_err(io)?;
+                writeln!(pw, "{}", ep_run::csv_line(target, &row)).map_err(io)?;
                 readings = r;
                 write_frame(&case, &x, target, &mut frames)?;
                 stages::progress::Progress::step(

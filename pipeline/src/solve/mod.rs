@@ -212,7 +212,8 @@ fn field<'a>(cm: &'a CaseMesh, name: &str, loc: Location) -> Result<&'a [f64]> {
         })
 }
 
-/// Probe positions and s from `probes.csv`.
+/// Probe positions and s from `probes.csv` (none for a case without
+/// manometry sensors).
 pub(crate) fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
     let p = bundle.join("probes.csv");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
@@ -237,10 +238,19 @@ pub(crate) fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
             }
         }
     }
-    if out.is_empty() {
-        return Err(Error::input(format!("`{}` lists no probes", p.display())));
-    }
     Ok(out)
+}
+
+/// The note for a case without probes: what is skipped and how to place
+/// them (in the case directory the bundle sits in, when there is one).
+pub(crate) fn note_no_probes(ui: &Ui, bundle: &Path, physics: &str, skipped: &str) {
+    let case = bundle
+        .parent()
+        .filter(|p| p.join("pipeline.toml").is_file())
+        .map_or_else(|| "CASE".to_string(), |p| p.display().to_string());
+    ui.note(&format!(
+        "solve {physics}: the case has no probes, so {skipped} are skipped; `pipeline run probes {case} --set probes.n=36` places manometry sensors along its centreline (`probes.s0`, `probes.ds` and `probes.theta` say where), then solve again"
+    ));
 }
 
 /// Where results go: `--results`, else `<case>/results/<physics>` when the

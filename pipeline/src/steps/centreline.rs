@@ -239,6 +239,11 @@ impl Stage for Probes {
             notes.push(probe_moves_warning(&placed, fit));
         }
         let probes = &placed.probes;
+        if probes.is_empty() && want > 0 {
+            notes.push(format!(
+                "warning: no probe could be placed (every ray missed its section's lumen): the case has no manometry sensors, and solve skips manometry; `--set probes.theta=` another azimuth or `probes.s0`/`probes.ds` other positions may place them"
+            ));
+        }
         let path = ctx.out.join("probes.csv");
         let mut text = String::from("id,x,y,z,s\n");
         for q in probes {
@@ -256,13 +261,20 @@ impl Stage for Probes {
         let report = json!({"requested": want, "placed": probes.len(), "ds_cm": p.ds, "s0_cm": p.s0,
                             "theta_rad": p.theta, "dropped": placed.dropped(), "moved": moves});
         write_json(ctx.out, "probes_report.json", &report)?;
-        notes.push(format!(
-            "{} probes from s = {} cm, {} cm apart, at θ = {} rad",
-            probes.len(),
-            p.s0,
-            p.ds,
-            p.theta
-        ));
+        if want == 0 {
+            notes.push(
+                "no probes (`probes.n = 0`): the case has no manometry sensors, and solve skips manometry"
+                    .into(),
+            );
+        } else {
+            notes.push(format!(
+                "{} probes from s = {} cm, {} cm apart, at θ = {} rad",
+                probes.len(),
+                p.s0,
+                p.ds,
+                p.theta
+            ));
+        }
         Ok(StageOutput { report, notes })
     }
 }
