@@ -3948,6 +3948,29 @@ fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
     assert!(colours > 50 && ink > 0.3, "{colours} {ink}");
     let pvd = std::fs::read_to_string(res.join("em.pvd")).unwrap();
     assert_eq!(pvd.matches("<DataSet").count(), 3, "{pvd}");
+    // γ at the cells' points: the same run, another key, a displacement
+    // within a few per cent of the cells' (the two differ at O(h))
+    let mut points = args.to_vec();
+    points.extend(["--gamma-at", "points", "--results", "points", "--no-frames"]);
+    points.retain(|a| *a != "--frames-every" && *a != "1");
+    run(t.path(), &points).ok();
+    let sp = solve_summary(&t.path().join("points"));
+    assert_eq!(sp["complete"], true, "{sp}");
+    assert_eq!(sp["options"]["gamma_at"], "points", "{sp}");
+    let key = |d: &Path| -> Value {
+        serde_json::from_slice::<Value>(&std::fs::read(d.join("stage.json")).unwrap()).unwrap()
+            ["key"]
+            .clone()
+    };
+    assert_ne!(key(&t.path().join("points")), key(&res));
+    let (uc, up) = (
+        s["max_displacement_cm"].as_f64().unwrap(),
+        sp["max_displacement_cm"].as_f64().unwrap(),
+    );
+    assert!(
+        up > 0.0 && (up - uc).abs() < 0.15 * uc,
+        "cells {uc}, points {up}"
+    );
     // no checkpoint: the EP from rest first, said
     let r = run(
         t.path(),

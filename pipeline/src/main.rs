@@ -290,6 +290,13 @@ struct SolveArgs {
     /// at the threshold, instead of the smooth form.
     #[arg(long)]
     literal_gamma: bool,
+    /// em: where γ(u_s) is evaluated in each cell: `cells`, the mean of its
+    /// four nodes' γ; `points`, γ of u_s interpolated at the four points
+    /// of the degree-2 rule, the elastic stress averaged over them
+    /// (closer to the reference's quadrature; four times the stress
+    /// evaluations) [default: cells].
+    #[arg(long, value_parser = ["cells", "points"], value_name = "WHERE")]
+    gamma_at: Option<String>,
     /// Simulated time, s [default: ep 1000; em --t-start + 12].
     #[arg(long, allow_negative_numbers = true)]
     t_end: Option<f64>,
@@ -984,7 +991,7 @@ fn preview(a: PreviewArgs, ui: Ui) -> Result<()> {
 /// luminal pressure is checked against its range, before the bundle is
 /// opened.
 fn check_solve_args(a: &SolveArgs) -> Result<()> {
-    let given: [(&str, bool); 8] = [
+    let given: [(&str, bool); 9] = [
         ("--t-end", a.t_end.is_some()),
         ("--t-start", a.t_start.is_some()),
         ("--output-every", a.output_every.is_some()),
@@ -993,6 +1000,7 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
         ("--from", a.from.is_some()),
         ("--pressure", a.pressure.is_some()),
         ("--literal-gamma", a.literal_gamma),
+        ("--gamma-at", a.gamma_at.is_some()),
     ];
     // what each physics reads of the options above
     let reads: &[&str] = match a.physics.as_str() {
@@ -1005,6 +1013,7 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
             "--from",
             "--pressure",
             "--literal-gamma",
+            "--gamma-at",
         ],
         _ => &[
             "--t-end",
@@ -1205,6 +1214,11 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         bulk: a.bulk,
         ramp: a.ramp,
         literal_gamma: a.literal_gamma,
+        gamma_at: if a.gamma_at.as_deref() == Some("points") {
+            gut_solver::mech::GammaAt::Points
+        } else {
+            gut_solver::mech::GammaAt::Cells
+        },
         from: a.from,
         results: a.results,
         single_factor: a.factor == "single",

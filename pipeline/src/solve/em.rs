@@ -45,6 +45,8 @@ pub struct EmOptions {
     pub ramp: f64,
     /// The thesis' printed γ (with its jump at the threshold).
     pub literal_gamma: bool,
+    /// Where γ is evaluated in a cell.
+    pub gamma_at: gut_solver::mech::GammaAt,
     pub from: Option<PathBuf>,
     pub results: Option<PathBuf>,
     /// Factorise the tangent (the GMRES preconditioner) in single precision.
@@ -94,7 +96,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "physics": "em", "t_start": o.t_start, "t_end": o.t_end, "dt": o.dt, "mass": o.mass,
         "mech_every": o.mech_every, "output_every": o.output_every,
         "frames_every": o.frames_every, "pressure_kpa": pressure, "pressure_from": pressure_from, "springs": o.springs,
-        "stab": o.stab, "bulk": o.bulk, "ramp_s": o.ramp,
+        "stab": o.stab, "bulk": o.bulk, "ramp_s": o.ramp, "gamma_at": o.gamma_at,
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
         "factor": if o.single_factor { "single" } else { "double" },
     });
@@ -119,6 +121,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     }
     let t0 = std::time::Instant::now();
     let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
+    case.problem.set_gamma_at(o.gamma_at);
     drop(opened);
     if case.sensors.is_empty() {
         note_no_probes(
@@ -200,7 +203,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     // the solution one mechanics solve back: the next solve starts from the
     // linear extrapolation of the last two
     let mut x_prev: Option<Vec<f64>> = None;
-    let mut gamma = vec![0.0; case.problem.n_cells()];
+    let mut gamma = vec![0.0; case.problem.n_cells() * case.problem.gamma_points()];
     let newton = Newton {
         single_precision: o.single_factor,
         ..Newton::default()
@@ -236,7 +239,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 name: "gamma".into(),
                 location: Location::Cell,
                 components: 1,
-                data: gamma.to_vec(),
+                data: case.problem.cell_mean(gamma),
             },
         ];
         let mesh = CaseMesh {

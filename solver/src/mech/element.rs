@@ -62,7 +62,9 @@ pub struct TetData<'a> {
     pub geom: &'a TetGeom,
     pub material: &'a Material,
     pub fibres: &'a Fibres,
-    pub fa_inv: &'a Matrix3<f64>,
+    /// F_a⁻¹ at the cell's activation points (one, or the four of the
+    /// degree-2 rule): the elastic stress and tangent are their mean.
+    pub fa_inv: &'a [Matrix3<f64>],
     /// The pressure stabilisation ζ, cm²/kPa.
     pub zeta: f64,
     /// The cell's volumetric penalty κ, kPa: κ/2 (J − 1)² added to Ψ.
@@ -83,7 +85,12 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
     let p = &x[12..16];
     // the penalty's stress κ(J − 1) J F⁻ᵀ acts as a pressure −κ(J − 1)
     let pbar = p.iter().sum::<f64>() / 4.0 - d.bulk * (j - 1.0);
-    let (pk, _) = stress(d.material, d.fibres, d.fa_inv, &f, pbar, false)?;
+    let nq = d.fa_inv.len().max(1) as f64;
+    let mut pk = Matrix3::zeros();
+    for fa in d.fa_inv {
+        pk += stress(d.material, d.fibres, fa, &f, pbar, false)?.0;
+    }
+    let pk = pk / nq;
     let mut r = vec![0.0; 16];
     for a in 0..4 {
         let pg = pk * g[a];
@@ -105,27 +112,38 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
     //              + Σ 2c' (F_e n)_i (F_e n)_k s_a s_b
     //              − pJ (h_a,i h_b,k − h_b,i h_a,k) + κJ² h_a,i h_b,k]
     // (p including the penalty's −κ(J − 1))
-    let fe = f * d.fa_inv;
-    let (fams, nf) = families(d.material, d.fibres, d.fa_inv, &fe);
-    let fams: Vec<Family> = fams[..nf].iter().flatten().copied().collect();
+    // (the elastic part at each activation point, weighted equally)
     let f_inv_t = f.try_inverse()?.transpose();
-    let gg: [Vector3<f64>; 4] = std::array::from_fn(|a| d.fa_inv * g[a]);
     let h: [Vector3<f64>; 4] = std::array::from_fn(|a| f_inv_t * g[a]);
-    let sa: Vec<[f64; 4]> = fams
+    let two_mu = 2.0 * d.material.mu / nq;
+    let at_points: Vec<([Vector3<f64>; 4], Vec<Family>, Vec<[f64; 4]>)> = d
+        .fa_inv
         .iter()
-        .map(|fm| std::array::from_fn(|a| fm.g_n.dot(&g[a])))
+        .map(|fa| {
+            let fe = f * fa;
+            let (fams, nf) = families(d.material, d.fibres, fa, &fe);
+            let fams: Vec<Family> = fams[..nf].iter().flatten().copied().collect();
+            let gg: [Vector3<f64>; 4] = std::array::from_fn(|a| fa * g[a]);
+            let sa: Vec<[f64; 4]> = fams
+                .iter()
+                .map(|fm| std::array::from_fn(|a| fm.g_n.dot(&g[a])))
+                .collect();
+            (gg, fams, sa)
+        })
         .collect();
-    let two_mu = 2.0 * d.material.mu;
     let pj = pbar * j;
     let mut k = vec![0.0; 256];
     for a in 0..4 {
         for b in 0..4 {
-            let mut iso = two_mu * gg[a].dot(&gg[b]);
+            let mut iso = 0.0;
             let mut aniso = Matrix3::zeros();
-            for (fm, s) in fams.iter().zip(&sa) {
-                let ss = s[a] * s[b];
-                iso += fm.c * ss;
-                aniso += (2.0 * fm.dc * ss) * fm.fe_n * fm.fe_n.transpose();
+            for (gg, fams, sa) in &at_points {
+                iso += two_mu * gg[a].dot(&gg[b]);
+                for (fm, s) in fams.iter().zip(sa) {
+                    let ss = s[a] * s[b] / nq;
+                    iso += fm.c * ss;
+                    aniso += (2.0 * fm.dc * ss) * fm.fe_n * fm.fe_n.transpose();
+                }
             }
             let hab = h[a] * h[b].transpose();
             for i in 0..3 {
@@ -256,7 +274,7 @@ mod tests {
             geom: &geom,
             material: &material,
             fibres: &fibres,
-            fa_inv: &fa_inv,
+            fa_inv: std::slice::from_ref(&fa_inv),
             zeta: 0.02,
             bulk: 7.5,
         };

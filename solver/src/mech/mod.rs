@@ -10,7 +10,7 @@ pub mod material;
 pub mod problem;
 
 pub use material::{Activation, Fibres, Material};
-pub use problem::{Newton, NewtonReport, Problem, ProblemError, Setup, Slide};
+pub use problem::{GammaAt, Newton, NewtonReport, Problem, ProblemError, Setup, Slide};
 
 #[cfg(test)]
 mod tests;

@@ -80,6 +80,26 @@ pub struct Setup<'a> {
     pub remove_rigid_modes: Option<bool>,
 }
 
+/// Where the activation γ(u_s) is evaluated in a cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GammaAt {
+    /// Once per cell: the mean of its four nodes' γ(u_s).
+    #[default]
+    Cells,
+    /// At the four points of the degree-2 rule, γ of u_s interpolated
+    /// there; the elastic stress and tangent are averaged over them.
+    Points,
+}
+
+/// The degree-2 rule on a tetrahedron: four points of equal weight, at
+/// barycentric coordinates (a, b, b, b) and permutations.
+pub const POINTS: [[f64; 4]; 4] = {
+    const A: f64 = 0.585_410_196_624_968_5;
+    const B: f64 = 0.138_196_601_125_010_5;
+    [[A, B, B, B], [B, A, B, B], [B, B, A, B], [B, B, B, A]]
+};
+
 /// The cells' volumetric penalty by default, κ = 10 μ (`Setup::bulk`).
 pub const DEFAULT_BULK: f64 = 10.0;
 
@@ -155,7 +175,10 @@ pub struct Problem {
     activation: Activation,
     zeta: Vec<f64>,
     bulk: Vec<f64>,
+    /// F_a⁻¹ at each cell's activation points (`gamma_at`: one or four
+    /// per cell, cell-major).
     fa_inv: Vec<Matrix3<f64>>,
+    gamma_at: GammaAt,
     lumen: Vec<[u32; 3]>,
     springs: Vec<([u32; 3], f64)>,
     space: Space,
@@ -341,6 +364,7 @@ impl Problem {
             zeta,
             bulk,
             fa_inv: vec![Matrix3::identity(); nt],
+            gamma_at: GammaAt::Cells,
             lumen,
             springs: s.springs,
             space,
@@ -393,28 +417,81 @@ impl Problem {
     }
 
     /// Activation γ per cell.
-    pub fn set_gamma(&mut self, gamma: &[f64]) {
-        for c in 0..self.tets.len() {
-            self.fa_inv[c] = active_inverse(
-                gamma[c],
-                &self.activation,
-                self.contractility[c],
-                &self.fibres[c],
-            );
+    /// Where γ is evaluated from now on (γ is reset to 0: set it again).
+    pub fn set_gamma_at(&mut self, at: GammaAt) {
+        self.gamma_at = at;
+        let n = self.tets.len() * self.gamma_points();
+        self.fa_inv = vec![Matrix3::identity(); n];
+        self.set_gamma(&vec![0.0; n]);
+    }
+
+    pub fn gamma_at(&self) -> GammaAt {
+        self.gamma_at
+    }
+
+    /// Activation points per cell: 1 (`Cells`) or 4 (`Points`).
+    pub fn gamma_points(&self) -> usize {
+        match self.gamma_at {
+            GammaAt::Cells => 1,
+            GammaAt::Points => 4,
         }
     }
 
-    /// γ per cell from the SMC potential at the nodes (the mean of its
-    /// four nodes' γ(u_s)).
+    /// Set γ: one value per cell (each of its points takes it), or one per
+    /// activation point, cell-major (as [`Problem::gamma_of`] gives).
+    pub fn set_gamma(&mut self, gamma: &[f64]) {
+        let nq = self.gamma_points();
+        let per_cell = gamma.len() == self.tets.len();
+        for c in 0..self.tets.len() {
+            for q in 0..nq {
+                let g = if per_cell {
+                    gamma[c]
+                } else {
+                    gamma[c * nq + q]
+                };
+                self.fa_inv[c * nq + q] =
+                    active_inverse(g, &self.activation, self.contractility[c], &self.fibres[c]);
+            }
+        }
+    }
+
+    /// γ from the SMC potential at the nodes: per cell the mean of its four
+    /// nodes' γ(u_s) (`Cells`), or at each of its four points γ of u_s
+    /// interpolated there (`Points`, cell-major).
     pub fn gamma_of(&self, u_s: &[f64]) -> Vec<f64> {
-        self.tets
-            .iter()
-            .map(|t| {
-                t.iter()
-                    .map(|&v| self.activation.gamma(u_s[v as usize]))
-                    .sum::<f64>()
-                    / 4.0
-            })
+        match self.gamma_at {
+            GammaAt::Cells => self
+                .tets
+                .iter()
+                .map(|t| {
+                    t.iter()
+                        .map(|&v| self.activation.gamma(u_s[v as usize]))
+                        .sum::<f64>()
+                        / 4.0
+                })
+                .collect(),
+            GammaAt::Points => self
+                .tets
+                .iter()
+                .flat_map(|t| {
+                    POINTS.iter().map(move |w| {
+                        let u = (0..4).map(|k| w[k] * u_s[t[k] as usize]).sum::<f64>();
+                        self.activation.gamma(u)
+                    })
+                })
+                .collect(),
+        }
+    }
+
+    /// The mean γ of each cell's activation points (for output).
+    pub fn cell_mean(&self, gamma: &[f64]) -> Vec<f64> {
+        let nq = self.gamma_points();
+        if gamma.len() == self.tets.len() || nq == 1 {
+            return gamma.to_vec();
+        }
+        gamma
+            .chunks(nq)
+            .map(|c| c.iter().sum::<f64>() / nq as f64)
             .collect()
     }
 
@@ -447,6 +524,7 @@ impl Problem {
         tangent: bool,
     ) -> Result<(Vec<f64>, Option<Csc>), ProblemError> {
         let nt = self.tets.len();
+        let nq = self.gamma_points();
         let nl = self.lumen.len();
         let n_terms = nt + nl + self.springs.len();
         let mut r = vec![0.0; self.space.len()];
@@ -459,7 +537,7 @@ impl Problem {
                     geom: &self.geom[i],
                     material: &self.materials[i],
                     fibres: &self.fibres[i],
-                    fa_inv: &self.fa_inv[i],
+                    fa_inv: &self.fa_inv[i * nq..(i + 1) * nq],
                     zeta: self.zeta[i],
                     bulk: self.bulk[i],
                 };
@@ -810,15 +888,13 @@ impl Problem {
             .map(|&v| self.space.pressure(x, v as usize))
             .sum::<f64>()
             / 4.0;
-        let (pk, _) = stress(
-            &self.materials[c],
-            &self.fibres[c],
-            &self.fa_inv[c],
-            &f,
-            p,
-            false,
-        )?;
-        Some(cauchy(&pk, &f))
+        // the first Piola–Kirchhoff stress averaged over the cell's points
+        let nq = self.gamma_points();
+        let mut pk = Matrix3::zeros();
+        for fa in &self.fa_inv[c * nq..(c + 1) * nq] {
+            pk += stress(&self.materials[c], &self.fibres[c], fa, &f, p, false)?.0;
+        }
+        Some(cauchy(&(pk / nq as f64), &f))
     }
 }
 

@@ -1,6 +1,6 @@
 //! Whole-problem checks of the mechanics against closed forms.
 
-use super::problem::{Newton, Problem, Setup, Slide};
+use super::problem::{GammaAt, Newton, Problem, Setup, Slide};
 use super::{Activation, Fibres, Material};
 use gut_mesh::msh::TetMesh;
 use gut_mesh::samples::{annulus_tets, box_tets};
@@ -337,6 +337,16 @@ fn the_manometry_of_a_slightly_inflated_tube_reads_the_applied_pressure() {
 /// part: this does.
 #[test]
 fn the_assembled_tangent_is_the_derivative_of_the_assembled_residual() {
+    tangent_against_differences(GammaAt::Cells);
+}
+
+/// The same with γ at the four points of each cell, varying between them.
+#[test]
+fn the_tangent_with_activation_at_the_points_is_the_derivative_of_the_residual() {
+    tangent_against_differences(GammaAt::Points);
+}
+
+fn tangent_against_differences(at: GammaAt) {
     let m = annulus_tets(1.0, 1.4, 0.6, 2, 12, 3);
     let l = Vector3::new(0.2, 0.3, 1.0).normalize();
     let c0 = Vector3::new(1.0, 0.0, 0.0);
@@ -356,7 +366,8 @@ fn the_assembled_tangent_is_the_derivative_of_the_assembled_residual() {
     ];
     s.remove_rigid_modes = Some(true);
     let mut p = Problem::new(s).unwrap();
-    let gamma: Vec<f64> = (0..p.n_cells())
+    p.set_gamma_at(at);
+    let gamma: Vec<f64> = (0..p.n_cells() * p.gamma_points())
         .map(|c| 0.1 * (1.0 + (c as f64 * 0.37).sin()))
         .collect();
     p.set_gamma(&gamma);
@@ -392,6 +403,61 @@ fn the_assembled_tangent_is_the_derivative_of_the_assembled_residual() {
     let rel = norm(&diff) / norm(&fd);
     assert!(norm(&fd) > 1e-3, "the residual moves along d");
     assert!(rel < 1e-6, "‖K d − FD‖ / ‖FD‖ = {rel:.3e}");
+}
+
+/// γ at the points: a potential constant over a cell gives every point
+/// that cell's γ, the residual of the per-cell activation exactly; a
+/// potential that varies gives the points different γ, a different
+/// residual, and their mean is not the cells' mean of nodal γ (γ is
+/// nonlinear in u_s).
+#[test]
+fn activation_at_the_points_agrees_with_the_cells_where_the_potential_is_flat() {
+    let m = annulus_tets(1.0, 1.4, 0.6, 2, 12, 3);
+    let s = setup(&m, Material::HEALTHY, axes());
+    let mut cells = Problem::new(s.clone()).unwrap();
+    let mut points = Problem::new(s).unwrap();
+    points.set_gamma_at(GammaAt::Points);
+    assert_eq!(points.gamma_points(), 4);
+    let flat = vec![0.9; m.vertices.len()];
+    let (gc, gp) = (cells.gamma_of(&flat), points.gamma_of(&flat));
+    assert_eq!(gp.len(), 4 * gc.len());
+    assert!(gp.iter().all(|&g| (g - gc[0]).abs() < 1e-12 && g > 0.0));
+    cells.set_gamma(&gc);
+    points.set_gamma(&gp);
+    let x: Vec<f64> = cells
+        .initial()
+        .iter()
+        .enumerate()
+        .map(|(i, x0)| x0 + 0.02 * (i as f64 * 1.3).sin())
+        .collect();
+    let (rc, _) = cells.assemble(&x, 0.2, false).unwrap();
+    let (rp, _) = points.assemble(&x, 0.2, false).unwrap();
+    let norm = |v: &[f64]| v.iter().map(|a| a * a).sum::<f64>().sqrt();
+    let d: Vec<f64> = rc.iter().zip(&rp).map(|(a, b)| a - b).collect();
+    assert!(norm(&d) < 1e-12 * norm(&rc), "{}", norm(&d));
+    // a potential that rises along z through the threshold
+    let ramp: Vec<f64> = m.vertices.iter().map(|v| 0.4 + 0.5 * v.z / 0.6).collect();
+    let (gc, gp) = (cells.gamma_of(&ramp), points.gamma_of(&ramp));
+    let spread = gp
+        .chunks(4)
+        .map(|c| {
+            c.iter().cloned().fold(f64::MIN, f64::max) - c.iter().cloned().fold(f64::MAX, f64::min)
+        })
+        .fold(0.0, f64::max);
+    assert!(spread > 1e-3, "the points of a cell differ: {spread}");
+    let means = points.cell_mean(&gp);
+    let differs = means
+        .iter()
+        .zip(&gc)
+        .filter(|(a, b)| (*a - *b).abs() > 1e-6)
+        .count();
+    assert!(differs > 0);
+    cells.set_gamma(&gc);
+    points.set_gamma(&gp);
+    let (rc, _) = cells.assemble(&x, 0.2, false).unwrap();
+    let (rp, _) = points.assemble(&x, 0.2, false).unwrap();
+    let d: Vec<f64> = rc.iter().zip(&rp).map(|(a, b)| a - b).collect();
+    assert!(norm(&d) > 1e-8 * norm(&rc));
 }
 
 /// A real layered wall (tests/data/mech): inflated to 1 kPa, equal-order
