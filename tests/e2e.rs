@@ -2995,7 +2995,7 @@ fn parameters_are_checked_before_any_stage_runs() {
         "contact.max_gap=-1",
         "thicken.thickness=1e-9",
         "thicken.thickness=10",
-        "probes.n=0",
+        "probes.n=-1",
         "coordinates.theta_zero=[0, 0, 0]",
     ] {
         let r = run(

@@ -10,8 +10,8 @@
 //! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
 
 use super::mech::{
-    activation, displacement_by_region, frame_fields, luminal_pressure, mech_case, newton_summary,
-    problem_error, ranges_by_region, MechCase,
+    activation, case_problem_error, displacement_by_region, frame_fields, luminal_pressure,
+    mech_case, newton_summary, ranges_by_region, MechCase,
 };
 use super::*;
 use gut_solver::mech::manometry;
@@ -320,7 +320,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                     Err(e) => {
                         failure = Some(Error::input(format!(
                             "the mechanics failed at t = {t:.2} s: {}",
-                            problem_error(e)
+                            case_problem_error(&case, e)
                         )));
                         break;
                     }

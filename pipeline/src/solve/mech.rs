@@ -74,6 +74,82 @@ pub(crate) fn problem_error(e: ProblemError) -> Error {
     }
 }
 
+/// [`problem_error`] for a failure in this case: an inverted cell also
+/// says where it is and how thick the wall is there against the wall's
+/// median (the distances from its centre to the nearest lumen and serosa
+/// nodes), since a cell that gives way first is usually where thicken had
+/// to thin the wall.
+pub(crate) fn case_problem_error(case: &MechCase, e: ProblemError) -> Error {
+    inverted_error(&case.cm, e)
+}
+
+fn inverted_error(cm: &CaseMesh, e: ProblemError) -> Error {
+    let ProblemError::Inverted(c) = e else {
+        return problem_error(e);
+    };
+    let Some(tet) = cm.tets.get(c) else {
+        return problem_error(e);
+    };
+    let q = |v: u32| {
+        let p = cm.vertices[v as usize];
+        [p.x, p.y, p.z]
+    };
+    let centre = tet.iter().fold([0.0; 3], |a, &v| {
+        let p = q(v);
+        [a[0] + p[0] / 4.0, a[1] + p[1] / 4.0, a[2] + p[2] / 4.0]
+    });
+    let (x, y, z) = (centre[0], centre[1], centre[2]);
+    // the local wall thickness: 1 / |∇ζ_r| (ζ_r runs from 0 on the lumen to
+    // 1 on the serosa), per cell; the wall's median over the cells
+    let Ok(zr) = field(cm, "zeta_r", Location::Point) else {
+        return Error::input(format!(
+            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm; smaller load or activation steps may help"
+        ));
+    };
+    let across = |t: &[u32; 4]| -> Option<f64> {
+        let [a, b, c, d] = t.map(q);
+        let m = [
+            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
+            [d[0] - a[0], d[1] - a[1], d[2] - a[2]],
+        ];
+        let z0 = zr[t[0] as usize];
+        let rhs = [1, 2, 3].map(|k| zr[t[k] as usize] - z0);
+        let det3 = |m: [[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let det = det3(m);
+        if !(det.abs() > 0.0) {
+            return None;
+        }
+        // Cramer: the gradient g with m g = rhs
+        let g = [0, 1, 2].map(|k| {
+            let mut mk = m;
+            for (row, r) in mk.iter_mut().zip(rhs) {
+                row[k] = r;
+            }
+            det3(mk) / det
+        });
+        let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+        (n > 0.0).then(|| 1.0 / n)
+    };
+    let here = across(tet);
+    let mut all: Vec<f64> = cm.tets.iter().filter_map(|t| across(t)).collect();
+    all.sort_by(f64::total_cmp);
+    let median = all.get(all.len() / 2).copied();
+    Error::input(match (here, median) {
+        (Some(h), Some(m)) if h < 0.5 * m => format!(
+            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
+        ),
+        (Some(h), Some(m)) => format!(
+            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm, where the wall is {h:.3} cm thick (median {m:.2} cm); smaller load or activation steps may help"
+        ),
+        _ => format!("{e} at ({x:.2}, {y:.2}, {z:.2}) cm; smaller load or activation steps may help"),
+    })
+}
+
 /// The luminal pressure of the bundle's parameters (`[lumen] pressure`;
 /// None for a bundle made before the key existed), and where a run's
 /// pressure came from: `--pressure` when given, else the bundle's, else
@@ -507,7 +583,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
             }
             Err(e) => {
                 // keep what was computed: the results are sealed incomplete
-                failure = Some(problem_error(e));
+                failure = Some(case_problem_error(&case, e));
                 break;
             }
         }
@@ -586,5 +662,85 @@ mod tests {
             "{lo} {hi}"
         );
         assert!(super::j_percentiles(&[]).iter().all(|j| j.is_nan()));
+    }
+}
+
+#[cfg(test)]
+mod inverted_tests {
+    use super::*;
+
+    fn annulus_case(thin_sector: bool) -> CaseMesh {
+        // a wall 0.5 thick, one cell through it; in one sector the lumen
+        // moved out to leave 0.05
+        let mut m = gut_mesh::samples::annulus_tets(1.0, 1.5, 2.0, 1, 24, 4);
+        if thin_sector {
+            for q in &mut m.vertices {
+                let (r, th) = (q.x.hypot(q.y), q.y.atan2(q.x));
+                if (r - 1.0).abs() < 1e-9 && th.abs() < 0.4 {
+                    q.x *= 1.45;
+                    q.y *= 1.45;
+                }
+            }
+        }
+        let nt = m.tets.len();
+        // ζ_r: 0 on the lumen (wherever it now is), 1 on the serosa
+        let zeta: Vec<f64> = m
+            .vertices
+            .iter()
+            .map(|q| {
+                let (r, th) = (q.x.hypot(q.y), q.y.atan2(q.x));
+                let ri = if thin_sector && th.abs() < 0.4 {
+                    1.45
+                } else {
+                    1.0
+                };
+                ((r - ri) / (1.5 - ri)).clamp(0.0, 1.0)
+            })
+            .collect();
+        let f = Field {
+            name: "zeta_r".into(),
+            location: Location::Point,
+            components: 1,
+            data: zeta,
+        };
+        CaseMesh::assemble(&m, &vec![0; nt], &["wall"], &[], vec![f])
+    }
+
+    #[test]
+    fn an_inverted_cell_is_located_with_the_wall_thickness_there() {
+        let cm = annulus_case(false);
+        let e = inverted_error(&cm, ProblemError::Inverted(3)).to_string();
+        assert!(
+            e.contains("inverted") && e.contains(" cm, where the wall is 0."),
+            "{e}"
+        );
+        assert!(e.contains("median 0.50 cm"), "{e}");
+        assert!(!e.contains("thinned"), "{e}");
+        // a cell where the wall is a tenth of its median says so, with the
+        // ways out
+        let cm = annulus_case(true);
+        let thin = (0..cm.tets.len())
+            .find(|&c| {
+                cm.tets[c].iter().all(|&v| {
+                    let q = cm.vertices[v as usize];
+                    q.y.atan2(q.x).abs() < 0.3
+                })
+            })
+            .expect("a cell in the thin sector");
+        let e = inverted_error(&cm, ProblemError::Inverted(thin)).to_string();
+        assert!(e.contains("thicken thinned it there"), "{e}");
+        assert!(
+            e.contains("`thicken.thickness`") && e.contains("`thicken.min_fraction`"),
+            "{e}"
+        );
+        // other failures keep their own message
+        let e = inverted_error(
+            &cm,
+            ProblemError::NoConvergence {
+                iterations: 3,
+                residual: 1.0,
+            },
+        );
+        assert!(!e.to_string().contains("wall is"), "{e}");
     }
 }
