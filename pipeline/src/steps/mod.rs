@@ -136,3 +136,35 @@ pub static STAGES: &[&dyn crate::stage::Stage] = &[
     &crate::steps::balloon::Balloon,
     &crate::steps::bundle::Bundle,
 ];
+
+#[cfg(test)]
+mod defaults_tests {
+    use crate::params::Params;
+    use stages::open::OpenParams;
+    use stages::samples::{generate, SampleParams, Shape};
+    use stages::thicken::ThickenParams;
+
+    /// A stage's own defaults (`XParams::default()`, what its unit tests
+    /// run) are what users get from `templates/defaults.toml`: the two
+    /// copies cannot drift apart unseen.
+    #[test]
+    fn stage_defaults_are_the_defaults_toml_values() {
+        let p = Params::resolve(None, &[]).unwrap();
+        assert_eq!(
+            super::repair::repair_params(&p).unwrap(),
+            stages::repair::RepairParams::default()
+        );
+        assert_eq!(super::open::open_params(&p).unwrap(), OpenParams::default());
+        // thickness 0 in defaults.toml is automatic: on a colon, 0.5 cm
+        let sample = generate(&SampleParams {
+            length: 8.0,
+            edge: 0.4,
+            ..Shape::Colon.defaults()
+        })
+        .unwrap();
+        let mut s = sample.surface.clone();
+        let ends = stages::open::open(&mut s, &OpenParams::default()).unwrap();
+        let t = super::thicken::thicken_params(&p, &ends).unwrap();
+        assert_eq!(t.params, ThickenParams::default());
+    }
+}

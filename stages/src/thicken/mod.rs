@@ -74,7 +74,7 @@ impl Default for ThickenParams {
             direction: Direction::Outward,
             normal_smoothing: 5,
             gap_fraction: 0.45,
-            min_fraction: 0.25,
+            min_fraction: 0.05,
         }
     }
 }
