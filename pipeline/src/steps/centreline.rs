@@ -26,6 +26,26 @@ const END_MARGIN: f64 = 0.05;
 pub struct Coordinates;
 pub struct Probes;
 
+/// The centreline stage's parameters from the case's.
+pub fn centreline_params(p: &Params) -> Result<CentrelineParams> {
+    Ok(CentrelineParams {
+        spacing: p.typed.centreline.spacing,
+        smoothing: p.typed.centreline.smoothing,
+        theta_zero: p.typed.coordinates.theta_zero()?,
+        solver: cl::default_solver(),
+    })
+}
+
+/// The probes' parameters from the case's.
+pub fn probe_params(p: &Params) -> ProbeParams {
+    ProbeParams {
+        n: p.typed.probes.n,
+        ds: p.typed.probes.ds,
+        s0: p.typed.probes.s0,
+        theta: p.typed.probes.theta,
+    }
+}
+
 fn p1_of(m: &TetMesh) -> Result<P1> {
     P1::new(&m.vertices, &m.tets)
         .map_err(|e| Error::internal(format!("the wall mesh cannot be used: {e}")))
@@ -52,12 +72,7 @@ impl Stage for Centreline {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let m = ctx.volume_mesh()?;
         let p1 = p1_of(&m)?;
-        let params = CentrelineParams {
-            spacing: ctx.params.typed.centreline.spacing,
-            smoothing: ctx.params.typed.centreline.smoothing,
-            theta_zero: ctx.params.typed.coordinates.theta_zero()?,
-            solver: cl::default_solver(),
-        };
+        let params = centreline_params(ctx.params)?;
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
         let zeta_from = ctx.params.typed.centreline.zeta.as_str();
@@ -194,13 +209,8 @@ impl Stage for Probes {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let m = ctx.volume_mesh()?;
         let curve = ctx.curve()?;
-        let want = ctx.params.typed.probes.n;
-        let p = ProbeParams {
-            n: want,
-            ds: ctx.params.typed.probes.ds,
-            s0: ctx.params.typed.probes.s0,
-            theta: ctx.params.typed.probes.theta,
-        };
+        let p = probe_params(ctx.params);
+        let want = p.n;
         let mut notes = Vec::new();
         // as many as fit on the centreline, with a warning for the rest
         // (not on the end rings themselves: a ray there grazes the rim)

@@ -145,8 +145,9 @@ mod defaults_tests {
     use stages::thicken::ThickenParams;
 
     /// A stage's own defaults (`XParams::default()`, what its unit tests
-    /// run) are what users get from `templates/defaults.toml`: the two
-    /// copies cannot drift apart unseen.
+    /// run) are what users get from `templates/defaults.toml`: the copies
+    /// cannot drift apart unseen (repair, open, thicken, centreline,
+    /// probes).
     #[test]
     fn stage_defaults_are_the_defaults_toml_values() {
         let p = Params::resolve(None, &[]).unwrap();
@@ -155,6 +156,14 @@ mod defaults_tests {
             stages::repair::RepairParams::default()
         );
         assert_eq!(super::open::open_params(&p).unwrap(), OpenParams::default());
+        assert_eq!(
+            super::centreline::centreline_params(&p).unwrap(),
+            stages::centreline::CentrelineParams::default()
+        );
+        assert_eq!(
+            super::centreline::probe_params(&p),
+            stages::centreline::ProbeParams::default()
+        );
         // thickness 0 in defaults.toml is automatic: on a colon, 0.5 cm
         let sample = generate(&SampleParams {
             length: 8.0,
