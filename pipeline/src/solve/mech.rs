@@ -90,63 +90,37 @@ fn inverted_error(cm: &CaseMesh, e: ProblemError) -> Error {
     let Some(tet) = cm.tets.get(c) else {
         return problem_error(e);
     };
-    let q = |v: u32| {
-        let p = cm.vertices[v as usize];
-        [p.x, p.y, p.z]
-    };
     let centre = tet.iter().fold([0.0; 3], |a, &v| {
-        let p = q(v);
-        [a[0] + p[0] / 4.0, a[1] + p[1] / 4.0, a[2] + p[2] / 4.0]
+        let p = cm.vertices[v as usize];
+        [a[0] + p.x / 4.0, a[1] + p.y / 4.0, a[2] + p.z / 4.0]
     });
     let (x, y, z) = (centre[0], centre[1], centre[2]);
+    let at = format!("{e} at ({x:.2}, {y:.2}, {z:.2}) cm");
     // the local wall thickness: 1 / |∇ζ_r| (ζ_r runs from 0 on the lumen to
     // 1 on the serosa), per cell; the wall's median over the cells
-    let Ok(zr) = field(cm, "zeta_r", Location::Point) else {
-        return Error::input(format!(
-            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm; smaller load or activation steps may help"
-        ));
+    let (Ok(zr), Ok(p1)) = (
+        field(cm, "zeta_r", Location::Point),
+        P1::new(&cm.vertices, &cm.tets),
+    ) else {
+        return Error::input(format!("{at}; smaller load or activation steps may help"));
     };
-    let across = |t: &[u32; 4]| -> Option<f64> {
-        let [a, b, c, d] = t.map(q);
-        let m = [
-            [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
-            [c[0] - a[0], c[1] - a[1], c[2] - a[2]],
-            [d[0] - a[0], d[1] - a[1], d[2] - a[2]],
-        ];
-        let z0 = zr[t[0] as usize];
-        let rhs = [1, 2, 3].map(|k| zr[t[k] as usize] - z0);
-        let det3 = |m: [[f64; 3]; 3]| {
-            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
-                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
-        };
-        let det = det3(m);
-        if !(det.abs() > 0.0) {
-            return None;
-        }
-        // Cramer: the gradient g with m g = rhs
-        let g = [0, 1, 2].map(|k| {
-            let mut mk = m;
-            for (row, r) in mk.iter_mut().zip(rhs) {
-                row[k] = r;
-            }
-            det3(mk) / det
-        });
-        let n = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-        (n > 0.0).then(|| 1.0 / n)
-    };
-    let here = across(tet);
-    let mut all: Vec<f64> = cm.tets.iter().filter_map(|t| across(t)).collect();
+    let across: Vec<Option<f64>> = p1
+        .cell_gradients(zr)
+        .iter()
+        .map(|g| (g.norm() > 0.0).then(|| 1.0 / g.norm()))
+        .collect();
+    let here = across[c];
+    let mut all: Vec<f64> = across.into_iter().flatten().collect();
     all.sort_by(f64::total_cmp);
     let median = all.get(all.len() / 2).copied();
     Error::input(match (here, median) {
         (Some(h), Some(m)) if h < 0.5 * m => format!(
-            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
+            "{at}, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
         ),
         (Some(h), Some(m)) => format!(
-            "{e} at ({x:.2}, {y:.2}, {z:.2}) cm, where the wall is {h:.3} cm thick (median {m:.2} cm); smaller load or activation steps may help"
+            "{at}, where the wall is {h:.3} cm thick (median {m:.2} cm); smaller load or activation steps may help"
         ),
-        _ => format!("{e} at ({x:.2}, {y:.2}, {z:.2}) cm; smaller load or activation steps may help"),
+        _ => format!("{at}; smaller load or activation steps may help"),
     })
 }
 
