@@ -953,30 +953,42 @@ fn axis_before_fold(
         })
     };
     let (a, b) = (band(d_fold - r)?, band(d_fold - 2.5 * r)?);
-    let mut n = (a - b).try_normalize(1e-12)?;
+    let n = (a - b).try_normalize(1e-12)?;
     // A band leans where the wall bends or stretches; the centres of two
     // plane sections either side stand the axis square, as for a level cut
     // (the nearest contour of a section is one wall's: both are round the
     // same axis).
-    let mut m = nalgebra::center(&a, &b);
+    let (_, n) = square_to_axis(s, nalgebra::center(&a, &b), n, 0.75 * r);
+    Some(n)
+}
+
+/// Stand a plane (c, n) square to the tube's axis: the centres of two
+/// parallel sections `h` either side give the axis, and a few rounds of
+/// that converge where the tube bends. Stops when a section is missing or
+/// the two are not of the same tube (their axis more than 60° off).
+fn square_to_axis(
+    s: &Surface,
+    mut c: Point3<f64>,
+    mut n: Vector3<f64>,
+    h: f64,
+) -> (Point3<f64>, Vector3<f64>) {
     for _ in 0..4 {
-        let h = 0.75 * r;
-        let (Some((p, _)), Some((q, _))) = (
-            crate::cut::section_centre(s, m + n * h, n),
-            crate::cut::section_centre(s, m - n * h, n),
+        let (Some((a, _)), Some((b, _))) = (
+            crate::cut::section_centre(s, c + n * h, n),
+            crate::cut::section_centre(s, c - n * h, n),
         ) else {
             break;
         };
-        let Some(axis) = (p - q).try_normalize(1e-12) else {
+        let Some(axis) = (a - b).try_normalize(1e-12) else {
             break;
         };
         if axis.dot(&n) < 0.5 {
-            break;
+            break; // not the same tube either side
         }
         n = axis;
-        m = nalgebra::center(&p, &q);
+        c = nalgebra::center(&a, &b);
     }
-    Some(n)
+    (c, n)
 }
 
 fn is_second_proximal(ends: &[TubeEnd; 2], p: &Proximal) -> bool {
@@ -1272,29 +1284,11 @@ fn level_cut(
             continue;
         };
         let (_, n) = plane_fit(&pts);
-        let mut n = if (tipp - c).dot(&n) < 0.0 { -n } else { n };
-        let mut c = c;
+        let n = if (tipp - c).dot(&n) < 0.0 { -n } else { n };
         // A band is a cross-section of a straight tube, but leans where the
-        // tube bends (the inner side is shorter). The centres of two
-        // parallel sections half a radius either side give the axis: a few
-        // rounds of that stand the plane square to it.
-        for _ in 0..4 {
-            let h = 0.5 * r;
-            let (Some((a, _)), Some((b, _))) = (
-                crate::cut::section_centre(s, c + n * h, n),
-                crate::cut::section_centre(s, c - n * h, n),
-            ) else {
-                break;
-            };
-            let Some(axis) = (a - b).try_normalize(1e-12) else {
-                break;
-            };
-            if axis.dot(&n) < 0.5 {
-                break; // not the same tube either side
-            }
-            n = axis;
-            c = nalgebra::center(&a, &b);
-        }
+        // tube bends (the inner side is shorter): sections half a radius
+        // either side stand the plane square to the axis.
+        let (c, n) = square_to_axis(s, c, n, 0.5 * r);
         let mut trial = s.clone();
         match plane_cut(&mut trial, c, n, 2.0 * r, tip, end, true) {
             Ok(x) => {
