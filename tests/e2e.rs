@@ -3309,20 +3309,21 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
     // ends cut so deep that most of the surface goes stop the case, with
     // a `--set` that accepts it when pasted
     let input = data.join("domed.stl");
-    let deep = |extra: &[&str]| {
+    let deep_until = |until: &str, extra: &[&str]| {
         let mut args = vec![
             "make",
             input.to_str().unwrap(),
             "--out",
             "deep.case",
             "--until",
-            "open",
+            until,
             "--set",
             "open.cut_depth=3",
         ];
         args.extend_from_slice(extra);
         run(t.path(), &args)
     };
+    let deep = |extra: &[&str]| deep_until("open", extra);
     let r = deep(&[]);
     assert_eq!(r.code, 2, "{}", r.stderr);
     let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();
@@ -3334,6 +3335,22 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
         .unwrap_or_else(|| panic!("no pasteable fix in: {err}"));
     let value = fix.trim_start_matches("--set ");
     deep(&["--set", value]).ok();
+    // the length along the axis they remove stops it too, once the
+    // lumen's centreline is known, with a `--set` that works when pasted
+    let mut longer = vec!["--set", value];
+    let r = deep_until("midline", &longer);
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();
+    assert!(
+        err.contains("of the surface's length along its axis"),
+        "{err}"
+    );
+    let fix = err
+        .split('`')
+        .find(|p| p.starts_with("--set open.min_kept_length="))
+        .unwrap_or_else(|| panic!("no pasteable fix in: {err}"));
+    longer.extend(["--set", fix.trim_start_matches("--set ")]);
+    deep_until("midline", &longer).ok();
     // three openings: the two farthest apart are the ends, the side one is
     // capped and said
     let r = make("side_opening").ok();
@@ -3359,18 +3376,21 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
     );
     assert!(!r.stderr.contains("volume:"), "{}", r.stderr);
     // a caecum-like pouch, wider than its opening and shorter than three of
-    // its radii: the opening stays, the dome is cut open square to the axis,
-    // past the neck (x 0..3) and short of the dome's pole (x = 7)
-    make("pouch").ok();
+    // its radii: the opening stays, the sac is cut open square to the axis
+    // near the bottom of its dome (x 3..7: where its section is half as
+    // wide as farther up), and the case keeps most of it
+    let r = make("pouch").ok();
+    assert!(r.stderr.contains("blind pouch"), "{}", r.stderr);
     let e = ends("pouch");
-    let cap = if e["inlet"]["kind"] == "cap" {
+    let cap = if e["inlet"]["kind"] == "pouch" {
         &e["inlet"]
     } else {
         &e["outlet"]
     };
-    assert_eq!(cap["kind"], "cap", "{e}");
+    assert_eq!(cap["kind"], "pouch", "{e}");
     let x = cap["centre"][0].as_f64().unwrap();
-    assert!((3.0..6.5).contains(&x), "cap cut at x = {x}: {e}");
+    assert!((5.5..6.8).contains(&x), "pouch cut at x = {x}: {e}");
+    assert!(e["kept_area_fraction"].as_f64().unwrap() > 0.85, "{e}");
     assert!(
         (cap["normal"][0].as_f64().unwrap().abs() - 1.0).abs() < 1e-3,
         "{e}"

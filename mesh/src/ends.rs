@@ -15,8 +15,10 @@ pub struct TubeEnd {
     /// Largest distance of a ring vertex from the ring's plane.
     pub planarity: f64,
     /// "opening" (was open and planar), "squared" (was open and ragged,
-    /// cut square here), "cap" (was closed, cut open here) or "fold" (the
-    /// cut across the fold of a double-walled surface).
+    /// cut square here), "cap" (was closed, cut open here), "pouch" (a
+    /// blind end widening from its tip like a bowl, cut open near its
+    /// bottom) or "fold" (the cut across the fold of a double-walled
+    /// surface).
     pub kind: String,
     /// Ring vertices in order (following the faces' orientation).
     pub ring: Vec<u32>,

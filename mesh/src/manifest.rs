@@ -45,6 +45,20 @@ pub struct Input {
     pub file: Option<String>,
     pub sha256: Option<String>,
     pub template: Option<String>,
+    /// How much of the input the case keeps, after open removed its caps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kept: Option<Kept>,
+}
+
+/// How much of the input surface a case keeps.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Kept {
+    /// The opened tube's area over the input's (flat lids a segmentation
+    /// tool put on, and the dropped wall of a double wall, not counted).
+    pub area_fraction: f64,
+    /// The centreline's length over itself plus how far the removed parts
+    /// reached beyond the two ends, along the axis.
+    pub length_fraction: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

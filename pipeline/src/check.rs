@@ -517,14 +517,28 @@ fn check_declared_counts(bundle: &Path, man: &Manifest, problems: &mut Vec<Strin
                 man.counts.probes
             ));
         }
+        // none where some were asked for: no ray found the lumen, which on
+        // a good case it does (`probes.n = 0` asks for none)
+        let asked = man
+            .stages
+            .iter()
+            .find(|s| s.name == "probes")
+            .and_then(|s| s.parameters.get("probes.n"))
+            .and_then(|n| n.as_u64())
+            .unwrap_or(0);
+        if rows == 0 && asked > 0 {
+            problems.push(format!(
+                "probes.csv: no probes, where {asked} were asked for (`probes.n`): no sensor found the lumen, so the case's geometry is in doubt"
+            ));
+        }
     }
 }
 
 /// A bundle whose files agree can still be no case of a segment: a
 /// centreline shorter than the tube's radius is a ring or a stub, not the
 /// tube the surface was (the ends removed most of it, or the input was a
-/// valve's rim). A bundle without probes is a case (`probes.n = 0`, or no
-/// ray found the lumen): solve skips its manometry.
+/// valve's rim). A bundle without probes is a case when none were asked
+/// for (`probes.n = 0`): solve skips its manometry.
 fn check_usable(bundle: &Path, problems: &mut Vec<String>) {
     let Ok(text) = std::fs::read_to_string(bundle.join("centreline.csv")) else {
         return;

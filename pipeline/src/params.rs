@@ -332,6 +332,7 @@ fn rule(key: &str) -> Option<Rule> {
         "open.cut_planes" => Planes,
         "open.double_wall" => OneOf(&["outer", "inner", "refuse"]),
         "open.min_kept_area" => In(0.0, 1.0),
+        "open.min_kept_length" => In(0.0, 1.0),
         "bundle.heavy_data" => OneOf(&["hdf5", "inline"]),
         // a tenth of a millimetre to 5 cm: gut walls are 0.1–1 cm thick
         "thicken.thickness" => AutoOrIn(0.01, 5.0),

@@ -99,6 +99,9 @@ pub struct Open {
     pub double_wall: String,
     /// The least fraction of the surface's area the opened tube keeps.
     pub min_kept_area: f64,
+    /// The least fraction of the surface's length along its axis the
+    /// opened tube keeps.
+    pub min_kept_length: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]

@@ -161,6 +161,11 @@ pub struct OpenReport {
     /// openings included; at most 1).
     #[serde(default)]
     pub kept_area_fraction: f64,
+    /// How far the removed part of that input reached beyond the inlet's
+    /// and the outlet's plane, along each end's outward normal, cm: the
+    /// length of tube each end took away (0 for an opening kept as it was).
+    #[serde(default)]
+    pub removed_length_cm: [f64; 2],
 }
 
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -330,6 +335,20 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             why: "no cross-section of the kept wall could be measured".into(),
         })?;
     }
+    // the input's vertices, to tell at the end how far along the axis the
+    // removed part reached beyond each end
+    let input_points: Vec<Point3<f64>> = {
+        let mut used = vec![false; s.vertices.len()];
+        for t in &s.triangles {
+            for &v in t {
+                used[v as usize] = true;
+            }
+        }
+        (0..s.vertices.len())
+            .filter(|&v| used[v])
+            .map(|v| s.vertices[v])
+            .collect()
+    };
     let n_before = faces_at_start;
     let mut added = cut_faces_added;
     let circumference = 2.0 * PI * radius;
@@ -508,13 +527,13 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         }
         let name = if ends.is_empty() { "first" } else { "second" };
         let other = ends.first().map(|e| e.ring.clone());
-        let (ring, faces_added) = match cut_cap(s, tip, radius, p.cut_depth, name) {
-            Ok(x) => x,
+        let (ring, faces_added, pouch) = match cut_cap(s, tip, radius, p.cut_depth, name) {
+            Ok((ring, added)) => (ring, added, false),
             Err(e) => level_cut(s, tip, p.cut_depth, other.as_deref(), name).map_err(|_| e)?,
         };
         added += faces_added;
         // vertex ids of earlier rings are unchanged: cut_cap keeps indices
-        ends.push(ring_end(s, &ring, "cap"));
+        ends.push(ring_end(s, &ring, if pouch { "pouch" } else { "cap" }));
     }
     // An end ring whose neighbouring wall faces lie almost in its plane (a
     // flange: the cut ran along the wall) cannot take an end face there;
@@ -655,8 +674,10 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
     if is_second_proximal(&ends, &p.proximal) {
         ends.swap(0, 1);
     }
+    let removed_length_cm = removed_beyond(s, &input_points, &ends);
     let [inlet, outlet] = ends;
     Ok(OpenReport {
+        removed_length_cm,
         inlet,
         outlet,
         tube_radius_cm: radius,
@@ -672,6 +693,37 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         },
         input_area_cm2,
     })
+}
+
+/// How far the part of the input that is gone (its vertices no longer in
+/// `s`) reached beyond each end's plane, along the end's outward normal:
+/// the length of tube each end took away. Each removed vertex counts for
+/// the end nearer to it.
+fn removed_beyond(s: &Surface, input: &[Point3<f64>], ends: &[TubeEnd; 2]) -> [f64; 2] {
+    let key = |p: &Point3<f64>| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+    let kept: std::collections::HashSet<[u64; 3]> = s.vertices.iter().map(key).collect();
+    let mut depth = [0.0f64; 2];
+    let c = ends.each_ref().map(|e| Point3::from(e.centre));
+    let n = ends.each_ref().map(|e| Vector3::from(e.normal));
+    for p in input.iter().filter(|p| !kept.contains(&key(p))) {
+        let i = usize::from((p - c[1]).norm() < (p - c[0]).norm());
+        depth[i] = depth[i].max((p - c[i]).dot(&n[i]));
+    }
+    depth
+}
+
+impl OpenReport {
+    /// The fraction of the input's length along its axis that a tube with
+    /// a centreline `length` cm long keeps: that length over itself plus
+    /// how far the removed part reached beyond each end.
+    pub fn kept_length_fraction(&self, length: f64) -> f64 {
+        let whole = length + self.removed_length_cm[0] + self.removed_length_cm[1];
+        if whole > 0.0 {
+            (length / whole).clamp(0.0, 1.0)
+        } else {
+            1.0
+        }
+    }
 }
 
 /// Make each end ring the boundary loop that holds it now (a later cut that
@@ -1220,14 +1272,17 @@ fn cut_cap(
 /// band's distance from the tip exceeds 1.6 r(L) (past a hemispherical
 /// cap's equator, π/2 r); the cut is `depth` radii further in, but never
 /// past 45 % of the way to the other end (`other`, or the farthest point),
-/// with the plane fitted to that band (normal along the axis).
+/// with the plane fitted to that band (normal along the axis). An end whose
+/// bands never get that far from the tip is a pouch (a bowl widening from
+/// its tip), cut where a band is half as wide as at 45 % of the way; the
+/// last value returned says so.
 fn level_cut(
     s: &mut Surface,
     tip: u32,
     depth: f64,
     other: Option<&[u32]>,
     end: &'static str,
-) -> Result<(Vec<u32>, usize), OpenError> {
+) -> Result<(Vec<u32>, usize, bool), OpenError> {
     let fail = |why: String| OpenError::CutFailed { end, why };
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
     let dist = dijkstra(s, &nb, &[tip]);
@@ -1275,8 +1330,28 @@ fn level_cut(
         }
         l += step;
     }
-    let (l_wall, r_wall) = wall.unwrap_or((0.45 * reach, 0.0));
-    let target = (l_wall + depth * r_wall).min(0.45 * reach);
+    // Where no band reaches 1.6 of its radius from the tip within 45 % of
+    // the way, the end is a pouch: the surface keeps widening from its tip
+    // like a bowl (a caecum), and there is no tube wall past a cap to find.
+    // Every section of a bowl is a ring, so only its bottom is cap: the cut
+    // is where a band is first half as wide as the band at 45 % of the way.
+    let pouch = wall.is_none();
+    let target = match wall {
+        Some((l_wall, r_wall)) => (l_wall + depth * r_wall).min(0.45 * reach),
+        None => {
+            let top = band(0.45 * reach).map(|b| b.1).unwrap_or(0.0);
+            let mut l = step;
+            loop {
+                if l >= 0.45 * reach {
+                    break 0.45 * reach;
+                }
+                if band(l).is_some_and(|b| b.1 >= 0.5 * top) {
+                    break l;
+                }
+                l += step;
+            }
+        }
+    };
     let tipp = s.vertices[tip as usize];
     let mut first_error = None;
     for f in [1.0, 0.8, 1.25, 0.6] {
@@ -1291,9 +1366,9 @@ fn level_cut(
         let (c, n) = square_to_axis(s, c, n, 0.5 * r);
         let mut trial = s.clone();
         match plane_cut(&mut trial, c, n, 2.0 * r, tip, end, true) {
-            Ok(x) => {
+            Ok((ring, added)) => {
                 *s = trial;
-                return Ok(x);
+                return Ok((ring, added, pouch));
             }
             Err(e) => {
                 first_error.get_or_insert(with_plane(e, c, n, tipp));
@@ -1655,7 +1730,8 @@ mod tests {
                         .total_cmp(&(s.vertices[b as usize] - pole).norm())
                 })
                 .unwrap();
-            let (ring, _) = level_cut(&mut s, tip, 1.0, None, "second").expect("cut");
+            let (ring, _, pouch) = level_cut(&mut s, tip, 1.0, None, "second").expect("cut");
+            assert!(!pouch, "{shape:?}: a domed tube's end is no pouch");
             let e = ring_end(&s, &ring, "cap");
             let c = Point3::from(e.centre);
             let (at, off) = sample.centreline.project(&c);
@@ -1892,6 +1968,60 @@ mod tests {
         assert!(matches!(r, Err(OpenError::NoTubeEnds { .. })), "{r:?}");
     }
 
+    /// A bowl, the class of a caecum: open at z = 0 with radius 2.5, it
+    /// narrows as a paraboloid to its bottom at z = −4. Every section of it
+    /// is a ring; only the bottom is cap, and the tube keeps the rest. (The
+    /// rule for capped tubes found no wall and cut 45 % of the way up.)
+    #[test]
+    fn a_bowl_is_cut_open_near_its_bottom_as_a_pouch() {
+        let (rim, depth) = (2.5, 4.0);
+        let profile: Vec<(f64, f64)> = (0..=40)
+            .map(|i| {
+                let z = -depth * i as f64 / 40.0;
+                (rim * ((z + depth) / depth).sqrt(), z)
+            })
+            .filter(|&(r, _)| r > 0.05)
+            .collect();
+        // the profile descends in z: flipped, the faces point outwards
+        let mut s = crate::samples::revolve_z(&profile, 48, Some(-depth), true);
+        let area = s.area();
+        let r = open(&mut s, &OpenParams::default()).expect("open");
+        check_rings(&s, &r);
+        let (rim_end, bottom) = if r.inlet.kind == "opening" {
+            (&r.inlet, &r.outlet)
+        } else {
+            (&r.outlet, &r.inlet)
+        };
+        assert_eq!(rim_end.kind, "opening", "{r:?}");
+        assert_eq!(bottom.kind, "pouch", "{r:?}");
+        // half as wide as 45 % of the way up, about a quarter down to the
+        // bottom; square to the axis
+        assert!(
+            bottom.centre[2] < -0.5 * depth && bottom.centre[2] > -0.95 * depth,
+            "cut at z = {}",
+            bottom.centre[2]
+        );
+        assert!(Vector3::from(bottom.normal).dot(&Vector3::z()).abs() > 0.99);
+        assert!(r.kept_area_fraction > 0.85, "{}", r.kept_area_fraction);
+        assert!((s.area() / area - r.kept_area_fraction).abs() < 1e-9);
+        // what the bottom end took away along the axis
+        let i = usize::from(bottom.kind == r.outlet.kind);
+        let beyond = depth + bottom.centre[2];
+        assert!(
+            (r.removed_length_cm[i] - beyond).abs() < 0.05 * depth,
+            "{:?} against {beyond}",
+            r.removed_length_cm
+        );
+        assert!(
+            r.removed_length_cm[1 - i] < 1e-9,
+            "{:?}",
+            r.removed_length_cm
+        );
+        let length = (Point3::from(r.inlet.centre) - Point3::from(r.outlet.centre)).norm();
+        let kept = r.kept_length_fraction(length);
+        assert!((kept - length / depth).abs() < 0.05, "{kept}");
+    }
+
     /// A double-walled tube as a surface of revolution about z: an inner
     /// wall of radius `r1` from z = 0 to `len`, a half-torus fold at the far
     /// end, and an outer wall of radius `r2` back to z = 0. Both rims lie
@@ -2098,6 +2228,7 @@ mod tests {
             holes_closed: closed,
             input_area_cm2: 0.0,
             kept_area_fraction: 1.0,
+            removed_length_cm: [0.0; 2],
         };
         assert_eq!(boundary_loops(&s.triangles).len(), 2);
         check_rings(&s, &r);

@@ -553,6 +553,7 @@ impl Stage for Bundle {
         // previews
         ctx.progress.step("previews", 4, 6);
         let curve = ctx.curve()?;
+        let ends = ctx.ends()?;
         let body_refs: Vec<&CaseMesh> = bodies.iter().collect();
         let previews = render_previews(
             &cm,
@@ -672,6 +673,10 @@ impl Stage for Bundle {
                     .map(|f| f.to_string_lossy().to_string()),
                 sha256: input_sha,
                 template: ctx.case.config.template.clone(),
+                kept: Some(mf::Kept {
+                    area_fraction: ends.kept_area_fraction,
+                    length_fraction: ends.kept_length_fraction(curve.length()),
+                }),
             },
             counts: mf::Counts {
                 nodes: n,

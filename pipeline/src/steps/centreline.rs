@@ -194,7 +194,8 @@ impl Stage for Probes {
         "probes"
     }
     fn version(&self) -> u32 {
-        2
+        // 3: no probe placed where some were asked for is an error
+        3
     }
     fn describe(&self) -> &'static str {
         "manometry sensor positions on the lumen, evenly spaced along s"
@@ -250,9 +251,10 @@ impl Stage for Probes {
         }
         let probes = &placed.probes;
         if probes.is_empty() && want > 0 {
-            notes.push(format!(
-                "warning: no probe could be placed (every ray missed its section's lumen): the case has no manometry sensors, and solve skips manometry; `--set probes.theta=` another azimuth or `probes.s0`/`probes.ds` other positions may place them"
-            ));
+            return Err(Error::input(format!(
+                "{}: no probe could be placed: every ray from the centreline missed its section's lumen, which on a tube it finds; the wall mesh may not be the segment's tube (see the notes of open and thicken). `--set probes.theta=` another azimuth, or `probes.s0`/`probes.ds` other positions, may place them; `--set probes.n=0` builds the case without manometry sensors",
+                ctx.source()
+            )));
         }
         let path = ctx.out.join("probes.csv");
         let mut text = String::from("id,x,y,z,s\n");

@@ -14,7 +14,7 @@ use crate::error::{Error, Result};
 use crate::stage::{Stage, StageCtx, StageOutput};
 use gut_mesh::surface::Point3;
 use serde_json::json;
-use stages::centreline::{self as cl, CentrelineParams};
+use stages::centreline as cl;
 
 pub struct Midline;
 
@@ -23,7 +23,8 @@ impl Stage for Midline {
         "midline"
     }
     fn version(&self) -> u32 {
-        1
+        // 2: the length kept along the axis
+        2
     }
     fn describe(&self) -> &'static str {
         "the centreline of the opened lumen surface alone (no wall needed)"
@@ -32,7 +33,8 @@ impl Stage for Midline {
         &["open"]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
-        vec!["centreline", "coordinates"]
+        // `open.min_kept_length` is checked here, where the length is known
+        vec!["centreline", "coordinates", "open"]
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
@@ -40,21 +42,18 @@ impl Stage for Midline {
         let ends = ctx.ends()?;
         let centre = |e: &stages::open::TubeEnd| Point3::from(e.centre);
         let (inlet_c, outlet_c) = (centre(&ends.inlet), centre(&ends.outlet));
-        let params = CentrelineParams {
-            spacing: ctx.params.typed.centreline.spacing,
-            smoothing: ctx.params.typed.centreline.smoothing,
-            theta_zero: ctx.params.typed.coordinates.theta_zero()?,
-            solver: cl::default_solver(),
-        };
+        let params = super::centreline::centreline_params(ctx.params)?;
         ctx.progress.step("ζ_z on the lumen, sections", 0, 1);
         let (curve, rep, solve_seconds) =
             cl::midline(&s, inlet_c, outlet_c, &params).map_err(|e| match e {
                 cl::CentrelineError::Solve(e) => Error::internal(format!("ζ_z on the lumen: {e}")),
                 e => centreline_error(ctx, e),
             })?;
+        kept_enough(ctx, &ends, &curve)?;
         write_curve(ctx.out, &curve)?;
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
         report["source"] = json!("lumen surface (Laplace–Beltrami ζ_z)");
+        report["kept_length_fraction"] = json!(ends.kept_length_fraction(curve.length()));
         report["zeta_solve_seconds"] = json!(solve_seconds);
         write_json(ctx.out, "midline_report.json", &report)?;
         let notes = vec![format!(
@@ -63,4 +62,44 @@ impl Stage for Midline {
         )];
         Ok(StageOutput { report, notes })
     }
+}
+
+/// A case built from a small part of its input looks right and is wrong.
+/// The lumen's centreline, with what open removed beyond each end, says how
+/// much of the input's length along its axis the tube keeps: below
+/// `open.min_kept_length` the case stops. A centreline shorter than the
+/// tube's radius is no tube segment at all (a valve's rim, a stub).
+fn kept_enough(ctx: &StageCtx, ends: &stages::open::OpenReport, curve: &cl::Curve) -> Result<()> {
+    let source = ctx.source();
+    let length = curve.length();
+    let mut radii: Vec<f64> = curve
+        .radius
+        .iter()
+        .copied()
+        .filter(|r| r.is_finite())
+        .collect();
+    radii.sort_by(f64::total_cmp);
+    let median = radii.get(radii.len() / 2).copied().unwrap_or(0.0);
+    if length < median {
+        return Err(Error::input(format!(
+            "{source}: the opened tube's centreline is {length:.2} cm long, shorter than its median radius {median:.2} cm: the surface is no tube segment (a valve, a ring or a stub), or its ends removed most of it (see open's notes); give a segment of tube with two ends"
+        )));
+    }
+    let kept = ends.kept_length_fraction(length);
+    let min = ctx.params.typed.open.min_kept_length;
+    if kept < min {
+        let [a, b] = ends.removed_length_cm;
+        return Err(Error::input(format!(
+            "{source}: the ends found remove {:.0} % of the surface's length along its axis: the tube's centreline is {length:.2} cm long, and the parts removed reached {a:.2} cm beyond the inlet at ({:.2}, {:.2}, {:.2}) cm and {b:.2} cm beyond the outlet at ({:.2}, {:.2}, {:.2}) cm; a case built from the rest would model a small part of the segment. Where the ends belong elsewhere, give their planes with `--set 'open.cut_planes=[[x, y, z, nx, ny, nz], …]'` (a point and the normal towards the part to remove); where the segment is mostly cap, `--set open.min_kept_length={:.2}` accepts it",
+            100.0 * (1.0 - kept),
+            ends.inlet.centre[0],
+            ends.inlet.centre[1],
+            ends.inlet.centre[2],
+            ends.outlet.centre[0],
+            ends.outlet.centre[1],
+            ends.outlet.centre[2],
+            (kept - 0.005).max(0.0)
+        )));
+    }
+    Ok(())
 }

@@ -71,7 +71,8 @@ impl Stage for Open {
     fn version(&self) -> u32 {
         // 12: the area kept; an end ring whose vertices a cut removed
         // 13: the cut across a double wall's fold square to the axis
-        13
+        // 14: pouches cut near their bottom; the length each end removed
+        14
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -177,6 +178,12 @@ impl Stage for Open {
             }
         ));
         for (name, e) in [("inlet", &rep.inlet), ("outlet", &rep.outlet)] {
+            if e.kind == "pouch" {
+                notes.push(format!(
+                    "warning: the {name} is a blind pouch (the surface widens from its tip like a bowl, a caecum's shape, with no stretch of tube to cut across); it is cut open where its section is half as wide as farther up, {:.2} cm past the ring, and the tube's {name} is that ring (radius {:.2} cm); to choose the end yourself, give its plane in `open.cut_planes`",
+                    rep.removed_length_cm[usize::from(name == "outlet")], e.radius
+                ));
+            }
             if e.kind == "ragged" {
                 notes.push(format!(
                     "warning: the {name} ring strays {:.2} cm from a plane (radius {:.2} cm), and every cut that would square it off crossed the tube's other end or closed no ring; the {name} face is left that shape (sliding end conditions assume a flat end); to choose the end yourself, give its plane in `open.cut_planes`",
@@ -192,6 +199,7 @@ impl Stage for Open {
 fn kind_words(kind: &str) -> &'static str {
     match kind {
         "cap" => "cut open",
+        "pouch" => "a blind pouch, cut open near its bottom",
         "squared" => "ragged, squared off",
         "ragged" => "ragged, kept as it is: no plane across the tube squares it off",
         "fold" => "cut across the fold of the double wall",
