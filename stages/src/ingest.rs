@@ -11,6 +11,14 @@
 //! (0.5–3.5 cm) wins, and the others are reported unless its radius is
 //! typical; when none is, the cues
 //! disagree and the user must say (`--units`).
+//!
+//! A fourth cue settles a short or thin segment that is a plausible gut in two
+//! units (an appendix in mm reads as a caecum in cm): the size of its
+//! triangles. A segmentation's triangles are about its voxel size (0.3–2 mm
+//! for CT and MRI; decimated ones up to 6 mm in the corpus); read in a unit
+//! ten times too large they are 0.9 cm and more, coarser than any scanner
+//! makes. Among the plausible units, one whose triangles are coarser than
+//! 0.7 cm loses to one whose are not.
 
 use crate::io::{self, Format, ReadError};
 use crate::measure::estimate_tube_radius;
@@ -57,6 +65,9 @@ pub const GUT_RADIUS_CM: (f64, f64) = (0.5, 3.5);
 pub const PLAUSIBLE_RADIUS_CM: (f64, f64) = (0.15, 4.0);
 pub const PLAUSIBLE_EXTENT_CM: (f64, f64) = (0.5, 60.0);
 pub const PLAUSIBLE_LENGTH_CM: (f64, f64) = (0.5, 1000.0);
+/// Triangles larger than this (the median of each one's shortest edge, cm)
+/// are coarser than a segmentation makes, decimated or not.
+pub const COARSEST_TRIANGLE_CM: f64 = 0.7;
 /// Coordinates beyond this magnitude (in any unit) are not a gut segment;
 /// they are refused before any geometry is built on them.
 pub const MAX_COORDINATE: f64 = 1e7;
@@ -67,6 +78,10 @@ pub struct UnitCues {
     pub radius: f64,
     pub extent: f64,
     pub length: f64,
+    /// The median over the triangles of each one's shortest edge (0: not
+    /// measured).
+    #[serde(default)]
+    pub triangle: f64,
 }
 
 impl UnitCues {
@@ -90,12 +105,18 @@ impl UnitCues {
     fn describe(&self, u: Units) -> String {
         let k = u.to_cm();
         format!(
-            "as {}: radius {:.3} cm, extent {:.3} cm, length {:.3} cm",
+            "as {}: radius {:.3} cm, extent {:.3} cm, length {:.3} cm, triangles {:.3} cm",
             u.name(),
             self.radius * k,
             self.extent * k,
-            self.length * k
+            self.length * k,
+            self.triangle * k
         )
+    }
+    /// Whether the triangles are coarser in units `u` than a segmentation
+    /// makes them (false when they were not measured).
+    pub fn too_coarse(&self, u: Units) -> bool {
+        self.triangle > 0.0 && self.triangle * u.to_cm() > COARSEST_TRIANGLE_CM
     }
 }
 
@@ -175,6 +196,10 @@ pub fn infer_units(cues: &UnitCues) -> Result<Vec<Units>, IngestError> {
             .join("; ");
         return Err(IngestError::UnitsDisagree { why });
     }
+    // triangles coarser than any segmentation's lose to fine ones
+    if ok.iter().any(|&(u, _)| !cues.too_coarse(u)) {
+        ok.retain(|&(u, _)| !cues.too_coarse(u));
+    }
     ok.sort_by(|a, b| a.1.total_cmp(&b.1));
     // a typical radius settles it (the typical range spans less than a decade,
     // so no other unit can have one too)
@@ -213,7 +238,28 @@ pub fn unit_cues(s: &Surface) -> Option<UnitCues> {
         radius,
         extent,
         length: s.area() / (2.0 * std::f64::consts::PI * radius),
+        triangle: median_shortest_edge(s),
     })
+}
+
+/// The median over a surface's triangles of each one's shortest edge (0 for
+/// none with a positive one).
+fn median_shortest_edge(s: &Surface) -> f64 {
+    let mut shortest: Vec<f64> = s
+        .triangles
+        .iter()
+        .map(|t| {
+            (0..3)
+                .map(|k| (s.vertices[t[k] as usize] - s.vertices[t[(k + 1) % 3] as usize]).norm())
+                .fold(f64::INFINITY, f64::min)
+        })
+        .filter(|e| e.is_finite() && *e > 0.0)
+        .collect();
+    if shortest.is_empty() {
+        return 0.0;
+    }
+    let mid = shortest.len() / 2;
+    *shortest.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Coordinates smaller than this fraction of the surface's extent are
@@ -299,7 +345,60 @@ mod tests {
             radius,
             extent,
             length,
+            triangle: 0.0,
         }
+    }
+
+    /// The class of an appendix read as cm while it is mm: 2 cm long with
+    /// a 3 mm radius, it is a plausible caecum 20 cm long in cm. Its 1 mm
+    /// triangles (a scanner's voxels) would be 1 cm there: mm.
+    #[test]
+    fn triangles_coarser_than_a_segmentation_makes_settle_the_units() {
+        let appendix = UnitCues {
+            triangle: 1.0,
+            ..cues(3.0, 22.0, 20.0)
+        };
+        assert_eq!(infer_units(&cues(3.0, 22.0, 20.0)), Ok(vec![Units::Cm]));
+        assert_eq!(infer_units(&appendix), Ok(vec![Units::Mm]));
+        // the corpus's coarsest decimated colon (5.8 mm triangles, in mm)
+        // stays mm, and a colon in cm with 4 mm triangles stays cm
+        let coarse = UnitCues {
+            triangle: 5.8,
+            ..cues(25.0, 300.0, 300.0)
+        };
+        assert_eq!(infer_units(&coarse), Ok(vec![Units::Mm]));
+        let cm = UnitCues {
+            triangle: 0.4,
+            ..cues(2.5, 30.0, 30.0)
+        };
+        assert_eq!(infer_units(&cm), Ok(vec![Units::Cm]));
+        // where every plausible unit has coarse triangles (a crude model),
+        // they say nothing
+        let crude = UnitCues {
+            triangle: 9.0,
+            ..cues(25.0, 300.0, 300.0)
+        };
+        assert_eq!(infer_units(&crude), Ok(vec![Units::Mm]));
+        // a file's triangles are measured: the median shortest edge of the
+        // colon sample (cm), a few mm
+        let p = Shape::Colon.defaults();
+        let s = generate(&p).unwrap().surface;
+        let c = unit_cues(&s).unwrap();
+        let mut e: Vec<f64> = s
+            .triangles
+            .iter()
+            .map(|t| {
+                (0..3)
+                    .map(|k| {
+                        (s.vertices[t[k] as usize] - s.vertices[t[(k + 1) % 3] as usize]).norm()
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .collect();
+        e.sort_by(f64::total_cmp);
+        assert!((c.triangle - e[e.len() / 2]).abs() < 1e-12, "{c:?}");
+        assert!(c.triangle > 0.05 && c.triangle < 0.7, "{c:?}");
+        assert_eq!(infer_units(&c), Ok(vec![Units::Cm]));
     }
 
     #[test]

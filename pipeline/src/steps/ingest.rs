@@ -55,7 +55,8 @@ impl Stage for Ingest {
     }
     fn version(&self) -> u32 {
         // 4: coordinates below 1e-12 of the extent set to zero
-        4
+        // 5: the triangles' size is a cue to the units
+        5
     }
     fn describe(&self) -> &'static str {
         "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"
