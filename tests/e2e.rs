@@ -4197,3 +4197,107 @@ fn the_dolfinx_export_runs_on_two_ranks_and_compares_with_ours() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("bundle.heavy_data=hdf5"), "{}", r.stderr);
 }
+
+/// The classes of input an unseen body brings (issue: unseen bodies), each
+/// on a small fixture of `tests/data/ends`: what the tool does with it.
+#[test]
+fn unseen_body_classes_build_right_or_stop() {
+    let t = tempfile::tempdir().unwrap();
+    let data = repo().join("tests").join("data").join("ends");
+    let make = |name: &str, until: &str| {
+        let input = data.join(name);
+        run(
+            t.path(),
+            &[
+                "make",
+                input.to_str().unwrap(),
+                "--out",
+                &format!("{name}.case"),
+                "--until",
+                until,
+            ],
+        )
+    };
+    // an appendix in mm is a plausible caecum in cm by its radius, extent
+    // and length; its 1 mm triangles say mm
+    let r = make("appendix_mm.stl", "ingest").ok();
+    assert!(r.stderr.contains("units inferred as mm"), "{}", r.stderr);
+    let rep = read_report(
+        &t.path().join("appendix_mm.stl.case"),
+        "ingest",
+        "ingest_report.json",
+    );
+    assert_eq!(rep["units"], "mm", "{rep}");
+    // OFF, as CGAL writes it: quads fanned, the tube open at both ends
+    make("tube.off", "open").ok();
+    let rep = read_report(
+        &t.path().join("tube.off.case"),
+        "ingest",
+        "ingest_report.json",
+    );
+    assert_eq!(rep["format"], "OFF", "{rep}");
+    assert_eq!(rep["triangles"], 2 * 30 * 32, "{rep}");
+    let e = read_report(&t.path().join("tube.off.case"), "open", "ends.json");
+    assert_eq!(e["inlet"]["kind"], "opening", "{e}");
+    assert_eq!(e["outlet"]["kind"], "opening", "{e}");
+    // an atlas's organ as binary glTF, one named mesh per segment, metres:
+    // without a part it stops with the list, and a part pasted from it builds
+    let glb = data.join("organ.glb");
+    let glb = glb.to_str().unwrap();
+    let r = run(
+        t.path(),
+        &["make", glb, "--out", "organ.case", "--until", "open"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(
+        r.stderr.contains("`sigmoid`") && r.stderr.contains("`rectum`"),
+        "{}",
+        r.stderr
+    );
+    assert!(r.stderr.contains("--part NAME"), "{}", r.stderr);
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            glb,
+            "--out",
+            "organ.case",
+            "--part",
+            "rectum",
+            "--until",
+            "open",
+        ],
+    )
+    .ok();
+    assert!(r.stderr.contains("glTF's unit"), "{}", r.stderr);
+    let rep = read_report(&t.path().join("organ.case"), "ingest", "ingest_report.json");
+    assert_eq!(rep["format"], "glTF", "{rep}");
+    assert_eq!(rep["units"], "m", "{rep}");
+    let e = read_report(&t.path().join("organ.case"), "open", "ends.json");
+    // the rectum's node places it 5 cm along y; its tube is 1.5 cm in radius
+    assert!(
+        (e["inlet"]["centre"][1].as_f64().unwrap() - 5.0).abs() < 1e-6,
+        "{e}"
+    );
+    assert!(
+        (e["inlet"]["radius"].as_f64().unwrap() - 1.5).abs() < 0.01,
+        "{e}"
+    );
+    let r = run(
+        t.path(),
+        &["make", glb, "--out", "x.case", "--part", "colon"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("no part named `colon`"), "{}", r.stderr);
+    // a capped tube whose end swells into a bulb keeps its bulb: the cap is
+    // only what lies past the bulb's last ring-shaped section
+    make("bulbous.stl", "midline").ok();
+    let m = read_report(
+        &t.path().join("bulbous.stl.case"),
+        "midline",
+        "midline_report.json",
+    );
+    let kept = m["kept_length_fraction"].as_f64().unwrap();
+    assert!(kept > 0.85, "{m}");
+    assert!(m["length_cm"].as_f64().unwrap() > 14.0, "{m}");
+}

@@ -2,7 +2,7 @@
 # Yield of `pipeline make` on a folder of real segmented surfaces (not a test).
 #
 # Usage: pipeline/benches/corpus.sh [DIR] [-- MAKE-ARGS...]
-#   DIR        folder searched recursively for surfaces (.vtk .vtp .stl .obj .ply);
+#   DIR        folder searched recursively for surfaces (.vtk .vtp .stl .obj .ply .off);
 #              default ../shared/data/corpus beside the repository
 #   MAKE-ARGS  passed to every `pipeline make` (e.g. -- --set volume.threads=1)
 #   KEEP=DIR   keep the cases in DIR instead of a temporary folder
@@ -152,7 +152,7 @@ units = ing["units"] if ing else "-"
 print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else "", cover])))
 PY
   tail -n 1 "$rows" >&2
-done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.stl' -o -iname '*.obj' -o -iname '*.ply' \) | sort)
+done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.stl' -o -iname '*.obj' -o -iname '*.ply' -o -iname '*.off' \) | sort)
 
 python3 - "$rows" <<'PY'
 import sys

@@ -43,11 +43,13 @@ Examples:
   pipeline make patient.stl --out patient.case
   pipeline make scan.vtk --units mm --set repair.smooth_iterations=20
   pipeline make scan.vtk --until repair          # stop after repair
+  pipeline make large_intestine.glb --part sigmoid_colon   # one segment of an atlas organ
   pipeline make --template colon-healthy --out colon.case --json
 
 A second `make` with the same input and parameters recomputes nothing.
 Input formats: STL (binary or ASCII; several `solid` blocks become groups),
-legacy VTK POLYDATA, VTK XML .vtp, Wavefront OBJ, PLY (ASCII or binary).")]
+legacy VTK POLYDATA, VTK XML .vtp, Wavefront OBJ, PLY (ASCII or binary), OFF (ASCII, as CGAL
+writes it), glTF 2.0 (.glb, or .gltf with embedded buffers; metres; one named mesh per part).")]
     Make(MakeArgs),
     /// Rerun one stage and everything that depends on it.
     #[command(after_help = "\
@@ -203,7 +205,7 @@ struct CommonRun {
 
 #[derive(Args)]
 struct MakeArgs {
-    /// Surface file (STL, VTK, VTP, OBJ, PLY). Omit to use the template's geometry.
+    /// Surface file (STL, VTK, VTP, OBJ, PLY, OFF). Omit to use the template's geometry.
     input: Option<PathBuf>,
     /// Case directory to create or update [default: INPUT's name + .case].
     #[arg(short, long, value_name = "DIR")]
@@ -214,6 +216,9 @@ struct MakeArgs {
     /// Units of the input file [default: the template's, else inferred from the tube radius].
     #[arg(long, value_parser = ["mm", "cm", "m"])]
     units: Option<String>,
+    /// One named part of a multi-part file (a glTF's mesh, an OBJ's group): the segment to build.
+    #[arg(long, value_name = "NAME")]
+    part: Option<String>,
     /// Stop after this stage (and what it needs).
     #[arg(long, value_name = "STAGE", value_parser = clap::builder::PossibleValuesParser::new(stage::names()))]
     until: Option<String>,
@@ -607,6 +612,9 @@ fn make_case(a: MakeArgs, ui: Ui, case_dir: &mut Option<PathBuf>) -> Result<()> 
     let mut sets = parse_sets(&a.common.set)?;
     if let Some(u) = &a.units {
         sets.push(("ingest.units".into(), toml::Value::String(u.clone())));
+    }
+    if let Some(p) = &a.part {
+        sets.push(("ingest.part".into(), toml::Value::String(p.clone())));
     }
     let config = CaseConfig {
         input,

@@ -69,6 +69,8 @@ pub struct Geometry {
 #[serde(deny_unknown_fields)]
 pub struct Ingest {
     pub units: String,
+    /// One named part of the file ("" for the whole).
+    pub part: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -97,6 +99,8 @@ pub struct Open {
     /// `[x, y, z, nx, ny, nz]` each (the rule checked the length).
     pub cut_planes: Vec<Vec<f64>>,
     pub double_wall: String,
+    /// Where a capped end is cut: `ring` or `medial`.
+    pub cap_rule: String,
     /// The least fraction of the surface's area the opened tube keeps.
     pub min_kept_area: f64,
     /// The least fraction of the surface's length along its axis the

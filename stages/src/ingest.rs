@@ -153,6 +153,16 @@ pub enum IngestError {
     UnitsDisagree { why: String },
     #[error("vertex {vertex} has a coordinate of {value:e}, beyond ±{MAX_COORDINATE:e} in any unit: not a gut surface (a corrupt or mis-scaled file?)")]
     HugeCoordinate { vertex: usize, value: f64 },
+    #[error("the file holds {} parts (meshes of a multi-part organ): {}; choose the segment with `--part NAME`", parts.len(), list_parts(parts))]
+    SeveralParts { parts: Vec<(String, usize)> },
+    #[error(
+        "the file has no part named `{part}`; its parts are: {}; give one with `--part NAME`",
+        list_parts(parts)
+    )]
+    NoSuchPart {
+        part: String,
+        parts: Vec<(String, usize)>,
+    },
 }
 
 /// The plausible units for these cues, best first: the first has the most
@@ -285,13 +295,77 @@ fn snap_tiny_coordinates(s: &mut Surface) {
     }
 }
 
+fn list_parts(parts: &[(String, usize)]) -> String {
+    parts
+        .iter()
+        .map(|(n, f)| format!("`{n}` ({f} triangles)"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Keep only the faces of the group named `part` (case aside). The group
+/// list becomes that one name.
+fn take_part(s: &mut Surface, part: &str) -> Result<(), IngestError> {
+    let parts: Vec<(String, usize)> = s
+        .groups
+        .iter()
+        .cloned()
+        .zip(s.group_face_counts())
+        .collect();
+    let Some(g) = s
+        .groups
+        .iter()
+        .position(|n| n == part)
+        .or_else(|| s.groups.iter().position(|n| n.eq_ignore_ascii_case(part)))
+    else {
+        return Err(IngestError::NoSuchPart {
+            part: part.to_string(),
+            parts,
+        });
+    };
+    let keep: Vec<bool> = s.face_group.iter().map(|&f| f as usize == g).collect();
+    s.retain_faces(&keep);
+    s.compact_vertices();
+    s.groups = vec![s.groups[g].clone()];
+    s.face_group = vec![0; s.triangles.len()];
+    Ok(())
+}
+
 /// Read a surface from bytes and convert it to cm.
 pub fn ingest(
     bytes: &[u8],
     extension: Option<&str>,
     units: Option<Units>,
 ) -> Result<(Surface, IngestReport), IngestError> {
+    ingest_part(bytes, extension, units, None)
+}
+
+/// [`ingest`], taking one part (a named group: a glTF's mesh, an OBJ's
+/// group) out of the file. A glTF of several meshes is a multi-part organ:
+/// without `part` it is refused with the list. glTF is in metres by its
+/// specification: its units are not inferred.
+pub fn ingest_part(
+    bytes: &[u8],
+    extension: Option<&str>,
+    units: Option<Units>,
+    part: Option<&str>,
+) -> Result<(Surface, IngestReport), IngestError> {
     let (mut surface, format) = io::read_surface(bytes, extension)?;
+    match part {
+        Some(name) => take_part(&mut surface, name)?,
+        None if format == Format::Gltf && surface.groups.len() > 1 => {
+            return Err(IngestError::SeveralParts {
+                parts: surface
+                    .groups
+                    .iter()
+                    .cloned()
+                    .zip(surface.group_face_counts())
+                    .collect(),
+            })
+        }
+        None => {}
+    }
+    let units = units.or((format == Format::Gltf).then_some(Units::M));
     if let Some((vertex, value)) = surface
         .vertices
         .iter()

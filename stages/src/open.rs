@@ -77,6 +77,30 @@ pub struct OpenParams {
     pub cut_planes: Vec<([f64; 3], [f64; 3])>,
     /// What to do with a double-walled surface.
     pub double_wall: DoubleWallPolicy,
+    /// Where a capped end is cut.
+    pub cap_rule: CapRule,
+}
+
+/// Where a capped end (a closed tube end, not a pouch) is cut.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CapRule {
+    /// Past the last section of the tube that is a ring: the first section
+    /// narrower than 0.8 of the widest from two radii inside the cap's
+    /// outermost medial point ends the tube, so that a bulbous end keeps
+    /// its bulb. The medial rule where no section narrows.
+    Ring,
+    /// `cut_depth` radii inside the cap's outermost medial point.
+    Medial,
+}
+
+impl CapRule {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "ring" => Some(Self::Ring),
+            "medial" => Some(Self::Medial),
+            _ => None,
+        }
+    }
 }
 
 /// A double-walled surface (inner and outer wall, one sheet folded at the
@@ -128,6 +152,7 @@ impl Default for OpenParams {
             opening_fraction: 0.5,
             cut_planes: Vec::new(),
             double_wall: DoubleWallPolicy::Outer,
+            cap_rule: CapRule::Ring,
         }
     }
 }
@@ -151,6 +176,11 @@ pub struct OpenReport {
     /// off an end ring by a cut) closed at the end.
     #[serde(default)]
     pub holes_closed: usize,
+    /// Boundary loops far smaller than the tube's circumference (a
+    /// segmentation's slits and pinholes) closed before the ends were
+    /// found.
+    #[serde(default)]
+    pub defects_closed: usize,
     /// Area of the input the ends were found on, cm²: the surface after
     /// the explicit cuts (`open.cut_planes`, the user's choice), or the
     /// kept wall's side of a double wall, without the flat caps (lids a
@@ -249,6 +279,13 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         s.compact_vertices();
     }
     let mut input_area_cm2 = s.area();
+    // Slits and pinholes (boundary loops a tenth of the tube's circumference
+    // or less) are a segmentation's defects, not ends: closed first, so
+    // that a closed segment that has them is read as closed.
+    let defects_closed = match estimate_tube_radius(s, 2000) {
+        Some(r) => close_defects(s, 2.0 * PI * r),
+        None => 0,
+    };
     // A closed surface shaped as a ring (a torus: Euler characteristic 0 or
     // less, no boundary), such as a sphincter or a valve's rim, is not a
     // tube segment: no pair of ends makes it one.
@@ -527,9 +564,15 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         }
         let name = if ends.is_empty() { "first" } else { "second" };
         let other = ends.first().map(|e| e.ring.clone());
-        let (ring, faces_added, pouch) = match cut_cap(s, tip, radius, p.cut_depth, name) {
-            Ok((ring, added)) => (ring, added, false),
-            Err(e) => level_cut(s, tip, p.cut_depth, other.as_deref(), name).map_err(|_| e)?,
+        // a pouch has no tube wall for the medial rays to read: its bands
+        // find its bottom
+        let (ring, faces_added, pouch) = if is_pouch(s, tip, other.as_deref()) {
+            level_cut(s, tip, p.cut_depth, other.as_deref(), name)?
+        } else {
+            match cut_cap(s, tip, radius, p.cut_depth, p.cap_rule, name) {
+                Ok((ring, added)) => (ring, added, false),
+                Err(e) => level_cut(s, tip, p.cut_depth, other.as_deref(), name).map_err(|_| e)?,
+            }
         };
         added += faces_added;
         // vertex ids of earlier rings are unchanged: cut_cap keeps indices
@@ -686,6 +729,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         double_wall,
         capped,
         holes_closed,
+        defects_closed,
         kept_area_fraction: if input_area_cm2 > 0.0 {
             (s.area() / input_area_cm2).min(1.0)
         } else {
@@ -693,6 +737,79 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         },
         input_area_cm2,
     })
+}
+
+/// Close the boundary loops whose perimeter is at most a tenth of
+/// `circumference`: a segmentation's slits, pinholes and the spots where it
+/// touches itself, not tube ends. A loop that closes on itself is spanned
+/// with faces that agree with its neighbours. A chain that does not (it
+/// breaks where the surface is non-manifold or turns its orientation, as a
+/// slit of two vertices does) has the faces round its vertices removed,
+/// which leaves a larger proper loop, spanned in the next round. Returns
+/// how many defects were closed; a loop still open after a few rounds is
+/// left (the caller reports the loops it finds).
+fn close_defects(s: &mut Surface, circumference: f64) -> usize {
+    let tiny = 0.1 * circumference;
+    let mut closed = 0;
+    // vertices of faces removed round a broken chain: the loop they leave
+    // is the defect's, however long
+    let mut opened = vec![false; s.vertices.len()];
+    for _ in 0..4 {
+        let loops: Vec<Vec<u32>> = boundary_loops(&s.triangles)
+            .into_iter()
+            .filter(|lp| {
+                crate::ops::holes::loop_perimeter(s, lp) <= tiny
+                    || lp.iter().any(|&v| opened[v as usize])
+            })
+            .collect();
+        if loops.is_empty() {
+            break;
+        }
+        let em = EdgeMap::build(&s.triangles);
+        // directed boundary edges, as the faces run
+        let mut boundary = std::collections::HashSet::new();
+        for e in 0..em.len() {
+            if em.valence(e) == 1 {
+                let h = em.half_edges(e)[0];
+                let t = s.triangles[(h / 3) as usize];
+                let k = (h % 3) as usize;
+                boundary.insert((t[k], t[(k + 1) % 3]));
+            }
+        }
+        let mut cut = vec![false; s.vertices.len()];
+        let mut any_cut = false;
+        for lp in &loops {
+            let proper = lp.len() >= 3
+                && lp.iter().collect::<std::collections::HashSet<_>>().len() == lp.len()
+                && (0..lp.len()).all(|i| boundary.contains(&(lp[i], lp[(i + 1) % lp.len()])));
+            if proper {
+                let g = crate::ops::untangle::group_next_to(s, &em, lp);
+                crate::ops::holes::fill_membrane(s, lp, g, false);
+                closed += 1;
+            } else {
+                for &v in lp {
+                    cut[v as usize] = true;
+                }
+                any_cut = true;
+            }
+        }
+        if any_cut {
+            let keep: Vec<bool> = s
+                .triangles
+                .iter()
+                .map(|t| !t.iter().any(|&v| cut[v as usize]))
+                .collect();
+            for (t, k) in s.triangles.iter().zip(&keep) {
+                if !k {
+                    for &v in t {
+                        opened[v as usize] = true;
+                    }
+                }
+            }
+            s.retain_faces(&keep);
+        }
+    }
+    closed
 }
 
 /// How far the part of the input that is gone (its vertices no longer in
@@ -1166,12 +1283,15 @@ fn farthest(s: &Surface, seeds: &[u32]) -> (u32, f64) {
 /// lies on the centreline. Cap faces' rays run along the tube and are
 /// rejected. A line fitted to the medial points of the last two radii of
 /// wall gives the axis; the outermost medial point marks where the wall
-/// ends, and the cut is `depth` radii inside it.
+/// ends. With [`CapRule::Ring`] the cut is past the last section that is
+/// still a ring of the tube; with [`CapRule::Medial`] (or where no section
+/// narrows), `depth` radii inside that point.
 fn cut_cap(
     s: &mut Surface,
     tip: u32,
     radius: f64,
     depth: f64,
+    rule: CapRule,
     end: &'static str,
 ) -> Result<(Vec<u32>, usize), OpenError> {
     let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
@@ -1242,10 +1362,39 @@ fn cut_cap(
         local = half[half.len() / 2];
         pts = near.iter().map(|m| m.0).collect();
     }
+    // The cap is what lies beyond the last section that is a ring of the
+    // tube: the cut is there, where a section first narrows below 0.8 of
+    // the widest one from two radii inside (a bulbous end keeps its bulb).
+    let mut first_error = None;
+    if rule == CapRule::Ring {
+        if let Some(at) = last_ring_section(s, &dist, 5.0 * radius, c, u, s_max, local) {
+            let o = c + u * at;
+            let n = u;
+            // (the geodesic tip need not be the end's pole: the part cut
+            // off is the end's outermost point's)
+            let outer = (0..s.vertices.len())
+                .filter(|&v| dist[v] < 5.0 * radius)
+                .max_by(|&a, &b| {
+                    (s.vertices[a] - o)
+                        .dot(&n)
+                        .total_cmp(&(s.vertices[b] - o).dot(&n))
+                })
+                .map_or(tip, |v| v as u32);
+            let mut trial = s.clone();
+            match plane_cut(&mut trial, o, n, 2.0 * local, outer, end, true) {
+                Ok(r) => {
+                    *s = trial;
+                    return Ok(r);
+                }
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                }
+            }
+        }
+    }
     // A rounded or irregular end can defeat the first cut (it does not close
     // a ring, or leaves the cap joined to the tube): cut further in, up to
     // three times as deep, before giving up.
-    let mut first_error = None;
     for deeper in [1.0, 1.5, 2.0, 3.0] {
         let plane_point = c + u * (s_max - deeper * depth * local);
         if (tipp - plane_point).dot(&u) <= 0.0 {
@@ -1260,6 +1409,58 @@ fn cut_cap(
     }
     let e = first_error.unwrap_or_else(no_ring);
     Err(with_plane(e, c + u * (s_max - depth * local), u, tipp))
+}
+
+/// Where along the axis (c, u) the last section of the tube that is still
+/// a ring lies, short of the tip: the sections from two radii inside
+/// `s_max` towards the end, each the wall's vertices (within `near` of the
+/// tip along the surface, within three radii of the axis) in a slab across
+/// the axis, measured by their median distance from it; the last before
+/// the first that is narrower than 0.8 of the widest so far. None when no
+/// section narrows before the tip.
+#[allow(clippy::too_many_arguments)]
+fn last_ring_section(
+    s: &Surface,
+    dist: &[f64],
+    near: f64,
+    c: Point3<f64>,
+    u: Vector3<f64>,
+    s_max: f64,
+    local: f64,
+) -> Option<f64> {
+    let h = (0.5 * s.mean_edge_length()).max(0.05 * local);
+    let pts: Vec<(f64, f64)> = (0..s.vertices.len())
+        .filter(|&v| dist[v] < near)
+        .map(|v| {
+            let q = s.vertices[v] - c;
+            let along = q.dot(&u);
+            (along, (q - u * along).norm())
+        })
+        .filter(|&(_, r)| r < 3.0 * local)
+        .collect();
+    // (the end's outermost point: the tip found need not be its pole)
+    let s_tip = pts.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+    let mut at = s_max - 2.0 * local;
+    let mut widest: f64 = 0.0;
+    let mut last = None;
+    while at < s_tip - h {
+        let mut rs: Vec<f64> = pts
+            .iter()
+            .filter(|p| (p.0 - at).abs() < h)
+            .map(|p| p.1)
+            .collect();
+        if rs.len() >= 6 {
+            let mid = rs.len() / 2;
+            let r = *rs.select_nth_unstable_by(mid, f64::total_cmp).1;
+            if r < 0.8 * widest {
+                return last;
+            }
+            widest = widest.max(r);
+            last = Some(at);
+        }
+        at += h;
+    }
+    None
 }
 
 /// Cut off the cap around `tip` by the geodesic distance from it, for ends
@@ -1284,52 +1485,12 @@ fn level_cut(
     end: &'static str,
 ) -> Result<(Vec<u32>, usize, bool), OpenError> {
     let fail = |why: String| OpenError::CutFailed { end, why };
-    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
-    let dist = dijkstra(s, &nb, &[tip]);
-    let reach = match other {
-        Some(ring) => ring
-            .iter()
-            .map(|&v| dist[v as usize])
-            .fold(f64::INFINITY, f64::min),
-        None => dist
-            .iter()
-            .copied()
-            .filter(|x| x.is_finite())
-            .fold(0.0, f64::max),
-    };
-    if !(reach.is_finite() && reach > 0.0) {
-        return Err(fail(
-            "the end's tip is not joined to the rest of the tube".into(),
-        ));
-    }
-    let edge = s.mean_edge_length();
-    // the band of vertices at distance L from the tip: centroid, radius, points
-    let band = |l: f64| -> Option<(Point3<f64>, f64, Vec<Point3<f64>>)> {
-        let w = edge.max(0.02 * reach);
-        let pts: Vec<Point3<f64>> = (0..s.vertices.len())
-            .filter(|&v| (dist[v] - l).abs() < w && !nb.of(v).is_empty())
-            .map(|v| s.vertices[v])
-            .collect();
-        if pts.len() < 6 {
-            return None;
-        }
-        let c =
-            Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
-        let r = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len() as f64;
-        Some((c, r, pts))
-    };
-    let step = edge.max(0.01 * reach);
-    let mut wall = None;
-    let mut l = step;
-    while l < 0.45 * reach {
-        if let Some((_, r, _)) = band(l) {
-            if l >= 1.6 * r {
-                wall = Some((l, r));
-                break;
-            }
-        }
-        l += step;
-    }
+    let bands = Bands::new(s, tip, other)
+        .ok_or_else(|| fail("the end's tip is not joined to the rest of the tube".into()))?;
+    let reach = bands.reach;
+    let band = |l: f64| bands.band(s, l);
+    let step = bands.step();
+    let wall = bands.wall(s);
     // Where no band reaches 1.6 of its radius from the tip within 45 % of
     // the way, the end is a pouch: the surface keeps widening from its tip
     // like a bowl (a caecum), and there is no tube wall past a cap to find.
@@ -1377,6 +1538,81 @@ fn level_cut(
     }
     Err(first_error
         .unwrap_or_else(|| fail("no cross-section of the tube found near the end".into())))
+}
+
+/// The bands of equal geodesic distance from an end's tip, out to `reach`
+/// (the other end, or the farthest point).
+struct Bands {
+    nb: VertexNeighbours,
+    dist: Vec<f64>,
+    reach: f64,
+    edge: f64,
+}
+
+impl Bands {
+    /// None when the tip is joined to nothing.
+    fn new(s: &Surface, tip: u32, other: Option<&[u32]>) -> Option<Bands> {
+        let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+        let dist = dijkstra(s, &nb, &[tip]);
+        let reach = match other {
+            Some(ring) => ring
+                .iter()
+                .map(|&v| dist[v as usize])
+                .fold(f64::INFINITY, f64::min),
+            None => dist
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite())
+                .fold(0.0, f64::max),
+        };
+        (reach.is_finite() && reach > 0.0).then(|| Bands {
+            nb,
+            dist,
+            reach,
+            edge: s.mean_edge_length(),
+        })
+    }
+    fn step(&self) -> f64 {
+        self.edge.max(0.01 * self.reach)
+    }
+    /// The band of vertices at distance `l` from the tip: centroid, mean
+    /// radius, points.
+    fn band(&self, s: &Surface, l: f64) -> Option<(Point3<f64>, f64, Vec<Point3<f64>>)> {
+        let w = self.edge.max(0.02 * self.reach);
+        let pts: Vec<Point3<f64>> = (0..s.vertices.len())
+            .filter(|&v| (self.dist[v] - l).abs() < w && !self.nb.of(v).is_empty())
+            .map(|v| s.vertices[v])
+            .collect();
+        if pts.len() < 6 {
+            return None;
+        }
+        let c =
+            Point3::from(pts.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / pts.len() as f64);
+        let r = pts.iter().map(|p| (p - c).norm()).sum::<f64>() / pts.len() as f64;
+        Some((c, r, pts))
+    }
+    /// Where the cap gives way to the tube's wall: the first band farther
+    /// from the tip than 1.6 times its radius (past a hemisphere's equator,
+    /// π/2 r), within 45 % of the way; its distance and radius. None for a
+    /// pouch, which widens from its tip all that way.
+    fn wall(&self, s: &Surface) -> Option<(f64, f64)> {
+        let step = self.step();
+        let mut l = step;
+        while l < 0.45 * self.reach {
+            if let Some((_, r, _)) = self.band(s, l) {
+                if l >= 1.6 * r {
+                    return Some((l, r));
+                }
+            }
+            l += step;
+        }
+        None
+    }
+}
+
+/// Whether the closed end round `tip` is a pouch (see [`Bands::wall`]).
+fn is_pouch(s: &Surface, tip: u32, other: Option<&[u32]>) -> bool {
+    Bands::new(s, tip, other).is_some_and(|b| b.wall(s).is_none())
 }
 
 /// Add to a failed end cut the plane it tried, as a ready `--set` line, and
@@ -1685,7 +1921,11 @@ mod tests {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
             let mut s = domed(&sample, 0.6);
-            let r = open(&mut s, &OpenParams::default()).unwrap();
+            let medial = OpenParams {
+                cap_rule: CapRule::Medial,
+                ..OpenParams::default()
+            };
+            let r = open(&mut s, &medial).unwrap();
             check_open(&s, &r);
             for e in [&r.inlet, &r.outlet] {
                 assert_eq!(e.kind, "cap");
@@ -1709,6 +1949,50 @@ mod tests {
                 );
                 assert!(inlet.x < outlet.x, "auto proximal is min-x");
                 assert!((Vector3::from(r.inlet.normal) + Vector3::x()).norm() < 1e-3);
+            }
+        }
+    }
+
+    /// The ring rule keeps the tube up to its last ring-shaped section:
+    /// on a dome 0.6 r tall (a paraboloid, x = 0.6 r (1 − ρ²) past the
+    /// rim), the section is 0.8 r wide 0.216 r past the rim, and the cut
+    /// is there, square to the axis, on every sample shape.
+    #[test]
+    fn rounded_ends_are_cut_past_their_last_ring_shaped_section() {
+        for shape in Shape::ALL {
+            let p = shape.defaults();
+            let sample = generate(&p).unwrap();
+            let mut s = domed(&sample, 0.6);
+            let r = open(&mut s, &OpenParams::default()).unwrap();
+            check_open(&s, &r);
+            let len = sample.centreline.length();
+            for e in [&r.inlet, &r.outlet] {
+                // the centreline end it belongs to (auto proximal is min-x)
+                let near = |at: f64| (sample.centreline.eval(at).0 - Point3::from(e.centre)).norm();
+                let at = if near(0.0) < near(len) { 0.0 } else { len };
+                assert_eq!(e.kind, "cap", "{shape:?}");
+                // (the last section at least 0.8 of the widest, to a slab's
+                // width; a leaning cut's ring is an ellipse)
+                let w = e.radius / p.radius;
+                assert!((0.7..0.95).contains(&w), "{shape:?} {w}");
+                // on the axis beyond the tube's end, into the dome: 0.216 r
+                let c = Point3::from(e.centre);
+                let (end, t_end) = sample.centreline.eval(at);
+                let q = c - end;
+                let off = (q - t_end * q.dot(&t_end)).norm();
+                // (on a bent tube the axis fitted to the last two radii of
+                // medial points, the medial rule's too, leans off the end's
+                // tangent: the C-loop's turns 40° over them, and its cut
+                // leans 23°, its ring 0.2 r off the axis)
+                assert!(off < 0.3 * p.radius, "{shape:?} {off}");
+                let lean = Vector3::from(e.normal).dot(&t_end).abs();
+                assert!(lean > 0.9, "{shape:?} {lean} {e:?}");
+                let past = q.dot(&t_end) * if at == 0.0 { -1.0 } else { 1.0 };
+                assert!(
+                    (0.05..0.26).contains(&(past / p.radius)),
+                    "{shape:?} at {at}: {} r past the rim; {e:?}",
+                    past / p.radius
+                );
             }
         }
     }
@@ -1966,6 +2250,53 @@ mod tests {
         );
         let r = open(&mut sheet, &OpenParams::default());
         assert!(matches!(r, Err(OpenError::NoTubeEnds { .. })), "{r:?}");
+    }
+
+    /// A closed segment with a segmentation's slits: a pinhole (one face
+    /// missing), and a slit of two vertices (a face missing next to one
+    /// whose orientation is turned, so that the boundary breaks into
+    /// chains). They are closed, and the segment is opened at its two
+    /// capped ends as if it had none. (They were read as openings, none as
+    /// large as the tube: "no tube-like ends".)
+    #[test]
+    fn slits_in_a_closed_segment_are_closed_before_the_ends_are_found() {
+        let p = Shape::Colon.defaults();
+        let sample = generate(&SampleParams {
+            length: 12.0,
+            ..p.clone()
+        })
+        .unwrap();
+        let mut s = domed(&sample, 1.0);
+        assert!(boundary_loops(&s.triangles).is_empty());
+        let em = EdgeMap::build(&s.triangles);
+        // two faces near the middle, far apart round the tube
+        let mid = |f: usize| {
+            let c = s.triangle_points(f);
+            ((c[0].coords + c[1].coords + c[2].coords) / 3.0).x
+        };
+        let mut near: Vec<usize> = (0..s.triangles.len())
+            .filter(|&f| (mid(f) - 0.5 * sample.centreline.length()).abs() < 0.3)
+            .collect();
+        near.sort();
+        let (a, b) = (near[0], near[near.len() / 2]);
+        // b's neighbour across its first edge has its orientation turned
+        let e = em.edge_of[3 * b] as usize;
+        let g = em
+            .half_edges(e)
+            .iter()
+            .map(|&h| (h / 3) as usize)
+            .find(|&f| f != b)
+            .unwrap();
+        s.triangles[g].swap(0, 1);
+        let keep: Vec<bool> = (0..s.triangles.len()).map(|f| f != a && f != b).collect();
+        s.retain_faces(&keep);
+        let loops = boundary_loops(&s.triangles);
+        assert!(loops.iter().any(|l| l.len() < 3), "{loops:?}");
+        let r2 = open(&mut s, &OpenParams::default()).expect("open");
+        assert!(r2.defects_closed >= 2, "{r2:?}");
+        assert_eq!(r2.inlet.kind, "cap");
+        assert_eq!(r2.outlet.kind, "cap");
+        check_open(&s, &r2);
     }
 
     /// A bowl, the class of a caecum: open at z = 0 with radius 2.5, it
@@ -2226,6 +2557,7 @@ mod tests {
             double_wall: None,
             capped: Vec::new(),
             holes_closed: closed,
+            defects_closed: 0,
             input_area_cm2: 0.0,
             kept_area_fraction: 1.0,
             removed_length_cm: [0.0; 2],

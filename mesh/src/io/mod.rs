@@ -4,7 +4,9 @@
 //! place it was found (byte offset, line, triangle or point index). The
 //! caller adds the file name.
 
+pub mod gltf;
 pub mod obj;
+pub mod off;
 pub mod ply;
 pub mod stl;
 pub mod vtk;
@@ -121,6 +123,8 @@ pub enum Format {
     VtkXml,
     Obj,
     Ply,
+    Off,
+    Gltf,
 }
 
 impl Format {
@@ -132,6 +136,8 @@ impl Format {
             Format::VtkXml => "VTK XML PolyData",
             Format::Obj => "Wavefront OBJ",
             Format::Ply => "PLY",
+            Format::Off => "OFF",
+            Format::Gltf => "glTF",
         }
     }
 }
@@ -200,6 +206,12 @@ pub fn detect(bytes: &[u8], extension: Option<&str>) -> Result<Format, ReadError
     if head.starts_with(b"ply\n") || head.starts_with(b"ply\r\n") {
         return Ok(Format::Ply);
     }
+    if gltf::looks_like_gltf(head, ext.as_deref()) {
+        return Ok(Format::Gltf);
+    }
+    if off::looks_like_off(head) {
+        return Ok(Format::Off);
+    }
     if ext.as_deref() == Some("obj") || obj::looks_like_obj(head) {
         return Ok(Format::Obj);
     }
@@ -219,6 +231,8 @@ pub fn read_surface(bytes: &[u8], extension: Option<&str>) -> Result<(Surface, F
         Format::VtkXml => vtk::read_xml(bytes)?,
         Format::Obj => obj::read(bytes)?,
         Format::Ply => ply::read(bytes)?,
+        Format::Off => off::read(bytes)?,
+        Format::Gltf => gltf::read(bytes)?,
     };
     let format = match format {
         Format::StlBinary | Format::StlAscii if stl::looks_binary(bytes) => Format::StlBinary,

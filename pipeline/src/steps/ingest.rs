@@ -59,7 +59,7 @@ impl Stage for Ingest {
         5
     }
     fn describe(&self) -> &'static str {
-        "read the surface (STL, VTK, VTP, OBJ, PLY) or build the template's geometry; convert to cm"
+        "read the surface (STL, VTK, VTP, OBJ, PLY, OFF) or build the template's geometry; convert to cm"
     }
     fn deps(&self) -> &'static [&'static str] {
         &[]
@@ -99,8 +99,17 @@ impl Stage for Ingest {
         let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
         let ext = path.extension().and_then(|e| e.to_str());
         let units = units_param(ctx.params)?;
-        let (surface, rep) = ingest::ingest(&bytes, ext, units)
+        let part = Some(ctx.params.typed.ingest.part.as_str()).filter(|p| !p.is_empty());
+        let (surface, rep) = ingest::ingest_part(&bytes, ext, units, part)
             .map_err(|e| Error::input(format!("`{}`: {e}", path.display())))?;
+        if rep.format == stages::io::Format::Gltf && units.is_none() {
+            notes.push(
+                "units: m, glTF's unit by its specification (pass --units to override)".into(),
+            );
+        }
+        if let Some(p) = part {
+            notes.push(format!("the part `{p}`: {} triangles", rep.triangles));
+        }
         if rep.units_inferred {
             let u = rep.units.name();
             let cues = rep

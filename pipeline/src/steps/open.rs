@@ -6,7 +6,7 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
-use stages::open::{self, DoubleWallPolicy, OpenError, OpenParams, Proximal};
+use stages::open::{self, CapRule, DoubleWallPolicy, OpenError, OpenParams, Proximal};
 
 pub struct Open;
 
@@ -55,12 +55,20 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
             "`open.double_wall` = `{dw}`: use inner (keep the lumen wall), outer (keep the serosal wall) or refuse"
         ))
     })?;
+    // (the parameter's rule allows only these two)
+    let cap_rule = CapRule::parse(&o.cap_rule).ok_or_else(|| {
+        Error::internal(format!(
+            "`open.cap_rule` = `{}` passed its rule",
+            o.cap_rule
+        ))
+    })?;
     Ok(OpenParams {
         double_wall,
         proximal,
         cut_depth: o.cut_depth,
         opening_fraction: o.opening_fraction,
         cut_planes,
+        cap_rule,
     })
 }
 
@@ -72,7 +80,8 @@ impl Stage for Open {
         // 12: the area kept; an end ring whose vertices a cut removed
         // 13: the cut across a double wall's fold square to the axis
         // 14: pouches cut near their bottom; the length each end removed
-        14
+        // 15: caps cut past the last ring-shaped section; slits closed first
+        15
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"

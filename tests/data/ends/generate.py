@@ -12,6 +12,15 @@ Run from this folder: `python3 generate.py`.
                     and closes with a dome 7 along x; shorter than three of its radii
 - narrow.stl        an open tube of radius 0.36, 5 long (an appendix's size): narrower than a
                     colon's 0.5 cm wall
+- bulbous.stl       a tube of radius 1.5 open at x = 0 that swells over 3 into a bulb of
+                    radius 2.6 closing at x = 16 (a rectal or sigmoid piece with a bulbous end)
+- appendix_mm.stl   an appendix in mm: radius 3, 20 long, open at x = 0 and domed at the tip,
+                    with triangles of about 1 mm (a scanner's); in cm it would be a plausible
+                    caecum 20 cm long
+- tube.off          an open tube (radius 1.5, 12 long) as OFF with quad faces, as CGAL writes
+- organ.glb         binary glTF in metres, as an atlas ships an organ: two named meshes, the
+                    open tube (`sigmoid`) and the tube with a dome (`rectum`), the second
+                    placed by its node 0.05 m along y
 """
 import math
 
@@ -134,9 +143,85 @@ def pouch():
     return revolve(prof, pole=7.0)
 
 
+def bulbous():
+    prof = [(0.4 * k, 1.5) for k in range(26)]
+    for k in range(1, 9):                   # the swelling, 1.5 to 2.6 over 3
+        prof.append((10.0 + 3.0 * k / 8, 1.5 + 1.1 * (1 - math.cos(math.pi * k / 8)) / 2))
+    for k in range(1, 10):                  # a dome of 2.6 × 3 to x = 16
+        a = (math.pi / 2) * k / 10
+        prof.append((13.0 + 3.0 * math.sin(a), 2.6 * math.cos(a)))
+    return revolve(prof, pole=16.0)
+
+
+def appendix_mm():
+    global N
+    prof = [(20.0 * k / 20, 3.0) for k in range(21)]
+    for k in range(1, 4):
+        a = (math.pi / 2) * k / 4
+        prof.append((20.0 + 3.0 * math.sin(a), 3.0 * math.cos(a)))
+    n, N = N, 18                            # 1 mm round the 3 mm radius
+    tris = revolve(prof, pole=23.0, n=18)
+    N = n
+    return tris
+
+
+def write_off(name):
+    """The open tube as OFF: indexed vertices, one quad per face."""
+    rings = tube_rings()
+    with open(name, "w") as f:
+        f.write("OFF\n# an open tube, radius 1.5, 12 long, along x (cm)\n")
+        f.write(f"{len(rings) * N} {(len(rings) - 1) * N} 0\n")
+        for ring in rings:
+            for p in ring:
+                f.write("%.6f %.6f %.6f\n" % p)
+        for j in range(len(rings) - 1):
+            for i in range(N):
+                a, b = j * N + i, j * N + (i + 1) % N
+                f.write(f"4 {a} {a + N} {b + N} {b}\n")
+
+
 write("blind_end.stl", build(False, True))
 write("pouch.stl", pouch())
 write("narrow.stl", revolve([(5.0 * k / 40, 0.36) for k in range(41)]))
 write("domed.stl", build(True, True))
 write("side_opening.stl", build(False, False, window=True))
 write("ring.stl", torus())
+write("bulbous.stl", bulbous())
+write("appendix_mm.stl", appendix_mm())
+write_off("tube.off")
+
+
+def write_glb(name, meshes):
+    """Binary glTF 2.0: one node and mesh per (name, triangles, translation), in metres;
+    positions f32 per corner (unindexed), as exporters often write them."""
+    import json
+    import struct
+    bin_ = b""
+    views, accessors, gl_meshes, nodes = [], [], [], []
+    for k, (mname, tris, offset) in enumerate(meshes):
+        pts = [tuple(c / 100.0 for c in p) for t in tris for p in t]    # cm -> m
+        data = b"".join(struct.pack("<3f", *p) for p in pts)
+        views.append({"buffer": 0, "byteOffset": len(bin_), "byteLength": len(data)})
+        lo = [min(p[i] for p in pts) for i in range(3)]
+        hi = [max(p[i] for p in pts) for i in range(3)]
+        accessors.append({"bufferView": k, "componentType": 5126, "count": len(pts),
+                          "type": "VEC3", "min": lo, "max": hi})
+        gl_meshes.append({"name": mname, "primitives": [{"attributes": {"POSITION": k}}]})
+        nodes.append({"mesh": k, "translation": list(offset)})
+        bin_ += data
+    doc = {"asset": {"version": "2.0", "generator": "generate.py"}, "scene": 0,
+           "scenes": [{"nodes": list(range(len(nodes)))}], "nodes": nodes,
+           "meshes": gl_meshes, "accessors": accessors, "bufferViews": views,
+           "buffers": [{"byteLength": len(bin_)}]}
+    j = json.dumps(doc).encode()
+    j += b" " * (-len(j) % 4)
+    bin_ += b"\0" * (-len(bin_) % 4)
+    total = 12 + 8 + len(j) + 8 + len(bin_)
+    with open(name, "wb") as f:
+        f.write(b"glTF" + struct.pack("<II", 2, total))
+        f.write(struct.pack("<I", len(j)) + b"JSON" + j)
+        f.write(struct.pack("<I", len(bin_)) + b"BIN\0" + bin_)
+
+
+write_glb("organ.glb", [("sigmoid", build(False, False), (0.0, 0.0, 0.0)),
+                        ("rectum", build(False, True), (0.0, 0.05, 0.0))])
