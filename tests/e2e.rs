@@ -3262,8 +3262,9 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
     let ends =
         |name: &str| read_report(&t.path().join(format!("{name}.case")), "open", "ends.json");
     // a blind end (caecum, appendix): the open end passes, the dome is cut
-    // open square to the axis, one radius inside (the tube runs x 0..12, the
-    // dome to 13.5)
+    // open square to the axis past its last ring-shaped section (the tube
+    // runs x 0..12, the hemisphere to 13.5: a section 0.8 r wide is 0.6 r
+    // past its rim)
     let r = make("blind_end").ok();
     let e = ends("blind_end");
     let kinds = [e["inlet"]["kind"].clone(), e["outlet"]["kind"].clone()];
@@ -3277,12 +3278,12 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
         &e["outlet"]
     };
     let x = cap["centre"][0].as_f64().unwrap();
-    assert!((10.0..=12.01).contains(&x), "cap cut at x = {x}: {e}");
+    assert!((12.7..=13.0).contains(&x), "cap cut at x = {x}: {e}");
     assert!(
         (cap["normal"][0].as_f64().unwrap().abs() - 1.0).abs() < 1e-3,
         "{e}"
     );
-    assert!((cap["radius"].as_f64().unwrap() - 1.5).abs() < 0.05, "{e}");
+    assert!((cap["radius"].as_f64().unwrap() - 1.2).abs() < 0.1, "{e}");
     run(t.path(), &["check", "blind_end.case"]).ok();
     let _ = r;
     // rounded ends at both ends
@@ -3294,20 +3295,20 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
         e["inlet"]["centre"][0].as_f64().unwrap(),
         e["outlet"]["centre"][0].as_f64().unwrap(),
     );
-    assert!(a > -0.01 && a < 2.0 && b > 10.0 && b < 12.01, "{e}");
+    assert!(a > -1.0 && a < -0.7 && b > 12.7 && b < 13.0, "{e}");
     run(t.path(), &["check", "domed.case"]).ok();
-    // the report says how much of the surface the tube keeps: the domes
-    // (a hemisphere each) and one radius of tube inside each go
+    // the report says how much of the surface the tube keeps: the tube and
+    // a zone 0.6 r high of each hemisphere (area 2π r h)
     let kept = e["kept_area_fraction"].as_f64().unwrap();
     let (r, l) = (1.5, 12.0);
-    let pi = std::f64::consts::PI;
-    let want = (2.0 * pi * r * (l - 2.0 * r)) / (2.0 * pi * r * l + 4.0 * pi * r * r);
+    let want = (l + 1.2 * r) / (l + 2.0 * r);
     assert!(
         (kept - want).abs() < 0.03,
         "kept {kept}, want about {want}: {e}"
     );
-    // ends cut so deep that most of the surface goes stop the case, with
-    // a `--set` that accepts it when pasted
+    // ends cut so deep that most of the surface goes (the medial rule,
+    // three radii inside) stop the case, with a `--set` that accepts it
+    // when pasted
     let input = data.join("domed.stl");
     let deep_until = |until: &str, extra: &[&str]| {
         let mut args = vec![
@@ -3317,6 +3318,8 @@ fn every_end_kind_builds_or_is_refused_with_its_reason() {
             "deep.case",
             "--until",
             until,
+            "--set",
+            "open.cap_rule=medial",
             "--set",
             "open.cut_depth=3",
         ];
