@@ -286,6 +286,8 @@ enum Rule {
     Ranges,
     /// Any finite number (checked on reading).
     Any,
+    /// A name: text on one line, at most 200 characters ("" for none).
+    Name,
 }
 
 const PROXIMAL: &[&str] = &["auto", "min-x", "max-x", "min-y", "max-y", "min-z", "max-z"];
@@ -320,7 +322,7 @@ fn rule(key: &str) -> Option<Rule> {
         "geometry.seed" => IntAtLeast(0),
         "geometry.capped" => return None,
         "ingest.units" => OneOf(&["auto", "mm", "cm", "m"]),
-        "ingest.part" => return None,
+        "ingest.part" => Name,
         "repair.weld_tolerance" | "repair.target_edge_length" => NonNeg,
         "repair.max_hole_edges" => IntAtLeast(3),
         "repair.opening_fraction" | "open.opening_fraction" => Above(0.0, 10.0),
@@ -504,6 +506,10 @@ fn violates(rule: Rule, v: &Value) -> Option<String> {
             })
         }
         Any => None,
+        Name => (!v
+            .as_str()
+            .is_some_and(|s| s.chars().count() <= 200 && !s.chars().any(char::is_control)))
+        .then(|| "must be a name: text on one line, at most 200 characters".to_string()),
     }
 }
 
@@ -732,6 +738,7 @@ mod tests {
         let bad = [
             "contact.max_gap=-1",
             "thicken.thickness=1e-9",
+            "ingest.part=\"two\\nlines\"",
             "thicken.thickness=10",
             "probes.n=-1",
             "coordinates.theta_zero=[0, 0, 0]",
