@@ -2261,11 +2261,7 @@ mod tests {
     #[test]
     fn slits_in_a_closed_segment_are_closed_before_the_ends_are_found() {
         let p = Shape::Colon.defaults();
-        let sample = generate(&SampleParams {
-            length: 12.0,
-            ..p.clone()
-        })
-        .unwrap();
+        let sample = generate(&SampleParams { length: 12.0, ..p }).unwrap();
         let mut s = domed(&sample, 1.0);
         assert!(boundary_loops(&s.triangles).is_empty());
         let em = EdgeMap::build(&s.triangles);

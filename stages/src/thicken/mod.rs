@@ -103,13 +103,26 @@ pub struct ThickenReport {
     pub groups: Vec<(String, usize)>,
 }
 
+/// What to do about a wall that cannot be as thick as asked: a thinner one
+/// helps where there is some room, none where the surface touches itself
+/// (the limbs of a tight flexure pressed together, two loops fused), where
+/// no wall fits at all.
+fn too_thin_advice(min: f64, target: f64) -> String {
+    if min < 0.01 * target {
+        "there the surface touches itself (two parts of the lumen pressed together, as the limbs of a tight flexure are), so no wall fits however thin; cut the segment short of that place with `open.cut_planes`, or mend the segmentation there".into()
+    } else {
+        "use a thinner wall (`--set thicken.thickness=`)".into()
+    }
+}
+
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ThickenError {
     #[error("`thicken.thickness` must be a positive length in cm, got {0}")]
     BadThickness(f64),
     #[error(
         "the wall would have to be {min:.3} cm thin near ({x:.2}, {y:.2}, {z:.2}) cm, under \
-         {fraction} of the {target:.3} cm asked for: {why}; use a thinner wall (`--set thicken.thickness=`)"
+         {fraction} of the {target:.3} cm asked for: {why}; {}",
+        too_thin_advice(*min, *target)
     )]
     TooThin {
         min: f64,
@@ -1023,6 +1036,27 @@ pub fn measured_thickness(w: &Surface) -> Vec<(Point3<f64>, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Where the surface touches itself no thinner wall fits: the refusal
+    /// says so instead of asking for one.
+    #[test]
+    fn a_wall_with_no_room_at_all_is_not_told_to_be_thinner() {
+        let e = |min: f64| {
+            ThickenError::TooThin {
+                min,
+                target: 0.5,
+                fraction: 0.05,
+                x: 1.0,
+                y: 2.0,
+                z: 3.0,
+                why: "the lumen's two sides meet there",
+            }
+            .to_string()
+        };
+        assert!(e(0.0).contains("touches itself") && e(0.0).contains("open.cut_planes"));
+        assert!(!e(0.0).contains("thicken.thickness"));
+        assert!(e(0.02).contains("--set thicken.thickness="));
+    }
     use crate::open::{open, OpenParams};
     use crate::samples::{generate, SampleParams, Shape};
 
