@@ -18,7 +18,9 @@
 # The organ's path is the `*path*.jsn`/`*path*.csv` file in the surface's folder (coordinates of
 # the surface file) nearest to our centreline, clipped between the path points nearest the
 # centreline's two ends. Last column: how much of its segment the case covers, by the authors'
-# data (`segment_coverage.py` in the tools folder beside the corpus, or COVERAGE_PY=...; numpy).
+# data (`segment_coverage.py` in the tools folder beside the corpus, or COVERAGE_PY=...; numpy);
+# then the fractions of the input's area and length the case keeps, by its own measure
+# (`input.kept` in case.json).
 # The last rows give the yield.
 set -uo pipefail
 root=$(cd "$(dirname "$0")/../.." && pwd)
@@ -144,12 +146,18 @@ if rc == 0 and os.path.exists(cl) and os.path.exists(cov_py):
             cover = f"{c:.2f}"
     except Exception:
         pass
+# how much of the input the case keeps, by its own measure (case.json input.kept)
+kept = "-"
+man = rd(os.path.join(case, "bundle", "case.json"))
+if man and man.get("input", {}).get("kept"):
+    k = man["input"]["kept"]
+    kept = f"{k['area_fraction']:.2f}/{k['length_fraction']:.2f}"
 name = os.path.relpath(f, os.path.dirname(os.path.dirname(f)))
 msg = msg.replace("\t", " ")
 if len(msg) > 160:
     msg = msg[:157] + "..."
 units = ing["units"] if ing else "-"
-print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else "", cover])))
+print("\t".join(map(str, [name, rc, f"{secs:.1f}", stop, units, tets, rr, rel, ours_off, path_off, msg if rc != 0 or check_rc != "0" else "", cover, kept])))
 PY
   tail -n 1 "$rows" >&2
 done < <(find "$dir" -type f \( -iname '*.vtk' -o -iname '*.vtp' -o -iname '*.stl' -o -iname '*.obj' -o -iname '*.ply' -o -iname '*.off' \) | sort)
@@ -158,11 +166,11 @@ python3 - "$rows" <<'PY'
 import sys
 rows = [l.rstrip("\n").split("\t") for l in open(sys.argv[1]) if l.strip()]
 hdr = ["surface", "exit", "s", "stopped at", "units", "tets", "min rr", "dist/r",
-       "off-centre/r ours", "off-centre/r path", "message", "coverage"]
+       "off-centre/r ours", "off-centre/r path", "message", "coverage", "kept area/length"]
 print("| " + " | ".join(hdr) + " |")
 print("|" + "|".join("---" for _ in hdr) + "|")
 for r in rows:
-    print("| " + " | ".join(r[:12]) + " |")
+    print("| " + " | ".join(r[:13]) + " |")
 def num(x):
     try:
         return float(x)
