@@ -4292,6 +4292,24 @@ fn unseen_body_classes_build_right_or_stop() {
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("no part named `colon`"), "{}", r.stderr);
+    // a valve's funnel, shorter than it is wide, is refused as no tube
+    // (given its units: no unit makes its size a gut's), not built with a
+    // centreline a fraction of a radius long
+    let valve = data.join("valve.stl");
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            valve.to_str().unwrap(),
+            "--out",
+            "valve.case",
+            "--units",
+            "cm",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("no tube segment"), "{}", r.stderr);
+    assert!(!r.stderr.contains("centreline.spacing"), "{}", r.stderr);
     // a capped tube whose end swells into a bulb keeps its bulb: the cap is
     // only what lies past the bulb's last ring-shaped section
     make("bulbous.stl", "midline").ok();

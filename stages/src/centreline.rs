@@ -45,6 +45,14 @@ pub enum CentrelineError {
     NotTwoRings(usize),
     #[error("the inlet and outlet centres fall on one ring")]
     OneRing,
+    /// A centreline shorter than the tube is wide: a ring or a valve's
+    /// rim, or a case whose ends removed most of it.
+    #[error(
+        "the tube's centreline is {length:.2} cm long, shorter than its median radius {radius:.2} cm: \
+         the surface is no tube segment (a valve, a ring or a stub), or its ends removed most of it \
+         (see open's notes); give a segment of tube with two ends"
+    )]
+    NotATube { length: f64, radius: f64 },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -417,6 +425,17 @@ pub fn centreline_of(
     curve::smooth(&mut points, p.smoothing);
     let zeta_s = curve::arc_lengths(&points);
     let length = zeta_s.last().copied().unwrap_or(0.0);
+    // shorter than it is wide, it is no tube (before the spacing is blamed)
+    let mut rs: Vec<f64> = radius.iter().copied().filter(|r| r.is_finite()).collect();
+    rs.sort_by(f64::total_cmp);
+    if let Some(&median) = rs.get(rs.len() / 2) {
+        if length < median {
+            return Err(CentrelineError::NotATube {
+                length,
+                radius: median,
+            });
+        }
+    }
     // a curve of a few points has no tangent, curvature or frame worth
     // the name: the spacing must leave at least this many along the tube
     const MIN_POINTS: f64 = 10.0;

@@ -67,24 +67,11 @@ impl Stage for Midline {
 /// A case built from a small part of its input looks right and is wrong.
 /// The lumen's centreline, with what open removed beyond each end, says how
 /// much of the input's length along its axis the tube keeps: below
-/// `open.min_kept_length` the case stops. A centreline shorter than the
-/// tube's radius is no tube segment at all (a valve's rim, a stub).
+/// `open.min_kept_length` the case stops. (A centreline shorter than the
+/// tube's radius, no tube segment at all, stopped the centreline already.)
 fn kept_enough(ctx: &StageCtx, ends: &stages::open::OpenReport, curve: &cl::Curve) -> Result<()> {
     let source = ctx.source();
     let length = curve.length();
-    let mut radii: Vec<f64> = curve
-        .radius
-        .iter()
-        .copied()
-        .filter(|r| r.is_finite())
-        .collect();
-    radii.sort_by(f64::total_cmp);
-    let median = radii.get(radii.len() / 2).copied().unwrap_or(0.0);
-    if length < median {
-        return Err(Error::input(format!(
-            "{source}: the opened tube's centreline is {length:.2} cm long, shorter than its median radius {median:.2} cm: the surface is no tube segment (a valve, a ring or a stub), or its ends removed most of it (see open's notes); give a segment of tube with two ends"
-        )));
-    }
     let kept = ends.kept_length_fraction(length);
     let min = ctx.params.typed.open.min_kept_length;
     if kept < min {

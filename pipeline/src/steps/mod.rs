@@ -115,7 +115,9 @@ pub fn centreline_error(ctx: &StageCtx, e: CentrelineError) -> Error {
         CentrelineError::BadParameter { .. } | CentrelineError::ProbeBeyondEnd { .. } => {
             Error::input(e.to_string())
         }
-        CentrelineError::NoSection { .. } => Error::input(format!("{}: {e}", ctx.source())),
+        CentrelineError::NoSection { .. } | CentrelineError::NotATube { .. } => {
+            Error::input(format!("{}: {e}", ctx.source()))
+        }
         _ => Error::internal(e.to_string()),
     }
 }
