@@ -166,6 +166,14 @@ impl Stage for Open {
                 list.join(", ")
             ));
         }
+        if rep.defects_closed > 0 {
+            notes.push(format!(
+                "{} slit{} or pinhole{} (boundary loops under a tenth of the tube's circumference, a segmentation's defects) closed before the ends were found",
+                rep.defects_closed,
+                if rep.defects_closed == 1 { "" } else { "s" },
+                if rep.defects_closed == 1 { "" } else { "s" }
+            ));
+        }
         if rep.holes_closed > 0 {
             notes.push(format!(
                 "{} small boundary loop{} besides the end rings (left where a cut met a ragged rim) closed",
@@ -189,7 +197,7 @@ impl Stage for Open {
         for (name, e) in [("inlet", &rep.inlet), ("outlet", &rep.outlet)] {
             if e.kind == "pouch" {
                 notes.push(format!(
-                    "warning: the {name} is a blind pouch (the surface widens from its tip like a bowl, a caecum's shape, with no stretch of tube to cut across); it is cut open where its section is half as wide as farther up, {:.2} cm past the ring, and the tube's {name} is that ring (radius {:.2} cm); to choose the end yourself, give its plane in `open.cut_planes`",
+                    "warning: the {name} is a blind pouch (the surface widens from its tip like a bowl, a caecum's shape, with no stretch of tube to cut across); it is cut open where its section is half as wide as farther up, and the {:.2} cm of its bottom beyond that ring are left out; the tube's {name} is that ring (radius {:.2} cm); to choose the end yourself, give its plane in `open.cut_planes`",
                     rep.removed_length_cm[usize::from(name == "outlet")], e.radius
                 ));
             }
