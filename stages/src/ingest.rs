@@ -295,6 +295,15 @@ fn snap_tiny_coordinates(s: &mut Surface) {
     }
 }
 
+/// A surface's groups and their triangle counts: the parts of a file.
+fn parts_of(s: &Surface) -> Vec<(String, usize)> {
+    s.groups
+        .iter()
+        .cloned()
+        .zip(s.group_face_counts())
+        .collect()
+}
+
 fn list_parts(parts: &[(String, usize)]) -> String {
     parts
         .iter()
@@ -306,12 +315,6 @@ fn list_parts(parts: &[(String, usize)]) -> String {
 /// Keep only the faces of the group named `part` (case aside). The group
 /// list becomes that one name.
 fn take_part(s: &mut Surface, part: &str) -> Result<(), IngestError> {
-    let parts: Vec<(String, usize)> = s
-        .groups
-        .iter()
-        .cloned()
-        .zip(s.group_face_counts())
-        .collect();
     let Some(g) = s
         .groups
         .iter()
@@ -320,7 +323,7 @@ fn take_part(s: &mut Surface, part: &str) -> Result<(), IngestError> {
     else {
         return Err(IngestError::NoSuchPart {
             part: part.to_string(),
-            parts,
+            parts: parts_of(s),
         });
     };
     let keep: Vec<bool> = s.face_group.iter().map(|&f| f as usize == g).collect();
@@ -355,12 +358,7 @@ pub fn ingest_part(
         Some(name) => take_part(&mut surface, name)?,
         None if format == Format::Gltf && surface.groups.len() > 1 => {
             return Err(IngestError::SeveralParts {
-                parts: surface
-                    .groups
-                    .iter()
-                    .cloned()
-                    .zip(surface.group_face_counts())
-                    .collect(),
+                parts: parts_of(&surface),
             })
         }
         None => {}

@@ -282,7 +282,8 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
     // Slits and pinholes (boundary loops a tenth of the tube's circumference
     // or less) are a segmentation's defects, not ends: closed first, so
     // that a closed segment that has them is read as closed.
-    let defects_closed = match estimate_tube_radius(s, 2000) {
+    let first_radius = estimate_tube_radius(s, 2000);
+    let defects_closed = match first_radius {
         Some(r) => close_defects(s, 2.0 * PI * r),
         None => 0,
     };
@@ -310,7 +311,13 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             });
         }
     }
-    let mut radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+    // (measured again only where closing defects changed the surface)
+    let radius = if defects_closed == 0 {
+        first_radius
+    } else {
+        estimate_tube_radius(s, 2000)
+    };
+    let mut radius = radius.ok_or_else(|| OpenError::NoTubeEnds {
         why: "no cross-section could be measured (a flat sheet?)".into(),
     })?;
     let mut double_wall = None;

@@ -176,22 +176,13 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
         }
     }
     // a mirroring transform turns faces inside out; repair orients them
-    if triangles.is_empty() {
-        return Err(if skipped.is_empty() {
-            ReadError::ZeroTriangles
-        } else {
-            ReadError::NoPolygons {
-                format: "glTF",
-                what: skipped.join(", "),
-            }
+    if triangles.is_empty() && !skipped.is_empty() {
+        return Err(ReadError::NoPolygons {
+            format: "glTF",
+            what: skipped.join(", "),
         });
     }
-    Ok(Surface {
-        vertices: indexer.into_vertices(),
-        triangles,
-        face_group,
-        groups,
-    })
+    indexer.into_surface(triangles, face_group, groups)
 }
 
 #[cfg(test)]

@@ -302,6 +302,25 @@ impl VertexIndexer {
         id
     }
 
+    /// The surface of `triangles` over the vertices indexed, or the error
+    /// of a file with none.
+    pub fn into_surface(
+        self,
+        triangles: Vec<[u32; 3]>,
+        face_group: Vec<u32>,
+        groups: Vec<String>,
+    ) -> Result<Surface, ReadError> {
+        if triangles.is_empty() {
+            return Err(ReadError::ZeroTriangles);
+        }
+        Ok(Surface {
+            vertices: self.into_vertices(),
+            triangles,
+            face_group,
+            groups,
+        })
+    }
+
     pub fn into_vertices(self) -> Vec<Point3<f64>> {
         self.vertices
     }

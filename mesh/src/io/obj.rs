@@ -77,15 +77,7 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
             face_group.push(g);
         }
     }
-    if triangles.is_empty() {
-        return Err(ReadError::ZeroTriangles);
-    }
-    Ok(Surface {
-        vertices: indexer.into_vertices(),
-        triangles,
-        face_group,
-        groups,
-    })
+    indexer.into_surface(triangles, face_group, groups)
 }
 
 #[cfg(test)]
