@@ -4322,3 +4322,62 @@ fn unseen_body_classes_build_right_or_stop() {
     assert!(kept > 0.85, "{m}");
     assert!(m["length_cm"].as_f64().unwrap() > 14.0, "{m}");
 }
+
+/// An atlas organ's wall given as two separate surfaces, the inner one
+/// nested 0.3 cm inside the outer (as the HuBMAP organs are): repair keeps
+/// the outer wall, and the wall is built inwards from it at the 0.3 cm the
+/// segmentation has, not outwards from the serosa at a colon's 0.5 cm;
+/// asked to refuse double walls, the case stops with exit 2.
+#[test]
+fn a_wall_given_as_two_surfaces_is_built_between_them() {
+    let t = tempfile::tempdir().unwrap();
+    let input = repo()
+        .join("tests")
+        .join("data")
+        .join("ends")
+        .join("nested_walls.stl");
+    let input = input.to_str().unwrap();
+    let r = run(
+        t.path(),
+        &["make", input, "--out", "w.case", "--until", "thicken"],
+    )
+    .ok();
+    assert!(
+        r.stderr.contains("its inner wall a separate surface"),
+        "{}",
+        r.stderr
+    );
+    let w = read_report(&t.path().join("w.case"), "repair", "repair_report.json");
+    let gap = w["other_wall"]["wall_gap_cm"].as_f64().unwrap();
+    assert!((gap - 0.3).abs() < 0.01, "{w}");
+    let e = read_report(&t.path().join("w.case"), "open", "ends.json");
+    assert_eq!(e["double_wall"]["kept"], "outer", "{e}");
+    assert_eq!(e["double_wall"]["separate"], true, "{e}");
+    // the serosa is the outer surface as given (radius 1.5)
+    assert!(
+        (e["inlet"]["radius"].as_f64().unwrap() - 1.5).abs() < 0.01,
+        "{e}"
+    );
+    let th = read_report(&t.path().join("w.case"), "thicken", "thicken_report.json");
+    assert_eq!(th["direction"], "inward", "{th}");
+    assert_eq!(th["thickness_source"], "segmentation", "{th}");
+    assert!(
+        (th["min_thickness_cm"].as_f64().unwrap() - gap).abs() < 0.02,
+        "{th}"
+    );
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            input,
+            "--out",
+            "refused.case",
+            "--until",
+            "open",
+            "--set",
+            "open.double_wall=refuse",
+        ],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("double-walled"), "{}", r.stderr);
+}

@@ -142,6 +142,49 @@ pub struct DoubleWall {
     /// Area of the kept wall's side before the cut across the fold, cm².
     #[serde(default)]
     pub kept_wall_area_cm2: f64,
+    /// The two walls were separate surfaces (repair kept the outer one),
+    /// not one sheet folded at the far end.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub separate: bool,
+}
+
+/// A double-walled segmentation whose two walls are separate surfaces
+/// (repair found `other`, the inner wall, and kept the outer one): under
+/// the `Outer` policy the report records it as a double wall kept on its
+/// outer side, so that thicken builds the wall inwards at the thickness
+/// the segmentation has; `Refuse` refuses it, and `Inner` too, since the
+/// inner wall was not kept. A surface open already split at a fold is left
+/// as it is.
+pub fn take_separate_wall(
+    rep: &mut OpenReport,
+    other: &crate::repair::OtherWall,
+    policy: DoubleWallPolicy,
+) -> Result<(), OpenError> {
+    if rep.double_wall.is_some() {
+        return Ok(());
+    }
+    match policy {
+        DoubleWallPolicy::Outer => {
+            rep.double_wall = Some(DoubleWall {
+                kept: "outer".into(),
+                rim_gap_cm: 0.0,
+                wall_gap_cm: other.wall_gap_cm,
+                faces_dropped: other.faces,
+                kept_wall_area_cm2: other.kept_area_cm2,
+                separate: true,
+            });
+            Ok(())
+        }
+        DoubleWallPolicy::Inner | DoubleWallPolicy::Refuse => Err(OpenError::SeparateWalls {
+            gap: other.wall_gap_cm,
+            area: other.area_cm2,
+            policy: if policy == DoubleWallPolicy::Inner {
+                "inner"
+            } else {
+                "refuse"
+            },
+        }),
+    }
 }
 
 impl Default for OpenParams {
@@ -210,6 +253,18 @@ pub enum OpenError {
          accepted with `open.double_wall = \"refuse\"`; use \"inner\" (keep the lumen) or \"outer\""
     )]
     DoubleWalled { a: [f64; 3], b: [f64; 3], gap: f64 },
+    #[error(
+        "the surface is double-walled: its inner wall ({area:.1} cm², {gap:.2} cm inside the outer \
+         one) is a separate surface, which repair set aside and kept the outer wall; with \
+         `open.double_wall = \"{policy}\"` that is not accepted: use \"outer\" (the default: thicken \
+         builds the wall inwards from the outer wall at the segmentation's {gap:.2} cm), or export \
+         the inner wall alone to model the lumen from it"
+    )]
+    SeparateWalls {
+        gap: f64,
+        area: f64,
+        policy: &'static str,
+    },
     #[error("cutting the {end} end failed: {why}")]
     CutFailed { end: &'static str, why: String },
     #[error(
@@ -1087,6 +1142,7 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
         wall_gap_cm,
         faces_dropped: faces_before - kept,
         kept_wall_area_cm2,
+        separate: false,
     })
 }
 

@@ -51,6 +51,8 @@ pub fn always_written_by(stage: &str) -> Vec<&'static str> {
 pub const INGEST_SURFACE: Artifact = at("ingest", SURFACE_FILE);
 /// The repaired surface.
 pub const REPAIR_SURFACE: Artifact = at("repair", SURFACE_FILE);
+/// The repair stage's report (`stages::repair::RepairReport`).
+pub const REPAIR_REPORT: Artifact = at("repair", "repair_report.json");
 /// The opened tube surface.
 pub const OPEN_SURFACE: Artifact = at("open", SURFACE_FILE);
 /// The open stage's report: the two end rings (`stages::open::OpenReport`).
@@ -90,6 +92,7 @@ pub const BALLOON_MESH: Artifact = sometimes("balloon", "balloon.msh");
 pub const ALL: &[Artifact] = &[
     INGEST_SURFACE,
     REPAIR_SURFACE,
+    REPAIR_REPORT,
     OPEN_SURFACE,
     OPEN_ENDS,
     THICKEN_WALL,
@@ -129,6 +132,20 @@ impl StageCtx<'_> {
         serde_json::from_slice(&bytes).map_err(|e| {
             Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
         })
+    }
+    /// The other wall of a double-walled segmentation that repair set
+    /// aside (`other_wall` of its report), if any.
+    pub fn other_wall(&self) -> Result<Option<stages::repair::OtherWall>> {
+        let p = self.path(&REPAIR_REPORT)?;
+        let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+        let damaged = |e: serde_json::Error| {
+            Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
+        };
+        let v: serde_json::Value = serde_json::from_slice(&bytes).map_err(damaged)?;
+        match v.get("other_wall") {
+            None | Some(serde_json::Value::Null) => Ok(None),
+            Some(w) => serde_json::from_value(w.clone()).map(Some).map_err(damaged),
+        }
     }
     /// The wall's tetrahedra (`volume`'s `wall.msh`).
     pub fn volume_mesh(&self) -> Result<gut_mesh::msh::TetMesh> {

@@ -81,7 +81,8 @@ impl Stage for Open {
         // 13: the cut across a double wall's fold square to the axis
         // 14: pouches cut near their bottom; the length each end removed
         // 15: caps cut past the last ring-shaped section; slits closed first
-        15
+        // 16: an inner wall that repair set aside makes a double wall
+        16
     }
     fn describe(&self) -> &'static str {
         "find the tube's two ends and cut capped ends open, square to the axis"
@@ -100,6 +101,7 @@ impl Stage for Open {
         let rep = open::open(&mut s, &params).map_err(|e| match e {
             OpenError::NoTubeEnds { .. }
             | OpenError::DoubleWalled { .. }
+            | OpenError::SeparateWalls { .. }
             | OpenError::Wedge { .. } => Error::input(format!("{source}: {e}")),
             OpenError::CutFailed { .. } => Error::input(format!(
                 "{source}: {e}; for a capped end, try `--set open.cut_depth=` with a larger value; \
@@ -107,6 +109,13 @@ impl Stage for Open {
                  the normal pointing at the part to remove) or check the surface near that end"
             )),
         })?;
+        // An inner wall that repair set aside makes the kept surface the
+        // outer wall of a double-walled segmentation.
+        let mut rep = rep;
+        if let Some(other) = ctx.other_wall()? {
+            open::take_separate_wall(&mut rep, &other, params.double_wall)
+                .map_err(|e| Error::input(format!("{source}: {e}")))?;
+        }
         // A case built from a small part of the input looks right and is
         // wrong: ends that removed most of the surface stop it.
         let min_kept = ctx.params.typed.open.min_kept_area;
@@ -143,7 +152,12 @@ impl Stage for Open {
             )
         };
         let mut notes = Vec::new();
-        if let Some(dw) = &rep.double_wall {
+        if let Some(dw) = rep.double_wall.as_ref().filter(|d| d.separate) {
+            notes.push(format!(
+                "warning: the surface is double-walled, its inner wall a separate surface ({} faces, {:.2} cm inside the outer one at the median) that repair set aside; the kept surface is the outer wall, and thicken builds the wall inwards from it at that thickness (`open.double_wall`, `thicken.from_segmentation`)",
+                dw.faces_dropped, dw.wall_gap_cm
+            ));
+        } else if let Some(dw) = &rep.double_wall {
             notes.push(format!(
                 "warning: the surface is double-walled (two rims {:.2} cm apart, walls {:.2} cm apart, joined at the far end); kept the {} wall and dropped {} faces of the other (`open.double_wall`); thicken rebuilds the wall from it",
                 dw.rim_gap_cm, dw.wall_gap_cm, dw.kept, dw.faces_dropped

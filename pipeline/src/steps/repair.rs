@@ -31,7 +31,8 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        10
+        // 11: a dropped component nested in the kept one is its other wall
+        11
     }
     fn describe(&self) -> &'static str {
         "weld, drop degenerate faces, keep the main component, orient outward, fill small holes, smooth"
@@ -113,9 +114,17 @@ fn summary(r: &repair::RepairReport) -> String {
     }
     if !r.dropped_components.is_empty() {
         let faces: usize = r.dropped_components.iter().map(|c| c.faces).sum();
+        let area: f64 = r.dropped_components.iter().map(|c| c.area_cm2).sum();
         parts.push(format!(
-            "kept the main component, dropped {} others ({faces} faces)",
-            r.dropped_components.len()
+            "kept the main component, dropped {} others ({faces} faces, {area:.1} cm²{})",
+            r.dropped_components.len(),
+            match &r.other_wall {
+                Some(w) => format!(
+                    ", of them the inner wall: {:.1} cm², {:.2} cm inside the kept outer wall",
+                    w.area_cm2, w.wall_gap_cm
+                ),
+                None => String::new(),
+            }
         ));
     }
     if r.faces_flipped > 0 || r.flipped_to_outward {

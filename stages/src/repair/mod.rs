@@ -31,8 +31,12 @@ pub use weld::weld_map;
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
 use crate::topology::{boundary_loops, face_components, EdgeMap};
+use nalgebra::{Point3, Vector3};
+use parry3d_f64::math::{Point as PPoint, Vector as PVector};
+use parry3d_f64::query::{PointQuery, Ray, RayCast};
+use parry3d_f64::shape::TriMesh;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
 /// Repair switches; see `templates/defaults.toml` for their documentation.
@@ -103,6 +107,27 @@ pub struct DroppedComponent {
     pub area_cm2: f64,
 }
 
+/// The other wall of a double-walled segmentation given as two separate
+/// surfaces: a dropped component that lies inside the kept one (most of
+/// its vertices enclosed by it) and is a large part of its area (at least
+/// [`OTHER_WALL_AREA`] of it), as an atlas's organ is modelled with its
+/// inner and outer wall. The kept component is then the outer wall.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct OtherWall {
+    pub faces: usize,
+    pub area_cm2: f64,
+    /// Median distance from the kept component's vertices to it: the wall
+    /// thickness the segmentation has.
+    pub wall_gap_cm: f64,
+    /// Area of the kept component (the outer wall), cm².
+    pub kept_area_cm2: f64,
+}
+
+/// A component nested in the kept one is its other wall when its area is at
+/// least this fraction of the kept one's (an inner wall is a little smaller
+/// than the outer; debris in the lumen is far smaller).
+pub const OTHER_WALL_AREA: f64 = 0.4;
+
 /// A boundary loop after repair.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct LoopInfo {
@@ -125,6 +150,9 @@ pub struct RepairReport {
     pub duplicate_faces_removed: usize,
     pub components: usize,
     pub dropped_components: Vec<DroppedComponent>,
+    /// Set when a dropped component is the kept one's other wall.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub other_wall: Option<OtherWall>,
     pub non_manifold_edges: usize,
     pub orientation_conflicts: usize,
     pub orientation_patches: usize,
@@ -302,6 +330,7 @@ pub fn repair_with_progress(
             .collect();
         dropped.sort_by(|a, b| b.area_cm2.total_cmp(&a.area_cm2));
         r.dropped_components = dropped;
+        r.other_wall = other_wall(s, &comp, main, &area, &count);
         let keep: Vec<bool> = comp.iter().map(|&c| c as usize == main).collect();
         s.retain_faces(&keep);
     }
@@ -438,6 +467,109 @@ fn resolve(map: &[u32], mut v: u32) -> u32 {
         v = map[v as usize];
     }
     v
+}
+
+/// The largest dropped component that is the kept component's other wall
+/// (see [`OtherWall`]), if any. Nested: at least 80 % of (up to 200 of) its
+/// vertices are enclosed by the kept surface, a vertex being enclosed when
+/// most of seven rays from it cross that surface an odd number of times (a
+/// tube's openings let the rays along its axis out, not the others).
+fn other_wall(
+    s: &Surface,
+    comp: &[u32],
+    main: usize,
+    area: &[f64],
+    count: &[usize],
+) -> Option<OtherWall> {
+    let faces_of = |c: usize| -> Vec<[u32; 3]> {
+        s.triangles
+            .iter()
+            .zip(comp)
+            .filter(|(_, &k)| k as usize == c)
+            .map(|(t, _)| *t)
+            .collect()
+    };
+    let vertices_of = |c: usize| -> Vec<usize> {
+        let mut v: Vec<usize> = faces_of(c)
+            .iter()
+            .flat_map(|t| t.iter().map(|&x| x as usize))
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    let outer = crate::mesh::parry_trimesh(&s.vertices, faces_of(main)).ok()?;
+    let mut candidates: Vec<usize> = (0..area.len())
+        .filter(|&c| c != main && area[c] >= OTHER_WALL_AREA * area[main])
+        .collect();
+    candidates.sort_by(|&a, &b| area[b].total_cmp(&area[a]));
+    let dirs = [
+        Vector3::new(1.0, 0.31, 0.17),
+        Vector3::new(-0.23, 1.0, 0.41),
+        Vector3::new(0.37, -0.29, 1.0),
+        Vector3::new(-1.0, -0.43, 0.11),
+        Vector3::new(0.19, -1.0, -0.33),
+        Vector3::new(-0.41, 0.13, -1.0),
+        Vector3::new(0.7, 0.7, -0.6),
+    ];
+    let reach = {
+        let b = s.bounding_box()?;
+        2.0 * (b.max - b.min).norm() + 1.0
+    };
+    for c in candidates {
+        let vs = vertices_of(c);
+        let step = vs.len().div_ceil(200).max(1);
+        let sample: Vec<usize> = vs.iter().step_by(step).copied().collect();
+        let enclosed = sample
+            .iter()
+            .filter(|&&v| {
+                let odd = dirs
+                    .iter()
+                    .filter(|d| crossings(&outer, s.vertices[v], d.normalize(), reach) % 2 == 1)
+                    .count();
+                2 * odd > dirs.len()
+            })
+            .count();
+        if (enclosed as f64) < 0.8 * sample.len() as f64 {
+            continue;
+        }
+        let inner = crate::mesh::parry_trimesh(&s.vertices, faces_of(c)).ok()?;
+        let mut gaps: Vec<f64> = vertices_of(main)
+            .iter()
+            .map(|&v| {
+                let q = s.vertices[v];
+                inner.distance_to_local_point(&PPoint::new(q.x, q.y, q.z), true)
+            })
+            .collect();
+        gaps.sort_by(f64::total_cmp);
+        let wall_gap_cm = gaps.get(gaps.len() / 2).copied()?;
+        return Some(OtherWall {
+            faces: count[c],
+            area_cm2: area[c],
+            wall_gap_cm,
+            kept_area_cm2: area[main],
+        });
+    }
+    None
+}
+
+/// How many times the ray from `o` along `dir` (unit) crosses the surface
+/// within `reach`.
+fn crossings(mesh: &TriMesh, o: Point3<f64>, dir: Vector3<f64>, reach: f64) -> usize {
+    let d = PVector::new(dir.x, dir.y, dir.z);
+    let eps = 1e-9 * reach;
+    let mut origin = PPoint::new(o.x, o.y, o.z) + d * eps;
+    let mut travelled = 0.0;
+    let mut n = 0;
+    while n < 64 {
+        let Some(t) = mesh.cast_local_ray(&Ray::new(origin, d), reach - travelled, false) else {
+            break;
+        };
+        n += 1;
+        travelled += t + eps;
+        origin = origin + d * (t + eps);
+    }
+    n
 }
 
 #[cfg(test)]
@@ -696,5 +828,72 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    /// Two open tubes, one `inner` radius inside the other (an atlas organ
+    /// modelled with its inner and outer wall as separate surfaces), or
+    /// beside it: both give a dropped component, but only the nested one is
+    /// the kept tube's other wall, at the gap between the two.
+    fn two_tubes(inner: f64, offset_y: f64) -> Surface {
+        let outer = generate(&SampleParams {
+            length: 10.0,
+            radius: 1.5,
+            ..Shape::Colon.defaults()
+        })
+        .unwrap()
+        .surface;
+        let other = generate(&SampleParams {
+            length: 9.0,
+            radius: inner,
+            ..Shape::Colon.defaults()
+        })
+        .unwrap()
+        .surface;
+        let mut v = outer.vertices.clone();
+        let mut t = outer.triangles.clone();
+        let base = v.len() as u32;
+        v.extend(
+            other
+                .vertices
+                .iter()
+                .map(|p| Point3::new(p.x + 0.5, p.y + offset_y, p.z)),
+        );
+        t.extend(other.triangles.iter().map(|f| f.map(|x| x + base)));
+        Surface::new(v, t)
+    }
+
+    #[test]
+    fn a_tube_nested_in_the_kept_one_is_its_other_wall_and_one_beside_it_is_not() {
+        let p = RepairParams {
+            smooth_iterations: 0,
+            ..Default::default()
+        };
+        let mut nested = two_tubes(1.2, 0.0);
+        let r = repair(&mut nested, &p).unwrap();
+        assert_eq!(r.components, 2);
+        let w = r
+            .other_wall
+            .as_ref()
+            .expect("the inner tube is the other wall");
+        assert!((w.wall_gap_cm - 0.3).abs() < 0.03, "{w:?}");
+        assert!(w.area_cm2 < w.kept_area_cm2);
+        assert_eq!(w.faces, r.dropped_components[0].faces);
+        // the kept surface is the outer tube
+        let far = nested
+            .vertices
+            .iter()
+            .map(|q| (q.y * q.y + q.z * q.z).sqrt())
+            .fold(0.0, f64::max);
+        assert!((far - 1.5).abs() < 0.05, "{far}");
+        // the same tube beside the kept one (3.5 cm over) is dropped, not a wall
+        let mut beside = two_tubes(1.2, 3.5);
+        let r = repair(&mut beside, &p).unwrap();
+        assert_eq!(r.dropped_components.len(), 1);
+        assert!(r.other_wall.is_none(), "{:?}", r.other_wall);
+        // and a small tube inside is debris in the lumen, not a wall
+        let mut debris = two_tubes(0.5, 0.0);
+        let r = repair(&mut debris, &p).unwrap();
+        assert_eq!(r.dropped_components.len(), 1);
+        assert!(r.other_wall.is_none(), "{:?}", r.other_wall);
     }
 }

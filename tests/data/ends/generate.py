@@ -20,6 +20,9 @@ Run from this folder: `python3 generate.py`.
 - tube.off          an open tube (radius 1.5, 12 long) as OFF with quad faces, as CGAL writes
 - valve.stl         an ileocaecal valve's shape: a short funnel open at both ends, radius 1.1
                     narrowing to 0.8 over 0.6 (shorter than it is wide): not a tube segment
+- nested_walls.stl  an atlas organ's wall as two separate surfaces: the open tube (radius 1.5,
+                    12 long) and, 0.3 inside it, its inner wall (radius 1.2, 0.2 shorter at
+                    each end), not joined anywhere
 - organ.glb         binary glTF in metres, as an atlas ships an organ: two named meshes, the
                     open tube (`sigmoid`) and the tube with a dome (`rectum`), the second
                     placed by its node 0.05 m along y
@@ -227,4 +230,7 @@ def write_glb(name, meshes):
 
 write_glb("organ.glb", [("sigmoid", build(False, False), (0.0, 0.0, 0.0)),
                         ("rectum", build(False, True), (0.0, 0.05, 0.0))])
+write("nested_walls.stl",
+      revolve([(0.4 * k, 1.5) for k in range(31)])
+      + revolve([(0.2 + 0.39 * k, 1.2) for k in range(31)]))
 write("valve.stl", revolve([(0.075 * k, 1.1 - 0.3 * (k / 8) ** 0.7) for k in range(9)]))
