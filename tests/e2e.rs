@@ -4381,3 +4381,42 @@ fn a_wall_given_as_two_surfaces_is_built_between_them() {
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("double-walled"), "{}", r.stderr);
 }
+
+/// Two loops a segmentation fused where they touch (fixture `fused.stl`:
+/// one limb of a U-loop bulges 0.3 cm into the other): repair pulls both
+/// sides back, says where and by how much, and the case builds.
+#[test]
+fn loops_fused_where_they_touch_are_pulled_apart_and_said() {
+    let t = tempfile::tempdir().unwrap();
+    let input = repo()
+        .join("tests")
+        .join("data")
+        .join("ends")
+        .join("fused.stl");
+    let r = run(
+        t.path(),
+        &[
+            "make",
+            input.to_str().unwrap(),
+            "--out",
+            "f.case",
+            "--until",
+            "thicken",
+        ],
+    )
+    .ok();
+    assert!(
+        r.stderr
+            .contains("two parts of the tube passed through each other"),
+        "{}",
+        r.stderr
+    );
+    let w = read_report(&t.path().join("f.case"), "repair", "repair_report.json");
+    assert_eq!(w["self_intersections"], 0, "{w}");
+    let f = &w["fused_separated"];
+    assert!(f["crossings"].as_u64().unwrap() > 0, "{w}");
+    // the patch is near the first limb's middle, on the side facing the second
+    assert!((f["at"][0].as_f64().unwrap() - 5.0).abs() < 1.0, "{w}");
+    let moved = f["max_moved_cm"].as_f64().unwrap();
+    assert!(moved > 0.1 && moved < 0.25 * 1.5, "{w}");
+}

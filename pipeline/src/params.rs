@@ -324,6 +324,7 @@ fn rule(key: &str) -> Option<Rule> {
         "ingest.units" => OneOf(&["auto", "mm", "cm", "m"]),
         "ingest.part" => Name,
         "repair.weld_tolerance" | "repair.target_edge_length" => NonNeg,
+        "repair.min_kept_area" => In(0.0, 1.0),
         "repair.max_hole_edges" => IntAtLeast(3),
         "repair.opening_fraction" | "open.opening_fraction" => Above(0.0, 10.0),
         "repair.smooth_iterations" | "repair.remesh_iterations" => IntIn(0, 10_000),

@@ -78,6 +78,7 @@ pub struct Ingest {
 pub struct Repair {
     pub weld_tolerance: f64,
     pub keep_largest: bool,
+    pub min_kept_area: f64,
     pub fill_holes: bool,
     pub max_hole_edges: usize,
     pub opening_fraction: f64,

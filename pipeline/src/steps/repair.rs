@@ -14,6 +14,7 @@ pub fn repair_params(p: &Params) -> Result<RepairParams> {
     Ok(RepairParams {
         weld_tolerance: p.typed.repair.weld_tolerance,
         keep_largest: p.typed.repair.keep_largest,
+        min_kept_area: p.typed.repair.min_kept_area,
         fill_holes: p.typed.repair.fill_holes,
         max_hole_edges: p.typed.repair.max_hole_edges,
         opening_fraction: p.typed.repair.opening_fraction,
@@ -31,7 +32,8 @@ impl Stage for Repair {
         "repair"
     }
     fn version(&self) -> u32 {
-        // 11: a dropped component nested in the kept one is its other wall
+        // 11: a dropped component nested in the kept one is its other
+        // wall; a kept piece under `min_kept_area` of the whole stops
         11
     }
     fn describe(&self) -> &'static str {
@@ -52,7 +54,9 @@ impl Stage for Repair {
                 RepairError::BadParameter { .. } | RepairError::RemeshTooFine { .. } => {
                     Error::input(e.to_string())
                 }
-                RepairError::NothingLeft { .. } => Error::input(format!("{}: {e}", ctx.source())),
+                RepairError::NothingLeft { .. } | RepairError::MostDropped { .. } => {
+                    Error::input(format!("{}: {e}", ctx.source()))
+                }
             })?;
         write_surface(ctx.out, &s)?;
         write_stl(ctx.out, "surface.stl", &s, false)?;
@@ -79,6 +83,12 @@ impl Stage for Repair {
                 rep.self_intersections,
                 if rep.self_intersections >= 1000 { "+" } else { "" },
                 at[0], at[1], at[2]
+            ));
+        }
+        if let Some(f) = &rep.fused_separated {
+            notes.push(format!(
+                "warning: two parts of the tube passed through each other ({} pairs of crossing triangles, the first near ({:.2}, {:.2}, {:.2}) cm), as where a segmentation fuses loops that touch; each side was pulled back into its own lumen there ({} vertices, by at most {:.3} cm) so that they touch instead of crossing, and the wall will be thin where they meet",
+                f.crossings, f.at[0], f.at[1], f.at[2], f.moved_vertices, f.max_moved_cm
             ));
         }
         if rep.local_folds_untangled > 0 {

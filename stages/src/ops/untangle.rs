@@ -230,3 +230,126 @@ pub fn group_next_to(s: &Surface, em: &EdgeMap, lp: &[u32]) -> u32 {
         .map(|h| s.face_group[(h / 3) as usize])
         .unwrap_or(0)
 }
+
+/// Where two parts of the tube passed through each other (a segmentation
+/// that fused touching loops) and how they were pulled apart.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct Separated {
+    /// Crossing pairs of triangles far apart on the surface, before.
+    pub crossings: usize,
+    /// Vertices moved.
+    pub moved_vertices: usize,
+    /// The largest distance a vertex moved, cm.
+    pub max_moved_cm: f64,
+    /// Where the first crossing was, cm.
+    pub at: [f64; 3],
+}
+
+/// Pull apart two parts of the tube that pass through each other over
+/// small patches. Each side of every crossing pair far apart on the surface
+/// (more than FOLD_HOPS edges: not a local crumple) is moved back along
+/// its own inward normal, into its own lumen, a quarter of the mean edge
+/// per round, with its ring at half that, until no such crossing is left:
+/// the two loops then touch instead of crossing, and thicken thins the
+/// walls where they meet. Nothing is changed (None) where that would move
+/// a vertex farther than `max_move`, cm, or leaves a crossing after
+/// SEPARATE_ROUNDS rounds: then the patches are not small, and the surface
+/// stays as it was for the caller to refuse. Boundary vertices stay.
+pub fn separate_fused(
+    s: &mut Surface,
+    crossings: &[(usize, usize)],
+    max_move: f64,
+) -> Option<Separated> {
+    let nb = VertexNeighbours::build(s.vertices.len(), &s.triangles);
+    let far = |c: &[(usize, usize)], s: &Surface| -> Vec<(usize, usize)> {
+        c.iter()
+            .copied()
+            .filter(|&(f, g)| !hops_within(&nb, &s.triangles[f], &s.triangles[g], FOLD_HOPS))
+            .collect()
+    };
+    let first = far(crossings, s);
+    if first.is_empty() || first.len() < crossings.len() {
+        // none to separate, or local folds left as well: not this case
+        return None;
+    }
+    let mut fixed = vec![false; s.vertices.len()];
+    for lp in boundary_loops(&s.triangles) {
+        for v in lp {
+            fixed[v as usize] = true;
+        }
+    }
+    let original = s.vertices.clone();
+    let step = 0.25 * s.mean_edge_length();
+    let at = s.triangle_points(first[0].0)[0];
+    let mut pairs = first.clone();
+    for _ in 0..SEPARATE_ROUNDS {
+        let normals = vertex_normals(s);
+        let mut weight = vec![0.0f64; s.vertices.len()];
+        for &(f, g) in &pairs {
+            for &v in s.triangles[f].iter().chain(&s.triangles[g]) {
+                weight[v as usize] = 1.0;
+                for &u in nb.of(v as usize) {
+                    let w = &mut weight[u as usize];
+                    *w = w.max(0.5);
+                }
+            }
+        }
+        for (v, &w) in weight.iter().enumerate() {
+            if w > 0.0 && !fixed[v] {
+                s.vertices[v] -= normals[v] * (w * step);
+            }
+        }
+        let moved = s
+            .vertices
+            .iter()
+            .zip(&original)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        if moved > max_move {
+            s.vertices = original;
+            return None;
+        }
+        let all = crate::intersect::self_intersections(s, 4096);
+        pairs = far(&all, s);
+        if all.is_empty() {
+            let dist: Vec<f64> = s
+                .vertices
+                .iter()
+                .zip(&original)
+                .map(|(a, b)| (a - b).norm())
+                .collect();
+            return Some(Separated {
+                crossings: first.len(),
+                moved_vertices: dist.iter().filter(|&&d| d > 0.0).count(),
+                max_moved_cm: dist.iter().copied().fold(0.0, f64::max),
+                at: [at.x, at.y, at.z],
+            });
+        }
+        if pairs.len() < all.len() {
+            // the moves folded the surface locally: give up
+            break;
+        }
+    }
+    s.vertices = original;
+    None
+}
+
+/// Most rounds of [`separate_fused`].
+const SEPARATE_ROUNDS: usize = 40;
+
+/// Area-weighted vertex normals (unit; zero where undefined).
+fn vertex_normals(s: &Surface) -> Vec<Vector3<f64>> {
+    let mut n = vec![Vector3::zeros(); s.vertices.len()];
+    for f in 0..s.triangles.len() {
+        let a = s.face_normal_scaled(f);
+        for &v in &s.triangles[f] {
+            n[v as usize] += a;
+        }
+    }
+    for x in n.iter_mut() {
+        if x.norm() > 0.0 {
+            *x = x.normalize();
+        }
+    }
+    n
+}

@@ -20,7 +20,7 @@ mod weld;
 
 // the surface operations repair shares with the other stages
 pub use crate::ops::holes;
-pub use crate::ops::untangle::{group_next_to, untangle};
+pub use crate::ops::untangle::{group_next_to, separate_fused, untangle, Separated};
 
 pub use crate::ops::remesh::{remesh, remesh_with_progress, RemeshReport};
 pub use holes::loop_perimeter;
@@ -46,6 +46,9 @@ pub struct RepairParams {
     pub weld_tolerance: f64,
     /// Keep only the largest component.
     pub keep_largest: bool,
+    /// Stop when the kept component (with its other wall) is less than this
+    /// fraction of the surface's area.
+    pub min_kept_area: f64,
     pub fill_holes: bool,
     /// Loops with at most this many edges may be filled.
     pub max_hole_edges: usize,
@@ -68,6 +71,7 @@ impl Default for RepairParams {
         RepairParams {
             weld_tolerance: 1e-3,
             keep_largest: true,
+            min_kept_area: 0.65,
             fill_holes: true,
             max_hole_edges: 200,
             opening_fraction: 0.5,
@@ -98,6 +102,19 @@ pub enum RepairError {
          (limit 20 million); use a longer edge"
     )]
     RemeshTooFine { target: f64, triangles: f64 },
+    #[error(
+        "the surface is {pieces} separate pieces, and the largest (with its inner wall, if it has \
+         one) is {kept_pct:.0} % of their area ({kept:.1} of {total:.1} cm²): a case built from it \
+         would model a part of the input; export one segment per file (or pick one with `--part` \
+         from a multi-part file), or build from the largest with `--set repair.min_kept_area={accept:.2}`"
+    )]
+    MostDropped {
+        pieces: usize,
+        kept: f64,
+        total: f64,
+        kept_pct: f64,
+        accept: f64,
+    },
 }
 
 /// A component that was dropped.
@@ -127,6 +144,17 @@ pub struct OtherWall {
 /// least this fraction of the kept one's (an inner wall is a little smaller
 /// than the outer; debris in the lumen is far smaller).
 pub const OTHER_WALL_AREA: f64 = 0.4;
+
+/// The share of rays from a component that must leave the kept surface an
+/// odd number of times for it to lie inside that surface: 0.6 (a small
+/// appendix's inner wall, whose outer wall is open at its base, has 0.77;
+/// a tube beside the kept one, 0).
+pub const ENCLOSED: f64 = 0.6;
+
+/// Fused loops are pulled apart by at most this fraction of the tube's
+/// radius: more is not a touching contact but a segmentation that merged
+/// two loops, which is refused.
+pub const SEPARATE_MAX: f64 = 0.25;
 
 /// A boundary loop after repair.
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -190,6 +218,10 @@ pub struct RepairReport {
     pub fin_at: Option<[f64; 3]>,
     /// Where the first one is, cm.
     pub self_intersection_at: Option<[f64; 3]>,
+    /// Parts of the tube that passed through each other over small patches
+    /// (fused loops), pulled apart (see [`separate_fused`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fused_separated: Option<Separated>,
     pub signed_volume_cm3: f64,
 }
 
@@ -201,6 +233,9 @@ fn check(p: &RepairParams) -> Result<(), RepairError> {
             p.weld_tolerance,
             "must be in [0, 0.5)",
         );
+    }
+    if !(0.0..=1.0).contains(&p.min_kept_area) {
+        return bad("repair.min_kept_area", p.min_kept_area, "must be in [0, 1]");
     }
     if !(p.opening_fraction > 0.0 && p.opening_fraction.is_finite()) {
         return bad(
@@ -331,6 +366,18 @@ pub fn repair_with_progress(
         dropped.sort_by(|a, b| b.area_cm2.total_cmp(&a.area_cm2));
         r.dropped_components = dropped;
         r.other_wall = other_wall(s, &comp, main, &area, &count);
+        // a case built from one of several pieces models part of the input
+        let total: f64 = area.iter().sum();
+        let kept = area[main] + r.other_wall.as_ref().map_or(0.0, |w| w.area_cm2);
+        if total > 0.0 && kept < p.min_kept_area * total {
+            return Err(RepairError::MostDropped {
+                pieces: n_comp,
+                kept,
+                total,
+                kept_pct: 100.0 * kept / total,
+                accept: ((kept / total - 0.005) * 100.0).floor().max(0.0) / 100.0,
+            });
+        }
         let keep: Vec<bool> = comp.iter().map(|&c| c as usize == main).collect();
         s.retain_faces(&keep);
     }
@@ -440,8 +487,16 @@ pub fn repair_with_progress(
         ));
     }
     progress.step("self-intersections", 0, 1);
-    let (crossings, untangled, fins) = untangle(s);
+    let (mut crossings, untangled, fins) = untangle(s);
     r.local_folds_untangled = untangled;
+    // two loops the segmentation fused where they touch, over small patches
+    if !crossings.is_empty() {
+        let max_move = SEPARATE_MAX * radius.unwrap_or(10.0 * s.mean_edge_length());
+        if let Some(sep) = separate_fused(s, &crossings, max_move) {
+            r.fused_separated = Some(sep);
+            crossings.clear();
+        }
+    }
     let em = EdgeMap::build(&s.triangles);
 
     r.output_vertices = s.vertices.len();
@@ -470,10 +525,12 @@ fn resolve(map: &[u32], mut v: u32) -> u32 {
 }
 
 /// The largest dropped component that is the kept component's other wall
-/// (see [`OtherWall`]), if any. Nested: at least 80 % of (up to 200 of) its
-/// vertices are enclosed by the kept surface, a vertex being enclosed when
-/// most of seven rays from it cross that surface an odd number of times (a
-/// tube's openings let the rays along its axis out, not the others).
+/// (see [`OtherWall`]), if any. Nested: of seven rays from each of (up to
+/// 200 of) its vertices, at least [`ENCLOSED`] of all cross the kept
+/// surface an odd number of times, as from inside it (a tube's openings
+/// let out the rays along its axis and those from near an opening, not
+/// the others; from beside the tube, every ray crosses it twice or not at
+/// all).
 fn other_wall(
     s: &Surface,
     comp: &[u32],
@@ -520,17 +577,15 @@ fn other_wall(
         let vs = vertices_of(c);
         let step = vs.len().div_ceil(200).max(1);
         let sample: Vec<usize> = vs.iter().step_by(step).copied().collect();
-        let enclosed = sample
+        let odd: usize = sample
             .iter()
-            .filter(|&&v| {
-                let odd = dirs
-                    .iter()
+            .map(|&v| {
+                dirs.iter()
                     .filter(|d| crossings(&outer, s.vertices[v], d.normalize(), reach) % 2 == 1)
-                    .count();
-                2 * odd > dirs.len()
+                    .count()
             })
-            .count();
-        if (enclosed as f64) < 0.8 * sample.len() as f64 {
+            .sum();
+        if (odd as f64) < ENCLOSED * (sample.len() * dirs.len()) as f64 {
             continue;
         }
         let inner = crate::mesh::parry_trimesh(&s.vertices, faces_of(c)).ok()?;
@@ -866,6 +921,8 @@ mod tests {
     fn a_tube_nested_in_the_kept_one_is_its_other_wall_and_one_beside_it_is_not() {
         let p = RepairParams {
             smooth_iterations: 0,
+            // (the tube beside would stop the case: see the next test)
+            min_kept_area: 0.0,
             ..Default::default()
         };
         let mut nested = two_tubes(1.2, 0.0);
@@ -895,5 +952,101 @@ mod tests {
         let r = repair(&mut debris, &p).unwrap();
         assert_eq!(r.dropped_components.len(), 1);
         assert!(r.other_wall.is_none(), "{:?}", r.other_wall);
+    }
+
+    /// One file holding two segments side by side: keeping the larger would
+    /// model half of the input, so repair stops and says how to accept it.
+    #[test]
+    fn two_segments_in_one_file_stop_unless_the_larger_is_accepted() {
+        let mut s = two_tubes(1.4, 3.5);
+        let e = repair(&mut s, &RepairParams::default()).unwrap_err();
+        let RepairError::MostDropped {
+            pieces,
+            kept,
+            total,
+            accept,
+            ..
+        } = e
+        else {
+            panic!("{e}");
+        };
+        assert_eq!(pieces, 2);
+        assert!(
+            kept / total > 0.5 && kept / total < 0.65,
+            "{kept} of {total}"
+        );
+        assert!(accept < kept / total && accept > kept / total - 0.02);
+        let mut s = two_tubes(1.4, 3.5);
+        let r = repair(
+            &mut s,
+            &RepairParams {
+                min_kept_area: accept,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(r.dropped_components.len(), 1);
+        // a wall's two surfaces are one piece of the input, not two
+        let mut s = two_tubes(1.2, 0.0);
+        repair(&mut s, &RepairParams::default()).unwrap();
+    }
+
+    /// A U-loop whose limbs the segmentation fused over a patch: one limb
+    /// bulges 0.3 cm into the other near its middle. Repair pulls the two
+    /// sides back into their own lumens, by a fraction of the radius and only
+    /// there, until they touch instead of crossing; a limb pushed right
+    /// through the other is not a touching contact and stays for thicken to
+    /// refuse.
+    #[test]
+    fn loops_fused_over_a_patch_are_pulled_apart_there_only() {
+        let p = SampleParams {
+            capped: false,
+            gap: 1.0,
+            edge: 0.25,
+            ..Shape::ULoop.defaults()
+        };
+        let fused = |depth: f64| {
+            let mut s = generate(&p).unwrap().surface;
+            // the limbs run along x; the second limb lies towards +y
+            let mid_y = p.radius + 0.5 * p.gap;
+            let x0 = 0.5 * p.length;
+            for q in s.vertices.iter_mut() {
+                if q.y < mid_y && q.x < p.length {
+                    let bump = (-((q.x - x0) / 0.8).powi(2) - (q.z / 0.8).powi(2)).exp();
+                    // the side facing the other limb (y up to the radius)
+                    let toward = (q.y / p.radius).clamp(0.0, 1.0);
+                    q.y += (p.gap + depth) * bump * toward.powi(2);
+                }
+            }
+            s
+        };
+        let params = RepairParams {
+            smooth_iterations: 0,
+            ..Default::default()
+        };
+        let mut s = fused(0.3);
+        assert!(!crate::intersect::self_intersections(&s, 10).is_empty());
+        let before = s.clone();
+        let r = repair(&mut s, &params).unwrap();
+        assert_eq!(r.self_intersections, 0, "{r:?}");
+        assert!(crate::intersect::self_intersections(&s, 10).is_empty());
+        let sep = r.fused_separated.as_ref().expect("pulled apart");
+        assert!(sep.crossings > 0);
+        assert!(
+            sep.max_moved_cm <= SEPARATE_MAX * p.radius + 1e-9,
+            "{sep:?}"
+        );
+        // only near the patch: nothing farther than 2 cm from it moved
+        for (a, b) in before.vertices.iter().zip(&s.vertices) {
+            if (a - b).norm() > 0.0 {
+                let d = ((a.x - 0.5 * p.length).powi(2) + a.z.powi(2)).sqrt();
+                assert!(d < 2.0, "moved at {a:?}");
+            }
+        }
+        // pushed through the other limb, it is no contact: left as it was
+        let mut s = fused(2.5);
+        let r = repair(&mut s, &params).unwrap();
+        assert!(r.fused_separated.is_none(), "{r:?}");
+        assert!(r.self_intersections > 0, "{r:?}");
     }
 }

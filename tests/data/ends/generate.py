@@ -23,6 +23,9 @@ Run from this folder: `python3 generate.py`.
 - nested_walls.stl  an atlas organ's wall as two separate surfaces: the open tube (radius 1.5,
                     12 long) and, 0.3 inside it, its inner wall (radius 1.2, 0.2 shorter at
                     each end), not joined anywhere
+- fused.stl         a U-loop (radius 1.5, limbs 10 long, lumens 1 apart, open ends) whose first
+                    limb bulges 0.3 into the second over a patch near its middle, as a
+                    segmentation fuses two loops where they touch
 - organ.glb         binary glTF in metres, as an atlas ships an organ: two named meshes, the
                     open tube (`sigmoid`) and the tube with a dome (`rectum`), the second
                     placed by its node 0.05 m along y
@@ -233,4 +236,37 @@ write_glb("organ.glb", [("sigmoid", build(False, False), (0.0, 0.0, 0.0)),
 write("nested_walls.stl",
       revolve([(0.4 * k, 1.5) for k in range(31)])
       + revolve([(0.2 + 0.39 * k, 1.2) for k in range(31)]))
+def fused(r=1.5, limb=10.0, gap=1.0, depth=0.3, ds=0.25):
+    bend = r + 0.5 * gap
+    total = 2 * limb + math.pi * bend
+    n_along = int(round(total / ds))
+    rings = []
+    for k in range(n_along + 1):
+        s = total * k / n_along
+        if s <= limb:
+            c, t = (s, 0.0), (1.0, 0.0)
+        elif s <= limb + math.pi * bend:
+            a = (s - limb) / bend - math.pi / 2
+            c, t = (limb + bend * math.cos(a), bend + bend * math.sin(a)), (-math.sin(a), math.cos(a))
+        else:
+            c, t = (limb - (s - limb - math.pi * bend), 2 * bend), (-1.0, 0.0)
+        nrm = (-t[1], t[0])          # in-plane normal; the other is z
+        ring = []
+        for i in range(N):
+            a = 2 * math.pi * i / N
+            x = c[0] + r * math.cos(a) * nrm[0]
+            y = c[1] + r * math.cos(a) * nrm[1]
+            z = r * math.sin(a)
+            if s < limb:                 # the first limb's side facing the second
+                bump = math.exp(-((x - 0.5 * limb) / 0.8) ** 2 - (z / 0.8) ** 2)
+                y += (gap + depth) * bump * min(max(y / r, 0.0), 1.0) ** 2
+            ring.append((x, y, z))
+        rings.append(ring)
+    tris = []
+    for a, b in zip(rings, rings[1:]):
+        tris += strip(a, b)
+    return tris
+
+
+write("fused.stl", fused())
 write("valve.stl", revolve([(0.075 * k, 1.1 - 0.3 * (k / 8) ** 0.7) for k in range(9)]))
