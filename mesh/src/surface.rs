@@ -61,6 +61,24 @@ impl Surface {
         (b - a).cross(&(c - a))
     }
 
+    /// Area-weighted vertex normals, unit (zero at a vertex in no face or
+    /// whose faces cancel).
+    pub fn vertex_normals(&self) -> Vec<Vector3<f64>> {
+        let mut n = vec![Vector3::zeros(); self.vertices.len()];
+        for f in 0..self.triangles.len() {
+            let a = self.face_normal_scaled(f);
+            for &v in &self.triangles[f] {
+                n[v as usize] += a;
+            }
+        }
+        for x in n.iter_mut() {
+            if x.norm() > 0.0 {
+                *x = x.normalize();
+            }
+        }
+        n
+    }
+
     pub fn face_area(&self, f: usize) -> f64 {
         0.5 * self.face_normal_scaled(f).norm()
     }

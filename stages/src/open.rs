@@ -1363,13 +1363,7 @@ fn cut_cap(
         end,
         why: "no stretch of tube wall found next to the end".into(),
     };
-    let mut normals = vec![Vector3::zeros(); s.vertices.len()];
-    for f in 0..s.triangles.len() {
-        let n = s.face_normal_scaled(f);
-        for &v in &s.triangles[f] {
-            normals[v as usize] += n;
-        }
-    }
+    let normals = s.vertex_normals();
     let mesh =
         crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone()).map_err(|_| no_ring())?;
     let eps = 1e-6 * radius;

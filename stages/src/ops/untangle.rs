@@ -283,7 +283,7 @@ pub fn separate_fused(
     let at = s.triangle_points(first[0].0)[0];
     let mut pairs = first.clone();
     for _ in 0..SEPARATE_ROUNDS {
-        let normals = vertex_normals(s);
+        let normals = s.vertex_normals();
         let mut weight = vec![0.0f64; s.vertices.len()];
         for &(f, g) in &pairs {
             for &v in s.triangles[f].iter().chain(&s.triangles[g]) {
@@ -336,20 +336,3 @@ pub fn separate_fused(
 
 /// Most rounds of [`separate_fused`].
 const SEPARATE_ROUNDS: usize = 40;
-
-/// Area-weighted vertex normals (unit; zero where undefined).
-fn vertex_normals(s: &Surface) -> Vec<Vector3<f64>> {
-    let mut n = vec![Vector3::zeros(); s.vertices.len()];
-    for f in 0..s.triangles.len() {
-        let a = s.face_normal_scaled(f);
-        for &v in &s.triangles[f] {
-            n[v as usize] += a;
-        }
-    }
-    for x in n.iter_mut() {
-        if x.norm() > 0.0 {
-            *x = x.normalize();
-        }
-    }
-    n
-}

@@ -281,18 +281,7 @@ fn thicken_once(
     }
     let nv = s.vertices.len();
     // smoothed vertex normals (outward, area-weighted)
-    let mut normals = vec![Vector3::zeros(); nv];
-    for f in 0..s.triangles.len() {
-        let n = s.face_normal_scaled(f);
-        for &v in &s.triangles[f] {
-            normals[v as usize] += n;
-        }
-    }
-    for n in normals.iter_mut() {
-        if n.norm() > 0.0 {
-            *n = n.normalize();
-        }
-    }
+    let mut normals = s.vertex_normals();
     // the surface's own normals, before the ends and smoothing tilt them
     let raw = normals.clone();
     let nb = VertexNeighbours::build(nv, &s.triangles);
