@@ -33,7 +33,8 @@ impl Stage for Repair {
     }
     fn version(&self) -> u32 {
         // 11: a dropped component nested in the kept one is its other
-        // wall; a kept piece under `min_kept_area` of the whole stops
+        // wall; a kept piece under `min_kept_area` of the whole stops;
+        // fused loops pulled apart; edges with more than two faces mended
         11
     }
     fn describe(&self) -> &'static str {
@@ -121,6 +122,12 @@ fn summary(r: &repair::RepairReport) -> String {
     let dropped = r.degenerate_faces_removed + r.duplicate_faces_removed;
     if dropped > 0 {
         parts.push(format!("dropped {dropped} degenerate/duplicate faces"));
+    }
+    if r.non_manifold_faces_removed > 0 {
+        parts.push(format!(
+            "dropped {} faces at edges with more than two (flaps or fins; the pair that continues the surface kept)",
+            r.non_manifold_faces_removed
+        ));
     }
     if !r.dropped_components.is_empty() {
         let faces: usize = r.dropped_components.iter().map(|c| c.faces).sum();

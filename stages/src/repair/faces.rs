@@ -54,3 +54,72 @@ pub fn duplicate_faces(s: &Surface) -> Vec<bool> {
     }
     dup
 }
+
+/// The faces to drop so that no edge has more than two: at an edge with
+/// three or more faces (a flap, a fin a segmentation left, or two sheets
+/// glued along an edge), the pair that continues the surface most smoothly
+/// across it stays — the two whose third corners lie most nearly opposite
+/// round the edge — and the others go. None when there are more than
+/// `max_edges` such edges: then they are not a few spots, and mending them
+/// face by face would tear the surface. Edges with a corner on a boundary
+/// loop of more than RIM_EDGES edges (a tube's ragged rim) are left:
+/// dropping faces there would move the tube's opening, which repair's hole
+/// filling handles as it is.
+pub fn non_manifold_extras(s: &Surface, max_edges: usize) -> Option<Vec<bool>> {
+    let em = crate::topology::EdgeMap::build(&s.triangles);
+    let edges = em.non_manifold_edges();
+    if edges.len() > max_edges {
+        return None;
+    }
+    let mut on_boundary = vec![false; s.vertices.len()];
+    for lp in crate::topology::boundary_loops(&s.triangles) {
+        if lp.len() > RIM_EDGES {
+            for v in lp {
+                on_boundary[v as usize] = true;
+            }
+        }
+    }
+    let mut drop = vec![false; s.triangles.len()];
+    for e in edges {
+        let [a, b] = em.edges[e];
+        if on_boundary[a as usize] || on_boundary[b as usize] {
+            continue;
+        }
+        let (pa, pb) = (s.vertices[a as usize], s.vertices[b as usize]);
+        let axis = (pb - pa).normalize();
+        // each face's direction away from the edge, square to it
+        let faces: Vec<(usize, nalgebra::Vector3<f64>)> = em
+            .half_edges(e)
+            .iter()
+            .map(|&h| (h / 3) as usize)
+            .filter(|&f| !drop[f])
+            .filter_map(|f| {
+                let c = s.triangles[f].iter().find(|&&v| v != a && v != b)?;
+                let w = s.vertices[*c as usize] - pa;
+                let w = w - axis * w.dot(&axis);
+                (w.norm() > 0.0).then(|| (f, w.normalize()))
+            })
+            .collect();
+        if faces.len() <= 2 {
+            continue;
+        }
+        let mut best = (f64::INFINITY, 0, 1);
+        for i in 0..faces.len() {
+            for j in i + 1..faces.len() {
+                let d = faces[i].1.dot(&faces[j].1);
+                if d < best.0 {
+                    best = (d, i, j);
+                }
+            }
+        }
+        for (k, (f, _)) in faces.iter().enumerate() {
+            if k != best.1 && k != best.2 {
+                drop[*f] = true;
+            }
+        }
+    }
+    Some(drop)
+}
+
+/// A boundary loop longer than this is a rim, not a flap's or a slit's.
+const RIM_EDGES: usize = 8;

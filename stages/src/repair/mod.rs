@@ -156,6 +156,10 @@ pub const ENCLOSED: f64 = 0.6;
 /// two loops, which is refused.
 pub const SEPARATE_MAX: f64 = 0.25;
 
+/// Edges with more than two faces are mended when there are at most this
+/// many (a segmentation's few spots); more are left and reported.
+pub const MAX_MENDED_EDGES: usize = 100;
+
 /// A boundary loop after repair.
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct LoopInfo {
@@ -176,6 +180,9 @@ pub struct RepairReport {
     pub degenerate_faces_removed: usize,
     pub slivers_collapsed: usize,
     pub duplicate_faces_removed: usize,
+    /// Faces dropped at edges with more than two (see
+    /// [`faces::non_manifold_extras`]).
+    pub non_manifold_faces_removed: usize,
     pub components: usize,
     pub dropped_components: Vec<DroppedComponent>,
     /// Set when a dropped component is the kept one's other wall.
@@ -334,6 +341,16 @@ pub fn repair_with_progress(
         let keep: Vec<bool> = dup.iter().map(|d| !d).collect();
         s.retain_faces(&keep);
         r.duplicate_faces_removed = n_dup;
+    }
+    // a few edges with more than two faces (a flap, a fin): the pair that
+    // continues the surface stays, the holes left are filled below
+    if let Some(extra) = faces::non_manifold_extras(s, MAX_MENDED_EDGES) {
+        let n = extra.iter().filter(|&&d| d).count();
+        if n > 0 {
+            let keep: Vec<bool> = extra.iter().map(|d| !d).collect();
+            s.retain_faces(&keep);
+            r.non_manifold_faces_removed = n;
+        }
     }
     if s.triangles.is_empty() {
         return Err(RepairError::NothingLeft {
@@ -1048,5 +1065,46 @@ mod tests {
         let r = repair(&mut s, &params).unwrap();
         assert!(r.fused_separated.is_none(), "{r:?}");
         assert!(r.self_intersections > 0, "{r:?}");
+    }
+
+    /// A flap a segmentation left on the tube (one triangle on an edge that
+    /// already has two): the edge has three faces, which made the wall
+    /// non-manifold. Repair drops the flap, and the tube is as it was.
+    #[test]
+    fn a_flap_on_an_edge_is_dropped_and_the_tube_kept() {
+        let mut s = generate(&SampleParams {
+            capped: false,
+            length: 6.0,
+            ..Shape::Colon.defaults()
+        })
+        .unwrap()
+        .surface;
+        let tube = s.clone();
+        let em = EdgeMap::build(&s.triangles);
+        let e = (em.len() / 2..em.len())
+            .find(|&e| em.valence(e) == 2)
+            .unwrap();
+        let [a, b] = em.edges[e];
+        let (pa, pb) = (s.vertices[a as usize], s.vertices[b as usize]);
+        // the flap stands out from the tube at the edge's midpoint
+        let m = Point3::from((pa.coords + pb.coords) / 2.0);
+        let out = Vector3::new(0.0, m.y, m.z).normalize() * 0.3;
+        s.vertices.push(m + out);
+        let c = (s.vertices.len() - 1) as u32;
+        s.triangles.push([a, b, c]);
+        s.face_group.push(0);
+        assert_eq!(EdgeMap::build(&s.triangles).non_manifold_edge_count(), 1);
+        let r = repair(
+            &mut s,
+            &RepairParams {
+                smooth_iterations: 0,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert_eq!(r.non_manifold_faces_removed, 1, "{r:?}");
+        assert_eq!(r.non_manifold_edges, 0, "{r:?}");
+        assert_eq!(s.triangles.len(), tube.triangles.len());
+        assert_eq!(s.vertices.len(), tube.vertices.len());
     }
 }
