@@ -1,22 +1,35 @@
 //! open: find the two ends of the tube and open them.
 //!
-//! - Boundary loops comparable to the tube's circumference are tube
-//!   openings; smaller ones were holes (repair fills them).
-//! - Two openings: the tube is already open; each end is that loop.
-//! - More than two: the tube's ends are the two farthest apart along the
-//!   surface (geodesically); the others (side branches, stubs of another
-//!   loop) are capped with a membrane and reported.
-//! - A capped end is found as a geodesic extreme of the surface (farthest
-//!   vertex, by Dijkstra over the edges, from the other end). Far enough
-//!   from the tip the geodesic level sets are cross-section rings; a plane
-//!   fitted to the ring at three radii from the tip gives the local axis.
-//!   The end is cut with the plane normal to that axis, `open.cut_depth`
-//!   radii inside the outermost point of the cap, which removes the cap
-//!   and its rounding and leaves a planar ring. The cut only splits faces
-//!   near the axis, so another limb of the tube that the infinite plane
-//!   would cross is untouched.
-//! - A surface with no openings and no elongation (a sphere), or an open
-//!   sheet, has no tube-like ends: an error.
+//! The phases, in order:
+//! - Explicit cuts (`cut_planes`) first. Boundary loops a tenth of the
+//!   tube's circumference or smaller are a segmentation's slits and
+//!   pinholes: closed before the ends are counted (`close_defects`).
+//! - A closed surface shaped as a ring (no boundary, Euler characteristic
+//!   ≤ 0) is no tube segment: an error. So is an open sheet, or a surface
+//!   with no elongation.
+//! - Openings comparable to the circumference are tube openings. Two rims
+//!   side by side are one end of a double-walled surface: one wall is kept
+//!   (`double_wall`) and it is cut square across the fold. More than two:
+//!   the ends are the two farthest apart along the surface; the others are
+//!   capped with a membrane and reported. Ragged openings are squared off
+//!   with their fitted plane; two flat cuts meeting inside the tube are a
+//!   wedge, refused.
+//! - Flat caps (planar patches bounded by a sharp rim) are removed.
+//! - A rounded end is found as a geodesic extreme. A blind pouch (bands of
+//!   equal geodesic distance that widen like a bowl) is cut near its
+//!   bottom. Otherwise the cut stands square to the axis fitted from medial
+//!   points, past the last cross-section that is still a ring
+//!   (`cap_rule = "ring"`), or `cut_depth` radii inside the cap's outermost
+//!   medial point (`"medial"`, and where no section narrows); where medial
+//!   points cannot be read, by the geodesic bands. Every cut is made along
+//!   the one contour of its plane that goes round the axis, so another limb
+//!   the infinite plane would cross is untouched.
+//! - The end rings are read again from their boundary loops, flanges are
+//!   cut past, and the report says how much area each end removed and how
+//!   far beyond its plane (`kept_area_fraction`, `removed_length_cm`).
+//!
+//! A double wall that repair found as two separate surfaces is recorded by
+//! [`take_separate_wall`], which the pipeline calls after `open`.
 
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
