@@ -1,7 +1,7 @@
 //! `pipeline`: command line. Parses arguments, runs, prints errors for
 //! people, exits 2 for bad input and 1 for failures of ours.
 
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use gut_mesh::samples::{self, SampleParams, Shape};
 use pipeline::case::{self, Case, CaseConfig};
 use pipeline::error::{Error, Result};
@@ -240,13 +240,61 @@ struct RunArgs {
     common: CommonRun,
 }
 
+/// The physics `solve` runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Physics {
+    Ep,
+    Mech,
+    Em,
+}
+
+impl Physics {
+    fn name(self) -> &'static str {
+        match self {
+            Physics::Ep => "ep",
+            Physics::Mech => "mech",
+            Physics::Em => "em",
+        }
+    }
+}
+
+/// `--factor`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Factor {
+    Single,
+    Double,
+}
+
+/// `--mass`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum MassArg {
+    Lumped,
+    Consistent,
+}
+
+impl MassArg {
+    fn mass(self) -> gut_solver::ep::Mass {
+        match self {
+            MassArg::Lumped => gut_solver::ep::Mass::Lumped,
+            MassArg::Consistent => gut_solver::ep::Mass::Consistent,
+        }
+    }
+}
+
+/// `--gamma-at`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum GammaAt {
+    Cells,
+    Points,
+}
+
 #[derive(Args)]
 struct SolveArgs {
     /// A case directory (its bundle/) or a bundle directory.
     dir: PathBuf,
     /// The physics to run.
-    #[arg(long, default_value = "ep", value_parser = ["ep", "mech", "em"])]
-    physics: String,
+    #[arg(long, value_enum, default_value_t = Physics::Ep)]
+    physics: Physics,
     /// Luminal pressure, kPa: mech inflates the passive wall to it; em
     /// holds it constant [default: the bundle's `[lumen] pressure` (0 unless
     /// the template or `make --set lumen.pressure=…` set it); mech inflates
@@ -277,8 +325,8 @@ struct SolveArgs {
     /// 1e-7 of double on the colon over 100 s, in three quarters of the
     /// time); double solves directly. mech, em: the tangent's LDLᵀ, the
     /// preconditioner of GMRES (whose result is double precision either way).
-    #[arg(long, default_value = "single", value_parser = ["single", "double"])]
-    factor: String,
+    #[arg(long, value_enum, default_value_t = Factor::Single)]
+    factor: Factor,
     /// em: solve the mechanics after every N EP steps.
     #[arg(long, default_value_t = 1, value_name = "N")]
     mech_every: u64,
@@ -300,8 +348,8 @@ struct SolveArgs {
     /// of the degree-2 rule, the elastic stress averaged over them
     /// (closer to the reference's quadrature; four times the stress
     /// evaluations) [default: cells].
-    #[arg(long, value_parser = ["cells", "points"], value_name = "WHERE")]
-    gamma_at: Option<String>,
+    #[arg(long, value_enum, value_name = "WHERE")]
+    gamma_at: Option<GammaAt>,
     /// Simulated time, s [default: ep 1000; em --t-start + 12].
     #[arg(long, allow_negative_numbers = true)]
     t_end: Option<f64>,
@@ -314,8 +362,8 @@ struct SolveArgs {
     /// Mass matrix of the time derivative. Consistent by default: on the
     /// colon its conduction velocity moves 2 % from a 0.8 cm to a 0.3 cm
     /// mesh, the lumped one's 10 % (pipeline/benches/ep.sh).
-    #[arg(long, default_value = "consistent", value_parser = ["lumped", "consistent"])]
-    mass: String,
+    #[arg(long, value_enum, default_value_t = MassArg::Consistent)]
+    mass: MassArg,
     /// Interval of the VTU frames, s (each frame of colon-healthy's default
     /// mesh is about 8 MB) [default: ep 10; em 2].
     #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
@@ -1011,9 +1059,9 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
         ("--gamma-at", a.gamma_at.is_some()),
     ];
     // what each physics reads of the options above
-    let reads: &[&str] = match a.physics.as_str() {
-        "mech" => &["--pressure"],
-        "em" => &[
+    let reads: &[&str] = match a.physics {
+        Physics::Mech => &["--pressure"],
+        Physics::Em => &[
             "--t-end",
             "--t-start",
             "--output-every",
@@ -1038,16 +1086,18 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
         .map(|(name, _)| *name)
         .collect();
     if !stray.is_empty() {
-        let what = match a.physics.as_str() {
-            "mech" => "a static inflation in load steps (--pressure, --load-steps), with no time",
-            "em" => "the coupled run from an EP state",
-            _ => "the electrophysiology alone",
+        let what = match a.physics {
+            Physics::Mech => {
+                "a static inflation in load steps (--pressure, --load-steps), with no time"
+            }
+            Physics::Em => "the coupled run from an EP state",
+            Physics::Ep => "the electrophysiology alone",
         };
         return Err(Error::input(format!(
             "{} do{} not apply to --physics {}: it is {what}",
             stray.join(", "),
             if stray.len() == 1 { "es" } else { "" },
-            a.physics
+            a.physics.name()
         )));
     }
     if let Some(p) = a.pressure {
@@ -1067,22 +1117,17 @@ fn check_solve_args(a: &SolveArgs) -> Result<()> {
 
 fn solve(a: SolveArgs, ui: Ui) -> Result<()> {
     check_solve_args(&a)?;
-    if a.physics == "mech" {
-        return solve_mech(a, ui);
-    }
-    if a.physics == "em" {
-        return solve_em(a, ui);
+    match a.physics {
+        Physics::Mech => return solve_mech(a, ui),
+        Physics::Em => return solve_em(a, ui),
+        Physics::Ep => {}
     }
     let o = pipeline::solve::Options {
         t_end: a.t_end.unwrap_or(1000.0),
         dt: a.dt,
         output_every: a.output_every.unwrap_or(1.0),
-        mass: if a.mass == "consistent" {
-            gut_solver::ep::Mass::Consistent
-        } else {
-            gut_solver::ep::Mass::Lumped
-        },
-        precision: if a.factor == "single" {
+        mass: a.mass.mass(),
+        precision: if a.factor == Factor::Single {
             gut_solver::ep::Precision::Single
         } else {
             gut_solver::ep::Precision::Double
@@ -1168,7 +1213,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         bulk: a.bulk,
         frames: !a.no_frames,
         results: a.results,
-        single_factor: a.factor == "single",
+        single_factor: a.factor == Factor::Single,
     };
     let r = pipeline::solve::solve_mech(&a.dir, &o, ui)?;
     let s = &r.summary;
@@ -1208,11 +1253,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         t_start,
         t_end: a.t_end.unwrap_or(t_start + 12.0),
         dt: a.dt,
-        mass: if a.mass == "consistent" {
-            gut_solver::ep::Mass::Consistent
-        } else {
-            gut_solver::ep::Mass::Lumped
-        },
+        mass: a.mass.mass(),
         mech_every: a.mech_every,
         output_every: a.output_every.unwrap_or(0.2),
         frames_every: (!a.no_frames).then_some(a.frames_every.unwrap_or(2.0)),
@@ -1222,14 +1263,13 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         bulk: a.bulk,
         ramp: a.ramp,
         literal_gamma: a.literal_gamma,
-        gamma_at: if a.gamma_at.as_deref() == Some("points") {
-            gut_solver::mech::GammaAt::Points
-        } else {
-            gut_solver::mech::GammaAt::Cells
+        gamma_at: match a.gamma_at {
+            Some(GammaAt::Points) => gut_solver::mech::GammaAt::Points,
+            Some(GammaAt::Cells) | None => gut_solver::mech::GammaAt::Cells,
         },
         from: a.from,
         results: a.results,
-        single_factor: a.factor == "single",
+        single_factor: a.factor == Factor::Single,
     };
     let r = pipeline::solve::solve_em(&a.dir, &o, ui)?;
     let s = &r.summary;
