@@ -639,7 +639,7 @@ fn crossings(mesh: &TriMesh, o: Point3<f64>, dir: Vector3<f64>, reach: f64) -> u
         };
         n += 1;
         travelled += t + eps;
-        origin = origin + d * (t + eps);
+        origin += d * (t + eps);
     }
     n
 }
