@@ -10,6 +10,8 @@
 #   PRESSURE=KPA  passive inflation to this luminal pressure (default 1 kPa)
 #   ONLY=REGEX    run only the cases whose surface path (rows.tsv) matches REGEX
 #   PIPELINE=BIN  use this binary instead of building the release one
+#   OUT=FILE      write the table there instead of DIR/physics.tsv (a second run with ONLY
+#                 then keeps the first run's)
 #
 # Per case: `solve --physics mech --pressure $PRESSURE`, `solve --t-end $EP_END
 # --checkpoint-every $EP_END`, and `solve --physics em --from … --t-start $EP_END` for
@@ -27,7 +29,7 @@ max_tets=${MAX_TETS:-60000}
 ep_end=${EP_END:-120}
 em_span=${EM_SPAN:-2}
 pressure=${PRESSURE:-1}
-out="$work/physics.tsv"
+out=${OUT:-$work/physics.tsv}
 : > "$out"
 n=0
 while IFS=$'\t' read -r name rc secs stop units tets rest; do
