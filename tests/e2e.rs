@@ -4420,3 +4420,45 @@ fn loops_fused_where_they_touch_are_pulled_apart_and_said() {
     let moved = f["max_moved_cm"].as_f64().unwrap();
     assert!(moved > 0.1 && moved < 0.25 * 1.5, "{w}");
 }
+
+/// One file holding two segments side by side: keeping the larger would
+/// model half of the input, so the case stops with exit 2, and the `--set`
+/// the message gives builds it when pasted.
+#[test]
+fn two_segments_in_one_file_stop_and_the_given_set_builds_the_larger() {
+    let t = tempfile::tempdir().unwrap();
+    let input = repo()
+        .join("tests")
+        .join("data")
+        .join("ends")
+        .join("two_segments.stl");
+    let input = input.to_str().unwrap();
+    let r = run(
+        t.path(),
+        &["make", input, "--out", "two.case", "--until", "open"],
+    );
+    assert_eq!(r.code, 2, "{}", r.stderr);
+    assert!(r.stderr.contains("2 separate pieces"), "{}", r.stderr);
+    let set = r
+        .stderr
+        .split("--set ")
+        .nth(1)
+        .and_then(|rest| rest.split('`').next())
+        .unwrap_or_else(|| panic!("no --set in {}", r.stderr))
+        .to_string();
+    assert!(set.starts_with("repair.min_kept_area="), "{set}");
+    let r = run(
+        t.path(),
+        &[
+            "make", input, "--out", "two.case", "--until", "open", "--set", &set,
+        ],
+    )
+    .ok();
+    let w = read_report(&t.path().join("two.case"), "repair", "repair_report.json");
+    assert_eq!(
+        w["dropped_components"].as_array().map(|a| a.len()),
+        Some(1),
+        "{w}"
+    );
+    assert!(r.stderr.contains("dropped 1 others"), "{}", r.stderr);
+}

@@ -26,6 +26,8 @@ Run from this folder: `python3 generate.py`.
 - fused.stl         a U-loop (radius 1.5, limbs 10 long, lumens 1 apart, open ends) whose first
                     limb bulges 0.3 into the second over a patch near its middle, as a
                     segmentation fuses two loops where they touch
+- two_segments.stl  two open tubes side by side in one file (radius 1.5 and 1.4, 12 long, 5 apart),
+                    as an export that holds two segments
 - organ.glb         binary glTF in metres, as an atlas ships an organ: two named meshes, the
                     open tube (`sigmoid`) and the tube with a dome (`rectum`), the second
                     placed by its node 0.05 m along y
@@ -269,4 +271,7 @@ def fused(r=1.5, limb=10.0, gap=1.0, depth=0.3, ds=0.25):
 
 
 write("fused.stl", fused())
+write("two_segments.stl",
+      revolve([(0.4 * k, 1.5) for k in range(31)])
+      + [tuple((x, y + 5.0, z) for x, y, z in t) for t in revolve([(0.4 * k, 1.4) for k in range(31)])])
 write("valve.stl", revolve([(0.075 * k, 1.1 - 0.3 * (k / 8) ** 0.7) for k in range(9)]))
