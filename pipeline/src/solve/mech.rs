@@ -136,11 +136,7 @@ pub(crate) fn luminal_pressure(
     if let Some(p) = given {
         return Ok((p, "--pressure"));
     }
-    let path = bundle.join("parameters.toml");
-    let text = std::fs::read_to_string(&path).map_err(|e| Error::io("cannot read", &path, e))?;
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        Error::input(format!("`{}`: {}", path.display(), e.message()))
-    })?;
+    let (path, table) = super::bundle_parameters(bundle)?;
     let Some(v) = table.get("lumen").and_then(|l| l.get("pressure")) else {
         return Ok((fallback, "default"));
     };
@@ -169,11 +165,7 @@ pub(crate) fn luminal_pressure(
 
 /// `[activation]` of the bundle's parameters.
 pub(crate) fn activation(bundle: &Path) -> Result<Activation> {
-    let p = bundle.join("parameters.toml");
-    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        Error::input(format!("`{}`: {}", p.display(), e.message()))
-    })?;
+    let (p, table) = super::bundle_parameters(bundle)?;
     let a = table
         .get("activation")
         .cloned()

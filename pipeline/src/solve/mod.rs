@@ -153,13 +153,20 @@ pub(crate) fn load_checkpoint(
     Ok((cp, cache::sha256_bytes(&bytes)))
 }
 
-/// The model parameters: the bundle's `[ep]`, then the overrides.
-fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_json::Value)> {
+/// The bundle's `parameters.toml`, parsed (its path, for messages): the
+/// one reader of it that `solve` has.
+pub(crate) fn bundle_parameters(bundle: &Path) -> Result<(std::path::PathBuf, toml::Table)> {
     let p = bundle.join("parameters.toml");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
         Error::input(format!("`{}`: {}", p.display(), e.message()))
     })?;
+    Ok((p, table))
+}
+
+/// The model parameters: the bundle's `[ep]`, then the overrides.
+fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_json::Value)> {
+    let (p, table) = bundle_parameters(bundle)?;
     let mut ep = table
         .get("ep")
         .and_then(|v| v.as_table())
