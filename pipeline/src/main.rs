@@ -303,21 +303,31 @@ struct SolveArgs {
     pressure: Option<f64>,
     /// mech: equal load steps up to --pressure (a step Newton cannot take
     /// is halved, up to four times).
-    #[arg(long, default_value_t = 10, value_name = "N")]
+    #[arg(
+        help_heading = "Passive inflation (--physics mech)",
+        long,
+        default_value_t = 10,
+        value_name = "N"
+    )]
     load_steps: usize,
     /// mech: no Robin springs on the serosa (the wall held by its sliding
     /// ends alone).
-    #[arg(long)]
+    #[arg(help_heading = "Passive inflation (--physics mech)", long)]
     no_springs: bool,
     /// mech, em: pressure stabilisation, ζ = stab · h² / μ per cell (P1/P1).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
+    #[arg(
+        help_heading = "Mechanics (mech and em)",
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 0.1
+    )]
     stab: f64,
     /// mech, em: each cell's volumetric penalty κ = bulk · μ, κ/2 (J − 1)²
     /// added to the strain energy. It vanishes where the wall keeps its
     /// volume; without it (0) one cell of a real wall can collapse while its
     /// neighbours swell, the nodal pressures holding the volume only on
     /// average, and the solve stops at an inverted tetrahedron.
-    #[arg(long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
+    #[arg(help_heading = "Mechanics (mech and em)", long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
     bulk: f64,
     /// Precision of the factorisations. ep (and em's EP steps): single
     /// solves each step's diffusion as a correction of the reaction's state
@@ -328,11 +338,17 @@ struct SolveArgs {
     #[arg(long, value_enum, default_value_t = Factor::Single)]
     factor: Factor,
     /// em: solve the mechanics after every N EP steps.
-    #[arg(long, default_value_t = 1, value_name = "N")]
+    #[arg(
+        help_heading = "Electromechanics (--physics em)",
+        long,
+        default_value_t = 1,
+        value_name = "N"
+    )]
     mech_every: u64,
     /// em: ramp the activation up from 0 over this many seconds after
     /// --t-start.
     #[arg(
+        help_heading = "Electromechanics (--physics em)",
         long,
         allow_negative_numbers = true,
         default_value_t = 1.0,
@@ -341,50 +357,83 @@ struct SolveArgs {
     ramp: f64,
     /// em: the activation γ(u_s) as the reference prints it, with its jump
     /// at the threshold, instead of the smooth form.
-    #[arg(long)]
+    #[arg(help_heading = "Electromechanics (--physics em)", long)]
     literal_gamma: bool,
     /// em: where γ(u_s) is evaluated in each cell: `cells`, the mean of its
     /// four nodes' γ; `points`, γ of u_s interpolated at the four points
     /// of the degree-2 rule, the elastic stress averaged over them
     /// (closer to the reference's quadrature; four times the stress
     /// evaluations) [default: cells].
-    #[arg(long, value_enum, value_name = "WHERE")]
+    #[arg(
+        help_heading = "Electromechanics (--physics em)",
+        long,
+        value_enum,
+        value_name = "WHERE"
+    )]
     gamma_at: Option<GammaAt>,
     /// Simulated time, s [default: ep 1000; em --t-start + 12].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true
+    )]
     t_end: Option<f64>,
     /// Time step, s.
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.1)]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true,
+        default_value_t = 0.1
+    )]
     dt: f64,
     /// Interval of the probe samples, s [default: ep 1; em 0.2].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true
+    )]
     output_every: Option<f64>,
     /// Mass matrix of the time derivative. Consistent by default: on the
     /// colon its conduction velocity moves 2 % from a 0.8 cm to a 0.3 cm
     /// mesh, the lumped one's 10 % (pipeline/benches/ep.sh).
-    #[arg(long, value_enum, default_value_t = MassArg::Consistent)]
+    #[arg(help_heading = "Time stepping (ep and em)", long, value_enum, default_value_t = MassArg::Consistent)]
     mass: MassArg,
     /// Interval of the VTU frames, s (each frame of colon-healthy's default
     /// mesh is about 8 MB) [default: ep 10; em 2].
-    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true,
+        value_name = "SECONDS"
+    )]
     frames_every: Option<f64>,
     /// Do not write VTU frames.
     #[arg(long)]
     no_frames: bool,
     /// ep: save the state every this many seconds, in the results'
     /// checkpoints/ (a restart from one gives the bits of an uninterrupted run).
-    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true,
+        value_name = "SECONDS"
+    )]
     checkpoint_every: Option<f64>,
     /// Start from a checkpoint: its file, or a results directory with one at
     /// --t-start.
-    #[arg(long, value_name = "PATH")]
+    #[arg(help_heading = "Time stepping (ep and em)", long, value_name = "PATH")]
     from: Option<PathBuf>,
     /// The time to start from (the checkpoint's), s.
-    #[arg(long, allow_negative_numbers = true, value_name = "SECONDS")]
+    #[arg(
+        help_heading = "Time stepping (ep and em)",
+        long,
+        allow_negative_numbers = true,
+        value_name = "SECONDS"
+    )]
     t_start: Option<f64>,
     /// Refuse a run of more time steps than this (--t-end / --dt); raise it
     /// to run a longer one on purpose.
-    #[arg(long, default_value_t = pipeline::solve::MAX_STEPS, value_name = "N")]
+    #[arg(help_heading = "Time stepping (ep and em)", long, default_value_t = pipeline::solve::MAX_STEPS, value_name = "N")]
     max_steps: u64,
     /// Results directory [default: <case>/results/<physics>].
     #[arg(long, value_name = "DIR")]
