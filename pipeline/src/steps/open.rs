@@ -98,7 +98,7 @@ impl Stage for Open {
         let params = open_params(ctx.params)?;
         let mut s = read_surface(&ctx.path(&super::artifacts::REPAIR_SURFACE)?)?;
         let source = ctx.source();
-        let rep = open::open(&mut s, &params).map_err(|e| match e {
+        let mut rep = open::open(&mut s, &params).map_err(|e| match e {
             OpenError::NoTubeEnds { .. }
             | OpenError::DoubleWalled { .. }
             | OpenError::SeparateWalls { .. }
@@ -111,7 +111,6 @@ impl Stage for Open {
         })?;
         // An inner wall that repair set aside makes the kept surface the
         // outer wall of a double-walled segmentation.
-        let mut rep = rep;
         if let Some(other) = ctx.other_wall()? {
             open::take_separate_wall(&mut rep, &other, params.double_wall)
                 .map_err(|e| Error::input(format!("{source}: {e}")))?;
