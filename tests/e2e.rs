@@ -3658,6 +3658,62 @@ fn csv_columns(path: &Path) -> BTreeMap<String, Vec<f64>> {
     cols
 }
 
+/// A real thin wall (the HuBMAP Rectum: two wall surfaces 0.6–0.9 mm apart,
+/// cells about 0.5 cm wide) inflated to 1 kPa, by about 2 cm: each cell
+/// keeps its volume (J's 1st–99th percentiles inside 0.9–1.1) at the
+/// default penalty and not at a third of it, and each load step starts
+/// from the secant through the last two, so Newton takes few iterations.
+#[test]
+fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        repo().join("tests/data/mech/rectum_00080.vtk"),
+        t.path().join("rectum.vtk"),
+    )
+    .unwrap();
+    run(t.path(), &["make", "rectum.vtk", "--out", "r.case", "-q"]).ok();
+    let solve = |bulk: &str, out: &str| {
+        run(
+            t.path(),
+            &[
+                "solve",
+                "r.case",
+                "--physics",
+                "mech",
+                "--pressure",
+                "1",
+                "--no-frames",
+                "--bulk",
+                bulk,
+                "--results",
+                out,
+            ],
+        )
+        .ok();
+        let s = solve_summary(&t.path().join(out));
+        assert_eq!(s["complete"], true, "{s}");
+        let j = |k: usize| s["J_percentiles_1_99"][k].as_f64().unwrap();
+        (j(0), j(1), s["max_displacement_cm"].as_f64().unwrap(), s)
+    };
+    let default = gut_solver::mech::problem::DEFAULT_BULK;
+    let (j1, j99, u, s) = solve(&default.to_string(), "default");
+    assert!(u > 1.5, "a large inflation: max |u| {u} cm");
+    assert!(j1 > 0.9 && j99 < 1.1, "J {j1:.3}–{j99:.3}: {s}");
+    let newton = s["newton"]["iterations_mean"].as_f64().unwrap();
+    assert!(newton < 5.0, "{newton} Newton iterations per load step");
+    let (j1, j99, u_third, _) = solve(&(default / 3.0).to_string(), "third");
+    assert!(
+        j1 < 0.9 || j99 > 1.1,
+        "κ = {} μ: J {j1:.3}–{j99:.3}",
+        default / 3.0
+    );
+    // the stiffer penalty does not lock the wall at this scale
+    assert!((u - u_third).abs() < 0.02 * u, "max |u| {u_third} → {u} cm");
+}
+
 /// Passive inflation of the colon's wall: it moves outwards under the
 /// luminal pressure, less when the serosa's springs hold it; the wall stays
 /// nearly incompressible; the Lamé reading stays below the applied

@@ -19,7 +19,7 @@ use gut_solver::mech::{Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 9;
+pub const EM_VERSION: u32 = 10;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {

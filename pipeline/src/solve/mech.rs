@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 8;
+pub const MECH_VERSION: u32 = 9;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
@@ -407,6 +407,19 @@ pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
     })
 }
 
+/// The start of a load step from `reached` to `target`: the line through the
+/// last two converged states `prev` (at its pressure) and `x` (at
+/// `reached`), read at `target`; `x` itself on the first step.
+fn secant(x: &[f64], prev: Option<&(Vec<f64>, f64)>, reached: f64, target: f64) -> Vec<f64> {
+    match prev {
+        Some((xp, pp)) if (reached - pp).abs() > 0.0 => {
+            let s = (target - reached) / (reached - pp);
+            x.iter().zip(xp).map(|(a, b)| a + s * (a - b)).collect()
+        }
+        _ => x.to_vec(),
+    }
+}
+
 pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     if let Some(p) = o.pressure.filter(|p| !p.is_finite()) {
         return Err(Error::input(format!(
@@ -499,16 +512,28 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let mut step = full;
     let mut readings = Vec::new();
     let mut failure: Option<Error> = None;
+    // the last converged state and its pressure: each step starts from the
+    // secant through the last two (a predictor), not from the last alone
+    let mut last: Option<(Vec<f64>, f64)> = None;
     while reached != pressure && !stop.load(Ordering::SeqCst) {
         let target = if (pressure - reached).abs() <= step.abs() * (1.0 + 1e-12) {
             pressure
         } else {
             reached + step
         };
-        let mut trial = x.clone();
-        match case.problem.solve(&mut trial, target, &newton) {
+        let mut trial = secant(&x, last.as_ref(), reached, target);
+        let got = match case.problem.solve(&mut trial, target, &newton) {
+            // the prediction may overshoot (a fibre switching on): from the
+            // last state
+            Err(_) if last.is_some() => {
+                trial = x.clone();
+                case.problem.solve(&mut trial, target, &newton)
+            }
+            r => r,
+        };
+        match got {
             Ok(rep) => {
-                x = trial;
+                last = Some((std::mem::replace(&mut x, trial), reached));
                 reached = target;
                 reports.push(rep);
                 // grow a halved step back towards the full one
@@ -628,6 +653,24 @@ mod tests {
             "{lo} {hi}"
         );
         assert!(super::j_percentiles(&[]).iter().all(|j| j.is_nan()));
+    }
+
+    /// The predictor is the line through the last two states: exact on a
+    /// path linear in the pressure, whatever the step sizes (a halved step
+    /// included), and the last state itself on the first step.
+    #[test]
+    fn a_load_step_starts_on_the_secant_through_the_last_two() {
+        let path = |p: f64| vec![2.0 * p, -p, 0.5 + 3.0 * p];
+        assert_eq!(super::secant(&path(0.0), None, 0.0, 0.1), path(0.0));
+        for (p_prev, p_now, target) in [(0.1, 0.2, 0.3), (0.2, 0.3, 0.35), (0.3, 0.35, 0.45)] {
+            let got = super::secant(&path(p_now), Some(&(path(p_prev), p_prev)), p_now, target);
+            for (g, w) in got.iter().zip(path(target)) {
+                assert!(
+                    (g - w).abs() < 1e-12,
+                    "{p_prev} {p_now} → {target}: {got:?}"
+                );
+            }
+        }
     }
 }
 

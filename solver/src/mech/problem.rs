@@ -100,8 +100,19 @@ pub const POINTS: [[f64; 4]; 4] = {
     [[A, B, B, B], [B, A, B, B], [B, B, A, B], [B, B, B, A]]
 };
 
-/// The cells' volumetric penalty by default, κ = 10 μ (`Setup::bulk`).
-pub const DEFAULT_BULK: f64 = 10.0;
+/// The cells' volumetric penalty by default, κ = 30 μ (`Setup::bulk`).
+///
+/// The nodal pressures hold the volume over each node's patch; the penalty
+/// holds it in each cell. Measured on the corpus' real walls (flat cells, up
+/// to 3 cm of displacement at 1 kPa): J's 1st–99th percentiles over the
+/// cells leave 0.9–1.1 on five of them at 10 μ (down to 0.85–1.16) and on
+/// two at 30 μ (0.89–1.11, and 0.83–1.17 on a 0.09 cm wall inflated by
+/// 4 cm), with max |u| moved by 0–4 %. Refining the Rectum's surface from
+/// 0.52 to 0.2 cm edges brings 10 μ's 0.87–1.13 to 0.93–1.06: the spread is
+/// the cells', not the wall's. The price is a stiffer coarse mesh: on the thick-tube
+/// benchmark the error is about twice 10 μ's (3.7 % against 1.9 % with four
+/// cells through the wall), still second order.
+pub const DEFAULT_BULK: f64 = 30.0;
 
 /// Newton's settings.
 #[derive(Debug, Clone, Copy, PartialEq)]

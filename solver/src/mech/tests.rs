@@ -243,9 +243,10 @@ fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize
 /// 14.5 %, 3.7 %, 0.89 % and 0.20 % on (nr, nθ) = (1, 12), (2, 24), (4, 48),
 /// (8, 96) without the cells' volumetric penalty: second order. Smaller
 /// stabilisation (0.01, 0.001) gives the same on the fine mesh and worse on
-/// the coarse ones. The penalty at its default (κ = 10 μ) stiffens the
-/// coarse meshes and keeps the order: 22.5 %, 7.2 %, 1.9 %, 0.49 % (3 μ:
-/// 17.8 %, 4.9 %, 1.2 %, 0.30 %; 100 μ: 32 %, 18 %, 7.9 %, 2.4 %).
+/// the coarse ones. The penalty stiffens the coarse meshes and keeps the
+/// order: at its default (κ = 30 μ) 28 %, 11.7 %, 3.7 %, 0.98 % (3 μ:
+/// 17.8 %, 4.9 %, 1.2 %, 0.30 %; 10 μ: 22.5 %, 7.2 %, 1.9 %, 0.49 %;
+/// 100 μ: 32 %, 18 %, 7.9 %, 2.4 %).
 #[test]
 fn an_inflated_thick_tube_follows_the_closed_form_and_converges_under_refinement() {
     // below the limit point 2μ ln(ro/ri) = 0.81 μ, where the tube bursts
@@ -256,15 +257,17 @@ fn an_inflated_thick_tube_follows_the_closed_form_and_converges_under_refinement
         fine < 0.01,
         "fine mesh without the penalty: {fine:.4} of the radial displacement"
     );
-    let (coarse, _) = inflate(2, 24, p0);
-    let (fine, newton) = inflate(4, 48, p0);
+    // with the penalty, from four cells through the wall to eight (from
+    // two to four the order is 1.7: not yet asymptotic)
+    let (coarse, _) = inflate(4, 48, p0);
+    let (fine, newton) = inflate(8, 96, p0);
     assert!(
-        fine < 0.025,
+        fine < 0.0125,
         "fine mesh: {fine:.4} of the radial displacement"
     );
     let order = (coarse / fine).log2();
     assert!(
-        order > 1.7,
+        order > 1.8,
         "error {coarse:.4} → {fine:.4}: order {order:.2}"
     );
     assert!(
