@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Regenerate the corpus of malformed surface files (SPEC section 6).
 
-Each file exercises one kind of damage; tests/e2e.rs lists the message each
+Each file exercises one kind of damage; tests/e2e/cli.rs lists the message each
 must produce. Run from this directory: python3 make_bad.py
 """
 import math
