@@ -10,8 +10,8 @@
 //! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
 
 use super::mech::{
-    activation, case_problem_error, displacement_by_region, frame_fields, luminal_pressure,
-    mech_case, newton_summary, ranges_by_region, MechCase,
+    activation, case_problem_error, displacement_by_region, luminal_pressure, mech_case,
+    newton_summary, ranges_by_region, write_frame_vtu, MechCase,
 };
 use super::*;
 use gut_solver::mech::manometry;
@@ -100,29 +100,26 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
         "factor": if o.single_factor { "single" } else { "double" },
     });
-    let parts = cache::KeyParts {
-        stage: "solve-em".into(),
-        version: EM_VERSION,
-        tool: env!("CARGO_PKG_VERSION").into(),
-        params: [
-            ("model".to_string(), model_json.clone()),
-            (
-                "activation".to_string(),
-                serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?,
-            ),
-            ("options".to_string(), options_json.clone()),
-        ]
-        .into(),
-        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    let activation_json = serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?;
+    let mut solve = match Solve::key(
+        opened,
+        "em",
+        EM_VERSION,
+        vec![
+            ("model", model_json.clone()),
+            ("activation", activation_json),
+            ("options", options_json.clone()),
+        ],
+        &o.results,
+        &ui,
+    )? {
+        Keyed::Cached(done) => return Ok(done),
+        Keyed::New(solve) => solve,
     };
-    let out = results_dir(&bundle, "em", &o.results);
-    if let Some(done) = lookup(&out, &parts, &ui)? {
-        return Ok(done);
-    }
     let t0 = std::time::Instant::now();
     let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
     case.problem.set_gamma_at(o.gamma_at);
-    drop(opened);
+    solve.release();
     if case.sensors.is_empty() {
         note_no_probes(
             &ui,
@@ -184,7 +181,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         None => {}
     }
     let setup_seconds = t0.elapsed().as_secs_f64();
-    let tmp = begin_results(&out, &["frames"])?;
+    let tmp = solve.begin(&["frames"])?;
     let pcsv = tmp.join("probes.csv");
     let mut pw = std::io::BufWriter::new(
         std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
@@ -242,16 +239,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 data: case.problem.cell_mean(gamma),
             },
         ];
-        let mesh = CaseMesh {
-            fields: frame_fields(case, x, extra),
-            ..case.cm.clone()
-        };
-        let p = tmp.join(&name);
-        let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-        mesh.write_vtu(std::io::BufWriter::new(f))
-            .map_err(|e| Error::writing(&p, &e))?;
-        frames.push((t, name));
-        Ok(())
+        write_frame_vtu(case, x, extra, &tmp, name, t, frames)
     };
     if frame_every.is_some() {
         write_frame(&case, &x, &gamma, &tissue.state.u_s, o.t_start, &mut frames)?;
@@ -502,10 +490,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
-    finish_results(
-        &tmp,
-        &out,
-        parts,
+    solve.finish(
         wall,
         complete,
         summary,

@@ -83,29 +83,28 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         }
         None => None,
     };
-    let parts = cache::KeyParts {
-        stage: "solve-ep".into(),
-        version: EP_VERSION,
-        tool: env!("CARGO_PKG_VERSION").into(),
-        params: [
-            ("model".to_string(), model_json.clone()),
-            ("options".to_string(), options_json.clone()),
-        ]
-        .into(),
-        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    let mut solve = match Solve::key(
+        opened,
+        "ep",
+        EP_VERSION,
+        vec![
+            ("model", model_json.clone()),
+            ("options", options_json.clone()),
+        ],
+        &o.results,
+        &ui,
+    )? {
+        Keyed::Cached(done) => return Ok(done),
+        Keyed::New(solve) => solve,
     };
-    let key = parts.key();
-    let out = results_dir(&bundle, "ep", &o.results);
-    if let Some(done) = lookup(&out, &parts, &ui)? {
-        return Ok(done);
-    }
+    let key = solve.key_digest();
     // the case
     let cm = crate::check::read_case_mesh(&bundle)?;
     let eps_i = field(&cm, "epsilon_i", Location::Point)?.to_vec();
     let d_scale = field(&cm, "d_scale", Location::Cell)?;
     let rho = field(&cm, "reaction_scale", Location::Cell)?;
     let probes = probes(&bundle)?;
-    drop(opened);
+    solve.release();
     if probes.is_empty() {
         note_no_probes(
             &ui,
@@ -134,7 +133,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     if let Some(cp) = start {
         tissue.state = cp.state;
     }
-    let tmp = begin_results(&out, &["frames", CHECKPOINTS])?;
+    let tmp = solve.begin(&["frames", CHECKPOINTS])?;
     let stop = ctrl_c();
     let np = probes.len();
     let pcsv = tmp.join("probes.csv");
@@ -267,19 +266,14 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     if !obs.checkpoints.is_empty() {
         summary["checkpoints_s"] = json!(obs.checkpoints);
     }
-    crate::steps::write_json(&tmp, "summary.json", &summary)?;
-    commit_results(&tmp, &out, parts, wall, complete)?;
-    if !complete {
-        ui.note(&format!(
-            "solve ep: interrupted at t = {t_reached:.1} s; what was computed is in {}",
-            out.display()
-        ));
-    }
-    Ok(Outcome {
-        dir: out,
-        cached: false,
+    solve.finish(
+        wall,
+        complete,
         summary,
-    })
+        None,
+        &format!("t = {t_reached:.1} s"),
+        &ui,
+    )
 }
 
 /// Writes the state frames as VTU files beside the probes, and shows the

@@ -279,7 +279,7 @@ pub(crate) fn mech_case(
 }
 
 /// Per-cell J and σ_c, and nodal u and p, as VTU fields.
-pub(crate) fn frame_fields(c: &MechCase, x: &[f64], extra: Vec<Field>) -> Vec<Field> {
+fn frame_fields(c: &MechCase, x: &[f64], extra: Vec<Field>) -> Vec<Field> {
     let p = &c.problem;
     let u: Vec<f64> = p
         .displacements(x)
@@ -325,6 +325,30 @@ pub(crate) fn frame_fields(c: &MechCase, x: &[f64], extra: Vec<Field>) -> Vec<Fi
     ];
     out.extend(extra);
     out
+}
+
+/// Write the case's mesh with the mechanics fields at `x` (and `extra`) as
+/// the frame `name` (a path inside the results `tmp`) at time or load `t`,
+/// and list it in `frames`.
+pub(crate) fn write_frame_vtu(
+    case: &MechCase,
+    x: &[f64],
+    extra: Vec<Field>,
+    tmp: &Path,
+    name: String,
+    t: f64,
+    frames: &mut Vec<(f64, String)>,
+) -> Result<()> {
+    let mesh = CaseMesh {
+        fields: frame_fields(case, x, extra),
+        ..case.cm.clone()
+    };
+    let p = tmp.join(&name);
+    let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
+    mesh.write_vtu(std::io::BufWriter::new(f))
+        .map_err(|e| Error::writing(&p, &e))?;
+    frames.push((t, name));
+    Ok(())
 }
 
 /// Ranges of a quantity over the cells of each region.
@@ -445,20 +469,20 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "springs": o.springs, "stab": o.stab, "bulk": o.bulk, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
-    let parts = cache::KeyParts {
-        stage: "solve-mech".into(),
-        version: MECH_VERSION,
-        tool: env!("CARGO_PKG_VERSION").into(),
-        params: [("options".to_string(), options_json.clone())].into(),
-        inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+    let mut solve = match Solve::key(
+        opened,
+        "mech",
+        MECH_VERSION,
+        vec![("options", options_json.clone())],
+        &o.results,
+        &ui,
+    )? {
+        Keyed::Cached(done) => return Ok(done),
+        Keyed::New(solve) => solve,
     };
-    let out = results_dir(&bundle, "mech", &o.results);
-    if let Some(done) = lookup(&out, &parts, &ui)? {
-        return Ok(done);
-    }
     let t0 = std::time::Instant::now();
     let mut case = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
-    drop(opened);
+    solve.release();
     if case.sensors.is_empty() {
         note_no_probes(
             &ui,
@@ -468,7 +492,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         );
     }
     let setup_seconds = t0.elapsed().as_secs_f64();
-    let tmp = begin_results(&out, &["frames"])?;
+    let tmp = solve.begin(&["frames"])?;
     let stop = ctrl_c();
     let pcsv = tmp.join("probes.csv");
     let mut pw = std::io::BufWriter::new(
@@ -489,16 +513,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
                 return Ok(());
             }
             let name = format!("frames/mech_{:04}.vtu", frames.len());
-            let mesh = CaseMesh {
-                fields: frame_fields(case, x, vec![]),
-                ..case.cm.clone()
-            };
-            let p = tmp.join(&name);
-            let f = std::fs::File::create(&p).map_err(|e| Error::io("cannot create", &p, e))?;
-            mesh.write_vtu(std::io::BufWriter::new(f))
-                .map_err(|e| Error::writing(&p, &e))?;
-            frames.push((t, name));
-            Ok(())
+            write_frame_vtu(case, x, vec![], &tmp, name, t, frames)
         };
     write_frame(&case, &x, 0.0, &mut frames)?;
     let newton = Newton {
@@ -623,10 +638,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
-    finish_results(
-        &tmp,
-        &out,
-        parts,
+    solve.finish(
         wall,
         complete,
         summary,

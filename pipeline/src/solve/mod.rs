@@ -1,5 +1,7 @@
-//! `pipeline solve`: the shared solver stage, run on a case bundle. Physics
-//! so far: `ep`, the two-layer slow-wave electrophysiology (SPEC §4.1).
+//! `pipeline solve`: the shared solver stage, run on a case bundle. Physics:
+//! `ep`, the two-layer slow-wave electrophysiology (SPEC §4.1, `ep.rs`);
+//! `mech`, passive inflation of the wall (§4.2, `mech.rs`); `em`, the two
+//! coupled (`em.rs`). Every physics runs through one lifecycle, [`Solve`].
 //!
 //! Results go to `<case>/results/<physics>/` (or `--results DIR`), built in
 //! a temporary sibling and renamed into place at the end, also when the
@@ -350,6 +352,101 @@ pub(crate) fn open_bundle(dir: &Path, ui: &Ui) -> Result<Opened> {
     })
 }
 
+/// The one lifecycle of a solve, whatever the physics. A physics checks its
+/// options, opens the bundle ([`open_bundle`]) and says what its results
+/// depend on; [`Solve::key`] keys them by that and by the bundle's manifest
+/// and returns the results sealed with that key when they are there
+/// ([`Keyed::Cached`]). Otherwise the physics reads the case,
+/// [`Solve::release`]s the bundle's lock, computes in the temporary
+/// directory that [`Solve::begin`] makes, and [`Solve::finish`] writes the
+/// summary, seals the results and moves them into place — also when a
+/// failure or an interrupt stopped the run.
+pub(crate) struct Solve {
+    out: PathBuf,
+    parts: cache::KeyParts,
+    opened: Option<Opened>,
+    tmp: Option<PathBuf>,
+}
+
+/// What [`Solve::key`] found.
+pub(crate) enum Keyed {
+    Cached(Outcome),
+    New(Solve),
+}
+
+impl Solve {
+    /// Key the results of `physics` (stage `solve-<physics>`, bumped by
+    /// `version`) on the bundle `opened` by `params` (its model, options, …,
+    /// by name) and the bundle's manifest; in `results`, or the case's
+    /// `results/<physics>/`.
+    pub fn key(
+        opened: Opened,
+        physics: &str,
+        version: u32,
+        params: Vec<(&str, serde_json::Value)>,
+        results: &Option<PathBuf>,
+        ui: &Ui,
+    ) -> Result<Keyed> {
+        let parts = cache::KeyParts {
+            stage: format!("solve-{physics}"),
+            version,
+            tool: env!("CARGO_PKG_VERSION").into(),
+            params: params
+                .into_iter()
+                .map(|(k, v)| (k.to_string(), v))
+                .collect(),
+            inputs: [("manifest".to_string(), opened.manifest.clone())].into(),
+        };
+        let out = results_dir(&opened.bundle, physics, results);
+        if let Some(done) = lookup(&out, &parts, ui)? {
+            return Ok(Keyed::Cached(done));
+        }
+        Ok(Keyed::New(Solve {
+            out,
+            parts,
+            opened: Some(opened),
+            tmp: None,
+        }))
+    }
+
+    /// The key the results are sealed with.
+    pub fn key_digest(&self) -> String {
+        self.parts.key()
+    }
+
+    /// The case is read: a `make` may republish the bundle from now on.
+    pub fn release(&mut self) {
+        self.opened = None;
+    }
+
+    /// The temporary sibling of `out` the results are built in, with
+    /// `frames/` and the subdirectories `subdirs`.
+    pub fn begin(&mut self, subdirs: &[&str]) -> Result<PathBuf> {
+        self.release();
+        let tmp = begin_results(&self.out, subdirs)?;
+        self.tmp = Some(tmp.clone());
+        Ok(tmp)
+    }
+
+    /// End the run (see [`finish_results`]): `at` says where it got to.
+    pub fn finish(
+        self,
+        seconds: f64,
+        complete: bool,
+        summary: serde_json::Value,
+        failure: Option<Error>,
+        at: &str,
+        ui: &Ui,
+    ) -> Result<Outcome> {
+        let tmp = self
+            .tmp
+            .ok_or_else(|| Error::internal("a solve finished before it began its results"))?;
+        finish_results(
+            &tmp, &self.out, self.parts, seconds, complete, summary, failure, at, ui,
+        )
+    }
+}
+
 /// Why `dir` has no bundle to solve, for a person: not a case at all, a
 /// case whose last make stopped before its bundle, or one whose bundle was
 /// made but could not be published (a full disk, say).
@@ -385,7 +482,7 @@ fn no_bundle(dir: &Path) -> Error {
 
 /// The results in `out` if they are sealed with `parts`' key, complete and
 /// verify; a note when a sealed directory does not verify.
-pub(crate) fn lookup(out: &Path, parts: &cache::KeyParts, ui: &Ui) -> Result<Option<Outcome>> {
+fn lookup(out: &Path, parts: &cache::KeyParts, ui: &Ui) -> Result<Option<Outcome>> {
     let what = parts.stage.replace('-', " ");
     match cache::verify_dir(out, &parts.stage, &parts.key()) {
         cache::Found::Fresh(rec) if rec.report["complete"] == true => {
@@ -441,7 +538,7 @@ pub(crate) fn probe_nodes(cm: &CaseMesh, probes: &[([f64; 3], f64)]) -> Vec<usiz
 
 /// The temporary sibling of `out` the results are built in (with the
 /// subdirectories `subdirs`).
-pub(crate) fn begin_results(out: &Path, subdirs: &[&str]) -> Result<PathBuf> {
+fn begin_results(out: &Path, subdirs: &[&str]) -> Result<PathBuf> {
     // output directory, built beside and renamed into place
     let parent = out.parent().unwrap_or(Path::new(".")).to_path_buf();
     std::fs::create_dir_all(&parent).map_err(|e| Error::io("cannot create", &parent, e))?;
@@ -462,7 +559,7 @@ pub(crate) fn begin_results(out: &Path, subdirs: &[&str]) -> Result<PathBuf> {
 }
 
 /// Seal the results built in `tmp` and move them into place at `out`.
-pub(crate) fn commit_results(
+fn commit_results(
     tmp: &Path,
     out: &Path,
     parts: cache::KeyParts,
@@ -489,7 +586,7 @@ pub(crate) fn commit_results(
 /// interrupt did (`complete` false: a note). `at` says where the run got
 /// to, for the notes.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn finish_results(
+fn finish_results(
     tmp: &Path,
     out: &Path,
     parts: cache::KeyParts,
