@@ -1,7 +1,7 @@
 //! `pipeline solve`: the shared solver stage, run on a case bundle. Physics:
 //! `ep`, the two-layer slow-wave electrophysiology (SPEC §4.1, `ep.rs`);
 //! `mech`, passive inflation of the wall (§4.2, `mech.rs`); `em`, the two
-//! coupled (`em.rs`). Every physics runs through one lifecycle, [`Solve`].
+//! coupled (`em.rs`). Every physics runs through one lifecycle, `Solve`.
 //!
 //! Results go to `<case>/results/<physics>/` (or `--results DIR`), built in
 //! a temporary sibling and renamed into place at the end, also when the
