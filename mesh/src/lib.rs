@@ -20,6 +20,7 @@ pub mod ends;
 pub mod intersect;
 pub mod io;
 pub mod manifest;
+pub mod material;
 pub mod msh;
 pub mod samples;
 pub mod surface;

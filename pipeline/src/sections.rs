@@ -216,38 +216,9 @@ pub struct Activation {
     pub v_th: f64,
 }
 
-/// The healthy tissue's constants (`[material]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Material {
-    pub mu: f64,
-    pub k1_l: f64,
-    pub k2_l: f64,
-    pub k1_c: f64,
-    pub k2_c: f64,
-    pub k1_d: f64,
-    pub k2_d: f64,
-    pub d_scale: f64,
-    pub reaction_scale: f64,
-    pub contractility_scale: f64,
-}
-
-impl Material {
-    pub fn to_stage(&self) -> stages::regions::Material {
-        stages::regions::Material {
-            mu: self.mu,
-            k1_l: self.k1_l,
-            k2_l: self.k2_l,
-            k1_c: self.k1_c,
-            k2_c: self.k2_c,
-            k1_d: self.k1_d,
-            k2_d: self.k2_d,
-            d_scale: self.d_scale,
-            reaction_scale: self.reaction_scale,
-            contractility_scale: self.contractility_scale,
-        }
-    }
-}
+/// The healthy tissue's constants (`[material]`): the one material record
+/// of every crate.
+pub use gut_mesh::material::Material;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -264,58 +235,23 @@ pub struct Patch {
 }
 
 /// A zone along s with its own material (`[pre_strangulation]`,
-/// `[strangulation]`).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// `[strangulation]`): the material's keys beside `s`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Zone {
     /// `[from, to]` or a list of them, cm.
     pub s: Value,
-    pub mu: f64,
-    pub k1_l: f64,
-    pub k2_l: f64,
-    pub k1_c: f64,
-    pub k2_c: f64,
-    pub k1_d: f64,
-    pub k2_d: f64,
-    pub d_scale: f64,
-    pub reaction_scale: f64,
-    pub contractility_scale: f64,
+    pub material: Material,
 }
 
-impl Zone {
-    pub fn material(&self) -> Material {
-        Material {
-            mu: self.mu,
-            k1_l: self.k1_l,
-            k2_l: self.k2_l,
-            k1_c: self.k1_c,
-            k2_c: self.k2_c,
-            k1_d: self.k1_d,
-            k2_d: self.k2_d,
-            d_scale: self.d_scale,
-            reaction_scale: self.reaction_scale,
-            contractility_scale: self.contractility_scale,
-        }
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The adhesion band (`[adhesion]`): a zone with an azimuth and its
+/// springs, the material's keys beside them.
+#[derive(Debug, Clone, PartialEq)]
 pub struct Adhesion {
     pub s: Value,
     pub theta: f64,
     pub half_width: f64,
     pub eta_a: f64,
-    pub mu: f64,
-    pub k1_l: f64,
-    pub k2_l: f64,
-    pub k1_c: f64,
-    pub k2_c: f64,
-    pub k1_d: f64,
-    pub k2_d: f64,
-    pub d_scale: f64,
-    pub reaction_scale: f64,
-    pub contractility_scale: f64,
+    pub material: Material,
 }
 
 impl Adhesion {
@@ -323,17 +259,56 @@ impl Adhesion {
     pub fn zone(&self) -> Zone {
         Zone {
             s: self.s.clone(),
-            mu: self.mu,
-            k1_l: self.k1_l,
-            k2_l: self.k2_l,
-            k1_c: self.k1_c,
-            k2_c: self.k2_c,
-            k1_d: self.k1_d,
-            k2_d: self.k2_d,
-            d_scale: self.d_scale,
-            reaction_scale: self.reaction_scale,
-            contractility_scale: self.contractility_scale,
+            material: self.material,
         }
+    }
+}
+
+/// Take `keys` out of a section's table (each required), and read the rest
+/// as its material (which refuses a key it does not have).
+fn with_material<'de, D: serde::Deserializer<'de>, const N: usize>(
+    d: D,
+    keys: [&'static str; N],
+) -> std::result::Result<([Value; N], Material), D::Error> {
+    use serde::de::Error as _;
+    let mut t = toml::Table::deserialize(d)?;
+    let mut taken = Vec::with_capacity(N);
+    for k in keys {
+        taken.push(t.remove(k).ok_or_else(|| D::Error::missing_field(k))?);
+    }
+    let material = Material::deserialize(Value::Table(t)).map_err(D::Error::custom)?;
+    let taken: [Value; N] = taken
+        .try_into()
+        .map_err(|_| D::Error::custom("a section's keys"))?;
+    Ok((taken, material))
+}
+
+impl<'de> Deserialize<'de> for Zone {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Zone, D::Error> {
+        let ([s], material) = with_material(d, ["s"])?;
+        Ok(Zone { s, material })
+    }
+}
+
+impl<'de> Deserialize<'de> for Adhesion {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Adhesion, D::Error> {
+        use serde::de::Error as _;
+        let ([s, theta, half_width, eta_a], material) =
+            with_material(d, ["s", "theta", "half_width", "eta_a"])?;
+        let num = |v: Value, k: &str| {
+            v.as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .ok_or_else(|| {
+                    D::Error::custom(format!("`adhesion.{k}`: expected a number, got {v}"))
+                })
+        };
+        Ok(Adhesion {
+            s,
+            theta: num(theta, "theta")?,
+            half_width: num(half_width, "half_width")?,
+            eta_a: num(eta_a, "eta_a")?,
+            material,
+        })
     }
 }
 

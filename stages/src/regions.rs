@@ -35,53 +35,8 @@ pub const NAMES: [&str; 5] = [
     "adhesion",
 ];
 
-/// Material of one cell: hyperelastic constants (kPa, and dimensionless
-/// exponents) and the multipliers the electrophysiology and active strain
-/// apply to their healthy values.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Material {
-    pub mu: f64,
-    pub k1_l: f64,
-    pub k2_l: f64,
-    pub k1_c: f64,
-    pub k2_c: f64,
-    pub k1_d: f64,
-    pub k2_d: f64,
-    pub d_scale: f64,
-    pub reaction_scale: f64,
-    pub contractility_scale: f64,
-}
-
-impl Material {
-    /// Names of the per-cell fields, in the order of [`Material::values`].
-    pub const FIELDS: [&'static str; 10] = [
-        "mu",
-        "k1_l",
-        "k2_l",
-        "k1_c",
-        "k2_c",
-        "k1_d",
-        "k2_d",
-        "d_scale",
-        "reaction_scale",
-        "contractility_scale",
-    ];
-
-    pub fn values(&self) -> [f64; 10] {
-        [
-            self.mu,
-            self.k1_l,
-            self.k2_l,
-            self.k1_c,
-            self.k2_c,
-            self.k1_d,
-            self.k2_d,
-            self.d_scale,
-            self.reaction_scale,
-            self.contractility_scale,
-        ]
-    }
-}
+/// Material of one cell (one form for every crate: `gut_mesh::material`).
+pub use gut_mesh::material::Material;
 
 /// A zone along the centreline.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,7 +8,7 @@
 //! probe), `summary.json`.
 
 use super::*;
-use gut_solver::mech::case::{Boundaries, CellMaterial, Wall};
+use gut_solver::mech::case::{Boundaries, Wall};
 use gut_solver::mech::manometry::{self, Sensor};
 use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
@@ -213,6 +213,15 @@ pub(crate) fn mech_case(
         faces(&cm, "inlet"),
         faces(&cm, "outlet"),
     );
+    // each cell's material, from its fields (in the record's order)
+    let columns = gut_mesh::material::Material::names().map(cell);
+    let mut cols = Vec::with_capacity(columns.len());
+    for c in columns {
+        cols.push(c?);
+    }
+    let materials: Vec<gut_mesh::material::Material> = (0..cm.tets.len())
+        .map(|c| gut_mesh::material::Material::from_values(std::array::from_fn(|k| cols[k][c])))
+        .collect();
     let wall = Wall {
         nodes: &cm.vertices,
         tets: &cm.tets,
@@ -220,16 +229,7 @@ pub(crate) fn mech_case(
         fibre_c: cell3("fibre_c")?,
         fibre_d1: cell3("fibre_d1")?,
         fibre_d2: cell3("fibre_d2")?,
-        material: CellMaterial {
-            mu: cell("mu")?,
-            k1_l: cell("k1_l")?,
-            k2_l: cell("k2_l")?,
-            k1_c: cell("k1_c")?,
-            k2_c: cell("k2_c")?,
-            k1_d: cell("k1_d")?,
-            k2_d: cell("k2_d")?,
-            contractility_scale: cell("contractility_scale")?,
-        },
+        materials: &materials,
         eta: field(&cm, "eta", Location::Point)?,
         eta_a: field(&cm, "eta_a", Location::Point)?,
         lumen: &lumen,

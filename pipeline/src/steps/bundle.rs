@@ -71,8 +71,12 @@ pub const DIR: &str = "bundle";
 /// The stage's name.
 pub const STAGE: &str = "bundle";
 
-/// Every field of the bundle: name, location, components, meaning, units.
-pub const FIELDS: &[(&str, Location, usize, &str, &str)] = &[
+/// A field of the bundle: name, location, components, meaning, units.
+pub type FieldSpec = (&'static str, Location, usize, &'static str, &'static str);
+
+/// The bundle's fields before the material's: the coordinates, fibres,
+/// electrophysiology, springs and regions.
+const FIELDS_BEFORE_MATERIAL: &[FieldSpec] = &[
     (
         "zeta_z",
         Location::Point,
@@ -206,77 +210,20 @@ pub const FIELDS: &[(&str, Location, usize, &str, &str)] = &[
         "region id: 0 healthy, 1 patch, 2 pre_strangulation, 3 strangulation, 4 adhesion",
         "1",
     ),
-    (
-        "mu",
-        Location::Cell,
-        1,
-        "neo-Hookean shear modulus μ",
-        "kPa",
-    ),
-    (
-        "k1_l",
-        Location::Cell,
-        1,
-        "longitudinal fibre stiffness k₁ˡ",
-        "kPa",
-    ),
-    (
-        "k2_l",
-        Location::Cell,
-        1,
-        "longitudinal fibre exponent k₂ˡ",
-        "1",
-    ),
-    (
-        "k1_c",
-        Location::Cell,
-        1,
-        "circumferential fibre stiffness k₁ᶜ",
-        "kPa",
-    ),
-    (
-        "k2_c",
-        Location::Cell,
-        1,
-        "circumferential fibre exponent k₂ᶜ",
-        "1",
-    ),
-    (
-        "k1_d",
-        Location::Cell,
-        1,
-        "diagonal fibre stiffness k₁ᵈ",
-        "kPa",
-    ),
-    (
-        "k2_d",
-        Location::Cell,
-        1,
-        "diagonal fibre exponent k₂ᵈ",
-        "1",
-    ),
-    (
-        "d_scale",
-        Location::Cell,
-        1,
-        "multiplier of the diffusion coefficients D_s, D_i",
-        "1",
-    ),
-    (
-        "reaction_scale",
-        Location::Cell,
-        1,
-        "multiplier of the reaction terms",
-        "1",
-    ),
-    (
-        "contractility_scale",
-        Location::Cell,
-        1,
-        "multiplier of the active strain",
-        "1",
-    ),
 ];
+
+/// Every field of the bundle, in its order: the fields above, then one per
+/// constant of the material record (`gut_mesh::material::Material::FIELDS`).
+pub fn fields() -> Vec<FieldSpec> {
+    let material = stages::regions::Material::FIELDS
+        .iter()
+        .map(|f| (f.name, Location::Cell, 1, f.meaning, f.units));
+    FIELDS_BEFORE_MATERIAL
+        .iter()
+        .copied()
+        .chain(material)
+        .collect()
+}
 
 /// Files of a bundle besides `case.json`, with their format.
 pub const FILES: &[(&str, &str)] = &[
@@ -434,9 +381,17 @@ impl Stage for Bundle {
         data.extend(fib_c);
         data.extend(reg.iter().cloned());
         // regions.f64 holds region, then the material in Material::FIELDS
-        // order; FIELDS lists region, then the same names
+        // order; fields() lists region, then the same names
         let region: Vec<u32> = reg[0].iter().map(|&x| x as u32).collect();
-        let fields: Vec<Field> = FIELDS
+        let specs = fields();
+        if specs.len() != data.len() {
+            return Err(Error::internal(format!(
+                "the bundle lists {} fields and has data for {}",
+                specs.len(),
+                data.len()
+            )));
+        }
+        let fields: Vec<Field> = specs
             .iter()
             .zip(data)
             .map(|(&(name, location, components, _, _), data)| Field {
@@ -637,7 +592,7 @@ impl Stage for Bundle {
                 format: format.clone(),
             });
         }
-        let fields_json: Vec<mf::FieldEntry> = FIELDS
+        let fields_json: Vec<mf::FieldEntry> = specs
             .iter()
             .map(
                 |&(name, location, components, meaning, units)| mf::FieldEntry {

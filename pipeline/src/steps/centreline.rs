@@ -461,7 +461,7 @@ impl Stage for Fields {
         let refs: Vec<&[f64]> = cell_fields.iter().map(|v| v.as_slice()).collect();
         write_f64(ctx.out, "regions.f64", &refs)?;
         let mut cell_names = vec!["region"];
-        cell_names.extend(stages::regions::Material::FIELDS);
+        cell_names.extend(stages::regions::Material::names());
         let present: Vec<serde_json::Value> = (0..stages::regions::NAMES.len())
             .filter(|&id| g.report.cells[id] > 0)
             .map(|id| {
@@ -558,9 +558,9 @@ impl Stage for Fields {
     }
 }
 
-fn material(m: &crate::sections::Material, section: &str) -> Result<stages::regions::Material> {
-    let mt = m.to_stage();
-    for (name, v) in stages::regions::Material::FIELDS.iter().zip(mt.values()) {
+fn material(m: &stages::regions::Material, section: &str) -> Result<stages::regions::Material> {
+    let mt = *m;
+    for (name, v) in stages::regions::Material::names().iter().zip(mt.values()) {
         if !(v >= 0.0) {
             return Err(Error::input(format!(
                 "`{section}.{name}` = {v}: material constants and multipliers must be ≥ 0"
@@ -610,7 +610,7 @@ fn zone(
         ranges: ranges(&z.s, &format!("{section}.s"))?,
         theta,
         half_width,
-        material: material(&z.material(), section)?,
+        material: material(&z.material, section)?,
     })
 }
 

@@ -3,21 +3,8 @@
 //! four wall surfaces. Slices in, a [`Setup`] out; no files.
 
 use super::problem::{Setup, Slide};
-use super::{Activation, Fibres, Material};
+use super::{Activation, Fibres};
 use nalgebra::{Point3, Vector3};
-
-/// Per-cell material fields, as the bundle's `mesh.vtu` has them.
-#[derive(Debug, Clone, Copy)]
-pub struct CellMaterial<'a> {
-    pub mu: &'a [f64],
-    pub k1_l: &'a [f64],
-    pub k2_l: &'a [f64],
-    pub k1_c: &'a [f64],
-    pub k2_c: &'a [f64],
-    pub k1_d: &'a [f64],
-    pub k2_d: &'a [f64],
-    pub contractility_scale: &'a [f64],
-}
 
 /// The wall as the bundle describes it.
 #[derive(Debug, Clone, Copy)]
@@ -29,7 +16,8 @@ pub struct Wall<'a> {
     pub fibre_c: &'a [f64],
     pub fibre_d1: &'a [f64],
     pub fibre_d2: &'a [f64],
-    pub material: CellMaterial<'a>,
+    /// Each cell's material (the bundle's per-cell material fields).
+    pub materials: &'a [gut_mesh::material::Material],
     /// Spring stiffness at the nodes, kPa/cm: the mesentery's η and the
     /// adhesion band's extra η_a.
     pub eta: &'a [f64],
@@ -64,18 +52,7 @@ impl<'a> Wall<'a> {
     ) -> Option<Setup<'a>> {
         let nt = self.tets.len();
         let n = self.nodes.len();
-        let m = &self.material;
-        let cell_arrays = [
-            m.mu,
-            m.k1_l,
-            m.k2_l,
-            m.k1_c,
-            m.k2_c,
-            m.k1_d,
-            m.k2_d,
-            m.contractility_scale,
-        ];
-        if cell_arrays.iter().any(|a| a.len() != nt)
+        if self.materials.len() != nt
             || [self.fibre_l, self.fibre_c, self.fibre_d1, self.fibre_d2]
                 .iter()
                 .any(|a| a.len() != 3 * nt)
@@ -84,17 +61,7 @@ impl<'a> Wall<'a> {
         {
             return None;
         }
-        let materials = (0..nt)
-            .map(|c| Material {
-                mu: m.mu[c],
-                k1_l: m.k1_l[c],
-                k2_l: m.k2_l[c],
-                k1_c: m.k1_c[c],
-                k2_c: m.k2_c[c],
-                k1_d: m.k1_d[c],
-                k2_d: m.k2_d[c],
-            })
-            .collect();
+        let materials = self.materials.to_vec();
         let fibres = (0..nt)
             .map(|c| Fibres {
                 l: vec3(self.fibre_l, c),
@@ -138,7 +105,11 @@ impl<'a> Wall<'a> {
             tets: self.tets,
             materials,
             fibres,
-            contractility: m.contractility_scale.to_vec(),
+            contractility: self
+                .materials
+                .iter()
+                .map(|m| m.contractility_scale)
+                .collect(),
             activation,
             lumen: self.lumen.to_vec(),
             springs,

@@ -15,51 +15,20 @@
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
-/// Passive constants of one cell (Table 3), kPa and 1.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Material {
-    pub mu: f64,
-    pub k1_l: f64,
-    pub k2_l: f64,
-    pub k1_c: f64,
-    pub k2_c: f64,
-    pub k1_d: f64,
-    pub k2_d: f64,
-}
+/// One cell's material: the record of every crate (`gut_mesh::material`),
+/// of which the law reads μ and the fibre families' k₁, k₂ (Table 3:
+/// [`Material::HEALTHY`]).
+pub use gut_mesh::material::Material;
 
-impl Material {
-    /// Table 3.
-    pub const HEALTHY: Material = Material {
-        mu: 2.5,
-        k1_l: 5.43,
-        k2_l: 1.19,
-        k1_c: 0.78,
-        k2_c: 0.02,
-        k1_d: 3.65,
-        k2_d: 0.31,
-    };
-
-    /// An incompressible neo-Hookean solid, Ψ = μ(I₁ − 3).
-    pub fn neo_hookean(mu: f64) -> Material {
-        Material {
-            mu,
-            k1_l: 0.0,
-            k2_l: 1.0,
-            k1_c: 0.0,
-            k2_c: 1.0,
-            k1_d: 0.0,
-            k2_d: 1.0,
-        }
-    }
-
-    fn families(&self) -> [(f64, f64); 4] {
-        [
-            (self.k1_l, self.k2_l),
-            (self.k1_c, self.k2_c),
-            (self.k1_d, self.k2_d),
-            (self.k1_d, self.k2_d),
-        ]
-    }
+/// The (k₁, k₂) of the four families l, c, d1, d2 (the two diagonal ones
+/// share theirs).
+fn constants(m: &Material) -> [(f64, f64); 4] {
+    [
+        (m.k1_l, m.k2_l),
+        (m.k1_c, m.k2_c),
+        (m.k1_d, m.k2_d),
+        (m.k1_d, m.k2_d),
+    ]
 }
 
 /// The activation γ(u_s) and its amplitudes (Table 2).
@@ -164,7 +133,7 @@ pub fn families(
 ) -> ([Option<Family>; 4], usize) {
     let mut out = [None; 4];
     let mut k = 0;
-    for (n, (k1, k2)) in fib.all().iter().zip(m.families()) {
+    for (n, (k1, k2)) in fib.all().iter().zip(constants(m)) {
         if k1 == 0.0 {
             continue;
         }
@@ -201,7 +170,7 @@ pub fn stress(
     // P_e and the fibre coefficients
     let mut pe = 2.0 * m.mu * fe;
     let mut fam: Vec<(Vector3<f64>, Vector3<f64>, f64, f64)> = Vec::with_capacity(4);
-    for (n, (k1, k2)) in fib.all().iter().zip(m.families()) {
+    for (n, (k1, k2)) in fib.all().iter().zip(constants(m)) {
         if k1 == 0.0 {
             continue;
         }
