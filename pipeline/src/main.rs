@@ -281,6 +281,22 @@ impl MassArg {
     }
 }
 
+/// `--thinned`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum ThinnedArg {
+    AsBuilt,
+    Membrane,
+}
+
+impl ThinnedArg {
+    fn thinned(self) -> gut_solver::mech::case::Thinned {
+        match self {
+            ThinnedArg::AsBuilt => gut_solver::mech::case::Thinned::AsBuilt,
+            ThinnedArg::Membrane => gut_solver::mech::case::Thinned::Membrane,
+        }
+    }
+}
+
 /// `--gamma-at`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 enum GammaAt {
@@ -329,6 +345,15 @@ struct SolveArgs {
     /// average, and the solve stops at an inverted tetrahedron.
     #[arg(help_heading = "Mechanics (mech and em)", long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
     bulk: f64,
+    /// mech, em: the cells where thicken built the wall thinner than half
+    /// its median (where the tube comes close to itself or to its other
+    /// end): `as-built`; or `membrane`, each such cell with the membrane
+    /// stiffness of the median wall (μ and the fibres' k₁ times the median
+    /// over its thickness, at most 20), so that it does not carry the
+    /// wall's hoop tension in a fraction of its thickness. The summary
+    /// says how many cells (`thinned_cells_membrane`).
+    #[arg(help_heading = "Mechanics (mech and em)", long, value_enum, default_value_t = ThinnedArg::AsBuilt, value_name = "WALL")]
+    thinned: ThinnedArg,
     /// Precision of the factorisations. ep (and em's EP steps): single
     /// solves each step's diffusion as a correction of the reaction's state
     /// through a single-precision Cholesky factor, its residual exact (within
@@ -1260,6 +1285,7 @@ fn solve_mech(a: SolveArgs, ui: Ui) -> Result<()> {
         springs: !a.no_springs,
         stab: a.stab,
         bulk: a.bulk,
+        thinned: a.thinned.thinned(),
         frames: !a.no_frames,
         results: a.results,
         single_factor: a.factor == Factor::Single,
@@ -1310,6 +1336,7 @@ fn solve_em(a: SolveArgs, ui: Ui) -> Result<()> {
         springs: !a.no_springs,
         stab: a.stab,
         bulk: a.bulk,
+        thinned: a.thinned.thinned(),
         ramp: a.ramp,
         literal_gamma: a.literal_gamma,
         gamma_at: match a.gamma_at {

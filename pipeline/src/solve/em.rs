@@ -40,6 +40,8 @@ pub struct EmOptions {
     pub stab: f64,
     /// Each cell's volumetric penalty κ = bulk · μ.
     pub bulk: f64,
+    /// The cells where the wall was built thinner than half its median.
+    pub thinned: gut_solver::mech::case::Thinned,
     /// The activation is ramped from 0 over this many seconds after the
     /// start.
     pub ramp: f64,
@@ -100,6 +102,11 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
         "factor": if o.single_factor { "single" } else { "double" },
     });
+    // (given only when not the default: a default run keeps its key)
+    let mut options_json = options_json;
+    if o.thinned != gut_solver::mech::case::Thinned::AsBuilt {
+        options_json["thinned"] = json!(o.thinned);
+    }
     let activation_json = serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?;
     let mut solve = match Solve::key(
         opened,
@@ -117,7 +124,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         Keyed::New(solve) => solve,
     };
     let t0 = std::time::Instant::now();
-    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
+    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act, o.thinned)?;
     case.problem.set_gamma_at(o.gamma_at);
     solve.release();
     if case.sensors.is_empty() {
@@ -486,6 +493,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
         "displacement_by_region_cm": displacement_by_region(&case, &x),
         "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
+        "thinned_cells_membrane": case.membrane,
         "probe_s": case.probe_s,
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,

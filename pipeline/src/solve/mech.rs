@@ -8,7 +8,7 @@
 //! probe), `summary.json`.
 
 use super::*;
-use gut_solver::mech::case::{Boundaries, Wall};
+use gut_solver::mech::case::{Boundaries, MembraneReport, Thinned, Wall};
 use gut_solver::mech::manometry::{self, Sensor};
 use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
@@ -30,6 +30,8 @@ pub struct MechOptions {
     pub stab: f64,
     /// Each cell's volumetric penalty κ = bulk · μ.
     pub bulk: f64,
+    /// The cells where the wall was built thinner than half its median.
+    pub thinned: Thinned,
     pub frames: bool,
     pub results: Option<PathBuf>,
     /// Factorise the tangent (the GMRES preconditioner) in single precision.
@@ -96,32 +98,37 @@ fn inverted_error(cm: &CaseMesh, e: ProblemError) -> Error {
     });
     let (x, y, z) = (centre[0], centre[1], centre[2]);
     let at = format!("{e} at ({x:.2}, {y:.2}, {z:.2}) cm");
-    // the local wall thickness: 1 / |∇ζ_r| (ζ_r runs from 0 on the lumen to
-    // 1 on the serosa), per cell; the wall's median over the cells
-    let (Ok(zr), Ok(p1)) = (
-        field(cm, "zeta_r", Location::Point),
-        P1::new(&cm.vertices, &cm.tets),
-    ) else {
+    let Some((across, median)) = cell_wall_thickness(cm) else {
         return Error::input(format!("{at}; smaller load or activation steps may help"));
     };
-    let across: Vec<Option<f64>> = p1
-        .cell_gradients(zr)
-        .iter()
-        .map(|g| (g.norm() > 0.0).then(|| 1.0 / g.norm()))
-        .collect();
     let here = across[c];
-    let mut all: Vec<f64> = across.into_iter().flatten().collect();
-    all.sort_by(f64::total_cmp);
-    let median = all.get(all.len() / 2).copied();
+    let median = Some(median);
     Error::input(match (here, median) {
         (Some(h), Some(m)) if h < 0.5 * m => format!(
-            "{at}, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
+            "{at}, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); `--thinned membrane` gives the cells thinner than half the median the membrane stiffness of the median wall, or smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
         ),
         (Some(h), Some(m)) => format!(
             "{at}, where the wall is {h:.3} cm thick (median {m:.2} cm); smaller load or activation steps may help"
         ),
         _ => format!("{at}; smaller load or activation steps may help"),
     })
+}
+
+/// Each cell's wall thickness, 1 / |∇ζ_r| (ζ_r runs from 0 on the lumen to
+/// 1 on the serosa; None where its gradient vanishes), and the median over
+/// the cells; None when the bundle has no ζ_r or its mesh cannot be used.
+fn cell_wall_thickness(cm: &CaseMesh) -> Option<(Vec<Option<f64>>, f64)> {
+    let zr = field(cm, "zeta_r", Location::Point).ok()?;
+    let p1 = P1::new(&cm.vertices, &cm.tets).ok()?;
+    let across: Vec<Option<f64>> = p1
+        .cell_gradients(zr)
+        .iter()
+        .map(|g| (g.norm() > 0.0).then(|| 1.0 / g.norm()))
+        .collect();
+    let mut all: Vec<f64> = across.iter().flatten().copied().collect();
+    all.sort_by(f64::total_cmp);
+    let median = all.get(all.len() / 2).copied()?;
+    Some((across, median))
 }
 
 /// The luminal pressure of the bundle's parameters (`[lumen] pressure`;
@@ -178,6 +185,8 @@ pub(crate) fn activation(bundle: &Path) -> Result<Activation> {
 /// The wall problem of a bundle, its sensors and the cells' region names.
 pub(crate) struct MechCase {
     pub cm: CaseMesh,
+    /// What `--thinned membrane` changed (None: the wall as built).
+    pub membrane: Option<MembraneReport>,
     pub problem: Problem,
     pub sensors: Vec<Sensor>,
     pub probe_s: Vec<f64>,
@@ -201,6 +210,7 @@ pub(crate) fn mech_case(
     stab: f64,
     bulk: f64,
     act: Activation,
+    thinned: Thinned,
 ) -> Result<MechCase> {
     let cm = crate::check::read_case_mesh(bundle)?;
     let probes = probes(bundle)?;
@@ -219,9 +229,15 @@ pub(crate) fn mech_case(
     for c in columns {
         cols.push(c?);
     }
-    let materials: Vec<gut_mesh::material::Material> = (0..cm.tets.len())
+    let mut materials: Vec<gut_mesh::material::Material> = (0..cm.tets.len())
         .map(|c| gut_mesh::material::Material::from_values(std::array::from_fn(|k| cols[k][c])))
         .collect();
+    let membrane = match (thinned, cell_wall_thickness(&cm)) {
+        (Thinned::Membrane, Some((across, _))) => Some(
+            gut_solver::mech::case::membrane_equivalent(&mut materials, &across),
+        ),
+        _ => None,
+    };
     let wall = Wall {
         nodes: &cm.vertices,
         tets: &cm.tets,
@@ -271,6 +287,7 @@ pub(crate) fn mech_case(
         .collect();
     Ok(MechCase {
         cm,
+        membrane,
         problem,
         sensors,
         probe_s: probes.iter().map(|p| p.1).collect(),
@@ -469,6 +486,11 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "springs": o.springs, "stab": o.stab, "bulk": o.bulk, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
+    // (given only when not the default: a default run keeps its key)
+    let mut options_json = options_json;
+    if o.thinned != Thinned::AsBuilt {
+        options_json["thinned"] = json!(o.thinned);
+    }
     let mut solve = match Solve::key(
         opened,
         "mech",
@@ -481,7 +503,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         Keyed::New(solve) => solve,
     };
     let t0 = std::time::Instant::now();
-    let mut case = mech_case(&bundle, o.springs, o.stab, o.bulk, act)?;
+    let mut case = mech_case(&bundle, o.springs, o.stab, o.bulk, act, o.thinned)?;
     solve.release();
     if case.sensors.is_empty() {
         note_no_probes(
@@ -631,6 +653,7 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "J_percentiles_1_99": j_percentiles(&jac),
         "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
         "displacement_by_region_cm": displacement_by_region(&case, &x),
+        "thinned_cells_membrane": case.membrane,
         "probe_s": case.probe_s,
         "probe_p_i_kpa": readings.iter().map(|r| r.p_i).collect::<Vec<_>>(),
         "probe_p_kpa": readings.iter().map(|r| r.p).collect::<Vec<_>>(),
@@ -750,6 +773,7 @@ mod inverted_tests {
             .expect("a cell in the thin sector");
         let e = inverted_error(&cm, ProblemError::Inverted(thin)).to_string();
         assert!(e.contains("thicken thinned it there"), "{e}");
+        assert!(e.contains("`--thinned membrane`"), "{e}");
         assert!(
             e.contains("`thicken.thickness`") && e.contains("`thicken.min_fraction`"),
             "{e}"

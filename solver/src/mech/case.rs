@@ -3,7 +3,7 @@
 //! four wall surfaces. Slices in, a [`Setup`] out; no files.
 
 use super::problem::{Setup, Slide};
-use super::{Activation, Fibres};
+use super::{Activation, Fibres, Material};
 use nalgebra::{Point3, Vector3};
 
 /// The wall as the bundle describes it.
@@ -119,4 +119,78 @@ impl<'a> Wall<'a> {
             remove_rigid_modes: None,
         })
     }
+}
+
+/// What a solve does with the cells where the wall was built much thinner
+/// than it is elsewhere (thicken thins it where the tube comes close to
+/// itself or to its other end, and grades it back): such a cell under the
+/// luminal pressure carries the hoop tension of the whole wall in a
+/// fraction of its thickness, and is the first to invert.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Thinned {
+    /// The wall as it was built.
+    AsBuilt,
+    /// Each thinned cell gets the membrane stiffness of the median wall:
+    /// μ and the fibres' k₁ scaled by (median thickness / its thickness),
+    /// at most [`MEMBRANE_CAP`], so that its tension per unit length at a
+    /// given stretch is the median wall's (its bending stiffness stays
+    /// that of the thinner wall).
+    Membrane,
+}
+
+/// A cell whose wall is thinner than this fraction of the median is a
+/// thinned one.
+pub const THINNED_BELOW: f64 = 0.5;
+/// The largest factor [`Thinned::Membrane`] applies.
+pub const MEMBRANE_CAP: f64 = 20.0;
+
+/// What [`membrane_equivalent`] changed.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct MembraneReport {
+    /// Cells thinner than [`THINNED_BELOW`] of the median.
+    pub cells: usize,
+    /// The wall's median thickness, cm.
+    pub median_cm: f64,
+    /// The largest factor applied (1 when none).
+    pub max_factor: f64,
+}
+
+/// Give each cell whose wall thickness (`thickness[c]`, cm; None where it
+/// cannot be read) is below [`THINNED_BELOW`] of the median the membrane
+/// stiffness of the median wall ([`Thinned::Membrane`]).
+pub fn membrane_equivalent(
+    materials: &mut [Material],
+    thickness: &[Option<f64>],
+) -> MembraneReport {
+    let mut all: Vec<f64> = thickness
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|t| *t > 0.0)
+        .collect();
+    if all.is_empty() || materials.len() != thickness.len() {
+        return MembraneReport::default();
+    }
+    let k = all.len() / 2;
+    all.select_nth_unstable_by(k, f64::total_cmp);
+    let median = all[k];
+    let mut rep = MembraneReport {
+        cells: 0,
+        median_cm: median,
+        max_factor: 1.0,
+    };
+    for (m, t) in materials.iter_mut().zip(thickness) {
+        let Some(t) = t.filter(|t| *t < THINNED_BELOW * median) else {
+            continue;
+        };
+        let f = (median / t.max(1e-12)).min(MEMBRANE_CAP);
+        m.mu *= f;
+        m.k1_l *= f;
+        m.k1_c *= f;
+        m.k1_d *= f;
+        rep.cells += 1;
+        rep.max_factor = rep.max_factor.max(f);
+    }
+    rep
 }

@@ -507,3 +507,105 @@ fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
         "J 1st–99th percentiles {j1:.3}–{j99:.3}"
     );
 }
+
+/// A tube whose wall is thinned to a fifth over one sector, inflated a
+/// little: as built, the thin sector carries the ring's hoop tension in a
+/// fifth of the wall, stretches five times as much as the rest and bulges
+/// out twice as far. With the membrane equivalent
+/// (`case::membrane_equivalent`: μ five times there) it bulges out less
+/// than one and a half times as far (its mid-surface lies nearer the
+/// lumen, so the ring still bends there).
+#[test]
+fn a_thinned_sector_with_the_membrane_equivalent_bulges_less() {
+    let (ri, ro) = (1.0, 1.5);
+    let mut m = annulus_tets(ri, ro, 0.4, 2, 48, 1);
+    let in_sector = |th: f64| th.abs() < 0.45;
+    for q in &mut m.vertices {
+        let (r, th) = (q.x.hypot(q.y), q.y.atan2(q.x));
+        if in_sector(th) {
+            let r2 = ri + 0.2 * (r - ri);
+            q.x *= r2 / r;
+            q.y *= r2 / r;
+        }
+    }
+    let centre = |c: usize| -> Vector3<f64> {
+        m.tets[c]
+            .iter()
+            .map(|&v| m.vertices[v as usize].coords)
+            .sum::<Vector3<f64>>()
+            / 4.0
+    };
+    // each cell's wall thickness, from where it stands
+    let thickness: Vec<Option<f64>> = (0..m.tets.len())
+        .map(|c| {
+            let x = centre(c);
+            Some(if in_sector(x.y.atan2(x.x)) {
+                0.2 * (ro - ri)
+            } else {
+                ro - ri
+            })
+        })
+        .collect();
+    // the sector's mean hoop strain and radial displacement of the lumen,
+    // each over that of the wall opposite
+    let inflate = |membrane: bool| {
+        let mut s = setup(&m, Material::neo_hookean(1.0), axes());
+        if membrane {
+            let rep = super::case::membrane_equivalent(&mut s.materials, &thickness);
+            assert!(
+                rep.cells > 0 && (rep.max_factor - 5.0).abs() < 1e-9,
+                "{rep:?}"
+            );
+            assert!((rep.median_cm - (ro - ri)).abs() < 1e-12, "{rep:?}");
+        }
+        s.lumen = faces(&m, 2);
+        s.slides = sliding_ends(&m);
+        let mut p = Problem::new(s).unwrap();
+        let mut x = p.initial();
+        p.solve(&mut x, 0.02, &tight()).unwrap();
+        let mean = |v: &[(f64, f64)], sector: bool| {
+            let w: Vec<f64> = v
+                .iter()
+                .filter(|(th, _)| {
+                    if sector {
+                        th.abs() < 0.3
+                    } else {
+                        th.abs() > 1.5
+                    }
+                })
+                .map(|p| p.1)
+                .collect();
+            w.iter().sum::<f64>() / w.len() as f64
+        };
+        let hoop: Vec<(f64, f64)> = (0..m.tets.len())
+            .map(|c| {
+                let x0 = centre(c);
+                let th = x0.y.atan2(x0.x);
+                let e = Vector3::new(-th.sin(), th.cos(), 0.0);
+                (th, (p.deformation(&x, c) * e).norm() - 1.0)
+            })
+            .collect();
+        let u = p.displacements(&x);
+        let radial: Vec<(f64, f64)> = m
+            .vertices
+            .iter()
+            .enumerate()
+            .filter(|(_, q)| (q.x.hypot(q.y) - ri).abs() < 1e-9)
+            .map(|(v, q)| (q.y.atan2(q.x), u[v].xy().dot(&q.coords.xy().normalize())))
+            .collect();
+        (
+            mean(&hoop, true) / mean(&hoop, false),
+            mean(&radial, true) / mean(&radial, false),
+        )
+    };
+    let (hoop, bulge) = inflate(false);
+    assert!(
+        hoop > 4.0 && bulge > 1.7,
+        "as built: hoop ×{hoop:.2}, bulge ×{bulge:.2}"
+    );
+    let (hoop, bulge) = inflate(true);
+    assert!(
+        hoop < 1.0 && bulge < 1.5,
+        "membrane: hoop ×{hoop:.2}, bulge ×{bulge:.2}"
+    );
+}
