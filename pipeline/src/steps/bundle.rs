@@ -348,308 +348,31 @@ impl Stage for Bundle {
         publish(case_dir, entry)
     }
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let m = ctx.volume_mesh()?;
-        let (n, nt) = (m.vertices.len(), m.tets.len());
-        let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
-        let fib_n = read_f64(&ctx.path(&super::artifacts::FIBRES_NODES)?, 3 * n, 5)?;
-        let fib_c = read_f64(&ctx.path(&super::artifacts::FIBRES_CELLS)?, 3 * nt, 5)?;
-        let fl = read_f64(&ctx.path(&super::artifacts::FIELDS)?, n, 3)?;
-        let reg = read_f64(&ctx.path(&super::artifacts::FIELDS_REGIONS)?, nt, 11)?;
-        let contact = read_json(&ctx.path(&super::artifacts::FIELDS_CONTACT)?)?;
-        let faces_of = |k: &str| -> Vec<usize> {
-            contact[k]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|x| x.as_u64())
-                        .map(|x| x as usize)
-                        .collect()
-                })
-                .unwrap_or_default()
-        };
-        let (c1, c2) = (faces_of("contact_1"), faces_of("contact_2"));
-        // field data in FIELDS order
-        let mut data: Vec<Vec<f64>> = vec![
-            co[3].clone(),
-            co[4].clone(),
-            co[0].clone(),
-            co[1].clone(),
-            co[2].clone(),
-        ];
-        data.extend(fib_n);
-        data.extend(fl);
-        data.extend(fib_c);
-        data.extend(reg.iter().cloned());
-        // regions.f64 holds region, then the material in Material::FIELDS
-        // order; fields() lists region, then the same names
-        let region: Vec<u32> = reg[0].iter().map(|&x| x as u32).collect();
-        let specs = fields();
-        if specs.len() != data.len() {
-            return Err(Error::internal(format!(
-                "the bundle lists {} fields and has data for {}",
-                specs.len(),
-                data.len()
-            )));
-        }
-        let fields: Vec<Field> = specs
-            .iter()
-            .zip(data)
-            .map(|(&(name, location, components, _, _), data)| Field {
-                name: name.into(),
-                location,
-                components,
-                data,
-            })
-            .collect();
-        let cm = CaseMesh::assemble(
-            &m,
-            &region,
-            &stages::regions::NAMES,
-            &[("contact_1", &c1), ("contact_2", &c2)],
-            fields,
-        );
+        let (cm, specs) = case_mesh(ctx)?;
         let out = ctx.out;
-        ctx.progress.step("mesh.msh", 0, 6);
-        written(out, "mesh.msh", cm.write_msh(create(out, "mesh.msh")?))?;
-        ctx.progress.step("mesh.vtu", 1, 6);
-        cm.write_vtu(create(out, "mesh.vtu")?)
-            .map_err(|e| Error::writing(&out.join("mesh.vtu"), &e))?;
-        let boundary_files = write_boundary(out, "boundary", &cm)?;
-        ctx.progress.step("mesh.xdmf", 2, 6);
         let hdf5 = ctx.params.typed.bundle.heavy_data == "hdf5";
-        let xdmf_files = write_xdmf_set(out, "mesh", &cm, hdf5)?;
-        ctx.progress.step("mesh.xml", 3, 6);
-        written(
-            out,
-            "mesh.xml",
-            cm.write_dolfin_mesh(create(out, "mesh.xml")?),
-        )?;
-        let region_field = cm
-            .field("region")
-            .map(|f| f.data.clone())
-            .unwrap_or_default();
-        let cells: Vec<(usize, usize, u32)> = region_field
-            .iter()
-            .enumerate()
-            .map(|(c, &r)| (c, 0, r as u32))
-            .collect();
-        written(
-            out,
-            "mesh_regions.xml",
-            cm.write_dolfin_mvc("regions", 3, &cells, create(out, "mesh_regions.xml")?),
-        )?;
-        let fc = cm.face_cells_dolfin();
-        let tags = cm.boundary_tags();
-        let facets = |pick: &dyn Fn(usize) -> u32| -> Vec<(usize, usize, u32)> {
-            fc.iter()
-                .enumerate()
-                .filter_map(|(f, x)| x.map(|(c, l)| (c, l, pick(f))))
-                .filter(|x| x.2 != 0)
-                .collect()
-        };
-        written(
-            out,
-            "mesh_boundaries.xml",
-            cm.write_dolfin_mvc(
-                "boundaries",
-                2,
-                &facets(&|f| tags[f]),
-                create(out, "mesh_boundaries.xml")?,
-            ),
-        )?;
-        let groups = cm.group_tags();
-        written(
-            out,
-            "mesh_groups.xml",
-            cm.write_dolfin_mvc(
-                "groups",
-                2,
-                &facets(&|f| groups[f]),
-                create(out, "mesh_groups.xml")?,
-            ),
-        )?;
-        let mut files: Vec<(String, String)> = FILES
-            .iter()
-            .map(|(f, d)| (f.to_string(), d.to_string()))
-            .collect();
-        files.extend(boundary_files);
-        files.extend(xdmf_files);
-        // second bodies
-        let mut bodies_json = Vec::new();
-        let mut bodies = Vec::new();
-        let balloon_rep = read_json(&ctx.path(&super::artifacts::BALLOON_REPORT)?)?;
-        if balloon_rep["enabled"] == true {
-            let p = ctx.path(&super::artifacts::BALLOON_MESH)?;
-            let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-            let bm = gut_mesh::msh::parse(&text).map_err(|e| {
-                Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
-            })?;
-            let body = body_mesh(&bm, "balloon");
-            let mut body_files = Vec::new();
-            for (file, what) in write_body(out, "balloon", &body, hdf5)? {
-                body_files.push(file.clone());
-                files.push((file, what));
-            }
-            bodies_json.push(mf::Body {
-                name: "balloon".into(),
-                counts: mf::BodyCounts {
-                    nodes: body.vertices.len(),
-                    cells: body.tets.len(),
-                    boundary_faces: body.faces.len(),
-                },
-                groups: body.groups.clone(),
-                files: body_files,
-                geometry: balloon_rep["geometry"].clone(),
-                pressure_kpa: balloon_rep["pressure_kpa"].clone(),
-                ramp_s: balloon_rep["ramp_s"].clone(),
-            });
-            bodies.push(body);
-        }
-        // previews
-        ctx.progress.step("previews", 4, 6);
+        let mut files = write_mesh_files(ctx, &cm, hdf5)?;
+        let (bodies_json, bodies) = write_bodies(ctx, hdf5, &mut files)?;
         let curve = ctx.curve()?;
-        let ends = ctx.ends()?;
-        let body_refs: Vec<&CaseMesh> = bodies.iter().collect();
-        let previews = render_previews(
-            &cm,
-            &body_refs,
-            &curve.points,
-            PREVIEW_WIDTH,
-            &out.join(PREVIEW_DIR),
-        )?;
-        for (f, what) in previews {
-            files.push((format!("{PREVIEW_DIR}/{f}"), format!("PNG preview: {what}")));
-        }
-        for a in [
-            super::artifacts::CENTRELINE_VTP,
-            super::artifacts::CENTRELINE_CSV,
-            super::artifacts::PROBES_CSV,
-        ] {
-            let from = ctx.path(&a)?;
-            std::fs::copy(&from, out.join(a.file))
-                .map_err(|e| Error::io("cannot copy", &from, e))?;
-        }
+        write_previews_and_copies(ctx, &cm, &bodies, &curve, &mut files)?;
         let fields_rep = read_json(&ctx.path(&super::artifacts::FIELDS_REGIONS_JSON)?)?;
-        let mut toml_text = format!(
-            "# Fully resolved parameters of this case (units: cm, s, kPa).\n# Written by pipeline {}; `pipeline templates show` explains each key.\n\n{}",
-            env!("CARGO_PKG_VERSION"),
-            ctx.params.to_toml()
-        );
-        toml_text.push_str(
-            "\n# The material of each region present, as written per cell in mesh.vtu.\n",
-        );
-        for r in fields_rep["regions"].as_array().into_iter().flatten() {
-            toml_text.push_str(&format!(
-                "\n[regions.{}]\nid = {}\ncells = {}\n",
-                r["name"].as_str().unwrap_or("unknown"),
-                r["id"],
-                r["cells"]
-            ));
-            if let Some(mt) = r["material"].as_object() {
-                for (k, v) in mt {
-                    toml_text.push_str(&format!("{k} = {v}\n"));
-                }
-            }
-        }
-        std::fs::write(out.join("parameters.toml"), toml_text)
-            .map_err(|e| Error::io("cannot write", &out.join("parameters.toml"), e))?;
-        std::fs::write(out.join("case.schema.json"), SCHEMA)
-            .map_err(|e| Error::io("cannot write", &out.join("case.schema.json"), e))?;
+        write_parameters(ctx, &fields_rep)?;
         // the manifest, last: it hashes every other file
         ctx.progress.step("case.json", 5, 6);
-        let mut stages_json = Vec::new();
-        let mut input_sha = None;
-        for s in self.deps() {
-            let dir = ctx
-                .inputs
-                .get(s)
-                .ok_or_else(|| Error::internal(format!("stage input `{s}` not wired")))?;
-            let rec = read_record(dir)?;
-            if *s == "ingest" {
-                if let Some(h) = rec.parts.inputs.get("input_sha256") {
-                    input_sha = Some(h.to_string());
-                }
-            }
-            stages_json.push(mf::StageEntry {
-                name: s.to_string(),
-                version: rec.parts.version,
-                key: rec.key.clone(),
-                seconds: rec.seconds,
-                parameters: serde_json::to_value(&rec.parts.params)
-                    .map_err(|e| Error::internal(e.to_string()))?,
-            });
-        }
-        let mut files_json = Vec::new();
-        for (f, format) in &files {
-            let p = out.join(f);
-            let bytes = std::fs::metadata(&p)
-                .map_err(|e| Error::io("cannot read", &p, e))?
-                .len();
-            files_json.push(mf::FileEntry {
-                path: f.clone(),
-                bytes,
-                sha256: cache::sha256_file(&p)?,
-                format: format.clone(),
-            });
-        }
-        let fields_json: Vec<mf::FieldEntry> = specs
-            .iter()
-            .map(
-                |&(name, location, components, meaning, units)| mf::FieldEntry {
-                    name: name.into(),
-                    location,
-                    components,
-                    meaning: meaning.into(),
-                    units: units.into(),
-                },
-            )
-            .collect();
-        let probes = std::fs::read_to_string(out.join("probes.csv"))
-            .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
-            .unwrap_or(0);
-        let manifest = mf::Manifest {
-            schema_version: SCHEMA_VERSION,
-            tool: mf::Tool {
-                name: "pipeline".into(),
-                version: env!("CARGO_PKG_VERSION").into(),
-            },
-            units: mf::Units {
-                length: "cm".into(),
-                time: "s".into(),
-                stress: "kPa".into(),
-            },
-            input: mf::Input {
-                file: ctx
-                    .case
-                    .config
-                    .input
-                    .as_ref()
-                    .and_then(|p| p.file_name())
-                    .map(|f| f.to_string_lossy().to_string()),
-                sha256: input_sha,
-                template: ctx.case.config.template.clone(),
-                kept: Some(mf::Kept {
-                    area_fraction: ends.kept_area_fraction,
-                    length_fraction: ends.kept_length_fraction(curve.length()),
-                }),
-            },
-            counts: mf::Counts {
-                nodes: n,
-                cells: nt,
-                boundary_faces: cm.faces.len(),
-                probes,
-            },
-            ordering: "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra".into(),
-            groups: cm.groups.clone(),
-            bodies: bodies_json,
-            regions: fields_rep["regions"].as_array().cloned().unwrap_or_default(),
-            fields: fields_json,
-            files: files_json,
-            stages: stages_json,
-        };
+        let manifest = manifest(
+            self,
+            ctx,
+            &cm,
+            &specs,
+            &curve,
+            &files,
+            bodies_json,
+            &fields_rep,
+        )?;
         let manifest =
             serde_json::to_value(&manifest).map_err(|e| Error::internal(e.to_string()))?;
         super::write_json(out, MANIFEST, &manifest)?;
+        let (n, nt) = (cm.vertices.len(), cm.tets.len());
         let report = json!({
             "nodes": n,
             "cells": nt,
@@ -667,6 +390,356 @@ impl Stage for Bundle {
         )];
         Ok(StageOutput { report, notes })
     }
+}
+
+/// The case mesh in bundle order, with every field (in [`fields`] order,
+/// which it returns too): the volume mesh and what the coordinates, fibres
+/// and fields stages wrote for it.
+fn case_mesh(ctx: &StageCtx) -> Result<(CaseMesh, Vec<FieldSpec>)> {
+    let m = ctx.volume_mesh()?;
+    let (n, nt) = (m.vertices.len(), m.tets.len());
+    // coordinates.f64 holds s, r, θ, ζ_z, ζ_r
+    let [s, r, theta, zeta_z, zeta_r]: [Vec<f64>; 5] =
+        read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?
+            .try_into()
+            .map_err(|_| Error::internal("coordinates.f64 holds five fields"))?;
+    let fib_n = read_f64(&ctx.path(&super::artifacts::FIBRES_NODES)?, 3 * n, 5)?;
+    let fib_c = read_f64(&ctx.path(&super::artifacts::FIBRES_CELLS)?, 3 * nt, 5)?;
+    let fl = read_f64(&ctx.path(&super::artifacts::FIELDS)?, n, 3)?;
+    let reg = read_f64(&ctx.path(&super::artifacts::FIELDS_REGIONS)?, nt, 11)?;
+    let contact = read_json(&ctx.path(&super::artifacts::FIELDS_CONTACT)?)?;
+    let faces_of = |k: &str| -> Vec<usize> {
+        contact[k]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|x| x.as_u64())
+                    .map(|x| x as usize)
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let (c1, c2) = (faces_of("contact_1"), faces_of("contact_2"));
+    // field data in fields() order
+    let mut data: Vec<Vec<f64>> = vec![zeta_z, zeta_r, s, r, theta];
+    data.extend(fib_n);
+    data.extend(fl);
+    data.extend(fib_c);
+    data.extend(reg.iter().cloned());
+    // regions.f64 holds region, then the material in Material::FIELDS
+    // order; fields() lists region, then the same names
+    let region: Vec<u32> = reg[0].iter().map(|&x| x as u32).collect();
+    let specs = fields();
+    if specs.len() != data.len() {
+        return Err(Error::internal(format!(
+            "the bundle lists {} fields and has data for {}",
+            specs.len(),
+            data.len()
+        )));
+    }
+    let fields: Vec<Field> = specs
+        .iter()
+        .zip(data)
+        .map(|(&(name, location, components, _, _), data)| Field {
+            name: name.into(),
+            location,
+            components,
+            data,
+        })
+        .collect();
+    let cm = CaseMesh::assemble(
+        &m,
+        &region,
+        &stages::regions::NAMES,
+        &[("contact_1", &c1), ("contact_2", &c2)],
+        fields,
+    );
+    Ok((cm, specs))
+}
+
+/// The mesh in every format of the bundle (gmsh, VTK, XDMF with HDF5 or
+/// inline, legacy DOLFIN with its mesh value collections): the list of
+/// files written, with what each is.
+fn write_mesh_files(ctx: &StageCtx, cm: &CaseMesh, hdf5: bool) -> Result<Vec<(String, String)>> {
+    let out = ctx.out;
+    ctx.progress.step("mesh.msh", 0, 6);
+    written(out, "mesh.msh", cm.write_msh(create(out, "mesh.msh")?))?;
+    ctx.progress.step("mesh.vtu", 1, 6);
+    cm.write_vtu(create(out, "mesh.vtu")?)
+        .map_err(|e| Error::writing(&out.join("mesh.vtu"), &e))?;
+    let boundary_files = write_boundary(out, "boundary", &cm)?;
+    ctx.progress.step("mesh.xdmf", 2, 6);
+    let xdmf_files = write_xdmf_set(out, "mesh", &cm, hdf5)?;
+    ctx.progress.step("mesh.xml", 3, 6);
+    written(
+        out,
+        "mesh.xml",
+        cm.write_dolfin_mesh(create(out, "mesh.xml")?),
+    )?;
+    let region_field = cm
+        .field("region")
+        .map(|f| f.data.clone())
+        .unwrap_or_default();
+    let cells: Vec<(usize, usize, u32)> = region_field
+        .iter()
+        .enumerate()
+        .map(|(c, &r)| (c, 0, r as u32))
+        .collect();
+    written(
+        out,
+        "mesh_regions.xml",
+        cm.write_dolfin_mvc("regions", 3, &cells, create(out, "mesh_regions.xml")?),
+    )?;
+    let fc = cm.face_cells_dolfin();
+    let tags = cm.boundary_tags();
+    let facets = |pick: &dyn Fn(usize) -> u32| -> Vec<(usize, usize, u32)> {
+        fc.iter()
+            .enumerate()
+            .filter_map(|(f, x)| x.map(|(c, l)| (c, l, pick(f))))
+            .filter(|x| x.2 != 0)
+            .collect()
+    };
+    written(
+        out,
+        "mesh_boundaries.xml",
+        cm.write_dolfin_mvc(
+            "boundaries",
+            2,
+            &facets(&|f| tags[f]),
+            create(out, "mesh_boundaries.xml")?,
+        ),
+    )?;
+    let groups = cm.group_tags();
+    written(
+        out,
+        "mesh_groups.xml",
+        cm.write_dolfin_mvc(
+            "groups",
+            2,
+            &facets(&|f| groups[f]),
+            create(out, "mesh_groups.xml")?,
+        ),
+    )?;
+    let mut files: Vec<(String, String)> = FILES
+        .iter()
+        .map(|(f, d)| (f.to_string(), d.to_string()))
+        .collect();
+    files.extend(boundary_files);
+    files.extend(xdmf_files);
+    Ok(files)
+}
+
+/// The second bodies (a balloon) in their own files, added to `files`: their
+/// manifest entries and meshes.
+fn write_bodies(
+    ctx: &StageCtx,
+    hdf5: bool,
+    files: &mut Vec<(String, String)>,
+) -> Result<(Vec<mf::Body>, Vec<CaseMesh>)> {
+    let out = ctx.out;
+    let mut bodies_json = Vec::new();
+    let mut bodies = Vec::new();
+    let balloon_rep = read_json(&ctx.path(&super::artifacts::BALLOON_REPORT)?)?;
+    if balloon_rep["enabled"] == true {
+        let p = ctx.path(&super::artifacts::BALLOON_MESH)?;
+        let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+        let bm = gut_mesh::msh::parse(&text).map_err(|e| {
+            Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
+        })?;
+        let body = body_mesh(&bm, "balloon");
+        let mut body_files = Vec::new();
+        for (file, what) in write_body(out, "balloon", &body, hdf5)? {
+            body_files.push(file.clone());
+            files.push((file, what));
+        }
+        bodies_json.push(mf::Body {
+            name: "balloon".into(),
+            counts: mf::BodyCounts {
+                nodes: body.vertices.len(),
+                cells: body.tets.len(),
+                boundary_faces: body.faces.len(),
+            },
+            groups: body.groups.clone(),
+            files: body_files,
+            geometry: balloon_rep["geometry"].clone(),
+            pressure_kpa: balloon_rep["pressure_kpa"].clone(),
+            ramp_s: balloon_rep["ramp_s"].clone(),
+        });
+        bodies.push(body);
+    }
+    Ok((bodies_json, bodies))
+}
+
+/// The previews, and the centreline and probes copied in, added to `files`.
+fn write_previews_and_copies(
+    ctx: &StageCtx,
+    cm: &CaseMesh,
+    bodies: &[CaseMesh],
+    curve: &gut_mesh::curve::Curve,
+    files: &mut Vec<(String, String)>,
+) -> Result<()> {
+    let out = ctx.out;
+    ctx.progress.step("previews", 4, 6);
+    let body_refs: Vec<&CaseMesh> = bodies.iter().collect();
+    let previews = render_previews(
+        &cm,
+        &body_refs,
+        &curve.points,
+        PREVIEW_WIDTH,
+        &out.join(PREVIEW_DIR),
+    )?;
+    for (f, what) in previews {
+        files.push((format!("{PREVIEW_DIR}/{f}"), format!("PNG preview: {what}")));
+    }
+    for a in [
+        super::artifacts::CENTRELINE_VTP,
+        super::artifacts::CENTRELINE_CSV,
+        super::artifacts::PROBES_CSV,
+    ] {
+        let from = ctx.path(&a)?;
+        std::fs::copy(&from, out.join(a.file)).map_err(|e| Error::io("cannot copy", &from, e))?;
+    }
+    Ok(())
+}
+
+/// `parameters.toml` (every parameter, resolved, and the material of each
+/// region present) and `case.schema.json`.
+fn write_parameters(ctx: &StageCtx, fields_rep: &serde_json::Value) -> Result<()> {
+    let out = ctx.out;
+    let mut toml_text = format!(
+        "# Fully resolved parameters of this case (units: cm, s, kPa).\n# Written by pipeline {}; `pipeline templates show` explains each key.\n\n{}",
+        env!("CARGO_PKG_VERSION"),
+        ctx.params.to_toml()
+    );
+    toml_text
+        .push_str("\n# The material of each region present, as written per cell in mesh.vtu.\n");
+    for r in fields_rep["regions"].as_array().into_iter().flatten() {
+        toml_text.push_str(&format!(
+            "\n[regions.{}]\nid = {}\ncells = {}\n",
+            r["name"].as_str().unwrap_or("unknown"),
+            r["id"],
+            r["cells"]
+        ));
+        if let Some(mt) = r["material"].as_object() {
+            for (k, v) in mt {
+                toml_text.push_str(&format!("{k} = {v}\n"));
+            }
+        }
+    }
+    std::fs::write(out.join("parameters.toml"), toml_text)
+        .map_err(|e| Error::io("cannot write", &out.join("parameters.toml"), e))?;
+    std::fs::write(out.join("case.schema.json"), SCHEMA)
+        .map_err(|e| Error::io("cannot write", &out.join("case.schema.json"), e))?;
+    Ok(())
+}
+
+/// The manifest (`case.json`) of the bundle written in `ctx.out`: the
+/// stages with their keys, every file with its SHA-256, every field, the
+/// counts, groups, regions and bodies.
+#[allow(clippy::too_many_arguments)]
+fn manifest(
+    stage: &Bundle,
+    ctx: &StageCtx,
+    cm: &CaseMesh,
+    specs: &[FieldSpec],
+    curve: &gut_mesh::curve::Curve,
+    files: &[(String, String)],
+    bodies_json: Vec<mf::Body>,
+    fields_rep: &serde_json::Value,
+) -> Result<mf::Manifest> {
+    let out = ctx.out;
+    let (n, nt) = (cm.vertices.len(), cm.tets.len());
+    let ends = ctx.ends()?;
+    let mut stages_json = Vec::new();
+    let mut input_sha = None;
+    for s in stage.deps() {
+        let dir = ctx
+            .inputs
+            .get(s)
+            .ok_or_else(|| Error::internal(format!("stage input `{s}` not wired")))?;
+        let rec = read_record(dir)?;
+        if *s == "ingest" {
+            if let Some(h) = rec.parts.inputs.get("input_sha256") {
+                input_sha = Some(h.to_string());
+            }
+        }
+        stages_json.push(mf::StageEntry {
+            name: s.to_string(),
+            version: rec.parts.version,
+            key: rec.key.clone(),
+            seconds: rec.seconds,
+            parameters: serde_json::to_value(&rec.parts.params)
+                .map_err(|e| Error::internal(e.to_string()))?,
+        });
+    }
+    let mut files_json = Vec::new();
+    for (f, format) in files {
+        let p = out.join(f);
+        let bytes = std::fs::metadata(&p)
+            .map_err(|e| Error::io("cannot read", &p, e))?
+            .len();
+        files_json.push(mf::FileEntry {
+            path: f.clone(),
+            bytes,
+            sha256: cache::sha256_file(&p)?,
+            format: format.clone(),
+        });
+    }
+    let fields_json: Vec<mf::FieldEntry> = specs
+        .iter()
+        .map(
+            |&(name, location, components, meaning, units)| mf::FieldEntry {
+                name: name.into(),
+                location,
+                components,
+                meaning: meaning.into(),
+                units: units.into(),
+            },
+        )
+        .collect();
+    let probes = std::fs::read_to_string(out.join("probes.csv"))
+        .map(|t| t.lines().skip(1).filter(|l| !l.trim().is_empty()).count())
+        .unwrap_or(0);
+    Ok(mf::Manifest {
+        schema_version: SCHEMA_VERSION,
+        tool: mf::Tool {
+            name: "pipeline".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+        },
+        units: mf::Units {
+            length: "cm".into(),
+            time: "s".into(),
+            stress: "kPa".into(),
+        },
+        input: mf::Input {
+            file: ctx
+                .case
+                .config
+                .input
+                .as_ref()
+                .and_then(|p| p.file_name())
+                .map(|f| f.to_string_lossy().to_string()),
+            sha256: input_sha,
+            template: ctx.case.config.template.clone(),
+            kept: Some(mf::Kept {
+                area_fraction: ends.kept_area_fraction,
+                length_fraction: ends.kept_length_fraction(curve.length()),
+            }),
+        },
+        counts: mf::Counts {
+            nodes: n,
+            cells: nt,
+            boundary_faces: cm.faces.len(),
+            probes,
+        },
+        ordering: "nodes as listed in every file (mesh.msh node tag = index + 1); cells grouped by region, the same order in every file (mesh.msh tetrahedron tag = index + 1); boundary triangles in mesh.msh after the tetrahedra".into(),
+        groups: cm.groups.clone(),
+        bodies: bodies_json,
+        regions: fields_rep["regions"].as_array().cloned().unwrap_or_default(),
+        fields: fields_json,
+        files: files_json,
+        stages: stages_json,
+    })
 }
 
 /// Publish a committed bundle (the stage's cache entry) as `<case>/bundle/`:
