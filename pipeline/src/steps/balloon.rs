@@ -68,7 +68,12 @@ impl Stage for Balloon {
             .enumerate()
             .map(|(i, n)| (n.to_string(), vec![i + 1]))
             .collect();
-        let (_, mesh, q, gmsh_seconds, _, _) = super::mesher::mesh_discrete(
+        let super::mesher::Meshed {
+            mesh,
+            quality: q,
+            seconds: gmsh_seconds,
+            ..
+        } = super::mesher::mesh_discrete(
             ctx,
             "balloon",
             &surface,

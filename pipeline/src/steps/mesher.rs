@@ -7,57 +7,37 @@ use crate::stage::StageCtx;
 use gut_mesh::msh;
 use stages::Surface;
 
-/// Mesh the volume bounded by a surface's discrete `solid` blocks with gmsh:
-/// writes `<stem>.stl`, `<stem>.geo`, runs gmsh into `<stem>.msh`, reads it
-/// back and checks it. `loops` are the surface loops (entity ids, 1-based,
-/// in `solid` order; the first is the outer boundary, the others holes);
-/// the physical volume is `<stem>` with tag 1 and the physical surfaces
-/// take tags 2, 3, … in `phys` order. Returns gmsh, the mesh, its quality
-/// and gmsh's seconds.
-pub fn mesh_discrete(
-    ctx: &StageCtx,
-    stem: &str,
-    surface: &Surface,
-    loops: &[Vec<usize>],
-    what: &str,
-    phys: &[(String, Vec<usize>)],
-) -> Result<(
-    std::path::PathBuf,
-    msh::TetMesh,
-    msh::Quality,
-    f64,
-    &'static str,
-    f64,
-)> {
-    let algorithm = match ctx.params.typed.volume.algorithm.as_str() {
-        "hxt" => 10,
-        "delaunay" => 1,
-        "frontal" => 4,
-        other => {
-            return Err(Error::input(format!(
-                "`volume.algorithm` = `{other}`: use hxt, delaunay or frontal"
-            )))
-        }
-    };
-    let threads = ctx.params.typed.volume.threads.max(1);
-    let max_size = ctx.params.typed.volume.max_size;
-    let threshold = ctx.params.typed.volume.optimize_threshold;
-    let floor = ctx.params.typed.volume.min_radius_ratio;
-    let quality = |threshold: f64| -> Result<String> {
-        Ok(format!(
-        "Mesh.Optimize = 1;\nMesh.OptimizeThreshold = {threshold};\nMesh.OptimizeNetgen = {};\nMesh.MeshSizeFactor = {};\n{}",
-        ctx.params.typed.volume.netgen as u8,
-        ctx.params.typed.volume.size_factor,
-        if max_size > 0.0 {
-            format!("Mesh.MeshSizeMax = {max_size};\n")
-        } else {
-            String::new()
-        }
-    ))
-    };
-    let exe = gmsh::locate()?;
+/// What [`mesh_discrete`] made.
+pub struct Meshed {
+    /// The gmsh that ran.
+    pub exe: std::path::PathBuf,
+    pub mesh: msh::TetMesh,
+    pub quality: msh::Quality,
+    /// gmsh's seconds, every run included.
+    pub seconds: f64,
+    /// The 3-D algorithm of the kept mesh: `hxt`, `delaunay` or `frontal`.
+    pub algorithm: &'static str,
+    /// The optimisation threshold of the kept mesh.
+    pub threshold: f64,
+}
+
+/// gmsh's number of a 3-D algorithm (`volume.algorithm`, which its rule
+/// has checked).
+fn algorithm_number(name: &str) -> Result<i32> {
+    match name {
+        "hxt" => Ok(10),
+        "delaunay" => Ok(1),
+        "frontal" => Ok(4),
+        other => Err(Error::internal(format!(
+            "`volume.algorithm` = `{other}` passed its rule"
+        ))),
+    }
+}
+
+/// The `.geo` that merges `<stem>.stl` and makes the volume of its surface
+/// loops `loops` with its physical groups (see [`mesh_discrete`]).
+fn geo_text(stem: &str, loops: &[Vec<usize>], what: &str, phys: &[(String, Vec<usize>)]) -> String {
     let stl = format!("{stem}.stl");
-    super::write_stl(ctx.out, &stl, surface, true)?;
     let mut geo = format!("// written by pipeline: {what}\nMerge \"{stl}\";\n");
     for (i, l) in loops.iter().enumerate() {
         let list: Vec<String> = l.iter().map(|e| e.to_string()).collect();
@@ -80,82 +60,123 @@ pub fn mesh_discrete(
             list.join(", ")
         ));
     }
+    geo
+}
+
+/// One run of gmsh with 3-D algorithm `alg` and optimisation threshold
+/// `threshold`, in files of its own (`<stem>.<label>.geo`, `.msh` and
+/// `gmsh.<label>.log`): no run overwrites or moves another's, and the
+/// files that are kept are the chosen run's (see [`RunFiles::keep`]).
+fn attempt(
+    ctx: &StageCtx,
+    exe: &std::path::Path,
+    stem: &str,
+    geo: &str,
+    alg: i32,
+    threshold: f64,
+) -> std::result::Result<Run, Failed> {
+    let v = &ctx.params.typed.volume;
+    let label = run_label(alg, threshold, v.optimize_threshold);
+    let files = RunFiles::new(stem, &label);
+    let threads = v.threads.max(1);
+    let text = format!(
+        "{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\nMesh.Optimize = 1;\nMesh.OptimizeThreshold = {threshold};\nMesh.OptimizeNetgen = {};\nMesh.MeshSizeFactor = {};\n{}",
+        v.netgen as u8,
+        v.size_factor,
+        if v.max_size > 0.0 {
+            format!("Mesh.MeshSizeMax = {};\n", v.max_size)
+        } else {
+            String::new()
+        }
+    );
+    let geo_path = ctx.out.join(&files.geo);
+    let msh_path = ctx.out.join(&files.msh);
+    std::fs::write(&geo_path, &text)
+        .map_err(|e| Failed::Error(Error::io("cannot write", &geo_path, e)))?;
     let nt = threads.to_string();
+    gmsh::run(
+        exe,
+        ctx.out,
+        &[
+            "-3", &files.geo, "-o", &files.msh, "-format", "msh41", "-nt", &nt,
+        ],
+        &msh_path,
+        &files.log,
+    )
+    .map_err(Failed::Gmsh)?;
+    let text = std::fs::read_to_string(&msh_path)
+        .map_err(|e| Failed::Error(Error::io("cannot read", &msh_path, e)))?;
+    let mesh = msh::parse(&text).map_err(|e| {
+        Failed::Error(Error::internal(format!(
+            "gmsh wrote an unreadable `{}`: {e}",
+            msh_path.display()
+        )))
+    })?;
+    let q = msh::quality(&mesh);
+    if q.tets == 0 {
+        return Err(Failed::Unusable(format!(
+            "gmsh produced no tetrahedra (see {})",
+            files.log
+        )));
+    }
+    if q.inverted > 0 {
+        return Err(Failed::Unusable(format!(
+            "gmsh produced {} inverted tetrahedra (see {})",
+            q.inverted, files.log
+        )));
+    }
+    // a boundary it did not fully recover (gmsh can say nothing):
+    // boundary faces that are no tetrahedron's face, nodes in no
+    // tetrahedron
+    let loose = mesh
+        .boundary_face_cells()
+        .iter()
+        .filter(|c| c.is_none())
+        .count();
+    let mut used_node = vec![false; mesh.vertices.len()];
+    for t in &mesh.tets {
+        for &v in t {
+            used_node[v as usize] = true;
+        }
+    }
+    let orphans = used_node.iter().filter(|u| !**u).count();
+    if loose > 0 || orphans > 0 {
+        return Err(Failed::Unusable(format!(
+            "gmsh's volume mesh does not fill the wall's boundary: {loose} boundary faces are no tetrahedron's face and {orphans} nodes belong to no tetrahedron"
+        )));
+    }
+    Ok(Run {
+        alg,
+        threshold,
+        files,
+        mesh,
+        q,
+    })
+}
+
+/// Mesh the volume bounded by a surface's discrete `solid` blocks with gmsh:
+/// writes `<stem>.stl`, `<stem>.geo`, runs gmsh into `<stem>.msh`, reads it
+/// back and checks it. `loops` are the surface loops (entity ids, 1-based,
+/// in `solid` order; the first is the outer boundary, the others holes);
+/// the physical volume is `<stem>` with tag 1 and the physical surfaces
+/// take tags 2, 3, … in `phys` order.
+pub fn mesh_discrete(
+    ctx: &StageCtx,
+    stem: &str,
+    surface: &Surface,
+    loops: &[Vec<usize>],
+    what: &str,
+    phys: &[(String, Vec<usize>)],
+) -> Result<Meshed> {
+    let v = &ctx.params.typed.volume;
+    let algorithm = algorithm_number(v.algorithm.as_str())?;
+    let threshold = v.optimize_threshold;
+    let floor = v.min_radius_ratio;
+    let exe = gmsh::locate()?;
+    super::write_stl(ctx.out, &format!("{stem}.stl"), surface, true)?;
+    let geo = geo_text(stem, loops, what, phys);
     let t0 = std::time::Instant::now();
-    // One run of gmsh with 3-D algorithm `alg` and optimisation threshold
-    // `threshold`, in files of its own (`<stem>.<label>.geo`, `.msh` and
-    // `gmsh.<label>.log`): no run overwrites or moves another's, and the
-    // files that are kept are the chosen run's (see `keep`).
-    let attempt = |alg: i32, threshold: f64| -> std::result::Result<Run, Failed> {
-        let label = run_label(alg, threshold, ctx.params.typed.volume.optimize_threshold);
-        let files = RunFiles::new(stem, &label);
-        let text = format!(
-            "{geo}Mesh.Algorithm3D = {alg};\nGeneral.NumThreads = {threads};\n{}",
-            quality(threshold).map_err(Failed::Error)?
-        );
-        let geo_path = ctx.out.join(&files.geo);
-        let msh_path = ctx.out.join(&files.msh);
-        std::fs::write(&geo_path, &text)
-            .map_err(|e| Failed::Error(Error::io("cannot write", &geo_path, e)))?;
-        gmsh::run(
-            &exe,
-            ctx.out,
-            &[
-                "-3", &files.geo, "-o", &files.msh, "-format", "msh41", "-nt", &nt,
-            ],
-            &msh_path,
-            &files.log,
-        )
-        .map_err(Failed::Gmsh)?;
-        let text = std::fs::read_to_string(&msh_path)
-            .map_err(|e| Failed::Error(Error::io("cannot read", &msh_path, e)))?;
-        let mesh = msh::parse(&text).map_err(|e| {
-            Failed::Error(Error::internal(format!(
-                "gmsh wrote an unreadable `{}`: {e}",
-                msh_path.display()
-            )))
-        })?;
-        let q = msh::quality(&mesh);
-        if q.tets == 0 {
-            return Err(Failed::Unusable(format!(
-                "gmsh produced no tetrahedra (see {})",
-                files.log
-            )));
-        }
-        if q.inverted > 0 {
-            return Err(Failed::Unusable(format!(
-                "gmsh produced {} inverted tetrahedra (see {})",
-                q.inverted, files.log
-            )));
-        }
-        // a boundary it did not fully recover (gmsh can say nothing):
-        // boundary faces that are no tetrahedron's face, nodes in no
-        // tetrahedron
-        let loose = mesh
-            .boundary_face_cells()
-            .iter()
-            .filter(|c| c.is_none())
-            .count();
-        let mut used_node = vec![false; mesh.vertices.len()];
-        for t in &mesh.tets {
-            for &v in t {
-                used_node[v as usize] = true;
-            }
-        }
-        let orphans = used_node.iter().filter(|u| !**u).count();
-        if loose > 0 || orphans > 0 {
-            return Err(Failed::Unusable(format!(
-                "gmsh's volume mesh does not fill the wall's boundary: {loose} boundary faces are no tetrahedron's face and {orphans} nodes belong to no tetrahedron"
-            )));
-        }
-        Ok(Run {
-            alg,
-            threshold,
-            files,
-            mesh,
-            q,
-        })
-    };
+    let attempt = |alg: i32, threshold: f64| attempt(ctx, &exe, stem, &geo, alg, threshold);
     // HXT cannot always recover a boundary with near-contacts that the
     // Delaunay mesher (TetGen's recovery) still takes: when HXT's 3-D
     // meshing fails on this input, and only then, try Delaunay. A gmsh
@@ -218,7 +239,14 @@ pub fn mesh_discrete(
         1 => "delaunay",
         _ => "frontal",
     };
-    Ok((exe, mesh, q, gmsh_seconds, used, threshold_used))
+    Ok(Meshed {
+        exe,
+        mesh,
+        quality: q,
+        seconds: gmsh_seconds,
+        algorithm: used,
+        threshold: threshold_used,
+    })
 }
 
 /// One successful run of gmsh.

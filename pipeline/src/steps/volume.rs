@@ -130,15 +130,21 @@ impl Stage for Volume {
             }
             None => {
                 let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-                let (exe, mesh, q, gmsh_seconds, used, threshold_used) =
-                    super::mesher::mesh_discrete(
-                        ctx,
-                        "wall",
-                        &wall,
-                        &[(1..=n_entities).collect()],
-                        "the wall's discrete surfaces, meshed as one volume",
-                        &phys,
-                    )?;
+                let super::mesher::Meshed {
+                    exe,
+                    mesh,
+                    quality: q,
+                    seconds: gmsh_seconds,
+                    algorithm: used,
+                    threshold: threshold_used,
+                } = super::mesher::mesh_discrete(
+                    ctx,
+                    "wall",
+                    &wall,
+                    &[(1..=n_entities).collect()],
+                    "the wall's discrete surfaces, meshed as one volume",
+                    &phys,
+                )?;
                 if threshold_used != v.optimize_threshold {
                     notes.push(format!(
                         "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
