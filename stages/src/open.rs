@@ -307,9 +307,132 @@ impl From<crate::ops::cut::RegionCutError> for OpenError {
 /// Open the tube; returns the opened surface's report (the surface is
 /// changed in place). `inlet` is the proximal end.
 pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
-    let mut cut_faces_added = 0;
     let faces_at_start = s.triangles.len();
-    for (k, (o, nrm)) in p.cut_planes.iter().enumerate() {
+    let cut_faces_added = explicit_cuts(s, &p.cut_planes)?;
+    let mut input_area_cm2 = s.area();
+    // Slits and pinholes (boundary loops a tenth of the tube's circumference
+    // or less) are a segmentation's defects, not ends: closed first, so
+    // that a closed segment that has them is read as closed.
+    let first_radius = estimate_tube_radius(s, 2000);
+    let defects_closed = match first_radius {
+        Some(r) => close_defects(s, 2.0 * PI * r),
+        None => 0,
+    };
+    refuse_ring(s)?;
+    // (measured again only where closing defects changed the surface)
+    let radius = if defects_closed == 0 {
+        first_radius
+    } else {
+        estimate_tube_radius(s, 2000)
+    };
+    let mut radius = radius.ok_or_else(|| OpenError::NoTubeEnds {
+        why: "no cross-section could be measured (a flat sheet?)".into(),
+    })?;
+    let (double_wall, kept_rim) = match split_double_walled(s, p, radius)? {
+        Some((dw, rim, r)) => {
+            input_area_cm2 = dw.kept_wall_area_cm2;
+            radius = r;
+            (Some(dw), Some(rim))
+        }
+        None => (None, None),
+    };
+    // the input's vertices, to tell at the end how far along the axis the
+    // removed part reached beyond each end
+    let used = used_vertices(s);
+    let input_points: Vec<Point3<f64>> = (0..s.vertices.len())
+        .filter(|&v| used[v])
+        .map(|v| s.vertices[v])
+        .collect();
+    let n_before = faces_at_start;
+    let mut added = cut_faces_added;
+    let circumference = 2.0 * PI * radius;
+    let (openings, capped, small) = tube_openings_capped(s, p, circumference, &mut added);
+    if small > 0 && openings.is_empty() {
+        return Err(OpenError::NoTubeEnds {
+            why: format!("{small} boundary loops, none as large as the tube's circumference"),
+        });
+    }
+
+    let mut ends: Vec<TubeEnd> = openings
+        .iter()
+        .map(|lp| ring_end(s, lp, "opening"))
+        .collect();
+    if let Some(rim) = &kept_rim {
+        // the other opening is the cut across the fold
+        for e in ends.iter_mut() {
+            if !e.ring.iter().any(|v| rim.contains(v)) {
+                e.kind = "fold".into();
+            }
+        }
+    }
+    square_ragged(s, &mut ends, &mut added)?;
+    remove_flat_caps(s, &mut ends, p, radius, circumference, &mut input_area_cm2);
+    cut_capped_ends(s, &mut ends, p, radius, &mut added)?;
+    cut_past_flanges(s, &mut ends, &mut added);
+    drop_scraps(s, &mut ends, p, circumference)?;
+    // renumber vertices after removing the caps, keeping the rings valid;
+    // a ring vertex no face uses any more (a cut took its faces) leaves the
+    // ring, and settling finds the boundary loop that holds the rest
+    let remap = s.compact_vertices();
+    for e in &mut ends {
+        e.ring = e
+            .ring
+            .iter()
+            .map(|&v| remap[v as usize])
+            .filter(|&v| v != u32::MAX)
+            .collect();
+    }
+    let (holes_closed, faces_added) = settle_rings(s, &mut ends).map_err(|i| {
+        let e = &ends[i];
+        OpenError::CutFailed {
+            end: if i == 0 { "first" } else { "second" },
+            why: format!(
+                "the cuts left no opening where the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) was",
+                e.centre[0], e.centre[1], e.centre[2], e.radius
+            ),
+        }
+    })?;
+    added += faces_added;
+    let mut ends: [TubeEnd; 2] = [ends.remove(0), ends.remove(0)];
+    let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
+    if gap < radius {
+        return Err(OpenError::NoTubeEnds {
+            why: format!(
+                "after opening, the two end rings are only {gap:.2} cm apart for a radius of {radius:.2} cm"
+            ),
+        });
+    }
+    if is_second_proximal(&ends, &p.proximal) {
+        ends.swap(0, 1);
+    }
+    let removed_length_cm = removed_beyond(s, &input_points, &ends);
+    let [inlet, outlet] = ends;
+    Ok(OpenReport {
+        removed_length_cm,
+        inlet,
+        outlet,
+        tube_radius_cm: radius,
+        faces_removed: n_before + added - s.triangles.len(),
+        faces_added: added,
+        double_wall,
+        capped,
+        holes_closed,
+        defects_closed,
+        kept_area_fraction: if input_area_cm2 > 0.0 {
+            (s.area() / input_area_cm2).min(1.0)
+        } else {
+            1.0
+        },
+        input_area_cm2,
+    })
+}
+
+/// The explicit cuts (`cut_planes`: a point and a normal pointing at the
+/// part to remove), each along the one contour of its plane that goes
+/// round the part: the faces the cuts added.
+fn explicit_cuts(s: &mut Surface, planes: &[([f64; 3], [f64; 3])]) -> Result<usize, OpenError> {
+    let mut cut_faces_added = 0;
+    for (k, (o, nrm)) in planes.iter().enumerate() {
         let o = Point3::from(*o);
         let n = Vector3::from(*nrm);
         if !(n.norm() > 0.0) {
@@ -319,12 +442,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             });
         }
         let n = n.normalize();
-        let mut used = vec![false; s.vertices.len()];
-        for t in &s.triangles {
-            for &v in t {
-                used[v as usize] = true;
-            }
-        }
+        let used = used_vertices(s);
         let Some((tip, d)) = (0..s.vertices.len())
             .filter(|&v| used[v])
             .map(|v| (v as u32, (s.vertices[v] - o).dot(&n)))
@@ -346,50 +464,42 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         cut_faces_added += added;
         s.compact_vertices();
     }
-    let mut input_area_cm2 = s.area();
-    // Slits and pinholes (boundary loops a tenth of the tube's circumference
-    // or less) are a segmentation's defects, not ends: closed first, so
-    // that a closed segment that has them is read as closed.
-    let first_radius = estimate_tube_radius(s, 2000);
-    let defects_closed = match first_radius {
-        Some(r) => close_defects(s, 2.0 * PI * r),
-        None => 0,
-    };
+    Ok(cut_faces_added)
+}
+
+/// A closed surface shaped as a ring is no tube segment: refused.
+fn refuse_ring(s: &Surface) -> Result<(), OpenError> {
     // A closed surface shaped as a ring (a torus: Euler characteristic 0 or
     // less, no boundary), such as a sphincter or a valve's rim, is not a
     // tube segment: no pair of ends makes it one.
     if boundary_loops(&s.triangles).is_empty() {
         let em = EdgeMap::build(&s.triangles);
-        let mut used = vec![false; s.vertices.len()];
-        for t in &s.triangles {
-            for &v in t {
-                used[v as usize] = true;
-            }
-        }
+        let used = used_vertices(s);
         let v = used.iter().filter(|u| **u).count() as i64;
         let chi = v - em.edges.len() as i64 + s.triangles.len() as i64;
         if chi <= 0 {
             let genus = (2 - chi) / 2;
             return Err(OpenError::NoTubeEnds {
-                why: format!(
-                    "it is closed on itself like a ring (a surface with {genus} handle{}, as a sphincter or a valve's rim is), not a tube segment with two ends; \
-                     if it is a capped tube whose parts touch, cut one end open with `open.cut_planes`",
-                    if genus == 1 { "" } else { "s" }
-                ),
-            });
+            why: format!(
+                "it is closed on itself like a ring (a surface with {genus} handle{}, as a sphincter or a valve's rim is), not a tube segment with two ends; \
+                 if it is a capped tube whose parts touch, cut one end open with `open.cut_planes`",
+                if genus == 1 { "" } else { "s" }
+            ),
+        });
         }
     }
-    // (measured again only where closing defects changed the surface)
-    let radius = if defects_closed == 0 {
-        first_radius
-    } else {
-        estimate_tube_radius(s, 2000)
-    };
-    let mut radius = radius.ok_or_else(|| OpenError::NoTubeEnds {
-        why: "no cross-section could be measured (a flat sheet?)".into(),
-    })?;
-    let mut double_wall = None;
-    let mut kept_rim: Option<Vec<u32>> = None;
+    Ok(())
+}
+
+/// Two rims side by side are the two walls of a double-walled sheet (an
+/// inner and an outer wall joined at a fold): one wall is kept
+/// (`double_wall`), cut square across the fold. The record, the kept rim
+/// and the kept wall's radius; None when there is no such pair.
+fn split_double_walled(
+    s: &mut Surface,
+    p: &OpenParams,
+    radius: f64,
+) -> Result<Option<(DoubleWall, Vec<u32>, f64)>, OpenError> {
     let openings = tube_openings(s, radius, p)?;
     // Two rims side by side are the two walls of a double-walled sheet (an
     // inner and an outer wall joined at a fold). With exactly two openings
@@ -432,7 +542,6 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         } else {
             (&openings[j], &openings[i])
         };
-        kept_rim = Some(keep.clone());
         let mut dw = split_double_wall(s, keep, drop)?;
         dw.kept = if p.double_wall == DoubleWallPolicy::Inner {
             "inner"
@@ -441,29 +550,36 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
         }
         .into();
         dw.rim_gap_cm = gap;
-        input_area_cm2 = dw.kept_wall_area_cm2;
-        double_wall = Some(dw);
-        radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
+        let radius = estimate_tube_radius(s, 2000).ok_or_else(|| OpenError::NoTubeEnds {
             why: "no cross-section of the kept wall could be measured".into(),
         })?;
+        return Ok(Some((dw, keep.clone(), radius)));
     }
-    // the input's vertices, to tell at the end how far along the axis the
-    // removed part reached beyond each end
-    let input_points: Vec<Point3<f64>> = {
-        let mut used = vec![false; s.vertices.len()];
-        for t in &s.triangles {
-            for &v in t {
-                used[v as usize] = true;
-            }
+    Ok(None)
+}
+
+/// The vertices some face uses.
+fn used_vertices(s: &Surface) -> Vec<bool> {
+    let mut used = vec![false; s.vertices.len()];
+    for t in &s.triangles {
+        for &v in t {
+            used[v as usize] = true;
         }
-        (0..s.vertices.len())
-            .filter(|&v| used[v])
-            .map(|v| s.vertices[v])
-            .collect()
-    };
-    let n_before = faces_at_start;
-    let mut added = cut_faces_added;
-    let circumference = 2.0 * PI * radius;
+    }
+    used
+}
+
+/// The tube's openings (boundary loops at least `opening_fraction` of the
+/// circumference), how many smaller loops there are, and the openings
+/// capped with a membrane when there are more than two (the main tube runs
+/// between the two farthest apart along the surface); the faces the
+/// membranes added go to `added`.
+fn tube_openings_capped(
+    s: &mut Surface,
+    p: &OpenParams,
+    circumference: f64,
+    added: &mut usize,
+) -> (Vec<Vec<u32>>, Vec<TubeEnd>, usize) {
     let loops = boundary_loops(&s.triangles);
     let mut openings: Vec<Vec<u32>> = Vec::new();
     let mut small = 0;
@@ -492,29 +608,23 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 keep.push(lp);
             } else {
                 capped.push(ring_end(s, &lp, "capped"));
-                added += crate::ops::holes::fill_membrane(s, &lp, groups[i], false);
+                *added += crate::ops::holes::fill_membrane(s, &lp, groups[i], false);
             }
         }
         openings = keep;
     }
-    if small > 0 && openings.is_empty() {
-        return Err(OpenError::NoTubeEnds {
-            why: format!("{small} boundary loops, none as large as the tube's circumference"),
-        });
-    }
+    (openings, capped, small)
+}
 
-    let mut ends: Vec<TubeEnd> = openings
-        .iter()
-        .map(|lp| ring_end(s, lp, "opening"))
-        .collect();
-    if let Some(rim) = &kept_rim {
-        // the other opening is the cut across the fold
-        for e in ends.iter_mut() {
-            if !e.ring.iter().any(|v| rim.contains(v)) {
-                e.kind = "fold".into();
-            }
-        }
-    }
+/// Ragged openings are squared off: cut with the ring's fitted plane,
+/// moved inside the tube past the ring's innermost point. A ring that no
+/// plane squares off stays as it is, unless it is two flat cuts meeting
+/// inside the tube: a wedge, refused.
+fn square_ragged(
+    s: &mut Surface,
+    ends: &mut [TubeEnd],
+    added: &mut usize,
+) -> Result<(), OpenError> {
     // Ragged openings are squared off: cut with the ring's fitted plane,
     // moved inside the tube past the ring's innermost point.
     for i in 0..ends.len() {
@@ -583,11 +693,26 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             ends[i].kind = if was_fold { "fold" } else { "ragged" }.into();
             continue;
         };
-        added += faces_added;
+        *added += faces_added;
         ends[i] = ring_end(s, &ring, "opening");
         // (a fold's cut squared off once more is still the fold's end)
         ends[i].kind = if was_fold { "fold" } else { "squared" }.into();
     }
+    Ok(())
+}
+
+/// Flat caps, as segmentation tools make them: planar patches whose
+/// whole outline is a sharp crease, removed while fewer than two ends are
+/// known; each leaves a planar ring. Their area is not input the tube
+/// could have kept: it leaves `input_area_cm2`.
+fn remove_flat_caps(
+    s: &mut Surface,
+    ends: &mut Vec<TubeEnd>,
+    p: &OpenParams,
+    radius: f64,
+    circumference: f64,
+    input_area_cm2: &mut f64,
+) {
     // Flat caps, as segmentation tools make them: planar patches whose whole
     // outline is a sharp crease. Removing one leaves a planar ring.
     if ends.len() < 2 {
@@ -599,7 +724,7 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 remove[f] = true;
                 // a segmentation tool's lid, not the organ's wall: not
                 // input the tube could have kept
-                input_area_cm2 -= s.face_normal_scaled(f).norm() / 2.0;
+                *input_area_cm2 -= s.face_normal_scaled(f).norm() / 2.0;
             }
             taken += 1;
         }
@@ -621,6 +746,17 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
             }
         }
     }
+}
+
+/// A capped end: the geodesic extreme away from the known end (or, with
+/// no known end, the two mutual extremes), cut open as a pouch or a cap.
+fn cut_capped_ends(
+    s: &mut Surface,
+    ends: &mut Vec<TubeEnd>,
+    p: &OpenParams,
+    radius: f64,
+    added: &mut usize,
+) -> Result<(), OpenError> {
     while ends.len() < 2 {
         // a capped end: the geodesic extreme away from the known end (or,
         // with no known end, the two mutual extremes)
@@ -649,10 +785,17 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 Err(e) => level_cut(s, tip, p.cut_depth, other.as_deref(), name).map_err(|_| e)?,
             }
         };
-        added += faces_added;
+        *added += faces_added;
         // vertex ids of earlier rings are unchanged: cut_cap keeps indices
         ends.push(ring_end(s, &ring, if pouch { "pouch" } else { "cap" }));
     }
+    Ok(())
+}
+
+/// An end ring whose neighbouring wall faces lie almost in its plane (a
+/// flange: the cut ran along the wall) cannot take an end face there: cut
+/// again a little further in, past those faces.
+fn cut_past_flanges(s: &mut Surface, ends: &mut [TubeEnd], added: &mut usize) {
     // An end ring whose neighbouring wall faces lie almost in its plane (a
     // flange: the cut ran along the wall) cannot take an end face there;
     // cut again a little further in, past those faces.
@@ -686,10 +829,21 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                 *s = before;
                 break;
             }
-            added += faces_added;
+            *added += faces_added;
             *e = next;
         }
     }
+}
+
+/// A cut through a fold can leave a separate scrap (an island it closed
+/// flat): only the piece that holds the end rings is the tube. An end ring
+/// left on a scrap moves to the main piece's own opening nearest to it.
+fn drop_scraps(
+    s: &mut Surface,
+    ends: &mut [TubeEnd],
+    p: &OpenParams,
+    circumference: f64,
+) -> Result<(), OpenError> {
     // A cut through a fold can leave a separate scrap (an island it closed
     // flat): only the piece that holds the end rings is the tube.
     {
@@ -746,72 +900,18 @@ pub fn open(s: &mut Surface, p: &OpenParams) -> Result<OpenReport, OpenError> {
                         *s = before;
                         let e = &ends[i];
                         return Err(OpenError::CutFailed {
-                            end: if i == 0 { "first" } else { "second" },
-                            why: format!(
-                                "the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) is not on the main piece of the tube after the cuts",
-                                e.centre[0], e.centre[1], e.centre[2], e.radius
-                            ),
-                        });
+                        end: if i == 0 { "first" } else { "second" },
+                        why: format!(
+                            "the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) is not on the main piece of the tube after the cuts",
+                            e.centre[0], e.centre[1], e.centre[2], e.radius
+                        ),
+                    });
                     }
                 }
             }
         }
     }
-    // renumber vertices after removing the caps, keeping the rings valid;
-    // a ring vertex no face uses any more (a cut took its faces) leaves the
-    // ring, and settling finds the boundary loop that holds the rest
-    let remap = s.compact_vertices();
-    for e in &mut ends {
-        e.ring = e
-            .ring
-            .iter()
-            .map(|&v| remap[v as usize])
-            .filter(|&v| v != u32::MAX)
-            .collect();
-    }
-    let (holes_closed, faces_added) = settle_rings(s, &mut ends).map_err(|i| {
-        let e = &ends[i];
-        OpenError::CutFailed {
-            end: if i == 0 { "first" } else { "second" },
-            why: format!(
-                "the cuts left no opening where the end ring at ({:.2}, {:.2}, {:.2}) cm (radius {:.2} cm) was",
-                e.centre[0], e.centre[1], e.centre[2], e.radius
-            ),
-        }
-    })?;
-    added += faces_added;
-    let mut ends: [TubeEnd; 2] = [ends.remove(0), ends.remove(0)];
-    let gap = (Point3::from(ends[0].centre) - Point3::from(ends[1].centre)).norm();
-    if gap < radius {
-        return Err(OpenError::NoTubeEnds {
-            why: format!(
-                "after opening, the two end rings are only {gap:.2} cm apart for a radius of {radius:.2} cm"
-            ),
-        });
-    }
-    if is_second_proximal(&ends, &p.proximal) {
-        ends.swap(0, 1);
-    }
-    let removed_length_cm = removed_beyond(s, &input_points, &ends);
-    let [inlet, outlet] = ends;
-    Ok(OpenReport {
-        removed_length_cm,
-        inlet,
-        outlet,
-        tube_radius_cm: radius,
-        faces_removed: n_before + added - s.triangles.len(),
-        faces_added: added,
-        double_wall,
-        capped,
-        holes_closed,
-        defects_closed,
-        kept_area_fraction: if input_area_cm2 > 0.0 {
-            (s.area() / input_area_cm2).min(1.0)
-        } else {
-            1.0
-        },
-        input_area_cm2,
-    })
+    Ok(())
 }
 
 /// Close the boundary loops whose perimeter is at most a tenth of
