@@ -270,21 +270,32 @@ fn blunt_fins(s: &Surface, inlet: &TubeEnd, outlet: &TubeEnd) -> Option<(Surface
 /// Rounds of blunting before the fins left are given up on.
 const BLUNT_ROUNDS: usize = 6;
 
-fn thicken_once(
+/// The offset directions of a tube's vertices, and what they were made from.
+struct Directions {
+    /// Smoothed outward vertex normals, in their end's plane at a ring, each
+    /// seeing all its vertex's faces.
+    normals: Vec<Vector3<f64>>,
+    /// The surface's own normals, before the ends and smoothing tilt them.
+    raw: Vec<Vector3<f64>>,
+    /// The axis of the end a ring vertex is on.
+    ring_plane: Vec<Option<Vector3<f64>>>,
+}
+
+/// The offset directions: area-weighted vertex normals, smoothed
+/// `smoothing` times over the neighbours, held in their end's plane at the
+/// rings.
+fn offset_directions(
     s: &Surface,
+    nb: &VertexNeighbours,
     inlet: &TubeEnd,
     outlet: &TubeEnd,
-    p: &ThickenParams,
-) -> Result<(Surface, ThickenReport), ThickenError> {
-    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
-        return Err(ThickenError::BadThickness(p.thickness));
-    }
+    smoothing: usize,
+) -> Directions {
     let nv = s.vertices.len();
     // smoothed vertex normals (outward, area-weighted)
     let mut normals = s.vertex_normals();
     // the surface's own normals, before the ends and smoothing tilt them
     let raw = normals.clone();
-    let nb = VertexNeighbours::build(nv, &s.triangles);
     let mut ring_plane: Vec<Option<Vector3<f64>>> = vec![None; nv];
     for e in [inlet, outlet] {
         let axis = Vector3::from(e.normal);
@@ -303,7 +314,7 @@ fn thicken_once(
     for (v, n) in normals.iter_mut().enumerate() {
         keep_in_plane(n, v);
     }
-    for _ in 0..p.normal_smoothing {
+    for _ in 0..smoothing {
         let prev = normals.clone();
         for v in 0..nv {
             let mut acc = prev[v];
@@ -321,6 +332,67 @@ fn thicken_once(
     // the thickness: smoothing can leave a normal behind a face at a
     // saddle or crease. Turn such normals towards the face they miss most.
     let _invisible = make_visible(s, &mut normals, &ring_plane);
+    Directions {
+        normals,
+        raw,
+        ring_plane,
+    }
+}
+
+/// The largest converging curvature of the offset directions at each
+/// vertex (`sign` 1: outward, −1: inward), averaged twice over the
+/// neighbours so that noise does not masquerade as a tight bend; edges much
+/// shorter than the mesh's own (as a cut leaves beside a ring) count as if
+/// of a quarter of the mean length.
+fn convergence(
+    s: &Surface,
+    nb: &VertexNeighbours,
+    normals: &[Vector3<f64>],
+    sign: f64,
+) -> Vec<f64> {
+    let nv = s.vertices.len();
+    let h2 = (0.25 * s.mean_edge_length()).powi(2);
+    let mut k: Vec<f64> = (0..nv)
+        .map(|v| {
+            nb.of(v)
+                .iter()
+                .map(|&u| {
+                    let e = s.vertices[u as usize] - s.vertices[v];
+                    let dn = (normals[u as usize] - normals[v]) * sign;
+                    (-e.dot(&dn) / e.norm_squared().max(h2)).max(0.0)
+                })
+                .fold(0.0, f64::max)
+        })
+        .collect();
+    for _ in 0..2 {
+        let prev = k.clone();
+        for v in 0..nv {
+            let ns = nb.of(v);
+            if !ns.is_empty() {
+                k[v] = 0.5 * prev[v]
+                    + 0.5 * ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
+            }
+        }
+    }
+    k
+}
+
+fn thicken_once(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    p: &ThickenParams,
+) -> Result<(Surface, ThickenReport), ThickenError> {
+    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
+        return Err(ThickenError::BadThickness(p.thickness));
+    }
+    let nv = s.vertices.len();
+    let nb = VertexNeighbours::build(nv, &s.triangles);
+    let Directions {
+        normals,
+        raw,
+        ring_plane,
+    } = offset_directions(s, &nb, inlet, outlet, p.normal_smoothing);
     // directions and amounts for lumen-side and serosa-side offsets
     let (out_amount, in_amount) = match p.direction {
         Direction::Outward => (p.thickness, 0.0),
@@ -394,34 +466,8 @@ fn thicken_once(
     // (edges much shorter than the mesh's own, as a cut leaves beside a
     // ring, count as if of a quarter of the mean length: curvature is
     // measured at the mesh's scale, not a sliver's)
-    let h2 = (0.25 * s.mean_edge_length()).powi(2);
-    let convergence = |sign: f64| -> Vec<f64> {
-        let mut k: Vec<f64> = (0..nv)
-            .map(|v| {
-                nb.of(v)
-                    .iter()
-                    .map(|&u| {
-                        let e = s.vertices[u as usize] - s.vertices[v];
-                        let dn = (normals[u as usize] - normals[v]) * sign;
-                        (-e.dot(&dn) / e.norm_squared().max(h2)).max(0.0)
-                    })
-                    .fold(0.0, f64::max)
-            })
-            .collect();
-        for _ in 0..2 {
-            let prev = k.clone();
-            for v in 0..nv {
-                let ns = nb.of(v);
-                if !ns.is_empty() {
-                    k[v] = 0.5 * prev[v]
-                        + 0.5 * ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
-                }
-            }
-        }
-        k
-    };
-    let k_out = convergence(1.0);
-    let k_in = convergence(-1.0);
+    let k_out = convergence(s, &nb, &normals, 1.0);
+    let k_in = convergence(s, &nb, &normals, -1.0);
     let focal = |v: usize, sign: f64| -> f64 {
         let k = if sign > 0.0 { k_out[v] } else { k_in[v] };
         if k > 0.0 {
