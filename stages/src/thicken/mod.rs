@@ -377,6 +377,39 @@ fn convergence(
     k
 }
 
+/// Apply `f` to the offsets `t` measured along the surface's normal (each
+/// offset over its lengthening `lean`), so that the lengthening of tilted
+/// offsets is not taken for a step.
+fn along_normal(t: &mut [f64], lean: &[f64], f: impl FnOnce(&mut [f64])) {
+    for (x, l) in t.iter_mut().zip(lean) {
+        *x /= l;
+    }
+    f(t);
+    for (x, l) in t.iter_mut().zip(lean) {
+        *x *= l;
+    }
+}
+
+/// Smooth the offsets' limits so that the offset surface has no steps
+/// (never raising them): three rounds of halfway to the neighbours' mean,
+/// then the slope limit, along the surface's normal.
+fn smooth_limits(s: &Surface, nb: &VertexNeighbours, t: &mut [f64], lean: &[f64]) {
+    along_normal(t, lean, |t| {
+        for _ in 0..3 {
+            let prev = t.to_vec();
+            for v in 0..t.len() {
+                let ns = nb.of(v);
+                if ns.is_empty() {
+                    continue;
+                }
+                let mean = ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
+                t[v] = prev[v].min(0.5 * (prev[v] + mean));
+            }
+        }
+        limit_slope(s, nb, t, MAX_SLOPE);
+    });
+}
+
 fn thicken_once(
     s: &Surface,
     inlet: &TubeEnd,
@@ -570,32 +603,8 @@ fn thicken_once(
         limited += lim as usize;
         limited_flag[v] = lim;
     }
-    // smooth the limits so the offset surface has no steps (never raising
-    // them): on the thickness along the surface's normal, so that the
-    // lengthening of tilted offsets is not taken for a step
     for t in [&mut t_out, &mut t_in] {
-        for (x, l) in t.iter_mut().zip(&lean) {
-            *x /= l;
-        }
-    }
-    for _ in 0..3 {
-        for t in [&mut t_out, &mut t_in] {
-            let prev = t.clone();
-            for v in 0..nv {
-                let ns = nb.of(v);
-                if ns.is_empty() {
-                    continue;
-                }
-                let mean = ns.iter().map(|&u| prev[u as usize]).sum::<f64>() / ns.len() as f64;
-                t[v] = prev[v].min(0.5 * (prev[v] + mean));
-            }
-        }
-    }
-    for t in [&mut t_out, &mut t_in] {
-        limit_slope(s, &nb, t, MAX_SLOPE);
-        for (x, l) in t.iter_mut().zip(&lean) {
-            *x *= l;
-        }
+        smooth_limits(s, &nb, t, &lean);
     }
     // A few vertices thinner than `min_fraction` (where two parts of the
     // tube touch, or a crease) do not stop the case: the wall there is as
@@ -682,13 +691,7 @@ fn thicken_once(
             }
         }
         for t in [&mut t_out, &mut t_in] {
-            for (x, l) in t.iter_mut().zip(&lean) {
-                *x /= l;
-            }
-            limit_slope(s, &nb, t, MAX_SLOPE);
-            for (x, l) in t.iter_mut().zip(&lean) {
-                *x *= l;
-            }
+            along_normal(t, &lean, |t| limit_slope(s, &nb, t, MAX_SLOPE));
         }
         wall = build(s, &normals, &t_in, &t_out, inlet, outlet);
     }
