@@ -73,22 +73,8 @@ pub struct Ingest {
     pub part: String,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Repair {
-    pub weld_tolerance: f64,
-    pub keep_largest: bool,
-    pub min_kept_area: f64,
-    pub fill_holes: bool,
-    pub max_hole_edges: usize,
-    pub opening_fraction: f64,
-    pub smooth_iterations: usize,
-    pub smooth_lambda: f64,
-    pub smooth_mu: f64,
-    pub feature_angle: f64,
-    pub target_edge_length: f64,
-    pub remesh_iterations: usize,
-}
+/// `[repair]`: the stage's own parameters.
+pub use stages::repair::RepairParams as Repair;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -166,14 +152,8 @@ impl Coordinates {
     }
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Probes {
-    pub n: usize,
-    pub ds: f64,
-    pub s0: f64,
-    pub theta: f64,
-}
+/// `[probes]`: the stage's own parameters.
+pub use stages::centreline::ProbeParams as Probes;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

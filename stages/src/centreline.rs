@@ -544,7 +544,9 @@ pub fn coordinates(m: &TetMesh, c: &Curve, zeta_z: &[f64], zeta_r: &[f64]) -> Co
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
+/// The probes' placement (`[probes]`, read as it is).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ProbeParams {
     pub n: usize,
     pub ds: f64,

@@ -38,12 +38,7 @@ pub fn centreline_params(p: &Params) -> Result<CentrelineParams> {
 
 /// The probes' parameters from the case's.
 pub fn probe_params(p: &Params) -> ProbeParams {
-    ProbeParams {
-        n: p.typed.probes.n,
-        ds: p.typed.probes.ds,
-        s0: p.typed.probes.s0,
-        theta: p.typed.probes.theta,
-    }
+    p.typed.probes.clone()
 }
 
 fn p1_of(m: &TetMesh) -> Result<P1> {

@@ -10,21 +10,9 @@ use stages::repair::{self, RepairError, RepairParams};
 
 pub struct Repair;
 
+/// The stage's parameters: the `[repair]` section as it was read.
 pub fn repair_params(p: &Params) -> Result<RepairParams> {
-    Ok(RepairParams {
-        weld_tolerance: p.typed.repair.weld_tolerance,
-        keep_largest: p.typed.repair.keep_largest,
-        min_kept_area: p.typed.repair.min_kept_area,
-        fill_holes: p.typed.repair.fill_holes,
-        max_hole_edges: p.typed.repair.max_hole_edges,
-        opening_fraction: p.typed.repair.opening_fraction,
-        smooth_iterations: p.typed.repair.smooth_iterations,
-        smooth_lambda: p.typed.repair.smooth_lambda,
-        smooth_mu: p.typed.repair.smooth_mu,
-        target_edge_length: p.typed.repair.target_edge_length,
-        remesh_iterations: p.typed.repair.remesh_iterations,
-        feature_angle_deg: p.typed.repair.feature_angle,
-    })
+    Ok(p.typed.repair.clone())
 }
 
 impl Stage for Repair {

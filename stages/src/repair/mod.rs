@@ -39,8 +39,11 @@ use parry3d_f64::shape::TriMesh;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-/// Repair switches; see `templates/defaults.toml` for their documentation.
-#[derive(Debug, Clone, PartialEq)]
+/// Repair switches (`[repair]`, read as they are: one form from
+/// `templates/defaults.toml` to the stage); see that file for their
+/// documentation.
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RepairParams {
     /// Weld tolerance relative to the mean edge length (0: exact only).
     pub weld_tolerance: f64,
@@ -63,6 +66,7 @@ pub struct RepairParams {
     pub remesh_iterations: usize,
     /// Edges whose faces meet at more than this angle are features that
     /// smoothing keeps (180: none).
+    #[serde(rename = "feature_angle")]
     pub feature_angle_deg: f64,
 }
 
