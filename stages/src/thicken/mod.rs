@@ -410,41 +410,57 @@ fn smooth_limits(s: &Surface, nb: &VertexNeighbours, t: &mut [f64], lean: &[f64]
     });
 }
 
-fn thicken_once(
-    s: &Surface,
-    inlet: &TubeEnd,
-    outlet: &TubeEnd,
-    p: &ThickenParams,
-) -> Result<(Surface, ThickenReport), ThickenError> {
-    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
-        return Err(ThickenError::BadThickness(p.thickness));
+/// The free distance ahead of each vertex along ± its offset direction,
+/// by ray casting against the tube itself. Hits on faces of the vertex's
+/// own neighbourhood (a few rings) are local folds, which the thinning
+/// deals with: they are passed through, unless met head-on (the other side
+/// of a fin).
+struct FreeDistance<'a> {
+    s: &'a Surface,
+    nb: &'a VertexNeighbours,
+    normals: &'a [Vector3<f64>],
+    ring_plane: &'a [Option<Vector3<f64>>],
+    mesh: parry3d_f64::shape::TriMesh,
+    eps: f64,
+    reach: f64,
+}
+
+impl<'a> FreeDistance<'a> {
+    fn new(
+        s: &'a Surface,
+        nb: &'a VertexNeighbours,
+        normals: &'a [Vector3<f64>],
+        ring_plane: &'a [Option<Vector3<f64>>],
+        p: &ThickenParams,
+    ) -> Result<FreeDistance<'a>, ThickenError> {
+        let mesh = crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone())
+            .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e}")))?;
+        Ok(FreeDistance {
+            s,
+            nb,
+            normals,
+            ring_plane,
+            mesh,
+            eps: 1e-6 * p.thickness,
+            reach: 4.0 * p.thickness / p.gap_fraction,
+        })
     }
-    let nv = s.vertices.len();
-    let nb = VertexNeighbours::build(nv, &s.triangles);
-    let Directions {
-        normals,
-        raw,
-        ring_plane,
-    } = offset_directions(s, &nb, inlet, outlet, p.normal_smoothing);
-    // directions and amounts for lumen-side and serosa-side offsets
-    let (out_amount, in_amount) = match p.direction {
-        Direction::Outward => (p.thickness, 0.0),
-        Direction::Inward => (0.0, p.thickness),
-        Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
-    };
-    // free distance ahead along ±normal, by ray casting against the surface
-    let mesh = crate::mesh::parry_trimesh(&s.vertices, s.triangles.clone())
-        .map_err(|e| ThickenError::Invalid(format!("cannot index the surface: {e}")))?;
-    let eps = 1e-6 * p.thickness;
-    // Hits on faces of the vertex's own neighbourhood (a few rings) are local
-    // folds, which the thinning below deals with; they are passed through.
-    let nt = s.triangles.len() as u32;
-    let free_at = |v: usize, sign: f64| -> f64 {
+
+    /// Along `sign` · the direction of `v`.
+    fn at(&self, v: usize, sign: f64) -> f64 {
+        let (s, nb, normals, mesh, eps, reach) = (
+            self.s,
+            self.nb,
+            self.normals,
+            &self.mesh,
+            self.eps,
+            self.reach,
+        );
+        let nt = s.triangles.len() as u32;
         let n = normals[v] * sign;
         let dir = PVector::new(n.x, n.y, n.z);
         let q = s.vertices[v];
         let near = nb.rings(&[v as u32], LOCAL_RINGS);
-        let reach = 4.0 * p.thickness / p.gap_fraction;
         let mut travelled = 0.0;
         let mut origin = PPoint::new(q.x, q.y, q.z) + dir * eps;
         for _ in 0..8 {
@@ -477,20 +493,48 @@ fn thicken_once(
             }
         }
         f64::INFINITY
-    };
-    // a ray from an end ring can slip past the open end of a neighbouring
-    // limb: rings also take the free distance of their inner neighbours
-    let free = |v: usize, sign: f64| -> f64 {
-        let mut h = free_at(v, sign);
-        if ring_plane[v].is_some() {
-            for &u in nb.of(v) {
-                if ring_plane[u as usize].is_none() {
-                    h = h.min(free_at(u as usize, sign));
+    }
+
+    /// A ray from an end ring can slip past the open end of a neighbouring
+    /// limb: rings also take the free distance of their inner neighbours.
+    fn free(&self, v: usize, sign: f64) -> f64 {
+        let mut h = self.at(v, sign);
+        if self.ring_plane[v].is_some() {
+            for &u in self.nb.of(v) {
+                if self.ring_plane[u as usize].is_none() {
+                    h = h.min(self.at(u as usize, sign));
                 }
             }
         }
         h
+    }
+}
+
+fn thicken_once(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    p: &ThickenParams,
+) -> Result<(Surface, ThickenReport), ThickenError> {
+    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
+        return Err(ThickenError::BadThickness(p.thickness));
+    }
+    let nv = s.vertices.len();
+    let nb = VertexNeighbours::build(nv, &s.triangles);
+    let Directions {
+        normals,
+        raw,
+        ring_plane,
+    } = offset_directions(s, &nb, inlet, outlet, p.normal_smoothing);
+    // directions and amounts for lumen-side and serosa-side offsets
+    let (out_amount, in_amount) = match p.direction {
+        Direction::Outward => (p.thickness, 0.0),
+        Direction::Inward => (0.0, p.thickness),
+        Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
     };
+    // free distance ahead along ±normal, by ray casting against the surface
+    let ahead = FreeDistance::new(s, &nb, &normals, &ring_plane, p)?;
+    let free = |v: usize, sign: f64| ahead.free(v, sign);
     // Where the surface is concave in the offset direction, neighbouring
     // normals converge at the focal distance |e|²/(−e·Δn); an offset beyond
     // it folds the surface over.
