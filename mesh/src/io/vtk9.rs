@@ -602,9 +602,31 @@ struct PieceRefs {
 
 /// An XML PolyData file (`.vtp`), in any data mode and compression.
 pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
-    // appended data is raw bytes after `<AppendedData …>_`: split it off
-    // before the markup is read
-    let (markup, appended, appended_b64) = match find(bytes, b"<AppendedData") {
+    let (markup, appended, appended_b64) = split_appended(bytes)?;
+    let text = String::from_utf8_lossy(&markup);
+    let (kind, enc, pieces) = read_markup(&text)?;
+    check_polydata(kind.as_deref())?;
+    let dec = Decoder {
+        enc,
+        appended,
+        appended_b64,
+    };
+    let raw = pieces
+        .iter()
+        .enumerate()
+        .map(|(k, p)| read_piece(k, p, &dec))
+        .collect::<Result<Vec<_>, _>>()?;
+    if raw.is_empty() {
+        return Err(xml_err("the file has no <Piece>"));
+    }
+    assemble(raw, XML)
+}
+
+/// Appended data is raw bytes after `<AppendedData …>_`: the markup
+/// without it (closed again), the appended bytes, and whether they are
+/// base64.
+fn split_appended(bytes: &[u8]) -> Result<(Vec<u8>, &[u8], bool), ReadError> {
+    Ok(match find(bytes, b"<AppendedData") {
         Some(at) => {
             let tag_end = bytes[at..]
                 .iter()
@@ -625,9 +647,12 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
             (markup, &bytes[underscore..end], head.contains("base64"))
         }
         None => (bytes.to_vec(), &bytes[..0], false),
-    };
-    let text = String::from_utf8_lossy(&markup);
-    let tags = tags(&text).map_err(|e| xml_err(format!("the XML is malformed: {e}")))?;
+    })
+}
+
+/// The file's type (`VTKFile type=`), its encoding and its pieces' arrays.
+fn read_markup(text: &str) -> Result<(Option<String>, Encoding, Vec<PieceRefs>), ReadError> {
+    let tags = tags(text).map_err(|e| xml_err(format!("the XML is malformed: {e}")))?;
     let mut enc = Encoding {
         little: true,
         header: Header::U32,
@@ -649,14 +674,14 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
                             _ => Header::U32,
                         };
                         match attrs.get("compressor").map(String::as_str) {
-                            None | Some("") => {}
-                            Some("vtkZLibDataCompressor") => enc.zlib = true,
-                            Some(other) => {
-                                return Err(xml_err(format!(
-                                    "data compressed with `{other}` is not supported; save it with zlib or no compression (ParaView: Save Data → Compressor)"
-                                )))
-                            }
+                        None | Some("") => {}
+                        Some("vtkZLibDataCompressor") => enc.zlib = true,
+                        Some(other) => {
+                            return Err(xml_err(format!(
+                                "data compressed with `{other}` is not supported; save it with zlib or no compression (ParaView: Save Data → Compressor)"
+                            )))
                         }
+                    }
                     }
                     "Piece" => pieces.push(PieceRefs {
                         counts: attrs.clone(),
@@ -701,7 +726,12 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
             }
         }
     }
-    match kind.as_deref() {
+    Ok((kind, enc, pieces))
+}
+
+/// PolyData, or an error that says what the file holds instead.
+fn check_polydata(kind: Option<&str>) -> Result<(), ReadError> {
+    match kind {
         Some("PolyData") => {}
         Some(other) => {
             let what = match other {
@@ -717,7 +747,19 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
         }
         None => return Err(xml_err("no <VTKFile type=…> element")),
     }
-    let decode = |a: &ArrayRef, what: &str| -> Result<Vec<f64>, ReadError> {
+    Ok(())
+}
+
+/// Reads a `DataArray`'s numbers in whichever mode it is stored.
+struct Decoder<'a> {
+    enc: Encoding,
+    appended: &'a [u8],
+    appended_b64: bool,
+}
+
+impl Decoder<'_> {
+    fn decode(&self, a: &ArrayRef, what: &str) -> Result<Vec<f64>, ReadError> {
+        let (enc, appended, appended_b64) = (&self.enc, self.appended, self.appended_b64);
         let ty = a.attrs.get("type").map(String::as_str).unwrap_or("Float32");
         match a.attrs.get("format").map(String::as_str).unwrap_or("ascii") {
             "ascii" => a
@@ -753,68 +795,66 @@ pub fn read_vtp(bytes: &[u8]) -> Result<Surface, ReadError> {
             }
             other => Err(xml_err(format!("{what}: unknown format `{other}`"))),
         }
+    }
+}
+
+/// Piece `k`: its points, polygons and strips, and its `group` cell data.
+fn read_piece(k: usize, p: &PieceRefs, dec: &Decoder) -> Result<RawPiece, ReadError> {
+    let decode = |a: &ArrayRef, what: &str| dec.decode(a, what);
+    let find_arr = |section: &str, name: Option<&str>| {
+        p.arrays
+            .iter()
+            .find(|(s, a)| {
+                s == section
+                    && name.is_none_or(|n| a.attrs.get("Name").map(String::as_str) == Some(n))
+            })
+            .map(|(_, a)| a)
     };
-    let mut raw = Vec::new();
-    for (k, p) in pieces.iter().enumerate() {
-        let find_arr = |section: &str, name: Option<&str>| {
-            p.arrays
-                .iter()
-                .find(|(s, a)| {
-                    s == section
-                        && name.is_none_or(|n| a.attrs.get("Name").map(String::as_str) == Some(n))
-                })
-                .map(|(_, a)| a)
-        };
-        let count = |key: &str| {
-            p.counts
-                .get(key)
-                .and_then(|v| v.trim().parse::<usize>().ok())
-                .unwrap_or(0)
-        };
-        let pts = find_arr("Points", None)
-            .ok_or_else(|| xml_err(format!("piece {k} has no <Points> array")))?;
-        let coords = decode(pts, "Points")?;
-        if coords.len() != 3 * count("NumberOfPoints") {
-            return Err(xml_err(format!(
-                "piece {k} declares {} points but its <Points> array holds {} numbers",
-                count("NumberOfPoints"),
-                coords.len()
-            )));
-        }
-        let cells = |section: &str| -> Result<Option<Cells>, ReadError> {
-            let (Some(c), Some(o)) = (
-                find_arr(section, Some("connectivity")),
-                find_arr(section, Some("offsets")),
-            ) else {
-                return Ok(None);
-            };
-            let conn = indices(
-                decode(c, &format!("{section} connectivity"))?,
-                "connectivity",
-                XML,
-            )?;
-            let off = indices(decode(o, &format!("{section} offsets"))?, "offsets", XML)?;
-            Cells::from_offsets(off, conn, XML).map(Some)
-        };
-        let polys = cells("Polys")?;
-        let strips = cells("Strips")?;
-        let group = find_arr("CellData", Some("group"))
-            .map(|a| decode(a, "CellData group"))
-            .transpose()?
-            .map(|v| v.into_iter().map(|x| x as i64).collect());
-        raw.push(RawPiece {
-            coords,
-            polys,
-            strips,
-            has_verts: count("NumberOfVerts") > 0,
-            has_lines: count("NumberOfLines") > 0,
-            group,
-        });
+    let count = |key: &str| {
+        p.counts
+            .get(key)
+            .and_then(|v| v.trim().parse::<usize>().ok())
+            .unwrap_or(0)
+    };
+    let pts = find_arr("Points", None)
+        .ok_or_else(|| xml_err(format!("piece {k} has no <Points> array")))?;
+    let coords = decode(pts, "Points")?;
+    if coords.len() != 3 * count("NumberOfPoints") {
+        return Err(xml_err(format!(
+            "piece {k} declares {} points but its <Points> array holds {} numbers",
+            count("NumberOfPoints"),
+            coords.len()
+        )));
     }
-    if raw.is_empty() {
-        return Err(xml_err("the file has no <Piece>"));
-    }
-    assemble(raw, XML)
+    let cells = |section: &str| -> Result<Option<Cells>, ReadError> {
+        let (Some(c), Some(o)) = (
+            find_arr(section, Some("connectivity")),
+            find_arr(section, Some("offsets")),
+        ) else {
+            return Ok(None);
+        };
+        let conn = indices(
+            decode(c, &format!("{section} connectivity"))?,
+            "connectivity",
+            XML,
+        )?;
+        let off = indices(decode(o, &format!("{section} offsets"))?, "offsets", XML)?;
+        Cells::from_offsets(off, conn, XML).map(Some)
+    };
+    let polys = cells("Polys")?;
+    let strips = cells("Strips")?;
+    let group = find_arr("CellData", Some("group"))
+        .map(|a| decode(a, "CellData group"))
+        .transpose()?
+        .map(|v| v.into_iter().map(|x| x as i64).collect());
+    Ok(RawPiece {
+        coords,
+        polys,
+        strips,
+        has_verts: count("NumberOfVerts") > 0,
+        has_lines: count("NumberOfLines") > 0,
+        group,
+    })
 }
 
 /// A base64 block (inline, or appended and running into the next array's
