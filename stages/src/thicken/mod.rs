@@ -510,30 +510,39 @@ impl<'a> FreeDistance<'a> {
     }
 }
 
-fn thicken_once(
+/// The offsets before the wall is built, and why they are short of the
+/// thickness where they are.
+struct Limits {
+    /// Offsets outward and inward along each vertex's direction.
+    t_out: Vec<f64>,
+    t_in: Vec<f64>,
+    /// Each offset's lengthening (its direction's tilt from the normal).
+    lean: Vec<f64>,
+    /// Vertices limited below the thickness, and which.
+    limited: usize,
+    limited_flag: Vec<bool>,
+    /// The most limited vertex: its fraction of the thickness, and why.
+    worst: Option<(f64, usize, &'static str)>,
+}
+
+/// Each vertex's offsets, as thick as asked where there is room: limited by
+/// the focal distance where the surface curves towards the offset, and by
+/// a fraction of the free distance ahead; refused where the wall would be
+/// thicker than the tube is wide.
+#[allow(clippy::too_many_arguments)]
+fn offset_limits(
     s: &Surface,
-    inlet: &TubeEnd,
-    outlet: &TubeEnd,
+    nb: &VertexNeighbours,
+    normals: &[Vector3<f64>],
+    raw: &[Vector3<f64>],
+    ring_plane: &[Option<Vector3<f64>>],
     p: &ThickenParams,
-) -> Result<(Surface, ThickenReport), ThickenError> {
-    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
-        return Err(ThickenError::BadThickness(p.thickness));
-    }
+    out_amount: f64,
+    in_amount: f64,
+) -> Result<Limits, ThickenError> {
     let nv = s.vertices.len();
-    let nb = VertexNeighbours::build(nv, &s.triangles);
-    let Directions {
-        normals,
-        raw,
-        ring_plane,
-    } = offset_directions(s, &nb, inlet, outlet, p.normal_smoothing);
-    // directions and amounts for lumen-side and serosa-side offsets
-    let (out_amount, in_amount) = match p.direction {
-        Direction::Outward => (p.thickness, 0.0),
-        Direction::Inward => (0.0, p.thickness),
-        Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
-    };
     // free distance ahead along ±normal, by ray casting against the surface
-    let ahead = FreeDistance::new(s, &nb, &normals, &ring_plane, p)?;
+    let ahead = FreeDistance::new(s, nb, normals, ring_plane, p)?;
     let free = |v: usize, sign: f64| ahead.free(v, sign);
     // Where the surface is concave in the offset direction, neighbouring
     // normals converge at the focal distance |e|²/(−e·Δn); an offset beyond
@@ -543,8 +552,8 @@ fn thicken_once(
     // (edges much shorter than the mesh's own, as a cut leaves beside a
     // ring, count as if of a quarter of the mean length: curvature is
     // measured at the mesh's scale, not a sliver's)
-    let k_out = convergence(s, &nb, &normals, 1.0);
-    let k_in = convergence(s, &nb, &normals, -1.0);
+    let k_out = convergence(s, nb, normals, 1.0);
+    let k_in = convergence(s, nb, normals, -1.0);
     let focal = |v: usize, sign: f64| -> f64 {
         let k = if sign > 0.0 { k_out[v] } else { k_in[v] };
         if k > 0.0 {
@@ -647,6 +656,55 @@ fn thicken_once(
         limited += lim as usize;
         limited_flag[v] = lim;
     }
+    Ok(Limits {
+        t_out,
+        t_in,
+        lean,
+        limited,
+        limited_flag,
+        worst,
+    })
+}
+
+fn thicken_once(
+    s: &Surface,
+    inlet: &TubeEnd,
+    outlet: &TubeEnd,
+    p: &ThickenParams,
+) -> Result<(Surface, ThickenReport), ThickenError> {
+    if !(p.thickness > 0.0 && p.thickness.is_finite()) {
+        return Err(ThickenError::BadThickness(p.thickness));
+    }
+    let nv = s.vertices.len();
+    let nb = VertexNeighbours::build(nv, &s.triangles);
+    let Directions {
+        normals,
+        raw,
+        ring_plane,
+    } = offset_directions(s, &nb, inlet, outlet, p.normal_smoothing);
+    // directions and amounts for lumen-side and serosa-side offsets
+    let (out_amount, in_amount) = match p.direction {
+        Direction::Outward => (p.thickness, 0.0),
+        Direction::Inward => (0.0, p.thickness),
+        Direction::Centred => (0.5 * p.thickness, 0.5 * p.thickness),
+    };
+    let Limits {
+        mut t_out,
+        mut t_in,
+        lean,
+        mut limited,
+        mut limited_flag,
+        worst,
+    } = offset_limits(
+        s,
+        &nb,
+        &normals,
+        &raw,
+        &ring_plane,
+        p,
+        out_amount,
+        in_amount,
+    )?;
     for t in [&mut t_out, &mut t_in] {
         smooth_limits(s, &nb, t, &lean);
     }
