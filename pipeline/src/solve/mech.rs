@@ -82,10 +82,12 @@ pub(crate) fn problem_error(e: ProblemError) -> Error {
 /// nodes), since a cell that gives way first is usually where thicken had
 /// to thin the wall.
 pub(crate) fn case_problem_error(case: &MechCase, e: ProblemError) -> Error {
-    inverted_error(&case.cm, e)
+    inverted_error(&case.cm, e, case.membrane.is_some())
 }
 
-fn inverted_error(cm: &CaseMesh, e: ProblemError) -> Error {
+/// (`membrane`: `--thinned membrane` is in use already, so it is not
+/// suggested.)
+fn inverted_error(cm: &CaseMesh, e: ProblemError, membrane: bool) -> Error {
     let ProblemError::Inverted(c) = e else {
         return problem_error(e);
     };
@@ -101,16 +103,20 @@ fn inverted_error(cm: &CaseMesh, e: ProblemError) -> Error {
     let Some((across, median)) = cell_wall_thickness(cm) else {
         return Error::input(format!("{at}; smaller load or activation steps may help"));
     };
-    let here = across[c];
-    let median = Some(median);
-    Error::input(match (here, median) {
-        (Some(h), Some(m)) if h < 0.5 * m => format!(
-            "{at}, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); `--thinned membrane` gives the cells thinner than half the median the membrane stiffness of the median wall, or smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
+    let m = median;
+    let option = if membrane {
+        ""
+    } else {
+        "`--thinned membrane` gives the cells thinner than half the median the membrane stiffness of the median wall, or "
+    };
+    Error::input(match across[c] {
+        Some(h) if h < 0.5 * m => format!(
+            "{at}, where the wall is {h:.3} cm thick against its median {m:.2} cm (thicken thinned it there, where the tube comes close to itself or bends tightly: its notes say where); {option}smaller load or activation steps may help, or a thinner `thicken.thickness` that fits there, or a higher `thicken.min_fraction` that stops such a case at thicken"
         ),
-        (Some(h), Some(m)) => format!(
+        Some(h) => format!(
             "{at}, where the wall is {h:.3} cm thick (median {m:.2} cm); smaller load or activation steps may help"
         ),
-        _ => format!("{at}; smaller load or activation steps may help"),
+        None => format!("{at}; smaller load or activation steps may help"),
     })
 }
 
@@ -753,7 +759,7 @@ mod inverted_tests {
     #[test]
     fn an_inverted_cell_is_located_with_the_wall_thickness_there() {
         let cm = annulus_case(false);
-        let e = inverted_error(&cm, ProblemError::Inverted(3)).to_string();
+        let e = inverted_error(&cm, ProblemError::Inverted(3), false).to_string();
         assert!(
             e.contains("inverted") && e.contains(" cm, where the wall is 0."),
             "{e}"
@@ -771,11 +777,17 @@ mod inverted_tests {
                 })
             })
             .expect("a cell in the thin sector");
-        let e = inverted_error(&cm, ProblemError::Inverted(thin)).to_string();
+        let e = inverted_error(&cm, ProblemError::Inverted(thin), false).to_string();
         assert!(e.contains("thicken thinned it there"), "{e}");
         assert!(e.contains("`--thinned membrane`"), "{e}");
         assert!(
             e.contains("`thicken.thickness`") && e.contains("`thicken.min_fraction`"),
+            "{e}"
+        );
+        // with the option in use already, it is not suggested again
+        let e = inverted_error(&cm, ProblemError::Inverted(thin), true).to_string();
+        assert!(
+            e.contains("thicken thinned it there") && !e.contains("--thinned"),
             "{e}"
         );
         // other failures keep their own message
@@ -785,6 +797,7 @@ mod inverted_tests {
                 iterations: 3,
                 residual: 1.0,
             },
+            false,
         );
         assert!(!e.to_string().contains("wall is"), "{e}");
     }
