@@ -485,6 +485,8 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
                 "{name}: dolfin's volume {dv} vs {v}"
             );
         }
+        // checked: free its disk before the next template (a CI disk may be small)
+        std::fs::remove_dir_all(&dir).unwrap();
     }
     same_as_recorded("bundle_sha256.json", &digests);
 }
