@@ -1,14 +1,16 @@
 //! Symmetric indefinite sparse solves (the mixed u–p saddle point
 //! [K Bᵀ; B −C] of incompressible mechanics): LDLᵀ with a fill-reducing
-//! ordering, the symbolic analysis done once per sparsity pattern and
+//! ordering (nested dissection: `order`), the symbolic analysis done once per sparsity pattern and
 //! reused by every numeric refactorisation (Newton iterations, time steps).
 //! Pivots whose sign disagrees with the expected one (+ for displacements,
 //! − for pressures) are regularised, not rejected.
 
+use crate::order::nested_dissection;
 use crate::sparse::Csc;
 use crate::FemError;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
+use faer::perm::PermRef;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, LdltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
 };
@@ -18,7 +20,7 @@ use std::sync::Arc;
 use crate::solve::{in_single, Values};
 use crate::supernodal::{Packed, Storage};
 
-/// The symbolic LDLᵀ of a sparsity pattern (AMD ordering, elimination
+/// The symbolic LDLᵀ of a sparsity pattern (nested dissection, elimination
 /// tree, column counts), shared by the factorisations of matrices with
 /// that pattern.
 #[derive(Clone)]
@@ -30,10 +32,12 @@ pub struct SymbolicLdlt {
 
 impl SymbolicLdlt {
     pub fn new(a: &Csc) -> Result<SymbolicLdlt, FemError> {
+        let (fwd, inv) = nested_dissection(a.n, &a.col_ptr, &a.row_idx)?;
+        let perm = PermRef::new_checked(&fwd, &inv, a.n);
         let sym = factorize_symbolic_cholesky(
             a.as_faer().symbolic(),
             Side::Lower,
-            SymmetricOrdering::Amd,
+            SymmetricOrdering::Custom(perm),
             Default::default(),
         )
         .map_err(|e| FemError::Solver(format!("symbolic LDLᵀ: {e:?}")))?;
@@ -66,14 +70,19 @@ pub struct Ldlt {
 }
 
 /// The drop tolerance of a single-precision factor's packing (see
-/// [`crate::supernodal`]): none. The factor preconditions a Krylov solve,
-/// which needs little accuracy, but how much dropping costs depends on the
-/// matrix. On the colon's tangent (126 k unknowns, 1 s of electromechanics
-/// from 600 s) GMRES took 7.44 iterations a correction with every row kept,
-/// 7.47 with 1e-3 and 7.66 with 1e-2 (the solves 1.24, 1.05 and 0.86 s a
-/// step), 15.2 with 3e-2, and failed with 1e-1; on the saddle matrix of the
-/// tests it took 6 with every row, 7 with 1e-6 and 16 with 1e-3.
-const DROP: f32 = 0.0;
+/// [`crate::supernodal`]) when its values are read in bfloat16, the cheap
+/// first try; read in single precision (the fallback of a factor that
+/// preconditions poorly), every row is kept. The factor preconditions a
+/// Krylov solve, which needs little accuracy, but how much dropping costs
+/// depends on the matrix. On the colon's tangent (126 k unknowns, 1 s of
+/// electromechanics from 600 s) GMRES took 7.44 iterations a correction
+/// with every row kept, 7.47 with 1e-3 and 7.66 with 1e-2 (the solves 1.24,
+/// 1.05 and 0.86 s a step), 15.2 with 3e-2, and failed with 1e-1; on the
+/// default colon (234 k unknowns, nested dissection) 6.65 with every row
+/// and 6.70 with 1e-3, the solves 0.70 and 0.57 s a step. On the saddle
+/// matrix of the tests it took 6 with every row, 7 with 1e-6 and 16 with
+/// 1e-3.
+const DROP_BF16: f32 = 1e-3;
 
 /// How a single-precision factor's values are stored for its solves:
 /// bfloat16, half the bytes of single precision (the solve reads them
@@ -162,7 +171,9 @@ impl Ldlt {
     /// rounding costs a preconditioner depends on the matrix: on the colon's
     /// tangent nothing (7.47 GMRES iterations a correction against 7.44),
     /// on the saddle matrix of the tests 17 against 6; a caller whose
-    /// fresh factor preconditions poorly turns it off.
+    /// fresh factor preconditions poorly turns it off. Read in bfloat16,
+    /// rows below [`DROP_BF16`] are left out as well; in single precision,
+    /// none.
     pub fn set_bfloat16(&mut self, on: bool) {
         let storage = if on { Storage::Bf16 } else { Storage::F32 };
         if storage != self.storage {
@@ -184,12 +195,16 @@ impl Ldlt {
     /// Copy a single-precision supernodal factor into its solve's layout
     /// (into the memory of the last copy).
     fn repack(&mut self) {
+        let drop = match self.storage {
+            Storage::Bf16 => DROP_BF16,
+            Storage::F32 => 0.0,
+        };
         if let (Values::Single(v), SymbolicCholeskyRaw::Supernodal(sn)) =
             (&self.values, self.sym.sym.raw())
         {
             self.packed
                 .get_or_insert_with(Packed::default)
-                .pack::<true>(sn, self.sym.sym.perm(), v, DROP, true, self.storage);
+                .pack::<true>(sn, self.sym.sym.perm(), v, drop, true, self.storage);
         }
     }
 

@@ -21,6 +21,7 @@
 //!   pattern; or Jacobi CG); `ldlt`: symmetric indefinite LDLᵀ whose
 //!   symbolic analysis is reused the same way; `gmres`: restarted GMRES,
 //!   right-preconditioned (by an earlier factorisation, say);
+//!   `order`: METIS's nested dissection, the LDLᵀ's ordering;
 //!   `supernodal`: single-precision factors of either kind copied into the
 //!   layout of our one-column solve (packed diagonal blocks, negligible
 //!   rows dropped), and that solve.
@@ -35,6 +36,7 @@ pub mod dofs;
 pub mod element;
 pub mod gmres;
 pub mod ldlt;
+mod order;
 pub mod p1;
 pub mod solve;
 pub mod sparse;

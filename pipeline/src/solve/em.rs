@@ -19,7 +19,7 @@ use gut_solver::mech::{Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 10;
+pub const EM_VERSION: u32 = 11;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -210,7 +210,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let mut gamma = vec![0.0; case.problem.n_cells() * case.problem.gamma_points()];
     let newton = Newton {
         single_precision: o.single_factor,
-        ..Newton::default()
+        ..Newton::time_stepping()
     };
     let mut reports = Vec::new();
     let mut ep_seconds = 0.0;

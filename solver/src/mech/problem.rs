@@ -162,6 +162,24 @@ impl Default for Newton {
     }
 }
 
+impl Newton {
+    /// The settings for a solve at every step of a time integration
+    /// (`--physics em`): the default's, to an absolute residual of 1e-6.
+    /// The mechanics is quasi-static and keeps no history, so a step's
+    /// error is the tolerance's alone and does not add up over the steps.
+    /// On colon-healthy's default mesh (600 → 601 s from the entrained
+    /// state), the probes of a 1e-6 solve differ from a 3e-8 one's by at
+    /// most 1.1e-4 kPa in p (of 5.1; p_i 3.7e-5 of 0.30) and 4e-5 cm in u_r
+    /// (of 0.52), far below what a manometer resolves (0.1 mmHg, 0.013 kPa),
+    /// and Newton takes 2.1 iterations a step instead of 3.
+    pub fn time_stepping() -> Newton {
+        Newton {
+            atol: 1e-6,
+            ..Newton::default()
+        }
+    }
+}
+
 /// What one Newton solve did.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct NewtonReport {
@@ -803,12 +821,13 @@ impl Problem {
             // least residual if it is any lower
             let mut alpha = 1.0;
             let mut accepted = None;
-            let mut best: Option<(Vec<f64>, Vec<f64>, Option<Csc>, f64)> = None;
+            let mut best: Option<(Vec<f64>, Vec<f64>, f64)> = None;
             let mut inverted = None;
             for _ in 0..10 {
                 let trial: Vec<f64> = x.iter().zip(&dx).map(|(xi, di)| xi + alpha * di).collect();
                 let t = Instant::now();
-                let got = self.assemble(&trial, p0, true);
+                // the residual alone: the tangent only where Newton goes on
+                let got = self.assemble(&trial, p0, false);
                 rep.seconds_assembly += t.elapsed().as_secs_f64();
                 if std::env::var_os("GUT_NEWTON_TRACE").is_some() {
                     match &got {
@@ -824,22 +843,17 @@ impl Problem {
                 if let Err(ProblemError::Inverted(c)) = &got {
                     inverted = Some(*c);
                 }
-                if let Ok((rt, at)) = got {
+                if let Ok((rt, _)) = got {
                     let nt = self.scaled_norm(&rt);
                     if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
-                        accepted = Some((trial, rt, at, nt));
+                        accepted = Some((trial, rt, nt));
                         break;
                     }
                     if !o.line_search {
                         break;
                     }
-                    if nt.is_finite() && nt < best.as_ref().map_or(norm, |b| b.3) {
-                        if let Some((_, _, Some(old), _)) = best.take() {
-                            self.recycle(old);
-                        }
-                        best = Some((trial, rt, at, nt));
-                    } else if let Some(at) = at {
-                        self.recycle(at);
+                    if nt.is_finite() && nt < best.as_ref().map_or(norm, |b| b.2) {
+                        best = Some((trial, rt, nt));
                     }
                 }
                 alpha *= 0.5;
@@ -852,7 +866,7 @@ impl Problem {
             if let (None, Some(c)) = (&accepted, inverted) {
                 return Err(ProblemError::Inverted(c));
             }
-            let Some((trial, rt, at, nt)) = accepted else {
+            let Some((trial, rt, nt)) = accepted else {
                 return Err(ProblemError::NoConvergence {
                     iterations: rep.iterations,
                     residual: norm,
@@ -860,10 +874,18 @@ impl Problem {
             };
             x.copy_from_slice(&trial);
             r = rt;
-            a = at;
             eta = Some((forcing, norm));
             norm = nt;
             rep.residuals.push(norm);
+            // the tangent for the next correction (the residual again with
+            // it, the same bits), unless this one is the last
+            if norm > o.atol.max(o.rtol * r0) && rep.iterations < o.max_iterations {
+                let t = Instant::now();
+                let (rk, k) = self.assemble(x, p0, true)?;
+                rep.seconds_assembly += t.elapsed().as_secs_f64();
+                r = rk;
+                a = k;
+            }
         }
     }
 
