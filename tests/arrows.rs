@@ -1,5 +1,5 @@
 //! The workspace's dependency arrows run one way (ARCHITECTURE.md):
-//! `pipeline → {stages, solver} → fem → mesh`, and faer is used by `fem`
+//! `pipeline → {stages, solver} → fem → mesh`, and faer and METIS are used by `fem`
 //! alone. Read from `cargo metadata`, so a crate that declares a dependency
 //! against the arrows fails here, whatever its code does with it.
 
@@ -20,7 +20,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
 ];
 
 /// External crates only one workspace crate may use.
-const ONLY_IN: &[(&str, &str)] = &[("faer", "gut-fem")];
+const ONLY_IN: &[(&str, &str)] = &[("faer", "gut-fem"), ("metis-sys", "gut-fem")];
 
 fn metadata() -> Value {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
