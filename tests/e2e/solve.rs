@@ -409,11 +409,57 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
     assert!(j1 > 0.9 && j99 < 1.1, "J {j1:.3}–{j99:.3}: {s}");
     let newton = s["newton"]["iterations_mean"].as_f64().unwrap();
     assert!(newton < 5.0, "{newton} Newton iterations per load step");
-    let (j1, j99, u_third, _) = solve(&(default / 3.0).to_string(), "third");
+    assert_eq!(s["warnings"], serde_json::json!([]), "{s}");
+    let (j1, j99, u_third, third) = solve(&(default / 3.0).to_string(), "third");
     assert!(
         j1 < 0.9 || j99 > 1.1,
         "κ = {} μ: J {j1:.3}–{j99:.3}",
         default / 3.0
+    );
+    // out of the band, the run says so and names the surface that converges
+    // it; the case made again as it says keeps J inside
+    let w = third["warnings"][0].as_str().unwrap_or_default();
+    assert!(w.contains("does not keep its volume"), "{third}");
+    let key = "--set repair.target_edge_length=";
+    let edge: f64 = w
+        .split(key)
+        .nth(1)
+        .and_then(|v| v.trim_end_matches('`').parse().ok())
+        .unwrap_or_else(|| panic!("no edge length advised: {w}"));
+    assert!(edge > 0.1 && edge < 0.52, "{w}");
+    let set = format!("repair.target_edge_length={edge}");
+    run(
+        t.path(),
+        &["make", "rectum.vtk", "--out", "f.case", "-q", "--set", &set],
+    )
+    .ok();
+    let r = run(
+        t.path(),
+        &[
+            "solve",
+            "f.case",
+            "--physics",
+            "mech",
+            "--pressure",
+            "1",
+            "--no-frames",
+            "--bulk",
+            &(default / 3.0).to_string(),
+            "--results",
+            "fine",
+        ],
+    )
+    .ok();
+    assert!(
+        !r.stderr.contains("does not keep its volume"),
+        "{}",
+        r.stderr
+    );
+    let f = solve_summary(&t.path().join("fine"));
+    let fj = |k: usize| f["J_percentiles_1_99"][k].as_f64().unwrap();
+    assert!(
+        fj(0) > 0.9 && fj(1) < 1.1,
+        "finer surface at {edge} cm: {f}"
     );
     // the stiffer penalty does not lock the wall at this scale
     assert!((u - u_third).abs() < 0.02 * u, "max |u| {u_third} → {u} cm");

@@ -465,6 +465,14 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let wall = t0.elapsed().as_secs_f64();
     let coupled = reports.len().max(1) as f64;
     let newton_json = newton_summary(&reports);
+    let warnings: Vec<String> = super::mech::volume_not_held(&case.cm, [j01, j99])
+        .into_iter()
+        .collect();
+    for w in &warnings {
+        ui.note(&format!(
+            "solve em: {w} (the extremes of those over the run)"
+        ));
+    }
     let summary = json!({
         "complete": complete,
         "t_start_s": o.t_start,
@@ -489,6 +497,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "max_displacement_cm": umax,
         "J_range": [jmin, jmax],
         "J_percentiles_1_99": [j01, j99],
+        "warnings": warnings,
         "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
         "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
         "displacement_by_region_cm": displacement_by_region(&case, &x),

@@ -137,6 +137,56 @@ fn cell_wall_thickness(cm: &CaseMesh) -> Option<(Vec<Option<f64>>, f64)> {
     Some((across, median))
 }
 
+/// The band J's 1st and 99th percentiles over the cells keep in an
+/// incompressible wall that we call its volume held.
+pub(crate) const J_BAND: [f64; 2] = [0.9, 1.1];
+
+/// A warning when the cells do not keep their volume (J's 1st–99th
+/// percentiles `j` outside [`J_BAND`]), with what the mesh says about why
+/// and the surface that converges it. Flat cells, wider than the wall is
+/// thick, hold the volume only on average over each node's patch; J's
+/// spread shrinks about in proportion to their width (the Rectum of the
+/// corpus at 1 kPa: ±0.13 under 0.52 cm cells, ±0.09 at 0.3 cm, ±0.065 at
+/// 0.2 cm), so the advice is an edge that scales the spread into the band
+/// with a margin of a fifth.
+pub(crate) fn volume_not_held(cm: &CaseMesh, j: [f64; 2]) -> Option<String> {
+    if !(j[0] < J_BAND[0] || j[1] > J_BAND[1]) || !j.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let spread = (1.0 - j[0]).max(j[1] - 1.0);
+    let mut edges: Vec<f64> = faces(cm, "lumen")
+        .iter()
+        .flat_map(|f| {
+            (0..3).map(move |k| {
+                (cm.vertices[f[k] as usize] - cm.vertices[f[(k + 1) % 3] as usize]).norm()
+            })
+        })
+        .collect();
+    edges.sort_by(f64::total_cmp);
+    let mut msg = format!(
+        "warning: the wall does not keep its volume: J (det F) over the cells is {:.3}–{:.3} at its 1st–99th percentiles, outside {}–{} (an incompressible wall keeps 1)",
+        j[0], j[1], J_BAND[0], J_BAND[1]
+    );
+    let (Some(&h), Some((_, t))) = (edges.get(edges.len() / 2), cell_wall_thickness(cm)) else {
+        return Some(msg);
+    };
+    let e = ((h * 0.8 * (J_BAND[1] - 1.0) / spread) * 100.0)
+        .floor()
+        .max(1.0)
+        / 100.0;
+    if h > 2.0 * t {
+        msg.push_str(&format!(
+            ". The cells are {:.1} times as wide ({h:.2} cm at the lumen) as the wall is thick ({t:.3} cm): such flat cells hold the volume only on average over each node's patch, and the spread shrinks with their width. A finer surface converges it: make the case again with `--set repair.target_edge_length={e}`",
+            h / t
+        ));
+    } else {
+        msg.push_str(&format!(
+            ". A finer mesh converges it: make the case again with `--set repair.target_edge_length={e}` (the lumen's edges are {h:.2} cm now)"
+        ));
+    }
+    Some(msg)
+}
+
 /// The luminal pressure of the bundle's parameters (`[lumen] pressure`;
 /// None for a bundle made before the key existed), and where a run's
 /// pressure came from: `--pressure` when given, else the bundle's, else
@@ -641,6 +691,11 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
             .collect()
     };
     let wall = t0.elapsed().as_secs_f64();
+    let j_pct = j_percentiles(&jac);
+    let warnings: Vec<String> = volume_not_held(&case.cm, j_pct).into_iter().collect();
+    for w in &warnings {
+        ui.note(&format!("solve mech: {w}"));
+    }
     let summary = json!({
         "complete": complete,
         "pressure_reached_kpa": reached,
@@ -656,7 +711,8 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         "newton_iterations": reports.iter().map(|r| r.iterations).collect::<Vec<_>>(),
         "max_displacement_cm": max_u,
         "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
-        "J_percentiles_1_99": j_percentiles(&jac),
+        "J_percentiles_1_99": j_pct,
+        "warnings": warnings,
         "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
         "displacement_by_region_cm": displacement_by_region(&case, &x),
         "thinned_cells_membrane": case.membrane,
