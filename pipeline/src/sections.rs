@@ -95,20 +95,8 @@ pub struct Open {
     pub min_kept_length: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Thicken {
-    pub thickness: f64,
-    pub direction: String,
-    pub from_segmentation: bool,
-    pub method: String,
-    pub grid: f64,
-    pub normal_smoothing: usize,
-    pub gap_fraction: f64,
-    pub min_fraction: f64,
-    pub thinner: bool,
-    pub regularise: bool,
-}
+/// `[thicken]`: the stage's own parameters.
+pub use stages::thicken::build::ThickenSection as Thicken;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

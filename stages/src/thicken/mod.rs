@@ -17,6 +17,9 @@
 //! faces, consistent orientation, positive volume, no two triangles that do
 //! not share a vertex intersecting (parry's BVH and GJK).
 
+/// The stage's policy behind one entry point: its parameters, the
+/// thickness resolved, the fallbacks.
+pub mod build;
 /// The distance method: the serosa as the level set at the thickness.
 pub mod envelope;
 pub mod regular;
