@@ -15,6 +15,7 @@
 //! Nothing here knows about stages, physics or the command line.
 
 pub mod case;
+pub mod choice;
 pub mod curve;
 pub mod ends;
 pub mod intersect;

@@ -10,6 +10,11 @@
 //! to defaults.toml without its field here (or the other way round) fails
 //! the first resolve, which a test runs.
 //!
+//! A key that takes one of a few words is an enum declared with
+//! `gut_mesh::choice!`: serde reads its words, and its `NAMES` are the
+//! words the key's rule in `params.rs` offers, so there is no second check
+//! of the word in an adapter.
+//!
 //! Keys whose value may take more than one form stay `toml::Value` and are
 //! read by their stage adapter: `open.proximal` (a name or a point) and the
 //! zones' `s` (one range or a list of them).
@@ -85,9 +90,9 @@ pub struct Open {
     pub opening_fraction: f64,
     /// `[x, y, z, nx, ny, nz]` each (the rule checked the length).
     pub cut_planes: Vec<Vec<f64>>,
-    pub double_wall: String,
-    /// Where a capped end is cut: `ring` or `medial`.
-    pub cap_rule: String,
+    pub double_wall: stages::open::DoubleWallPolicy,
+    /// Where a capped end is cut.
+    pub cap_rule: stages::open::CapRule,
     /// The least fraction of the surface's area the opened tube keeps.
     pub min_kept_area: f64,
     /// The least fraction of the surface's length along its axis the
@@ -98,12 +103,43 @@ pub struct Open {
 /// `[thicken]`: the stage's own parameters.
 pub use stages::thicken::build::ThickenSection as Thicken;
 
+gut_mesh::choice! {
+    /// `volume.mesher`: who meshes the wall.
+    pub enum Mesher {
+        /// Layers of prisms where thicken gave every lumen vertex a
+        /// partner, gmsh elsewhere.
+        Auto = "auto",
+        Layers = "layers",
+        Gmsh = "gmsh",
+    }
+}
+
+gut_mesh::choice! {
+    /// `volume.algorithm`: gmsh's 3-D mesher.
+    pub enum Algorithm3d {
+        Hxt = "hxt",
+        Delaunay = "delaunay",
+        Frontal = "frontal",
+    }
+}
+
+impl Algorithm3d {
+    /// gmsh's `Mesh.Algorithm3D` number.
+    pub fn gmsh_number(self) -> i32 {
+        match self {
+            Algorithm3d::Hxt => 10,
+            Algorithm3d::Delaunay => 1,
+            Algorithm3d::Frontal => 4,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Volume {
-    pub mesher: String,
+    pub mesher: Mesher,
     pub layers: usize,
-    pub algorithm: String,
+    pub algorithm: Algorithm3d,
     pub threads: usize,
     pub optimize_threshold: f64,
     pub netgen: bool,
@@ -112,12 +148,22 @@ pub struct Volume {
     pub min_radius_ratio: f64,
 }
 
+gut_mesh::choice! {
+    /// `centreline.zeta`: which harmonic field ζ_z is.
+    pub enum ZetaFrom {
+        /// The lumen's own harmonic field, extended through the wall.
+        Lumen = "lumen",
+        /// One solve over the wall.
+        Wall = "wall",
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Centreline {
     pub spacing: f64,
     pub smoothing: usize,
-    pub zeta: String,
+    pub zeta: ZetaFrom,
 }
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -300,11 +346,21 @@ pub struct Balloon {
     pub ramp: f64,
 }
 
+gut_mesh::choice! {
+    /// `bundle.heavy_data`: where the XDMF files keep their arrays.
+    pub enum HeavyData {
+        /// In `mesh.h5`, `mesh_tags.h5` and `mesh_facets.h5`.
+        Hdf5 = "hdf5",
+        /// Inline in the XDMF (no HDF5 library needed).
+        Inline = "inline",
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BundleFiles {
     /// `hdf5` or `inline`.
-    pub heavy_data: String,
+    pub heavy_data: HeavyData,
 }
 
 /// Integers inside arrays become floats: `[0, 0, 1]` is a direction.

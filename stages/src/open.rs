@@ -94,50 +94,33 @@ pub struct OpenParams {
     pub cap_rule: CapRule,
 }
 
-/// Where a capped end (a closed tube end, not a pouch) is cut.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CapRule {
-    /// Past the last section of the tube that is a ring: the first section
-    /// narrower than 0.8 of the widest from two radii inside the cap's
-    /// outermost medial point ends the tube, so that a bulbous end keeps
-    /// its bulb. The medial rule where no section narrows.
-    Ring,
-    /// `cut_depth` radii inside the cap's outermost medial point.
-    Medial,
-}
-
-impl CapRule {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "ring" => Some(Self::Ring),
-            "medial" => Some(Self::Medial),
-            _ => None,
-        }
+gut_mesh::choice! {
+    /// Where a capped end (a closed tube end, not a pouch) is cut
+    /// (`open.cap_rule`).
+    pub enum CapRule {
+        /// Past the last section of the tube that is a ring: the first section
+        /// narrower than 0.8 of the widest from two radii inside the cap's
+        /// outermost medial point ends the tube, so that a bulbous end keeps
+        /// its bulb. The medial rule where no section narrows.
+        Ring = "ring",
+        /// `cut_depth` radii inside the cap's outermost medial point.
+        Medial = "medial",
     }
 }
 
-/// A double-walled surface (inner and outer wall, one sheet folded at the
-/// far end, two rims side by side at the open end): which wall is kept.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum DoubleWallPolicy {
-    /// Keep the inner wall (the lumen surface; thicken outward).
-    Inner,
-    /// Keep the outer wall (the serosal surface; thicken inward). The
-    /// default: the organ's outline, where a collapsed segment's inner wall
-    /// can be a narrow slit off its axis.
-    Outer,
-    /// Refuse such surfaces.
-    Refuse,
-}
-
-impl DoubleWallPolicy {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "inner" => Some(Self::Inner),
-            "outer" => Some(Self::Outer),
-            "refuse" => Some(Self::Refuse),
-            _ => None,
-        }
+gut_mesh::choice! {
+    /// A double-walled surface (inner and outer wall, one sheet folded at the
+    /// far end, two rims side by side at the open end): which wall is kept
+    /// (`open.double_wall`).
+    pub enum DoubleWallPolicy {
+        /// Keep the inner wall (the lumen surface; thicken outward).
+        Inner = "inner",
+        /// Keep the outer wall (the serosal surface; thicken inward). The
+        /// default: the organ's outline, where a collapsed segment's inner wall
+        /// can be a narrow slit off its axis.
+        Outer = "outer",
+        /// Refuse such surfaces.
+        Refuse = "refuse",
     }
 }
 

@@ -350,7 +350,7 @@ impl Stage for Bundle {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let (cm, specs) = case_mesh(ctx)?;
         let out = ctx.out;
-        let hdf5 = ctx.params.typed.bundle.heavy_data == "hdf5";
+        let hdf5 = ctx.params.typed.bundle.heavy_data == crate::sections::HeavyData::Hdf5;
         let mut files = write_mesh_files(ctx, &cm, hdf5)?;
         let (bodies_json, bodies) = write_bodies(ctx, hdf5, &mut files)?;
         let curve = ctx.curve()?;

@@ -13,6 +13,7 @@ use super::{centreline_error, read_f64, write_curve, write_f64, write_json};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
+use crate::sections::ZetaFrom;
 use crate::stage::{Stage, StageCtx, StageOutput};
 use gut_fem::P1;
 use gut_mesh::msh::TetMesh;
@@ -70,15 +71,9 @@ impl Stage for Centreline {
         let params = centreline_params(ctx.params)?;
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
-        let zeta_from = ctx.params.typed.centreline.zeta.as_str();
-        let (zeta, stats) = match zeta_from {
-            "lumen" => cl::harmonic_from_lumen(&m, &p1, params.solver),
-            "wall" => cl::harmonic(&m, &p1, "inlet", "outlet", params.solver),
-            _ => {
-                return Err(Error::input(format!(
-                    "`centreline.zeta` = `{zeta_from}`: use lumen (the lumen's own harmonic field, extended through the wall) or wall (one solve over the wall)"
-                )))
-            }
+        let (zeta, stats) = match ctx.params.typed.centreline.zeta {
+            ZetaFrom::Lumen => cl::harmonic_from_lumen(&m, &p1, params.solver),
+            ZetaFrom::Wall => cl::harmonic(&m, &p1, "inlet", "outlet", params.solver),
         }
         .map_err(|e| centreline_error(ctx, e))?;
         let solve_seconds = t0.elapsed().as_secs_f64();

@@ -21,19 +21,6 @@ pub struct Meshed {
     pub threshold: f64,
 }
 
-/// gmsh's number of a 3-D algorithm (`volume.algorithm`, which its rule
-/// has checked).
-fn algorithm_number(name: &str) -> Result<i32> {
-    match name {
-        "hxt" => Ok(10),
-        "delaunay" => Ok(1),
-        "frontal" => Ok(4),
-        other => Err(Error::internal(format!(
-            "`volume.algorithm` = `{other}` passed its rule"
-        ))),
-    }
-}
-
 /// The `.geo` that merges `<stem>.stl` and makes the volume of its surface
 /// loops `loops` with its physical groups (see [`mesh_discrete`]).
 fn geo_text(stem: &str, loops: &[Vec<usize>], what: &str, phys: &[(String, Vec<usize>)]) -> String {
@@ -169,7 +156,7 @@ pub fn mesh_discrete(
     phys: &[(String, Vec<usize>)],
 ) -> Result<Meshed> {
     let v = &ctx.params.typed.volume;
-    let algorithm = algorithm_number(v.algorithm.as_str())?;
+    let algorithm = v.algorithm.gmsh_number();
     let threshold = v.optimize_threshold;
     let floor = v.min_radius_ratio;
     let exe = gmsh::locate()?;

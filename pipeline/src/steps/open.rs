@@ -6,7 +6,7 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
-use stages::open::{self, CapRule, DoubleWallPolicy, OpenError, OpenParams, Proximal};
+use stages::open::{self, OpenError, OpenParams, Proximal};
 
 pub struct Open;
 
@@ -49,26 +49,13 @@ pub fn open_params(p: &Params) -> Result<OpenParams> {
             }
         }
     }
-    let dw = o.double_wall.as_str();
-    let double_wall = DoubleWallPolicy::parse(dw).ok_or_else(|| {
-        Error::input(format!(
-            "`open.double_wall` = `{dw}`: use inner (keep the lumen wall), outer (keep the serosal wall) or refuse"
-        ))
-    })?;
-    // (the parameter's rule allows only these two)
-    let cap_rule = CapRule::parse(&o.cap_rule).ok_or_else(|| {
-        Error::internal(format!(
-            "`open.cap_rule` = `{}` passed its rule",
-            o.cap_rule
-        ))
-    })?;
     Ok(OpenParams {
-        double_wall,
+        double_wall: o.double_wall,
         proximal,
         cut_depth: o.cut_depth,
         opening_fraction: o.opening_fraction,
         cut_planes,
-        cap_rule,
+        cap_rule: o.cap_rule,
     })
 }
 

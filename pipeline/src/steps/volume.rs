@@ -10,6 +10,7 @@ use super::write_json;
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::gmsh;
+use crate::sections::Mesher;
 use crate::stage::{Stage, StageCtx, StageOutput};
 use gut_mesh::msh;
 use serde_json::json;
@@ -81,8 +82,8 @@ impl Stage for Volume {
         let v = &ctx.params.typed.volume;
         let mut notes = Vec::new();
         // the layered wall where thicken gave every lumen vertex a partner
-        let layered = match (v.mesher.as_str(), stages::layers::prisms(&wall)) {
-            ("gmsh", _) => None,
+        let layered = match (v.mesher, stages::layers::prisms(&wall)) {
+            (Mesher::Gmsh, _) => None,
             (asked, Ok(prisms)) => {
                 let n = if v.layers == 0 {
                     prisms.automatic_layers()
@@ -91,7 +92,7 @@ impl Stage for Volume {
                 };
                 match prisms.layered(n) {
                     Ok(l) => Some(l),
-                    Err(e) if asked == "auto" => {
+                    Err(e) if asked == Mesher::Auto => {
                         notes.push(format!(
                             "warning: {e}; the wall is meshed by gmsh instead, one or two cells thick (`volume.mesher`)"
                         ));
@@ -104,7 +105,7 @@ impl Stage for Volume {
                     }
                 }
             }
-            ("layers", Err(e)) => {
+            (Mesher::Layers, Err(e)) => {
                 return Err(Error::input(format!(
                     "`volume.mesher` = layers: {e} (thicken's distance method builds such walls); use `volume.mesher=auto` or `thicken.method=offset`"
                 )))
@@ -150,10 +151,10 @@ impl Stage for Volume {
                         "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
                     ));
                 }
-                if used != v.algorithm.as_str() {
+                if used != v.algorithm.name() {
                     notes.push(format!(
                         "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
-                        v.algorithm.as_str()
+                        v.algorithm.name()
                     ));
                 }
                 (

@@ -15,7 +15,7 @@ use super::regular::{self, Regularised};
 use super::{thicken, Direction, ThickenError, ThickenParams, ThickenReport};
 use crate::mesh::Surface;
 use crate::open::OpenReport;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::cell::RefCell;
 
 /// `[thicken]`: the stage's parameters, read as they are (see
@@ -41,36 +41,25 @@ pub struct ThickenSection {
     pub regularise: bool,
 }
 
-/// `thicken.direction`: which surface the input is.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum DirectionChoice {
-    /// Outward, or inward from the kept outer wall of a double-walled
-    /// segmentation (the serosa).
-    Auto,
-    Outward,
-    Inward,
-    #[serde(alias = "centered")]
-    Centred,
+gut_mesh::choice! {
+    /// `thicken.direction`: which surface the input is.
+    pub enum DirectionChoice {
+        /// Outward, or inward from the kept outer wall of a double-walled
+        /// segmentation (the serosa).
+        Auto = "auto",
+        Outward = "outward",
+        Inward = "inward",
+        Centred = "centred",
+    }
 }
 
-/// `thicken.method`: how the serosa is built.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// The offset, and the distance method where the offset fails.
-    Auto,
-    Offset,
-    Distance,
-}
-
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Auto => "auto",
-            Method::Offset => "offset",
-            Method::Distance => "distance",
-        }
+gut_mesh::choice! {
+    /// `thicken.method`: how the serosa is built.
+    pub enum Method {
+        /// The offset, and the distance method where the offset fails.
+        Auto = "auto",
+        Offset = "offset",
+        Distance = "distance",
     }
 }
 
