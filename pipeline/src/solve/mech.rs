@@ -147,8 +147,9 @@ pub(crate) const J_BAND: [f64; 2] = [0.9, 1.1];
 /// thick, hold the volume only on average over each node's patch; J's
 /// spread shrinks about in proportion to their width (the Rectum of the
 /// corpus at 1 kPa: ±0.13 under 0.52 cm cells, ±0.09 at 0.3 cm, ±0.065 at
-/// 0.2 cm), so the advice is an edge that scales the spread into the band
-/// with a margin of a fifth.
+/// 0.2 cm; the Sigmoid ±0.17 under 0.51 cm, ±0.10 at 0.23 cm, so more
+/// slowly there), so the advice is an edge that scales the spread
+/// linearly to 70 % of the band's half-width.
 pub(crate) fn volume_not_held(cm: &CaseMesh, j: [f64; 2]) -> Option<String> {
     if !(j[0] < J_BAND[0] || j[1] > J_BAND[1]) || !j.iter().all(|v| v.is_finite()) {
         return None;
@@ -170,7 +171,7 @@ pub(crate) fn volume_not_held(cm: &CaseMesh, j: [f64; 2]) -> Option<String> {
     let (Some(&h), Some((_, t))) = (edges.get(edges.len() / 2), cell_wall_thickness(cm)) else {
         return Some(msg);
     };
-    let e = ((h * 0.8 * (J_BAND[1] - 1.0) / spread) * 100.0)
+    let e = ((h * 0.7 * (J_BAND[1] - 1.0) / spread) * 100.0)
         .floor()
         .max(1.0)
         / 100.0;
