@@ -55,7 +55,8 @@ pub struct EmOptions {
     pub single_factor: bool,
 }
 
-pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
+/// The options that need no bundle, checked first.
+fn check_options(o: &EmOptions) -> Result<()> {
     for (name, v) in [("--dt", o.dt), ("--output-every", o.output_every)] {
         if !(v > 0.0 && v.is_finite()) {
             return Err(Error::input(format!(
@@ -78,68 +79,38 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         ));
     }
     super::mech::check_bulk(o.bulk)?;
-    check_results_option(&o.results)?;
-    let opened = open_bundle(dir, &ui)?;
-    let bundle = opened.bundle.clone();
-    let (model, model_json) = model(&bundle, &[])?;
-    let mut act = activation(&bundle)?;
-    act.literal = o.literal_gamma;
-    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 0.0)?;
-    let n_nodes = crate::check::read_manifest(&bundle)
-        .map(|m| m.counts.nodes)
-        .unwrap_or(0);
-    let start_step = (o.t_start / o.dt).round() as u64;
-    let end_step = (o.t_end / o.dt).round() as u64;
-    let start = match &o.from {
-        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes, &ui)?),
-        None => None,
-    };
-    let options_json = json!({
+    check_results_option(&o.results)
+}
+
+/// The options as the results' key and summary record them.
+fn options_json(
+    o: &EmOptions,
+    pressure: f64,
+    pressure_from: &str,
+    from_checkpoint: Option<String>,
+) -> serde_json::Value {
+    let mut options_json = json!({
         "physics": "em", "t_start": o.t_start, "t_end": o.t_end, "dt": o.dt, "mass": o.mass,
         "mech_every": o.mech_every, "output_every": o.output_every,
         "frames_every": o.frames_every, "pressure_kpa": pressure, "pressure_from": pressure_from, "springs": o.springs,
         "stab": o.stab, "bulk": o.bulk, "ramp_s": o.ramp, "gamma_at": o.gamma_at,
-        "from_checkpoint": start.as_ref().map(|s| s.1.clone()),
+        "from_checkpoint": from_checkpoint,
         "factor": if o.single_factor { "single" } else { "double" },
     });
     // (given only when not the default: a default run keeps its key)
-    let mut options_json = options_json;
     if o.thinned != gut_solver::mech::case::Thinned::AsBuilt {
         options_json["thinned"] = json!(o.thinned);
     }
-    let activation_json = serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?;
-    let mut solve = match Solve::key(
-        opened,
-        "em",
-        EM_VERSION,
-        vec![
-            ("model", model_json.clone()),
-            ("activation", activation_json),
-            ("options", options_json.clone()),
-        ],
-        &o.results,
-        &ui,
-    )? {
-        Keyed::Cached(done) => return Ok(done),
-        Keyed::New(solve) => solve,
-    };
-    let t0 = std::time::Instant::now();
-    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act, o.thinned)?;
-    case.problem.set_gamma_at(o.gamma_at);
-    solve.release();
-    if case.sensors.is_empty() {
-        note_no_probes(
-            &ui,
-            &bundle,
-            "em",
-            "the manometry traces and maps (p_i, p at the probes)",
-        );
-    }
+    options_json
+}
+
+/// The EP tissue on the case's mesh and fields, at rest.
+fn em_tissue(case: &MechCase, model: Aliev, o: &EmOptions) -> Result<Tissue> {
     let cm = &case.cm;
     let eps_i = field(cm, "epsilon_i", Location::Point)?.to_vec();
     let p1 = P1::new(&cm.vertices, &cm.tets)
         .map_err(|e| Error::input(format!("the bundle's mesh cannot be used: {e}")))?;
-    let mut tissue = Tissue::new(
+    Tissue::new(
         &p1,
         model,
         o.dt,
@@ -153,8 +124,19 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         field(cm, "d_scale", Location::Cell)?,
         field(cm, "reaction_scale", Location::Cell)?,
     )
-    .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))?;
-    let stop = ctrl_c();
+    .map_err(|e| Error::internal(format!("cannot factor the diffusion matrices: {e}")))
+}
+
+/// The tissue's state at `--t-start`: the checkpoint's, or the EP run
+/// from rest to it.
+fn start_tissue(
+    tissue: &mut Tissue,
+    start: Option<(gut_solver::ep::Checkpoint, String)>,
+    start_step: u64,
+    o: &EmOptions,
+    ui: &Ui,
+    stop: &AtomicBool,
+) -> Result<()> {
     match start {
         Some((cp, _)) => tissue.state = cp.state,
         None if start_step > 0 => {
@@ -187,6 +169,137 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         }
         None => {}
     }
+    Ok(())
+}
+
+/// The mechanics through the run: the solution, the one a solve back (the
+/// next solve starts from the linear extrapolation of the last two), the
+/// activation it holds, and what each Newton solve did.
+struct MechState {
+    x: Vec<f64>,
+    x_prev: Option<Vec<f64>>,
+    gamma: Vec<f64>,
+    reports: Vec<gut_solver::mech::NewtonReport>,
+}
+
+impl MechState {
+    fn new(problem: &gut_solver::mech::Problem) -> MechState {
+        MechState {
+            x: problem.initial(),
+            x_prev: None,
+            gamma: vec![0.0; problem.n_cells() * problem.gamma_points()],
+            reports: Vec::new(),
+        }
+    }
+
+    /// Equilibrium under the activation `target`: a change of activation
+    /// Newton cannot take at once is taken in halves (up to 16 substeps).
+    fn step(
+        &mut self,
+        problem: &mut gut_solver::mech::Problem,
+        target: Vec<f64>,
+        pressure: f64,
+        newton: &Newton,
+    ) -> std::result::Result<(), ProblemError> {
+        let mut from = self.gamma.clone();
+        let mut frac = 1.0;
+        loop {
+            let g: Vec<f64> = from
+                .iter()
+                .zip(&target)
+                .map(|(a, b)| a + frac * (b - a))
+                .collect();
+            problem.set_gamma(&g);
+            let mut trial = match (&self.x_prev, frac == 1.0) {
+                (Some(xp), true) => self.x.iter().zip(xp).map(|(a, b)| 2.0 * a - b).collect(),
+                _ => self.x.clone(),
+            };
+            let got = match problem.solve(&mut trial, pressure, newton) {
+                Err(_) if self.x_prev.is_some() && frac == 1.0 => {
+                    // the extrapolation may overshoot: from the last state
+                    trial = self.x.clone();
+                    problem.solve(&mut trial, pressure, newton)
+                }
+                r => r,
+            };
+            match got {
+                Ok(rep) => {
+                    self.x_prev = Some(std::mem::replace(&mut self.x, trial));
+                    self.reports.push(rep);
+                    from = g;
+                    if frac == 1.0 {
+                        break;
+                    }
+                    // the rest of the change, from here
+                    frac = 1.0;
+                }
+                Err(ProblemError::NoConvergence { .. } | ProblemError::Inverted(_))
+                    if frac > 1.0 / 16.0 =>
+                {
+                    frac /= 2.0;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        self.gamma = target;
+        Ok(())
+    }
+}
+
+pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
+    check_options(o)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    let (model, model_json) = model(&bundle, &[])?;
+    let mut act = activation(&bundle)?;
+    act.literal = o.literal_gamma;
+    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 0.0)?;
+    let n_nodes = crate::check::read_manifest(&bundle)
+        .map(|m| m.counts.nodes)
+        .unwrap_or(0);
+    let start_step = (o.t_start / o.dt).round() as u64;
+    let end_step = (o.t_end / o.dt).round() as u64;
+    let start = match &o.from {
+        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes, &ui)?),
+        None => None,
+    };
+    let options_json = options_json(
+        o,
+        pressure,
+        pressure_from,
+        start.as_ref().map(|s| s.1.clone()),
+    );
+    let activation_json = serde_json::to_value(act).map_err(|e| Error::internal(e.to_string()))?;
+    let mut solve = match Solve::key(
+        opened,
+        "em",
+        EM_VERSION,
+        vec![
+            ("model", model_json.clone()),
+            ("activation", activation_json),
+            ("options", options_json.clone()),
+        ],
+        &o.results,
+        &ui,
+    )? {
+        Keyed::Cached(done) => return Ok(done),
+        Keyed::New(solve) => solve,
+    };
+    let t0 = std::time::Instant::now();
+    let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act, o.thinned)?;
+    case.problem.set_gamma_at(o.gamma_at);
+    solve.release();
+    if case.sensors.is_empty() {
+        note_no_probes(
+            &ui,
+            &bundle,
+            "em",
+            "the manometry traces and maps (p_i, p at the probes)",
+        );
+    }
+    let mut tissue = em_tissue(&case, model, o)?;
+    let stop = ctrl_c();
+    start_tissue(&mut tissue, start, start_step, o, &ui, &stop)?;
     let setup_seconds = t0.elapsed().as_secs_f64();
     let tmp = solve.begin(&["frames"])?;
     let pcsv = tmp.join("probes.csv");
@@ -203,16 +316,11 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let every = ((o.output_every / o.dt).round() as u64).max(1);
     let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));
     let mut frames: Vec<(f64, String)> = Vec::new();
-    let mut x = case.problem.initial();
-    // the solution one mechanics solve back: the next solve starts from the
-    // linear extrapolation of the last two
-    let mut x_prev: Option<Vec<f64>> = None;
-    let mut gamma = vec![0.0; case.problem.n_cells() * case.problem.gamma_points()];
+    let mut mech = MechState::new(&case.problem);
     let newton = Newton {
         single_precision: o.single_factor,
         ..Newton::time_stepping()
     };
-    let mut reports = Vec::new();
     let mut ep_seconds = 0.0;
     let (mut pi_map, mut p_map) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
     let mut times = Vec::new();
@@ -249,7 +357,14 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         write_frame_vtu(case, x, extra, &tmp, name, t, frames)
     };
     if frame_every.is_some() {
-        write_frame(&case, &x, &gamma, &tissue.state.u_s, o.t_start, &mut frames)?;
+        write_frame(
+            &case,
+            &mech.x,
+            &mech.gamma,
+            &tissue.state.u_s,
+            o.t_start,
+            &mut frames,
+        )?;
     }
     for step in start_step + 1..=end_step {
         let t = step as f64 * o.dt;
@@ -273,64 +388,19 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 .iter()
                 .map(|g| g * ramp)
                 .collect();
-            // a change of activation Newton cannot take at once is taken in
-            // halves (up to 16 substeps)
-            let mut from = gamma.clone();
-            let mut frac = 1.0;
-            loop {
-                let g: Vec<f64> = from
-                    .iter()
-                    .zip(&target)
-                    .map(|(a, b)| a + frac * (b - a))
-                    .collect();
-                case.problem.set_gamma(&g);
-                let mut trial = match (&x_prev, frac == 1.0) {
-                    (Some(xp), true) => x.iter().zip(xp).map(|(a, b)| 2.0 * a - b).collect(),
-                    _ => x.clone(),
-                };
-                let got = match case.problem.solve(&mut trial, pressure, &newton) {
-                    Err(_) if x_prev.is_some() && frac == 1.0 => {
-                        // the extrapolation may overshoot: from the last state
-                        trial = x.clone();
-                        case.problem.solve(&mut trial, pressure, &newton)
-                    }
-                    r => r,
-                };
-                match got {
-                    Ok(rep) => {
-                        x_prev = Some(std::mem::replace(&mut x, trial));
-                        reports.push(rep);
-                        from = g;
-                        if frac == 1.0 {
-                            break;
-                        }
-                        // the rest of the change, from here
-                        frac = 1.0;
-                    }
-                    Err(ProblemError::NoConvergence { .. } | ProblemError::Inverted(_))
-                        if frac > 1.0 / 16.0 =>
-                    {
-                        frac /= 2.0;
-                    }
-                    Err(e) => {
-                        failure = Some(Error::input(format!(
-                            "the mechanics failed at t = {t:.2} s: {}",
-                            case_problem_error(&case, e)
-                        )));
-                        break;
-                    }
-                }
-            }
-            if failure.is_some() {
+            if let Err(e) = mech.step(&mut case.problem, target, pressure, &newton) {
+                failure = Some(Error::input(format!(
+                    "the mechanics failed at t = {t:.2} s: {}",
+                    case_problem_error(&case, e)
+                )));
                 break;
             }
-            gamma = target;
         }
         if step % every == 0 || step == end_step {
             let r: Vec<manometry::Reading> = case
                 .sensors
                 .iter()
-                .map(|s| manometry::read(&case.problem, &x, s))
+                .map(|s| manometry::read(&case.problem, &mech.x, s))
                 .collect();
             let us: Vec<f64> = case
                 .sensors
@@ -352,7 +422,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 p_map[k].push(q.p);
             }
             let jac: Vec<f64> = (0..case.problem.n_cells())
-                .map(|c| case.problem.deformation(&x, c).determinant())
+                .map(|c| case.problem.deformation(&mech.x, c).determinant())
                 .collect();
             for &j in &jac {
                 jmin = jmin.min(j);
@@ -363,11 +433,11 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             j99 = j99.max(hi);
             umax = case
                 .problem
-                .displacements(&x)
+                .displacements(&mech.x)
                 .iter()
                 .map(|u| u.norm())
                 .fold(umax, f64::max);
-            let pn = case.problem.pressures(&x);
+            let pn = case.problem.pressures(&mech.x);
             for (c, t4) in case.cm.tets.iter().enumerate() {
                 let pc = t4.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0;
                 pcell_range[c].0 = pcell_range[c].0.min(pc);
@@ -381,7 +451,14 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             );
         }
         if frame_every.is_some_and(|f| (step - start_step) % f == 0) {
-            write_frame(&case, &x, &gamma, &tissue.state.u_s, t, &mut frames)?;
+            write_frame(
+                &case,
+                &mech.x,
+                &mech.gamma,
+                &tissue.state.u_s,
+                t,
+                &mut frames,
+            )?;
         }
         done = step;
         if stop.load(Ordering::SeqCst) {
@@ -463,8 +540,8 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         .collect();
     let pflat: Vec<f64> = pcell_range.iter().flat_map(|(a, b)| [*a, *b]).collect();
     let wall = t0.elapsed().as_secs_f64();
-    let coupled = reports.len().max(1) as f64;
-    let newton_json = newton_summary(&reports);
+    let coupled = mech.reports.len().max(1) as f64;
+    let newton_json = newton_summary(&mech.reports);
     let warnings: Vec<String> = super::mech::volume_not_held(&case.cm, [j01, j99])
         .into_iter()
         .collect();
@@ -478,7 +555,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "t_start_s": o.t_start,
         "t_reached_s": done as f64 * o.dt,
         "ep_steps": done - start_step,
-        "mechanics_solves": reports.len(),
+        "mechanics_solves": mech.reports.len(),
         "nodes": case.cm.vertices.len(),
         "cells": case.cm.tets.len(),
         "unknowns": case.problem.space().len(),
@@ -500,7 +577,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         "warnings": warnings,
         "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
         "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
-        "displacement_by_region_cm": displacement_by_region(&case, &x),
+        "displacement_by_region_cm": displacement_by_region(&case, &mech.x),
         "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
         "thinned_cells_membrane": case.membrane,
         "probe_s": case.probe_s,
