@@ -8,6 +8,12 @@
 //! nodes; γ, J, σ_c per cell) every `--frames-every` seconds,
 //! `probes.csv` (time × probe: p_i, p, radial displacement and u_s),
 //! `manometry.png` (the space–time maps of p_i and of p), `summary.json`.
+//!
+//! [`solve_em`] runs the phases: the options checked, the bundle opened and
+//! the results keyed, the case and its EP tissue at the start, then the time
+//! loop (an EP step; every `--mech-every` steps [`MechState::step`]; every
+//! `--output-every` a [`Record::sample`] and a row of `probes.csv`), and the
+//! maps and summary ([`Record`], [`RunFacts`]).
 
 use super::mech::{
     activation, case_problem_error, displacement_by_region, luminal_pressure, mech_case,
@@ -15,7 +21,7 @@ use super::mech::{
 };
 use super::*;
 use gut_solver::mech::manometry;
-use gut_solver::mech::{Newton, ProblemError};
+use gut_solver::mech::{Activation, Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
@@ -246,6 +252,355 @@ impl MechState {
     }
 }
 
+/// What the run's samples (every `--output-every`) gather for the maps and
+/// the summary.
+struct Record {
+    times: Vec<f64>,
+    /// Per probe, p_i and p at each sample.
+    pi_map: Vec<Vec<f64>>,
+    p_map: Vec<Vec<f64>>,
+    jmin: f64,
+    jmax: f64,
+    /// The 1st percentile's least and the 99th's greatest over the samples.
+    j01: f64,
+    j99: f64,
+    umax: f64,
+    /// Per cell, the least and greatest of its mean pressure.
+    pcell_range: Vec<(f64, f64)>,
+}
+
+impl Record {
+    fn new(probes: usize, cells: usize) -> Record {
+        Record {
+            times: Vec::new(),
+            pi_map: vec![Vec::new(); probes],
+            p_map: vec![Vec::new(); probes],
+            jmin: f64::INFINITY,
+            jmax: 0.0,
+            j01: f64::INFINITY,
+            j99: f64::NEG_INFINITY,
+            umax: 0.0,
+            pcell_range: vec![(f64::INFINITY, f64::NEG_INFINITY); cells],
+        }
+    }
+
+    /// The sample at time `t` of the state `x`, with the probes' readings `r`.
+    fn sample(&mut self, case: &MechCase, x: &[f64], t: f64, r: &[manometry::Reading]) {
+        self.times.push(t);
+        for (k, q) in r.iter().enumerate() {
+            self.pi_map[k].push(q.p_i);
+            self.p_map[k].push(q.p);
+        }
+        let jac: Vec<f64> = (0..case.problem.n_cells())
+            .map(|c| case.problem.deformation(x, c).determinant())
+            .collect();
+        for &j in &jac {
+            self.jmin = self.jmin.min(j);
+            self.jmax = self.jmax.max(j);
+        }
+        let [lo, hi] = super::mech::j_percentiles(&jac);
+        self.j01 = self.j01.min(lo);
+        self.j99 = self.j99.max(hi);
+        self.umax = case
+            .problem
+            .displacements(x)
+            .iter()
+            .map(|u| u.norm())
+            .fold(self.umax, f64::max);
+        let pn = case.problem.pressures(x);
+        for (c, t4) in case.cm.tets.iter().enumerate() {
+            let pc = t4.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0;
+            self.pcell_range[c].0 = self.pcell_range[c].0.min(pc);
+            self.pcell_range[c].1 = self.pcell_range[c].1.max(pc);
+        }
+    }
+
+    /// `manometry.png`, the space–time maps of p_i and p (none without
+    /// probes), in `dir`; the maps' ranges of p_i and of p.
+    fn write_maps(&self, dir: &Path, probe_s: &[f64]) -> Result<((f64, f64), (f64, f64))> {
+        let range = |m: &[Vec<f64>]| {
+            let v = m.iter().flatten().copied().filter(|x| x.is_finite());
+            let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
+            if lo < hi {
+                (lo, hi)
+            } else {
+                (lo - 0.5, lo + 0.5)
+            }
+        };
+        let (a, b) = range(&self.pi_map);
+        let (c, d) = range(&self.p_map);
+        if self.pi_map.is_empty() {
+            return Ok(((a, b), (c, d)));
+        }
+        let img = stages::preview::Image::stack(vec![
+            stages::preview::space_time_map(
+                "P_I: LAME INTRALUMINAL PRESSURE",
+                &self.pi_map,
+                &self.times,
+                probe_s,
+                a,
+                b,
+                "KPA",
+            ),
+            stages::preview::space_time_map(
+                "P: HYDROSTATIC PRESSURE",
+                &self.p_map,
+                &self.times,
+                probe_s,
+                c,
+                d,
+                "KPA",
+            ),
+        ]);
+        let png = dir.join("manometry.png");
+        let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+        img.write_png(std::io::BufWriter::new(f))
+            .map_err(|e| Error::writing(&png, &e))?;
+        Ok(((a, b), (c, d)))
+    }
+
+    /// Every p_i sample with its probe's region: a sensor is over a region
+    /// when one of its cells is in it (a coarse mesh has one cell through
+    /// the wall, and a lumen-side patch's nodes touch healthy cells below
+    /// it too).
+    fn p_i_by_sensor_region(&self, case: &MechCase) -> (Vec<String>, Vec<f64>) {
+        let sensor_region: Vec<String> = case
+            .sensors
+            .iter()
+            .map(|s| {
+                s.cells
+                    .iter()
+                    .map(|&c| &case.region[c])
+                    .find(|r| r.as_str() != "wall")
+                    .or_else(|| s.cells.first().map(|&c| &case.region[c]))
+                    .cloned()
+                    .unwrap_or_default()
+            })
+            .collect();
+        sensor_region
+            .iter()
+            .zip(&self.pi_map)
+            .flat_map(|(r, v)| v.iter().map(move |x| (r.clone(), *x)))
+            .unzip()
+    }
+
+    /// Each cell's least and greatest mean pressure, with its region.
+    fn p_by_cell_region(&self, case: &MechCase) -> (Vec<String>, Vec<f64>) {
+        let region2: Vec<String> = case
+            .region
+            .iter()
+            .flat_map(|r| [r.clone(), r.clone()])
+            .collect();
+        let pflat: Vec<f64> = self
+            .pcell_range
+            .iter()
+            .flat_map(|(a, b)| [*a, *b])
+            .collect();
+        (region2, pflat)
+    }
+}
+
+impl Record {
+    /// The summary's figures of the run's mechanics (J, displacements,
+    /// pressures by region, the maps' ranges `maps`) and its warnings, said
+    /// to `ui` too.
+    fn summary(
+        &self,
+        case: &MechCase,
+        x: &[f64],
+        ((a, b), (c, d)): ((f64, f64), (f64, f64)),
+        ui: &Ui,
+    ) -> serde_json::Map<String, serde_json::Value> {
+        let warnings: Vec<String> = super::mech::volume_not_held(&case.cm, [self.j01, self.j99])
+            .into_iter()
+            .collect();
+        for w in &warnings {
+            ui.note(&format!(
+                "solve em: {w} (the extremes of those over the run)"
+            ));
+        }
+        let (pr, pv) = self.p_i_by_sensor_region(case);
+        let (region2, pflat) = self.p_by_cell_region(case);
+        let v = json!({
+            "max_displacement_cm": self.umax,
+            "J_range": [self.jmin, self.jmax],
+            "J_percentiles_1_99": [self.j01, self.j99],
+            "warnings": warnings,
+            "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
+            "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
+            "displacement_by_region_cm": displacement_by_region(case, x),
+            "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
+        });
+        match v {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        }
+    }
+}
+
+/// A frame of the run (`frames/em_NNNNNN.vtu`, with u_s and γ besides the
+/// mechanics' fields) in `dir`, added to `frames`.
+fn em_frame(
+    case: &MechCase,
+    x: &[f64],
+    gamma: &[f64],
+    us: &[f64],
+    dir: &Path,
+    t: f64,
+    frames: &mut Vec<(f64, String)>,
+) -> Result<()> {
+    let name = format!("frames/em_{:06}.vtu", frames.len());
+    let extra = vec![
+        Field {
+            name: "u_s".into(),
+            location: Location::Point,
+            components: 1,
+            data: us.to_vec(),
+        },
+        Field {
+            name: "gamma".into(),
+            location: Location::Cell,
+            components: 1,
+            data: case.problem.cell_mean(gamma),
+        },
+    ];
+    write_frame_vtu(case, x, extra, dir, name, t, frames)
+}
+
+/// `probes.csv` at `path`, with its header: t, then p_i, p, u_r and u_s of
+/// each of the `ns` probes.
+fn open_probes(path: &Path, ns: usize) -> Result<std::io::BufWriter<std::fs::File>> {
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(path).map_err(|e| Error::io("cannot create", path, e))?,
+    );
+    let header: Vec<String> = ["pi", "p", "ur", "us"]
+        .iter()
+        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
+        .collect();
+    writeln!(pw, "{}", ep_run::csv_line("t", &header))
+        .map_err(|e| Error::io("cannot write", path, e))?;
+    Ok(pw)
+}
+
+/// The activation the mechanics is solved for at time `t`: γ of the EP's
+/// u_s, ramped up from 0 over `--ramp` seconds after the start.
+fn activation_target(case: &MechCase, u_s: &[f64], t: f64, o: &EmOptions) -> Vec<f64> {
+    let ramp = if o.ramp > 0.0 {
+        ((t - o.t_start) / o.ramp).min(1.0)
+    } else {
+        1.0
+    };
+    case.problem
+        .gamma_of(u_s)
+        .iter()
+        .map(|g| g * ramp)
+        .collect()
+}
+
+/// One row of `probes.csv`: t, then p_i, p and u_r of each probe (the
+/// readings `r`), then u_s at each probe's node.
+fn probe_row(t: f64, r: &[manometry::Reading], case: &MechCase, u_s: &[f64]) -> String {
+    let us: Vec<f64> = case.sensors.iter().map(|s| u_s[s.node]).collect();
+    let row: Vec<String> = r
+        .iter()
+        .map(|q| q.p_i)
+        .chain(r.iter().map(|q| q.p))
+        .chain(r.iter().map(|q| q.u_r))
+        .chain(us.iter().copied())
+        .map(|v| v.to_string())
+        .collect();
+    ep_run::csv_line(t, &row)
+}
+
+/// What the summary says of a run besides its mechanics' figures.
+struct RunFacts {
+    complete: bool,
+    start_step: u64,
+    /// The last step taken.
+    done: u64,
+    options: serde_json::Value,
+    model: serde_json::Value,
+    activation: Activation,
+    ep_seconds: f64,
+    setup_seconds: f64,
+    wall_seconds: f64,
+}
+
+impl RunFacts {
+    /// `summary.json`.
+    fn summary(
+        self,
+        o: &EmOptions,
+        case: &MechCase,
+        mech: &MechState,
+        rec: &Record,
+        maps: ((f64, f64), (f64, f64)),
+        ui: &Ui,
+    ) -> serde_json::Value {
+        let coupled = mech.reports.len().max(1) as f64;
+        let newton_json = newton_summary(&mech.reports);
+        let per_step = |k: &str| newton_json["seconds"][k].as_f64().unwrap_or(0.0) / coupled;
+        let mut summary = json!({
+            "complete": self.complete,
+            "t_start_s": o.t_start,
+            "t_reached_s": self.done as f64 * o.dt,
+            "ep_steps": self.done - self.start_step,
+            "mechanics_solves": mech.reports.len(),
+            "nodes": case.cm.vertices.len(),
+            "cells": case.cm.tets.len(),
+            "unknowns": case.problem.space().len(),
+            "factor_nonzeros": case.problem.factor_nonzeros(),
+            "factor_values": case.problem.factor_values(),
+            "options": self.options,
+            "model": self.model,
+            "activation": self.activation,
+            "seconds_per_coupled_step": {
+                "assembly": per_step("assembly"),
+                "factorisation": per_step("factorisation"),
+                "solves": per_step("solves"),
+                "ep": self.ep_seconds / coupled,
+            },
+            "newton": newton_json,
+            "thinned_cells_membrane": case.membrane,
+            "probe_s": case.probe_s,
+            "setup_seconds": self.setup_seconds,
+            "wall_seconds": self.wall_seconds,
+        });
+        for (k, v) in rec.summary(case, &mech.x, maps, ui) {
+            summary[k] = v;
+        }
+        summary
+    }
+}
+
+/// The EP tissue at `--t-start` (see [`start_tissue`]), said of a case
+/// without probes that its manometry is left out.
+#[allow(clippy::too_many_arguments)]
+fn em_start(
+    case: &MechCase,
+    bundle: &Path,
+    model: Aliev,
+    start: Option<(gut_solver::ep::Checkpoint, String)>,
+    start_step: u64,
+    o: &EmOptions,
+    ui: &Ui,
+    stop: &AtomicBool,
+) -> Result<Tissue> {
+    if case.sensors.is_empty() {
+        note_no_probes(
+            ui,
+            bundle,
+            "em",
+            "the manometry traces and maps (p_i, p at the probes)",
+        );
+    }
+    let mut tissue = em_tissue(case, model, o)?;
+    start_tissue(&mut tissue, start, start_step, o, ui, stop)?;
+    Ok(tissue)
+}
+
 pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     check_options(o)?;
     let opened = open_bundle(dir, &ui)?;
@@ -289,30 +644,14 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let mut case: MechCase = mech_case(&bundle, o.springs, o.stab, o.bulk, act, o.thinned)?;
     case.problem.set_gamma_at(o.gamma_at);
     solve.release();
-    if case.sensors.is_empty() {
-        note_no_probes(
-            &ui,
-            &bundle,
-            "em",
-            "the manometry traces and maps (p_i, p at the probes)",
-        );
-    }
-    let mut tissue = em_tissue(&case, model, o)?;
     let stop = ctrl_c();
-    start_tissue(&mut tissue, start, start_step, o, &ui, &stop)?;
+    let mut tissue = em_start(&case, &bundle, model, start, start_step, o, &ui, &stop)?;
     let setup_seconds = t0.elapsed().as_secs_f64();
     let tmp = solve.begin(&["frames"])?;
     let pcsv = tmp.join("probes.csv");
-    let mut pw = std::io::BufWriter::new(
-        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
-    );
-    let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
     let ns = case.sensors.len();
-    let header: Vec<String> = ["pi", "p", "ur", "us"]
-        .iter()
-        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
-        .collect();
-    writeln!(pw, "{}", ep_run::csv_line("t", &header)).map_err(io)?;
+    let mut pw = open_probes(&pcsv, ns)?;
+    let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
     let every = ((o.output_every / o.dt).round() as u64).max(1);
     let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));
     let mut frames: Vec<(f64, String)> = Vec::new();
@@ -322,46 +661,17 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
         ..Newton::time_stepping()
     };
     let mut ep_seconds = 0.0;
-    let (mut pi_map, mut p_map) = (vec![Vec::new(); ns], vec![Vec::new(); ns]);
-    let mut times = Vec::new();
-    let (mut jmin, mut jmax, mut umax) = (f64::INFINITY, 0.0f64, 0.0f64);
-    // the 1st percentile's least and the 99th's greatest over the samples
-    let (mut j01, mut j99) = (f64::INFINITY, f64::NEG_INFINITY);
-    let mut pcell_range: Vec<(f64, f64)> =
-        vec![(f64::INFINITY, f64::NEG_INFINITY); case.problem.n_cells()];
+    let mut rec = Record::new(ns, case.problem.n_cells());
     let pb = ui.stage_progress("solve em".into());
     let mut done = start_step;
     let mut failure: Option<Error> = None;
-    let write_frame = |case: &MechCase,
-                       x: &[f64],
-                       gamma: &[f64],
-                       us: &[f64],
-                       t: f64,
-                       frames: &mut Vec<(f64, String)>|
-     -> Result<()> {
-        let name = format!("frames/em_{:06}.vtu", frames.len());
-        let extra = vec![
-            Field {
-                name: "u_s".into(),
-                location: Location::Point,
-                components: 1,
-                data: us.to_vec(),
-            },
-            Field {
-                name: "gamma".into(),
-                location: Location::Cell,
-                components: 1,
-                data: case.problem.cell_mean(gamma),
-            },
-        ];
-        write_frame_vtu(case, x, extra, &tmp, name, t, frames)
-    };
     if frame_every.is_some() {
-        write_frame(
+        em_frame(
             &case,
             &mech.x,
             &mech.gamma,
             &tissue.state.u_s,
+            &tmp,
             o.t_start,
             &mut frames,
         )?;
@@ -377,17 +687,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             )));
         }
         if (step - start_step) % o.mech_every == 0 || step == end_step {
-            let ramp = if o.ramp > 0.0 {
-                ((t - o.t_start) / o.ramp).min(1.0)
-            } else {
-                1.0
-            };
-            let target: Vec<f64> = case
-                .problem
-                .gamma_of(&tissue.state.u_s)
-                .iter()
-                .map(|g| g * ramp)
-                .collect();
+            let target = activation_target(&case, &tissue.state.u_s, t, o);
             if let Err(e) = mech.step(&mut case.problem, target, pressure, &newton) {
                 failure = Some(Error::input(format!(
                     "the mechanics failed at t = {t:.2} s: {}",
@@ -402,47 +702,8 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
                 .iter()
                 .map(|s| manometry::read(&case.problem, &mech.x, s))
                 .collect();
-            let us: Vec<f64> = case
-                .sensors
-                .iter()
-                .map(|s| tissue.state.u_s[s.node])
-                .collect();
-            let row: Vec<String> = r
-                .iter()
-                .map(|q| q.p_i)
-                .chain(r.iter().map(|q| q.p))
-                .chain(r.iter().map(|q| q.u_r))
-                .chain(us.iter().copied())
-                .map(|v| v.to_string())
-                .collect();
-            writeln!(pw, "{}", ep_run::csv_line(t, &row)).map_err(io)?;
-            times.push(t);
-            for (k, q) in r.iter().enumerate() {
-                pi_map[k].push(q.p_i);
-                p_map[k].push(q.p);
-            }
-            let jac: Vec<f64> = (0..case.problem.n_cells())
-                .map(|c| case.problem.deformation(&mech.x, c).determinant())
-                .collect();
-            for &j in &jac {
-                jmin = jmin.min(j);
-                jmax = jmax.max(j);
-            }
-            let [lo, hi] = super::mech::j_percentiles(&jac);
-            j01 = j01.min(lo);
-            j99 = j99.max(hi);
-            umax = case
-                .problem
-                .displacements(&mech.x)
-                .iter()
-                .map(|u| u.norm())
-                .fold(umax, f64::max);
-            let pn = case.problem.pressures(&mech.x);
-            for (c, t4) in case.cm.tets.iter().enumerate() {
-                let pc = t4.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0;
-                pcell_range[c].0 = pcell_range[c].0.min(pc);
-                pcell_range[c].1 = pcell_range[c].1.max(pc);
-            }
+            writeln!(pw, "{}", probe_row(t, &r, &case, &tissue.state.u_s)).map_err(io)?;
+            rec.sample(&case, &mech.x, t, &r);
             stages::progress::Progress::step(
                 &pb,
                 &format!("t = {t:.1} s"),
@@ -451,11 +712,12 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             );
         }
         if frame_every.is_some_and(|f| (step - start_step) % f == 0) {
-            write_frame(
+            em_frame(
                 &case,
                 &mech.x,
                 &mech.gamma,
                 &tissue.state.u_s,
+                &tmp,
                 t,
                 &mut frames,
             )?;
@@ -470,120 +732,20 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     drop(pw);
     write_pvd(&tmp.join("em.pvd"), &frames)?;
     let complete = done == end_step;
-    // the manometry maps
-    let range = |m: &[Vec<f64>]| {
-        let v = m.iter().flatten().copied().filter(|x| x.is_finite());
-        let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-            (a.min(x), b.max(x))
-        });
-        if lo < hi {
-            (lo, hi)
-        } else {
-            (lo - 0.5, lo + 0.5)
-        }
-    };
-    let (a, b) = range(&pi_map);
-    let (c, d) = range(&p_map);
-    let img = stages::preview::Image::stack(vec![
-        stages::preview::space_time_map(
-            "P_I: LAME INTRALUMINAL PRESSURE",
-            &pi_map,
-            &times,
-            &case.probe_s,
-            a,
-            b,
-            "KPA",
-        ),
-        stages::preview::space_time_map(
-            "P: HYDROSTATIC PRESSURE",
-            &p_map,
-            &times,
-            &case.probe_s,
-            c,
-            d,
-            "KPA",
-        ),
-    ]);
-    // (no maps without probes)
-    if ns > 0 {
-        let png = tmp.join("manometry.png");
-        let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
-        img.write_png(std::io::BufWriter::new(f))
-            .map_err(|e| Error::writing(&png, &e))?;
-    }
-    // p_i per region: a sensor is over a region when one of its cells is
-    // in it (a coarse mesh has one cell through the wall, and a lumen-side
-    // patch's nodes touch healthy cells below it too)
-    let sensor_region: Vec<String> = case
-        .sensors
-        .iter()
-        .map(|s| {
-            s.cells
-                .iter()
-                .map(|&c| &case.region[c])
-                .find(|r| r.as_str() != "wall")
-                .or_else(|| s.cells.first().map(|&c| &case.region[c]))
-                .cloned()
-                .unwrap_or_default()
-        })
-        .collect();
-    let pi_all: Vec<(String, f64)> = sensor_region
-        .iter()
-        .zip(&pi_map)
-        .flat_map(|(r, v)| v.iter().map(move |x| (r.clone(), *x)))
-        .collect();
-    let (pr, pv): (Vec<String>, Vec<f64>) = pi_all.into_iter().unzip();
-    let region2: Vec<String> = case
-        .region
-        .iter()
-        .flat_map(|r| [r.clone(), r.clone()])
-        .collect();
-    let pflat: Vec<f64> = pcell_range.iter().flat_map(|(a, b)| [*a, *b]).collect();
+    let maps = rec.write_maps(&tmp, &case.probe_s)?;
     let wall = t0.elapsed().as_secs_f64();
-    let coupled = mech.reports.len().max(1) as f64;
-    let newton_json = newton_summary(&mech.reports);
-    let warnings: Vec<String> = super::mech::volume_not_held(&case.cm, [j01, j99])
-        .into_iter()
-        .collect();
-    for w in &warnings {
-        ui.note(&format!(
-            "solve em: {w} (the extremes of those over the run)"
-        ));
-    }
-    let summary = json!({
-        "complete": complete,
-        "t_start_s": o.t_start,
-        "t_reached_s": done as f64 * o.dt,
-        "ep_steps": done - start_step,
-        "mechanics_solves": mech.reports.len(),
-        "nodes": case.cm.vertices.len(),
-        "cells": case.cm.tets.len(),
-        "unknowns": case.problem.space().len(),
-        "factor_nonzeros": case.problem.factor_nonzeros(),
-        "factor_values": case.problem.factor_values(),
-        "options": options_json,
-        "model": model_json,
-        "activation": act,
-        "newton": newton_json,
-        "seconds_per_coupled_step": {
-            "assembly": newton_json["seconds"]["assembly"].as_f64().unwrap_or(0.0) / coupled,
-            "factorisation": newton_json["seconds"]["factorisation"].as_f64().unwrap_or(0.0) / coupled,
-            "solves": newton_json["seconds"]["solves"].as_f64().unwrap_or(0.0) / coupled,
-            "ep": ep_seconds / coupled,
-        },
-        "max_displacement_cm": umax,
-        "J_range": [jmin, jmax],
-        "J_percentiles_1_99": [j01, j99],
-        "warnings": warnings,
-        "p_i_range_by_region_kpa": ranges_by_region(&pr, &pv),
-        "p_range_by_region_kpa": ranges_by_region(&region2, &pflat),
-        "displacement_by_region_cm": displacement_by_region(&case, &mech.x),
-        "manometry_map_ranges_kpa": {"p_i": [a, b], "p": [c, d]},
-        "thinned_cells_membrane": case.membrane,
-        "probe_s": case.probe_s,
-        "setup_seconds": setup_seconds,
-        "wall_seconds": wall,
-    });
+    let run = RunFacts {
+        complete,
+        start_step,
+        done,
+        options: options_json,
+        model: model_json,
+        activation: act,
+        ep_seconds,
+        setup_seconds,
+        wall_seconds: wall,
+    };
+    let summary = run.summary(o, &case, &mech, &rec, maps, &ui);
     solve.finish(
         wall,
         complete,
