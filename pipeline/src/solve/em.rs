@@ -469,21 +469,6 @@ fn em_frame(
     write_frame_vtu(case, x, extra, dir, name, t, frames)
 }
 
-/// `probes.csv` at `path`, with its header: t, then p_i, p, u_r and u_s of
-/// each of the `ns` probes.
-fn open_probes(path: &Path, ns: usize) -> Result<std::io::BufWriter<std::fs::File>> {
-    let mut pw = std::io::BufWriter::new(
-        std::fs::File::create(path).map_err(|e| Error::io("cannot create", path, e))?,
-    );
-    let header: Vec<String> = ["pi", "p", "ur", "us"]
-        .iter()
-        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
-        .collect();
-    writeln!(pw, "{}", ep_run::csv_line("t", &header))
-        .map_err(|e| Error::io("cannot write", path, e))?;
-    Ok(pw)
-}
-
 /// The activation the mechanics is solved for at time `t`: γ of the EP's
 /// u_s, ramped up from 0 over `--ramp` seconds after the start.
 fn activation_target(case: &MechCase, u_s: &[f64], t: f64, o: &EmOptions) -> Vec<f64> {
@@ -650,7 +635,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let tmp = solve.begin(&["frames"])?;
     let pcsv = tmp.join("probes.csv");
     let ns = case.sensors.len();
-    let mut pw = open_probes(&pcsv, ns)?;
+    let mut pw = open_probes(&pcsv, "t", &["pi", "p", "ur", "us"], ns)?;
     let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
     let every = ((o.output_every / o.dt).round() as u64).max(1);
     let frame_every = o.frames_every.map(|f| ((f / o.dt).round() as u64).max(1));

@@ -518,7 +518,8 @@ fn secant(x: &[f64], prev: Option<&(Vec<f64>, f64)>, reached: f64, target: f64) 
     }
 }
 
-pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
+/// The options that need no bundle, checked first.
+fn check_options(o: &MechOptions) -> Result<()> {
     if let Some(p) = o.pressure.filter(|p| !p.is_finite()) {
         return Err(Error::input(format!(
             "--pressure {p}: must be a number of kPa"
@@ -531,23 +532,89 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
         return Err(Error::input(format!("--stab {}: must be > 0", o.stab)));
     }
     check_bulk(o.bulk)?;
-    check_results_option(&o.results)?;
-    let opened = open_bundle(dir, &ui)?;
-    let bundle = opened.bundle.clone();
-    let act = activation(&bundle)?;
-    // inflation to 1 kPa unless the bundle or the command asks for another
-    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 1.0)?;
-    let options_json = json!({
+    check_results_option(&o.results)
+}
+
+/// The options as the results' key and summary record them.
+fn options_json(o: &MechOptions, pressure: f64, pressure_from: &str) -> serde_json::Value {
+    let mut options_json = json!({
         "physics": "mech", "pressure_kpa": pressure, "pressure_from": pressure_from,
         "load_steps": o.load_steps,
         "springs": o.springs, "stab": o.stab, "bulk": o.bulk, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
     // (given only when not the default: a default run keeps its key)
-    let mut options_json = options_json;
     if o.thinned != Thinned::AsBuilt {
         options_json["thinned"] = json!(o.thinned);
     }
+    options_json
+}
+
+/// `summary.json` of an inflation: the run's `facts`, and the state `x`'s
+/// figures (J, displacements, pressures by region, the probes' readings),
+/// with the warnings, said to `ui` too.
+fn inflation_summary(
+    mut facts: serde_json::Value,
+    case: &MechCase,
+    x: &[f64],
+    reports: &[NewtonReport],
+    readings: &[manometry::Reading],
+    ui: &Ui,
+) -> serde_json::Value {
+    let u = case.problem.displacements(x);
+    let max_u = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
+    let jac: Vec<f64> = (0..case.problem.n_cells())
+        .map(|c| case.problem.deformation(x, c).determinant())
+        .collect();
+    let pcell: Vec<f64> = {
+        let pn = case.problem.pressures(x);
+        case.cm
+            .tets
+            .iter()
+            .map(|t| t.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0)
+            .collect()
+    };
+    let j_pct = j_percentiles(&jac);
+    let warnings: Vec<String> = volume_not_held(&case.cm, j_pct).into_iter().collect();
+    for w in &warnings {
+        ui.note(&format!("solve mech: {w}"));
+    }
+    let figures = json!({
+        "load_steps": reports.len(),
+        "nodes": case.cm.vertices.len(),
+        "cells": case.cm.tets.len(),
+        "unknowns": case.problem.space().len(),
+        "factor_nonzeros": case.problem.factor_nonzeros(),
+        "factor_values": case.problem.factor_values(),
+        "tangent_nonzeros": case.problem.tangent_nonzeros(),
+        "newton": newton_summary(reports),
+        "newton_iterations": reports.iter().map(|r| r.iterations).collect::<Vec<_>>(),
+        "max_displacement_cm": max_u,
+        "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
+        "J_percentiles_1_99": j_pct,
+        "warnings": warnings,
+        "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
+        "displacement_by_region_cm": displacement_by_region(case, x),
+        "thinned_cells_membrane": case.membrane,
+        "probe_s": case.probe_s,
+        "probe_p_i_kpa": readings.iter().map(|r| r.p_i).collect::<Vec<_>>(),
+        "probe_p_kpa": readings.iter().map(|r| r.p).collect::<Vec<_>>(),
+        "probe_radial_displacement_cm": readings.iter().map(|r| r.u_r).collect::<Vec<_>>(),
+    });
+    if let (Some(f), serde_json::Value::Object(m)) = (facts.as_object_mut(), figures) {
+        f.extend(m);
+    }
+    facts
+}
+
+pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
+    check_options(o)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    let act = activation(&bundle)?;
+    // inflation to 1 kPa unless the bundle or the command asks for another
+    let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 1.0)?;
+    let options_json = options_json(o, pressure, pressure_from);
     let mut solve = match Solve::key(
         opened,
         "mech",
@@ -574,16 +641,13 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     let tmp = solve.begin(&["frames"])?;
     let stop = ctrl_c();
     let pcsv = tmp.join("probes.csv");
-    let mut pw = std::io::BufWriter::new(
-        std::fs::File::create(&pcsv).map_err(|e| Error::io("cannot create", &pcsv, e))?,
-    );
-    let ns = case.sensors.len();
-    let header: Vec<String> = ["pi", "p", "ur"]
-        .iter()
-        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
-        .collect();
+    let mut pw = open_probes(
+        &pcsv,
+        "pressure_kpa",
+        &["pi", "p", "ur"],
+        case.sensors.len(),
+    )?;
     let io = |e: std::io::Error| Error::io("cannot write", &pcsv, e);
-    writeln!(pw, "{}", ep_run::csv_line("pressure_kpa", &header)).map_err(io)?;
     let mut x = case.problem.initial();
     let mut frames = Vec::new();
     let write_frame =
@@ -678,52 +742,15 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
     drop(pw);
     write_pvd(&tmp.join("mech.pvd"), &frames)?;
     let complete = reached == pressure;
-    let u = case.problem.displacements(&x);
-    let max_u = u.iter().map(|v| v.norm()).fold(0.0, f64::max);
-    let jac: Vec<f64> = (0..case.problem.n_cells())
-        .map(|c| case.problem.deformation(&x, c).determinant())
-        .collect();
-    let pcell: Vec<f64> = {
-        let pn = case.problem.pressures(&x);
-        case.cm
-            .tets
-            .iter()
-            .map(|t| t.iter().map(|&v| pn[v as usize]).sum::<f64>() / 4.0)
-            .collect()
-    };
     let wall = t0.elapsed().as_secs_f64();
-    let j_pct = j_percentiles(&jac);
-    let warnings: Vec<String> = volume_not_held(&case.cm, j_pct).into_iter().collect();
-    for w in &warnings {
-        ui.note(&format!("solve mech: {w}"));
-    }
-    let summary = json!({
+    let facts = json!({
         "complete": complete,
         "pressure_reached_kpa": reached,
-        "load_steps": reports.len(),
-        "nodes": case.cm.vertices.len(),
-        "cells": case.cm.tets.len(),
-        "unknowns": case.problem.space().len(),
-        "factor_nonzeros": case.problem.factor_nonzeros(),
-        "factor_values": case.problem.factor_values(),
-        "tangent_nonzeros": case.problem.tangent_nonzeros(),
         "options": options_json,
-        "newton": newton_summary(&reports),
-        "newton_iterations": reports.iter().map(|r| r.iterations).collect::<Vec<_>>(),
-        "max_displacement_cm": max_u,
-        "J_range": [jac.iter().cloned().fold(f64::INFINITY, f64::min), jac.iter().cloned().fold(0.0, f64::max)],
-        "J_percentiles_1_99": j_pct,
-        "warnings": warnings,
-        "p_range_by_region_kpa": ranges_by_region(&case.region, &pcell),
-        "displacement_by_region_cm": displacement_by_region(&case, &x),
-        "thinned_cells_membrane": case.membrane,
-        "probe_s": case.probe_s,
-        "probe_p_i_kpa": readings.iter().map(|r| r.p_i).collect::<Vec<_>>(),
-        "probe_p_kpa": readings.iter().map(|r| r.p).collect::<Vec<_>>(),
-        "probe_radial_displacement_cm": readings.iter().map(|r| r.u_r).collect::<Vec<_>>(),
         "setup_seconds": setup_seconds,
         "wall_seconds": wall,
     });
+    let summary = inflation_summary(facts, &case, &x, &reports, &readings, &ui);
     solve.finish(
         wall,
         complete,

@@ -250,6 +250,28 @@ pub(crate) fn probes(bundle: &Path) -> Result<Vec<([f64; 3], f64)>> {
     Ok(out)
 }
 
+/// `probes.csv` at `path` with its header: `first` (the time or the
+/// pressure), then each of `quantities` at each of the `ns` probes
+/// (`pi_0`, `pi_1`, …).
+pub(crate) fn open_probes(
+    path: &Path,
+    first: &str,
+    quantities: &[&str],
+    ns: usize,
+) -> Result<std::io::BufWriter<std::fs::File>> {
+    use std::io::Write;
+    let mut pw = std::io::BufWriter::new(
+        std::fs::File::create(path).map_err(|e| Error::io("cannot create", path, e))?,
+    );
+    let header: Vec<String> = quantities
+        .iter()
+        .flat_map(|q| (0..ns).map(move |k| format!("{q}_{k}")))
+        .collect();
+    writeln!(pw, "{}", ep_run::csv_line(first, &header))
+        .map_err(|e| Error::io("cannot write", path, e))?;
+    Ok(pw)
+}
+
 /// The note for a case without probes: what is skipped and how to place
 /// them (in the case directory the bundle sits in, when there is one).
 pub(crate) fn note_no_probes(ui: &Ui, bundle: &Path, physics: &str, skipped: &str) {
