@@ -3,8 +3,8 @@
 
 use super::*;
 
-pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
-    // the options first: a bad one is reported before anything is read
+/// The options, checked before anything is read.
+fn check_options(o: &Options) -> Result<()> {
     for (name, v, lo) in [
         ("--dt", o.dt, 0.0),
         ("--t-end", o.t_end, 0.0),
@@ -24,9 +24,6 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             o.t_end, o.dt, o.max_steps
         )));
     }
-    check_results_option(&o.results)?;
-    let opened = open_bundle(dir, &ui)?;
-    let bundle = opened.bundle.clone();
     if let Some(f) = o.frames_every {
         if !(f >= o.output_every && f.is_finite()) {
             return Err(Error::input(format!(
@@ -49,22 +46,23 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             )));
         }
     }
-    let (model, model_json) = model(&bundle, &o.sets)?;
-    let mut options_json = json!({
-        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
-        "mass": o.mass, "factor": o.precision, "frames_every": o.frames_every,
-    });
-    // options added later appear only when given: a default run keeps the
-    // summary (and the recorded digests) it always had
-    if let Some(c) = o.checkpoint_every {
-        options_json["checkpoint_every"] = json!(c);
-    }
-    let n_nodes = crate::check::read_manifest(&bundle)
+    check_results_option(&o.results)
+}
+
+/// The checkpoint to start from (`--from`; None: rest), recorded in the
+/// key's options.
+fn start_from(
+    o: &Options,
+    bundle: &Path,
+    options_json: &mut serde_json::Value,
+    ui: &Ui,
+) -> Result<Option<gut_solver::ep::Checkpoint>> {
+    let n_nodes = crate::check::read_manifest(bundle)
         .map(|m| m.counts.nodes)
         .unwrap_or(0);
-    let start = match &o.from {
+    Ok(match &o.from {
         Some(f) => {
-            let (cp, sha) = load_checkpoint(f, o.t_start, o.dt, n_nodes, &ui)?;
+            let (cp, sha) = load_checkpoint(f, o.t_start, o.dt, n_nodes, ui)?;
             if !(o.t_end > cp.t()) {
                 return Err(Error::input(format!(
                     "--t-end {} is not after the checkpoint's t = {} s",
@@ -82,7 +80,107 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
             ))
         }
         None => None,
+    })
+}
+
+/// `us_map.png`, the space–time map of u_s along the probes, in `dir`
+/// (none without probes).
+fn write_us_map(dir: &Path, us_trace: &[Vec<f64>], times: &[f64], probe_s: &[f64]) -> Result<()> {
+    if probe_s.is_empty() {
+        return Ok(());
+    }
+    let img = stages::preview::space_time_map(
+        "U_S ALONG THE PROBES",
+        us_trace,
+        times,
+        probe_s,
+        -0.4,
+        1.0,
+        "",
+    );
+    let png = dir.join("us_map.png");
+    let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
+    img.write_png(std::io::BufWriter::new(f))
+        .map_err(|e| Error::writing(&png, &e))
+}
+
+/// The summary's entrainment, frequencies and conduction velocity.
+fn analysis_json(an: &ep_run::Analysis) -> serde_json::Value {
+    json!({
+        "entrained_at_s": an.entrained_at,
+        "entrainment": {
+            "definition": format!(
+                "the first output time from which the relative spread (max − min) / mean of \
+                 the probes' frequencies, each over the {WINDOW:.0} s window before it, stays \
+                 below the tolerance to the end of the run"
+            ),
+            "spread_1_percent": { "tolerance": SPREAD, "entrained_at_s": an.entrained_at },
+            "spread_0.1_percent": { "tolerance": SPREAD_FINE, "entrained_at_s": an.entrained_at_fine },
+        },
+        "frequency_cpm": an.frequency,
+        "frequency_spread_at_end": an.spread_at_end,
+        "proximal_intrinsic_cpm": an.proximal_intrinsic,
+        "probe_frequency_cpm_at_end": an.last,
+        "cv_cm_per_s": an.cv,
+        "cv_probes": an.cv_probes,
+        "cv_distance_cm": an.cv_distance,
+        "cv_definition": "distance along s between the probes' nodes over the time the same wave (tracked probe by probe) takes between them; the last wave that crossed both",
+        "cv_profile": an.cv_profile.iter().map(|(s, v)| json!({"s_cm": s, "cv_cm_per_s": v})).collect::<Vec<_>>(),
+    })
+}
+
+/// The EP from `start_step` to `--t-end`: probe rows into `pw` (the file
+/// `pcsv`), frames and checkpoints through `obs`, and the traces.
+fn run_tissue(
+    tissue: &mut Tissue,
+    o: &Options,
+    start_step: u64,
+    probe_node: &[usize],
+    pw: &mut std::io::BufWriter<std::fs::File>,
+    obs: &mut Frames,
+    pcsv: &Path,
+) -> Result<ep_run::Traces> {
+    let run = ep_run::RunOptions {
+        t_end: o.t_end,
+        dt: o.dt,
+        output_every: o.output_every,
+        frames_every: o.frames_every,
+        start_step,
+        checkpoint_every: o
+            .checkpoint_every
+            .map(|c| ((c / o.dt).round() as u64).max(1)),
     };
+    let traces = ep_run::run(tissue, &run, probe_node, pw, obs);
+    obs.pb.finish();
+    match traces {
+        Ok(t) => Ok(t),
+        Err(ep_run::RunError::Unstable { t, what }) => Err(Error::input(format!(
+                "the solution became unstable at t = {t:.2} s ({what}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
+                o.dt
+            ))),
+        Err(ep_run::RunError::Io(e)) => Err(obs
+            .failed
+            .take()
+            .unwrap_or_else(|| Error::io("cannot write", pcsv, e))),
+    }
+}
+
+pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
+    // the options first: a bad one is reported before anything is read
+    check_options(o)?;
+    let opened = open_bundle(dir, &ui)?;
+    let bundle = opened.bundle.clone();
+    let (model, model_json) = model(&bundle, &o.sets)?;
+    let mut options_json = json!({
+        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
+        "mass": o.mass, "factor": o.precision, "frames_every": o.frames_every,
+    });
+    // options added later appear only when given: a default run keeps the
+    // summary (and the recorded digests) it always had
+    if let Some(c) = o.checkpoint_every {
+        options_json["checkpoint_every"] = json!(c);
+    }
+    let start = start_from(o, &bundle, &mut options_json, &ui)?;
     let mut solve = match Solve::key(
         opened,
         "ep",
@@ -153,33 +251,15 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         dt: o.dt,
         checkpoints: Vec::new(),
     };
-    let run = ep_run::RunOptions {
-        t_end: o.t_end,
-        dt: o.dt,
-        output_every: o.output_every,
-        frames_every: o.frames_every,
+    let traces = run_tissue(
+        &mut tissue,
+        o,
         start_step,
-        checkpoint_every: o
-            .checkpoint_every
-            .map(|c| ((c / o.dt).round() as u64).max(1)),
-    };
-    let traces = ep_run::run(&mut tissue, &run, &probe_node, &mut pw, &mut obs);
-    obs.pb.finish();
-    let traces = match traces {
-        Ok(t) => t,
-        Err(ep_run::RunError::Unstable { t, what }) => {
-            return Err(Error::input(format!(
-                "the solution became unstable at t = {t:.2} s ({what}); take a smaller --dt than {} (0.1 s is stable on the templates' meshes)",
-                o.dt
-            )))
-        }
-        Err(ep_run::RunError::Io(e)) => {
-            return Err(obs
-                .failed
-                .take()
-                .unwrap_or_else(|| Error::io("cannot write", &pcsv, e)))
-        }
-    };
+        &probe_node,
+        &mut pw,
+        &mut obs,
+        &pcsv,
+    )?;
     drop(pw);
     let frames = obs.written;
     let (times, us_trace, cross_s, cross_i) =
@@ -200,22 +280,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     ep_run::write_frequency_csv(&an, &mut fcsv)
         .and_then(|_| std::fs::write(&fpath, fcsv))
         .map_err(|e| Error::io("cannot write", &fpath, e))?;
-    // space–time map of u_s along the probes (none without probes)
-    if np > 0 {
-        let img = stages::preview::space_time_map(
-            "U_S ALONG THE PROBES",
-            us_trace,
-            times,
-            &probe_s,
-            -0.4,
-            1.0,
-            "",
-        );
-        let png = tmp.join("us_map.png");
-        let f = std::fs::File::create(&png).map_err(|e| Error::io("cannot create", &png, e))?;
-        img.write_png(std::io::BufWriter::new(f))
-            .map_err(|e| Error::writing(&png, &e))?;
-    }
+    write_us_map(&tmp, us_trace, times, &probe_s)?;
     let summary = json!({
         "key": key,
         "complete": complete,
@@ -229,25 +294,6 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "threshold": THRESHOLD,
         "frequency_window_s": WINDOW,
         "entrainment_spread": SPREAD,
-        "entrained_at_s": an.entrained_at,
-        "entrainment": {
-            "definition": format!(
-                "the first output time from which the relative spread (max − min) / mean of \
-                 the probes' frequencies, each over the {WINDOW:.0} s window before it, stays \
-                 below the tolerance to the end of the run"
-            ),
-            "spread_1_percent": { "tolerance": SPREAD, "entrained_at_s": an.entrained_at },
-            "spread_0.1_percent": { "tolerance": SPREAD_FINE, "entrained_at_s": an.entrained_at_fine },
-        },
-        "frequency_cpm": an.frequency,
-        "frequency_spread_at_end": an.spread_at_end,
-        "proximal_intrinsic_cpm": an.proximal_intrinsic,
-        "probe_frequency_cpm_at_end": an.last,
-        "cv_cm_per_s": an.cv,
-        "cv_probes": an.cv_probes,
-        "cv_distance_cm": an.cv_distance,
-        "cv_definition": "distance along s between the probes' nodes over the time the same wave (tracked probe by probe) takes between them; the last wave that crossed both",
-        "cv_profile": an.cv_profile.iter().map(|(s, v)| json!({"s_cm": s, "cv_cm_per_s": v})).collect::<Vec<_>>(),
         "initial_state": if start_step > 0 { "a checkpoint (--from)" } else { "rest: u = v = 0 at every node" },
         "wall_seconds": wall,
         "setup_seconds": setup_seconds,
@@ -260,6 +306,9 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
         "icc_crossings": cross_i.iter().map(|c| c.len()).collect::<Vec<_>>(),
     });
     let mut summary = summary;
+    if let (Some(m), serde_json::Value::Object(a)) = (summary.as_object_mut(), analysis_json(&an)) {
+        m.extend(a);
+    }
     if start_step > 0 {
         summary["t_start_s"] = json!(start_step as f64 * o.dt);
     }
