@@ -267,6 +267,29 @@ fn orient(
         .collect()
 }
 
+/// The forcing term of the next correction (see [`Newton::inner_tol`]):
+/// `eta` holds the last one and the residual before it, `norm` is the
+/// residual now and `target` the one Newton stops at.
+fn forcing_term(o: &Newton, eta: Option<(f64, f64)>, norm: f64, target: f64) -> f64 {
+    let need = 0.1 * target / norm;
+    let ew = match eta {
+        None => o.inner_tol,
+        Some((last, before)) => {
+            let e = 0.9 * (norm / before).powi(2);
+            // safeguard: do not tighten faster than η² would
+            let g = 0.9 * last * last;
+            if g > 0.1 {
+                e.max(g)
+            } else {
+                e
+            }
+        }
+    };
+    ew.min(o.inner_tol)
+        .max(need)
+        .clamp(1e-12, o.inner_tol.max(need))
+}
+
 impl Problem {
     pub fn new(s: Setup) -> Result<Problem, ProblemError> {
         let (n, nt) = (s.nodes.len(), s.tets.len());
@@ -698,6 +721,150 @@ impl Problem {
     }
 
     /// Newton's method from `x` under the luminal pressure `p0`.
+    /// The Newton correction: GMRES on the tangent `k` for `b` to the
+    /// relative tolerance `forcing`, preconditioned by the kept factor (a
+    /// new one first when there is none or it went stale). A correction that
+    /// took many iterations makes the next one start with a new factor; one
+    /// that does not converge is solved again with a fresh factor, in
+    /// bfloat16, single and then double precision. The correction and its
+    /// GMRES iterations.
+    fn correction(
+        &mut self,
+        k: &Csc,
+        b: &[f64],
+        forcing: f64,
+        o: &Newton,
+        rep: &mut NewtonReport,
+    ) -> Result<(Vec<f64>, usize), ProblemError> {
+        let mut dx = vec![0.0; b.len()];
+        let mut fresh = false;
+        if self.factor.is_none() || self.stale {
+            self.stale = false;
+            let t = Instant::now();
+            self.factorise(k, o.single_precision)?;
+            rep.factorisations += 1;
+            rep.seconds_factor += t.elapsed().as_secs_f64();
+            fresh = true;
+        }
+        let iterations = loop {
+            let t = Instant::now();
+            let f = self
+                .factor
+                .as_ref()
+                .ok_or_else(|| ProblemError::Linear("no factor".into()))?;
+            let pre = |r: &[f64], z: &mut [f64]| {
+                z.copy_from_slice(r);
+                f.solve_in_place(z);
+            };
+            dx.iter_mut().for_each(|v| *v = 0.0);
+            let res = gut_fem::gmres(
+                k,
+                b,
+                &mut dx,
+                &pre,
+                forcing,
+                60,
+                3 * o.refactor_above.max(10),
+            );
+            rep.seconds_solve += t.elapsed().as_secs_f64();
+            match res {
+                // a converged correction is kept; when it took many
+                // iterations, the next one starts with a new factor
+                Ok(st) => {
+                    if fresh && st.iterations > o.refactor_above {
+                        self.single_values();
+                    }
+                    self.stale = !fresh && st.iterations > o.refactor_above;
+                    break st.iterations;
+                }
+                // a fresh factor read in bfloat16 that does not do: the
+                // same factor in single precision, from now on
+                Err(_) if fresh && self.bfloat16 => self.single_values(),
+                // then in double precision (a stiff, badly shaped cell
+                // can leave single precision's pivots too coarse)
+                Err(_) if fresh && o.single_precision && !self.double => {
+                    self.double = true;
+                    let t = Instant::now();
+                    self.factorise(k, false)?;
+                    rep.factorisations += 1;
+                    rep.seconds_factor += t.elapsed().as_secs_f64();
+                }
+                Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
+                _ => {
+                    let t = Instant::now();
+                    self.factorise(k, o.single_precision)?;
+                    rep.factorisations += 1;
+                    rep.seconds_factor += t.elapsed().as_secs_f64();
+                    fresh = true;
+                }
+            }
+        };
+        Ok((dx, iterations))
+    }
+
+    /// Backtracking along the correction `dx` from `x` on the scaled
+    /// residual (`norm` at `x`). The accepted step (its state, residual and
+    /// norm), or None; and the last cell that inverted on the way. `trace`
+    /// (the correction's GMRES iterations and tolerance) is printed with
+    /// each trial under `GUT_NEWTON_TRACE`.
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
+    fn line_search(
+        &self,
+        x: &[f64],
+        dx: &[f64],
+        p0: f64,
+        norm: f64,
+        o: &Newton,
+        rep: &mut NewtonReport,
+        trace: (usize, f64),
+    ) -> (Option<(Vec<f64>, Vec<f64>, f64)>, Option<usize>) {
+        // backtracking on the scaled residual: the first step length with
+        // a sufficient decrease; when none has one (a tension-only fibre
+        // switching on or off makes the residual kink), the one with the
+        // least residual if it is any lower
+        let (iterations, forcing) = trace;
+        let mut alpha = 1.0;
+        let mut accepted = None;
+        let mut best: Option<(Vec<f64>, Vec<f64>, f64)> = None;
+        let mut inverted = None;
+        for _ in 0..10 {
+            let trial: Vec<f64> = x.iter().zip(dx).map(|(xi, di)| xi + alpha * di).collect();
+            let t = Instant::now();
+            // the residual alone: the tangent only where Newton goes on
+            let got = self.assemble(&trial, p0, false);
+            rep.seconds_assembly += t.elapsed().as_secs_f64();
+            if std::env::var_os("GUT_NEWTON_TRACE").is_some() {
+                match &got {
+                    Ok((rt, _)) => eprintln!(
+                        "newton {}: α {alpha}: {:.3e} → {:.3e} (GMRES {iterations} to {forcing:.1e})",
+                        rep.iterations,
+                        norm,
+                        self.scaled_norm(rt)
+                    ),
+                    Err(e) => eprintln!("newton {}: α {alpha}: {e}", rep.iterations),
+                }
+            }
+            if let Err(ProblemError::Inverted(c)) = &got {
+                inverted = Some(*c);
+            }
+            if let Ok((rt, _)) = got {
+                let nt = self.scaled_norm(&rt);
+                if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
+                    accepted = Some((trial, rt, nt));
+                    break;
+                }
+                if !o.line_search {
+                    break;
+                }
+                if nt.is_finite() && nt < best.as_ref().map_or(norm, |b| b.2) {
+                    best = Some((trial, rt, nt));
+                }
+            }
+            alpha *= 0.5;
+        }
+        (accepted.or(best), inverted)
+    }
+
     pub fn solve(
         &mut self,
         x: &mut [f64],
@@ -730,137 +897,13 @@ impl Problem {
             let Some(k) = a.take() else {
                 return Err(ProblemError::Linear("no tangent".into()));
             };
-            let forcing = {
-                let need = 0.1 * target / norm;
-                let ew = match eta {
-                    None => o.inner_tol,
-                    Some((last, before)) => {
-                        let e = 0.9 * (norm / before).powi(2);
-                        // safeguard: do not tighten faster than η² would
-                        let g = 0.9 * last * last;
-                        if g > 0.1 {
-                            e.max(g)
-                        } else {
-                            e
-                        }
-                    }
-                };
-                ew.min(o.inner_tol)
-                    .max(need)
-                    .clamp(1e-12, o.inner_tol.max(need))
-            };
+            let forcing = forcing_term(o, eta, norm, target);
             let b: Vec<f64> = r.iter().map(|v| -v).collect();
-            let mut dx = vec![0.0; b.len()];
-            let mut fresh = false;
-            if self.factor.is_none() || self.stale {
-                self.stale = false;
-                let t = Instant::now();
-                self.factorise(&k, o.single_precision)?;
-                rep.factorisations += 1;
-                rep.seconds_factor += t.elapsed().as_secs_f64();
-                fresh = true;
-            }
-            let iterations = loop {
-                let t = Instant::now();
-                let f = self
-                    .factor
-                    .as_ref()
-                    .ok_or_else(|| ProblemError::Linear("no factor".into()))?;
-                let pre = |r: &[f64], z: &mut [f64]| {
-                    z.copy_from_slice(r);
-                    f.solve_in_place(z);
-                };
-                dx.iter_mut().for_each(|v| *v = 0.0);
-                let res = gut_fem::gmres(
-                    &k,
-                    &b,
-                    &mut dx,
-                    &pre,
-                    forcing,
-                    60,
-                    3 * o.refactor_above.max(10),
-                );
-                rep.seconds_solve += t.elapsed().as_secs_f64();
-                match res {
-                    // a converged correction is kept; when it took many
-                    // iterations, the next one starts with a new factor
-                    Ok(st) => {
-                        if fresh && st.iterations > o.refactor_above {
-                            self.single_values();
-                        }
-                        self.stale = !fresh && st.iterations > o.refactor_above;
-                        break st.iterations;
-                    }
-                    // a fresh factor read in bfloat16 that does not do: the
-                    // same factor in single precision, from now on
-                    Err(_) if fresh && self.bfloat16 => self.single_values(),
-                    // then in double precision (a stiff, badly shaped cell
-                    // can leave single precision's pivots too coarse)
-                    Err(_) if fresh && o.single_precision && !self.double => {
-                        self.double = true;
-                        let t = Instant::now();
-                        self.factorise(&k, false)?;
-                        rep.factorisations += 1;
-                        rep.seconds_factor += t.elapsed().as_secs_f64();
-                    }
-                    Err(e) if fresh => return Err(ProblemError::Linear(e.to_string())),
-                    _ => {
-                        let t = Instant::now();
-                        self.factorise(&k, o.single_precision)?;
-                        rep.factorisations += 1;
-                        rep.seconds_factor += t.elapsed().as_secs_f64();
-                        fresh = true;
-                    }
-                }
-            };
+            let (dx, iterations) = self.correction(&k, &b, forcing, o, &mut rep)?;
             rep.krylov.push(iterations);
             self.recycle(k);
-            // backtracking on the scaled residual: the first step length with
-            // a sufficient decrease; when none has one (a tension-only fibre
-            // switching on or off makes the residual kink), the one with the
-            // least residual if it is any lower
-            let mut alpha = 1.0;
-            let mut accepted = None;
-            let mut best: Option<(Vec<f64>, Vec<f64>, f64)> = None;
-            let mut inverted = None;
-            for _ in 0..10 {
-                let trial: Vec<f64> = x.iter().zip(&dx).map(|(xi, di)| xi + alpha * di).collect();
-                let t = Instant::now();
-                // the residual alone: the tangent only where Newton goes on
-                let got = self.assemble(&trial, p0, false);
-                rep.seconds_assembly += t.elapsed().as_secs_f64();
-                if std::env::var_os("GUT_NEWTON_TRACE").is_some() {
-                    match &got {
-                        Ok((rt, _)) => eprintln!(
-                            "newton {}: α {alpha}: {:.3e} → {:.3e} (GMRES {iterations} to {forcing:.1e})",
-                            rep.iterations,
-                            norm,
-                            self.scaled_norm(rt)
-                        ),
-                        Err(e) => eprintln!("newton {}: α {alpha}: {e}", rep.iterations),
-                    }
-                }
-                if let Err(ProblemError::Inverted(c)) = &got {
-                    inverted = Some(*c);
-                }
-                if let Ok((rt, _)) = got {
-                    let nt = self.scaled_norm(&rt);
-                    if nt.is_finite() && (!o.line_search || nt <= (1.0 - 1e-4 * alpha) * norm) {
-                        accepted = Some((trial, rt, nt));
-                        break;
-                    }
-                    if !o.line_search {
-                        break;
-                    }
-                    if nt.is_finite() && nt < best.as_ref().map_or(norm, |b| b.2) {
-                        best = Some((trial, rt, nt));
-                    }
-                }
-                alpha *= 0.5;
-            }
-            if accepted.is_none() {
-                accepted = best;
-            }
+            let (accepted, inverted) =
+                self.line_search(x, &dx, p0, norm, o, &mut rep, (iterations, forcing));
             rep.iterations += 1;
             // a step that only ever inverts a cell names it
             if let (None, Some(c)) = (&accepted, inverted) {
