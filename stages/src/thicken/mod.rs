@@ -752,52 +752,10 @@ fn thicken_once(
         };
         if shrink_rounds >= max_rounds {
             // the shape defeats local thinning: a clear error, not a bad solid
-            let (f, _) = bad[0];
-            // lumen faces (the even ones of the first 2·F) crossing each
-            // other: the input surface itself passes through itself there
-            let lumen = |f: usize| f < 2 * s.triangles.len() && f % 2 == 0;
-            if let Some(&(f, _)) = bad.iter().find(|&&(f, g)| lumen(f) && lumen(g)) {
-                let q = s.triangle_points(f / 2)[0];
-                return Err(ThickenError::SurfaceCrossesItself {
-                    x: q.x,
-                    y: q.y,
-                    z: q.z,
-                });
-            }
-            let v = wall.triangles[f][0] as usize % nv;
-            let q = s.vertices[v];
-            return Err(ThickenError::TooThin {
-                min: t_in[v] + t_out[v],
-                target: p.thickness,
-                fraction: p.min_fraction,
-                x: q.x,
-                y: q.y,
-                z: q.z,
-                why: "the offset surface still folds over itself there after local thinning",
-            });
+            return Err(fold_error(s, &wall, &bad, &t_in, &t_out, p));
         }
         shrink_rounds += 1;
-        let mut hit = vec![false; nv];
-        for (f, g) in bad {
-            for t in [f, g] {
-                for &w in &wall.triangles[t] {
-                    let v = w as usize % nv;
-                    hit[v] = true;
-                    for &u in nb.of(v) {
-                        hit[u as usize] = true;
-                    }
-                }
-            }
-        }
-        for v in 0..nv {
-            if hit[v] {
-                t_out[v] *= 0.6;
-                t_in[v] *= 0.6;
-            }
-        }
-        for t in [&mut t_out, &mut t_in] {
-            along_normal(t, &lean, |t| limit_slope(s, &nb, t, MAX_SLOPE));
-        }
+        shrink_around(s, &nb, &wall, &bad, &lean, &mut t_in, &mut t_out);
         wall = build(s, &normals, &t_in, &t_out, inlet, outlet);
     }
     verify(&wall)?;
@@ -830,9 +788,99 @@ fn thicken_once(
             },
         });
     }
+    let report = report_of(s, &wall, p, &t_in, &t_out, &lean, limited, below);
+    Ok((wall, report))
+}
+/// The error of an offset that still folds after the shrink rounds: the
+/// input surface crossing itself where two of its own (lumen) faces
+/// intersect, else a wall too thin at the first fold.
+fn fold_error(
+    s: &Surface,
+    wall: &Surface,
+    bad: &[(usize, usize)],
+    t_in: &[f64],
+    t_out: &[f64],
+    p: &ThickenParams,
+) -> ThickenError {
+    let f = bad.first().map_or(0, |b| b.0);
+    // lumen faces (the even ones of the first 2·F) crossing each
+    // other: the input surface itself passes through itself there
+    let lumen = |f: usize| f < 2 * s.triangles.len() && f % 2 == 0;
+    if let Some(&(f, _)) = bad.iter().find(|&&(f, g)| lumen(f) && lumen(g)) {
+        let q = s.triangle_points(f / 2)[0];
+        return ThickenError::SurfaceCrossesItself {
+            x: q.x,
+            y: q.y,
+            z: q.z,
+        };
+    }
+    let v = wall.triangles[f][0] as usize % s.vertices.len();
+    let q = s.vertices[v];
+    ThickenError::TooThin {
+        min: t_in[v] + t_out[v],
+        target: p.thickness,
+        fraction: p.min_fraction,
+        x: q.x,
+        y: q.y,
+        z: q.z,
+        why: "the offset surface still folds over itself there after local thinning",
+    }
+}
+
+/// One shrink round: the offsets at the vertices of each intersecting pair
+/// of the wall's triangles `bad` and their neighbours to 0.6 of what they
+/// were, graded back into the wall.
+fn shrink_around(
+    s: &Surface,
+    nb: &VertexNeighbours,
+    wall: &Surface,
+    bad: &[(usize, usize)],
+    lean: &[f64],
+    t_in: &mut [f64],
+    t_out: &mut [f64],
+) {
+    let nv = s.vertices.len();
+    let mut hit = vec![false; nv];
+    for &(f, g) in bad {
+        for t in [f, g] {
+            for &w in &wall.triangles[t] {
+                let v = w as usize % nv;
+                hit[v] = true;
+                for &u in nb.of(v) {
+                    hit[u as usize] = true;
+                }
+            }
+        }
+    }
+    for v in 0..nv {
+        if hit[v] {
+            t_out[v] *= 0.6;
+            t_in[v] *= 0.6;
+        }
+    }
+    for t in [t_out, t_in] {
+        along_normal(t, lean, |t| limit_slope(s, &nb, t, MAX_SLOPE));
+    }
+}
+
+/// The report of a wall built with offsets `t_in`, `t_out` (leaning by
+/// `lean`), `limited` vertices of which were limited and `below` below
+/// `min_fraction`.
+#[allow(clippy::too_many_arguments)]
+fn report_of(
+    s: &Surface,
+    wall: &Surface,
+    p: &ThickenParams,
+    t_in: &[f64],
+    t_out: &[f64],
+    lean: &[f64],
+    limited: usize,
+    below: usize,
+) -> ThickenReport {
+    let nv = s.vertices.len();
     // the thickness along the surface's normal
     let thick: Vec<f64> = (0..nv).map(|v| (t_in[v] + t_out[v]) / lean[v]).collect();
-    let report = ThickenReport {
+    ThickenReport {
         target_thickness_cm: p.thickness,
         min_thickness_cm: thick.iter().copied().fold(f64::INFINITY, f64::min),
         thinnest_at: {
@@ -855,8 +903,7 @@ fn thicken_once(
             .cloned()
             .zip(wall.group_face_counts())
             .collect(),
-    };
-    Ok((wall, report))
+    }
 }
 
 /// How fast the wall's thickness may change along the surface where it
