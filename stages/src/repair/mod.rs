@@ -281,20 +281,9 @@ pub fn repair(s: &mut Surface, p: &RepairParams) -> Result<RepairReport, RepairE
 }
 
 /// [`repair`], reporting progress.
-pub fn repair_with_progress(
-    s: &mut Surface,
-    p: &RepairParams,
-    progress: &dyn crate::progress::Progress,
-) -> Result<RepairReport, RepairError> {
-    check(p)?;
-    progress.step("welding", 0, 1);
-    let mut r = RepairReport {
-        input_vertices: s.vertices.len(),
-        input_triangles: s.triangles.len(),
-        ..Default::default()
-    };
-
-    // 1. weld
+/// Step 1: vertices closer than `weld_tolerance` of the mean edge become
+/// one. The mean edge length.
+fn weld(s: &mut Surface, p: &RepairParams, r: &mut RepairReport) -> f64 {
     let mean_edge = s.mean_edge_length();
     let tol = p.weld_tolerance * mean_edge;
     r.weld_tolerance_cm = tol;
@@ -307,9 +296,17 @@ pub fn repair_with_progress(
             }
         }
     }
+    mean_edge
+}
 
-    // 2. degenerate faces, slivers, duplicates
-    progress.step("degenerate faces", 0, 1);
+/// Step 2: faces with a repeated vertex, slivers (their shortest edge
+/// collapsed), duplicates, and the extra faces of a few non-manifold edges
+/// go. An error when nothing is left.
+fn drop_degenerate(
+    s: &mut Surface,
+    mean_edge: f64,
+    r: &mut RepairReport,
+) -> Result<(), RepairError> {
     let area_eps = 1e-12 * mean_edge * mean_edge;
     for _ in 0..8 {
         let rep = faces::repeated_vertex_faces(s);
@@ -361,9 +358,17 @@ pub fn repair_with_progress(
             removed: r.degenerate_faces_removed + r.duplicate_faces_removed,
         });
     }
+    Ok(())
+}
 
-    // 3. components
-    progress.step("components and orientation", 0, 1);
+/// Step 3: the surface's components; with `keep_largest`, the largest by
+/// area is kept (with a separate other wall, where there is one), and an
+/// error when that is less than `min_kept_area` of the whole.
+fn keep_largest(
+    s: &mut Surface,
+    p: &RepairParams,
+    r: &mut RepairReport,
+) -> Result<(), RepairError> {
     let em = EdgeMap::build(&s.triangles);
     let (comp, n_comp) = face_components(&em, s.triangles.len());
     r.components = n_comp;
@@ -402,17 +407,17 @@ pub fn repair_with_progress(
         let keep: Vec<bool> = comp.iter().map(|&c| c as usize == main).collect();
         s.retain_faces(&keep);
     }
+    Ok(())
+}
 
-    // 4. orientation
-    let em = EdgeMap::build(&s.triangles);
-    r.non_manifold_edges = em.non_manifold_edge_count();
-    let o = orient::make_consistent(s);
-    r.orientation_conflicts = o.conflicts;
-    r.orientation_patches = o.patches;
-    r.faces_flipped = o.flipped;
-
-    // 5. holes
-    progress.step("holes", 0, 1);
+/// Step 5: each boundary loop is a tube opening (its perimeter at least
+/// `opening_fraction` of the tube's circumference), a hole filled, or a
+/// hole left open. The tube's radius, and the loops left open.
+fn fill_holes(
+    s: &mut Surface,
+    p: &RepairParams,
+    r: &mut RepairReport,
+) -> (Option<f64>, Vec<Vec<u32>>) {
     let radius = estimate_tube_radius(s, 2000);
     r.tube_radius_cm = radius;
     let loops = boundary_loops(&s.triangles);
@@ -442,20 +447,17 @@ pub fn repair_with_progress(
             kind,
         });
     }
+    (radius, open_loops)
+}
 
-    // 6. outward
-    if closed_signed_volume(s, &open_loops) < 0.0 {
-        orient::flip_all(s);
-        r.flipped_to_outward = true;
-        // loops follow face orientation: reverse them too
-        for lp in &mut open_loops {
-            lp.reverse();
-        }
-    }
-    r.unused_vertices_removed = s.remove_unused_vertices();
-
-    // 7. smoothing; the boundary and sharp creases (the rims of flat caps)
-    // are held fixed so that smoothing does not round them off
+/// Step 7: Taubin smoothing; the boundary and sharp creases (the rims of
+/// flat caps) are held fixed so that smoothing does not round them off.
+fn smooth_holding_features(
+    s: &mut Surface,
+    p: &RepairParams,
+    r: &mut RepairReport,
+    progress: &dyn crate::progress::Progress,
+) {
     let mut fixed = vec![false; s.vertices.len()];
     let em = EdgeMap::build(&s.triangles);
     let crease_cos = p.feature_angle_deg.to_radians().cos();
@@ -491,6 +493,57 @@ pub fn repair_with_progress(
         .zip(&s.vertices)
         .map(|(a, b)| (a - b).norm())
         .fold(0.0, f64::max);
+}
+
+pub fn repair_with_progress(
+    s: &mut Surface,
+    p: &RepairParams,
+    progress: &dyn crate::progress::Progress,
+) -> Result<RepairReport, RepairError> {
+    check(p)?;
+    progress.step("welding", 0, 1);
+    let mut r = RepairReport {
+        input_vertices: s.vertices.len(),
+        input_triangles: s.triangles.len(),
+        ..Default::default()
+    };
+
+    // 1. weld
+    let mean_edge = weld(s, p, &mut r);
+
+    // 2. degenerate faces, slivers, duplicates
+    progress.step("degenerate faces", 0, 1);
+    drop_degenerate(s, mean_edge, &mut r)?;
+
+    // 3. components
+    progress.step("components and orientation", 0, 1);
+    keep_largest(s, p, &mut r)?;
+
+    // 4. orientation
+    let em = EdgeMap::build(&s.triangles);
+    r.non_manifold_edges = em.non_manifold_edge_count();
+    let o = orient::make_consistent(s);
+    r.orientation_conflicts = o.conflicts;
+    r.orientation_patches = o.patches;
+    r.faces_flipped = o.flipped;
+
+    // 5. holes
+    progress.step("holes", 0, 1);
+    let (radius, mut open_loops) = fill_holes(s, p, &mut r);
+
+    // 6. outward
+    if closed_signed_volume(s, &open_loops) < 0.0 {
+        orient::flip_all(s);
+        r.flipped_to_outward = true;
+        // loops follow face orientation: reverse them too
+        for lp in &mut open_loops {
+            lp.reverse();
+        }
+    }
+    r.unused_vertices_removed = s.remove_unused_vertices();
+
+    // 7. smoothing, holding the boundary and sharp creases
+    smooth_holding_features(s, p, &mut r, progress);
 
     if p.target_edge_length > 0.0 {
         let estimate = 4.0 * s.area() / (3f64.sqrt() * p.target_edge_length.powi(2));
