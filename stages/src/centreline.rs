@@ -294,47 +294,21 @@ pub fn centreline(
     centreline_of(&LumenView::of_wall(m)?, zeta, p, zeta_solve)
 }
 
-pub fn centreline_of(
+/// The lumen's sections at `k_levels` evenly spaced levels of ζ_z between
+/// the two end rings' centres: the levels (0 and 1 at the ends) and the
+/// length-weighted centroid of each level set. An error where a level has
+/// no section.
+fn section_centroids(
     m: &LumenView,
     zeta: &[f64],
-    p: &CentrelineParams,
-    zeta_solve: SolveStats,
-) -> Result<(Curve, CentrelineReport), CentrelineError> {
-    if !(p.spacing > 0.0 && p.spacing.is_finite()) {
-        return Err(CentrelineError::BadParameter {
-            name: "centreline.spacing",
-            why: format!("must be a positive length in cm, got {}", p.spacing),
-        });
-    }
-    let lumen = m.lumen.clone();
-    let ring_centre = |end: &'static str| -> Result<(Point3<f64>, usize), CentrelineError> {
-        let ring = if end == "inlet" {
-            &m.inlet_ring
-        } else {
-            &m.outlet_ring
-        };
-        if ring.is_empty() {
-            return Err(CentrelineError::MissingGroup(end));
-        }
-        let c = ring
-            .iter()
-            .fold(Vector3::zeros(), |a, &v| a + m.vertices[v as usize].coords)
-            / ring.len() as f64;
-        Ok((Point3::from(c), ring.len()))
-    };
-    let (inlet, ring_n) = ring_centre("inlet")?;
-    let (outlet, _) = ring_centre("outlet")?;
-    let n_lumen_nodes = {
-        let mut v: Vec<u32> = lumen.iter().flatten().copied().collect();
-        v.sort_unstable();
-        v.dedup();
-        v.len()
-    };
-    // about two sections per ring of lumen vertices
-    let k_levels = (2 * n_lumen_nodes / ring_n.max(1)).clamp(40, 4000);
+    lumen: &[[u32; 3]],
+    inlet: Point3<f64>,
+    outlet: Point3<f64>,
+    k_levels: usize,
+) -> Result<(Vec<f64>, Vec<Point3<f64>>), CentrelineError> {
     // segments of each level set on the lumen
     let mut buckets: Vec<Vec<(Point3<f64>, Point3<f64>)>> = vec![Vec::new(); k_levels];
-    for f in &lumen {
+    for f in lumen {
         let z = f.map(|v| zeta[v as usize]);
         let (lo, hi) = (z[0].min(z[1]).min(z[2]), z[0].max(z[1]).max(z[2]));
         let k0 = ((lo * k_levels as f64).floor() as i64 + 1).max(1);
@@ -375,20 +349,19 @@ pub fn centreline_of(
     }
     zs.push(1.0);
     centroids.push(outlet);
-    // inscribed-sphere centres within each section's plane
-    let lumen_mesh = crate::mesh::parry_trimesh(&m.vertices, lumen.clone()).map_err(|e| {
-        CentrelineError::BadParameter {
-            name: "mesh",
-            why: format!("the lumen surface cannot be indexed: {e}"),
-        }
-    })?;
-    let dist = |x: &Point3<f64>| -> (f64, Vector3<f64>) {
-        let pr = lumen_mesh.project_local_point(&PPoint::new(x.x, x.y, x.z), false);
-        let d = Vector3::new(x.x - pr.point.x, x.y - pr.point.y, x.z - pr.point.z);
-        (d.norm(), d)
-    };
+    Ok((zs, centroids))
+}
+
+/// Each inner section's centroid moved within its plane (normal to the
+/// line through its neighbours) uphill in the distance to the lumen `dist`,
+/// to the centre of the largest inscribed sphere there. The centres, their
+/// distance to the lumen, and the largest move.
+fn inscribed_centres(
+    centroids: &[Point3<f64>],
+    dist: &dyn Fn(&Point3<f64>) -> (f64, Vector3<f64>),
+) -> (Vec<Point3<f64>>, Vec<f64>, f64) {
     let n = centroids.len();
-    let mut points = centroids.clone();
+    let mut points = centroids.to_vec();
     let mut radius = vec![0.0; n];
     let mut max_shift: f64 = 0.0;
     for i in 0..n {
@@ -421,6 +394,62 @@ pub fn centreline_of(
         points[i] = x;
         radius[i] = d;
     }
+    (points, radius, max_shift)
+}
+
+pub fn centreline_of(
+    m: &LumenView,
+    zeta: &[f64],
+    p: &CentrelineParams,
+    zeta_solve: SolveStats,
+) -> Result<(Curve, CentrelineReport), CentrelineError> {
+    if !(p.spacing > 0.0 && p.spacing.is_finite()) {
+        return Err(CentrelineError::BadParameter {
+            name: "centreline.spacing",
+            why: format!("must be a positive length in cm, got {}", p.spacing),
+        });
+    }
+    let lumen = m.lumen.clone();
+    let ring_centre = |end: &'static str| -> Result<(Point3<f64>, usize), CentrelineError> {
+        let ring = if end == "inlet" {
+            &m.inlet_ring
+        } else {
+            &m.outlet_ring
+        };
+        if ring.is_empty() {
+            return Err(CentrelineError::MissingGroup(end));
+        }
+        let c = ring
+            .iter()
+            .fold(Vector3::zeros(), |a, &v| a + m.vertices[v as usize].coords)
+            / ring.len() as f64;
+        Ok((Point3::from(c), ring.len()))
+    };
+    let (inlet, ring_n) = ring_centre("inlet")?;
+    let (outlet, _) = ring_centre("outlet")?;
+    let n_lumen_nodes = {
+        let mut v: Vec<u32> = lumen.iter().flatten().copied().collect();
+        v.sort_unstable();
+        v.dedup();
+        v.len()
+    };
+    // about two sections per ring of lumen vertices
+    let k_levels = (2 * n_lumen_nodes / ring_n.max(1)).clamp(40, 4000);
+    let (zs, centroids) = section_centroids(m, zeta, &lumen, inlet, outlet, k_levels)?;
+    // inscribed-sphere centres within each section's plane
+    let lumen_mesh = crate::mesh::parry_trimesh(&m.vertices, lumen.clone()).map_err(|e| {
+        CentrelineError::BadParameter {
+            name: "mesh",
+            why: format!("the lumen surface cannot be indexed: {e}"),
+        }
+    })?;
+    let dist = |x: &Point3<f64>| -> (f64, Vector3<f64>) {
+        let pr = lumen_mesh.project_local_point(&PPoint::new(x.x, x.y, x.z), false);
+        let d = Vector3::new(x.x - pr.point.x, x.y - pr.point.y, x.z - pr.point.z);
+        (d.norm(), d)
+    };
+    let n = centroids.len();
+    let (mut points, radius, max_shift) = inscribed_centres(&centroids, &dist);
     // the end rings' radius: distance from the centre to the ring
     curve::smooth(&mut points, p.smoothing);
     let zeta_s = curve::arc_lengths(&points);
