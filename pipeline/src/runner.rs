@@ -83,15 +83,9 @@ pub struct StageRun {
 
 /// Bring `targets` (and whatever they need) up to date. `force` stages are
 /// recomputed even when cached. The caller holds the case lock.
-pub fn execute(
-    case: &Case,
-    params: &Params,
-    plan: &[Planned],
-    targets: &[&str],
-    force: &[&str],
-    ui: Ui,
-) -> Result<Vec<StageRun>> {
-    let store = Store::new(&case.dir);
+/// Remove what an interrupted run left (unfinished results, half-published
+/// directories), and say so.
+fn remove_leftovers(case: &Case, store: &Store, ui: &Ui) {
     let removed = store.remove_leftovers()
         + STAGES
             .iter()
@@ -106,7 +100,10 @@ pub fn execute(
             "removed {removed} unfinished stage result(s) left by an interrupted run"
         ));
     }
-    // targets plus their upstream closure
+}
+
+/// The targets plus their upstream closure.
+fn needed_stages<'a>(plan: &'a [Planned], targets: &[&'a str]) -> Vec<&'a str> {
     let mut needed: Vec<&str> = targets.to_vec();
     for p in plan.iter().rev() {
         if needed.contains(&p.stage.name()) {
@@ -117,6 +114,60 @@ pub fn execute(
             }
         }
     }
+    needed
+}
+
+/// Run `stage` in `ctx`; a result without every file the stage declares
+/// is an error of ours, and nothing of it is kept.
+fn run_stage(stage: &dyn Stage, ctx: &StageCtx) -> Result<crate::stage::StageOutput> {
+    let name = stage.name();
+    stage.run(ctx).and_then(|o| {
+        let missing: Vec<String> = stage
+            .outputs()
+            .into_iter()
+            .filter(|f| !ctx.out.join(f).is_file())
+            .map(|f| format!("`{f}`"))
+            .collect();
+        if missing.is_empty() {
+            Ok(o)
+        } else {
+            Err(Error::internal(format!(
+                "stage `{name}` finished without writing {}, which every result of it holds: nothing was kept; please report this",
+                missing.join(", ")
+            )))
+        }
+    })
+}
+
+/// Keep what a failed attempt wrote (logs) for inspection, under a name
+/// no lookup takes for a result, and point the error at it.
+fn keep_failed(store: &Store, name: &str, tmp: &Path, e: Error) -> Error {
+    let failed = store.root().join(name).join("failed");
+    let _ = std::fs::remove_dir_all(&failed);
+    if std::fs::rename(tmp, &failed).is_err() {
+        let _ = std::fs::remove_dir_all(tmp);
+        return e;
+    }
+    let from = tmp.display().to_string();
+    let to = failed.display().to_string();
+    match e {
+        Error::Internal(m) => Error::Internal(m.replace(&from, &to)),
+        Error::Input(m) => Error::Input(m.replace(&from, &to)),
+        other => other,
+    }
+}
+
+pub fn execute(
+    case: &Case,
+    params: &Params,
+    plan: &[Planned],
+    targets: &[&str],
+    force: &[&str],
+    ui: Ui,
+) -> Result<Vec<StageRun>> {
+    let store = Store::new(&case.dir);
+    remove_leftovers(case, &store, &ui);
+    let needed = needed_stages(plan, targets);
     let total = plan
         .iter()
         .filter(|p| needed.contains(&p.stage.name()))
@@ -181,23 +232,7 @@ pub fn execute(
             out: &tmp,
             progress: &pb,
         };
-        let result = p.stage.run(&ctx).and_then(|o| {
-            let missing: Vec<String> = p
-                .stage
-                .outputs()
-                .into_iter()
-                .filter(|f| !tmp.join(f).is_file())
-                .map(|f| format!("`{f}`"))
-                .collect();
-            if missing.is_empty() {
-                Ok(o)
-            } else {
-                Err(Error::internal(format!(
-                    "stage `{name}` finished without writing {}, which every result of it holds: nothing was kept; please report this",
-                    missing.join(", ")
-                )))
-            }
-        });
+        let result = run_stage(p.stage, &ctx);
         pb.finish();
         let out = match result {
             Ok(o) => o,
@@ -206,21 +241,7 @@ pub fn execute(
                     "[{n}/{total}] {name}: failed after {:.2} s",
                     t0.elapsed().as_secs_f64()
                 ));
-                // keep what the failed attempt wrote (logs) for inspection,
-                // under a name no lookup takes for a result
-                let failed = store.root().join(name).join("failed");
-                let _ = std::fs::remove_dir_all(&failed);
-                if std::fs::rename(&tmp, &failed).is_err() {
-                    let _ = std::fs::remove_dir_all(&tmp);
-                    return Err(e);
-                }
-                let from = tmp.display().to_string();
-                let to = failed.display().to_string();
-                return Err(match e {
-                    Error::Internal(m) => Error::Internal(m.replace(&from, &to)),
-                    Error::Input(m) => Error::Input(m.replace(&from, &to)),
-                    other => other,
-                });
+                return Err(keep_failed(&store, name, &tmp, e));
             }
         };
         let seconds = t0.elapsed().as_secs_f64();
