@@ -256,18 +256,12 @@ mod tests {
         [s, r, th, zr]
     }
 
+    /// Table 3's wall with a k₁_l of its own, so that a region taking the
+    /// given healthy wall (not the constant) shows.
     fn healthy() -> Material {
         Material {
-            mu: 2.5,
             k1_l: 5.14,
-            k2_l: 1.19,
-            k1_c: 0.78,
-            k2_c: 0.02,
-            k1_d: 3.65,
-            k2_d: 0.31,
-            d_scale: 1.0,
-            reaction_scale: 1.0,
-            contractility_scale: 1.0,
+            ..Material::HEALTHY
         }
     }
 
