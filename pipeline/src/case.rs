@@ -73,7 +73,7 @@ impl Case {
                 dir.display()
             )));
         }
-        if dir.is_dir() && !dir.join(CONFIG_FILE).exists() && !only_case_leftovers(dir) {
+        if dir.is_dir() && !claimed_by_a_case(dir) {
             return Err(not_a_case(dir));
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
@@ -209,6 +209,16 @@ fn only_case_leftovers(dir: &Path) -> bool {
     std::fs::read_dir(dir)
         .map(|d| d.flatten().all(|e| leftover(&e.file_name())))
         .unwrap_or(true)
+}
+
+/// Whether `dir` is, or is becoming, a case: it holds only a run's first
+/// leftovers, or a lock or config. The listing comes first: another run
+/// that is creating the case writes its lock before anything else and never
+/// removes it, so any of its files seen in the listing means the lock is
+/// seen by the checks after it. (Checking the config first and listing
+/// after lets a run that is starting in between look like foreign files.)
+fn claimed_by_a_case(dir: &Path) -> bool {
+    only_case_leftovers(dir) || dir.join(LOCK_FILE).is_file() || dir.join(CONFIG_FILE).is_file()
 }
 
 fn not_a_case(dir: &Path) -> Error {
