@@ -45,7 +45,9 @@ gut_mesh::choice! {
     /// `thicken.direction`: which surface the input is.
     pub enum DirectionChoice {
         /// Outward, or inward from the kept outer wall of a double-walled
-        /// segmentation (the serosa).
+        /// segmentation (the serosa), or inward where the outward wall
+        /// must be thinned because the surface meets itself outside and
+        /// the inward one fits better ([`outside_or_inside`]).
         Auto = "auto",
         Outward = "outward",
         Inward = "inward",
@@ -362,6 +364,128 @@ fn regularised_note(r: &Regularised) -> String {
     )
 }
 
+/// One side's wall ([`side_wall`]): the attempt and its thickness, the
+/// parameters, its notes, and whether it was built on the regularised tube.
+struct Side {
+    wall: (Attempt, f64),
+    params: ThickenParams,
+    notes: Vec<String>,
+    regularised_kept: bool,
+}
+
+/// The wall at `params` on the regularised `tube` (`regularised`), or on
+/// the tube `s` as open left it where no wall fits the regularised one
+/// (the remesh moved vertices near a close contact or a crease).
+fn side_wall(
+    s: &Surface,
+    ends: &OpenReport,
+    tube: &Surface,
+    tube_ends: &OpenReport,
+    regularised: bool,
+    params: &ThickenParams,
+    sec: &ThickenSection,
+) -> Result<Side, BuildError> {
+    let mut notes = Vec::new();
+    let (wall, regularised_kept) = match wall_at(tube, tube_ends, params, sec, &mut notes) {
+        Err(BuildError::Input(why)) if regularised => {
+            notes.push(format!(
+                "warning: no wall fits the regularised tube ({}); built it on the tube as open left it, needles and caps included",
+                why.split(';').next().unwrap_or(&why)
+            ));
+            (wall_at(s, ends, params, sec, &mut notes)?, false)
+        }
+        built => (built?, regularised),
+    };
+    Ok(Side {
+        wall,
+        params: params.clone(),
+        notes,
+        regularised_kept,
+    })
+}
+
+/// `direction = auto` on a single sheet: the wall outward (the surface as
+/// the lumen), unless it had to be thinned there to under half its
+/// thickness or built thinner overall, and the wall inward (the surface as
+/// the serosa) fits better, as it does where the surface is an organ's
+/// outline from CT and two limbs of the gut touch: no lumen wall can grow
+/// into the neighbouring limb, while the organ's outline has its wall
+/// inside it. Better: thicker as built, then fewer vertices under half.
+#[allow(clippy::too_many_arguments)]
+fn outside_or_inside(
+    s: &Surface,
+    ends: &OpenReport,
+    tube: &Surface,
+    tube_ends: &OpenReport,
+    regularised: bool,
+    params: &ThickenParams,
+    sec: &ThickenSection,
+    outward: Result<Side, BuildError>,
+) -> Result<Side, BuildError> {
+    let asked = params.thickness;
+    let inward_params = ThickenParams {
+        direction: Direction::Inward,
+        ..params.clone()
+    };
+    let inward = || side_wall(s, ends, tube, tube_ends, regularised, &inward_params, sec);
+    let outward = match outward {
+        Ok(o) => o,
+        // no wall fits outward at all: the surface may be the outline
+        Err(BuildError::Input(why)) => {
+            return match inward() {
+                Ok(mut side) => {
+                    side.notes.insert(
+                        0,
+                        format!(
+                            "the wall is built inward, the surface as the serosa (`thicken.direction = \"auto\"`): no wall fits outward ({}); `--set thicken.direction=outward` asks for it outward only",
+                            why.split(';').next().unwrap_or(&why)
+                        ),
+                    );
+                    Ok(side)
+                }
+                Err(_) => Err(BuildError::Input(why)),
+            };
+        }
+        Err(e) => return Err(e),
+    };
+    let (out_t, out_under) = (outward.wall.1, outward.wall.0 .1.under_half);
+    if out_t >= asked && out_under == 0 {
+        return Ok(outward);
+    }
+    let Ok(mut inward) = inward() else {
+        return Ok(outward);
+    };
+    let (in_t, in_under) = (inward.wall.1, inward.wall.0 .1.under_half);
+    let better = in_t > out_t + 1e-9 || (in_t >= out_t - 1e-9 && in_under < out_under);
+    if !better {
+        return Ok(outward);
+    }
+    let at = outward.wall.0 .1.thinnest_at;
+    inward.notes.insert(
+        0,
+        format!(
+            "the wall is built inward, the surface as the serosa (`thicken.direction = \"auto\"`): outward it {} ({:.3} cm thin near ({:.2}, {:.2}, {:.2}) cm), inward it {}; a surface that meets itself outside is an organ's outline, as a segmentation from CT gives where two limbs of the gut touch, and the wall lies inside it (`--set thicken.direction=outward` builds it outward from the surface as the lumen)",
+            thinned_words(out_t, asked, out_under),
+            outward.wall.0 .1.min_thickness_cm,
+            at[0],
+            at[1],
+            at[2],
+            thinned_words(in_t, asked, in_under),
+        ),
+    );
+    Ok(inward)
+}
+
+/// How a side's wall was thinned, for [`outside_or_inside`]'s note.
+fn thinned_words(t: f64, asked: f64, under_half: usize) -> String {
+    let overall = if t < asked - 1e-9 {
+        format!("fits only {t:.3} cm thick of the {asked:.3} cm asked, and ")
+    } else {
+        String::new()
+    };
+    format!("{overall}is under half its thickness at {under_half} vertices")
+}
+
 /// The stage: the wall on the opened tube `s` with the ends open found,
 /// and the notes for people, in order.
 pub fn build(
@@ -370,12 +494,20 @@ pub fn build(
     sec: &ThickenSection,
     notes: &mut Vec<String>,
 ) -> Result<Wall, BuildError> {
+    // ears of the end rings become flat cells
+    let mut raw = s.clone();
+    let raw_ears = regular::flip_ring_ears(&mut raw, [&ends.inlet, &ends.outlet]);
+    let s = &raw;
     // needles and caps of triangles become cells with no volume
     let (mut tube, mut tube_ends) = (s.clone(), ends.clone());
     let mut regularised = if sec.regularise {
         regular::regularise(&mut tube, &mut tube_ends.inlet, &mut tube_ends.outlet)
     } else {
         None
+    };
+    let tube_ears = match regularised {
+        Some(_) => regular::flip_ring_ears(&mut tube, [&tube_ends.inlet, &tube_ends.outlet]),
+        None => raw_ears,
     };
     let Resolved {
         params,
@@ -399,21 +531,26 @@ pub fn build(
             }
         ));
     }
-    let built = wall_at(&tube, &tube_ends, &params, sec, notes);
-    // a regularised tube whose wall cannot be built (the remesh moved
-    // vertices near a close contact or a crease): the tube as it was
-    let ((surface, report, used, grid), t) = match built {
-        Err(BuildError::Input(why)) if regularised.is_some() => {
-            notes.retain(|n| !n.contains("were needles or caps"));
-            notes.push(format!(
-                "warning: no wall fits the regularised tube ({}); built it on the tube as open left it, needles and caps included",
-                why.split(';').next().unwrap_or(&why)
-            ));
-            regularised = None;
-            wall_at(s, ends, &params, sec, notes)?
-        }
-        built => built?,
+    let reg = regularised.is_some();
+    let outward = side_wall(s, ends, &tube, &tube_ends, reg, &params, sec);
+    let side = if sec.direction == DirectionChoice::Auto && params.direction == Direction::Outward {
+        outside_or_inside(s, ends, &tube, &tube_ends, reg, &params, sec, outward)?
+    } else {
+        outward?
     };
+    if !side.regularised_kept {
+        notes.retain(|n| !n.contains("were needles or caps"));
+        regularised = None;
+    }
+    let ears = if side.regularised_kept { tube_ears } else { raw_ears };
+    if ears > 0 {
+        notes.push(format!(
+            "{ears} tube triangle(s) had all three corners on an end ring (their wall would lie flat in the end's plane): flipped the inner edge of each"
+        ));
+    }
+    notes.extend(side.notes);
+    let ((surface, report, used, grid), t) = side.wall;
+    let params = side.params;
     let asked = params.thickness;
     if t < asked {
         notes.push(format!(
@@ -438,6 +575,8 @@ pub fn build(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::open::{open, OpenParams};
+    use crate::samples::{generate, SampleParams, Shape};
 
     /// A wall that does not fit is the user's to fix; a wall that is no
     /// valid solid is ours.
@@ -447,6 +586,70 @@ mod tests {
         assert!(matches!(fit, BuildError::Input(_)), "{fit}");
         let ours = classify(ThickenError::Invalid("3 open edges".into()));
         assert!(matches!(ours, BuildError::Internal(_)), "{ours}");
+    }
+
+    fn section(direction: DirectionChoice) -> ThickenSection {
+        ThickenSection {
+            thickness: 0.3,
+            direction,
+            from_segmentation: true,
+            method: Method::Auto,
+            grid: 0.0,
+            normal_smoothing: 5,
+            gap_fraction: 0.45,
+            min_fraction: 0.05,
+            thinner: true,
+            regularise: true,
+        }
+    }
+
+    /// The wall of the sample `p` with `direction`, and its notes.
+    fn wall(p: &SampleParams, direction: DirectionChoice) -> (Wall, Vec<String>) {
+        let mut s = generate(p).unwrap().surface;
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let mut notes = Vec::new();
+        let w = build(&s, &ends, &section(direction), &mut notes).unwrap();
+        (w, notes)
+    }
+
+    /// `auto` keeps the surface as the lumen where the wall fits outward,
+    /// and takes it as the serosa where two limbs meet outside: the limbs
+    /// of a U-loop 0.2 cm apart leave no room for two 0.3 cm walls between
+    /// them, and inward the whole wall fits.
+    #[test]
+    fn auto_builds_inward_where_the_surface_meets_itself_outside() {
+        let colon = SampleParams {
+            length: 8.0,
+            edge: 0.4,
+            ..Shape::Colon.defaults()
+        };
+        let (w, notes) = wall(&colon, DirectionChoice::Auto);
+        assert_eq!(w.params.direction, Direction::Outward);
+        assert_eq!(w.report.under_half, 0);
+        assert!(!notes.iter().any(|n| n.contains("built inward")), "{notes:?}");
+        let u = SampleParams {
+            gap: 0.2,
+            edge: 0.25,
+            ..Shape::ULoop.defaults()
+        };
+        let (out, _) = wall(&u, DirectionChoice::Outward);
+        assert_eq!(out.params.direction, Direction::Outward);
+        assert!(out.report.under_half > 0, "{:?}", out.report);
+        let (w, notes) = wall(&u, DirectionChoice::Auto);
+        assert_eq!(w.params.direction, Direction::Inward, "{notes:?}");
+        assert!(
+            w.report.under_half < out.report.under_half
+                || w.params.thickness > out.params.thickness,
+            "{:?} vs {:?}",
+            w.report,
+            out.report
+        );
+        assert!(w.report.min_thickness_cm > 0.5 * 0.3, "{:?}", w.report);
+        let said = notes.iter().find(|n| n.contains("built inward")).unwrap();
+        assert!(said.contains("thicken.direction=outward"), "{said}");
+        // inward the input is the serosa: the wall lies inside it
+        let (inside, _) = wall(&u, DirectionChoice::Inward);
+        assert_eq!(inside.report.volume_cm3, w.report.volume_cm3);
     }
 
     #[test]

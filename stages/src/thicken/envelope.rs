@@ -381,6 +381,7 @@ fn attempt(
         mean_thickness_cm: sum / th.len().max(1) as f64,
         limited_vertices: limited,
         below_min_fraction: 0,
+        under_half: th.iter().filter(|(_, d)| *d < 0.5 * thickness).count(),
         fins_blunted: 0,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),

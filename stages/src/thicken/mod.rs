@@ -97,6 +97,10 @@ pub struct ThickenReport {
     /// (at most [`few_vertices`] of them; more is an error).
     #[serde(default)]
     pub below_min_fraction: usize,
+    /// Vertices where the wall is under half the target thick: the cells
+    /// the solver calls thinned (`THINNED_BELOW` in the solver's case).
+    #[serde(default)]
+    pub under_half: usize,
     /// Lumen vertices moved to blunt fins (edges where the surface turns
     /// back on itself) that folded the offset.
     #[serde(default)]
@@ -588,22 +592,32 @@ fn offset_limits(
     let mut limited = 0;
     let mut limited_flag = vec![false; nv];
     let mut worst: Option<(f64, usize, &'static str)> = None;
+    if in_amount > 0.0 {
+        // the wall cannot be thicker than the tube is wide: at a few
+        // vertices (a pinch of the lumen) the gap's cap below thins it
+        // there; at more, the wall is too thick for the tube
+        let pinched: Vec<(f64, usize)> = (0..nv)
+            .map(|v| (0.5 * free(v, -1.0), v))
+            .filter(|&(r, _)| in_amount >= r)
+            .collect();
+        if pinched.len() > few_vertices(nv) {
+            let (radius, v) = pinched
+                .iter()
+                .copied()
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .unwrap_or((0.0, 0));
+            let q = s.vertices[v];
+            return Err(ThickenError::ThickerThanRadius {
+                thickness: in_amount,
+                radius,
+                x: q.x,
+                y: q.y,
+                z: q.z,
+            });
+        }
+    }
     for v in 0..nv {
         let mut lim = false;
-        if in_amount > 0.0 {
-            // the wall cannot be thicker than the tube is wide
-            let h = free(v, -1.0);
-            if in_amount >= 0.5 * h {
-                let q = s.vertices[v];
-                return Err(ThickenError::ThickerThanRadius {
-                    thickness: in_amount,
-                    radius: 0.5 * h,
-                    x: q.x,
-                    y: q.y,
-                    z: q.z,
-                });
-            }
-        }
         if out_amount > 0.0 {
             let fc = FOCAL_FRACTION * focal(v, 1.0);
             if fc < t_out[v] {
@@ -894,6 +908,7 @@ fn report_of(
         mean_thickness_cm: thick.iter().sum::<f64>() / nv.max(1) as f64,
         limited_vertices: limited,
         below_min_fraction: below,
+        under_half: thick.iter().filter(|&&t| t < 0.5 * p.thickness).count(),
         fins_blunted: 0,
         volume_cm3: wall.signed_volume(),
         triangles: wall.triangles.len(),

@@ -127,6 +127,87 @@ pub fn regularise(
     Some(out)
 }
 
+/// Flip the inner edge of every tube triangle whose three corners lie on
+/// one end ring (an ear of the ring, which the end cuts and the remesh can
+/// leave): its wall prism lies in the end's plane, so its cells are flat (the
+/// layered mesher refuses them, gmsh keeps them, and the solver inverts them
+/// first). The ear (p, q, b) and its neighbour across the inner edge pq,
+/// (q, p, d), become (b, p, d) and (b, d, q), when the quad is convex there
+/// (both new triangles face as the old ones did), the two faces share a
+/// group and the edge bd is new. Returns how many ears were flipped.
+pub fn flip_ring_ears(s: &mut Surface, ends: [&TubeEnd; 2]) -> usize {
+    use rustc_hash::FxHashMap;
+    let mut on_ring: FxHashMap<u32, (usize, usize)> = FxHashMap::default();
+    for (e, end) in ends.iter().enumerate() {
+        for (i, &v) in end.ring.iter().enumerate() {
+            on_ring.insert(v, (e, i));
+        }
+    }
+    // consecutive on the same ring
+    let along = |a: u32, b: u32| match (on_ring.get(&a), on_ring.get(&b)) {
+        (Some(&(ea, ia)), Some(&(eb, ib))) if ea == eb => {
+            let k = ends[ea].ring.len();
+            (ia + 1) % k == ib || (ib + 1) % k == ia
+        }
+        _ => false,
+    };
+    let same_ring = |t: &[u32; 3]| {
+        let r: Vec<_> = t.iter().map(|v| on_ring.get(v).map(|x| x.0)).collect();
+        r[0].is_some() && r[0] == r[1] && r[1] == r[2]
+    };
+    let mut directed: FxHashMap<(u32, u32), usize> = FxHashMap::default();
+    for (f, t) in s.triangles.iter().enumerate() {
+        for k in 0..3 {
+            directed.insert((t[k], t[(k + 1) % 3]), f);
+        }
+    }
+    let normal = |s: &Surface, t: [u32; 3]| {
+        let [a, b, c] = t.map(|v| s.vertices[v as usize]);
+        (b - a).cross(&(c - a))
+    };
+    let mut flipped = 0;
+    for f in 0..s.triangles.len() {
+        let t = s.triangles[f];
+        if !same_ring(&t) {
+            continue;
+        }
+        // the one edge of the ear that is not along its ring
+        let Some(k) = (0..3).find(|&k| !along(t[k], t[(k + 1) % 3])) else {
+            continue;
+        };
+        let (p, q, b) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
+        let Some(&g) = directed.get(&(q, p)) else {
+            continue;
+        };
+        let u = s.triangles[g];
+        let Some(d) = u.iter().copied().find(|&v| v != p && v != q) else {
+            continue;
+        };
+        if s.face_group[f] != s.face_group[g]
+            || directed.contains_key(&(b, d))
+            || directed.contains_key(&(d, b))
+        {
+            continue;
+        }
+        let (n_old, t1, t2) = (normal(s, t) + normal(s, u), [b, p, d], [b, d, q]);
+        if normal(s, t1).dot(&n_old) <= 0.0 || normal(s, t2).dot(&n_old) <= 0.0 {
+            continue;
+        }
+        for (x, y) in [(p, q), (q, b), (b, p), (q, p), (p, d), (d, q)] {
+            directed.remove(&(x, y));
+        }
+        s.triangles[f] = t1;
+        s.triangles[g] = t2;
+        for (h, t) in [(f, t1), (g, t2)] {
+            for k in 0..3 {
+                directed.insert((t[k], t[(k + 1) % 3]), h);
+            }
+        }
+        flipped += 1;
+    }
+    flipped
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -142,6 +223,79 @@ mod tests {
         let mut s = generate(&p).unwrap().surface;
         let ends = open(&mut s, &OpenParams::default()).unwrap();
         (s, ends.inlet, ends.outlet)
+    }
+
+    /// The tube with one ear at its inlet: edges from ring vertices into
+    /// the tube flipped until one triangle has all three corners there.
+    fn eared() -> (Surface, TubeEnd, TubeEnd) {
+        let (mut s, inlet, outlet) = tube();
+        let ring: std::collections::HashSet<u32> = inlet.ring.iter().copied().collect();
+        // flip edge (u, v) of face f = (u, v, b), with g = (v, u, d)
+        let flip = |s: &mut Surface, need_both: bool| -> Option<bool> {
+            let tris = s.triangles.clone();
+            for (f, t) in tris.iter().enumerate() {
+                for k in 0..3 {
+                    let (u, v, b) = (t[k], t[(k + 1) % 3], t[(k + 2) % 3]);
+                    if !(ring.contains(&u) && !ring.contains(&v) && ring.contains(&b)) {
+                        continue;
+                    }
+                    let g = tris
+                        .iter()
+                        .position(|w| (0..3).any(|j| w[j] == v && w[(j + 1) % 3] == u))?;
+                    let d = tris[g].iter().copied().find(|&x| x != u && x != v)?;
+                    if ring.contains(&d) == need_both {
+                        s.triangles[f] = [b, u, d];
+                        s.triangles[g] = [b, d, v];
+                        return Some(need_both);
+                    }
+                }
+            }
+            None
+        };
+        if flip(&mut s, true).is_none() {
+            flip(&mut s, false).unwrap();
+            flip(&mut s, true).unwrap();
+        }
+        (s, inlet, outlet)
+    }
+
+    /// An ear of an end ring gives flat prisms in the layered wall; its
+    /// flip leaves the tube valid, with no ear, and a wall whose layers
+    /// all have volume.
+    #[test]
+    fn an_ear_of_an_end_ring_is_flipped_and_its_wall_has_volume() {
+        use crate::layers::prisms;
+        use crate::thicken::{thicken, ThickenParams};
+        let (mut s, inlet, outlet) = eared();
+        let ring: std::collections::HashSet<u32> = inlet.ring.iter().copied().collect();
+        let ears = |s: &Surface| {
+            s.triangles
+                .iter()
+                .filter(|t| t.iter().all(|v| ring.contains(v)))
+                .count()
+        };
+        assert_eq!(ears(&s), 1);
+        let params = ThickenParams {
+            thickness: 0.5,
+            ..Default::default()
+        };
+        // the ear's wall folds, or its layers are flat
+        if let Ok((w, _)) = thicken(&s, &inlet, &outlet, &params) {
+            assert!(prisms(&w).unwrap().layered(3).is_err());
+        }
+        assert_eq!(flip_ring_ears(&mut s, [&inlet, &outlet]), 1);
+        assert_eq!(ears(&s), 0);
+        let em = EdgeMap::build(&s.triangles);
+        assert!(em.is_consistently_oriented_with(&s.triangles));
+        assert_eq!(em.non_manifold_edge_count(), 0);
+        assert_eq!(boundary_loops(&s.triangles).len(), 2);
+        let (w, _) = thicken(&s, &inlet, &outlet, &params).unwrap();
+        let l = prisms(&w).unwrap().layered(3).unwrap();
+        assert!(!l.tets.is_empty());
+        // a tube with no ears is left as it is
+        let before = s.triangles.clone();
+        assert_eq!(flip_ring_ears(&mut s, [&inlet, &outlet]), 0);
+        assert_eq!(s.triangles, before);
     }
 
     #[test]
