@@ -1503,6 +1503,52 @@ mod tests {
         assert!(matches!(e, ThickenError::ThickerThanRadius { .. }), "{e}");
     }
 
+    /// A pinch of the lumen at one ring (a waist of 0.375 cm radius in a
+    /// 2.5 cm colon) narrower than an inward wall is thick: the wall is
+    /// thinned there, not refused; the same waist along the whole tube is
+    /// a wall thicker than the tube, refused.
+    #[test]
+    fn an_inward_wall_is_thinned_at_a_pinch_of_the_lumen() {
+        let p = SampleParams {
+            length: 8.0,
+            edge: 0.8,
+            ..Shape::Colon.defaults()
+        };
+        let mut s = generate(&p).unwrap().surface;
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let waist = |x: f64| 1.0 - 0.85 * (-((x - 4.0) / 0.6).powi(2)).exp();
+        let mut pinched = s.clone();
+        for q in &mut pinched.vertices {
+            let f = waist(q.x);
+            q.y *= f;
+            q.z *= f;
+        }
+        let at = |t: f64| ThickenParams {
+            thickness: t,
+            direction: Direction::Inward,
+            ..Default::default()
+        };
+        let narrow = pinched
+            .vertices
+            .iter()
+            .filter(|q| (q.y * q.y + q.z * q.z).sqrt() <= 0.5)
+            .count();
+        assert!(narrow > 0 && narrow <= few_vertices(s.vertices.len()), "{narrow}");
+        let (w, r) = thicken(&pinched, &ends.inlet, &ends.outlet, &at(0.5)).unwrap();
+        verify(&w).unwrap();
+        assert!(r.limited_vertices >= narrow, "{r:?}");
+        assert!(r.min_thickness_cm < 0.5 && r.min_thickness_cm > 0.1, "{r:?}");
+        assert!((r.max_thickness_cm - 0.5).abs() < 1e-9, "{r:?}");
+        // the waist everywhere
+        let mut narrow_tube = s.clone();
+        for q in &mut narrow_tube.vertices {
+            q.y *= 0.15;
+            q.z *= 0.15;
+        }
+        let e = thicken(&narrow_tube, &ends.inlet, &ends.outlet, &at(0.5)).unwrap_err();
+        assert!(matches!(e, ThickenError::ThickerThanRadius { .. }), "{e}");
+    }
+
     /// A cylinder cut by oblique planes (its ends at 31° to the cross
     /// section): the serosa must meet each end at about the lumen's own
     /// angle, not fold down onto the end plane beside the ring.
