@@ -191,6 +191,53 @@ impl<'a> Prisms<'a> {
     /// end move only in its plane.
     pub fn layered(&self, layers: usize) -> Result<Layered, LayersError> {
         let layers = layers.max(1);
+        let (mut vertices, tets, floor) = self.columns(layers);
+        let (faces, face_group) = self.boundary(layers);
+        let end_normal = end_normals(&vertices, &faces, &face_group, 2 * self.tube.len());
+        let motion = self.inner_motion(layers, vertices.len(), &faces, &face_group, &end_normal);
+        let mut moved = untangle(&mut vertices, &tets, &floor, &motion);
+        // Twisted beside an end ring, a prism's outer tetrahedron can have
+        // three serosa corners and one on the end: then the serosa gives
+        // way too, each of its nodes within its tangent plane (along the
+        // ring, on an end), as little as untangling needs.
+        let inverted = |x: &[Point3<f64>]| {
+            tets.iter()
+                .any(|t| !(crate::msh::signed_volume(&t.map(|v| x[v as usize])) > 0.0))
+        };
+        if inverted(&vertices) {
+            let outer = self.serosa_motion(
+                layers,
+                &vertices,
+                &faces,
+                &face_group,
+                &end_normal,
+                motion,
+            );
+            moved += untangle(&mut vertices, &tets, &floor, &outer);
+        }
+        if let Some((bad, at)) = self.bad_cells(layers, &vertices, &tets) {
+            return Err(LayersError::Inverted {
+                count: bad,
+                total: tets.len(),
+                at: [at.x, at.y, at.z],
+            });
+        }
+        Ok(Layered {
+            vertices,
+            tets,
+            faces,
+            face_group,
+            layers,
+            moved,
+        })
+    }
+
+    /// The nodes of `layers` layers (layer k at k/layers of the way from
+    /// each lumen vertex to its partner), the three tetrahedra of each
+    /// prism (split by global vertex order, so that neighbours agree), and
+    /// each tetrahedron's floor for [`untangle`]: a tenth of its volume in
+    /// the right prism over its lumen triangle.
+    fn columns(&self, layers: usize) -> (Vec<Point3<f64>>, Vec<[u32; 4]>, Vec<f64>) {
         let n = self.n;
         let p = &self.wall.vertices;
         let mut vertices = Vec::with_capacity(n * (layers + 1));
@@ -202,8 +249,6 @@ impl<'a> Prisms<'a> {
         }
         let id = |k: usize, v: u32| (k * n) as u32 + v;
         let mut tets = Vec::with_capacity(3 * layers * self.tube.len());
-        // a tenth of each tetrahedron's volume in the right prism over its
-        // lumen triangle
         let mut floor = Vec::with_capacity(tets.capacity());
         for (t, _, _) in &self.tube {
             let mut v = *t;
@@ -233,6 +278,15 @@ impl<'a> Prisms<'a> {
                 }
             }
         }
+        (vertices, tets, floor)
+    }
+
+    /// The layered wall's boundary faces, oriented out of the wall, with
+    /// their groups: the lumen's, the serosa's (layer `layers`), then each
+    /// end's, two triangles per ring edge and layer.
+    fn boundary(&self, layers: usize) -> (Vec<[u32; 3]>, Vec<u32>) {
+        let n = self.n;
+        let id = |k: usize, v: u32| (k * n) as u32 + v;
         let mut faces = Vec::with_capacity(2 * self.tube.len() + 2 * layers * self.ends.len());
         let mut face_group = Vec::with_capacity(faces.capacity());
         for &([a, b, c], gl, _) in &self.tube {
@@ -263,19 +317,24 @@ impl<'a> Prisms<'a> {
                 }
             }
         }
-        // what may move: nodes inside the wall freely, nodes inside an end
-        // in its plane (the area-weighted normal of its faces)
-        let mut motion = vec![Motion::Fixed; vertices.len()];
-        for m in motion.iter_mut().take(layers * n).skip(n) {
+        (faces, face_group)
+    }
+
+    /// What may move when the wall is untangled: nodes inside the wall
+    /// freely, nodes inside an end in its plane (`end_normal`).
+    fn inner_motion(
+        &self,
+        layers: usize,
+        nodes: usize,
+        faces: &[[u32; 3]],
+        face_group: &[u32],
+        end_normal: &FxHashMap<u32, nalgebra::Vector3<f64>>,
+    ) -> Vec<Motion> {
+        let mut motion = vec![Motion::Fixed; nodes];
+        for m in motion.iter_mut().take(layers * self.n).skip(self.n) {
             *m = Motion::Free;
         }
-        let mut end_normal: FxHashMap<u32, nalgebra::Vector3<f64>> = FxHashMap::default();
-        for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
-            let [a, b, c] = f.map(|v| vertices[v as usize]);
-            *end_normal.entry(g).or_insert_with(nalgebra::Vector3::zeros) +=
-                (b - a).cross(&(c - a));
-        }
-        for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
+        for (f, &g) in faces.iter().zip(face_group).skip(2 * self.tube.len()) {
             let nrm = end_normal[&g];
             for &v in f {
                 if motion[v as usize] == Motion::Free && nrm.norm() > 0.0 {
@@ -283,50 +342,65 @@ impl<'a> Prisms<'a> {
                 }
             }
         }
-        let mut moved = untangle(&mut vertices, &tets, &floor, &motion);
-        // Twisted beside an end ring, a prism's outer tetrahedron can have
-        // three serosa corners and one on the end: then the serosa gives
-        // way too, each of its nodes within its tangent plane (along the
-        // ring, on an end), as little as untangling needs.
-        let inverted = |x: &[Point3<f64>]| {
-            tets.iter()
-                .any(|t| !(crate::msh::signed_volume(&t.map(|v| x[v as usize])) > 0.0))
-        };
-        if inverted(&vertices) {
-            let mut normal = vec![nalgebra::Vector3::zeros(); vertices.len()];
-            for f in &faces[self.tube.len()..2 * self.tube.len()] {
-                let [a, b, c] = f.map(|v| vertices[v as usize]);
-                let nf = (b - a).cross(&(c - a));
-                for &v in f {
-                    normal[v as usize] += nf;
-                }
+        motion
+    }
+
+    /// `motion` with the serosa's nodes free within their tangent planes,
+    /// and those on an end ring along the ring.
+    fn serosa_motion(
+        &self,
+        layers: usize,
+        vertices: &[Point3<f64>],
+        faces: &[[u32; 3]],
+        face_group: &[u32],
+        end_normal: &FxHashMap<u32, nalgebra::Vector3<f64>>,
+        motion: Vec<Motion>,
+    ) -> Vec<Motion> {
+        let n = self.n;
+        let mut normal = vec![nalgebra::Vector3::zeros(); vertices.len()];
+        for f in &faces[self.tube.len()..2 * self.tube.len()] {
+            let [a, b, c] = f.map(|v| vertices[v as usize]);
+            let nf = (b - a).cross(&(c - a));
+            for &v in f {
+                normal[v as usize] += nf;
             }
-            let mut outer = motion.clone();
-            for v in layers * n..vertices.len() {
-                if normal[v].norm() > 0.0 {
-                    outer[v] = Motion::InPlane(normal[v].normalize());
-                }
-            }
-            for (f, &g) in faces.iter().zip(&face_group).skip(2 * self.tube.len()) {
-                let e = end_normal[&g];
-                for &v in f {
-                    if (v as usize) >= layers * n {
-                        let along = normal[v as usize].cross(&e);
-                        outer[v as usize] = if along.norm() > 0.0 {
-                            Motion::Along(along.normalize())
-                        } else {
-                            Motion::Fixed
-                        };
-                    }
-                }
-            }
-            moved += untangle(&mut vertices, &tets, &floor, &outer);
         }
+        let mut outer = motion;
+        for v in layers * n..vertices.len() {
+            if normal[v].norm() > 0.0 {
+                outer[v] = Motion::InPlane(normal[v].normalize());
+            }
+        }
+        for (f, &g) in faces.iter().zip(face_group).skip(2 * self.tube.len()) {
+            let e = end_normal[&g];
+            for &v in f {
+                if (v as usize) >= layers * n {
+                    let along = normal[v as usize].cross(&e);
+                    outer[v as usize] = if along.norm() > 0.0 {
+                        Motion::Along(along.normalize())
+                    } else {
+                        Motion::Fixed
+                    };
+                }
+            }
+        }
+        outer
+    }
+
+    /// How many cells are bad, and where the first is: tetrahedra that are
+    /// flat or inverted, and columns that no longer run from the lumen
+    /// towards the serosa side (positive tetrahedra do not make a wall if
+    /// the serosa has been folded through the lumen). None when all are
+    /// good.
+    fn bad_cells(
+        &self,
+        layers: usize,
+        vertices: &[Point3<f64>],
+        tets: &[[u32; 4]],
+    ) -> Option<(usize, Point3<f64>)> {
+        let n = self.n;
         let mut bad = 0;
         let mut first_bad = None;
-        // Positive tetrahedra do not make a wall if the serosa has been
-        // folded through the lumen: every column must still run from the
-        // lumen towards the serosa side.
         let mut lumen_normal = vec![nalgebra::Vector3::zeros(); n];
         for (t, _, _) in &self.tube {
             let [a, b, c] = t.map(|v| vertices[v as usize]);
@@ -342,29 +416,31 @@ impl<'a> Prisms<'a> {
                 first_bad.get_or_insert(vertices[v]);
             }
         }
-        for t in &tets {
+        for t in tets {
             let q = t.map(|x| vertices[x as usize]);
             if !(crate::msh::signed_volume(&q) > 0.0) {
                 bad += 1;
                 first_bad.get_or_insert(q[0]);
             }
         }
-        if let Some(at) = first_bad {
-            return Err(LayersError::Inverted {
-                count: bad,
-                total: tets.len(),
-                at: [at.x, at.y, at.z],
-            });
-        }
-        Ok(Layered {
-            vertices,
-            tets,
-            faces,
-            face_group,
-            layers,
-            moved,
-        })
+        first_bad.map(|at| (bad, at))
     }
+}
+
+/// Each end group's area-weighted normal, over the faces from `first_end`
+/// on.
+fn end_normals(
+    vertices: &[Point3<f64>],
+    faces: &[[u32; 3]],
+    face_group: &[u32],
+    first_end: usize,
+) -> FxHashMap<u32, nalgebra::Vector3<f64>> {
+    let mut end_normal: FxHashMap<u32, nalgebra::Vector3<f64>> = FxHashMap::default();
+    for (f, &g) in faces.iter().zip(face_group).skip(first_end) {
+        let [a, b, c] = f.map(|v| vertices[v as usize]);
+        *end_normal.entry(g).or_insert_with(nalgebra::Vector3::zeros) += (b - a).cross(&(c - a));
+    }
+    end_normal
 }
 
 /// How a node of the layered wall may move when it is untangled.
