@@ -607,57 +607,8 @@ fn level_set(
     r: f64,
     limit: usize,
 ) -> Result<(Surface, EnvelopeStats), ThickenError> {
-    let bb = s
-        .bounding_box()
-        .ok_or_else(|| ThickenError::Invalid("empty surface".into()))?;
-    let margin = t + r + 3.0 * h0;
-    let lo = bb.min - Vector3::repeat(margin);
-    let ext = bb.max - bb.min + Vector3::repeat(2.0 * margin);
-    // coarsen the grid if it would be too large
-    let mut h = h0;
-    let dims = |h: f64| {
-        [
-            (ext.x / h).ceil() as usize + 1,
-            (ext.y / h).ceil() as usize + 1,
-            (ext.z / h).ceil() as usize + 1,
-        ]
-    };
-    // a grid step above half the wall does not resolve the wall: a surface
-    // whose extent needs more nodes than that (a spike or a stray part far
-    // from the tube, or a wall very thin against the organ) is refused at
-    // once, before any node is computed
-    let nodes = |h: f64| dims(h).iter().map(|&d| d as f64).product::<f64>();
-    if nodes(h0.max(0.5 * t)) > limit as f64 {
-        return Err(ThickenError::NoFit(format!(
-            "the distance method cannot build this wall: the surface spans {:.1} × {:.1} × {:.1} cm, and a grid fine \
-             enough for a {t:.3} cm wall (a step of at most {:.3} cm) would need {:.0} M nodes, more than the {} M it may use. \
-             A spike or a part far from the tube (repair's report lists what it kept), or a wall very thin for so large \
-             an organ (`--set thicken.thickness=`); `--set thicken.grid={:.3}` allows a grid of up to {} M nodes (minutes)",
-            ext.x,
-            ext.y,
-            ext.z,
-            0.5 * t,
-            nodes(h0.max(0.5 * t)) / 1e6,
-            limit / 1_000_000,
-            0.5 * t,
-            MAX_NODES / 1_000_000
-        )));
-    }
-    while nodes(h) > limit as f64 {
-        h *= 1.25;
-    }
-    if h > 0.5 * t && h0 <= 0.5 * t {
-        // coarsened past half the wall, which fits (checked above)
-        h = 0.5 * t;
-    }
-    let grid = Grid {
-        lo,
-        h,
-        dims: dims(h),
-    };
-    let [nx, ny, nz] = grid.dims;
-    let n = grid.len();
-    let node = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
+    let grid = grid_for(s, t, h0, r, limit)?;
+    let (h, n) = (grid.h, grid.len());
     let lumen = parry_mesh(&s.vertices, s.triangles.clone())?;
     let (mut dv, mut dt) = (Vec::new(), Vec::new());
     disc(s, inlet, &mut dv, &mut dt);
@@ -694,50 +645,7 @@ fn level_set(
         .zip(&disc_dist)
         .map(|(&d, &dd)| (d as f64) <= barrier || (dd as f64) <= barrier)
         .collect();
-    // flood the outside from the grid's border
-    let mut outside = vec![false; n];
-    let mut queue = VecDeque::new();
-    for k in 0..nz {
-        for j in 0..ny {
-            for i in 0..nx {
-                if i == 0 || j == 0 || k == 0 || i == nx - 1 || j == ny - 1 || k == nz - 1 {
-                    let id = node(i, j, k);
-                    if !wall[id] && !outside[id] {
-                        outside[id] = true;
-                        queue.push_back(id);
-                    }
-                }
-            }
-        }
-    }
-    while let Some(id) = queue.pop_front() {
-        let (i, rest) = (id % nx, id / nx);
-        let (j, k) = (rest % ny, rest / ny);
-        let mut visit = |m: usize| {
-            if !wall[m] && !outside[m] {
-                outside[m] = true;
-                queue.push_back(m);
-            }
-        };
-        if i > 0 {
-            visit(id - 1);
-        }
-        if i + 1 < nx {
-            visit(id + 1);
-        }
-        if j > 0 {
-            visit(id - nx);
-        }
-        if j + 1 < ny {
-            visit(id + nx);
-        }
-        if k > 0 {
-            visit(id - nx * ny);
-        }
-        if k + 1 < nz {
-            visit(id + nx * ny);
-        }
-    }
+    let outside = flood_outside(&grid, &wall);
     drop(wall);
     // f > 0 inside the dilated organ (the cavity, or within t + r of the
     // lumen on either side)
@@ -782,10 +690,127 @@ fn level_set(
     if !(r > 0.0) {
         return Ok((dilated, stats(dropped)));
     }
-    // erode by r: the nodes at least r inside the dilated surface
+    let (closed, more) = erode(&grid, f, &dilated, r, snap)?;
+    dropped += more;
+    Ok((closed, stats(dropped)))
+}
+
+/// The grid round `s` for a wall `t` thick dilated by `r`, at step `h0`,
+/// coarsened (by 1.25×, never past half the wall when `h0` is finer) until
+/// it has at most `limit` nodes. A grid step above half the wall does not
+/// resolve the wall: a surface whose extent needs more nodes than that (a
+/// spike or a stray part far from the tube, or a wall very thin against
+/// the organ) is refused at once, before any node is computed.
+fn grid_for(s: &Surface, t: f64, h0: f64, r: f64, limit: usize) -> Result<Grid, ThickenError> {
+    let bb = s
+        .bounding_box()
+        .ok_or_else(|| ThickenError::Invalid("empty surface".into()))?;
+    let margin = t + r + 3.0 * h0;
+    let lo = bb.min - Vector3::repeat(margin);
+    let ext = bb.max - bb.min + Vector3::repeat(2.0 * margin);
+    let dims = |h: f64| {
+        [
+            (ext.x / h).ceil() as usize + 1,
+            (ext.y / h).ceil() as usize + 1,
+            (ext.z / h).ceil() as usize + 1,
+        ]
+    };
+    let nodes = |h: f64| dims(h).iter().map(|&d| d as f64).product::<f64>();
+    if nodes(h0.max(0.5 * t)) > limit as f64 {
+        return Err(ThickenError::NoFit(format!(
+            "the distance method cannot build this wall: the surface spans {:.1} × {:.1} × {:.1} cm, and a grid fine \
+             enough for a {t:.3} cm wall (a step of at most {:.3} cm) would need {:.0} M nodes, more than the {} M it may use. \
+             A spike or a part far from the tube (repair's report lists what it kept), or a wall very thin for so large \
+             an organ (`--set thicken.thickness=`); `--set thicken.grid={:.3}` allows a grid of up to {} M nodes (minutes)",
+            ext.x,
+            ext.y,
+            ext.z,
+            0.5 * t,
+            nodes(h0.max(0.5 * t)) / 1e6,
+            limit / 1_000_000,
+            0.5 * t,
+            MAX_NODES / 1_000_000
+        )));
+    }
+    let mut h = h0;
+    while nodes(h) > limit as f64 {
+        h *= 1.25;
+    }
+    if h > 0.5 * t && h0 <= 0.5 * t {
+        // coarsened past half the wall, which fits (checked above)
+        h = 0.5 * t;
+    }
+    Ok(Grid {
+        lo,
+        h,
+        dims: dims(h),
+    })
+}
+
+/// The grid's nodes outside the organ: flooded from the grid's border
+/// through the nodes that are not `wall`.
+fn flood_outside(grid: &Grid, wall: &[bool]) -> Vec<bool> {
+    let [nx, ny, nz] = grid.dims;
+    let n = grid.len();
+    let node = |i: usize, j: usize, k: usize| i + nx * (j + ny * k);
+    let mut outside = vec![false; n];
+    let mut queue = VecDeque::new();
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                if i == 0 || j == 0 || k == 0 || i == nx - 1 || j == ny - 1 || k == nz - 1 {
+                    let id = node(i, j, k);
+                    if !wall[id] && !outside[id] {
+                        outside[id] = true;
+                        queue.push_back(id);
+                    }
+                }
+            }
+        }
+    }
+    while let Some(id) = queue.pop_front() {
+        let (i, rest) = (id % nx, id / nx);
+        let (j, k) = (rest % ny, rest / ny);
+        let mut visit = |m: usize| {
+            if !wall[m] && !outside[m] {
+                outside[m] = true;
+                queue.push_back(m);
+            }
+        };
+        if i > 0 {
+            visit(id - 1);
+        }
+        if i + 1 < nx {
+            visit(id + 1);
+        }
+        if j > 0 {
+            visit(id - nx);
+        }
+        if j + 1 < ny {
+            visit(id + nx);
+        }
+        if k > 0 {
+            visit(id - nx * ny);
+        }
+        if k + 1 < nz {
+            visit(id + nx * ny);
+        }
+    }
+    outside
+}
+
+/// The `dilated` surface (the zero level of `f` on `grid`) eroded by `r`:
+/// the nodes at least `r` inside it, marched; and the pieces dropped.
+fn erode(
+    grid: &Grid,
+    f: Vec<f32>,
+    dilated: &Surface,
+    r: f64,
+    snap: f64,
+) -> Result<(Surface, usize), ThickenError> {
     let m = parry_mesh(&dilated.vertices, dilated.triangles.clone())?;
-    let reach = r + 2.0 * h;
-    let g: Vec<f32> = (0..n)
+    let reach = r + 2.0 * grid.h;
+    let g: Vec<f32> = (0..grid.len())
         .into_par_iter()
         .map(|id| {
             let inside = f[id] > 0.0;
@@ -799,9 +824,7 @@ fn level_set(
         })
         .collect();
     drop(f);
-    let (closed, more) = grid.march(&g)?;
-    dropped += more;
-    Ok((closed, stats(dropped)))
+    grid.march(&g)
 }
 
 /// The wall: lumen faces (reversed, facing into the lumen), serosa faces,
