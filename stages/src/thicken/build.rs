@@ -373,28 +373,30 @@ struct Side {
     regularised_kept: bool,
 }
 
-/// The wall at `params` on the regularised `tube` (`regularised`), or on
-/// the tube `s` as open left it where no wall fits the regularised one
-/// (the remesh moved vertices near a close contact or a crease).
-fn side_wall(
-    s: &Surface,
-    ends: &OpenReport,
-    tube: &Surface,
-    tube_ends: &OpenReport,
+/// The tube a wall is built on: as open left it (its ears flipped), and
+/// regularised where it was.
+struct Tubes<'a> {
+    raw: &'a Surface,
+    raw_ends: &'a OpenReport,
+    tube: &'a Surface,
+    tube_ends: &'a OpenReport,
     regularised: bool,
-    params: &ThickenParams,
-    sec: &ThickenSection,
-) -> Result<Side, BuildError> {
+}
+
+/// The wall at `params` on the regularised tube, or on the tube as open
+/// left it where no wall fits the regularised one (the remesh moved
+/// vertices near a close contact or a crease).
+fn side_wall(t: &Tubes, params: &ThickenParams, sec: &ThickenSection) -> Result<Side, BuildError> {
     let mut notes = Vec::new();
-    let (wall, regularised_kept) = match wall_at(tube, tube_ends, params, sec, &mut notes) {
-        Err(BuildError::Input(why)) if regularised => {
+    let (wall, regularised_kept) = match wall_at(t.tube, t.tube_ends, params, sec, &mut notes) {
+        Err(BuildError::Input(why)) if t.regularised => {
             notes.push(format!(
                 "warning: no wall fits the regularised tube ({}); built it on the tube as open left it, needles and caps included",
                 why.split(';').next().unwrap_or(&why)
             ));
-            (wall_at(s, ends, params, sec, &mut notes)?, false)
+            (wall_at(t.raw, t.raw_ends, params, sec, &mut notes)?, false)
         }
-        built => (built?, regularised),
+        built => (built?, t.regularised),
     };
     Ok(Side {
         wall,
@@ -411,13 +413,8 @@ fn side_wall(
 /// outline from CT and two limbs of the gut touch: no lumen wall can grow
 /// into the neighbouring limb, while the organ's outline has its wall
 /// inside it. Better: thicker as built, then fewer vertices under half.
-#[allow(clippy::too_many_arguments)]
 fn outside_or_inside(
-    s: &Surface,
-    ends: &OpenReport,
-    tube: &Surface,
-    tube_ends: &OpenReport,
-    regularised: bool,
+    tubes: &Tubes,
     params: &ThickenParams,
     sec: &ThickenSection,
     outward: Result<Side, BuildError>,
@@ -427,7 +424,7 @@ fn outside_or_inside(
         direction: Direction::Inward,
         ..params.clone()
     };
-    let inward = || side_wall(s, ends, tube, tube_ends, regularised, &inward_params, sec);
+    let inward = || side_wall(tubes, &inward_params, sec);
     let outward = match outward {
         Ok(o) => o,
         // no wall fits outward at all: the surface may be the outline
@@ -531,10 +528,16 @@ pub fn build(
             }
         ));
     }
-    let reg = regularised.is_some();
-    let outward = side_wall(s, ends, &tube, &tube_ends, reg, &params, sec);
+    let tubes = Tubes {
+        raw: s,
+        raw_ends: ends,
+        tube: &tube,
+        tube_ends: &tube_ends,
+        regularised: regularised.is_some(),
+    };
+    let outward = side_wall(&tubes, &params, sec);
     let side = if sec.direction == DirectionChoice::Auto && params.direction == Direction::Outward {
-        outside_or_inside(s, ends, &tube, &tube_ends, reg, &params, sec, outward)?
+        outside_or_inside(&tubes, &params, sec, outward)?
     } else {
         outward?
     };
