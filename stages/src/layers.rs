@@ -187,8 +187,9 @@ impl<'a> Prisms<'a> {
     /// offsets keep to the end plane) some of its tetrahedra come out flat
     /// or inverted; the nodes inside the wall are then moved until every
     /// tetrahedron has at least a tenth of its volume in a right prism
-    /// ([`untangle`]). The lumen and the serosa never move, and nodes on an
-    /// end move only in its plane.
+    /// ([`untangle`]), nodes on an end only in its plane. Where that does
+    /// not untangle it, the serosa's nodes give way within their tangent
+    /// planes, and then the lumen's (along the ring on an end).
     pub fn layered(&self, layers: usize) -> Result<Layered, LayersError> {
         let layers = layers.max(1);
         let (mut vertices, tets, floor) = self.columns(layers);
@@ -214,6 +215,12 @@ impl<'a> Prisms<'a> {
                 motion,
             );
             moved += untangle(&mut vertices, &tets, &floor, &outer);
+            // a column that leaves its lumen vertex against a face there
+            // (where the offset surface crumples): the lumen gives way too
+            if inverted(&vertices) {
+                let inner = self.lumen_motion(&vertices, &faces, &face_group, &end_normal, outer);
+                moved += untangle(&mut vertices, &tets, &floor, &inner);
+            }
         }
         if let Some((bad, at)) = self.bad_cells(layers, &vertices, &tets) {
             return Err(LayersError::Inverted {
@@ -385,6 +392,47 @@ impl<'a> Prisms<'a> {
             }
         }
         outer
+    }
+
+    /// `motion` with the lumen's nodes free within their tangent planes,
+    /// and those on an end ring along the ring.
+    fn lumen_motion(
+        &self,
+        vertices: &[Point3<f64>],
+        faces: &[[u32; 3]],
+        face_group: &[u32],
+        end_normal: &FxHashMap<u32, nalgebra::Vector3<f64>>,
+        motion: Vec<Motion>,
+    ) -> Vec<Motion> {
+        let n = self.n;
+        let mut normal = vec![nalgebra::Vector3::zeros(); n];
+        for f in &faces[..self.tube.len()] {
+            let [a, b, c] = f.map(|v| vertices[v as usize]);
+            let nf = (b - a).cross(&(c - a));
+            for &v in f {
+                normal[v as usize] += nf;
+            }
+        }
+        let mut inner = motion;
+        for v in 0..n {
+            if normal[v].norm() > 0.0 {
+                inner[v] = Motion::InPlane(normal[v].normalize());
+            }
+        }
+        for (f, &g) in faces.iter().zip(face_group).skip(2 * self.tube.len()) {
+            let e = end_normal[&g];
+            for &v in f {
+                if (v as usize) < n {
+                    let along = normal[v as usize].cross(&e);
+                    inner[v as usize] = if along.norm() > 0.0 {
+                        Motion::Along(along.normalize())
+                    } else {
+                        Motion::Fixed
+                    };
+                }
+            }
+        }
+        inner
     }
 
     /// How many cells are bad, and where the first is: tetrahedra that are
@@ -752,6 +800,34 @@ mod tests {
             shifted.triangles[1][0],
         ];
         assert!(matches!(prisms(&shifted), Err(LayersError::NoPartners(_))));
+    }
+
+    /// A lumen vertex slid along the tube past its neighbours' edges (as
+    /// an inward offset crumples the lumen where the serosa curves
+    /// tightly) folds its prisms whatever the nodes inside the wall and on
+    /// the serosa do; the lumen gives way within its tangent plane, and the
+    /// wall is meshed, every cell positive.
+    #[test]
+    fn a_crumpled_lumen_gives_way_and_the_wall_is_meshed() {
+        let (mut w, _) = offset_wall(1);
+        let p = prisms(&w).unwrap();
+        let n = p.n();
+        let v = (0..n)
+            .min_by(|&a, &b| {
+                let (xa, xb) = ((w.vertices[a].x - 3.0).abs(), (w.vertices[b].x - 3.0).abs());
+                xa.total_cmp(&xb)
+            })
+            .unwrap();
+        w.vertices[v].x += 0.8;
+        let p = prisms(&w).unwrap();
+        let l = p.layered(3).unwrap();
+        for t in &l.tets {
+            assert!(crate::msh::signed_volume(&t.map(|x| l.vertices[x as usize])) > 0.0);
+        }
+        // it moved in the tube's wall, not through it
+        let r = |q: &Point3<f64>| (q.y * q.y + q.z * q.z).sqrt();
+        assert!((r(&l.vertices[v]) - r(&w.vertices[v])).abs() < 0.05);
+        assert!(l.moved > 0);
     }
 
     #[test]

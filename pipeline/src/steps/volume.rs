@@ -59,8 +59,9 @@ impl Stage for Volume {
     }
     fn version(&self) -> u32 {
         // 4: the kept run's files always (not a rejected re-mesh's), gmsh
-        // in a fixed environment; 5: layered walls
-        5
+        // in a fixed environment; 5: layered walls; 6: the lumen gives
+        // way where the serosa alone does not untangle the layers
+        6
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall (layers of prisms, or gmsh) and tag its boundary"
