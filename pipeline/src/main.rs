@@ -346,13 +346,15 @@ struct SolveArgs {
     #[arg(help_heading = "Mechanics (mech and em)", long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
     bulk: f64,
     /// mech, em: the cells where thicken built the wall thinner than half
-    /// its median (where the tube comes close to itself or to its other
-    /// end): `as-built`; or `membrane`, each such cell with the membrane
-    /// stiffness of the median wall (μ and the fibres' k₁ times the median
-    /// over its thickness, at most 20), so that it does not carry the
-    /// wall's hoop tension in a fraction of its thickness. The summary
-    /// says how many cells (`thinned_cells_membrane`).
-    #[arg(help_heading = "Mechanics (mech and em)", long, value_enum, default_value_t = ThinnedArg::AsBuilt, value_name = "WALL")]
+    /// its median (where the tube comes close to itself, or its lumen
+    /// narrows to a pinch): `membrane` (the default), each such cell with
+    /// the membrane stiffness of the median wall (μ and the fibres' k₁
+    /// times the median over its thickness, at most 20), so that a place
+    /// the geometry thinned does not carry the wall's hoop tension, or its
+    /// contraction, in a fraction of the tissue's thickness; or
+    /// `as-built`, the thinned cells as thin tissue. The summary says how
+    /// many cells (`thinned_cells_membrane`).
+    #[arg(help_heading = "Mechanics (mech and em)", long, value_enum, default_value_t = ThinnedArg::Membrane, value_name = "WALL")]
     thinned: ThinnedArg,
     /// Precision of the factorisations. ep (and em's EP steps): single
     /// solves each step's diffusion as a correction of the reaction's state

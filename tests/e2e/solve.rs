@@ -463,9 +463,18 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
     );
     // the stiffer penalty does not lock the wall at this scale
     assert!((u - u_third).abs() < 0.02 * u, "max |u| {u_third} → {u} cm");
-    // the wall as built by default; `--thinned membrane` says what it
-    // changed, and is a run of its own
-    assert!(s["thinned_cells_membrane"].is_null(), "{s}");
+    // the thinned cells with the median wall's membrane stiffness by
+    // default, said in the summary; `--thinned as-built` is a run of its own
+    let rep = &s["thinned_cells_membrane"];
+    let median = rep["median_cm"].as_f64().unwrap();
+    assert!(
+        median > 0.03 && median < 0.1,
+        "the Rectum's thin wall: {rep}"
+    );
+    let cells = rep["cells"].as_u64().unwrap();
+    assert!(cells < s["cells"].as_u64().unwrap() / 5, "{rep}");
+    assert!(rep["max_factor"].as_f64().unwrap() <= 20.0, "{rep}");
+    assert!(s["options"].get("thinned").is_none(), "{s}");
     run(
         t.path(),
         &[
@@ -477,24 +486,18 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
             "1",
             "--no-frames",
             "--thinned",
-            "membrane",
+            "as-built",
             "--results",
-            "membrane",
+            "as-built",
         ],
     )
     .ok();
-    let m = solve_summary(&t.path().join("membrane"));
-    let rep = &m["thinned_cells_membrane"];
-    let median = rep["median_cm"].as_f64().unwrap();
-    assert!(
-        median > 0.03 && median < 0.1,
-        "the Rectum's thin wall: {rep}"
-    );
-    let cells = rep["cells"].as_u64().unwrap();
-    assert!(cells < m["cells"].as_u64().unwrap() / 5, "{rep}");
-    assert!(rep["max_factor"].as_f64().unwrap() <= 20.0, "{rep}");
-    assert_eq!(m["options"]["thinned"], "membrane", "{m}");
-    assert!(s["options"].get("thinned").is_none(), "{s}");
+    let b = solve_summary(&t.path().join("as-built"));
+    assert!(b["thinned_cells_membrane"].is_null(), "{b}");
+    assert_eq!(b["options"]["thinned"], "as-built", "{b}");
+    if cells > 0 {
+        assert_ne!(b["max_displacement_cm"], s["max_displacement_cm"], "{b}");
+    }
 }
 
 /// Passive inflation of the colon's wall: it moves outwards under the

@@ -25,7 +25,7 @@ use gut_solver::mech::{Activation, Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 11;
+pub const EM_VERSION: u32 = 12;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -103,8 +103,8 @@ fn options_json(
         "from_checkpoint": from_checkpoint,
         "factor": if o.single_factor { "single" } else { "double" },
     });
-    // (given only when not the default: a default run keeps its key)
-    if o.thinned != gut_solver::mech::case::Thinned::AsBuilt {
+    // (given only when not the default, membrane)
+    if o.thinned != gut_solver::mech::case::Thinned::Membrane {
         options_json["thinned"] = json!(o.thinned);
     }
     options_json

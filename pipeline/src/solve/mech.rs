@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 10;
+pub const MECH_VERSION: u32 = 11;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
@@ -543,8 +543,8 @@ fn options_json(o: &MechOptions, pressure: f64, pressure_from: &str) -> serde_js
         "springs": o.springs, "stab": o.stab, "bulk": o.bulk, "frames": o.frames,
         "factor": if o.single_factor { "single" } else { "double" },
     });
-    // (given only when not the default: a default run keeps its key)
-    if o.thinned != Thinned::AsBuilt {
+    // (given only when not the default, membrane)
+    if o.thinned != Thinned::Membrane {
         options_json["thinned"] = json!(o.thinned);
     }
     options_json

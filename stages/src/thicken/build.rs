@@ -412,7 +412,9 @@ fn side_wall(t: &Tubes, params: &ThickenParams, sec: &ThickenSection) -> Result<
 /// the serosa) fits better, as it does where the surface is an organ's
 /// outline from CT and two limbs of the gut touch: no lumen wall can grow
 /// into the neighbouring limb, while the organ's outline has its wall
-/// inside it. Better: thicker as built, then fewer vertices under half.
+/// inside it. Better: thicker as built, then fewer vertices under half;
+/// and inward must fit, under half at no more than a few vertices
+/// ([`super::few_vertices`]), or the surface stays the lumen.
 fn outside_or_inside(
     tubes: &Tubes,
     params: &ThickenParams,
@@ -454,7 +456,10 @@ fn outside_or_inside(
     };
     let (in_t, in_under) = (inward.wall.1, inward.wall.0 .1.under_half);
     let better = in_t > out_t + 1e-9 || (in_t >= out_t - 1e-9 && in_under < out_under);
-    if !better {
+    // where neither side fits (inward, a lumen collapsed along much of the
+    // tube), the surface stays the lumen, as it is read by default
+    let fits = in_under <= super::few_vertices(inward.wall.0 .0.vertices.len() / 2);
+    if !(better && fits) {
         return Ok(outward);
     }
     let at = outward.wall.0 .1.thinnest_at;
