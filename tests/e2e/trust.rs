@@ -546,12 +546,12 @@ fn damaged_checkpoints_and_results_are_named_or_computed_again() {
     assert!(r.stderr.contains("has no bundle yet"), "{}", r.stderr);
 }
 
-/// A lumen whose offset folds (a fin) and on which the distance method
-/// builds an invalid solid: the thinner walls are tried by the offset alone
-/// (each would be a finer, slower grid round the same geometry), and the
-/// refusal says so.
+/// A lumen with fins whose outlet ring had an ear (a triangle with all
+/// three corners on the ring): the offset folded there and the distance
+/// method built no valid solid, so the case was refused. The ear flipped,
+/// the offset builds the wall, its fins blunted, in layers.
 #[test]
-fn a_surface_the_distance_method_cannot_build_is_not_tried_again_thinner() {
+fn a_folded_colon_whose_ring_had_an_ear_is_built() {
     let t = tempfile::tempdir().unwrap();
     let src = repo().join("tests/data/fuzz/folded_colon.stl");
     let f = t.path().join("folded_colon.stl");
@@ -564,18 +564,17 @@ fn a_surface_the_distance_method_cannot_build_is_not_tried_again_thinner() {
             "--out",
             "f.case",
             "--until",
-            "thicken",
+            "volume",
         ],
     );
-    assert_eq!(r.code, 2, "{}", r.stderr);
-    let err = r.stderr.lines().find(|l| l.starts_with("error")).unwrap();
-    assert!(err.contains("the offset surface still folds"), "{err}");
-    assert!(err.contains("tried walls from"), "{err}");
+    assert_eq!(r.code, 0, "{}", r.stderr);
     assert!(
-        err.contains("the distance method, which built no valid wall at 0.31"),
-        "{err}"
+        r.stderr.contains("had all three corners on an end ring"),
+        "{}",
+        r.stderr
     );
-    assert!(err.contains("was not tried again"), "{err}");
+    assert!(r.stderr.contains("moved towards their neighbours to blunt them"), "{}", r.stderr);
+    assert!(r.stderr.contains("layers of prisms through the wall"), "{}", r.stderr);
 }
 
 /// The mutants the last campaign found panicking (a ring left pointing at
