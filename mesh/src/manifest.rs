@@ -48,6 +48,11 @@ pub struct Input {
     /// How much of the input the case keeps, after open removed its caps.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kept: Option<Kept>,
+    /// Which surface of the wall the input is, as thicken read it: `lumen`
+    /// (the wall built outward from it), `serosa` (inward) or `mid-wall`
+    /// (centred).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub surface_is: Option<String>,
 }
 
 /// How much of the input surface a case keeps.

@@ -124,6 +124,8 @@ fn every_template_builds_a_bundle_that_check_and_other_tools_accept() {
         digests.insert(name.to_string(), dir_digest(&bundle, &["seconds"]));
         let man: Value =
             serde_json::from_slice(&std::fs::read(bundle.join("case.json")).unwrap()).unwrap();
+        // a template's tube is its lumen: the wall is built outward
+        assert_eq!(man["input"]["surface_is"], "lumen", "{name}");
         // previews: every picture, not blank
         for pic in [
             "groups",

@@ -316,7 +316,8 @@ impl Stage for Bundle {
         STAGE
     }
     fn version(&self) -> u32 {
-        5
+        // 6: case.json's input.surface_is
+        6
     }
     fn describe(&self) -> &'static str {
         "the case bundle: mesh.msh, mesh.vtu, boundary.vtu, mesh.xdmf + mesh.h5, mesh.xml, centreline, probes, parameters, case.json"
@@ -725,6 +726,7 @@ fn manifest(
                 area_fraction: ends.kept_area_fraction,
                 length_fraction: ends.kept_length_fraction(curve.length()),
             }),
+            surface_is: Some(surface_is(ctx)?.into()),
         },
         counts: mf::Counts {
             nodes: n,
@@ -740,6 +742,25 @@ fn manifest(
         files: files_json,
         stages: stages_json,
     })
+}
+
+/// Which surface of the wall the input is, from the side thicken built
+/// the wall on (`direction` of its report).
+fn surface_is(ctx: &StageCtx) -> Result<&'static str> {
+    let path = ctx.path(&super::artifacts::THICKEN_REPORT)?;
+    let v: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
+    )
+    .map_err(|e| Error::internal(format!("cache artifact `{}` is damaged: {e}", path.display())))?;
+    match v["direction"].as_str() {
+        Some("outward") => Ok("lumen"),
+        Some("inward") => Ok("serosa"),
+        Some("centred") => Ok("mid-wall"),
+        other => Err(Error::internal(format!(
+            "cache artifact `{}` has no wall direction ({other:?})",
+            path.display()
+        ))),
+    }
 }
 
 /// Publish a committed bundle (the stage's cache entry) as `<case>/bundle/`:
