@@ -206,9 +206,11 @@ impl<'a> Prisms<'a> {
                 .any(|t| !(crate::msh::signed_volume(&t.map(|v| x[v as usize])) > 0.0))
         };
         if inverted(&vertices) {
-            let outer = self.serosa_motion(
-                layers,
+            let (m, serosa) = (self.tube.len(), layers * self.n..vertices.len());
+            let outer = self.tangent_motion(
                 &vertices,
+                &faces[m..2 * m],
+                serosa,
                 &faces,
                 &face_group,
                 &end_normal,
@@ -218,7 +220,15 @@ impl<'a> Prisms<'a> {
             // a column that leaves its lumen vertex against a face there
             // (where the offset surface crumples): the lumen gives way too
             if inverted(&vertices) {
-                let inner = self.lumen_motion(&vertices, &faces, &face_group, &end_normal, outer);
+                let inner = self.tangent_motion(
+                    &vertices,
+                    &faces[..m],
+                    0..self.n,
+                    &faces,
+                    &face_group,
+                    &end_normal,
+                    outer,
+                );
                 moved += untangle(&mut vertices, &tets, &floor, &inner);
             }
         }
@@ -352,38 +362,40 @@ impl<'a> Prisms<'a> {
         motion
     }
 
-    /// `motion` with the serosa's nodes free within their tangent planes,
-    /// and those on an end ring along the ring.
-    fn serosa_motion(
+    /// `motion` with the nodes `nodes` of one side (the faces `side` of the
+    /// boundary) free within their tangent planes, and those on an end
+    /// ring along the ring.
+    #[allow(clippy::too_many_arguments)]
+    fn tangent_motion(
         &self,
-        layers: usize,
         vertices: &[Point3<f64>],
+        side: &[[u32; 3]],
+        nodes: std::ops::Range<usize>,
         faces: &[[u32; 3]],
         face_group: &[u32],
         end_normal: &FxHashMap<u32, nalgebra::Vector3<f64>>,
         motion: Vec<Motion>,
     ) -> Vec<Motion> {
-        let n = self.n;
         let mut normal = vec![nalgebra::Vector3::zeros(); vertices.len()];
-        for f in &faces[self.tube.len()..2 * self.tube.len()] {
+        for f in side {
             let [a, b, c] = f.map(|v| vertices[v as usize]);
             let nf = (b - a).cross(&(c - a));
             for &v in f {
                 normal[v as usize] += nf;
             }
         }
-        let mut outer = motion;
-        for v in layers * n..vertices.len() {
+        let mut moving = motion;
+        for v in nodes.clone() {
             if normal[v].norm() > 0.0 {
-                outer[v] = Motion::InPlane(normal[v].normalize());
+                moving[v] = Motion::InPlane(normal[v].normalize());
             }
         }
         for (f, &g) in faces.iter().zip(face_group).skip(2 * self.tube.len()) {
             let e = end_normal[&g];
             for &v in f {
-                if (v as usize) >= layers * n {
+                if nodes.contains(&(v as usize)) {
                     let along = normal[v as usize].cross(&e);
-                    outer[v as usize] = if along.norm() > 0.0 {
+                    moving[v as usize] = if along.norm() > 0.0 {
                         Motion::Along(along.normalize())
                     } else {
                         Motion::Fixed
@@ -391,48 +403,7 @@ impl<'a> Prisms<'a> {
                 }
             }
         }
-        outer
-    }
-
-    /// `motion` with the lumen's nodes free within their tangent planes,
-    /// and those on an end ring along the ring.
-    fn lumen_motion(
-        &self,
-        vertices: &[Point3<f64>],
-        faces: &[[u32; 3]],
-        face_group: &[u32],
-        end_normal: &FxHashMap<u32, nalgebra::Vector3<f64>>,
-        motion: Vec<Motion>,
-    ) -> Vec<Motion> {
-        let n = self.n;
-        let mut normal = vec![nalgebra::Vector3::zeros(); n];
-        for f in &faces[..self.tube.len()] {
-            let [a, b, c] = f.map(|v| vertices[v as usize]);
-            let nf = (b - a).cross(&(c - a));
-            for &v in f {
-                normal[v as usize] += nf;
-            }
-        }
-        let mut inner = motion;
-        for v in 0..n {
-            if normal[v].norm() > 0.0 {
-                inner[v] = Motion::InPlane(normal[v].normalize());
-            }
-        }
-        for (f, &g) in faces.iter().zip(face_group).skip(2 * self.tube.len()) {
-            let e = end_normal[&g];
-            for &v in f {
-                if (v as usize) < n {
-                    let along = normal[v as usize].cross(&e);
-                    inner[v as usize] = if along.norm() > 0.0 {
-                        Motion::Along(along.normalize())
-                    } else {
-                        Motion::Fixed
-                    };
-                }
-            }
-        }
-        inner
+        moving
     }
 
     /// How many cells are bad, and where the first is: tetrahedra that are
