@@ -654,6 +654,14 @@ mod tests {
         (w, l)
     }
 
+    /// The lumen vertex of `w` (its first `n`) nearest x = 3, midway
+    /// between the ends of [`offset_wall`]'s tube.
+    fn midway(w: &Surface, n: usize) -> usize {
+        (0..n)
+            .min_by(|&a, &b| (w.vertices[a].x - 3.0).abs().total_cmp(&(w.vertices[b].x - 3.0).abs()))
+            .unwrap()
+    }
+
     #[test]
     fn the_layered_wall_is_closed_conforming_positive_and_fills_the_solid() {
         for layers in [1, 3] {
@@ -783,12 +791,7 @@ mod tests {
         let (mut w, _) = offset_wall(1);
         let p = prisms(&w).unwrap();
         let n = p.n();
-        let v = (0..n)
-            .min_by(|&a, &b| {
-                let (xa, xb) = ((w.vertices[a].x - 3.0).abs(), (w.vertices[b].x - 3.0).abs());
-                xa.total_cmp(&xb)
-            })
-            .unwrap();
+        let v = midway(&w, n);
         w.vertices[v].x += 0.8;
         let p = prisms(&w).unwrap();
         let l = p.layered(3).unwrap();
@@ -808,12 +811,7 @@ mod tests {
         let n = p.n();
         // push one serosa vertex, midway between the ends, back through the
         // lumen (x runs along the tube)
-        let v = (0..n)
-            .min_by(|&a, &b| {
-                let (xa, xb) = ((w.vertices[a].x - 3.0).abs(), (w.vertices[b].x - 3.0).abs());
-                xa.total_cmp(&xb)
-            })
-            .unwrap();
+        let v = midway(&w, n);
         let d = w.vertices[v + n] - w.vertices[v];
         w.vertices[v + n] = w.vertices[v] - d * 2.0;
         let p = prisms(&w).unwrap();

@@ -660,6 +660,36 @@ mod tests {
         assert_eq!(inside.report.volume_cm3, w.report.volume_cm3);
     }
 
+    /// Where no wall fits outward at all (the U-loop's limbs 0.1 cm apart,
+    /// a wall that may not be thinned below 0.3 of 0.3 cm, nor built
+    /// thinner), `auto` builds it inward, and says why; asked for outward,
+    /// the case stops.
+    #[test]
+    fn auto_builds_inward_where_no_wall_fits_outward() {
+        let u = SampleParams {
+            gap: 0.1,
+            edge: 0.25,
+            ..Shape::ULoop.defaults()
+        };
+        let strict = |direction| ThickenSection {
+            min_fraction: 0.3,
+            thinner: false,
+            ..section(direction)
+        };
+        let mut s = generate(&u).unwrap().surface;
+        let ends = open(&mut s, &OpenParams::default()).unwrap();
+        let mut notes = Vec::new();
+        let e = build(&s, &ends, &strict(DirectionChoice::Outward), &mut notes);
+        assert!(matches!(e, Err(BuildError::Input(_))), "{notes:?}");
+        let mut notes = Vec::new();
+        let w = build(&s, &ends, &strict(DirectionChoice::Auto), &mut notes).unwrap();
+        assert_eq!(w.params.direction, Direction::Inward);
+        assert!(
+            notes.iter().any(|n| n.contains("no wall fits outward")),
+            "{notes:?}"
+        );
+    }
+
     #[test]
     fn the_automatic_wall_is_a_colons_or_a_third_of_a_narrower_tubes_radius() {
         assert_eq!(auto_thickness(2.5), 0.5);
