@@ -125,13 +125,18 @@ impl StageCtx<'_> {
         read_surface(&self.path(a)?)
     }
 
-    /// The open stage's end rings, typed.
-    pub fn ends(&self) -> Result<stages::open::OpenReport> {
-        let p = self.path(&OPEN_ENDS)?;
+    /// An upstream JSON artifact, read as `T`.
+    pub fn json<T: serde::de::DeserializeOwned>(&self, a: &Artifact) -> Result<T> {
+        let p = self.path(a)?;
         let bytes = std::fs::read(&p).map_err(|e| Error::io("cannot read", &p, e))?;
         serde_json::from_slice(&bytes).map_err(|e| {
             Error::internal(format!("cache artifact `{}` is damaged: {e}", p.display()))
         })
+    }
+
+    /// The open stage's end rings, typed.
+    pub fn ends(&self) -> Result<stages::open::OpenReport> {
+        self.json(&OPEN_ENDS)
     }
     /// The other wall of a double-walled segmentation that repair set
     /// aside (`other_wall` of its report), if any.

@@ -747,18 +747,13 @@ fn manifest(
 /// Which surface of the wall the input is, from the side thicken built
 /// the wall on (`direction` of its report).
 fn surface_is(ctx: &StageCtx) -> Result<&'static str> {
-    let path = ctx.path(&super::artifacts::THICKEN_REPORT)?;
-    let v: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
-    )
-    .map_err(|e| Error::internal(format!("cache artifact `{}` is damaged: {e}", path.display())))?;
+    let v: serde_json::Value = ctx.json(&super::artifacts::THICKEN_REPORT)?;
     match v["direction"].as_str() {
         Some("outward") => Ok("lumen"),
         Some("inward") => Ok("serosa"),
         Some("centred") => Ok("mid-wall"),
         other => Err(Error::internal(format!(
-            "cache artifact `{}` has no wall direction ({other:?})",
-            path.display()
+            "thicken's report has no wall direction ({other:?}); run `pipeline clean` on the case and retry"
         ))),
     }
 }

@@ -607,21 +607,12 @@ fn zone(
 /// The wall thickness thicken built (the parameter, or what a double-walled
 /// segmentation measured).
 fn wall_thickness(ctx: &StageCtx) -> Result<f64> {
-    let path = ctx.path(&super::artifacts::THICKEN_REPORT)?;
-    let v: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(&path).map_err(|e| Error::io("cannot read", &path, e))?,
-    )
-    .map_err(|e| {
-        Error::internal(format!(
-            "cache artifact `{}` is damaged: {e}",
-            path.display()
-        ))
-    })?;
+    let v: serde_json::Value = ctx.json(&super::artifacts::THICKEN_REPORT)?;
     v["target_thickness_cm"].as_f64().ok_or_else(|| {
-        Error::internal(format!(
-            "cache artifact `{}` has no target_thickness_cm",
-            path.display()
-        ))
+        Error::internal(
+            "thicken's report has no target_thickness_cm; run `pipeline clean` on the case and retry"
+                .to_string(),
+        )
     })
 }
 
