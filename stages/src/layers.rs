@@ -658,7 +658,11 @@ mod tests {
     /// between the ends of [`offset_wall`]'s tube.
     fn midway(w: &Surface, n: usize) -> usize {
         (0..n)
-            .min_by(|&a, &b| (w.vertices[a].x - 3.0).abs().total_cmp(&(w.vertices[b].x - 3.0).abs()))
+            .min_by(|&a, &b| {
+                (w.vertices[a].x - 3.0)
+                    .abs()
+                    .total_cmp(&(w.vertices[b].x - 3.0).abs())
+            })
             .unwrap()
     }
 

@@ -381,10 +381,9 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
     .unwrap();
     run(t.path(), &["make", "rectum.vtk", "--out", "r.case", "-q"]).ok();
     // its two walls: the outer is kept, and the input is read as the serosa
-    let man: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(t.path().join("r.case/bundle/case.json")).unwrap(),
-    )
-    .unwrap();
+    let man: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(t.path().join("r.case/bundle/case.json")).unwrap())
+            .unwrap();
     assert_eq!(man["input"]["surface_is"], "serosa", "{man}");
     let solve = |bulk: &str, out: &str| {
         run(

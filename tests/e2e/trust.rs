@@ -573,8 +573,17 @@ fn a_folded_colon_whose_ring_had_an_ear_is_built() {
         "{}",
         r.stderr
     );
-    assert!(r.stderr.contains("moved towards their neighbours to blunt them"), "{}", r.stderr);
-    assert!(r.stderr.contains("layers of prisms through the wall"), "{}", r.stderr);
+    assert!(
+        r.stderr
+            .contains("moved towards their neighbours to blunt them"),
+        "{}",
+        r.stderr
+    );
+    assert!(
+        r.stderr.contains("layers of prisms through the wall"),
+        "{}",
+        r.stderr
+    );
 }
 
 /// The mutants the last campaign found panicking (a ring left pointing at

@@ -550,7 +550,11 @@ pub fn build(
         notes.retain(|n| !n.contains("were needles or caps"));
         regularised = None;
     }
-    let ears = if side.regularised_kept { tube_ears } else { raw_ears };
+    let ears = if side.regularised_kept {
+        tube_ears
+    } else {
+        raw_ears
+    };
     if ears > 0 {
         notes.push(format!(
             "{ears} tube triangle(s) had all three corners on an end ring (their wall would lie flat in the end's plane): flipped the inner edge of each"
@@ -634,7 +638,10 @@ mod tests {
         let (w, notes) = wall(&colon, DirectionChoice::Auto);
         assert_eq!(w.params.direction, Direction::Outward);
         assert_eq!(w.report.under_half, 0);
-        assert!(!notes.iter().any(|n| n.contains("built inward")), "{notes:?}");
+        assert!(
+            !notes.iter().any(|n| n.contains("built inward")),
+            "{notes:?}"
+        );
         let u = SampleParams {
             gap: 0.2,
             edge: 0.25,

@@ -1533,11 +1533,17 @@ mod tests {
             .iter()
             .filter(|q| (q.y * q.y + q.z * q.z).sqrt() <= 0.5)
             .count();
-        assert!(narrow > 0 && narrow <= few_vertices(s.vertices.len()), "{narrow}");
+        assert!(
+            narrow > 0 && narrow <= few_vertices(s.vertices.len()),
+            "{narrow}"
+        );
         let (w, r) = thicken(&pinched, &ends.inlet, &ends.outlet, &at(0.5)).unwrap();
         verify(&w).unwrap();
         assert!(r.limited_vertices >= narrow, "{r:?}");
-        assert!(r.min_thickness_cm < 0.5 && r.min_thickness_cm > 0.1, "{r:?}");
+        assert!(
+            r.min_thickness_cm < 0.5 && r.min_thickness_cm > 0.1,
+            "{r:?}"
+        );
         assert!((r.max_thickness_cm - 0.5).abs() < 1e-9, "{r:?}");
         // the waist everywhere
         let mut narrow_tube = s.clone();
