@@ -10,33 +10,23 @@ use crate::surface::Surface;
 use nalgebra::{Point3, Vector3};
 use std::f64::consts::PI;
 
-/// The shapes `pipeline sample` generates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Shape {
-    /// Straight tube along +x (the colon of the reference experiments).
-    Colon,
-    /// Planar arc (duodenum-like C).
-    CLoop,
-    /// Two parallel limbs joined by a half circle, a small gap apart.
-    ULoop,
-    /// Helical tube (non-planar, constant curvature and torsion).
-    Helix,
+crate::choice! {
+    /// The shapes `pipeline sample` generates (`geometry.sample`).
+    pub enum Shape {
+        /// Straight tube along +x (the colon of the reference experiments).
+        Colon = "colon",
+        /// Planar arc (duodenum-like C).
+        CLoop = "c-loop",
+        /// Two parallel limbs joined by a half circle, a small gap apart.
+        ULoop = "u-loop",
+        /// Helical tube (non-planar, constant curvature and torsion).
+        Helix = "helix",
+    }
 }
 
 impl Shape {
-    pub const ALL: [Shape; 4] = [Shape::Colon, Shape::CLoop, Shape::ULoop, Shape::Helix];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Shape::Colon => "colon",
-            Shape::CLoop => "c-loop",
-            Shape::ULoop => "u-loop",
-            Shape::Helix => "helix",
-        }
-    }
-
     pub fn from_name(s: &str) -> Option<Shape> {
-        Shape::ALL.into_iter().find(|k| k.name() == s)
+        Shape::ALL.iter().copied().find(|k| k.name() == s)
     }
 
     pub fn describe(self) -> &'static str {
@@ -612,7 +602,7 @@ mod tests {
 
     #[test]
     fn capped_samples_are_closed_outward_and_close_to_analytic_volume() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let s = generate(&p).unwrap();
             let edges = EdgeMap::build(&s.surface.triangles);
@@ -634,7 +624,7 @@ mod tests {
 
     #[test]
     fn open_samples_have_two_boundary_loops_on_the_circle() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = SampleParams {
                 capped: false,
                 ..shape.defaults()

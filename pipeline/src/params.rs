@@ -309,7 +309,7 @@ fn rule(key: &str) -> Option<Rule> {
         }
     }
     Some(match key {
-        "geometry.sample" => OneOf(&["colon", "c-loop", "u-loop", "helix"]),
+        "geometry.sample" => OneOf(gut_mesh::samples::Shape::NAMES),
         "geometry.radius"
         | "geometry.length"
         | "geometry.bend_radius"
@@ -321,7 +321,7 @@ fn rule(key: &str) -> Option<Rule> {
         "geometry.noise" => NonNeg,
         "geometry.seed" => IntAtLeast(0),
         "geometry.capped" => return None,
-        "ingest.units" => OneOf(&["auto", "mm", "cm", "m"]),
+        "ingest.units" => OneOf(stages::ingest::UnitsChoice::NAMES),
         "ingest.part" => Name,
         "repair.weld_tolerance" | "repair.target_edge_length" => NonNeg,
         "repair.min_kept_area" => In(0.0, 1.0),
@@ -407,6 +407,15 @@ fn rule(key: &str) -> Option<Rule> {
 /// The largest luminal pressure accepted, kPa (`lumen.pressure`, and the
 /// solver's `--pressure`): well above any pressure measured in the gut.
 pub const LUMEN_PRESSURE_MAX: f64 = 50.0;
+
+/// The words `key` takes, when it takes one of a few (its rule's list, the
+/// choice's `NAMES`); None for any other key.
+pub fn words(key: &str) -> Option<&'static [&'static str]> {
+    match rule(key)? {
+        Rule::OneOf(w) | Rule::WordOrPoint(w) => Some(w),
+        _ => None,
+    }
+}
 
 /// What is wrong with `v` as the value of `key` by the rule `make` checks it
 /// with, for the solver's own overrides (`solve --set ep.k=…`,
@@ -714,7 +723,7 @@ mod tests {
         let p = Params::resolve(None, &[parse_set("repair.weld_tolerance=1").unwrap()]).unwrap();
         assert_eq!(p.typed.repair.weld_tolerance, 1.0);
         let p = Params::resolve(None, &[parse_set("ingest.units=mm").unwrap()]).unwrap();
-        assert_eq!(p.typed.ingest.units, "mm");
+        assert_eq!(p.typed.ingest.units, stages::ingest::UnitsChoice::Mm);
         let e = Params::resolve(None, &[parse_set("repair.smooth_iteration=20").unwrap()])
             .unwrap_err()
             .to_string();

@@ -56,7 +56,7 @@ pub struct Sections {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Geometry {
-    pub sample: String,
+    pub sample: gut_mesh::samples::Shape,
     pub radius: f64,
     pub length: f64,
     pub bend_radius: f64,
@@ -73,7 +73,7 @@ pub struct Geometry {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Ingest {
-    pub units: String,
+    pub units: stages::ingest::UnitsChoice,
     /// One named part of the file ("" for the whole).
     pub part: String,
 }

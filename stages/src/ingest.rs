@@ -24,6 +24,28 @@ use crate::io::{self, Format, ReadError};
 use crate::measure::estimate_tube_radius;
 use crate::mesh::Surface;
 
+gut_mesh::choice! {
+    /// `ingest.units`: the input's length unit, or `auto` (inferred).
+    pub enum UnitsChoice {
+        Auto = "auto",
+        Mm = "mm",
+        Cm = "cm",
+        M = "m",
+    }
+}
+
+impl UnitsChoice {
+    /// The unit given (None: inferred from the surface).
+    pub fn units(self) -> Option<Units> {
+        match self {
+            UnitsChoice::Auto => None,
+            UnitsChoice::Mm => Some(Units::Mm),
+            UnitsChoice::Cm => Some(Units::Cm),
+            UnitsChoice::M => Some(Units::M),
+        }
+    }
+}
+
 /// Length units of an input file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Units {

@@ -123,7 +123,7 @@ mod tests {
 
     #[test]
     fn radius_of_samples_within_ten_percent() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let s = generate(&p).unwrap();
             let r = estimate_tube_radius(&s.surface, 1500).unwrap();

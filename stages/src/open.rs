@@ -2038,7 +2038,7 @@ mod tests {
 
     #[test]
     fn flat_caps_are_removed_leaving_the_rim() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
             let mut s = sample.surface.clone();
@@ -2070,7 +2070,7 @@ mod tests {
 
     #[test]
     fn rounded_ends_are_cut_square_one_radius_inside() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
             let mut s = domed(&sample, 0.6);
@@ -2112,7 +2112,7 @@ mod tests {
     /// is there, square to the axis, on every sample shape.
     #[test]
     fn rounded_ends_are_cut_past_their_last_ring_shaped_section() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
             let mut s = domed(&sample, 0.6);
@@ -2152,7 +2152,7 @@ mod tests {
 
     #[test]
     fn the_geodesic_bands_cut_a_rounded_end_square_to_the_axis() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             let p = shape.defaults();
             let sample = generate(&p).unwrap();
             let r = p.radius;

@@ -6,47 +6,31 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
-use gut_mesh::samples::{self, SampleParams, Shape};
+use gut_mesh::samples::{self, SampleParams};
 use serde_json::json;
-use stages::ingest::{self, Units};
+use stages::ingest;
 use std::collections::BTreeMap;
 
 pub struct Ingest;
 
 /// Built-in geometry from the `[geometry]` section.
-pub fn sample_params(p: &Params) -> Result<SampleParams> {
-    let name = p.typed.geometry.sample.as_str();
-    let shape = Shape::from_name(name).ok_or_else(|| {
-        Error::input(format!(
-            "`geometry.sample` = `{name}` is not a known shape; use one of: {}",
-            Shape::ALL.map(|s| s.name()).join(", ")
-        ))
-    })?;
-    Ok(SampleParams {
-        shape,
-        radius: p.typed.geometry.radius,
-        length: p.typed.geometry.length,
-        bend_radius: p.typed.geometry.bend_radius,
-        angle_deg: p.typed.geometry.angle_deg,
-        gap: p.typed.geometry.gap,
-        pitch: p.typed.geometry.pitch,
-        turns: p.typed.geometry.turns,
-        capped: p.typed.geometry.capped,
-        edge: p.typed.geometry.edge,
-        noise: p.typed.geometry.noise,
-        seed: p.typed.geometry.seed,
+pub fn sample_params(p: &Params) -> SampleParams {
+    let g = &p.typed.geometry;
+    SampleParams {
+        shape: g.sample,
+        radius: g.radius,
+        length: g.length,
+        bend_radius: g.bend_radius,
+        angle_deg: g.angle_deg,
+        gap: g.gap,
+        pitch: g.pitch,
+        turns: g.turns,
+        capped: g.capped,
+        edge: g.edge,
+        noise: g.noise,
+        seed: g.seed,
         bands: 0,
-    })
-}
-
-pub fn units_param(p: &Params) -> Result<Option<Units>> {
-    let u = p.typed.ingest.units.as_str();
-    if u == "auto" {
-        return Ok(None);
     }
-    Units::parse(u)
-        .map(Some)
-        .ok_or_else(|| Error::input(format!("`ingest.units` = `{u}`: use mm, cm, m or auto")))
 }
 
 impl Stage for Ingest {
@@ -82,7 +66,7 @@ impl Stage for Ingest {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let mut notes = Vec::new();
         let Some(path) = &ctx.case.config.input else {
-            let sp = sample_params(ctx.params)?;
+            let sp = sample_params(ctx.params);
             let sample = samples::generate(&sp)
                 .map_err(|e| Error::input(format!("[geometry] of the template: {e}")))?;
             write_surface(ctx.out, &sample.surface)?;
@@ -98,7 +82,7 @@ impl Stage for Ingest {
         };
         let bytes = std::fs::read(path).map_err(|e| Error::io("cannot read", path, e))?;
         let ext = path.extension().and_then(|e| e.to_str());
-        let units = units_param(ctx.params)?;
+        let units = ctx.params.typed.ingest.units.units();
         let part = Some(ctx.params.typed.ingest.part.as_str()).filter(|p| !p.is_empty());
         let (surface, rep) = ingest::ingest_part(&bytes, ext, units, part)
             .map_err(|e| Error::input(format!("`{}`: {e}", path.display())))?;
