@@ -13,6 +13,7 @@ mod cache;
 mod centreline;
 mod cli;
 mod concurrency;
+mod declared;
 mod geometry;
 mod solve;
 mod trust;
