@@ -78,6 +78,35 @@ pub fn check(dir: &Path) -> Report {
             return done(problems, summary);
         }
     };
+    check_header(&man, &mut problems);
+    check_files(&bundle, &man, &mut problems);
+    check_groups(&man, &mut problems);
+    check_msh(&bundle, &man, &mut problems);
+    for b in &man.bodies {
+        check_body(&bundle, b, &mut problems);
+    }
+    check_vtu(&bundle, &man, &mut problems);
+    check_declared_counts(&bundle, &man, &mut problems);
+    check_usable(&bundle, &mut problems);
+    summary.insert("nodes".into(), man.counts.nodes.into());
+    summary.insert("cells".into(), man.counts.cells.into());
+    summary.insert("boundary_faces".into(), man.counts.boundary_faces.into());
+    summary.insert("probes".into(), man.counts.probes.into());
+    summary.insert(
+        "groups".into(),
+        man.groups
+            .iter()
+            .map(|g| format!("{} ({})", g.name, g.elements))
+            .collect::<Vec<_>>()
+            .into(),
+    );
+    summary.insert("fields".into(), man.fields.len().into());
+    summary.insert("files".into(), (man.files.len() + 1).into());
+    done(problems, summary)
+}
+
+/// The manifest's schema version, units and input digest.
+fn check_header(man: &Manifest, problems: &mut Vec<String>) {
     if man.schema_version != SCHEMA_VERSION {
         problems.push(format!(
             "{MANIFEST}: schema_version {} (this tool reads {SCHEMA_VERSION})",
@@ -100,6 +129,11 @@ pub fn check(dir: &Path) -> Report {
             problems.push(format!("{MANIFEST}: input.sha256 `{h}` is not a SHA-256"));
         }
     }
+}
+
+/// Every listed file inside the bundle, with its size and SHA-256, and the
+/// files every bundle holds listed.
+fn check_files(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {
     // files: present, size, hash
     for f in &man.files {
         let p = bundle.join(&f.path);
@@ -145,6 +179,11 @@ pub fn check(dir: &Path) -> Report {
             problems.push(format!("{MANIFEST}: does not list {required}"));
         }
     }
+}
+
+/// The physical groups: none empty, the four boundary groups covered, a
+/// volume group, and each dimension's groups partitioning its elements.
+fn check_groups(man: &Manifest, problems: &mut Vec<String>) {
     for g in &man.groups {
         if g.elements == 0 {
             problems.push(format!("{MANIFEST}: physical group `{}` is empty", g.name));
@@ -178,28 +217,6 @@ pub fn check(dir: &Path) -> Report {
             ));
         }
     }
-    check_msh(&bundle, &man, &mut problems);
-    for b in &man.bodies {
-        check_body(&bundle, b, &mut problems);
-    }
-    check_vtu(&bundle, &man, &mut problems);
-    check_declared_counts(&bundle, &man, &mut problems);
-    check_usable(&bundle, &mut problems);
-    summary.insert("nodes".into(), man.counts.nodes.into());
-    summary.insert("cells".into(), man.counts.cells.into());
-    summary.insert("boundary_faces".into(), man.counts.boundary_faces.into());
-    summary.insert("probes".into(), man.counts.probes.into());
-    summary.insert(
-        "groups".into(),
-        man.groups
-            .iter()
-            .map(|g| format!("{} ({})", g.name, g.elements))
-            .collect::<Vec<_>>()
-            .into(),
-    );
-    summary.insert("fields".into(), man.fields.len().into());
-    summary.insert("files".into(), (man.files.len() + 1).into());
-    done(problems, summary)
 }
 
 fn check_msh(bundle: &Path, man: &Manifest, problems: &mut Vec<String>) {

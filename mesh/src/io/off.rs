@@ -129,8 +129,24 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
             ),
         ));
     }
-    let mut vertices = Vec::with_capacity(nv);
-    for (i, (l, w)) in body[..nv].iter().enumerate() {
+    let vertices = read_vertices(&body[..nv], &syntax)?;
+    let triangles = read_faces(&body[nv..nv + nf], nv, &syntax)?;
+    if triangles.is_empty() {
+        return Err(ReadError::ZeroTriangles);
+    }
+    Ok(Surface::new(vertices, triangles))
+}
+
+/// How a line's syntax error is made (its line number, the message).
+type Syntax<'a> = dyn Fn(usize, String) -> ReadError + 'a;
+
+/// The vertex lines: x y z first (the rest of each line is ignored).
+fn read_vertices(
+    body: &[&(usize, Vec<&str>)],
+    syntax: &Syntax,
+) -> Result<Vec<Point3<f64>>, ReadError> {
+    let mut vertices = Vec::with_capacity(body.len());
+    for (i, (l, w)) in body.iter().enumerate() {
         if w.len() < 3 {
             return Err(syntax(
                 *l,
@@ -150,8 +166,18 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
         }
         vertices.push(Point3::new(p[0], p[1], p[2]));
     }
-    let mut triangles = Vec::with_capacity(nf);
-    for (f, (l, w)) in body[nv..nv + nf].iter().enumerate() {
+    Ok(vertices)
+}
+
+/// The face lines (a corner count, then the corners), each fanned into
+/// triangles; `nv` vertices exist.
+fn read_faces(
+    body: &[&(usize, Vec<&str>)],
+    nv: usize,
+    syntax: &Syntax,
+) -> Result<Vec<[u32; 3]>, ReadError> {
+    let mut triangles = Vec::with_capacity(body.len());
+    for (f, (l, w)) in body.iter().enumerate() {
         let n = w[0].parse::<usize>().map_err(|_| {
             syntax(
                 *l,
@@ -185,10 +211,7 @@ pub fn read(bytes: &[u8]) -> Result<Surface, ReadError> {
             triangles.push([idx[0], idx[k], idx[k + 1]]);
         }
     }
-    if triangles.is_empty() {
-        return Err(ReadError::ZeroTriangles);
-    }
-    Ok(Surface::new(vertices, triangles))
+    Ok(triangles)
 }
 
 #[cfg(test)]

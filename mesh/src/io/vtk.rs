@@ -81,34 +81,45 @@ fn precheck_legacy(bytes: &[u8]) -> Result<(), ReadError> {
         }
     }
     if binary {
-        // sections are interleaved with raw data: bound each declared size
-        // by the file length
-        let mut at = 0usize;
-        while let Some(pos) = find(&bytes[at..], b"POINTS ").map(|p| p + at) {
-            let line_end = bytes[pos..]
-                .iter()
-                .position(|&b| b == b'\n')
-                .map_or(bytes.len(), |e| pos + e);
-            let line = String::from_utf8_lossy(&bytes[pos..line_end]).into_owned();
-            let n: u64 = line
-                .split_whitespace()
-                .nth(1)
-                .and_then(|x| x.parse().ok())
-                .unwrap_or(0);
-            if n.saturating_mul(12) > bytes.len() as u64 {
-                return Err(ReadError::Format {
-                    format: "legacy VTK",
-                    msg: format!(
-                        "`{}` declares {n} points but the whole file is {} bytes",
-                        line.trim(),
-                        bytes.len()
-                    ),
-                });
-            }
-            at = line_end;
-        }
-        return Ok(());
+        precheck_binary(bytes)
+    } else {
+        precheck_ascii(bytes)
     }
+}
+
+/// A binary legacy file: its sections are interleaved with raw data, so
+/// each declared point count is bounded by the file's length.
+fn precheck_binary(bytes: &[u8]) -> Result<(), ReadError> {
+    let mut at = 0usize;
+    while let Some(pos) = find(&bytes[at..], b"POINTS ").map(|p| p + at) {
+        let line_end = bytes[pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(bytes.len(), |e| pos + e);
+        let line = String::from_utf8_lossy(&bytes[pos..line_end]).into_owned();
+        let n: u64 = line
+            .split_whitespace()
+            .nth(1)
+            .and_then(|x| x.parse().ok())
+            .unwrap_or(0);
+        if n.saturating_mul(12) > bytes.len() as u64 {
+            return Err(ReadError::Format {
+                format: "legacy VTK",
+                msg: format!(
+                    "`{}` declares {n} points but the whole file is {} bytes",
+                    line.trim(),
+                    bytes.len()
+                ),
+            });
+        }
+        at = line_end;
+    }
+    Ok(())
+}
+
+/// An ASCII legacy file: every section holds the numbers it declares, and
+/// every cell list the cells; the first one that does not is named by line.
+fn precheck_ascii(bytes: &[u8]) -> Result<(), ReadError> {
     let text = String::from_utf8_lossy(bytes);
     const KEYWORDS: &[&str] = &[
         "POINTS",

@@ -130,6 +130,37 @@ fn analysis_json(an: &ep_run::Analysis) -> serde_json::Value {
 }
 
 /// The EP from `start_step` to `--t-end`: probe rows into `pw` (the file
+
+/// The run's options as its key and summary record them. Options added
+/// later appear only when given: a default run keeps the summary (and the
+/// recorded digests) it always had.
+fn ep_options_json(o: &Options) -> serde_json::Value {
+    let mut options_json = json!({
+        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
+        "mass": o.mass, "factor": o.precision, "frames_every": o.frames_every,
+    });
+    if let Some(c) = o.checkpoint_every {
+        options_json["checkpoint_every"] = json!(c);
+    }
+    options_json
+}
+
+/// `frequency.csv` and `us_map.png` of the analysed traces.
+fn write_analysis(
+    tmp: &Path,
+    an: &ep_run::Analysis,
+    us_trace: &[Vec<f64>],
+    times: &[f64],
+    probe_s: &[f64],
+) -> Result<()> {
+    let fpath = tmp.join("frequency.csv");
+    let mut fcsv = Vec::new();
+    ep_run::write_frequency_csv(an, &mut fcsv)
+        .and_then(|_| std::fs::write(&fpath, fcsv))
+        .map_err(|e| Error::io("cannot write", &fpath, e))?;
+    write_us_map(tmp, us_trace, times, probe_s)
+}
+
 /// `pcsv`), frames and checkpoints through `obs`, and the traces.
 fn run_tissue(
     tissue: &mut Tissue,
@@ -171,15 +202,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let opened = open_bundle(dir, &ui)?;
     let bundle = opened.bundle.clone();
     let (model, model_json) = model(&bundle, &o.sets)?;
-    let mut options_json = json!({
-        "physics": "ep", "t_end": o.t_end, "dt": o.dt, "output_every": o.output_every,
-        "mass": o.mass, "factor": o.precision, "frames_every": o.frames_every,
-    });
-    // options added later appear only when given: a default run keeps the
-    // summary (and the recorded digests) it always had
-    if let Some(c) = o.checkpoint_every {
-        options_json["checkpoint_every"] = json!(c);
-    }
+    let mut options_json = ep_options_json(o);
     let start = start_from(o, &bundle, &mut options_json, &ui)?;
     let mut solve = match Solve::key(
         opened,
@@ -275,12 +298,7 @@ pub fn solve_ep(dir: &Path, o: &Options, ui: Ui) -> Result<Outcome> {
     let s_field = field(&cm, "s", Location::Point)?;
     let node_s: Vec<f64> = probe_node.iter().map(|&v| s_field[v]).collect();
     let an = ep_run::analyse(&traces, &node_s, &model, &eps_i, o.dt);
-    let fpath = tmp.join("frequency.csv");
-    let mut fcsv = Vec::new();
-    ep_run::write_frequency_csv(&an, &mut fcsv)
-        .and_then(|_| std::fs::write(&fpath, fcsv))
-        .map_err(|e| Error::io("cannot write", &fpath, e))?;
-    write_us_map(&tmp, us_trace, times, &probe_s)?;
+    write_analysis(&tmp, &an, us_trace, times, &probe_s)?;
     let summary = json!({
         "key": key,
         "complete": complete,

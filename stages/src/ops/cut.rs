@@ -415,26 +415,18 @@ pub struct RegionCutError {
     pub why: String,
 }
 
-/// Cut `s` with the plane (o, n) within `region` of its axis line and
-/// remove the part that holds `tip`, made of faces whose corners are all
-/// `removable`; returns the new ring and the number of faces added.
-pub fn plane_cut_within(
+/// Snap vertices close to the plane onto it: very close ones, and those
+/// where the plane would cut an edge within SNAP of its length from
+/// them (that cut would leave a sliver of a triangle beside the ring).
+/// Returns each vertex's signed distance from the plane after the snap,
+/// and which vertices lie on it within `in_region`.
+fn snap_to_plane(
     s: &mut Surface,
     o: Point3<f64>,
     n: Vector3<f64>,
-    region: f64,
-    tip: u32,
-    end: &'static str,
-    removable: &dyn Fn(&Point3<f64>) -> bool,
-) -> Result<(Vec<u32>, usize), RegionCutError> {
-    let eps = 1e-3 * s.mean_edge_length();
-    let in_region = |p: &Point3<f64>| {
-        let d = p - o;
-        (d - n * d.dot(&n)).norm() < region
-    };
-    // Snap vertices close to the plane onto it: very close ones, and those
-    // where the plane would cut an edge within SNAP of its length from
-    // them (that cut would leave a sliver of a triangle beside the ring).
+    eps: f64,
+    in_region: &dyn Fn(&Point3<f64>) -> bool,
+) -> (Vec<f64>, Vec<bool>) {
     let mut d: Vec<f64> = s.vertices.iter().map(|p| (p - o).dot(&n)).collect();
     let mut snap: Vec<bool> = d.iter().map(|dv| dv.abs() < eps).collect();
     for t in &s.triangles {
@@ -484,6 +476,27 @@ pub fn plane_cut_within(
     for (v, &dv) in d.iter().enumerate() {
         on_plane[v] = dv == 0.0 && in_region(&s.vertices[v]);
     }
+    (d, on_plane)
+}
+
+/// Cut `s` with the plane (o, n) within `region` of its axis line and
+/// remove the part that holds `tip`, made of faces whose corners are all
+/// `removable`; returns the new ring and the number of faces added.
+pub fn plane_cut_within(
+    s: &mut Surface,
+    o: Point3<f64>,
+    n: Vector3<f64>,
+    region: f64,
+    tip: u32,
+    end: &'static str,
+    removable: &dyn Fn(&Point3<f64>) -> bool,
+) -> Result<(Vec<u32>, usize), RegionCutError> {
+    let eps = 1e-3 * s.mean_edge_length();
+    let in_region = |p: &Point3<f64>| {
+        let d = p - o;
+        (d - n * d.dot(&n)).norm() < region
+    };
+    let (mut d, mut on_plane) = snap_to_plane(s, o, n, eps, &in_region);
     let n_faces = s.triangles.len();
     // The strip of faces to split: crossing faces near the axis, grown
     // through the edges that cross the plane. Every crossing edge of the
