@@ -37,8 +37,10 @@ impl Stage for Thicken {
         // 11: one grid budget for all the distance method's attempts; 12:
         // a tube with needles or caps remeshed first; 13: thinned places
         // graded into the wall (stages::thicken::MAX_SLOPE); 14: `auto`
-        // builds inward where the surface meets itself outside
-        14
+        // builds inward where the surface meets itself outside; 15: an
+        // inward wall's folded lumen is a wall too thin there (thinner walls
+        // are tried), not the input crossing itself
+        15
     }
     fn describe(&self) -> &'static str {
         "thicken the tube into a closed wall solid: normal offset, or the level set at the wall thickness where the offset fails"

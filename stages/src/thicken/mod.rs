@@ -806,8 +806,8 @@ fn thicken_once(
     Ok((wall, report))
 }
 /// The error of an offset that still folds after the shrink rounds: the
-/// input surface crossing itself where two of its own (lumen) faces
-/// intersect, else a wall too thin at the first fold.
+/// input surface crossing itself where two faces of its own copy in the
+/// wall intersect, else a wall too thin at the first fold.
 fn fold_error(
     s: &Surface,
     wall: &Surface,
@@ -817,10 +817,20 @@ fn fold_error(
     p: &ThickenParams,
 ) -> ThickenError {
     let f = bad.first().map_or(0, |b| b.0);
-    // lumen faces (the even ones of the first 2·F) crossing each
-    // other: the input surface itself passes through itself there
-    let lumen = |f: usize| f < 2 * s.triangles.len() && f % 2 == 0;
-    if let Some(&(f, _)) = bad.iter().find(|&&(f, g)| lumen(f) && lumen(g)) {
+    // faces of the input's own copy crossing each other (of the first 2·F,
+    // the even ones are the lumen's, the odd ones the serosa's): the input
+    // surface passes through itself there. The copy that was offset (the
+    // lumen of an inward wall, both of a centred one) crossing itself is a
+    // fold of the offset, not of the input.
+    let input = |f: usize| {
+        f < 2 * s.triangles.len()
+            && match p.direction {
+                Direction::Outward => f % 2 == 0,
+                Direction::Inward => f % 2 == 1,
+                Direction::Centred => false,
+            }
+    };
+    if let Some(&(f, _)) = bad.iter().find(|&&(f, g)| input(f) && input(g)) {
         let q = s.triangle_points(f / 2)[0];
         return ThickenError::SurfaceCrossesItself {
             x: q.x,
@@ -1428,7 +1438,7 @@ mod tests {
 
     #[test]
     fn every_sample_gives_a_valid_wall_capped_and_open_with_noise() {
-        for shape in Shape::ALL {
+        for &shape in Shape::ALL {
             for capped in [true, false] {
                 let p = SampleParams {
                     capped,
@@ -1501,6 +1511,56 @@ mod tests {
         )
         .unwrap_err();
         assert!(matches!(e, ThickenError::ThickerThanRadius { .. }), "{e}");
+    }
+
+    /// Which copy of the tube folds decides the error: two faces of the
+    /// input's own copy crossing (the lumen of an outward wall, the serosa
+    /// of an inward one) are the input passing through itself; the offset
+    /// copy crossing itself is a wall too thin there. (An inward wall's
+    /// folded lumen was once reported as the input crossing itself, which
+    /// repair had found it did not.)
+    #[test]
+    fn a_fold_is_the_inputs_crossing_only_on_the_inputs_own_copy() {
+        let p = SampleParams {
+            length: 6.0,
+            edge: 0.5,
+            ..Shape::Colon.defaults()
+        };
+        let (wall, _, sample) = wall_of(&p, &ThickenParams::default()).unwrap();
+        let s = &sample.surface;
+        let nv = s.vertices.len();
+        let (t_in, t_out) = (vec![0.0; nv], vec![0.5; nv]);
+        // faces 2f (lumen) and 2f + 1 (serosa) of tube triangles 0 and 7
+        let lumen_pair = [(0, 14)];
+        let serosa_pair = [(1, 15)];
+        for (direction, input, offset) in [
+            (Direction::Outward, lumen_pair, serosa_pair),
+            (Direction::Inward, serosa_pair, lumen_pair),
+        ] {
+            let p = ThickenParams {
+                direction,
+                ..Default::default()
+            };
+            let e = fold_error(s, &wall, &input, &t_in, &t_out, &p);
+            assert!(
+                matches!(e, ThickenError::SurfaceCrossesItself { .. }),
+                "{direction:?}: {e}"
+            );
+            let e = fold_error(s, &wall, &offset, &t_in, &t_out, &p);
+            assert!(
+                matches!(e, ThickenError::TooThin { .. }),
+                "{direction:?}: {e}"
+            );
+        }
+        // a centred wall offsets both copies
+        let p = ThickenParams {
+            direction: Direction::Centred,
+            ..Default::default()
+        };
+        for pair in [lumen_pair, serosa_pair] {
+            let e = fold_error(s, &wall, &pair, &t_in, &t_out, &p);
+            assert!(matches!(e, ThickenError::TooThin { .. }), "{e}");
+        }
     }
 
     /// A pinch of the lumen at one ring (a waist of 0.375 cm radius in a
