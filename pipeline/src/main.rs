@@ -338,7 +338,7 @@ struct SolveArgs {
         default_value_t = 0.1
     )]
     stab: f64,
-    /// mech, em: each cell's volumetric penalty κ = bulk · μ, κ/2 (J − 1)²
+    /// mech, em: each cell's volumetric energy κ = bulk · μ, κ/4 (J² − 1 − 2 ln J)
     /// added to the strain energy. It vanishes where the wall keeps its
     /// volume; without it (0) one cell of a real wall can collapse while its
     /// neighbours swell, the nodal pressures holding the volume only on

@@ -363,6 +363,19 @@ fn csv_columns(path: &Path) -> BTreeMap<String, Vec<f64>> {
     cols
 }
 
+/// A folder holding the Rectum fixture (`rectum.vtk`) and its case
+/// `r.case`, made with the defaults.
+fn rectum_case() -> tempfile::TempDir {
+    let t = tempfile::tempdir().unwrap();
+    std::fs::copy(
+        repo().join("tests/data/mech/rectum_00080.vtk"),
+        t.path().join("rectum.vtk"),
+    )
+    .unwrap();
+    run(t.path(), &["make", "rectum.vtk", "--out", "r.case", "-q"]).ok();
+    t
+}
+
 /// A real thin wall (the HuBMAP Rectum: two wall surfaces 0.6–0.9 mm apart,
 /// cells about 0.5 cm wide) inflated to 1 kPa, by about 2 cm: each cell
 /// keeps its volume (J's 1st–99th percentiles inside 0.9–1.1) at the
@@ -373,13 +386,7 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
     if !gmsh_available() {
         return;
     }
-    let t = tempfile::tempdir().unwrap();
-    std::fs::copy(
-        repo().join("tests/data/mech/rectum_00080.vtk"),
-        t.path().join("rectum.vtk"),
-    )
-    .unwrap();
-    run(t.path(), &["make", "rectum.vtk", "--out", "r.case", "-q"]).ok();
+    let t = rectum_case();
     // its two walls: the outer is kept, and the input is read as the serosa
     let man: serde_json::Value =
         serde_json::from_slice(&std::fs::read(t.path().join("r.case/bundle/case.json")).unwrap())
@@ -880,4 +887,39 @@ fn solve_em_contracts_the_wall_where_the_slow_wave_is() {
     );
     assert_eq!(r.code, 2, "{}", r.stderr);
     assert!(r.stderr.contains("t = 50, 100 s"), "{}", r.stderr);
+}
+
+/// The wall's volumetric energy stops a cell from being crushed: its
+/// pressure grows without bound as a cell's volume goes to zero (U(J) =
+/// κ/4 (J² − 1 − 2 ln J)), where κ/2 (J − 1)² held it at most at κ and let
+/// the most compressed cell of the real rectum at 6 kPa keep 9 % of its
+/// volume (and a collapsed lumen's cells invert on a converging load path).
+#[test]
+fn no_cell_of_a_real_wall_is_crushed_under_a_high_pressure() {
+    if !gmsh_available() {
+        return;
+    }
+    let t = rectum_case();
+    run(
+        t.path(),
+        &[
+            "solve",
+            "r.case",
+            "--physics",
+            "mech",
+            "--pressure",
+            "6",
+            "--no-frames",
+            "--results",
+            "high",
+        ],
+    )
+    .ok();
+    let s = solve_summary(&t.path().join("high"));
+    assert_eq!(s["complete"], true, "{s}");
+    let jmin = s["J_range"][0].as_f64().unwrap();
+    assert!(
+        jmin > 0.25,
+        "the most compressed cell keeps {jmin:.3} of its volume: {s}"
+    );
 }

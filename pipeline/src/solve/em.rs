@@ -25,7 +25,7 @@ use gut_solver::mech::{Activation, Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 12;
+pub const EM_VERSION: u32 = 13;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {
@@ -561,6 +561,29 @@ impl RunFacts {
 }
 
 /// The EP tissue at `--t-start` (see [`start_tissue`]), said of a case
+
+/// The EP state to start from (`--from` at `--t-start`), checked against
+/// the bundle's node count, and its description; None from rest.
+fn em_checkpoint(
+    o: &EmOptions,
+    bundle: &Path,
+    ui: &Ui,
+) -> Result<Option<(gut_solver::ep::Checkpoint, String)>> {
+    let n_nodes = crate::check::read_manifest(bundle)
+        .map(|m| m.counts.nodes)
+        .unwrap_or(0);
+    match &o.from {
+        Some(f) => Ok(Some(load_checkpoint(
+            f,
+            Some(o.t_start),
+            o.dt,
+            n_nodes,
+            ui,
+        )?)),
+        None => Ok(None),
+    }
+}
+
 /// without probes that its manometry is left out.
 #[allow(clippy::too_many_arguments)]
 fn em_start(
@@ -594,15 +617,9 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
     let mut act = activation(&bundle)?;
     act.literal = o.literal_gamma;
     let (pressure, pressure_from) = luminal_pressure(&bundle, o.pressure, 0.0)?;
-    let n_nodes = crate::check::read_manifest(&bundle)
-        .map(|m| m.counts.nodes)
-        .unwrap_or(0);
     let start_step = (o.t_start / o.dt).round() as u64;
     let end_step = (o.t_end / o.dt).round() as u64;
-    let start = match &o.from {
-        Some(f) => Some(load_checkpoint(f, Some(o.t_start), o.dt, n_nodes, &ui)?),
-        None => None,
-    };
+    let start = em_checkpoint(o, &bundle, &ui)?;
     let options_json = options_json(
         o,
         pressure,
@@ -682,11 +699,7 @@ pub fn solve_em(dir: &Path, o: &EmOptions, ui: Ui) -> Result<Outcome> {
             }
         }
         if step % every == 0 || step == end_step {
-            let r: Vec<manometry::Reading> = case
-                .sensors
-                .iter()
-                .map(|s| manometry::read(&case.problem, &mech.x, s))
-                .collect();
+            let r = super::mech::readings_at(&case, &mech.x);
             writeln!(pw, "{}", probe_row(t, &r, &case, &tissue.state.u_s)).map_err(io)?;
             rec.sample(&case, &mech.x, t, &r);
             stages::progress::Progress::step(

@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 11;
+pub const MECH_VERSION: u32 = 12;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {
@@ -550,6 +550,26 @@ fn options_json(o: &MechOptions, pressure: f64, pressure_from: &str) -> serde_js
     options_json
 }
 
+/// What the probes read at the state `x`.
+pub(crate) fn readings_at(case: &MechCase, x: &[f64]) -> Vec<manometry::Reading> {
+    case.sensors
+        .iter()
+        .map(|s| manometry::read(&case.problem, x, s))
+        .collect()
+}
+
+/// A `probes.csv` row: the pressure, then every probe's p_i, p and u_r.
+fn readings_row(pressure: f64, r: &[manometry::Reading]) -> String {
+    let row: Vec<String> = r
+        .iter()
+        .map(|q| q.p_i)
+        .chain(r.iter().map(|q| q.p))
+        .chain(r.iter().map(|q| q.u_r))
+        .map(|v| v.to_string())
+        .collect();
+    ep_run::csv_line(pressure, &row)
+}
+
 /// `summary.json` of an inflation: the run's `facts`, and the state `x`'s
 /// figures (J, displacements, pressures by region, the probes' readings),
 /// with the warnings, said to `ui` too.
@@ -700,19 +720,8 @@ pub fn solve_mech(dir: &Path, o: &MechOptions, ui: Ui) -> Result<Outcome> {
                 } else {
                     full
                 };
-                let r: Vec<manometry::Reading> = case
-                    .sensors
-                    .iter()
-                    .map(|s| manometry::read(&case.problem, &x, s))
-                    .collect();
-                let row: Vec<String> = r
-                    .iter()
-                    .map(|q| q.p_i)
-                    .chain(r.iter().map(|q| q.p))
-                    .chain(r.iter().map(|q| q.u_r))
-                    .map(|v| v.to_string())
-                    .collect();
-                writeln!(pw, "{}", ep_run::csv_line(target, &row)).map_err(io)?;
+                let r = readings_at(&case, &x);
+                writeln!(pw, "{}", readings_row(target, &r)).map_err(io)?;
                 readings = r;
                 write_frame(&case, &x, target, &mut frames)?;
                 stages::progress::Progress::step(

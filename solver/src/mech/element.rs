@@ -67,7 +67,8 @@ pub struct TetData<'a> {
     pub fa_inv: &'a [Matrix3<f64>],
     /// The pressure stabilisation ζ, cm²/kPa.
     pub zeta: f64,
-    /// The cell's volumetric penalty κ, kPa: κ/2 (J − 1)² added to Ψ.
+    /// The cell's volumetric penalty κ, kPa: U(J) = κ/4 (J² − 1 − 2 ln J)
+    /// added to Ψ (κ/2 (J − 1)² near J = 1; unbounded as J → 0).
     pub bulk: f64,
 }
 
@@ -83,8 +84,12 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         return None;
     }
     let p = &x[12..16];
-    // the penalty's stress κ(J − 1) J F⁻ᵀ acts as a pressure −κ(J − 1)
-    let pbar = p.iter().sum::<f64>() / 4.0 - d.bulk * (j - 1.0);
+    // the penalty's stress U'(J) J F⁻ᵀ acts as a pressure −U'(J), with
+    // U = κ/4 (J² − 1 − 2 ln J): U' = κ/2 (J − 1/J), U'' = κ/2 (1 + 1/J²).
+    // κ/2 (J − 1)² has the same curvature at J = 1, but its pressure is at
+    // most κ as J → 0: nothing stopped a cell from being crushed, and a
+    // collapsed lumen's thinned cells inverted on a converging load path
+    let pbar = p.iter().sum::<f64>() / 4.0 - 0.5 * d.bulk * (j - 1.0 / j);
     let nq = d.fa_inv.len().max(1) as f64;
     let mut pk = Matrix3::zeros();
     for fa in d.fa_inv {
@@ -110,8 +115,8 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
     // and s_a = G n · ∇N_a for each stretched family,
     // K_ab,ik = V [δ_ik (2μ G∇N_a · G∇N_b + Σ c s_a s_b)
     //              + Σ 2c' (F_e n)_i (F_e n)_k s_a s_b
-    //              − pJ (h_a,i h_b,k − h_b,i h_a,k) + κJ² h_a,i h_b,k]
-    // (p including the penalty's −κ(J − 1))
+    //              − pJ (h_a,i h_b,k − h_b,i h_a,k) + U''(J) J² h_a,i h_b,k]
+    // (p including the penalty's −U'(J); U''(J) J² = κ/2 (J² + 1))
     // (the elastic part at each activation point, weighted equally)
     let f_inv_t = f.try_inverse()?.transpose();
     let h: [Vector3<f64>; 4] = std::array::from_fn(|a| f_inv_t * g[a]);
@@ -149,7 +154,7 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
             for i in 0..3 {
                 for kk in 0..3 {
                     let mut val = aniso[(i, kk)] - pj * (hab[(i, kk)] - hab[(kk, i)])
-                        + d.bulk * j * j * hab[(i, kk)];
+                        + 0.5 * d.bulk * (j * j + 1.0) * hab[(i, kk)];
                     if i == kk {
                         val += iso;
                     }

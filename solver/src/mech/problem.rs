@@ -69,7 +69,8 @@ pub struct Setup<'a> {
     pub slides: Vec<Slide>,
     /// Pressure stabilisation: ζ = stab · h² / μ per cell.
     pub stab: f64,
-    /// Each cell's volumetric penalty κ = bulk · μ (κ/2 (J − 1)² in Ψ): it
+    /// Each cell's volumetric penalty κ = bulk · μ (κ/4 (J² − 1 − 2 ln J) in
+    /// Ψ, which no cell can be crushed through): it
     /// vanishes where the wall keeps its volume, and holds every cell's J
     /// where the nodal pressures alone do not (with equal-order P1/P1 one
     /// cell can collapse while its neighbours swell, the nodal pressure
