@@ -11,6 +11,7 @@ pub mod centreline;
 pub mod fibres;
 pub mod fields;
 pub mod ingest;
+pub mod interior;
 pub mod layers;
 pub mod measure;
 pub mod open;

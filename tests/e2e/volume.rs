@@ -441,6 +441,17 @@ fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
     // gmsh's mesh (the layered one is checked in
     // `wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh`)
     let gm = ["--set", "volume.mesher=gmsh"];
+    // one layer: gmsh's mesh of the surface alone
+    let one = run(
+        t.path(),
+        &[
+            &["make", "colon_short.stl", "--out", "one.case"][..],
+            &gm,
+            &["--set", "volume.layers=1"],
+        ]
+        .concat(),
+    )
+    .ok();
     let a = run(
         t.path(),
         &[&["make", "colon_short.stl", "--out", "a.case"][..], &gm].concat(),
@@ -471,12 +482,20 @@ fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
         );
     }
     let rep = read_report(&t.path().join("a.case"), "volume", "volume_report.json");
+    // gmsh adds no node inside a wall about as thick as its triangles are
+    // wide: the wall's layers are given to it as nodes, so that no cell
+    // spans the wall with its four corners on the surface
+    assert_eq!(rep["mesher"], "gmsh", "{rep}");
+    assert!(rep["interior_nodes"].as_u64().unwrap() > 100, "{rep}");
+    assert!(
+        rep["surface_corner_fraction"].as_f64().unwrap() < 0.05,
+        "{rep}"
+    );
     let hist = rep["quality"]["histogram"].as_array().unwrap();
     let total: u64 = hist.iter().map(|b| b[1].as_u64().unwrap()).sum();
     assert_eq!(total, rep["quality"]["tets"].as_u64().unwrap());
     assert!(a.stderr.contains("radius ratio histogram"), "{}", a.stderr);
-    // the README sample meshes above the documented floor (gmsh's stronger
-    // optimisation mends its one sliver)
+    // the README sample meshes above the documented floor at once
     assert!(
         rep["quality"]["min_radius_ratio"].as_f64().unwrap() >= 0.01,
         "{rep}"
@@ -486,11 +505,21 @@ fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
         "{}",
         a.stderr
     );
+    assert!(!a.stderr.contains("meshed again"), "{}", a.stderr);
+    // gmsh's mesh of the surface alone spans the wall with every cell, and
+    // its one sliver is mended by a stronger optimisation
+    let rep1 = read_report(&t.path().join("one.case"), "volume", "volume_report.json");
+    assert_eq!(rep1["interior_nodes"], 0, "{rep1}");
+    assert_eq!(rep1["surface_corner_fraction"], 1.0, "{rep1}");
     assert!(
-        a.stderr
+        one.stderr
             .contains("meshed again with gmsh's optimiser at 0.5"),
         "{}",
-        a.stderr
+        one.stderr
+    );
+    assert!(
+        rep1["quality"]["min_radius_ratio"].as_f64().unwrap() >= 0.01,
+        "{rep1}"
     );
     // a floor above the mesh's minimum warns with the cause and a remedy
     let w = run(

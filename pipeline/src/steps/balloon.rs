@@ -80,6 +80,7 @@ impl Stage for Balloon {
             &[vec![1, 2], vec![3]],
             "the balloon's outer surface and its cavity, meshed as one hollow volume",
             &phys,
+            &[],
         )?;
         let mut faces = Vec::new();
         for (i, name) in SURFACES.iter().enumerate() {

@@ -5,6 +5,7 @@ use crate::error::{Error, Result};
 use crate::gmsh;
 use crate::stage::StageCtx;
 use gut_mesh::msh;
+use gut_mesh::surface::Point3;
 use stages::Surface;
 
 /// What [`mesh_discrete`] made.
@@ -21,9 +22,20 @@ pub struct Meshed {
     pub threshold: f64,
 }
 
+/// The first tag of the points embedded in the volume (above any the
+/// merged surface's entities take).
+const EMBEDDED_TAG: usize = 1_000_001;
+
 /// The `.geo` that merges `<stem>.stl` and makes the volume of its surface
-/// loops `loops` with its physical groups (see [`mesh_discrete`]).
-fn geo_text(stem: &str, loops: &[Vec<usize>], what: &str, phys: &[(String, Vec<usize>)]) -> String {
+/// loops `loops` with its physical groups, and the points `embedded` in it
+/// as nodes (see [`mesh_discrete`]).
+fn geo_text(
+    stem: &str,
+    loops: &[Vec<usize>],
+    what: &str,
+    phys: &[(String, Vec<usize>)],
+    embedded: &[Point3<f64>],
+) -> String {
     let stl = format!("{stem}.stl");
     let mut geo = format!("// written by pipeline: {what}\nMerge \"{stl}\";\n");
     for (i, l) in loops.iter().enumerate() {
@@ -45,6 +57,22 @@ fn geo_text(stem: &str, loops: &[Vec<usize>], what: &str, phys: &[(String, Vec<u
             "Physical Surface(\"{name}\", {}) = {{{}}};\n",
             i + 2,
             list.join(", ")
+        ));
+    }
+    if !embedded.is_empty() {
+        for (i, p) in embedded.iter().enumerate() {
+            geo.push_str(&format!(
+                "Point({}) = {{{}, {}, {}}};\n",
+                EMBEDDED_TAG + i,
+                p.x,
+                p.y,
+                p.z
+            ));
+        }
+        geo.push_str(&format!(
+            "Point{{{}:{}}} In Volume{{1}};\n",
+            EMBEDDED_TAG,
+            EMBEDDED_TAG + embedded.len() - 1
         ));
     }
     geo
@@ -146,7 +174,8 @@ fn attempt(
 /// back and checks it. `loops` are the surface loops (entity ids, 1-based,
 /// in `solid` order; the first is the outer boundary, the others holes);
 /// the physical volume is `<stem>` with tag 1 and the physical surfaces
-/// take tags 2, 3, … in `phys` order.
+/// take tags 2, 3, … in `phys` order. The points `embedded` become nodes
+/// of the mesh (inside the volume; `stages::interior`).
 pub fn mesh_discrete(
     ctx: &StageCtx,
     stem: &str,
@@ -154,6 +183,7 @@ pub fn mesh_discrete(
     loops: &[Vec<usize>],
     what: &str,
     phys: &[(String, Vec<usize>)],
+    embedded: &[Point3<f64>],
 ) -> Result<Meshed> {
     let v = &ctx.params.typed.volume;
     let algorithm = v.algorithm.gmsh_number();
@@ -161,7 +191,7 @@ pub fn mesh_discrete(
     let floor = v.min_radius_ratio;
     let exe = gmsh::locate()?;
     super::write_stl(ctx.out, &format!("{stem}.stl"), surface, true)?;
-    let geo = geo_text(stem, loops, what, phys);
+    let geo = geo_text(stem, loops, what, phys, embedded);
     let t0 = std::time::Instant::now();
     let attempt = |alg: i32, threshold: f64| attempt(ctx, &exe, stem, &geo, alg, threshold);
     // HXT cannot always recover a boundary with near-contacts that the

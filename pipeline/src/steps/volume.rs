@@ -60,8 +60,9 @@ impl Stage for Volume {
     fn version(&self) -> u32 {
         // 4: the kept run's files always (not a rejected re-mesh's), gmsh
         // in a fixed environment; 5: layered walls; 6: the lumen gives
-        // way where the serosa alone does not untangle the layers
-        6
+        // way where the serosa alone does not untangle the layers; 7: a
+        // wall gmsh meshes gets nodes inside (stages::interior)
+        7
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall (layers of prisms, or gmsh) and tag its boundary"
@@ -95,7 +96,7 @@ impl Stage for Volume {
                     Ok(l) => Some(l),
                     Err(e) if asked == Mesher::Auto => {
                         notes.push(format!(
-                            "warning: {e}; the wall is meshed by gmsh instead, one or two cells thick (`volume.mesher`)"
+                            "warning: {e}; the wall is meshed by gmsh instead, with its layers as nodes given inside it (`volume.mesher`)"
                         ));
                         None
                     }
@@ -132,6 +133,10 @@ impl Stage for Volume {
             }
             None => {
                 let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
+                // gmsh adds no node inside a wall about as thick as its
+                // triangles are wide: its layers are given as nodes
+                let interior =
+                    stages::interior::interior_points(&wall, &end_vertices(&wall), v.layers);
                 let super::mesher::Meshed {
                     exe,
                     mesh,
@@ -146,6 +151,7 @@ impl Stage for Volume {
                     &[(1..=n_entities).collect()],
                     "the wall's discrete surfaces, meshed as one volume",
                     &phys,
+                    &interior.points,
                 )?;
                 if threshold_used != v.optimize_threshold {
                     notes.push(format!(
@@ -166,6 +172,8 @@ impl Stage for Volume {
                         "gmsh_seconds": gmsh_seconds,
                         "algorithm": used,
                         "optimize_threshold": threshold_used,
+                        "interior_nodes": interior.points.len(),
+                        "interior": interior,
                     }),
                     mesh,
                     q,
@@ -204,8 +212,9 @@ impl Stage for Volume {
                 report["untangled_nodes"].as_u64().unwrap_or(0)
             ),
             None => format!(
-                "gmsh {:.2} s",
-                report["gmsh_seconds"].as_f64().unwrap_or_default()
+                "gmsh {:.2} s, with {} nodes given inside the wall (along the surface's inward rays: its layers; `volume.layers`)",
+                report["gmsh_seconds"].as_f64().unwrap_or_default(),
+                report["interior_nodes"].as_u64().unwrap_or_default()
             ),
         };
         notes.insert(
@@ -281,6 +290,20 @@ fn layered_mesh(
 
 /// The fraction of cells whose four corners all lie on the wall's surface,
 /// over the cells with no corner on an end (`inlet`, `outlet`).
+/// The vertices of the wall's end faces (`inlet`, `outlet`).
+fn end_vertices(wall: &Surface) -> Vec<bool> {
+    let mut on = vec![false; wall.vertices.len()];
+    for (f, t) in wall.triangles.iter().enumerate() {
+        let g = wall.groups.get(wall.face_group[f] as usize);
+        if g.is_some_and(|g| g == "inlet" || g == "outlet") {
+            for &v in t {
+                on[v as usize] = true;
+            }
+        }
+    }
+    on
+}
+
 fn surface_corner_fraction(m: &msh::TetMesh) -> f64 {
     let mut end = vec![false; m.vertices.len()];
     for name in ["inlet", "outlet"] {
