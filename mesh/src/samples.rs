@@ -78,9 +78,12 @@ impl Shape {
     }
 }
 
-/// Parameters of a generated tube; lengths in cm.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Parameters of a generated tube; lengths in cm. Also the `[geometry]`
+/// section of a case's parameters (the shape is its `sample`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SampleParams {
+    #[serde(rename = "sample")]
     pub shape: Shape,
     /// Lumen radius.
     pub radius: f64,
@@ -105,7 +108,9 @@ pub struct SampleParams {
     /// Seed of the noise.
     pub seed: u64,
     /// Paint the surface in this many equal bands along the centreline,
-    /// groups `band1`, `band2`, … (0 or 1: a single group `surface`).
+    /// groups `band1`, `band2`, … (0 or 1: a single group `surface`; not a
+    /// case parameter, 0 there).
+    #[serde(default)]
     pub bands: usize,
 }
 

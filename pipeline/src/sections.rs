@@ -53,22 +53,9 @@ pub struct Sections {
     pub bundle: BundleFiles,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Geometry {
-    pub sample: gut_mesh::samples::Shape,
-    pub radius: f64,
-    pub length: f64,
-    pub bend_radius: f64,
-    pub angle_deg: f64,
-    pub gap: f64,
-    pub pitch: f64,
-    pub turns: f64,
-    pub capped: bool,
-    pub edge: f64,
-    pub noise: f64,
-    pub seed: u64,
-}
+/// `[geometry]`: the template's built-in tube, the sample generator's own
+/// parameters.
+pub use gut_mesh::samples::SampleParams as Geometry;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

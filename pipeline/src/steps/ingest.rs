@@ -15,22 +15,7 @@ pub struct Ingest;
 
 /// Built-in geometry from the `[geometry]` section.
 pub fn sample_params(p: &Params) -> SampleParams {
-    let g = &p.typed.geometry;
-    SampleParams {
-        shape: g.sample,
-        radius: g.radius,
-        length: g.length,
-        bend_radius: g.bend_radius,
-        angle_deg: g.angle_deg,
-        gap: g.gap,
-        pitch: g.pitch,
-        turns: g.turns,
-        capped: g.capped,
-        edge: g.edge,
-        noise: g.noise,
-        seed: g.seed,
-        bands: 0,
-    }
+    p.typed.geometry
 }
 
 impl Stage for Ingest {
