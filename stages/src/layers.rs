@@ -626,6 +626,56 @@ pub fn surface_corner_fraction(
     all_on as f64 / counted.max(1) as f64
 }
 
+/// The nodes through the wall at the lumen node `start`: the path that
+/// goes, edge by edge, to the neighbour off the lumen farthest along `dir`
+/// (the wall's outward direction there) until it reaches a node of
+/// `serosa`, counted with both ends. A layered wall of n layers gives
+/// n + 1; a wall one cell thick, 2. None when the path turns back (no
+/// neighbour ahead) before the serosa, or is longer than `vertices.len()`.
+pub fn through_wall_nodes(
+    vertices: &[Point3<f64>],
+    tets: &[[u32; 4]],
+    lumen: &[bool],
+    serosa: &[bool],
+    start: u32,
+    dir: &nalgebra::Vector3<f64>,
+) -> Option<usize> {
+    let mut next: FxHashMap<u32, Vec<u32>> = FxHashMap::default();
+    let mut frontier = vec![start];
+    let mut count = 1usize;
+    let mut at = start;
+    while serosa.get(at as usize) != Some(&true) {
+        // the neighbours of `at`, from the cells around it (gathered once
+        // per node on the path)
+        if !next.contains_key(&at) {
+            let mut nb: Vec<u32> = tets
+                .iter()
+                .filter(|t| t.contains(&at))
+                .flat_map(|t| t.iter().copied())
+                .filter(|&v| v != at)
+                .collect();
+            nb.sort_unstable();
+            nb.dedup();
+            next.insert(at, nb);
+        }
+        let here = vertices[at as usize];
+        let best = next[&at]
+            .iter()
+            .map(|&v| (v, (vertices[v as usize] - here).dot(dir)))
+            .filter(|(v, ahead)| {
+                *ahead > 0.0 && lumen.get(*v as usize) != Some(&true) && !frontier.contains(v)
+            })
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        at = best.0;
+        frontier.push(at);
+        count += 1;
+        if count > vertices.len() {
+            return None;
+        }
+    }
+    Some(count)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -664,6 +714,40 @@ mod tests {
                     .total_cmp(&(w.vertices[b].x - 3.0).abs())
             })
             .unwrap()
+    }
+
+    /// Through a layered wall of n layers, n + 1 nodes from the lumen to
+    /// the serosa.
+    #[test]
+    fn the_path_through_a_layered_wall_meets_a_node_per_layer_and_both_surfaces() {
+        for layers in [1, 3, 5] {
+            let (w, l) = offset_wall(layers);
+            let on = |side: &str| {
+                let mut on = vec![false; l.vertices.len()];
+                for (f, g) in l.faces.iter().zip(&l.face_group) {
+                    if side_is(&w.groups[*g as usize], side) {
+                        for &v in f {
+                            on[v as usize] = true;
+                        }
+                    }
+                }
+                on
+            };
+            let (lumen, serosa) = (on("lumen"), on("serosa"));
+            let start = midway(&w, w.vertices.len() / 2);
+            let q = l.vertices[start];
+            let dir = nalgebra::Vector3::new(0.0, q.y, q.z).normalize();
+            assert_eq!(
+                through_wall_nodes(&l.vertices, &l.tets, &lumen, &serosa, start as u32, &dir),
+                Some(layers + 1),
+                "{layers} layers"
+            );
+            // a direction back into the lumen finds no way through
+            assert_eq!(
+                through_wall_nodes(&l.vertices, &l.tets, &lumen, &serosa, start as u32, &-dir),
+                None
+            );
+        }
     }
 
     #[test]

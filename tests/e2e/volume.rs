@@ -57,6 +57,15 @@ fn wall_meshes_of_the_samples_are_valid_and_reread_by_gmsh() {
         assert_eq!(rep["mesher"], "layers", "{shape}: {rep}");
         assert!(rep["layers"].as_u64().unwrap() >= 3, "{shape}: {rep}");
         assert_eq!(rep["surface_corner_fraction"], 0.0, "{shape}: {rep}");
+        // and at every probe the path from the lumen to the serosa meets a
+        // node per layer
+        let layers = rep["layers"].as_u64().unwrap();
+        let probes = read_report(&dir, "probes", "probes_report.json");
+        let through = probes["through_wall_nodes"].as_array().unwrap();
+        assert!(!through.is_empty(), "{shape}: {probes}");
+        for n in through {
+            assert_eq!(n.as_u64(), Some(layers + 1), "{shape}: {probes}");
+        }
         // a right prism's three tetrahedra have radius ratios near 0.4–0.5;
         // noise and the bends make some flatter. Where two limbs nearly
         // touch (the U-loop's 0.4 cm gap) the wall is thinned to a third of
@@ -511,6 +520,20 @@ fn two_clean_runs_give_the_same_mesh_and_its_quality_is_reported() {
     let rep1 = read_report(&t.path().join("one.case"), "volume", "volume_report.json");
     assert_eq!(rep1["interior_nodes"], 0, "{rep1}");
     assert_eq!(rep1["surface_corner_fraction"], 1.0, "{rep1}");
+    // at the probes: a node inside the wall between the lumen and the
+    // serosa with the given layers, none without
+    let through = |case: &str| -> Vec<u64> {
+        let r = read_report(&t.path().join(case), "probes", "probes_report.json");
+        r["through_wall_nodes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_u64().expect("a path through the wall at every probe"))
+            .collect()
+    };
+    let (with, without) = (through("a.case"), through("one.case"));
+    assert!(!with.is_empty() && with.iter().all(|&n| n >= 3), "{with:?}");
+    assert!(without.iter().all(|&n| n == 2), "{without:?}");
     assert!(
         one.stderr
             .contains("meshed again with gmsh's optimiser at 0.5"),

@@ -184,8 +184,9 @@ impl Stage for Probes {
         "probes"
     }
     fn version(&self) -> u32 {
-        // 3: no probe placed where some were asked for is an error
-        3
+        // 3: no probe placed where some were asked for is an error; 4: the
+        // nodes through the wall at each probe in the report
+        4
     }
     fn describe(&self) -> &'static str {
         "manometry sensor positions on the lumen, evenly spaced along s"
@@ -260,8 +261,10 @@ impl Stage for Probes {
                        "placed": mv.placed.map(|(s, t)| json!({"s_cm": s, "theta_rad": t}))})
             })
             .collect();
+        let through = through_wall_at_probes(&m, &curve, probes);
         let report = json!({"requested": want, "placed": probes.len(), "ds_cm": p.ds, "s0_cm": p.s0,
-                            "theta_rad": p.theta, "dropped": placed.dropped(), "moved": moves});
+                            "theta_rad": p.theta, "dropped": placed.dropped(), "moved": moves,
+                            "through_wall_nodes": through});
         write_json(ctx.out, "probes_report.json", &report)?;
         if want == 0 {
             notes.push(
@@ -276,9 +279,66 @@ impl Stage for Probes {
                 p.ds,
                 p.theta
             ));
+            let mut n: Vec<usize> = through.iter().flatten().copied().collect();
+            n.sort_unstable();
+            if let (Some(lo), Some(hi)) = (n.first(), n.last()) {
+                notes.push(format!(
+                    "through the wall at the probes: {lo}–{hi} nodes from the lumen to the serosa (median {}){}",
+                    n[n.len() / 2],
+                    if n.len() < through.len() {
+                        format!("; no path through at {} of them", through.len() - n.len())
+                    } else {
+                        String::new()
+                    }
+                ));
+            }
         }
         Ok(StageOutput { report, notes })
     }
+}
+
+/// The nodes through the wall at each probe (`stages::layers::
+/// through_wall_nodes` from the lumen node nearest it, along the direction
+/// from the centreline to it; None where the path found no way to the
+/// serosa).
+fn through_wall_at_probes(
+    m: &gut_mesh::msh::TetMesh,
+    curve: &gut_mesh::curve::Curve,
+    probes: &[cl::Probe],
+) -> Vec<Option<usize>> {
+    let on = |name: &str| {
+        let mut on = vec![false; m.vertices.len()];
+        for v in m.group_nodes(name) {
+            on[v as usize] = true;
+        }
+        on
+    };
+    let (lumen, serosa) = (on("lumen"), on("serosa"));
+    probes
+        .iter()
+        .map(|q| {
+            let at = gut_mesh::surface::Point3::new(q.x, q.y, q.z);
+            let start = (0..m.vertices.len())
+                .filter(|&v| lumen[v])
+                .min_by(|&a, &b| {
+                    (m.vertices[a] - at)
+                        .norm()
+                        .total_cmp(&(m.vertices[b] - at).norm())
+                })?;
+            let dir = at - curve.frame_at(q.s).0;
+            if !(dir.norm() > 0.0) {
+                return None;
+            }
+            stages::layers::through_wall_nodes(
+                &m.vertices,
+                &m.tets,
+                &lumen,
+                &serosa,
+                start as u32,
+                &dir.normalize(),
+            )
+        })
+        .collect()
 }
 
 /// One line that lists every probe that moved or was dropped.
