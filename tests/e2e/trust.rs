@@ -50,7 +50,8 @@ fn the_bundle_carries_the_mesh_the_volume_stage_kept_when_the_stronger_remesh_is
     }
     let t = tempfile::tempdir().unwrap();
     copy_sample(t.path(), "colon_short.stl");
-    // the sample's first mesh has a sliver below the floor, so the stage
+    // the sample's first mesh of its surface alone (`volume.layers=1`) has
+    // a sliver below the floor, so the stage
     // meshes again at OptimizeThreshold 0.5; this gmsh makes that second
     // mesh without any optimisation, a worse one with other tetrahedra
     let fake = fake_gmsh(
@@ -69,6 +70,8 @@ fn the_bundle_carries_the_mesh_the_volume_stage_kept_when_the_stronger_remesh_is
             fake.to_str().unwrap(),
             "--set",
             "volume.mesher=gmsh",
+            "--set",
+            "volume.layers=1",
         ],
     )
     .ok();
@@ -133,7 +136,9 @@ fn a_gmsh_killed_by_a_signal_is_a_failure_not_a_fallback() {
         "killed-gmsh",
         "if [ \"$1\" = -3 ]; then kill -9 $$; fi\nexec REAL \"$@\"",
     );
-    // killed in the stronger re-mesh only, after a first mesh was made
+    // killed in the stronger re-mesh only, after a first mesh was made (the
+    // README sample's mesh of its surface alone, `volume.layers=1`, has a
+    // sliver that the re-mesh mends)
     let killed_late = fake_gmsh(
         t.path(),
         "killed-late-gmsh",
@@ -152,6 +157,8 @@ fn a_gmsh_killed_by_a_signal_is_a_failure_not_a_fallback() {
                 fake.to_str().unwrap(),
                 "--set",
                 "volume.mesher=gmsh",
+                "--set",
+                "volume.layers=1",
             ],
         );
         assert_eq!(r.code, 1, "{}", r.stderr);
