@@ -627,8 +627,9 @@ pub fn surface_corner_fraction(
 }
 
 /// The nodes through the wall at the lumen node `start`: the path that
-/// goes, edge by edge, to the neighbour off the lumen farthest along `dir`
-/// (the wall's outward direction there) until it reaches a node of
+/// goes, edge by edge, to the neighbour off the lumen whose edge points
+/// most nearly along `dir` (the wall's outward direction there: the
+/// lumen's normal into the wall) until it reaches a node of
 /// `serosa`, counted with both ends. A layered wall of n layers gives
 /// n + 1; a wall one cell thick, 2. None when the path turns back (no
 /// neighbour ahead) before the serosa, or is longer than `vertices.len()`.
@@ -661,7 +662,10 @@ pub fn through_wall_nodes(
         let here = vertices[at as usize];
         let best = next[&at]
             .iter()
-            .map(|&v| (v, (vertices[v as usize] - here).dot(dir)))
+            .map(|&v| {
+                let d = vertices[v as usize] - here;
+                (v, d.dot(dir) / d.norm().max(1e-300))
+            })
             .filter(|(v, ahead)| {
                 *ahead > 0.0 && lumen.get(*v as usize) != Some(&true) && !frontier.contains(v)
             })

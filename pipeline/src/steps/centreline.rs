@@ -298,9 +298,9 @@ impl Stage for Probes {
 }
 
 /// The nodes through the wall at each probe (`stages::layers::
-/// through_wall_nodes` from the lumen node nearest it, along the direction
-/// from the centreline to it; None where the path found no way to the
-/// serosa).
+/// through_wall_nodes` from the lumen node nearest it, along the lumen's
+/// normal there, turned into the wall: away from the centreline; None
+/// where the path found no way to the serosa).
 fn through_wall_at_probes(
     m: &gut_mesh::msh::TetMesh,
     curve: &gut_mesh::curve::Curve,
@@ -325,7 +325,20 @@ fn through_wall_at_probes(
                         .norm()
                         .total_cmp(&(m.vertices[b] - at).norm())
                 })?;
-            let dir = at - curve.frame_at(q.s).0;
+            let lumen_tag = m.surface_tag("lumen")?;
+            let mut dir = m
+                .faces
+                .iter()
+                .zip(&m.face_tags)
+                .filter(|(f, tags)| f.contains(&(start as u32)) && tags.contains(&lumen_tag))
+                .map(|(f, _)| {
+                    let [a, b, c] = f.map(|v| m.vertices[v as usize]);
+                    (b - a).cross(&(c - a))
+                })
+                .fold(gut_mesh::surface::Vector3::zeros(), |acc, n| acc + n);
+            if dir.dot(&(m.vertices[start] - curve.frame_at(q.s).0)) < 0.0 {
+                dir = -dir;
+            }
             if !(dir.norm() > 0.0) {
                 return None;
             }
