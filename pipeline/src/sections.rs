@@ -68,24 +68,8 @@ pub struct Ingest {
 /// `[repair]`: the stage's own parameters.
 pub use stages::repair::RepairParams as Repair;
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Open {
-    /// A name (`auto`, `min-x`, …) or a point `[x, y, z]`.
-    pub proximal: Value,
-    pub cut_depth: f64,
-    pub opening_fraction: f64,
-    /// `[x, y, z, nx, ny, nz]` each (the rule checked the length).
-    pub cut_planes: Vec<Vec<f64>>,
-    pub double_wall: stages::open::DoubleWallPolicy,
-    /// Where a capped end is cut.
-    pub cap_rule: stages::open::CapRule,
-    /// The least fraction of the surface's area the opened tube keeps.
-    pub min_kept_area: f64,
-    /// The least fraction of the surface's length along its axis the
-    /// opened tube keeps.
-    pub min_kept_length: f64,
-}
+/// `[open]`: the stage's own parameters.
+pub use stages::open::OpenParams as Open;
 
 /// `[thicken]`: the stage's own parameters.
 pub use stages::thicken::build::ThickenSection as Thicken;

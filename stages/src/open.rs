@@ -77,7 +77,49 @@ impl Proximal {
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
+/// `open.proximal`: a word (`auto`, `min-x`, …) or a point `[x, y, z]`.
+impl<'de> Deserialize<'de> for Proximal {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Proximal, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Form {
+            Word(String),
+            Point([f64; 3]),
+        }
+        match Form::deserialize(d)? {
+            Form::Word(w) => Proximal::parse(&w).ok_or_else(|| {
+                serde::de::Error::custom(format!(
+                    "`open.proximal` = {w:?}: use auto, min-x, max-x, min-y, max-y, min-z, max-z or [x, y, z]"
+                ))
+            }),
+            Form::Point(p) => Ok(Proximal::Near(p)),
+        }
+    }
+}
+
+/// `open.cut_planes`: `[x, y, z, nx, ny, nz]` each, finite.
+fn cut_planes<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Vec<([f64; 3], [f64; 3])>, D::Error> {
+    let raw: Vec<Vec<f64>> = Deserialize::deserialize(d)?;
+    raw.iter()
+        .enumerate()
+        .map(|(i, nums)| match nums.as_slice() {
+            &[x, y, z, nx, ny, nz] if nums.iter().all(|x| x.is_finite()) => {
+                Ok(([x, y, z], [nx, ny, nz]))
+            }
+            _ => Err(serde::de::Error::custom(format!(
+                "`open.cut_planes` entry {}: expected [x, y, z, nx, ny, nz] (a point in cm and a normal pointing at the part to remove), got {nums:?}",
+                i + 1
+            ))),
+        })
+        .collect()
+}
+
+/// `[open]`: the stage's parameters, as `templates/defaults.toml` writes
+/// them.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct OpenParams {
     pub proximal: Proximal,
     /// How far inside the cap's outermost point a capped end is cut, in
@@ -87,11 +129,18 @@ pub struct OpenParams {
     pub opening_fraction: f64,
     /// Explicit cuts, applied first: (point, normal); the side the normal
     /// points to is removed.
+    #[serde(deserialize_with = "cut_planes")]
     pub cut_planes: Vec<([f64; 3], [f64; 3])>,
     /// What to do with a double-walled surface.
     pub double_wall: DoubleWallPolicy,
     /// Where a capped end is cut.
     pub cap_rule: CapRule,
+    /// The least fraction of the surface's area the opened tube keeps (the
+    /// adapter's guard; `open` itself reports the fraction).
+    pub min_kept_area: f64,
+    /// The least fraction of the surface's length along its axis the
+    /// opened tube keeps (checked once the centreline is known).
+    pub min_kept_length: f64,
 }
 
 gut_mesh::choice! {
@@ -192,6 +241,8 @@ impl Default for OpenParams {
             cut_planes: Vec::new(),
             double_wall: DoubleWallPolicy::Outer,
             cap_rule: CapRule::Ring,
+            min_kept_area: 0.5,
+            min_kept_length: 0.5,
         }
     }
 }

@@ -157,7 +157,7 @@ mod defaults_tests {
             super::repair::repair_params(&p).unwrap(),
             stages::repair::RepairParams::default()
         );
-        assert_eq!(super::open::open_params(&p).unwrap(), OpenParams::default());
+        assert_eq!(super::open::open_params(&p), OpenParams::default());
         assert_eq!(
             super::centreline::centreline_params(&p).unwrap(),
             stages::centreline::CentrelineParams::default()

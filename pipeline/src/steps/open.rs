@@ -6,57 +6,13 @@ use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::stage::{Stage, StageCtx, StageOutput};
-use stages::open::{self, OpenError, OpenParams, Proximal};
+use stages::open::{self, OpenError, OpenParams};
 
 pub struct Open;
 
-pub fn open_params(p: &Params) -> Result<OpenParams> {
-    let o = &p.typed.open;
-    let proximal = match &o.proximal {
-        toml::Value::Array(a) => {
-            let xyz: Vec<f64> = a
-                .iter()
-                .filter_map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-                .collect();
-            if xyz.len() != 3 || a.len() != 3 {
-                return Err(Error::input(format!(
-                    "`open.proximal` = {}: a point must be [x, y, z] in cm",
-                    o.proximal
-                )));
-            }
-            Proximal::Near([xyz[0], xyz[1], xyz[2]])
-        }
-        v => {
-            let s = v.as_str().unwrap_or_default();
-            Proximal::parse(s).ok_or_else(|| {
-                Error::input(format!(
-                    "`open.proximal` = {v}: use auto, min-x, max-x, min-y, max-y, min-z, max-z or [x, y, z]"
-                ))
-            })?
-        }
-    };
-    let mut cut_planes = Vec::new();
-    for (i, nums) in o.cut_planes.iter().enumerate() {
-        match nums.as_slice() {
-            &[x, y, z, nx, ny, nz] if nums.iter().all(|x| x.is_finite()) => {
-                cut_planes.push(([x, y, z], [nx, ny, nz]))
-            }
-            _ => {
-                return Err(Error::input(format!(
-                    "`open.cut_planes` entry {}: expected [x, y, z, nx, ny, nz] (a point in cm and a normal pointing at the part to remove), got {nums:?}",
-                    i + 1
-                )))
-            }
-        }
-    }
-    Ok(OpenParams {
-        double_wall: o.double_wall,
-        proximal,
-        cut_depth: o.cut_depth,
-        opening_fraction: o.opening_fraction,
-        cut_planes,
-        cap_rule: o.cap_rule,
-    })
+/// The `[open]` section: the stage's parameters as they are.
+pub fn open_params(p: &Params) -> OpenParams {
+    p.typed.open.clone()
 }
 
 impl Stage for Open {
@@ -82,7 +38,7 @@ impl Stage for Open {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        let params = open_params(ctx.params)?;
+        let params = open_params(ctx.params);
         let mut s = read_surface(&ctx.path(&super::artifacts::REPAIR_SURFACE)?)?;
         let source = ctx.source();
         let mut rep = open::open(&mut s, &params).map_err(|e| match e {
