@@ -97,10 +97,11 @@ impl<'de> Deserialize<'de> for Proximal {
     }
 }
 
+/// Cut planes: (point, normal) each.
+pub type Planes = Vec<([f64; 3], [f64; 3])>;
+
 /// `open.cut_planes`: `[x, y, z, nx, ny, nz]` each, finite.
-fn cut_planes<'de, D: serde::Deserializer<'de>>(
-    d: D,
-) -> Result<Vec<([f64; 3], [f64; 3])>, D::Error> {
+fn cut_planes<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Planes, D::Error> {
     let raw: Vec<Vec<f64>> = Deserialize::deserialize(d)?;
     raw.iter()
         .enumerate()
@@ -130,7 +131,7 @@ pub struct OpenParams {
     /// Explicit cuts, applied first: (point, normal); the side the normal
     /// points to is removed.
     #[serde(deserialize_with = "cut_planes")]
-    pub cut_planes: Vec<([f64; 3], [f64; 3])>,
+    pub cut_planes: Planes,
     /// What to do with a double-walled surface.
     pub double_wall: DoubleWallPolicy,
     /// Where a capped end is cut.
