@@ -100,14 +100,14 @@ pub fn interior_points(s: &Surface, skip: &[bool], layers: usize) -> Interior {
             candidates.push((q, (SPACING * e).min(0.8 * layer)));
         }
     }
-    // one node where several rays put theirs: a hash grid at the smallest
-    // spacing, searched as far as the largest
-    let cell = candidates.iter().map(|c| c.1).fold(f64::INFINITY, f64::min);
+    // one node where several rays put theirs: a hash grid at the largest
+    // spacing, so that the 27 cells around a node hold every node near it
+    // (a grid at the smallest would search (largest / smallest)³ cells)
+    let cell = candidates.iter().map(|c| c.1).fold(0.0, f64::max);
     if !(cell > 0.0 && cell.is_finite()) {
         return out;
     }
-    let reach = candidates.iter().map(|c| c.1).fold(0.0, f64::max);
-    let span = (reach / cell).ceil() as i64;
+    let span = 1i64;
     let key = |q: &Point3<f64>| {
         [
             (q.x / cell).floor() as i64,
