@@ -497,6 +497,10 @@ pub(crate) fn newton_summary(reports: &[NewtonReport]) -> serde_json::Value {
         "krylov_iterations_mean": reports.iter().flat_map(|r| r.krylov.iter()).sum::<usize>() as f64
             / reports.iter().map(|r| r.krylov.len()).sum::<usize>().max(1) as f64,
         "factorisations": reports.iter().map(|r| r.factorisations).sum::<usize>(),
+        "assemblies": {
+            "with_tangent": reports.iter().map(|r| r.tangents).sum::<usize>(),
+            "residual_alone": reports.iter().map(|r| r.residuals_alone).sum::<usize>(),
+        },
         "seconds": {
             "assembly": sum(&|r| r.seconds_assembly),
             "factorisation": sum(&|r| r.seconds_factor),

@@ -239,6 +239,40 @@ fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize
     (((a - want) / (want - ri)).abs(), newton)
 }
 
+/// Newton assembles each trial state once: the full step with its tangent
+/// where it is expected to go on from there (the last solve's contraction
+/// says), the residual alone where it is expected to stop. Assembling the
+/// residual alone and then both again costs two assemblies per iteration;
+/// here an iteration costs one, and a solve at most one more for a wrong
+/// guess.
+#[test]
+fn newton_assembles_each_trial_state_once() {
+    let m = annulus_tets(1.0, 1.5, 0.4, 2, 24, 1);
+    let mut s = setup(&m, Material::neo_hookean(1.0), axes());
+    s.lumen = faces(&m, 2);
+    s.slides = sliding_ends(&m);
+    let mut p = Problem::new(s).unwrap();
+    let mut x = p.initial();
+    let (mut iterations, mut assemblies, mut alone) = (0, 0, 0);
+    for k in 1..=6 {
+        let rep = p
+            .solve(&mut x, 0.4 * k as f64 / 6.0, &Newton::default())
+            .unwrap();
+        assert!(rep.iterations >= 3, "{rep:?}");
+        iterations += rep.iterations;
+        assemblies += rep.tangents + rep.residuals_alone;
+        alone += rep.residuals_alone;
+        // every correction had a tangent; one residual for the start
+        assert!(rep.tangents >= rep.iterations, "{rep:?}");
+    }
+    assert!(
+        assemblies <= iterations + 2 * 6,
+        "{assemblies} assemblies for {iterations} iterations in 6 solves"
+    );
+    // the last trial of a solve is expected to be its last
+    assert!(alone >= 3, "{alone} residuals alone");
+}
+
 /// Measured (stab 0.1): the error in the inner radius's displacement is
 /// 14.5 %, 3.7 %, 0.89 % and 0.20 % on (nr, nθ) = (1, 12), (2, 24), (4, 48),
 /// (8, 96) without the cells' volumetric penalty: second order. Smaller
