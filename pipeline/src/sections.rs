@@ -15,9 +15,12 @@
 //! words the key's rule in `params.rs` offers, so there is no second check
 //! of the word in an adapter.
 //!
-//! Keys whose value may take more than one form stay `toml::Value` and are
-//! read by their stage adapter: `open.proximal` (a name or a point) and the
-//! zones' `s` (one range or a list of them).
+//! Where a stage's parameters are a struct of the stage itself (repair,
+//! open, thicken, probes, excitability, mesentery, the geometry), the
+//! section is that struct: serde reads it here, and there is no copy to
+//! keep in step. Keys whose value may take more than one form stay
+//! `toml::Value` and are read by their stage adapter: the zones' `s` (one
+//! range or a list of them).
 
 use crate::error::Error;
 use serde::Deserialize;
@@ -166,24 +169,11 @@ pub struct Fibres {
     pub angle: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Excitability {
-    pub base: f64,
-    pub amplitude: f64,
-    pub length: f64,
-}
+/// `[excitability]`: the fields stage's own profile.
+pub use stages::fields::Excitability;
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Mesentery {
-    pub eta_max: f64,
-    pub eta_min: f64,
-    pub sigma: f64,
-    pub beta: f64,
-    pub gamma: f64,
-    pub theta0: f64,
-}
+/// `[mesentery]`: the fields stage's own springs.
+pub use stages::fields::Mesentery;
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -9,10 +9,13 @@
 //!   |θ − θ₀| ≤ π/2 and 0 beyond (θ − θ₀ wrapped to (−π, π]), R the mean
 //!   serosa radius; 0 off the serosa.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The ICC excitability's profile (`[excitability]`; its values are
+/// checked by the parameters' rules).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Excitability {
     pub base: f64,
     pub amplitude: f64,
@@ -25,7 +28,9 @@ impl Excitability {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The mesentery's springs (`[mesentery]`, Table 4).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Mesentery {
     pub eta_max: f64,
     pub eta_min: f64,

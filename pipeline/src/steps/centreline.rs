@@ -475,36 +475,12 @@ impl Stage for Fields {
     }
 
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
-        use stages::fields::{Excitability, Mesentery};
         let m = ctx.volume_mesh()?;
         let n = m.vertices.len();
         let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let p = ctx.params;
-        let ex = Excitability {
-            base: p.typed.excitability.base,
-            amplitude: p.typed.excitability.amplitude,
-            length: p.typed.excitability.length,
-        };
-        if !(ex.length > 0.0 && ex.length.is_finite()) {
-            return Err(Error::input(format!(
-                "`excitability.length` = {}: the decay length must be a positive number of cm",
-                ex.length
-            )));
-        }
-        let me = Mesentery {
-            eta_max: p.typed.mesentery.eta_max,
-            eta_min: p.typed.mesentery.eta_min,
-            sigma: p.typed.mesentery.sigma,
-            beta: p.typed.mesentery.beta,
-            gamma: p.typed.mesentery.gamma,
-            theta0: p.typed.mesentery.theta0,
-        };
-        if !(me.sigma > 0.0) {
-            return Err(Error::input(format!(
-                "`mesentery.sigma` = {}: must be > 0 (rad)",
-                me.sigma
-            )));
-        }
+        // the sections themselves: their rules refused bad values first
+        let (ex, me) = (p.typed.excitability, p.typed.mesentery);
         let serosa = m.group_nodes("serosa");
         let (eps, eta, rep) = stages::fields::fields(&co[0], &co[1], &co[2], &serosa, &ex, &me);
         let spec = region_spec(p, wall_thickness(ctx)?)?;
