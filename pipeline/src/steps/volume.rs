@@ -83,38 +83,7 @@ impl Stage for Volume {
         let phys = physical_surfaces(&wall);
         let v = &ctx.params.typed.volume;
         let mut notes = Vec::new();
-        // the layered wall where thicken gave every lumen vertex a partner
-        let layered = match (v.mesher, stages::layers::prisms(&wall)) {
-            (Mesher::Gmsh, _) => None,
-            (asked, Ok(prisms)) => {
-                let n = if v.layers == 0 {
-                    prisms.automatic_layers()
-                } else {
-                    v.layers
-                };
-                match prisms.layered(n) {
-                    Ok(l) => Some(l),
-                    Err(e) if asked == Mesher::Auto => {
-                        notes.push(format!(
-                            "warning: {e}; the wall is meshed by gmsh instead, with its layers as nodes given inside it (`volume.mesher`)"
-                        ));
-                        None
-                    }
-                    Err(e) => {
-                        return Err(Error::input(format!(
-                            "`volume.mesher` = layers: {e}. Set `volume.mesher=gmsh`, or `thicken.normal_smoothing` higher so that the offset does not twist"
-                        )))
-                    }
-                }
-            }
-            (Mesher::Layers, Err(e)) => {
-                return Err(Error::input(format!(
-                    "`volume.mesher` = layers: {e} (thicken's distance method builds such walls); use `volume.mesher=auto` or `thicken.method=offset`"
-                )))
-            }
-            (_, Err(_)) => None,
-        };
-        let (report, mesh, q) = match layered {
+        let (report, mesh, q) = match layered_wall(&wall, v, &mut notes)? {
             Some(l) => {
                 let t0 = std::time::Instant::now();
                 let mesh = layered_mesh(&wall, &phys, &l, ctx)?;
@@ -131,54 +100,7 @@ impl Stage for Volume {
                     q,
                 )
             }
-            None => {
-                let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
-                // gmsh adds no node inside a wall about as thick as its
-                // triangles are wide: its layers are given as nodes
-                let interior =
-                    stages::interior::interior_points(&wall, &end_vertices(&wall), v.layers);
-                let super::mesher::Meshed {
-                    exe,
-                    mesh,
-                    quality: q,
-                    seconds: gmsh_seconds,
-                    algorithm: used,
-                    threshold: threshold_used,
-                } = super::mesher::mesh_discrete(
-                    ctx,
-                    "wall",
-                    &wall,
-                    &[(1..=n_entities).collect()],
-                    "the wall's discrete surfaces, meshed as one volume",
-                    &phys,
-                    &interior.points,
-                )?;
-                if threshold_used != v.optimize_threshold {
-                    notes.push(format!(
-                        "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
-                    ));
-                }
-                if used != v.algorithm.name() {
-                    notes.push(format!(
-                        "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
-                        v.algorithm.name()
-                    ));
-                }
-                (
-                    json!({
-                        "mesher": "gmsh",
-                        "layers": serde_json::Value::Null,
-                        "gmsh": gmsh::version(&exe).unwrap_or_default(),
-                        "gmsh_seconds": gmsh_seconds,
-                        "algorithm": used,
-                        "optimize_threshold": threshold_used,
-                        "interior_nodes": interior.points.len(),
-                        "interior": interior,
-                    }),
-                    mesh,
-                    q,
-                )
-            }
+            None => gmsh_wall(ctx, &wall, &phys, &mut notes)?,
         };
         let mut group_faces = Vec::new();
         for (i, (name, _)) in phys.iter().enumerate() {
@@ -234,6 +156,96 @@ impl Stage for Volume {
         }
         Ok(StageOutput { report, notes })
     }
+}
+
+/// The layers of prisms, where thicken gave every lumen vertex a partner
+/// and `volume.mesher` allows them; None for gmsh (with a warning in
+/// `notes` when `auto` falls back to it).
+fn layered_wall(
+    wall: &Surface,
+    v: &crate::sections::Volume,
+    notes: &mut Vec<String>,
+) -> Result<Option<stages::layers::Layered>> {
+    match (v.mesher, stages::layers::prisms(wall)) {
+        (Mesher::Gmsh, _) => Ok(None),
+        (asked, Ok(prisms)) => {
+            let n = if v.layers == 0 {
+                prisms.automatic_layers()
+            } else {
+                v.layers
+            };
+            match prisms.layered(n) {
+                Ok(l) => Ok(Some(l)),
+                Err(e) if asked == Mesher::Auto => {
+                    notes.push(format!(
+                        "warning: {e}; the wall is meshed by gmsh instead, with its layers as nodes given inside it (`volume.mesher`)"
+                    ));
+                    Ok(None)
+                }
+                Err(e) => Err(Error::input(format!(
+                    "`volume.mesher` = layers: {e}. Set `volume.mesher=gmsh`, or `thicken.normal_smoothing` higher so that the offset does not twist"
+                ))),
+            }
+        }
+        (Mesher::Layers, Err(e)) => Err(Error::input(format!(
+            "`volume.mesher` = layers: {e} (thicken's distance method builds such walls); use `volume.mesher=auto` or `thicken.method=offset`"
+        ))),
+        (_, Err(_)) => Ok(None),
+    }
+}
+
+/// The wall meshed by gmsh, with the layers' nodes given inside it: its
+/// report's mesher part, the mesh and its quality (what gmsh's fallbacks
+/// did goes to `notes`).
+fn gmsh_wall(
+    ctx: &StageCtx,
+    wall: &Surface,
+    phys: &[(String, Vec<usize>)],
+    notes: &mut Vec<String>,
+) -> Result<(serde_json::Value, msh::TetMesh, msh::Quality)> {
+    let v = &ctx.params.typed.volume;
+    let n_entities: usize = wall.group_face_counts().iter().filter(|&&c| c > 0).count();
+    // gmsh adds no node inside a wall about as thick as its triangles are
+    // wide: its layers are given as nodes
+    let interior = stages::interior::interior_points(wall, &end_vertices(wall), v.layers);
+    let super::mesher::Meshed {
+        exe,
+        mesh,
+        quality: q,
+        seconds: gmsh_seconds,
+        algorithm: used,
+        threshold: threshold_used,
+    } = super::mesher::mesh_discrete(
+        ctx,
+        "wall",
+        wall,
+        &[(1..=n_entities).collect()],
+        "the wall's discrete surfaces, meshed as one volume",
+        phys,
+        &interior.points,
+    )?;
+    if threshold_used != v.optimize_threshold {
+        notes.push(format!(
+            "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
+        ));
+    }
+    if used != v.algorithm.name() {
+        notes.push(format!(
+            "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
+            v.algorithm.name()
+        ));
+    }
+    let report = json!({
+        "mesher": "gmsh",
+        "layers": serde_json::Value::Null,
+        "gmsh": gmsh::version(&exe).unwrap_or_default(),
+        "gmsh_seconds": gmsh_seconds,
+        "algorithm": used,
+        "optimize_threshold": threshold_used,
+        "interior_nodes": interior.points.len(),
+        "interior": interior,
+    });
+    Ok((report, mesh, q))
 }
 
 /// The layered wall as a mesh with the physical groups gmsh would give it
