@@ -177,9 +177,22 @@ impl Newton {
     /// most 1.1e-4 kPa in p (of 5.1; p_i 3.7e-5 of 0.30) and 4e-5 cm in u_r
     /// (of 0.52), far below what a manometer resolves (0.1 mmHg, 0.013 kPa),
     /// and Newton takes 2.1 iterations a step instead of 3.
+    ///
+    /// Its corrections are solved to 5e-2 at most, not 1e-2: a step's first
+    /// Newton iteration gains only a factor of about 15 however well its
+    /// correction is solved (the wall's tension-only fibre families switch
+    /// on and off about I₄ = 1, and the residual kinks), so the last digit
+    /// of GMRES buys nothing there; the forcing term still tightens as the
+    /// contraction does. On colon-healthy (600 → 606 s): GMRES 8.6
+    /// iterations a correction instead of 10.2, Newton 2.12 a step instead
+    /// of 2.08, 18.2 GMRES iterations a step instead of 21.2 (0.03: 18.9;
+    /// 0.1: 19.5, Newton 2.6); the probes move by at most 1.6e-4 kPa in p,
+    /// 5.8e-5 in p_i and 4.6e-5 cm in u_r, as much as the tolerance's own
+    /// spread above.
     pub fn time_stepping() -> Newton {
         Newton {
             atol: 1e-6,
+            inner_tol: 5e-2,
             ..Newton::default()
         }
     }
