@@ -406,12 +406,8 @@ impl Stage for Fibres {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let m = ctx.volume_mesh()?;
         let n = m.vertices.len();
+        // in [0, 90] degrees: its rule refused other values first
         let angle = ctx.params.typed.fibres.angle;
-        if !(angle.is_finite() && (0.0..=90.0).contains(&angle)) {
-            return Err(Error::input(format!(
-                "`fibres.angle` = {angle}: the diagonal families' angle from the circumferential direction must be in [0, 90] degrees"
-            )));
-        }
         // ζ_z and ζ_r as solved for the coordinates (one solve each, not two)
         let co = read_f64(&ctx.path(&super::artifacts::COORDINATES)?, n, 5)?;
         let p1 = p1_of(&m)?;
@@ -524,12 +520,8 @@ impl Stage for Fields {
                 "report": g.report,
             }),
         )?;
+        // its rule refused a negative or non-finite gap first
         let max_gap = p.typed.contact.max_gap;
-        if !(max_gap >= 0.0 && max_gap.is_finite()) {
-            return Err(Error::input(format!(
-                "`contact.max_gap` = {max_gap}: must be a length ≥ 0 in cm (0: no contact pairs)"
-            )));
-        }
         let contact = stages::fields::contact_pairs(&m, &co[0], max_gap);
         write_json(
             ctx.out,
@@ -697,18 +689,9 @@ fn region_spec(p: &Params, thickness: f64) -> Result<stages::regions::RegionSpec
             patch.depth
         )));
     }
-    let half_width = p.typed.adhesion.half_width;
-    if !(half_width > 0.0) {
-        return Err(Error::input(format!(
-            "`adhesion.half_width` = {half_width}: half the band's angular width, rad, must be > 0 (π: all round)"
-        )));
-    }
-    let eta_a = p.typed.adhesion.eta_a;
-    if !(eta_a >= 0.0) {
-        return Err(Error::input(format!(
-            "`adhesion.eta_a` = {eta_a}: must be ≥ 0 kPa/cm"
-        )));
-    }
+    // `adhesion.half_width` in (0, π] and `adhesion.eta_a` ≥ 0: their rules
+    // refused other values first
+    let (half_width, eta_a) = (p.typed.adhesion.half_width, p.typed.adhesion.eta_a);
     Ok(stages::regions::RegionSpec {
         healthy: material(&p.typed.material, "material")?,
         pre_strangulation: zone(&p.typed.pre_strangulation, "pre_strangulation", 0.0, pi)?,
