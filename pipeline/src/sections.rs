@@ -16,7 +16,7 @@
 //! of the word in an adapter.
 //!
 //! Where a stage's parameters are a struct of the stage itself (repair,
-//! open, thicken, probes, excitability, mesentery, the geometry), the
+//! open, thicken, probes, fibres, excitability, mesentery, the geometry), the
 //! section is that struct: serde reads it here, and there is no copy to
 //! keep in step. Keys whose value may take more than one form stay
 //! `toml::Value` and are read by their stage adapter: the zones' `s` (one
@@ -163,11 +163,8 @@ impl Coordinates {
 /// `[probes]`: the stage's own parameters.
 pub use stages::centreline::ProbeParams as Probes;
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Fibres {
-    pub angle: f64,
-}
+/// `[fibres]`: the fibres stage's own parameters.
+pub use stages::fibres::FibreParams as Fibres;
 
 /// `[excitability]`: the fields stage's own profile.
 pub use stages::fields::Excitability;

@@ -11,7 +11,16 @@
 use crate::fem::P1;
 use nalgebra::Vector3;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+
+/// The stage's parameters (`[fibres]`; checked by the parameters' rules).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FibreParams {
+    /// The diagonal families' angle from the circumferential direction,
+    /// degrees, in [0, 90] (Table 3: 39.5).
+    pub angle: f64,
+}
 
 /// The five unit fields at a set of locations (nodes or cells).
 #[derive(Debug, Clone, PartialEq, Default)]
