@@ -626,58 +626,62 @@ pub fn surface_corner_fraction(
     all_on as f64 / counted.max(1) as f64
 }
 
+/// Each node's neighbours through the cells: the other corners of the
+/// tetrahedra around it, sorted, without repeats.
+pub fn node_neighbours(n_nodes: usize, tets: &[[u32; 4]]) -> Vec<Vec<u32>> {
+    let mut nb: Vec<Vec<u32>> = vec![Vec::new(); n_nodes];
+    for t in tets {
+        for &a in t {
+            if let Some(list) = nb.get_mut(a as usize) {
+                list.extend(t.iter().copied().filter(|&b| b != a));
+            }
+        }
+    }
+    for list in &mut nb {
+        list.sort_unstable();
+        list.dedup();
+    }
+    nb
+}
+
 /// The nodes through the wall at the lumen node `start`: the path that
 /// goes, edge by edge, to the neighbour off the lumen whose edge points
 /// most nearly along `dir` (the wall's outward direction there: the
 /// lumen's normal into the wall) until it reaches a node of
-/// `serosa`, counted with both ends. A layered wall of n layers gives
-/// n + 1; a wall one cell thick, 2. None when the path turns back (no
-/// neighbour ahead) before the serosa, or is longer than `vertices.len()`.
+/// `serosa`, counted with both ends. `neighbours` are each node's
+/// ([`node_neighbours`]). A layered wall of n layers gives n + 1; a wall
+/// one cell thick, 2. None when the path turns back (no neighbour ahead)
+/// before the serosa, or is longer than `vertices.len()`.
 pub fn through_wall_nodes(
     vertices: &[Point3<f64>],
-    tets: &[[u32; 4]],
+    neighbours: &[Vec<u32>],
     lumen: &[bool],
     serosa: &[bool],
     start: u32,
     dir: &nalgebra::Vector3<f64>,
 ) -> Option<usize> {
-    let mut next: FxHashMap<u32, Vec<u32>> = FxHashMap::default();
-    let mut frontier = vec![start];
-    let mut count = 1usize;
+    let mut path = vec![start];
     let mut at = start;
     while serosa.get(at as usize) != Some(&true) {
-        // the neighbours of `at`, from the cells around it (gathered once
-        // per node on the path)
-        if !next.contains_key(&at) {
-            let mut nb: Vec<u32> = tets
-                .iter()
-                .filter(|t| t.contains(&at))
-                .flat_map(|t| t.iter().copied())
-                .filter(|&v| v != at)
-                .collect();
-            nb.sort_unstable();
-            nb.dedup();
-            next.insert(at, nb);
-        }
-        let here = vertices[at as usize];
-        let best = next[&at]
+        let here = vertices.get(at as usize)?;
+        let best = neighbours
+            .get(at as usize)?
             .iter()
             .map(|&v| {
                 let d = vertices[v as usize] - here;
                 (v, d.dot(dir) / d.norm().max(1e-300))
             })
             .filter(|(v, ahead)| {
-                *ahead > 0.0 && lumen.get(*v as usize) != Some(&true) && !frontier.contains(v)
+                *ahead > 0.0 && lumen.get(*v as usize) != Some(&true) && !path.contains(v)
             })
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
         at = best.0;
-        frontier.push(at);
-        count += 1;
-        if count > vertices.len() {
+        path.push(at);
+        if path.len() > vertices.len() {
             return None;
         }
     }
-    Some(count)
+    Some(path.len())
 }
 
 #[cfg(test)]
@@ -741,14 +745,15 @@ mod tests {
             let start = midway(&w, w.vertices.len() / 2);
             let q = l.vertices[start];
             let dir = nalgebra::Vector3::new(0.0, q.y, q.z).normalize();
+            let nb = node_neighbours(l.vertices.len(), &l.tets);
             assert_eq!(
-                through_wall_nodes(&l.vertices, &l.tets, &lumen, &serosa, start as u32, &dir),
+                through_wall_nodes(&l.vertices, &nb, &lumen, &serosa, start as u32, &dir),
                 Some(layers + 1),
                 "{layers} layers"
             );
             // a direction back into the lumen finds no way through
             assert_eq!(
-                through_wall_nodes(&l.vertices, &l.tets, &lumen, &serosa, start as u32, &-dir),
+                through_wall_nodes(&l.vertices, &nb, &lumen, &serosa, start as u32, &-dir),
                 None
             );
         }

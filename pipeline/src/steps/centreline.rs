@@ -314,6 +314,7 @@ fn through_wall_at_probes(
         on
     };
     let (lumen, serosa) = (on("lumen"), on("serosa"));
+    let neighbours = stages::layers::node_neighbours(m.vertices.len(), &m.tets);
     probes
         .iter()
         .map(|q| {
@@ -344,7 +345,7 @@ fn through_wall_at_probes(
             }
             stages::layers::through_wall_nodes(
                 &m.vertices,
-                &m.tets,
+                &neighbours,
                 &lumen,
                 &serosa,
                 start as u32,
