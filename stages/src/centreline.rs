@@ -193,10 +193,6 @@ pub fn harmonic_from_lumen(
     Ok(solve(&k, &bc)?)
 }
 
-/// The centreline from ζ_z on the wall mesh `m`.
-/// What the centreline is extracted from: the lumen triangles, the nodes of
-/// the two end rings, and ζ_z at every node (of the wall mesh or of the
-
 /// The centreline of an opened lumen surface alone, with no wall (the
 /// midline stage): ζ_z is the Laplace–Beltrami harmonic on the lumen
 /// (cotangent P1), 0 on the boundary loop nearest `inlet`, 1 on the one
@@ -251,6 +247,9 @@ pub fn midline(
     let (curve, rep) = centreline_of(&view, &zeta, p, stats)?;
     Ok((curve, rep, solve_seconds))
 }
+
+/// What the centreline is extracted from: the lumen triangles, the nodes of
+/// the two end rings, and ζ_z at every node (of the wall mesh or of the
 /// lumen surface alone).
 pub struct LumenView<'a> {
     pub vertices: &'a [Point3<f64>],
@@ -285,6 +284,7 @@ impl<'a> LumenView<'a> {
     }
 }
 
+/// The centreline from ζ_z on the wall mesh `m`.
 pub fn centreline(
     m: &TetMesh,
     zeta: &[f64],
@@ -296,8 +296,9 @@ pub fn centreline(
 
 /// The lumen's sections at `k_levels` evenly spaced levels of ζ_z between
 /// the two end rings' centres: the levels (0 and 1 at the ends) and the
-/// length-weighted centroid of each level set. An error where a level has
-/// no section.
+/// length-weighted centroid of each level set, and its reach (the farthest
+/// point of the level set from the centroid; infinite at the ends). An
+/// error where a level has no section.
 fn section_centroids(
     m: &LumenView,
     zeta: &[f64],
@@ -305,7 +306,7 @@ fn section_centroids(
     inlet: Point3<f64>,
     outlet: Point3<f64>,
     k_levels: usize,
-) -> Result<(Vec<f64>, Vec<Point3<f64>>), CentrelineError> {
+) -> Result<Sections, CentrelineError> {
     // segments of each level set on the lumen
     let mut buckets: Vec<Vec<(Point3<f64>, Point3<f64>)>> = vec![Vec::new(); k_levels];
     for f in lumen {
@@ -332,6 +333,7 @@ fn section_centroids(
     }
     let mut zs = vec![0.0];
     let mut centroids = vec![inlet];
+    let mut reach = vec![f64::INFINITY];
     for (k, segs) in buckets.iter().enumerate().skip(1) {
         let (mut acc, mut w) = (Vector3::zeros(), 0.0);
         for (a, b) in segs {
@@ -344,20 +346,45 @@ fn section_centroids(
                 zeta: k as f64 / k_levels as f64,
             });
         }
+        let c = Point3::from(acc / w);
         zs.push(k as f64 / k_levels as f64);
-        centroids.push(Point3::from(acc / w));
+        centroids.push(c);
+        reach.push(
+            segs.iter()
+                .flat_map(|(a, b)| [(a - c).norm(), (b - c).norm()])
+                .fold(0.0, f64::max),
+        );
     }
     zs.push(1.0);
     centroids.push(outlet);
-    Ok((zs, centroids))
+    reach.push(f64::INFINITY);
+    Ok(Sections {
+        zeta: zs,
+        centroids,
+        reach,
+    })
+}
+
+/// The lumen's sections: each one's ζ_z level, centroid and reach.
+struct Sections {
+    zeta: Vec<f64>,
+    centroids: Vec<Point3<f64>>,
+    reach: Vec<f64>,
 }
 
 /// Each inner section's centroid moved within its plane (normal to the
 /// line through its neighbours) uphill in the distance to the lumen `dist`,
 /// to the centre of the largest inscribed sphere there. The centres, their
 /// distance to the lumen, and the largest move.
+///
+/// `dist` is unsigned: from a centroid that falls outside the lumen (the
+/// level set of a sharp bend, or of a section in two loops) uphill leads
+/// away from the tube without end. A move is therefore taken only while
+/// the point stays within its section's `reach` of the centroid, as the
+/// centre of a sphere inscribed in the section does.
 fn inscribed_centres(
     centroids: &[Point3<f64>],
+    reach: &[f64],
     dist: &dyn Fn(&Point3<f64>) -> (f64, Vector3<f64>),
 ) -> (Vec<Point3<f64>>, Vec<f64>, f64) {
     let n = centroids.len();
@@ -378,7 +405,8 @@ fn inscribed_centres(
                 dir = dir.normalize();
                 let y = x + dir * (step * d);
                 let (dy, gy) = dist(&y);
-                if dy > d {
+                let within = (y - centroids[i]).norm() <= reach[i] && dy <= reach[i];
+                if dy > d && within {
                     x = y;
                     d = dy;
                     g = gy;
@@ -435,7 +463,11 @@ pub fn centreline_of(
     };
     // about two sections per ring of lumen vertices
     let k_levels = (2 * n_lumen_nodes / ring_n.max(1)).clamp(40, 4000);
-    let (zs, centroids) = section_centroids(m, zeta, &lumen, inlet, outlet, k_levels)?;
+    let Sections {
+        zeta: zs,
+        centroids,
+        reach,
+    } = section_centroids(m, zeta, &lumen, inlet, outlet, k_levels)?;
     // inscribed-sphere centres within each section's plane
     let lumen_mesh = crate::mesh::parry_trimesh(&m.vertices, lumen.clone()).map_err(|e| {
         CentrelineError::BadParameter {
@@ -449,7 +481,7 @@ pub fn centreline_of(
         (d.norm(), d)
     };
     let n = centroids.len();
-    let (mut points, radius, max_shift) = inscribed_centres(&centroids, &dist);
+    let (mut points, radius, max_shift) = inscribed_centres(&centroids, &reach, &dist);
     // the end rings' radius: distance from the centre to the ring
     curve::smooth(&mut points, p.smoothing);
     let zeta_s = curve::arc_lengths(&points);
@@ -733,6 +765,34 @@ pub fn probes(m: &TetMesh, c: &Curve, p: &ProbeParams) -> Result<ProbePlacement,
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Sections of a cylinder of radius 1 along z, whose middle centroid
+    /// has fallen outside it, at ρ = 1.5: uphill in the unsigned distance
+    /// leads away from the tube. The move stays within the section's reach
+    /// (ρ = 1 on the far side: 2.5 from the centroid).
+    #[test]
+    fn a_centroid_outside_the_lumen_does_not_climb_away_from_it() {
+        let dist = |x: &Point3<f64>| -> (f64, Vector3<f64>) {
+            let rho = (x.x * x.x + x.y * x.y).sqrt();
+            let radial = Vector3::new(x.x, x.y, 0.0) / rho;
+            ((rho - 1.0).abs(), radial * (rho - 1.0).signum())
+        };
+        let centroids = [
+            Point3::new(0.0, 0.0, 0.0),
+            Point3::new(1.5, 0.0, 1.0),
+            Point3::new(0.0, 0.0, 2.0),
+        ];
+        let reach = [f64::INFINITY, 2.5, f64::INFINITY];
+        let (points, radius, shift) = inscribed_centres(&centroids, &reach, &dist);
+        assert!(shift <= 2.5, "{shift}");
+        assert!((points[1] - centroids[1]).norm() <= 2.5, "{:?}", points[1]);
+        assert!(radius[1] <= 2.5);
+        // inside, it finds the axis
+        let centroids = [centroids[0], Point3::new(0.3, 0.2, 1.0), centroids[2]];
+        let (points, radius, _) = inscribed_centres(&centroids, &[0.0, 1.4, 0.0], &dist);
+        assert!(points[1].x.hypot(points[1].y) < 0.01, "{:?}", points[1]);
+        assert!((radius[1] - 1.0).abs() < 0.01);
+    }
     use crate::samples::{swept_annulus_tets, Centreline as Analytic};
 
     fn run(m: &TetMesh) -> (Curve, CentrelineReport, Vec<f64>, P1) {
