@@ -340,9 +340,10 @@ struct SolveArgs {
     stab: f64,
     /// mech, em: each cell's volumetric energy κ = bulk · μ, κ/4 (J² − 1 − 2 ln J)
     /// added to the strain energy. It vanishes where the wall keeps its
-    /// volume; without it (0) one cell of a real wall can collapse while its
-    /// neighbours swell, the nodal pressures holding the volume only on
-    /// average, and the solve stops at an inverted tetrahedron.
+    /// volume; without it (0) the nodal pressures hold the volume only on
+    /// average over each node's patch, and one cell can shrink while its
+    /// neighbours swell (on a real wall at 1 kPa, J 0.56 at least; 0.82
+    /// with the default).
     #[arg(help_heading = "Mechanics (mech and em)", long, allow_negative_numbers = true, default_value_t = gut_solver::mech::problem::DEFAULT_BULK, value_name = "RATIO")]
     bulk: f64,
     /// mech, em: the cells where thicken built the wall thinner than half

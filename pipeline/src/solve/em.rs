@@ -25,7 +25,7 @@ use gut_solver::mech::{Activation, Newton, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const EM_VERSION: u32 = 13;
+pub const EM_VERSION: u32 = 14;
 
 #[derive(Debug, Clone)]
 pub struct EmOptions {

@@ -14,7 +14,7 @@ use gut_solver::mech::{Activation, Newton, NewtonReport, Problem, ProblemError};
 use std::io::Write;
 
 /// Bumped when the same bundle and options would give other results.
-pub const MECH_VERSION: u32 = 12;
+pub const MECH_VERSION: u32 = 13;
 
 #[derive(Debug, Clone)]
 pub struct MechOptions {

@@ -48,7 +48,13 @@ pub enum ProblemError {
 }
 
 /// Triangles whose nodes slide in their plane: `u · n = value` with `n` the
-/// area-weighted normal of the group's triangles around each node.
+/// area-weighted normal of all the group's triangles. One normal for the
+/// group, not each node's own: a real end is never quite planar (the
+/// corpus' inlets stray up to 0.3 cm from a plane), and where each node
+/// slid in the plane of its own triangles, the nodes of a warped or
+/// twisted end were held against each other in different directions, and
+/// the cells beside the end ring inverted under inflation (the Sigmoid of
+/// the corpus at 0.66 kPa, on a mesh of 0.13 cm triangles).
 #[derive(Debug, Clone)]
 pub struct Slide {
     pub facets: Vec<[u32; 3]>,
@@ -352,21 +358,22 @@ impl Problem {
         let mut constraints = Vec::new();
         for g in &s.slides {
             let oriented = orient(s.tets, s.nodes, &g.facets)?;
-            let mut normal: FxHashMap<u32, Vector3<f64>> = FxHashMap::default();
+            let mut normal = Vector3::zeros();
             for f in &oriented {
                 let [a, b, c] = f.map(|v| s.nodes[v as usize]);
-                let area = (b - a).cross(&(c - a));
-                for v in f {
-                    *normal.entry(*v).or_insert_with(Vector3::zeros) += area;
-                }
+                normal += (b - a).cross(&(c - a));
             }
-            let mut keys: Vec<u32> = normal.keys().copied().collect();
-            keys.sort_unstable();
-            for v in keys {
-                let nv = normal[&v];
+            if !(normal.norm() > 0.0) {
+                continue;
+            }
+            let normal = normal.normalize();
+            let mut nodes: Vec<u32> = oriented.iter().flatten().copied().collect();
+            nodes.sort_unstable();
+            nodes.dedup();
+            for v in nodes {
                 constraints.push(NodeConstraint {
                     node: v,
-                    normal: nv / nv.norm(),
+                    normal,
                     value: g.value,
                 });
             }

@@ -239,6 +239,71 @@ fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize
     (((a - want) / (want - ri)).abs(), newton)
 }
 
+/// A thick tube inflated between sliding ends whose faces are warped
+/// (each end node moved along the axis by up to a tenth of the tube's
+/// length, as a segmentation's cut leaves an end): the ends slide in their
+/// mean planes, so the tube inflates as one with flat ends (its inner
+/// radius at mid-length within 0.1 % of the radial displacement). Where
+/// each end node slid in the plane of its own triangles, the nodes were
+/// held against each other in different directions: the inner radius came
+/// out 56 % of the radial displacement short of the flat-ended tube's, and
+/// J spread to 0.92–1.11 (0.98–1.02 with flat ends).
+#[test]
+fn warped_ends_slide_in_their_planes() {
+    let (ri, ro, len, p0) = (1.0, 1.5, 0.8, 0.4);
+    let run = |warp: f64| {
+        let mut m = annulus_tets(ri, ro, len, 4, 48, 4);
+        for (v, x) in m.vertices.iter_mut().enumerate() {
+            if x.z.abs() < 1e-9 || (x.z - len).abs() < 1e-9 {
+                // a fixed pseudo-random offset per node, within ±warp
+                let h = ((v as f64 * 12.9898).sin() * 43_758.545_3).fract();
+                x.z += warp * h;
+            }
+        }
+        let mut s = setup(&m, Material::neo_hookean(1.0), axes());
+        s.lumen = faces(&m, 2);
+        // the two ends' mean planes are not quite parallel: soft springs on
+        // the serosa hold the tube, as the mesentery does a case
+        s.springs = faces(&m, 3).into_iter().map(|f| (f, 0.02)).collect();
+        s.slides = sliding_ends(&m);
+        let mut p = Problem::new(s).unwrap();
+        let mut x = p.initial();
+        for k in 1..=4 {
+            p.solve(&mut x, p0 * k as f64 / 4.0, &Newton::default())
+                .unwrap();
+        }
+        let u = p.displacements(&x);
+        let mid: Vec<usize> = (0..m.vertices.len())
+            .filter(|&v| {
+                let q = m.vertices[v];
+                (q.x.hypot(q.y) - ri).abs() < 1e-9 && (q.z - 0.5 * len).abs() < 1e-9
+            })
+            .collect();
+        let a = mid
+            .iter()
+            .map(|&v| (m.vertices[v].coords + u[v]).xy().norm())
+            .sum::<f64>()
+            / mid.len() as f64;
+        let js: Vec<f64> = (0..p.n_cells())
+            .map(|c| p.deformation(&x, c).determinant())
+            .collect();
+        let lo = js.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = js.iter().copied().fold(0.0, f64::max);
+        (a, lo, hi)
+    };
+    let (flat, flat_lo, flat_hi) = run(0.0);
+    let (warped, lo, hi) = run(0.08);
+    let off = (warped - flat).abs() / (flat - ri);
+    assert!(
+        off < 0.01,
+        "inner radius {warped:.4} against {flat:.4}: {off:.4}"
+    );
+    assert!(
+        lo > flat_lo - 0.1 && hi < flat_hi + 0.1,
+        "J {lo:.3}–{hi:.3} against {flat_lo:.3}–{flat_hi:.3} with flat ends"
+    );
+}
+
 /// Newton assembles each trial state once: the full step with its tangent
 /// where it is expected to go on from there (the last solve's contraction
 /// says), the residual alone where it is expected to stop. Assembling the
@@ -497,11 +562,15 @@ fn activation_at_the_points_agrees_with_the_cells_where_the_potential_is_flat() 
     assert!(norm(&d) > 1e-8 * norm(&rc));
 }
 
-/// A real layered wall (tests/data/mech): inflated to 1 kPa, equal-order
-/// P1/P1 lets one cell collapse (J → 0) while its neighbours swell, since
-/// the nodal pressures hold the volume only on average over their patches,
-/// and Newton stops at an inverted cell before 1 kPa. The cells' own
-/// volumetric penalty carries it to 1 kPa with J near 1 in the cells.
+/// A real layered wall (tests/data/mech), inflated to 1 kPa. Its ends are
+/// not quite planar: where each end node slid in the plane of its own
+/// triangles, the end ring's nodes were held against each other, and a
+/// cell beside it collapsed (J 0.0002 at 0.7 kPa with P1/P1 alone, where
+/// Newton stopped; J 0.64 at least with the cells' volumetric penalty).
+/// With the ends sliding in their mean planes both reach 1 kPa; the
+/// nodal pressures alone hold the volume only on average over their
+/// patches (J 0.56 at least, 0.91–1.10 at the 1st–99th percentiles), and
+/// the cells' own penalty narrows that (J 0.82 at least, 0.96–1.04).
 #[test]
 fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
     let text = include_str!("../../../tests/data/mech/duodenum_ascending_00080_wall.msh");
@@ -529,16 +598,17 @@ fn a_real_wall_inflates_to_1_kpa_without_a_cell_collapsing() {
         let at = |q: f64| js[((js.len() - 1) as f64 * q).round() as usize];
         (reached, at(0.01), at(0.99), js[0])
     };
-    let (reached, _, _, j_min) = inflate(0.0);
-    assert!(
-        reached < 1.0,
-        "P1/P1 alone reached {reached} kPa (J min {j_min:.3})"
-    );
-    let (reached, j1, j99, _) = inflate(super::problem::DEFAULT_BULK);
-    assert_eq!(reached, 1.0);
+    let (alone, a1, a99, a_min) = inflate(0.0);
+    let (reached, j1, j99, j_min) = inflate(super::problem::DEFAULT_BULK);
+    assert_eq!((alone, reached), (1.0, 1.0));
     assert!(
         j1 > 0.9 && j99 < 1.1,
         "J 1st–99th percentiles {j1:.3}–{j99:.3}"
+    );
+    assert!(j_min > 0.75, "a cell near collapse: J {j_min:.3}");
+    assert!(
+        a_min < j_min - 0.1 && a99 - a1 > j99 - j1,
+        "P1/P1 alone: J {a_min:.3} at least, {a1:.3}–{a99:.3}; with the penalty {j_min:.3}, {j1:.3}–{j99:.3}"
     );
 }
 
