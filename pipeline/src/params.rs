@@ -349,6 +349,7 @@ fn rule(key: &str) -> Option<Rule> {
         "thicken.min_fraction" => In(0.0, 1.0),
         "volume.mesher" => OneOf(crate::sections::Mesher::NAMES),
         "volume.layers" => IntIn(0, 50),
+        "volume.max_aspect" => In(0.0, 100.0),
         "volume.algorithm" => OneOf(crate::sections::Algorithm3d::NAMES),
         "volume.threads" => IntIn(1, 1024),
         "volume.optimize_threshold" => In(0.0, 1.0),

@@ -113,6 +113,7 @@ impl Algorithm3d {
 pub struct Volume {
     pub mesher: Mesher,
     pub layers: usize,
+    pub max_aspect: f64,
     pub algorithm: Algorithm3d,
     pub threads: usize,
     pub optimize_threshold: f64,

@@ -22,6 +22,9 @@ use crate::mesh::Surface;
 use nalgebra::Point3;
 use rustc_hash::FxHashMap;
 
+mod narrow;
+pub use narrow::Narrowed;
+
 /// Why a wall is not a wall of prisms (it is then meshed another way).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LayersError {
@@ -763,6 +766,16 @@ mod tests {
     fn the_layered_wall_is_closed_conforming_positive_and_fills_the_solid() {
         for layers in [1, 3] {
             let (w, l) = offset_wall(layers);
+            assert_solid(&w, &l, layers);
+        }
+    }
+
+    /// `l`, the wall `w` in `layers` layers, is every tetrahedron positive,
+    /// conforming, closed, oriented out of the wall, and fills `w`'s solid;
+    /// its lumen and serosa keep `w`'s triangles, its ends get two per ring
+    /// edge and layer.
+    fn assert_solid(w: &Surface, l: &Layered, layers: usize) {
+        {
             // every tetrahedron positive, and their volume is the solid's
             let vol: f64 = l
                 .tets
@@ -822,6 +835,76 @@ mod tests {
             assert_eq!(lumen * 2, w.triangles.len() - wall_ends);
             assert_eq!(ends, wall_ends * layers);
         }
+    }
+
+    /// The tube's area on one side (`lumen` or `serosa`) of a wall.
+    fn side_area(w: &Surface, side: &str) -> f64 {
+        w.triangles
+            .iter()
+            .zip(&w.face_group)
+            .filter(|(_, &g)| side_is(&w.groups[g as usize], side))
+            .map(|(t, _)| {
+                let [a, b, c] = t.map(|v| w.vertices[v as usize]);
+                0.5 * (b - a).cross(&(c - a)).norm()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn narrowed_columns_meet_their_bound_and_keep_the_walls_shape() {
+        let (w, _) = offset_wall(3);
+        let p = prisms(&w).unwrap();
+        // half the widest column's width over its thickness
+        let (none, widest) = p.narrowed(f64::MAX, p.prisms());
+        assert!(none.is_none());
+        let bound = 0.5 * widest.aspect_before;
+        let (narrowed, how) = p.narrowed(bound, 100 * p.prisms());
+        let nw = narrowed.expect("columns twice as wide as the bound are narrowed");
+        assert!(how.aspect_after <= bound, "{how:?}");
+        assert!(!how.capped);
+        let np = prisms(&nw).expect("the narrowed wall keeps thicken's layout");
+        assert_eq!(np.prisms(), how.prisms_after);
+        // the new vertices lie on the old faces: the same solid, the same
+        // lumen and serosa, planar ends
+        assert!((nw.signed_volume() - w.signed_volume()).abs() < 1e-9 * w.signed_volume());
+        for side in ["lumen", "serosa"] {
+            let (a, b) = (side_area(&w, side), side_area(&nw, side));
+            assert!((a - b).abs() < 1e-9 * a, "{side}: {a} {b}");
+        }
+        for (f, &g) in nw.triangles.iter().zip(&nw.face_group) {
+            let want = match nw.groups[g as usize].as_str() {
+                "inlet" => 0.0,
+                "outlet" => 6.0,
+                _ => continue,
+            };
+            for &v in f {
+                assert!((nw.vertices[v as usize].x - want).abs() < 1e-9);
+            }
+        }
+        // the layered mesh of it is a conforming solid
+        let l = np.layered(3).unwrap();
+        assert_solid(&nw, &l, 3);
+        // each pass about doubles the prisms: halving the widest took 3
+        // passes, with no more than 2³ times the prisms
+        assert!(how.passes <= 3, "{how:?}");
+        assert!(how.prisms_after <= 8 * how.prisms_before, "{how:?}");
+    }
+
+    #[test]
+    fn narrowing_stops_at_its_prism_budget_and_leaves_walls_that_meet_the_bound() {
+        let (w, _) = offset_wall(3);
+        let p = prisms(&w).unwrap();
+        let (t, e) = p.median_thickness_and_edge();
+        let (narrowed, how) = p.narrowed(0.5 * e / t, p.prisms() + 1);
+        assert!(
+            narrowed.is_none() && how.capped && how.passes == 0,
+            "{how:?}"
+        );
+        let (narrowed, how) = p.narrowed(10.0 * e / t, 100 * p.prisms());
+        assert!(narrowed.is_none() && !how.capped, "{how:?}");
+        assert_eq!(how.prisms_after, how.prisms_before);
+        let (narrowed, _) = p.narrowed(0.0, 100 * p.prisms());
+        assert!(narrowed.is_none(), "0 turns it off");
     }
 
     #[test]

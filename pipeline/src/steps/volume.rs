@@ -61,8 +61,10 @@ impl Stage for Volume {
         // 4: the kept run's files always (not a rejected re-mesh's), gmsh
         // in a fixed environment; 5: layered walls; 6: the lumen gives
         // way where the serosa alone does not untangle the layers; 7: a
-        // wall gmsh meshes gets nodes inside (stages::interior)
-        7
+        // wall gmsh meshes gets nodes inside (stages::interior); 8:
+        // columns no wider than `volume.max_aspect` times the wall's
+        // thickness (stages::layers::narrow)
+        8
     }
     fn describe(&self) -> &'static str {
         "tetrahedralise the wall (layers of prisms, or gmsh) and tag its boundary"
@@ -84,7 +86,7 @@ impl Stage for Volume {
         let v = &ctx.params.typed.volume;
         let mut notes = Vec::new();
         let (report, mesh, q) = match layered_wall(&wall, v, &mut notes)? {
-            Some(l) => {
+            Some((l, narrowed)) => {
                 let t0 = std::time::Instant::now();
                 let mesh = layered_mesh(&wall, &phys, &l, ctx)?;
                 let q = msh::quality(&mesh);
@@ -93,6 +95,7 @@ impl Stage for Volume {
                     json!({
                         "mesher": "layers",
                         "layers": l.layers,
+                        "narrowed": narrowed,
                         "untangled_nodes": l.moved,
                         "seconds": seconds,
                     }),
@@ -158,24 +161,65 @@ impl Stage for Volume {
     }
 }
 
+/// The most prisms narrowing the columns may make, over the wall's own.
+const MAX_GROWTH: usize = 16;
+
+/// What narrowing the columns did, for people: None when nothing was too
+/// wide.
+fn narrowing_note(n: &stages::layers::Narrowed) -> Option<String> {
+    if n.passes == 0 && !n.capped {
+        return None;
+    }
+    let mut s = format!(
+        "the columns were {:.1} times as wide as the wall is thick at most: the tube's triangles bisected in {} passes, {} prisms a layer where there were {} (`volume.max_aspect` = {})",
+        n.aspect_before, n.passes, n.prisms_after, n.prisms_before, n.max_aspect
+    );
+    if n.aspect_after > n.max_aspect {
+        s = format!(
+            "warning: {s}; the widest is still {:.1} times as wide as the wall is thick{}: its cells can hold the volume only on average (a finer surface: `repair.target_edge_length`)",
+            n.aspect_after,
+            if n.capped {
+                format!(", at the limit of {MAX_GROWTH} times the prisms")
+            } else {
+                String::new()
+            }
+        );
+    }
+    Some(s)
+}
+
 /// The layers of prisms, where thicken gave every lumen vertex a partner
-/// and `volume.mesher` allows them; None for gmsh (with a warning in
-/// `notes` when `auto` falls back to it).
+/// and `volume.mesher` allows them, with what narrowing the columns did;
+/// None for gmsh (with a warning in `notes` when `auto` falls back to it).
 fn layered_wall(
     wall: &Surface,
     v: &crate::sections::Volume,
     notes: &mut Vec<String>,
-) -> Result<Option<stages::layers::Layered>> {
+) -> Result<Option<(stages::layers::Layered, stages::layers::Narrowed)>> {
     match (v.mesher, stages::layers::prisms(wall)) {
         (Mesher::Gmsh, _) => Ok(None),
         (asked, Ok(prisms)) => {
+            let (narrowed, how) = prisms.narrowed(v.max_aspect, MAX_GROWTH * prisms.prisms());
+            let narrowed_prisms = narrowed.as_ref().map(stages::layers::prisms);
+            let prisms = match narrowed_prisms {
+                Some(Ok(p)) => p,
+                Some(Err(e)) => {
+                    return Err(Error::internal(format!(
+                        "the narrowed wall is not a wall of prisms: {e}"
+                    )))
+                }
+                None => prisms,
+            };
+            if let Some(w) = narrowing_note(&how) {
+                notes.push(w);
+            }
             let n = if v.layers == 0 {
                 prisms.automatic_layers()
             } else {
                 v.layers
             };
             match prisms.layered(n) {
-                Ok(l) => Ok(Some(l)),
+                Ok(l) => Ok(Some((l, how))),
                 Err(e) if asked == Mesher::Auto => {
                     notes.push(format!(
                         "warning: {e}; the wall is meshed by gmsh instead, with its layers as nodes given inside it (`volume.mesher`)"
