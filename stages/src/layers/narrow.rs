@@ -165,10 +165,10 @@ impl Tube {
         let mid = |a: u32, b: u32| marked.get(&key(a, b)).copied();
         let mut tube = Vec::with_capacity(2 * self.tube.len());
         for &(t, gl, gs) in &self.tube {
-            let Some(_) = (0..3).find(|&k| mid(t[k], t[(k + 1) % 3]).is_some()) else {
+            if !(0..3).any(|k| mid(t[k], t[(k + 1) % 3]).is_some()) {
                 tube.push((t, gl, gs));
                 continue;
-            };
+            }
             // rotate so that the longest edge (marked by the closure) is t0 → t1
             let k = self.longest(&t);
             let [t0, t1, t2] = [t[k], t[(k + 1) % 3], t[(k + 2) % 3]];
