@@ -364,7 +364,9 @@ fn csv_columns(path: &Path) -> BTreeMap<String, Vec<f64>> {
 }
 
 /// A folder holding the Rectum fixture (`rectum.vtk`) and its case
-/// `r.case`, made with the defaults.
+/// `r.case`, made with the defaults but for its columns, left as wide as
+/// the surface's triangles (`volume.max_aspect=0`: 7.7 k cells, where the
+/// default narrows them to 91 k, too many for the tests' time).
 fn rectum_case() -> tempfile::TempDir {
     let t = tempfile::tempdir().unwrap();
     std::fs::copy(
@@ -372,7 +374,19 @@ fn rectum_case() -> tempfile::TempDir {
         t.path().join("rectum.vtk"),
     )
     .unwrap();
-    run(t.path(), &["make", "rectum.vtk", "--out", "r.case", "-q"]).ok();
+    run(
+        t.path(),
+        &[
+            "make",
+            "rectum.vtk",
+            "--out",
+            "r.case",
+            "-q",
+            "--set",
+            "volume.max_aspect=0",
+        ],
+    )
+    .ok();
     t
 }
 
@@ -428,18 +442,19 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
         "κ = {} μ: J {j1:.3}–{j99:.3}",
         default / 3.0
     );
-    // out of the band, the run says so and names the surface that converges
-    // it; the case made again as it says keeps J inside
+    // out of the band, the run says so and names the narrower columns that
+    // converge it; the case made again as it says keeps J inside
     let w = third["warnings"][0].as_str().unwrap_or_default();
     assert!(w.contains("does not keep its volume"), "{third}");
-    let key = "--set repair.target_edge_length=";
-    let edge: f64 = w
+    let key = "--set volume.max_aspect=";
+    let aspect: f64 = w
         .split(key)
         .nth(1)
-        .and_then(|v| v.trim_end_matches('`').parse().ok())
-        .unwrap_or_else(|| panic!("no edge length advised: {w}"));
-    assert!(edge > 0.1 && edge < 0.52, "{w}");
-    let set = format!("repair.target_edge_length={edge}");
+        .and_then(|v| v.split('`').next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no narrower columns advised: {w}"));
+    assert!(aspect >= 1.0 && aspect < 6.0, "{w}");
+    let set = format!("volume.max_aspect={aspect}");
     run(
         t.path(),
         &["make", "rectum.vtk", "--out", "f.case", "-q", "--set", &set],
@@ -471,7 +486,7 @@ fn a_thin_real_wall_inflates_to_1_kpa_with_its_cells_volume_held() {
     let fj = |k: usize| f["J_percentiles_1_99"][k].as_f64().unwrap();
     assert!(
         fj(0) > 0.9 && fj(1) < 1.1,
-        "finer surface at {edge} cm: {f}"
+        "columns narrowed to {aspect}: {f}"
     );
     // the stiffer penalty does not lock the wall at this scale
     assert!((u - u_third).abs() < 0.02 * u, "max |u| {u_third} → {u} cm");

@@ -148,8 +148,9 @@ pub(crate) const J_BAND: [f64; 2] = [0.9, 1.1];
 /// spread shrinks about in proportion to their width (the Rectum of the
 /// corpus at 1 kPa: ±0.13 under 0.52 cm cells, ±0.09 at 0.3 cm, ±0.065 at
 /// 0.2 cm; the Sigmoid ±0.17 under 0.51 cm, ±0.10 at 0.23 cm, so more
-/// slowly there), so the advice is an edge that scales the spread
-/// linearly to 70 % of the band's half-width.
+/// slowly there), so the advice is a width that scales the spread
+/// linearly to 70 % of the band's half-width: `volume.max_aspect` for
+/// cells wider than twice the wall's thickness, else a finer surface.
 pub(crate) fn volume_not_held(cm: &CaseMesh, j: [f64; 2]) -> Option<String> {
     if !(j[0] < J_BAND[0] || j[1] > J_BAND[1]) || !j.iter().all(|v| v.is_finite()) {
         return None;
@@ -176,8 +177,14 @@ pub(crate) fn volume_not_held(cm: &CaseMesh, j: [f64; 2]) -> Option<String> {
         .max(1.0)
         / 100.0;
     if h > 2.0 * t {
+        // narrowing the columns (volume.max_aspect) bounds each triangle's
+        // longest edge (the lumen's median edge is about 0.75 of it)
+        let aspect = ((h / t / 0.75 * 0.7 * (J_BAND[1] - 1.0) / spread) * 10.0)
+            .floor()
+            .max(10.0)
+            / 10.0;
         msg.push_str(&format!(
-            ". The cells are {:.1} times as wide ({h:.2} cm at the lumen) as the wall is thick ({t:.3} cm): such flat cells hold the volume only on average over each node's patch, and the spread shrinks with their width. A finer surface converges it: make the case again with `--set repair.target_edge_length={e}`",
+            ". The cells are {:.1} times as wide ({h:.2} cm at the lumen) as the wall is thick ({t:.3} cm): such flat cells hold the volume only on average over each node's patch, and the spread shrinks with their width. Narrower columns converge it: make the case again with `--set volume.max_aspect={aspect}` (or a finer surface, `--set repair.target_edge_length={e}`)",
             h / t
         ));
     } else {
