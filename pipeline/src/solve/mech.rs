@@ -121,8 +121,10 @@ fn inverted_error(cm: &CaseMesh, e: ProblemError, membrane: bool) -> Error {
 }
 
 /// Each cell's wall thickness, 1 / |∇ζ_r| (ζ_r runs from 0 on the lumen to
-/// 1 on the serosa; None where its gradient vanishes), and the median over
-/// the cells; None when the bundle has no ζ_r or its mesh cannot be used.
+/// 1 on the serosa; None where its gradient vanishes), and the wall's
+/// median over its surface (`case::surface_median`, which a mesh finer in
+/// one place does not move); None when the bundle has no ζ_r or its mesh
+/// cannot be used.
 fn cell_wall_thickness(cm: &CaseMesh) -> Option<(Vec<Option<f64>>, f64)> {
     let zr = field(cm, "zeta_r", Location::Point).ok()?;
     let p1 = P1::new(&cm.vertices, &cm.tets).ok()?;
@@ -131,9 +133,12 @@ fn cell_wall_thickness(cm: &CaseMesh) -> Option<(Vec<Option<f64>>, f64)> {
         .iter()
         .map(|g| (g.norm() > 0.0).then(|| 1.0 / g.norm()))
         .collect();
-    let mut all: Vec<f64> = across.iter().flatten().copied().collect();
-    all.sort_by(f64::total_cmp);
-    let median = all.get(all.len() / 2).copied()?;
+    let volumes: Vec<f64> = cm
+        .tets
+        .iter()
+        .map(|t| gut_mesh::msh::signed_volume(&t.map(|v| cm.vertices[v as usize])))
+        .collect();
+    let median = gut_solver::mech::case::surface_median(&across, &volumes)?;
     Some((across, median))
 }
 
@@ -297,8 +302,8 @@ pub(crate) fn mech_case(
         .map(|c| gut_mesh::material::Material::from_values(std::array::from_fn(|k| cols[k][c])))
         .collect();
     let membrane = match (thinned, cell_wall_thickness(&cm)) {
-        (Thinned::Membrane, Some((across, _))) => Some(
-            gut_solver::mech::case::membrane_equivalent(&mut materials, &across),
+        (Thinned::Membrane, Some((across, median))) => Some(
+            gut_solver::mech::case::membrane_equivalent(&mut materials, &across, median),
         ),
         _ => None,
     };

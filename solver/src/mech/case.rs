@@ -156,25 +156,44 @@ pub struct MembraneReport {
     pub max_factor: f64,
 }
 
+/// The wall's median thickness over its surface: each cell (thickness
+/// `thickness[c]`, cm, None where it cannot be read; volume `volumes[c]`)
+/// weighs its volume over its thickness, the share of the wall's surface
+/// it spans. Over the cells alone the median follows the mesh: where the
+/// volume stage narrows the columns of a thinned wall (A-DSJ of the
+/// corpus), most cells stand there, and their median fell from 0.34 cm
+/// to 0.11. None when no cell has a thickness.
+pub fn surface_median(thickness: &[Option<f64>], volumes: &[f64]) -> Option<f64> {
+    let mut all: Vec<(f64, f64)> = thickness
+        .iter()
+        .zip(volumes)
+        .filter_map(|(t, v)| t.filter(|t| *t > 0.0).map(|t| (t, v.abs() / t)))
+        .filter(|(_, w)| w.is_finite())
+        .collect();
+    all.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = all.iter().map(|(_, w)| w).sum();
+    let mut acc = 0.0;
+    for (t, w) in &all {
+        acc += w;
+        if acc >= 0.5 * total {
+            return Some(*t);
+        }
+    }
+    all.last().map(|(t, _)| *t)
+}
+
 /// Give each cell whose wall thickness (`thickness[c]`, cm; None where it
-/// cannot be read) is below [`THINNED_BELOW`] of the median the membrane
-/// stiffness of the median wall ([`Thinned::Membrane`]).
+/// cannot be read) is below [`THINNED_BELOW`] of the wall's `median`
+/// ([`surface_median`]) the membrane stiffness of the median wall
+/// ([`Thinned::Membrane`]).
 pub fn membrane_equivalent(
     materials: &mut [Material],
     thickness: &[Option<f64>],
+    median: f64,
 ) -> MembraneReport {
-    let mut all: Vec<f64> = thickness
-        .iter()
-        .flatten()
-        .copied()
-        .filter(|t| *t > 0.0)
-        .collect();
-    if all.is_empty() || materials.len() != thickness.len() {
+    if !(median > 0.0) || materials.len() != thickness.len() {
         return MembraneReport::default();
     }
-    let k = all.len() / 2;
-    all.select_nth_unstable_by(k, f64::total_cmp);
-    let median = all[k];
     let mut rep = MembraneReport {
         cells: 0,
         median_cm: median,

@@ -304,6 +304,29 @@ fn warped_ends_slide_in_their_planes() {
     );
 }
 
+/// The wall's median thickness is taken over its surface, not over its
+/// cells: a wall 1 cm thick over 10 cm² and 0.1 cm thick over 3 cm², its
+/// thin part meshed in 30 cells (as narrowing the columns meshes it) and
+/// its thick part in 10, has the median 1 cm (over the cells, 0.1).
+#[test]
+fn the_walls_median_thickness_does_not_follow_the_mesh() {
+    let mut thickness = vec![Some(1.0); 10];
+    let mut volumes = vec![1.0; 10];
+    thickness.extend(vec![Some(0.1); 30]);
+    volumes.extend(vec![0.01; 30]);
+    thickness.push(None);
+    volumes.push(5.0);
+    assert_eq!(super::case::surface_median(&thickness, &volumes), Some(1.0));
+    // the same cells, the thin part over more of the surface
+    let volumes: Vec<f64> = volumes
+        .iter()
+        .zip(&thickness)
+        .map(|(v, t)| if *t == Some(0.1) { 0.05 } else { *v })
+        .collect();
+    assert_eq!(super::case::surface_median(&thickness, &volumes), Some(0.1));
+    assert_eq!(super::case::surface_median(&[None], &[1.0]), None);
+}
+
 /// Newton assembles each trial state once: the full step with its tangent
 /// where it is expected to go on from there (the last solve's contraction
 /// says), the residual alone where it is expected to stop. Assembling the
@@ -655,7 +678,13 @@ fn a_thinned_sector_with_the_membrane_equivalent_bulges_less() {
     let inflate = |membrane: bool| {
         let mut s = setup(&m, Material::neo_hookean(1.0), axes());
         if membrane {
-            let rep = super::case::membrane_equivalent(&mut s.materials, &thickness);
+            let volumes: Vec<f64> = m
+                .tets
+                .iter()
+                .map(|t| gut_mesh::msh::signed_volume(&t.map(|v| m.vertices[v as usize])))
+                .collect();
+            let median = super::case::surface_median(&thickness, &volumes).unwrap();
+            let rep = super::case::membrane_equivalent(&mut s.materials, &thickness, median);
             assert!(
                 rep.cells > 0 && (rep.max_factor - 5.0).abs() < 1e-9,
                 "{rep:?}"
