@@ -63,6 +63,8 @@ pub const THICKEN_WALL: Artifact = at("thicken", "wall.bin");
 pub const THICKEN_REPORT: Artifact = at("thicken", "thicken_report.json");
 /// The tetrahedral wall mesh, as gmsh wrote it.
 pub const VOLUME_MESH: Artifact = at("volume", "wall.msh");
+/// The lumen's midline (`stages::centreline::Curve`).
+pub const MIDLINE_CURVE: Artifact = at("midline", "centreline.json");
 /// The centreline (`stages::centreline::Curve`).
 pub const CENTRELINE_CURVE: Artifact = at("centreline", "centreline.json");
 /// The centreline for viewers and scripts (copied into the bundle).
@@ -98,6 +100,7 @@ pub const ALL: &[Artifact] = &[
     THICKEN_WALL,
     THICKEN_REPORT,
     VOLUME_MESH,
+    MIDLINE_CURVE,
     CENTRELINE_CURVE,
     CENTRELINE_VTP,
     CENTRELINE_CSV,

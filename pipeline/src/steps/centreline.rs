@@ -52,13 +52,15 @@ impl Stage for Centreline {
         "centreline"
     }
     fn version(&self) -> u32 {
-        3
+        // 4: a section's centre stays within its reach; the length is
+        // checked against the lumen's midline
+        4
     }
     fn describe(&self) -> &'static str {
         "the centreline from the longitudinal harmonic field: arc length, radius, curvature, torsion, frames"
     }
     fn deps(&self) -> &'static [&'static str] {
-        &["volume"]
+        &["volume", "midline"]
     }
     fn sections(&self, _case: &Case) -> Vec<&'static str> {
         // θ = 0 (the frame's start) is `coordinates.theta_zero`
@@ -80,6 +82,8 @@ impl Stage for Centreline {
         ctx.progress.step("sections", 1, 2);
         let (curve, rep) =
             cl::centreline(&m, &zeta, &params, stats).map_err(|e| centreline_error(ctx, e))?;
+        let midline: cl::Curve = ctx.json(&super::artifacts::MIDLINE_CURVE)?;
+        agrees_with_midline(curve.length(), midline.length())?;
         write_f64(ctx.out, "zeta_z.f64", &[&zeta])?;
         write_curve(ctx.out, &curve)?;
         let mut report = serde_json::to_value(&rep).map_err(|e| Error::internal(e.to_string()))?;
@@ -116,6 +120,22 @@ impl Stage for Centreline {
         ));
         Ok(StageOutput { report, notes })
     }
+}
+
+/// The wall's centreline and the lumen's midline are two solves of one
+/// axis: on the corpus their lengths agree within 0.77–1.07. Far apart, one
+/// of them is wrong (a section's centre once climbed out of a Sigmoid and
+/// made its centreline 381 cm long, against a 13.8 cm midline), and a case
+/// built on it would look right and be wrong: it stops here instead.
+fn agrees_with_midline(centreline: f64, midline: f64) -> Result<()> {
+    const BAND: [f64; 2] = [0.5, 2.0];
+    let ratio = centreline / midline;
+    if midline > 0.0 && !(BAND[0]..=BAND[1]).contains(&ratio) {
+        return Err(Error::internal(format!(
+            "the wall's centreline is {centreline:.2} cm long and the lumen's midline {midline:.2} cm ({ratio:.2} times): they are two solves of the same axis, so one of them is wrong and the case is not built on it. `--set centreline.zeta=wall` solves the centreline another way; please report this with the input surface"
+        )));
+    }
+    Ok(())
 }
 
 impl Stage for Coordinates {
@@ -707,4 +727,22 @@ fn region_spec(p: &Params, thickness: f64) -> Result<stages::regions::RegionSpec
         patch,
         thickness,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agrees_with_midline;
+
+    /// A centreline far longer or shorter than the lumen's midline stops
+    /// the case as a failure of ours (exit 1); within the band it passes.
+    #[test]
+    fn a_centreline_that_disagrees_with_the_midline_stops_the_case() {
+        let e = agrees_with_midline(381.3, 13.8).unwrap_err();
+        assert_eq!(e.exit_code(), 1, "{e}");
+        assert!(e.to_string().contains("381.30 cm"), "{e}");
+        assert_eq!(agrees_with_midline(2.0, 13.8).unwrap_err().exit_code(), 1);
+        for (c, m) in [(14.5, 13.8), (4.39, 5.67), (103.9, 100.1)] {
+            assert!(agrees_with_midline(c, m).is_ok(), "{c} {m}");
+        }
+    }
 }
