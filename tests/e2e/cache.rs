@@ -401,7 +401,7 @@ fn the_cache_trusts_only_results_that_verify() {
 fn run_json_lists_every_stage_and_make_says_which_overrides_it_drops() {
     let t = tempfile::tempdir().unwrap();
     copy_sample(t.path(), "colon_short.stl");
-    run(
+    let made = run(
         t.path(),
         &[
             "make",
@@ -410,9 +410,14 @@ fn run_json_lists_every_stage_and_make_says_which_overrides_it_drops() {
             "c.case",
             "--until",
             "midline",
+            "--json",
         ],
     )
-    .ok();
+    .ok()
+    .json();
+    assert_eq!(stage(&made, "midline")["action"], "ran", "{made}");
+    assert_eq!(stage(&made, "thicken")["action"], "not needed", "{made}");
+    assert_eq!(stage(&made, "thicken")["cached"], false, "{made}");
     let doc = run(t.path(), &["run", "volume", "c.case", "--json"])
         .ok()
         .json();
@@ -421,7 +426,8 @@ fn run_json_lists_every_stage_and_make_says_which_overrides_it_drops() {
         doc["stages"].as_array().unwrap().len(),
         st["stages"].as_array().unwrap().len()
     );
-    assert_eq!(stage(&doc, "midline")["action"], "not needed", "{doc}");
+    // the centreline checks its length against the midline: reused
+    assert_eq!(stage(&doc, "midline")["action"], "reused", "{doc}");
     assert_eq!(stage(&doc, "midline")["cached"], true, "{doc}");
     assert_eq!(stage(&doc, "volume")["action"], "ran", "{doc}");
     assert_eq!(stage(&doc, "open")["action"], "reused", "{doc}");

@@ -201,6 +201,16 @@ fn inflate(nr: usize, nt: usize, p0: f64) -> (f64, usize) {
     inflate_with(nr, nt, p0, None)
 }
 
+/// The mean distance from the z axis of the nodes `nodes` of `m` moved by
+/// `u`.
+fn mean_radius(m: &TetMesh, u: &[Vector3<f64>], nodes: &[usize]) -> f64 {
+    nodes
+        .iter()
+        .map(|&v| (m.vertices[v].coords + u[v]).xy().norm())
+        .sum::<f64>()
+        / nodes.len() as f64
+}
+
 fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize) {
     let (ri, ro, mu) = (1.0, 1.5, 1.0);
     let m = annulus_tets(ri, ro, 0.4, nr, nt, 1);
@@ -226,11 +236,7 @@ fn inflate_with(nr: usize, nt: usize, p0: f64, bulk: Option<f64>) -> (f64, usize
     let lumen: Vec<usize> = (0..m.vertices.len())
         .filter(|&v| ((m.vertices[v].x.hypot(m.vertices[v].y)) - ri).abs() < 1e-9)
         .collect();
-    let a = lumen
-        .iter()
-        .map(|&v| (m.vertices[v].coords + u[v]).xy().norm())
-        .sum::<f64>()
-        / lumen.len() as f64;
+    let a = mean_radius(&m, &u, &lumen);
     let want = tube_radius(mu, ri, ro, p0);
     assert!(
         want > 1.2 * ri && want < 2.0 * ri,
@@ -279,11 +285,7 @@ fn warped_ends_slide_in_their_planes() {
                 (q.x.hypot(q.y) - ri).abs() < 1e-9 && (q.z - 0.5 * len).abs() < 1e-9
             })
             .collect();
-        let a = mid
-            .iter()
-            .map(|&v| (m.vertices[v].coords + u[v]).xy().norm())
-            .sum::<f64>()
-            / mid.len() as f64;
+        let a = mean_radius(&m, &u, &mid);
         let js: Vec<f64> = (0..p.n_cells())
             .map(|c| p.deformation(&x, c).determinant())
             .collect();
