@@ -252,14 +252,7 @@ fn gmsh_wall(
     // gmsh adds no node inside a wall about as thick as its triangles are
     // wide: its layers are given as nodes
     let interior = stages::interior::interior_points(wall, &end_vertices(wall), v.layers);
-    let super::mesher::Meshed {
-        exe,
-        mesh,
-        quality: q,
-        seconds: gmsh_seconds,
-        algorithm: used,
-        threshold: threshold_used,
-    } = super::mesher::mesh_discrete(
+    let m = super::mesher::mesh_discrete(
         ctx,
         "wall",
         wall,
@@ -268,28 +261,30 @@ fn gmsh_wall(
         phys,
         &interior.points,
     )?;
-    if threshold_used != v.optimize_threshold {
+    if m.threshold != v.optimize_threshold {
         notes.push(format!(
-            "tetrahedra below the floor: meshed again with gmsh's optimiser at {threshold_used}, which mended them (`volume.optimize_threshold`)"
+            "tetrahedra below the floor: meshed again with gmsh's optimiser at {}, which mended them (`volume.optimize_threshold`)",
+            m.threshold
         ));
     }
-    if used != v.algorithm.name() {
+    if m.algorithm != v.algorithm.name() {
         notes.push(format!(
-            "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {used} mesher instead",
-            v.algorithm.name()
+            "warning: gmsh's {} mesher could not recover the wall's boundary; meshed with its {} mesher instead",
+            v.algorithm.name(),
+            m.algorithm
         ));
     }
     let report = json!({
         "mesher": "gmsh",
         "layers": serde_json::Value::Null,
-        "gmsh": gmsh::version(&exe).unwrap_or_default(),
-        "gmsh_seconds": gmsh_seconds,
-        "algorithm": used,
-        "optimize_threshold": threshold_used,
+        "gmsh": gmsh::version(&m.exe).unwrap_or_default(),
+        "gmsh_seconds": m.seconds,
+        "algorithm": m.algorithm,
+        "optimize_threshold": m.threshold,
         "interior_nodes": interior.points.len(),
         "interior": interior,
     });
-    Ok((report, mesh, q))
+    Ok((report, m.mesh, m.quality))
 }
 
 /// The layered wall as a mesh with the physical groups gmsh would give it
