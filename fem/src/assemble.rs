@@ -349,23 +349,26 @@ pub fn assemble_scattered<E: Send>(
     a: &mut Csc,
     r: &mut [f64],
     n: usize,
-    term: &(dyn Fn(usize) -> Result<Term, E> + Sync),
+    term: &(dyn Fn(usize, &mut TermValues) -> Result<(), E> + Sync),
 ) -> Result<(), E> {
     let parts = (2 * rayon::current_num_threads()).max(1);
     let nd = a.n;
     let bounds: Vec<usize> = (0..=parts).map(|k| k * nd / parts).collect();
     let (own, shared) = sc.owners(n, &bounds);
     let jobs = split_by_bounds(a, r, &bounds);
-    // the terms that are a job's own, computed and added by it
+    // the terms that are a job's own, computed into one buffer the job
+    // reuses (no allocation per term) and added by it
     let failed: Vec<E> = jobs
         .into_par_iter()
         .zip(own.par_iter())
         .filter_map(|((range, values, rr), mine)| {
+            let mut e = TermValues::default();
             for &t in mine {
-                match term(t as usize) {
-                    Ok(e) => sc.add_rows(t as usize, &e.r, &e.k, range, values, rr),
-                    Err(e) => return Some(e),
+                e.clear();
+                if let Err(err) = term(t as usize, &mut e) {
+                    return Some(err);
                 }
+                sc.add_rows(t as usize, &e.r, &e.k, range, values, rr);
             }
             None
         })
@@ -375,9 +378,12 @@ pub fn assemble_scattered<E: Send>(
     }
     const CHUNK: usize = 8192;
     for ids in shared.chunks(CHUNK) {
-        let chunk: Vec<Term> = ids
+        let chunk: Vec<TermValues> = ids
             .par_iter()
-            .map(|&t| term(t as usize))
+            .map(|&t| {
+                let mut e = TermValues::default();
+                term(t as usize, &mut e).map(|_| e)
+            })
             .collect::<Result<_, _>>()?;
         split_by_bounds(a, r, &bounds)
             .into_par_iter()
@@ -388,6 +394,23 @@ pub fn assemble_scattered<E: Send>(
             });
     }
     Ok(())
+}
+
+/// One term's values for [`assemble_scattered`], in its layout (see
+/// [`Space::gather`]): the residual's entries, and the tangent row-major
+/// (empty: the residual only). A kernel pushes onto them; they come empty.
+#[derive(Debug, Clone, Default)]
+pub struct TermValues {
+    pub r: Vec<f64>,
+    pub k: Vec<f64>,
+}
+
+impl TermValues {
+    /// Empty, keeping the memory.
+    pub fn clear(&mut self) {
+        self.r.clear();
+        self.k.clear();
+    }
 }
 
 /// A job's range of unknowns (first, one past the last, and the first
@@ -662,20 +685,25 @@ mod scatter_tests {
             let (own, shared) = sc.owners(terms.len(), &bounds);
             let owned: usize = own.iter().map(Vec::len).sum();
             assert_eq!(owned + shared.len(), terms.len());
+            let value = |i: usize, k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
             let term = |i: usize| -> Result<Term, ()> {
-                let v = |k: usize| (((i * 131 + k * 17) % 97) as f64 - 48.0) / 7.0;
                 Ok(Term {
                     nodes: terms[i].0.clone(),
                     with_pressure: true,
-                    r: (0..16).map(v).collect(),
-                    k: (0..256).map(|k| v(k + 16)).collect(),
+                    r: (0..16).map(|k| value(i, k)).collect(),
+                    k: (0..256).map(|k| value(i, k + 16)).collect(),
                 })
+            };
+            let into = |i: usize, e: &mut TermValues| -> Result<(), ()> {
+                e.r.extend((0..16).map(|k| value(i, k)));
+                e.k.extend((0..256).map(|k| value(i, k + 16)));
+                Ok(())
             };
             let (mut a1, mut r1) = (pat.clone(), vec![0.0; space.len()]);
             assemble_terms(&space, &mut a1, &mut r1, terms.len(), &term).unwrap();
             let run = || {
                 let (mut a2, mut r2) = (pat.clone(), vec![0.0; space.len()]);
-                assemble_scattered(&sc, &mut a2, &mut r2, terms.len(), &term).unwrap();
+                assemble_scattered(&sc, &mut a2, &mut r2, terms.len(), &into).unwrap();
                 (a2, r2)
             };
             let (a2, r2) = run();

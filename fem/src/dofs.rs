@@ -298,17 +298,34 @@ impl Space {
     /// node's displacement, node by node, then the pressure of every node
     /// that has one.
     pub fn gather(&self, x: &[f64], nodes: &[u32], with_pressure: bool) -> Vec<f64> {
-        let mut out = Vec::with_capacity(4 * nodes.len());
+        let mut out = vec![0.0; 4 * nodes.len()];
+        let n = self.gather_to(x, nodes, with_pressure, &mut out);
+        out.truncate(n);
+        out
+    }
+
+    /// [`Space::gather`] into `out` (at least four values a node long),
+    /// without allocating: how many values it wrote.
+    pub fn gather_to(
+        &self,
+        x: &[f64],
+        nodes: &[u32],
+        with_pressure: bool,
+        out: &mut [f64],
+    ) -> usize {
+        let mut n = 0;
         for &v in nodes {
             let u = self.displacement(x, v as usize);
-            out.extend_from_slice(&[u.x, u.y, u.z]);
+            out[n..n + 3].copy_from_slice(&[u.x, u.y, u.z]);
+            n += 3;
         }
         for &v in nodes.iter().filter(|_| with_pressure) {
             if self.has_pressure(v as usize) {
-                out.push(self.pressure(x, v as usize));
+                out[n] = self.pressure(x, v as usize);
+                n += 1;
             }
         }
-        out
+        n
     }
 
     /// For each entry of a cell's full layout (see [`Space::gather`]), the

@@ -76,6 +76,21 @@ pub struct TetData<'a> {
 /// P1/P1 tetrahedron at the full-layout values `x` (12 displacements, 4
 /// pressures). None when the element is inverted or the stress overflows.
 pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<f64>)> {
+    let (mut r, mut k) = (Vec::new(), Vec::new());
+    tet_p1p1_into(d, x, tangent, &mut r, &mut k)?;
+    Some((r, k))
+}
+
+/// [`tet_p1p1`] into `r` and `k` (their memory reused: assembly calls it
+/// for every cell several times a step); `k` is left empty without
+/// `tangent`.
+pub fn tet_p1p1_into(
+    d: &TetData,
+    x: &[f64],
+    tangent: bool,
+    r: &mut Vec<f64>,
+    k: &mut Vec<f64>,
+) -> Option<()> {
     let g = &d.geom.grad;
     let v = d.geom.volume;
     let f = d.geom.deformation(&x[..12]);
@@ -96,7 +111,9 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         pk += stress(d.material, d.fibres, fa, &f, pbar, false)?.0;
     }
     let pk = pk / nq;
-    let mut r = vec![0.0; 16];
+    r.clear();
+    r.resize(16, 0.0);
+    k.clear();
     for a in 0..4 {
         let pg = pk * g[a];
         for i in 0..3 {
@@ -109,7 +126,7 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         r[12 + a] = -v / 4.0 * (j - 1.0) - v * d.zeta * lap;
     }
     if !tangent {
-        return Some((r, Vec::new()));
+        return Some(());
     }
     // the tangent in closed form: with G = F_a⁻¹ (symmetric), h_a = F⁻ᵀ∇N_a
     // and s_a = G n · ∇N_a for each stretched family,
@@ -137,7 +154,7 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
         })
         .collect();
     let pj = pbar * j;
-    let mut k = vec![0.0; 256];
+    k.resize(256, 0.0);
     for a in 0..4 {
         for b in 0..4 {
             let mut iso = 0.0;
@@ -172,7 +189,7 @@ pub fn tet_p1p1(d: &TetData, x: &[f64], tangent: bool) -> Option<(Vec<f64>, Vec<
             k[(12 + a) * 16 + 12 + q] = -v * d.zeta * g[a].dot(&g[q]);
         }
     }
-    Some((r, k))
+    Some(())
 }
 
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
@@ -183,16 +200,35 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 /// displacements `u` (9 values), oriented with its normal out of the
 /// wall: residual (9) and tangent (9 × 9, row-major).
 pub fn follower_pressure(x0: &[Point3<f64>; 3], u: &[f64], p0: f64) -> (Vec<f64>, Vec<f64>) {
-    let x: Vec<Vector3<f64>> = (0..3)
-        .map(|a| x0[a].coords + Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2]))
-        .collect();
+    let (mut r, mut k) = (Vec::new(), Vec::new());
+    follower_pressure_into(x0, u, p0, true, &mut r, &mut k);
+    (r, k)
+}
+
+/// [`follower_pressure`] into `r` and `k` (`k` left empty without
+/// `tangent`).
+pub fn follower_pressure_into(
+    x0: &[Point3<f64>; 3],
+    u: &[f64],
+    p0: f64,
+    tangent: bool,
+    r: &mut Vec<f64>,
+    k: &mut Vec<f64>,
+) {
+    let x: [Vector3<f64>; 3] =
+        std::array::from_fn(|a| x0[a].coords + Vector3::new(u[3 * a], u[3 * a + 1], u[3 * a + 2]));
     let (e1, e2) = (x[1] - x[0], x[2] - x[0]);
     let area = 0.5 * e1.cross(&e2);
-    let mut r = vec![0.0; 9];
+    r.clear();
+    r.resize(9, 0.0);
+    k.clear();
     for a in 0..3 {
         for i in 0..3 {
             r[3 * a + i] = p0 / 3.0 * area[i];
         }
+    }
+    if !tangent {
+        return;
     }
     // ∂area/∂x_b
     let d = [
@@ -200,7 +236,7 @@ pub fn follower_pressure(x0: &[Point3<f64>; 3], u: &[f64], p0: f64) -> (Vec<f64>
         -0.5 * skew(&e2),
         0.5 * skew(&e1),
     ];
-    let mut k = vec![0.0; 81];
+    k.resize(81, 0.0);
     for a in 0..3 {
         for (b, db) in d.iter().enumerate() {
             for i in 0..3 {
@@ -210,26 +246,45 @@ pub fn follower_pressure(x0: &[Point3<f64>; 3], u: &[f64], p0: f64) -> (Vec<f64>
             }
         }
     }
-    (r, k)
 }
 
 /// Springs of stiffness `eta` (kPa/cm) towards the reference position on a
 /// triangle with reference corners `x0`: residual and tangent for `u`.
 pub fn springs(x0: &[Point3<f64>; 3], u: &[f64], eta: f64) -> (Vec<f64>, Vec<f64>) {
+    let (mut r, mut k) = (Vec::new(), Vec::new());
+    springs_into(x0, u, eta, true, &mut r, &mut k);
+    (r, k)
+}
+
+/// [`springs`] into `r` and `k` (`k` left empty without `tangent`).
+pub fn springs_into(
+    x0: &[Point3<f64>; 3],
+    u: &[f64],
+    eta: f64,
+    tangent: bool,
+    r: &mut Vec<f64>,
+    k: &mut Vec<f64>,
+) {
     let area = 0.5 * (x0[1] - x0[0]).cross(&(x0[2] - x0[0])).norm();
-    let mut k = vec![0.0; 81];
-    for a in 0..3 {
-        for b in 0..3 {
-            let m = eta * area / 12.0 * if a == b { 2.0 } else { 1.0 };
-            for i in 0..3 {
-                k[(3 * a + i) * 9 + 3 * b + i] = m;
+    // the consistent mass matrix's weights, times η
+    let m = |a: usize, b: usize| eta * area / 12.0 * if a == b { 2.0 } else { 1.0 };
+    r.clear();
+    r.extend((0..9).map(|row| {
+        (0..3)
+            .map(|b| m(row / 3, b) * u[3 * b + row % 3])
+            .sum::<f64>()
+    }));
+    k.clear();
+    if tangent {
+        k.resize(81, 0.0);
+        for a in 0..3 {
+            for b in 0..3 {
+                for i in 0..3 {
+                    k[(3 * a + i) * 9 + 3 * b + i] = m(a, b);
+                }
             }
         }
     }
-    let r = (0..9)
-        .map(|row| (0..9).map(|c| k[row * 9 + c] * u[c]).sum())
-        .collect();
-    (r, k)
 }
 
 #[cfg(test)]

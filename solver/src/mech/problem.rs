@@ -14,9 +14,9 @@
 //! stop (on colon-healthy's electromechanics, 2.1 tangents and 0.9
 //! residuals a step in place of 2.1 and 2.1, the same bits).
 
-use super::element::{follower_pressure, springs, tet_p1p1, TetData, TetGeom};
+use super::element::{follower_pressure_into, springs_into, tet_p1p1_into, TetData, TetGeom};
 use super::material::{active_inverse, cauchy, stress, Activation, Fibres, Material};
-use gut_fem::assemble::{assemble_scattered, pattern, Scatter, Term};
+use gut_fem::assemble::{assemble_scattered, pattern, Scatter, TermValues};
 use gut_fem::{spatial_order, Csc, DofError, Ldlt, NodeConstraint, Space, SymbolicLdlt};
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Vector3};
 use rustc_hash::FxHashMap;
@@ -614,10 +614,11 @@ impl Problem {
         let n_terms = nt + nl + self.springs.len();
         let mut r = vec![0.0; self.space.len()];
         let mut a = self.buffer();
-        let term = |i: usize| -> Result<Term, ProblemError> {
+        let term = |i: usize, e: &mut TermValues| -> Result<(), ProblemError> {
+            let mut xe = [0.0; 16];
             if i < nt {
                 let t = &self.tets[i];
-                let xe = self.space.gather(x, t, true);
+                self.space.gather_to(x, t, true, &mut xe);
                 let d = TetData {
                     geom: &self.geom[i],
                     material: &self.materials[i],
@@ -626,13 +627,7 @@ impl Problem {
                     zeta: self.zeta[i],
                     bulk: self.bulk[i],
                 };
-                let (r, k) = tet_p1p1(&d, &xe, tangent).ok_or(ProblemError::Inverted(i))?;
-                Ok(Term {
-                    nodes: t.to_vec(),
-                    with_pressure: true,
-                    r,
-                    k,
-                })
+                tet_p1p1_into(&d, &xe, tangent, &mut e.r, &mut e.k).ok_or(ProblemError::Inverted(i))
             } else {
                 let (f, kind) = if i < nt + nl {
                     (self.lumen[i - nt], None)
@@ -640,18 +635,14 @@ impl Problem {
                     let (f, eta) = self.springs[i - nt - nl];
                     (f, Some(eta))
                 };
-                let ue = self.space.gather(x, &f, false);
+                self.space.gather_to(x, &f, false, &mut xe);
+                let ue = &xe[..9];
                 let x0 = f.map(|v| self.nodes[v as usize]);
-                let (r, k) = match kind {
-                    None => follower_pressure(&x0, &ue, p0),
-                    Some(eta) => springs(&x0, &ue, eta),
-                };
-                Ok(Term {
-                    nodes: f.to_vec(),
-                    with_pressure: false,
-                    r,
-                    k: if tangent { k } else { Vec::new() },
-                })
+                match kind {
+                    None => follower_pressure_into(&x0, ue, p0, tangent, &mut e.r, &mut e.k),
+                    Some(eta) => springs_into(&x0, ue, eta, tangent, &mut e.r, &mut e.k),
+                }
+                Ok(())
             }
         };
         assemble_scattered(&self.scatter, &mut a, &mut r, n_terms, &term)?;
