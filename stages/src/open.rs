@@ -1295,10 +1295,15 @@ fn split_double_wall(s: &mut Surface, keep: &[u32], drop: &[u32]) -> Result<Doub
 }
 
 /// The kept wall's axis just before the fold of a double wall, pointing at
-/// the fold: from the centre of the band of the kept wall's vertices at
-/// geodesic distance d − 2.5 r from its rim to that of the band at d − r,
-/// where d is the fold's nearest distance and r the rim's radius. None when
-/// the wall is too short for both bands or a band has too few vertices.
+/// the fold: the direction from the centre of the band of the kept wall's
+/// vertices at geodesic distance d − 2.5 r from its rim to that of the band
+/// at d − r (d the fold's nearest distance, r the rim's radius), stood
+/// square to the axis at the nearer band. Where the tube bends before its
+/// fold, the axis there is the one the fold stands on: squared halfway
+/// between the bands instead, a 115° bend of radius 2 r left the cut 0.76 cm
+/// off the axis and 5.5 cm short of the fold (the bent double walls' test).
+/// None when the wall is too short for both bands or a band has too few
+/// vertices.
 fn axis_before_fold(
     s: &Surface,
     nb: &VertexNeighbours,
@@ -1338,7 +1343,7 @@ fn axis_before_fold(
     // plane sections either side stand the axis square, as for a level cut
     // (the nearest contour of a section is one wall's: both are round the
     // same axis).
-    let (_, n) = square_to_axis(s, nalgebra::center(&a, &b), n, 0.75 * r);
+    let (_, n) = square_to_axis(s, a, n, 0.5 * r);
     Some(n)
 }
 
@@ -2577,6 +2582,88 @@ mod tests {
         // inner wall faces the axis, outer wall faces away: the material
         // lies between them
         crate::samples::revolve_z(&profile, 48, None, true)
+    }
+
+    /// Bend every point past z = `z0` round an arc of radius `big_r`
+    /// towards +x (the tube's axis, x = y = 0, becomes the arc).
+    fn bend_past(s: &mut Surface, z0: f64, big_r: f64) {
+        for q in &mut s.vertices {
+            if q.z > z0 {
+                let phi = (q.z - z0) / big_r;
+                let rr = big_r - q.x;
+                q.x = big_r - rr * phi.cos();
+                q.z = z0 + rr * phi.sin();
+            }
+        }
+    }
+
+    #[test]
+    fn a_double_wall_that_bends_before_its_fold_is_cut_square_across_the_bend() {
+        // the far part of the double wall bent round arcs of radius 2 to 6
+        // wall radii, by up to 180°, as a segmentation that ends in a
+        // flexure: the kept (outer) wall is cut square to its axis, near
+        // the fold, and nothing of the other wall or the fold is left
+        let (r1, r2, len) = (1.0, 1.2, 10.0);
+        for big_r in [6.0, 4.0, 3.0, 2.5, 2.0] {
+            for bend_len in [2.0, 4.0, 6.0, 8.0] {
+                let theta = bend_len / big_r;
+                if theta > PI {
+                    continue;
+                }
+                let z0 = len - bend_len;
+                let mut s = folded_tube(r1, r2, len);
+                bend_past(&mut s, z0, big_r);
+                // distance from the bent axis, and the arc length there
+                let axis = |q: &Point3<f64>| -> (f64, f64) {
+                    let (dx, dz) = (big_r - q.x, q.z - z0);
+                    let phi = dz.atan2(dx);
+                    if q.z <= z0 || phi < 0.0 {
+                        ((q.x * q.x + q.y * q.y).sqrt(), q.z)
+                    } else {
+                        let rho = (dx * dx + dz * dz).sqrt();
+                        (((rho - big_r).powi(2) + q.y * q.y).sqrt(), z0 + big_r * phi)
+                    }
+                };
+                let p = OpenParams {
+                    proximal: Proximal::Min(2),
+                    ..Default::default()
+                };
+                let what = format!("R {big_r}, {:.0}°", theta.to_degrees());
+                let r = open(&mut s, &p).unwrap_or_else(|e| panic!("{what}: {e}"));
+                check_open(&s, &r);
+                assert_eq!(
+                    r.double_wall.as_ref().map(|d| d.kept.as_str()),
+                    Some("outer")
+                );
+                let worst = s
+                    .vertices
+                    .iter()
+                    .map(|q| (axis(q).0 - r2).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst < 0.02,
+                    "{what}: a vertex {worst} cm off the outer wall"
+                );
+                let fold = [&r.inlet, &r.outlet]
+                    .into_iter()
+                    .find(|e| e.kind == "fold")
+                    .expect("one end is the cut across the fold");
+                let (off, arc) = axis(&Point3::from(fold.centre));
+                assert!(
+                    off < 0.3 * r2,
+                    "{what}: the cut's centre is {off:.3} cm off the axis"
+                );
+                assert!(
+                    arc > len - 3.0 * r2,
+                    "{what}: the cut is at {arc:.2} cm along the axis, more than 3 radii short of the fold at {len}"
+                );
+                assert!(
+                    r.kept_area_fraction > 0.65,
+                    "{what}: {}",
+                    r.kept_area_fraction
+                );
+            }
+        }
     }
 
     #[test]
