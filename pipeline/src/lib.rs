@@ -1,7 +1,6 @@
 //! The `pipeline` framework: parameters, case directories, the stage graph,
 //! the on-disk cache and the runner. Geometry lives in the `stages` crate.
 
-pub mod alloc;
 pub mod cache;
 pub mod case;
 pub mod check;

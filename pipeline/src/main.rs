@@ -12,10 +12,6 @@ use pipeline::ui::{self, Ui};
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
-/// Large blocks on huge pages (see `pipeline::alloc`).
-#[global_allocator]
-static GLOBAL: pipeline::alloc::HugePages = pipeline::alloc::HugePages;
-
 const ABOUT: &str = "Turn a segmented intestine surface into a simulation-ready case.";
 
 const EXAMPLES: &str = "\
