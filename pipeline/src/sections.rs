@@ -179,15 +179,9 @@ pub struct Contact {
     pub max_gap: f64,
 }
 
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Activation {
-    pub alpha_c: f64,
-    pub alpha_l: f64,
-    pub beta_1: f64,
-    pub beta_2: f64,
-    pub v_th: f64,
-}
+/// `[activation]`: the solver's own active strain (Table 2), which `solve`
+/// reads from the bundle through the same struct.
+pub use gut_solver::mech::Activation;
 
 /// The healthy tissue's constants (`[material]`): the one material record
 /// of every crate.
@@ -285,7 +279,8 @@ impl<'de> Deserialize<'de> for Adhesion {
     }
 }
 
-/// The luminal pressure, read by the solver from the bundle.
+/// The luminal pressure, kPa, which `solve` reads from the bundle through
+/// this struct.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Lumen {

@@ -212,20 +212,17 @@ pub(crate) fn luminal_pressure(
     if let Some(p) = given {
         return Ok((p, "--pressure"));
     }
-    let (path, table) = super::bundle_parameters(bundle)?;
-    let Some(v) = table.get("lumen").and_then(|l| l.get("pressure")) else {
+    let (path, sections) = super::bundle_parameters(bundle)?;
+    let Some(lumen) = sections.lumen else {
         return Ok((fallback, "default"));
     };
-    let p = v
-        .as_float()
-        .or_else(|| v.as_integer().map(|i| i as f64))
-        .filter(|p| p.is_finite())
-        .ok_or_else(|| {
-            Error::input(format!(
-                "`{}`: [lumen] pressure = {v}: must be a number of kPa",
-                path.display()
-            ))
-        })?;
+    let p = lumen.pressure;
+    if !p.is_finite() {
+        return Err(Error::input(format!(
+            "`{}`: [lumen] pressure = {p}: must be a number of kPa",
+            path.display()
+        )));
+    }
     if let Some(why) = crate::params::problem("lumen.pressure", &toml::Value::Float(p)) {
         return Err(Error::input(format!(
             "`{}`: [lumen] pressure = {p}: {why} kPa; give --pressure, or make the bundle again with a `lumen.pressure` in range",
@@ -241,14 +238,10 @@ pub(crate) fn luminal_pressure(
 
 /// `[activation]` of the bundle's parameters.
 pub(crate) fn activation(bundle: &Path) -> Result<Activation> {
-    let (p, table) = super::bundle_parameters(bundle)?;
-    let a = table
-        .get("activation")
-        .cloned()
-        .ok_or_else(|| Error::input(format!("`{}` has no [activation] section", p.display())))?;
-    a.try_into().map_err(|e: toml::de::Error| {
-        Error::input(format!("`{}`: [activation]: {}", p.display(), e.message()))
-    })
+    let (p, sections) = super::bundle_parameters(bundle)?;
+    sections
+        .activation
+        .ok_or_else(|| Error::input(format!("`{}` has no [activation] section", p.display())))
 }
 
 /// The wall problem of a bundle, its sensors and the cells' region names.

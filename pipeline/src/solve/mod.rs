@@ -155,24 +155,38 @@ pub(crate) fn load_checkpoint(
     Ok((cp, cache::sha256_bytes(&bytes)))
 }
 
-/// The bundle's `parameters.toml`, parsed (its path, for messages): the
-/// one reader of it that `solve` has.
-pub(crate) fn bundle_parameters(bundle: &Path) -> Result<(std::path::PathBuf, toml::Table)> {
+/// The sections of a bundle's `parameters.toml` that `solve` reads, typed
+/// as `make` wrote them (the other sections are the stages', and are
+/// skipped).
+#[derive(Debug, Clone, serde::Deserialize)]
+pub(crate) struct SolveSections {
+    /// The EP model's constants, merged with `--set ep.…` before they are
+    /// read as the model (see [`model`]).
+    pub ep: Option<toml::Table>,
+    pub activation: Option<crate::sections::Activation>,
+    pub lumen: Option<crate::sections::Lumen>,
+}
+
+/// The bundle's `parameters.toml`, read into [`SolveSections`] (its path,
+/// for messages): the one reader of it that `solve` has.
+pub(crate) fn bundle_parameters(bundle: &Path) -> Result<(std::path::PathBuf, SolveSections)> {
     let p = bundle.join("parameters.toml");
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-        Error::input(format!("`{}`: {}", p.display(), e.message()))
+    let sections: SolveSections = toml::from_str(&text).map_err(|e: toml::de::Error| {
+        let at = e
+            .span()
+            .map(|r| format!(" line {}", text[..r.start].matches('\n').count() + 1))
+            .unwrap_or_default();
+        Error::input(format!("`{}`{at}: {}", p.display(), e.message()))
     })?;
-    Ok((p, table))
+    Ok((p, sections))
 }
 
 /// The model parameters: the bundle's `[ep]`, then the overrides.
 fn model(bundle: &Path, sets: &[(String, toml::Value)]) -> Result<(Aliev, serde_json::Value)> {
-    let (p, table) = bundle_parameters(bundle)?;
-    let mut ep = table
-        .get("ep")
-        .and_then(|v| v.as_table())
-        .cloned()
+    let (p, sections) = bundle_parameters(bundle)?;
+    let mut ep = sections
+        .ep
         .ok_or_else(|| Error::input(format!("`{}` has no [ep] section", p.display())))?;
     for (k, v) in sets {
         let Some(key) = k.strip_prefix("ep.") else {
@@ -714,5 +728,57 @@ mod tests {
         let e = model(t.path(), &[]).unwrap_err();
         assert!(matches!(e, Error::Input(_)), "{e}");
         assert!(e.to_string().contains("d_x"), "{e}");
+    }
+
+    /// `[activation]` and `[lumen]` are read through the sections' own
+    /// structs: what `make` wrote is what `solve` gets, a wrong key or
+    /// type is named with the file, and the sections `solve` does not read
+    /// are skipped.
+    #[test]
+    fn activation_and_lumen_are_read_through_the_typed_sections() {
+        let t = tempfile::tempdir().unwrap();
+        let d = crate::params::defaults();
+        let typed = crate::sections::Sections::from_flat(&d).unwrap();
+        let write = |text: &str| std::fs::write(t.path().join("parameters.toml"), text).unwrap();
+        let good = "[repair]\nsmooth_iterations = 10\n\n[activation]\nalpha_c = 0.3\nalpha_l = 0.2\nbeta_1 = 10.0\nbeta_2 = 10\nv_th = 0.5\n\n[lumen]\npressure = 2\n";
+        write(good);
+        let a = mech::activation(t.path()).unwrap();
+        assert_eq!(
+            a,
+            gut_solver::mech::Activation {
+                alpha_c: 0.3,
+                ..typed.activation
+            }
+        );
+        assert_eq!(
+            mech::luminal_pressure(t.path(), None, 1.0).unwrap(),
+            (2.0, "parameters.toml [lumen] pressure")
+        );
+        assert_eq!(
+            mech::luminal_pressure(t.path(), Some(3.0), 1.0).unwrap().0,
+            3.0
+        );
+        // no [lumen]: the fallback; out of range: refused, naming the file
+        write(&good.replace("[lumen]\npressure = 2\n", ""));
+        assert_eq!(
+            mech::luminal_pressure(t.path(), None, 1.0).unwrap(),
+            (1.0, "default")
+        );
+        write(&good.replace("pressure = 2", "pressure = 80"));
+        let e = mech::luminal_pressure(t.path(), None, 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("parameters.toml") && e.contains("80"), "{e}");
+        write(&good.replace("pressure = 2", "pressure = \"high\""));
+        let e = mech::luminal_pressure(t.path(), None, 1.0).unwrap_err();
+        let m = e.to_string();
+        assert!(
+            matches!(e, Error::Input(_)) && m.contains("parameters.toml` line 12"),
+            "{m}"
+        );
+        // an unknown key in [activation] is named
+        write(&good.replace("v_th", "v_thr"));
+        let e = mech::activation(t.path()).unwrap_err().to_string();
+        assert!(e.contains("v_thr"), "{e}");
     }
 }

@@ -33,6 +33,7 @@ fn constants(m: &Material) -> [(f64, f64); 4] {
 
 /// The activation γ(u_s) and its amplitudes (Table 2).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Activation {
     pub alpha_c: f64,
     pub alpha_l: f64,
