@@ -123,23 +123,8 @@ pub struct Volume {
     pub min_radius_ratio: f64,
 }
 
-gut_mesh::choice! {
-    /// `centreline.zeta`: which harmonic field ζ_z is.
-    pub enum ZetaFrom {
-        /// The lumen's own harmonic field, extended through the wall.
-        Lumen = "lumen",
-        /// One solve over the wall.
-        Wall = "wall",
-    }
-}
-
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Centreline {
-    pub spacing: f64,
-    pub smoothing: usize,
-    pub zeta: ZetaFrom,
-}
+/// `[centreline]`: the stage's own section.
+pub use stages::centreline::{CentrelineSection as Centreline, ZetaFrom};
 
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]

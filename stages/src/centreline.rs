@@ -55,6 +55,42 @@ pub enum CentrelineError {
     NotATube { length: f64, radius: f64 },
 }
 
+gut_mesh::choice! {
+    /// `centreline.zeta`: which harmonic field ζ_z is.
+    pub enum ZetaFrom {
+        /// The lumen's own harmonic field, extended through the wall.
+        Lumen = "lumen",
+        /// One solve over the wall.
+        Wall = "wall",
+    }
+}
+
+/// `[centreline]` as a case gives it: the stage's own keys (θ = 0 is
+/// `[coordinates]`' `theta_zero`; the solver is the stage's choice).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CentrelineSection {
+    /// Spacing of the output points, cm.
+    pub spacing: f64,
+    /// Taubin passes over the section centres.
+    pub smoothing: usize,
+    pub zeta: ZetaFrom,
+}
+
+/// ζ_z on the wall `m`: the lumen's own harmonic field extended through
+/// the wall, or one solve over the wall from `inlet` to `outlet`.
+pub fn longitudinal_field(
+    m: &TetMesh,
+    p1: &P1,
+    from: ZetaFrom,
+    solver: Solver,
+) -> Result<(Vec<f64>, SolveStats), CentrelineError> {
+    match from {
+        ZetaFrom::Lumen => harmonic_from_lumen(m, p1, solver),
+        ZetaFrom::Wall => harmonic(m, p1, "inlet", "outlet", solver),
+    }
+}
+
 #[derive(Debug, Clone, PartialEq)]
 pub struct CentrelineParams {
     /// Spacing of the output points, cm.

@@ -13,7 +13,6 @@ use super::{centreline_error, read_f64, write_curve, write_f64, write_json};
 use crate::case::Case;
 use crate::error::{Error, Result};
 use crate::params::Params;
-use crate::sections::ZetaFrom;
 use crate::stage::{Stage, StageCtx, StageOutput};
 use gut_fem::P1;
 use gut_mesh::msh::TetMesh;
@@ -73,11 +72,9 @@ impl Stage for Centreline {
         let params = centreline_params(ctx.params)?;
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
-        let (zeta, stats) = match ctx.params.typed.centreline.zeta {
-            ZetaFrom::Lumen => cl::harmonic_from_lumen(&m, &p1, params.solver),
-            ZetaFrom::Wall => cl::harmonic(&m, &p1, "inlet", "outlet", params.solver),
-        }
-        .map_err(|e| centreline_error(ctx, e))?;
+        let (zeta, stats) =
+            cl::longitudinal_field(&m, &p1, ctx.params.typed.centreline.zeta, params.solver)
+                .map_err(|e| centreline_error(ctx, e))?;
         let solve_seconds = t0.elapsed().as_secs_f64();
         ctx.progress.step("sections", 1, 2);
         let (curve, rep) =
