@@ -482,8 +482,10 @@ fn violates(rule: Rule, v: &Value) -> Option<String> {
             .then(|| format!("must be an integer from {lo} to {hi}")),
         OneOf(words) => (!v.as_str().is_some_and(|s| words.contains(&s)))
             .then(|| format!("must be one of {}", words.join(", "))),
-        Direction => (!numbers(v).is_some_and(|x| x.len() == 3 && x.iter().any(|&c| c != 0.0)))
-            .then(|| "must be a non-zero direction [x, y, z]".to_string()),
+        Direction => (!numbers(v).is_some_and(|x| {
+            x.len() == 3 && x.iter().all(|c| c.is_finite()) && x.iter().any(|&c| c != 0.0)
+        }))
+        .then(|| "must be a non-zero direction [x, y, z]".to_string()),
         WordOrPoint(words) => {
             let ok = match v {
                 Value::String(s) => words.contains(&s.as_str()),
@@ -753,6 +755,7 @@ mod tests {
             "thicken.thickness=10",
             "probes.n=-1",
             "coordinates.theta_zero=[0, 0, 0]",
+            "coordinates.theta_zero=[inf, 0, 0]",
             "volume.threads=0",
             "open.cut_planes=[[0, 0, 0, 0, 0, 0]]",
             "strangulation.s=[[5, 2]]",

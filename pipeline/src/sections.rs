@@ -126,24 +126,12 @@ pub struct Volume {
 /// `[centreline]`: the stage's own section.
 pub use stages::centreline::{CentrelineSection as Centreline, ZetaFrom};
 
+/// `[coordinates]`: θ = 0's direction, a non-zero finite one (its rule in
+/// `params.rs`, checked before the sections are read).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Coordinates {
     pub theta_zero: [f64; 3],
-}
-
-impl Coordinates {
-    /// `theta_zero`, refused unless it is a non-zero, finite direction.
-    pub fn theta_zero(&self) -> Result<[f64; 3], Error> {
-        let v = self.theta_zero;
-        if v.iter().all(|x| x.is_finite()) && v.iter().any(|&x| x != 0.0) {
-            Ok(v)
-        } else {
-            Err(Error::input(format!(
-                "`coordinates.theta_zero` = {v:?} must be a non-zero direction [x, y, z]"
-            )))
-        }
-    }
 }
 
 /// `[probes]`: the stage's own parameters.

@@ -31,7 +31,7 @@ pub fn centreline_params(p: &Params) -> Result<CentrelineParams> {
     Ok(CentrelineParams {
         spacing: p.typed.centreline.spacing,
         smoothing: p.typed.centreline.smoothing,
-        theta_zero: p.typed.coordinates.theta_zero()?,
+        theta_zero: p.typed.coordinates.theta_zero,
         solver: cl::default_solver(),
     })
 }
