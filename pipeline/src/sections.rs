@@ -350,48 +350,6 @@ mod tests {
     }
 
     #[test]
-    fn the_stages_own_defaults_are_defaults_toml() {
-        // A stage's `Default` is what its own tests and a library user
-        // get: it must be what a user of `pipeline` gets (defaults.toml,
-        // the one source), field by field, or the unit tests run a
-        // setting nobody is given.
-        let s = Sections::from_flat(&crate::params::defaults()).expect("defaults deserialise");
-        assert_eq!(
-            s.repair,
-            stages::repair::RepairParams::default(),
-            "[repair]"
-        );
-        assert_eq!(s.open, stages::open::OpenParams::default(), "[open]");
-        assert_eq!(
-            s.probes,
-            stages::centreline::ProbeParams::default(),
-            "[probes]"
-        );
-        // the offset's own parameters are the section's, resolved: the
-        // keys copied straight across must agree
-        let t = stages::thicken::ThickenParams::default();
-        assert_eq!(
-            (t.normal_smoothing, t.gap_fraction, t.min_fraction),
-            (
-                s.thicken.normal_smoothing,
-                s.thicken.gap_fraction,
-                s.thicken.min_fraction
-            ),
-            "[thicken] against ThickenParams::default()"
-        );
-        let c = stages::centreline::CentrelineParams::default();
-        assert_eq!(
-            (c.spacing, c.smoothing, c.theta_zero),
-            (
-                s.centreline.spacing,
-                s.centreline.smoothing,
-                s.coordinates.theta_zero
-            ),
-            "[centreline] and [coordinates] against CentrelineParams::default()"
-        );
-    }
-
-    #[test]
     fn integer_points_read_as_floats() {
         let mut d = crate::params::defaults();
         d.insert(

@@ -27,13 +27,13 @@ pub struct Coordinates;
 pub struct Probes;
 
 /// The centreline stage's parameters from the case's.
-pub fn centreline_params(p: &Params) -> Result<CentrelineParams> {
-    Ok(CentrelineParams {
+pub fn centreline_params(p: &Params) -> CentrelineParams {
+    CentrelineParams {
         spacing: p.typed.centreline.spacing,
         smoothing: p.typed.centreline.smoothing,
         theta_zero: p.typed.coordinates.theta_zero,
         solver: cl::default_solver(),
-    })
+    }
 }
 
 /// The probes' parameters from the case's.
@@ -69,7 +69,7 @@ impl Stage for Centreline {
     fn run(&self, ctx: &StageCtx) -> Result<StageOutput> {
         let m = ctx.volume_mesh()?;
         let p1 = p1_of(&m)?;
-        let params = centreline_params(ctx.params)?;
+        let params = centreline_params(ctx.params);
         ctx.progress.step("ζ_z", 0, 2);
         let t0 = std::time::Instant::now();
         let (zeta, stats) =

@@ -42,7 +42,7 @@ impl Stage for Midline {
         let ends = ctx.ends()?;
         let centre = |e: &stages::open::TubeEnd| Point3::from(e.centre);
         let (inlet_c, outlet_c) = (centre(&ends.inlet), centre(&ends.outlet));
-        let params = super::centreline::centreline_params(ctx.params)?;
+        let params = super::centreline::centreline_params(ctx.params);
         ctx.progress.step("ζ_z on the lumen, sections", 0, 1);
         let (curve, rep, solve_seconds) =
             cl::midline(&s, inlet_c, outlet_c, &params).map_err(|e| match e {

@@ -159,7 +159,7 @@ mod defaults_tests {
         );
         assert_eq!(super::open::open_params(&p), OpenParams::default());
         assert_eq!(
-            super::centreline::centreline_params(&p).unwrap(),
+            super::centreline::centreline_params(&p),
             stages::centreline::CentrelineParams::default()
         );
         assert_eq!(
